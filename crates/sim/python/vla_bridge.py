@@ -1,0 +1,242 @@
+"""Python half of the LIBERO bridge, embedded into the Rust `sim` crate.
+
+Everything the Rust side needs from LIBERO goes through one `Bridge` object per environment, so a
+control step is a single Python call that returns a tuple of numpy arrays (no dict walking from
+Rust). The same object is used by `scripts/bench_sim.py` for the plain-Python reference loop, so
+the bridge-vs-Python comparison measures the pyo3 overhead and nothing else.
+"""
+import os
+import re
+import tempfile
+
+import numpy as np
+
+SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
+SETTLE_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
+
+
+def _quat_xyzw_to_axis_angle(q):
+    """Same convention as robosuite.utils.transform_utils.quat2axisangle."""
+    q = np.asarray(q, dtype=np.float64).copy()
+    w = min(max(q[3], -1.0), 1.0)
+    den = np.sqrt(1.0 - w * w)
+    if den < 1e-8:
+        return np.zeros(3)
+    return (q[:3] * 2.0 * np.arccos(w)) / den
+
+
+def list_tasks(suite):
+    from libero.libero import benchmark
+
+    if suite not in SUITES:
+        raise ValueError(f"unknown suite {suite!r}; expected one of {', '.join(SUITES)}")
+    bench = benchmark.get_benchmark_dict()[suite]()
+    return [(t.name, t.language, t.problem_folder, t.bddl_file) for t in bench.tasks]
+
+
+class Bridge:
+    def __init__(self, suite, task, image_size=128, wrist=False, fast_render=False, bddl_override=None,
+                 segmentation=False):
+        from libero.libero import benchmark, get_libero_path
+        from libero.libero.envs import OffScreenRenderEnv
+
+        if suite not in SUITES:
+            raise ValueError(f"unknown suite {suite!r}; expected one of {', '.join(SUITES)}")
+        bench = benchmark.get_benchmark_dict()[suite]()
+        names = [t.name for t in bench.tasks]
+        if task not in names:
+            raise ValueError(f"unknown task {task!r} in suite {suite}; known tasks: {', '.join(names)}")
+        self.task_index = names.index(task)
+        self.task = bench.get_task(self.task_index)
+        self.suite = suite
+        self.bddl_file = os.path.join(get_libero_path("bddl_files"), self.task.problem_folder, self.task.bddl_file)
+        if bddl_override is not None:
+            self.bddl_file = bddl_override
+        with open(self.bddl_file, "r") as f:
+            self.bddl_content = f.read()
+        self._init_states = bench.get_task_init_states(self.task_index)
+        self.image_size = int(image_size)
+        self.wrist = bool(wrist)
+        self.fast_render = bool(fast_render)
+        cams = ["agentview"] + (["robot0_eye_in_hand"] if self.wrist else [])
+        kwargs = dict(
+            bddl_file_name=self.bddl_file,
+            camera_heights=self.image_size,
+            camera_widths=self.image_size,
+            camera_names=cams,
+        )
+        if segmentation:
+            kwargs["camera_segmentations"] = "instance"
+        if self.fast_render:
+            kwargs["hard_reset"] = False
+        self.env_args = {"type": 1, "env_name": type(self).__name__, "env_kwargs": {
+            "bddl_file_name": self.bddl_file, "camera_heights": self.image_size,
+            "camera_widths": self.image_size, "camera_names": cams, "control_freq": 20,
+            "controller": "OSC_POSE"}}
+        self.env = OffScreenRenderEnv(**kwargs)
+        self.language = self.env.language_instruction
+        self.problem_name = self.env.problem_name
+        self._last_obs = None
+        self._ctx_configured = None
+
+    # ---------------------------------------------------------------- rendering
+    def _configure_render(self):
+        """Fast render: reflections off, a small offscreen buffer without multisampling.
+        Changes the look (the stove and table lose their reflections); off by default."""
+        if not self.fast_render:
+            return
+        import mujoco
+
+        sim = self.env.env.sim
+        ctx = sim._render_context_offscreen
+        if ctx is None or self._ctx_configured is ctx:
+            return
+        m = sim.model
+        m.vis.global_.offwidth = self.image_size
+        m.vis.global_.offheight = self.image_size
+        m.vis.quality.offsamples = 0
+        ctx.con.free()
+        ctx._set_mujoco_context_and_buffers()
+        ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        self._ctx_configured = ctx
+
+    # ---------------------------------------------------------------- observation
+    def _pack(self, obs):
+        img = np.ascontiguousarray(obs["agentview_image"][::-1, ::-1])
+        wrist = np.ascontiguousarray(obs["robot0_eye_in_hand_image"][::-1, ::-1]) if self.wrist else None
+        quat = np.asarray(obs["robot0_eef_quat"], dtype=np.float64)
+        return (
+            img,
+            wrist,
+            np.asarray(obs["robot0_eef_pos"], dtype=np.float64),
+            quat,
+            _quat_xyzw_to_axis_angle(quat),
+            np.asarray(obs["robot0_gripper_qpos"], dtype=np.float64),
+            np.asarray(obs["robot0_joint_pos"], dtype=np.float64),
+        )
+
+    def observation(self):
+        return self._pack(self._last_obs)
+
+    # ---------------------------------------------------------------- reset
+    def num_init_states(self):
+        return int(self._init_states.shape[0])
+
+    def init_states(self):
+        return np.ascontiguousarray(self._init_states, dtype=np.float64)
+
+    def _settle(self, steps):
+        obs = self._last_obs
+        for _ in range(int(steps)):
+            obs, _, _, _ = self.env.step(SETTLE_ACTION)
+        self._last_obs = obs
+
+    def reset_init(self, index, settle):
+        n = self.num_init_states()
+        if not (0 <= index < n):
+            raise IndexError(f"init-state index {index} out of range: task {self.task.name} has {n} official init states (0..{n - 1})")
+        return self.reset_state(self._init_states[index], settle)
+
+    def reset_state(self, state, settle):
+        state = np.asarray(state, dtype=np.float64)
+        self.env.reset()
+        self._configure_render()
+        expected = self.env.get_sim_state().shape[0]
+        if state.shape != (expected,):
+            raise ValueError(f"flattened MuJoCo state has length {state.shape[0]}, this scene expects {expected}")
+        self._last_obs = self.env.set_init_state(state)
+        self._settle(settle)
+        return self._pack(self._last_obs)
+
+    def reset_sampled(self, seed, settle):
+        """A fresh layout from LIBERO's own placement sampler (which draws from numpy's global RNG)."""
+        np.random.seed(int(seed) % (2**32))
+        self._last_obs = self.env.reset()
+        self._configure_render()
+        self._settle(settle)
+        return self._pack(self._last_obs)
+
+    # ---------------------------------------------------------------- step
+    def step(self, action):
+        obs, reward, done, _ = self.env.step(action)
+        self._last_obs = obs
+        return self._pack(obs) + (float(reward), bool(done))
+
+    # ---------------------------------------------------------------- scene queries
+    def check_success(self):
+        return bool(self.env.check_success())
+
+    def get_state(self):
+        return np.ascontiguousarray(self.env.get_sim_state(), dtype=np.float64)
+
+    def set_state(self, state):
+        state = np.asarray(state, dtype=np.float64)
+        expected = self.env.get_sim_state().shape[0]
+        if state.shape != (expected,):
+            raise ValueError(f"flattened MuJoCo state has length {state.shape[0]}, this scene expects {expected}")
+        self._last_obs = self.env.set_init_state(state)
+        return self._pack(self._last_obs)
+
+    def obj_of_interest(self):
+        return list(self.env.env.obj_of_interest)
+
+    def object_names(self):
+        e = self.env.env
+        return list(e.objects_dict.keys()), list(e.fixtures_dict.keys()), list(e.object_sites_dict.keys())
+
+    def object_pose(self, name):
+        """World position and quaternion (wxyz) of an object, fixture or region site."""
+        e = self.env.env
+        sim = e.sim
+        if name in e.obj_body_id:
+            bid = e.obj_body_id[name]
+            return np.array(sim.data.body_xpos[bid]), np.array(sim.data.body_xquat[bid])
+        if name in e.object_sites_dict:
+            sid = sim.model.site_name2id(name)
+            import mujoco
+
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, np.array(sim.data.site_xmat[sid]))
+            return np.array(sim.data.site_xpos[sid]), quat
+        known = list(e.obj_body_id.keys()) + list(e.object_sites_dict.keys())
+        raise KeyError(f"no object, fixture or region named {name!r}; known: {', '.join(known)}")
+
+    def region_half_size(self, name):
+        e = self.env.env
+        if name not in e.object_sites_dict:
+            raise KeyError(f"no region named {name!r}")
+        sid = e.sim.model.site_name2id(name)
+        return np.array(e.sim.model.site_size[sid])
+
+    def model_xml(self):
+        return self.env.env.sim.model.get_xml()
+
+    def segmentation_ids(self, name):
+        """Geom ids belonging to an object's bodies (for segmentation renders)."""
+        e = self.env.env
+        m = e.sim.model
+        bid = e.obj_body_id[name]
+        ids = []
+        for g in range(m.ngeom):
+            b = m.geom_bodyid[g]
+            while b != 0 and b != bid:
+                b = m.body_parentid[b]
+            if b == bid:
+                ids.append(g)
+        return ids
+
+    def close(self):
+        if self.env is not None:
+            self.env.close()
+            self.env = None
+
+
+def write_temp_bddl(text):
+    fd, path = tempfile.mkstemp(prefix="vla_graft_", suffix=".bddl")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    return path
+
+
+def rename_word(text, old, new):
+    return re.sub(r"\b%s\b" % re.escape(old), new, text)
