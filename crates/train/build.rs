@@ -1,5 +1,7 @@
-//! Embeds libpython's location as an rpath so binaries load the interpreter they were built
-//! against (pyenv's 3.11.7) instead of whatever `libpython3.11.so` the loader finds first.
+//! Adds libpython's directory (exported by the `sim` crate's build script) as an rpath of the
+//! binaries, so `vla` and `train` run without LD_LIBRARY_PATH and load the right libpython.
 fn main() {
-    pyo3_build_config::add_libpython_rpath_link_args();
+    if let Ok(dir) = std::env::var("DEP_VLA_SIM_PYTHON_LIBDIR") {
+        println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+    }
 }

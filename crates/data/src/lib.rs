@@ -1,1 +1,11 @@
 //! data crate.
+pub mod construct;
+pub mod error;
+pub mod hash;
+pub mod instruction;
+pub mod json_io;
+pub mod stats;
+pub mod stream;
+pub mod task_set;
+pub mod tasks;
+pub mod format;

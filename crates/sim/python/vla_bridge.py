@@ -8,10 +8,12 @@ the bridge-vs-Python comparison measures the pyo3 overhead and nothing else.
 import os
 import re
 import tempfile
+import threading
 
 import numpy as np
 
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
+_tls = threading.local()  # the GL context last made current on this OS thread
 SETTLE_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
 
 
@@ -74,12 +76,25 @@ class Bridge:
             "camera_widths": self.image_size, "camera_names": cams, "control_freq": 20,
             "controller": "OSC_POSE"}}
         self.env = OffScreenRenderEnv(**kwargs)
-        self.language = self.env.language_instruction
+        # The benchmark's instruction (from the task name, as in the paper's Table 1 and LIBERO's
+        # evaluation); the BDDL file's own `:language` line sometimes words it differently.
+        self.language = self.task.language
+        self.bddl_language = self.env.language_instruction
         self.problem_name = self.env.problem_name
         self._last_obs = None
         self._ctx_configured = None
 
     # ---------------------------------------------------------------- rendering
+    def _activate(self):
+        """robosuite makes a GL context current only when it creates it; with several scenes in
+        one process (or calls from another thread) the right one must be made current first."""
+        env = self.env.env
+        sim = getattr(env, "sim", None)
+        ctx = getattr(sim, "_render_context_offscreen", None) if sim is not None else None
+        if ctx is not None and getattr(_tls, "ctx", None) is not ctx:
+            ctx.gl_ctx.make_current()
+            _tls.ctx = ctx
+
     def _configure_render(self):
         """Fast render: reflections off, a small offscreen buffer without multisampling.
         Changes the look (the stove and table lose their reflections); off by default."""
@@ -91,6 +106,7 @@ class Bridge:
         ctx = sim._render_context_offscreen
         if ctx is None or self._ctx_configured is ctx:
             return
+        self._activate()
         m = sim.model
         m.vis.global_.offwidth = self.image_size
         m.vis.global_.offheight = self.image_size
@@ -125,6 +141,15 @@ class Bridge:
     def init_states(self):
         return np.ascontiguousarray(self._init_states, dtype=np.float64)
 
+    def _fresh_controller_state(self):
+        """With hard_reset=False robosuite keeps the gripper's accumulated command
+        (`PandaGripper.current_action`) across resets, so an episode would depend on the one
+        before it. A hard reset rebuilds it as zeros; do the same here."""
+        for robot in self.env.env.robots:
+            g = getattr(robot, "gripper", None)
+            if g is not None and hasattr(g, "current_action"):
+                g.current_action = np.zeros_like(g.current_action)
+
     def _settle(self, steps):
         obs = self._last_obs
         for _ in range(int(steps)):
@@ -139,8 +164,12 @@ class Bridge:
 
     def reset_state(self, state, settle):
         state = np.asarray(state, dtype=np.float64)
+        self._activate()
         self.env.reset()
+        _tls.ctx = None
         self._configure_render()
+        self._activate()
+        self._fresh_controller_state()
         expected = self.env.get_sim_state().shape[0]
         if state.shape != (expected,):
             raise ValueError(f"flattened MuJoCo state has length {state.shape[0]}, this scene expects {expected}")
@@ -151,13 +180,18 @@ class Bridge:
     def reset_sampled(self, seed, settle):
         """A fresh layout from LIBERO's own placement sampler (which draws from numpy's global RNG)."""
         np.random.seed(int(seed) % (2**32))
+        self._activate()
         self._last_obs = self.env.reset()
+        _tls.ctx = None
         self._configure_render()
+        self._activate()
+        self._fresh_controller_state()
         self._settle(settle)
         return self._pack(self._last_obs)
 
     # ---------------------------------------------------------------- step
     def step(self, action):
+        self._activate()
         obs, reward, done, _ = self.env.step(action)
         self._last_obs = obs
         return self._pack(obs) + (float(reward), bool(done))
@@ -174,6 +208,7 @@ class Bridge:
         expected = self.env.get_sim_state().shape[0]
         if state.shape != (expected,):
             raise ValueError(f"flattened MuJoCo state has length {state.shape[0]}, this scene expects {expected}")
+        self._activate()
         self._last_obs = self.env.set_init_state(state)
         return self._pack(self._last_obs)
 

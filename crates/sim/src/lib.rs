@@ -1,1 +1,16 @@
-//! sim crate.
+//! The LIBERO simulator bridge: the only crate of the workspace that links Python.
+//!
+//! - [`python`]: the embedded interpreter (venv discovery, `MUJOCO_GL=egl`, tracebacks).
+//! - [`env`]: the [`Env`] trait and [`LocalEnv`], one LIBERO scene in this process.
+//! - [`worker`]: `vla sim-worker` subprocesses speaking a framed protocol, and [`RemoteEnv`], so
+//!   that several scenes step at once (rendering is geometry-bound and does not scale with threads).
+pub mod env;
+pub mod error;
+pub mod obs;
+pub mod python;
+pub mod worker;
+
+pub use env::{list_tasks, Env, LocalEnv};
+pub use error::{Result, SimError};
+pub use obs::{EnvOptions, Observation, Pose, Reset, StepOutput, TaskInfo};
+pub use worker::{serve_stdio, RemoteEnv};

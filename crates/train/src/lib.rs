@@ -1,1 +1,5 @@
-//! train crate.
+//! The training side of the project: configs, the training loop, checkpoints, closed-loop
+//! evaluation and the `vla` / `train` command-line programs.
+pub mod cli;
+pub mod cmd;
+pub mod logging;

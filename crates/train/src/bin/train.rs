@@ -1,1 +1,7 @@
-fn main() {}
+//! `train --config FILE`: the same as `vla train --config FILE`.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+fn main() -> std::process::ExitCode {
+    train::cli::main_train()
+}

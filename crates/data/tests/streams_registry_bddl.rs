@@ -1,0 +1,67 @@
+//! The task registry agrees with the LIBERO files installed in the project venv: each
+//! task's BDDL file exists, its `:obj_of_interest` gives our primary object and target,
+//! its `:language` line is our `bddl_language`, and `suite_index` is the task's position in
+//! `libero_suite_task_map.py`. Also checks that the pretraining set is exactly the other
+//! libero_spatial / libero_object tasks.
+
+use std::fs;
+use std::path::PathBuf;
+
+use data::tasks::{all_tasks, Suite, CORE_TASKS, PRETRAIN_TASKS};
+
+fn libero_dir() -> PathBuf {
+    let venv_lib = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/lib");
+    let found = fs::read_dir(&venv_lib).ok().and_then(|dir| {
+        dir.filter_map(|e| e.ok())
+            .map(|e| e.path().join("site-packages/libero/libero"))
+            .find(|p| p.join("bddl_files").is_dir())
+    });
+    match found {
+        Some(p) => p,
+        None => panic!(
+            "LIBERO not found under {} (expected python3.*/site-packages/libero/libero/bddl_files): run scripts/setup.sh",
+            venv_lib.display()
+        ),
+    }
+}
+
+/// Quoted names listed under `"<suite>": [` in libero_suite_task_map.py.
+fn suite_task_names(map_py: &str, suite: &str) -> Vec<String> {
+    let key = format!("\"{suite}\": [");
+    let start = map_py.find(&key).unwrap_or_else(|| panic!("{suite} missing from the task map")) + key.len();
+    let body = &map_py[start..start + map_py[start..].find(']').expect("unterminated list")];
+    body.split('"').skip(1).step_by(2).map(str::to_string).collect()
+}
+
+/// The text inside `(<key> ... )` of a BDDL file.
+fn bddl_field<'a>(bddl: &'a str, key: &str) -> &'a str {
+    let start = bddl.find(key).unwrap_or_else(|| panic!("{key} missing")) + key.len();
+    let end = start + bddl[start..].find(')').expect("unterminated field");
+    bddl[start..end].trim()
+}
+
+#[test]
+fn registry_matches_the_installed_libero_files() {
+    let libero = libero_dir();
+    let map_py = fs::read_to_string(libero.join("benchmark/libero_suite_task_map.py")).unwrap();
+    for task in all_tasks() {
+        let path = libero.join("bddl_files").join(task.bddl_relpath());
+        let bddl = fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let objects: Vec<&str> = bddl_field(&bddl, "(:obj_of_interest").split_whitespace().collect();
+        assert_eq!(objects, [task.primary_object, task.target], "{}", task.id());
+        assert_eq!(bddl_field(&bddl, "(:language"), task.bddl_language, "{}", task.id());
+        let names = suite_task_names(&map_py, task.suite.as_str());
+        assert_eq!(names.get(task.suite_index).map(String::as_str), Some(task.name), "{}", task.id());
+    }
+    for suite in [Suite::LiberoSpatial, Suite::LiberoObject] {
+        let mut others: Vec<String> = suite_task_names(&map_py, suite.as_str())
+            .into_iter()
+            .filter(|n| !CORE_TASKS.iter().any(|c| c.task.suite == suite && c.task.name == n))
+            .collect();
+        let mut ours: Vec<String> =
+            PRETRAIN_TASKS.iter().filter(|t| t.suite == suite).map(|t| t.name.to_string()).collect();
+        others.sort();
+        ours.sort();
+        assert_eq!(ours, others, "pretraining set of {suite}");
+    }
+}

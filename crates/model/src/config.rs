@@ -1,0 +1,321 @@
+//! `VlaConfig`: every size of the policy, the `tiny` / `small` presets, TOML-style overrides,
+//! validation, and the analytic parameter / FLOP counts reported in the crate README.
+//!
+//! The token sequence the LM sees is `[agentview patches | wrist patches? | proprio? | text | BOA |
+//! 6 action tokens]` (paper §3, a miniVLA-style discrete-action policy); see `vla.rs`.
+
+use crate::action_tokens::{ACTION_DIMS, N_BINS};
+use crate::error::{ModelError, Result};
+use serde::{Deserialize, Serialize};
+
+/// Proprioception floats per sample: end-effector position 3 + axis-angle 3 + gripper qpos 2.
+pub const PROPRIO_DIM: usize = 8;
+
+/// All hyper-parameters of the policy. Serialised next to every checkpoint by the trainer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VlaConfig {
+    /// Side of the square input images, pixels.
+    pub image_size: usize,
+    /// Side of a square ViT patch, pixels (`image_size` must be a multiple).
+    pub patch_size: usize,
+    /// ViT hidden width.
+    pub vision_width: usize,
+    /// ViT transformer blocks.
+    pub vision_layers: usize,
+    /// ViT attention heads.
+    pub vision_heads: usize,
+    /// ViT SwiGLU hidden width.
+    pub vision_mlp: usize,
+    /// Encode the wrist camera too (same ViT, its own camera embedding), adding one image's tokens.
+    pub use_wrist: bool,
+    /// Add one proprioception token (`PROPRIO_DIM` floats through a linear layer).
+    pub use_proprio: bool,
+    /// LM hidden width.
+    pub width: usize,
+    /// LM decoder blocks.
+    pub layers: usize,
+    /// LM attention heads.
+    pub heads: usize,
+    /// LM SwiGLU hidden width.
+    pub mlp_hidden: usize,
+    /// Rows of the text part of the token embedding; must be >= the tokenizer's `vocab_size()`.
+    pub text_vocab_size: usize,
+    /// Longest text (in tokens) the model accepts; sizes the RoPE table.
+    pub max_text_len: usize,
+    /// RoPE base frequency.
+    pub rope_theta: f32,
+    /// RMSNorm epsilon.
+    pub norm_eps: f32,
+    /// Dropout on the embedded sequence and on every residual branch when training.
+    pub dropout: f32,
+    /// Use the fused attention kernel (`ops::attention`); `false` selects the composed path
+    /// (head split + matmul + custom softmax), kept as a cross-check and fallback.
+    pub fused_attention: bool,
+}
+
+impl VlaConfig {
+    /// CI-sized preset (< 1M parameters): 64 px, patch 8 (64 tokens), LM width 128, 4 layers.
+    pub fn tiny() -> Self {
+        Self {
+            image_size: 64,
+            patch_size: 8,
+            vision_width: 64,
+            vision_layers: 2,
+            vision_heads: 2,
+            vision_mlp: 128,
+            use_wrist: false,
+            use_proprio: false,
+            width: 128,
+            layers: 4,
+            heads: 4,
+            mlp_hidden: 256,
+            text_vocab_size: 256,
+            max_text_len: 32,
+            rope_theta: 10_000.0,
+            norm_eps: 1e-5,
+            dropout: 0.0,
+            fused_attention: true,
+        }
+    }
+
+    /// Preset of a few million parameters: 128 px, patch 16 (64 tokens), width 256, 6 layers.
+    pub fn small() -> Self {
+        Self {
+            image_size: 128,
+            patch_size: 16,
+            vision_width: 128,
+            vision_layers: 4,
+            vision_heads: 4,
+            vision_mlp: 256,
+            width: 256,
+            layers: 6,
+            heads: 8,
+            mlp_hidden: 688,
+            max_text_len: 48,
+            ..Self::tiny()
+        }
+    }
+
+    /// A preset by name (`"tiny"` or `"small"`).
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "tiny" => Ok(Self::tiny()),
+            "small" => Ok(Self::small()),
+            other => Err(ModelError::UnknownPreset(other.to_string())),
+        }
+    }
+
+    /// Checks every field the model relies on; names the first bad field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, msg: String| Err(ModelError::Config { field, msg });
+        let positive = [
+            ("image_size", self.image_size),
+            ("patch_size", self.patch_size),
+            ("vision_width", self.vision_width),
+            ("vision_heads", self.vision_heads),
+            ("vision_mlp", self.vision_mlp),
+            ("width", self.width),
+            ("layers", self.layers),
+            ("heads", self.heads),
+            ("mlp_hidden", self.mlp_hidden),
+            ("text_vocab_size", self.text_vocab_size),
+            ("max_text_len", self.max_text_len),
+        ];
+        for (field, v) in positive {
+            if v == 0 {
+                return bad(field, "must be > 0".into());
+            }
+        }
+        if self.image_size % self.patch_size != 0 {
+            return bad(
+                "patch_size",
+                format!("{} does not divide image_size {}", self.patch_size, self.image_size),
+            );
+        }
+        if self.vision_width % self.vision_heads != 0 {
+            return bad(
+                "vision_heads",
+                format!("{} does not divide vision_width {}", self.vision_heads, self.vision_width),
+            );
+        }
+        if self.width % self.heads != 0 {
+            return bad("heads", format!("{} does not divide width {}", self.heads, self.width));
+        }
+        if (self.width / self.heads) % 2 != 0 {
+            return bad("heads", format!("head dim {} must be even for RoPE", self.width / self.heads));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad("dropout", format!("{} is not in [0, 1)", self.dropout));
+        }
+        if !(self.rope_theta > 1.0) {
+            return bad("rope_theta", format!("{} must be > 1", self.rope_theta));
+        }
+        if !(self.norm_eps > 0.0) {
+            return bad("norm_eps", format!("{} must be > 0", self.norm_eps));
+        }
+        Ok(())
+    }
+
+    /// Patches per image.
+    pub fn patches_per_image(&self) -> usize {
+        let side = self.image_size / self.patch_size;
+        side * side
+    }
+
+    /// Tokens before the text: image patches (1 or 2 cameras) plus the proprio token.
+    pub fn prefix_len(&self) -> usize {
+        self.patches_per_image() * self.num_cameras() + usize::from(self.use_proprio)
+    }
+
+    /// 1 (agentview) or 2 (agentview + wrist).
+    pub fn num_cameras(&self) -> usize {
+        1 + usize::from(self.use_wrist)
+    }
+
+    /// Rows of the LM token embedding: text vocab, then `N_BINS` action bins, then BOA.
+    pub fn lm_vocab_size(&self) -> usize {
+        self.text_vocab_size + N_BINS + 1
+    }
+
+    /// Longest LM sequence: prefix + text + BOA + the 7 action tokens (the last never input).
+    pub fn max_seq_len(&self) -> usize {
+        self.prefix_len() + self.max_text_len + 1 + ACTION_DIMS
+    }
+
+    /// Number of trainable parameters (equals the VarMap's element count; tested).
+    pub fn num_params(&self) -> usize {
+        let (vw, fv, d) = (self.vision_width, self.vision_mlp, self.width);
+        let p = self.patch_size;
+        let block = |w: usize, hidden: usize| 2 * w + 4 * w * w + 3 * w * hidden;
+        let vision = vw * 3 * p * p
+            + vw
+            + self.patches_per_image() * vw
+            + if self.use_wrist { 2 * vw } else { 0 }
+            + self.vision_layers * block(vw, fv)
+            + vw;
+        let projector = d * vw + d + d * d + d;
+        let proprio = if self.use_proprio { d * PROPRIO_DIM + d } else { 0 };
+        let lm = self.lm_vocab_size() * d + self.layers * block(d, self.mlp_hidden) + d + N_BINS * d;
+        vision + projector + proprio + lm
+    }
+
+    /// Forward FLOPs (2 per multiply-add, matmuls and attention products only) for one sample
+    /// with `text_len` text tokens; training costs about 3x this.
+    pub fn flops_per_sample_at(&self, text_len: usize) -> u64 {
+        let (vw, fv, d) = (self.vision_width as u64, self.vision_mlp as u64, self.width as u64);
+        let np = self.patches_per_image() as u64;
+        let pdim = 3 * (self.patch_size * self.patch_size) as u64;
+        let block = |t: u64, w: u64, hidden: u64| 2 * t * (4 * w * w + 3 * w * hidden) + 4 * t * t * w;
+        let per_image = 2 * np * pdim * vw
+            + self.vision_layers as u64 * block(np, vw, fv)
+            + 2 * np * (vw * d + d * d);
+        let vision = per_image * self.num_cameras() as u64;
+        let proprio = if self.use_proprio { 2 * PROPRIO_DIM as u64 * d } else { 0 };
+        let t = (self.prefix_len() + text_len + ACTION_DIMS) as u64;
+        let lm = self.layers as u64 * block(t, d, self.mlp_hidden as u64)
+            + 2 * ACTION_DIMS as u64 * d * N_BINS as u64;
+        vision + proprio + lm
+    }
+
+    /// Forward FLOPs per sample at `max_text_len` text tokens (an upper bound).
+    pub fn flops_per_sample(&self) -> u64 {
+        self.flops_per_sample_at(self.max_text_len)
+    }
+}
+
+/// The `[model]` section of a TOML run config: a preset name plus optional per-field overrides.
+/// Unknown keys are rejected so that typos surface as errors.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VlaConfigOverrides {
+    pub preset: Option<String>,
+    pub image_size: Option<usize>,
+    pub patch_size: Option<usize>,
+    pub vision_width: Option<usize>,
+    pub vision_layers: Option<usize>,
+    pub vision_heads: Option<usize>,
+    pub vision_mlp: Option<usize>,
+    pub use_wrist: Option<bool>,
+    pub use_proprio: Option<bool>,
+    pub width: Option<usize>,
+    pub layers: Option<usize>,
+    pub heads: Option<usize>,
+    pub mlp_hidden: Option<usize>,
+    pub text_vocab_size: Option<usize>,
+    pub max_text_len: Option<usize>,
+    pub rope_theta: Option<f32>,
+    pub norm_eps: Option<f32>,
+    pub dropout: Option<f32>,
+    pub fused_attention: Option<bool>,
+}
+
+impl VlaConfigOverrides {
+    /// The preset (default `tiny`) with every given field replaced, validated.
+    pub fn resolve(&self) -> Result<VlaConfig> {
+        let mut c = VlaConfig::preset(self.preset.as_deref().unwrap_or("tiny"))?;
+        macro_rules! set {
+            ($($f:ident),*) => { $( if let Some(v) = self.$f { c.$f = v; } )* };
+        }
+        set!(
+            image_size, patch_size, vision_width, vision_layers, vision_heads, vision_mlp,
+            use_wrist, use_proprio, width, layers, heads, mlp_hidden, text_vocab_size,
+            max_text_len, rope_theta, norm_eps, dropout, fused_attention
+        );
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_validate_and_have_the_documented_sizes() {
+        let t = VlaConfig::tiny();
+        t.validate().unwrap();
+        assert!(t.num_params() < 1_000_000, "tiny has {} params", t.num_params());
+        assert_eq!(t.patches_per_image(), 64);
+        let s = VlaConfig::small();
+        s.validate().unwrap();
+        let n = s.num_params();
+        assert!((3_000_000..=10_000_000).contains(&n), "small has {n} params");
+    }
+
+    #[test]
+    fn preset_by_name_and_unknown_name() {
+        assert_eq!(VlaConfig::preset("small").unwrap(), VlaConfig::small());
+        let e = VlaConfig::preset("huge").unwrap_err().to_string();
+        assert!(e.contains("huge"), "{e}");
+    }
+
+    #[test]
+    fn overrides_apply_and_are_validated() {
+        let o: VlaConfigOverrides =
+            serde_json::from_str(r#"{"preset":"tiny","width":64,"use_wrist":true}"#).unwrap();
+        let c = o.resolve().unwrap();
+        assert_eq!(c.width, 64);
+        assert!(c.use_wrist);
+        assert_eq!(c.layers, 4);
+        let bad: VlaConfigOverrides = serde_json::from_str(r#"{"patch_size":7}"#).unwrap();
+        let e = bad.resolve().unwrap_err().to_string();
+        assert!(e.contains("patch_size"), "{e}");
+        assert!(serde_json::from_str::<VlaConfigOverrides>(r#"{"widht":64}"#).is_err());
+    }
+
+    #[test]
+    fn config_round_trips_through_json() {
+        let c = VlaConfig::small();
+        let s = serde_json::to_string(&c).unwrap();
+        assert_eq!(serde_json::from_str::<VlaConfig>(&s).unwrap(), c);
+    }
+
+    #[test]
+    fn flops_grow_with_text_and_cameras() {
+        let t = VlaConfig::tiny();
+        assert!(t.flops_per_sample_at(16) < t.flops_per_sample_at(32));
+        let w = VlaConfig { use_wrist: true, ..VlaConfig::tiny() };
+        assert!(w.flops_per_sample_at(16) > t.flops_per_sample_at(16));
+    }
+}

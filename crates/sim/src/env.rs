@@ -1,0 +1,225 @@
+//! A LIBERO environment driven from Rust. [`Env`] is the interface experts, datagen, evaluation
+//! and APA grafting program against; [`LocalEnv`] implements it with the embedded interpreter in
+//! this process, and `RemoteEnv` (worker.rs) with a `vla sim-worker` subprocess.
+use crate::error::{Result, SimError};
+use crate::obs::{validate_action, EnvOptions, Observation, Pose, Reset, StepOutput, TaskInfo};
+use crate::python::{ctx, with_bridge};
+use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+/// Operations on one LIBERO scene.
+pub trait Env: Send {
+    fn info(&self) -> &TaskInfo;
+    /// Resets (official init state, explicit state, or sampled layout), then runs the settle steps.
+    fn reset(&mut self, how: &Reset) -> Result<Observation>;
+    /// One 20 Hz control step with a 7-D OSC_POSE delta action in [-1, 1].
+    fn step(&mut self, action: &[f32]) -> Result<StepOutput>;
+    fn check_success(&mut self) -> Result<bool>;
+    fn object_pose(&mut self, name: &str) -> Result<Pose>;
+    /// Half-size of a region site (x, y, z).
+    fn region_half_size(&mut self, name: &str) -> Result<[f64; 3]>;
+    /// The flattened MuJoCo state `[time, qpos, qvel]`.
+    fn get_state(&mut self) -> Result<Vec<f64>>;
+    fn set_state(&mut self, state: &[f64]) -> Result<Observation>;
+    /// The task's official init states (each a flattened MuJoCo state).
+    fn init_states(&mut self) -> Result<Vec<Vec<f64>>>;
+    /// The current MJCF model as XML (LIBERO datasets store it per demo).
+    fn model_xml(&mut self) -> Result<String>;
+}
+
+/// An environment in this process's embedded interpreter.
+pub struct LocalEnv {
+    obj: Py<PyAny>,
+    info: TaskInfo,
+    settle: usize,
+}
+
+fn arr<const N: usize>(t: &Bound<'_, PyTuple>, i: usize, what: &str) -> PyResult<[f64; N]> {
+    let a: PyReadonlyArray1<f64> = t.get_item(i)?.extract()?;
+    let s = a.as_slice()?;
+    s.try_into()
+        .map_err(|_| pyo3::exceptions::PyValueError::new_err(format!("{what}: expected {N} values, got {}", s.len())))
+}
+
+fn image(obj: &Bound<'_, PyAny>) -> PyResult<Vec<u8>> {
+    let a: PyReadonlyArray3<u8> = obj.extract()?;
+    Ok(a.as_slice()?.to_vec())
+}
+
+/// Unpacks the bridge's observation tuple `(img, wrist, pos, quat, axis_angle, gripper, joints)`.
+pub(crate) fn unpack_obs(t: &Bound<'_, PyTuple>, image_size: usize) -> PyResult<Observation> {
+    let w = t.get_item(1)?;
+    Ok(Observation {
+        image_size,
+        agentview: image(&t.get_item(0)?)?,
+        wrist: if w.is_none() { None } else { Some(image(&w)?) },
+        ee_pos: arr(t, 2, "ee_pos")?,
+        ee_quat: arr(t, 3, "ee_quat")?,
+        ee_axis_angle: arr(t, 4, "ee_axis_angle")?,
+        gripper_qpos: arr(t, 5, "gripper_qpos")?,
+        joint_pos: arr(t, 6, "joint_pos")?,
+    })
+}
+
+impl LocalEnv {
+    /// Opens a task by suite and LIBERO task name (the BDDL file's stem).
+    pub fn open(suite: &str, task: &str, opts: &EnvOptions) -> Result<Self> {
+        if opts.image_size < 8 || opts.image_size > 1024 {
+            return Err(SimError::Invalid(format!("image_size {} out of range 8..=1024", opts.image_size)));
+        }
+        let what = format!("opening {suite}/{task}");
+        with_bridge(|py, m| {
+            let args = (suite, task, opts.image_size, opts.wrist, opts.fast_render, opts.bddl_override.clone());
+            let obj = ctx(py, m.getattr("Bridge").and_then(|c| c.call1(args)), &what)?;
+            let info = ctx(py, read_info(&obj, suite, task, opts), &what)?;
+            Ok(Self { obj: obj.unbind(), info, settle: opts.settle_steps })
+        })
+    }
+
+    fn call<R>(&self, what: &str, f: impl FnOnce(&Bound<'_, PyAny>) -> PyResult<R>) -> Result<R> {
+        with_bridge(|py, _| ctx(py, f(self.obj.bind(py)), &format!("{what} ({}/{})", self.info.suite, self.info.name)))
+    }
+
+    fn call_obs(&self, what: &str, f: impl for<'py> FnOnce(&Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>>) -> Result<Observation> {
+        let size = self.info.image_size;
+        self.call(what, |o| {
+            let r = f(o)?;
+            unpack_obs(r.cast::<PyTuple>()?, size)
+        })
+    }
+}
+
+fn read_info(obj: &Bound<'_, PyAny>, suite: &str, task: &str, opts: &EnvOptions) -> PyResult<TaskInfo> {
+    let py = obj.py();
+    let s = |name: &str| -> PyResult<String> { obj.getattr(name)?.extract() };
+    let (movable_objects, fixtures, regions): (Vec<String>, Vec<String>, Vec<String>) =
+        obj.call_method0("object_names")?.extract()?;
+    let env_args_json: String = py.import("json")?.call_method1("dumps", (obj.getattr("env_args")?,))?.extract()?;
+    Ok(TaskInfo {
+        suite: suite.to_string(),
+        name: task.to_string(),
+        language: s("language")?,
+        bddl_language: s("bddl_language")?,
+        problem_name: s("problem_name")?,
+        bddl_file: s("bddl_file")?,
+        bddl_content: s("bddl_content")?,
+        env_args_json,
+        obj_of_interest: obj.call_method0("obj_of_interest")?.extract()?,
+        movable_objects,
+        fixtures,
+        regions,
+        num_init_states: obj.call_method0("num_init_states")?.extract()?,
+        image_size: opts.image_size,
+        wrist: opts.wrist,
+    })
+}
+
+impl Env for LocalEnv {
+    fn info(&self) -> &TaskInfo {
+        &self.info
+    }
+
+    fn reset(&mut self, how: &Reset) -> Result<Observation> {
+        let settle = self.settle;
+        match how {
+            Reset::Init(i) => {
+                let n = self.info.num_init_states;
+                if *i >= n {
+                    return Err(SimError::Invalid(format!(
+                        "init-state index {i} out of range: {}/{} has {n} official init states (0..{})",
+                        self.info.suite,
+                        self.info.name,
+                        n.saturating_sub(1)
+                    )));
+                }
+                self.call_obs("reset to an official init state", |o| o.call_method1("reset_init", (*i, settle)))
+            }
+            Reset::State(s) => {
+                if s.iter().any(|v| !v.is_finite()) {
+                    return Err(SimError::Invalid("reset state contains NaN or inf".into()));
+                }
+                let s = s.clone();
+                self.call_obs("reset to an explicit state", |o| o.call_method1("reset_state", (s, settle)))
+            }
+            Reset::Sampled(seed) => {
+                self.call_obs("reset to a sampled layout", |o| o.call_method1("reset_sampled", (*seed, settle)))
+            }
+        }
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<StepOutput> {
+        let a = validate_action(action)?;
+        let size = self.info.image_size;
+        self.call("step", |o| {
+            let np = o.py().import("numpy")?;
+            let arr = np.call_method1("array", (a.to_vec(),))?;
+            let r = o.call_method1("step", (arr,))?;
+            let t = r.cast::<PyTuple>()?;
+            let obs = unpack_obs(t, size)?;
+            Ok(StepOutput { obs, reward: t.get_item(7)?.extract()?, done: t.get_item(8)?.extract()? })
+        })
+    }
+
+    fn check_success(&mut self) -> Result<bool> {
+        self.call("check_success", |o| o.call_method0("check_success")?.extract())
+    }
+
+    fn object_pose(&mut self, name: &str) -> Result<Pose> {
+        self.call("object_pose", |o| {
+            let (p, q): (PyReadonlyArray1<f64>, PyReadonlyArray1<f64>) = o.call_method1("object_pose", (name,))?.extract()?;
+            let (p, q) = (p.as_slice()?, q.as_slice()?);
+            Ok(Pose { pos: [p[0], p[1], p[2]], quat_wxyz: [q[0], q[1], q[2], q[3]] })
+        })
+    }
+
+    fn region_half_size(&mut self, name: &str) -> Result<[f64; 3]> {
+        self.call("region_half_size", |o| {
+            let a: PyReadonlyArray1<f64> = o.call_method1("region_half_size", (name,))?.extract()?;
+            let s = a.as_slice()?;
+            Ok([s[0], *s.get(1).unwrap_or(&0.0), *s.get(2).unwrap_or(&0.0)])
+        })
+    }
+
+    fn get_state(&mut self) -> Result<Vec<f64>> {
+        self.call("get_state", |o| {
+            let a: PyReadonlyArray1<f64> = o.call_method0("get_state")?.extract()?;
+            Ok(a.as_slice()?.to_vec())
+        })
+    }
+
+    fn set_state(&mut self, state: &[f64]) -> Result<Observation> {
+        if state.iter().any(|v| !v.is_finite()) {
+            return Err(SimError::Invalid("state contains NaN or inf".into()));
+        }
+        let s = state.to_vec();
+        self.call_obs("set_state", |o| o.call_method1("set_state", (s,)))
+    }
+
+    fn init_states(&mut self) -> Result<Vec<Vec<f64>>> {
+        self.call("init_states", |o| {
+            let a: PyReadonlyArray2<f64> = o.call_method0("init_states")?.extract()?;
+            let v = a.as_array();
+            Ok(v.rows().into_iter().map(|r| r.to_vec()).collect())
+        })
+    }
+
+    fn model_xml(&mut self) -> Result<String> {
+        self.call("model_xml", |o| o.call_method0("model_xml")?.extract())
+    }
+}
+
+impl Drop for LocalEnv {
+    fn drop(&mut self) {
+        let _ = self.call("close", |o| o.call_method0("close").map(|_| ()));
+    }
+}
+
+/// The tasks of a suite as LIBERO lists them: (name, instruction).
+pub fn list_tasks(suite: &str) -> Result<Vec<(String, String)>> {
+    with_bridge(|py, m| {
+        let v: Vec<(String, String, String, String)> =
+            ctx(py, m.call_method1("list_tasks", (suite,)).and_then(|v| v.extract()), &format!("listing {suite}"))?;
+        Ok(v.into_iter().map(|(n, l, _, _)| (n, l)).collect())
+    })
+}

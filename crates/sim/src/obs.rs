@@ -1,0 +1,151 @@
+//! Plain-Rust values that cross the bridge: options, reset modes, observations, poses and task info.
+//! They are serde types so the worker protocol can carry them unchanged.
+use serde::{Deserialize, Serialize};
+
+/// How to open a LIBERO task.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct EnvOptions {
+    /// Camera resolution (square), e.g. 128.
+    pub image_size: usize,
+    /// Also render the wrist (eye-in-hand) camera.
+    pub wrist: bool,
+    /// `hard_reset=False`, reflections off, a small offscreen buffer without multisampling. About
+    /// 2-4x faster per step but it changes the look (stove and table lose their reflections), so
+    /// the default is the official look.
+    pub fast_render: bool,
+    /// No-op steps `[0,0,0,0,0,0,-1]` after every reset; LIBERO's evaluation uses 10.
+    pub settle_steps: usize,
+    /// Use this BDDL file instead of the task's own (APA grafting builds edited scenes).
+    pub bddl_override: Option<String>,
+}
+
+impl Default for EnvOptions {
+    fn default() -> Self {
+        Self { image_size: 128, wrist: false, fast_render: false, settle_steps: 10, bddl_override: None }
+    }
+}
+
+/// Where an episode starts.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub enum Reset {
+    /// One of the task's official init states (0..49), held out for evaluation.
+    Init(usize),
+    /// An explicit flattened MuJoCo state `[time, qpos, qvel]` as LIBERO stores it.
+    State(Vec<f64>),
+    /// A fresh layout from LIBERO's own placement sampler, seeded.
+    Sampled(u64),
+}
+
+/// One observation. Images are upright HxWx3 u8, row-major.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+pub struct Observation {
+    pub image_size: usize,
+    #[serde(skip)]
+    pub agentview: Vec<u8>,
+    #[serde(skip)]
+    pub wrist: Option<Vec<u8>>,
+    pub ee_pos: [f64; 3],
+    /// End-effector quaternion, xyzw (robosuite's observation convention).
+    pub ee_quat: [f64; 4],
+    /// End-effector orientation as an axis-angle vector (LIBERO's `ee_ori`).
+    pub ee_axis_angle: [f64; 3],
+    pub gripper_qpos: [f64; 2],
+    pub joint_pos: [f64; 7],
+}
+
+impl Observation {
+    /// `ee_states` as LIBERO's datasets store it: position then axis-angle.
+    pub fn ee_state(&self) -> [f64; 6] {
+        let p = self.ee_pos;
+        let o = self.ee_axis_angle;
+        [p[0], p[1], p[2], o[0], o[1], o[2]]
+    }
+    /// `robot_states` as LIBERO's datasets store it: gripper qpos, ee pos, ee quat.
+    pub fn robot_state(&self) -> [f64; 9] {
+        let (g, p, q) = (self.gripper_qpos, self.ee_pos, self.ee_quat);
+        [g[0], g[1], p[0], p[1], p[2], q[0], q[1], q[2], q[3]]
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct StepOutput {
+    pub obs: Observation,
+    pub reward: f64,
+    pub done: bool,
+}
+
+/// World pose of an object, fixture or region site. Quaternion wxyz (MuJoCo's convention).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct Pose {
+    pub pos: [f64; 3],
+    pub quat_wxyz: [f64; 4],
+}
+
+/// What LIBERO says about the opened task.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+pub struct TaskInfo {
+    pub suite: String,
+    pub name: String,
+    /// The benchmark's instruction (LIBERO's `task.language`, as in the paper's Table 1).
+    pub language: String,
+    /// The BDDL file's own `:language` line (stored as `language_instruction` in LIBERO datasets).
+    pub bddl_language: String,
+    pub problem_name: String,
+    pub bddl_file: String,
+    pub bddl_content: String,
+    /// `env_args` JSON as LIBERO's datasets store it.
+    pub env_args_json: String,
+    /// LIBERO's `obj_of_interest`: the manipulated object first, then its target.
+    pub obj_of_interest: Vec<String>,
+    pub movable_objects: Vec<String>,
+    pub fixtures: Vec<String>,
+    pub regions: Vec<String>,
+    pub num_init_states: usize,
+    pub image_size: usize,
+    pub wrist: bool,
+}
+
+impl TaskInfo {
+    /// The task's primary (manipulated) object.
+    pub fn primary_object(&self) -> Option<&str> {
+        self.obj_of_interest.first().map(String::as_str)
+    }
+    /// The object or region the primary object goes to.
+    pub fn target(&self) -> Option<&str> {
+        self.obj_of_interest.get(1).map(String::as_str)
+    }
+}
+
+/// Checks a policy action: 7 finite values. Values outside [-1, 1] are clamped, as robosuite's
+/// controller would do anyway.
+pub fn validate_action(a: &[f32]) -> Result<[f64; 7], crate::SimError> {
+    if a.len() != 7 {
+        return Err(crate::SimError::Invalid(format!(
+            "action has {} values; LIBERO's OSC_POSE controller takes 7 (dx, dy, dz, droll, dpitch, dyaw, gripper)",
+            a.len()
+        )));
+    }
+    let mut out = [0.0f64; 7];
+    for (i, v) in a.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(crate::SimError::Invalid(format!("action[{i}] is {v}; actions must be finite")));
+        }
+        out[i] = f64::from(v.clamp(-1.0, 1.0));
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn action_validation() {
+        assert!(validate_action(&[0.0; 6]).is_err());
+        assert!(validate_action(&[0.0, 0.0, f32::NAN, 0.0, 0.0, 0.0, 1.0]).is_err());
+        assert!(validate_action(&[0.0, 0.0, f32::INFINITY, 0.0, 0.0, 0.0, 1.0]).is_err());
+        let a = validate_action(&[2.0, -3.0, 0.5, 0.0, 0.0, 0.0, 1.0]).unwrap();
+        assert_eq!(a[0], 1.0);
+        assert_eq!(a[1], -1.0);
+        assert_eq!(a[2], 0.5);
+    }
+}

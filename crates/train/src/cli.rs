@@ -1,0 +1,51 @@
+//! The `vla` command line: one binary, one subcommand per job. `train` is also its own binary
+//! (`train --config configs/apa.toml`), equal to `vla train`.
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "vla", version, about = "Tiny VLA policies on long-tail LIBERO data (paper: Beyond the Majority, APA)")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Open a LIBERO task, reset, step, and report what the simulator returns.
+    SimCheck(crate::cmd::sim_check::Args),
+    /// Serve one LIBERO environment over stdin/stdout (used by the worker pool; not for people).
+    #[command(hide = true)]
+    SimWorker,
+}
+
+pub fn main() -> ExitCode {
+    crate::logging::init();
+    dispatch(Cli::parse())
+}
+
+fn dispatch(cli: Cli) -> ExitCode {
+    let r = match cli.cmd {
+        Cmd::SimCheck(a) => crate::cmd::sim_check::run(a),
+        Cmd::SimWorker => sim::serve_stdio().map_err(anyhow::Error::from),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Entry point of the `train` binary: `train ARGS` is `vla train ARGS`.
+pub fn main_train() -> ExitCode {
+    let mut args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    args.insert(1, "train".into());
+    args[0] = "vla".into();
+    crate::logging::init();
+    match Cli::try_parse_from(args) {
+        Ok(cli) => dispatch(cli),
+        Err(e) => e.exit(),
+    }
+}

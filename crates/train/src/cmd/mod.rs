@@ -1,0 +1,2 @@
+//! One module per `vla` subcommand.
+pub mod sim_check;

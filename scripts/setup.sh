@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# One-step, idempotent set-up of a fresh machine: Debian packages (HDF5, EGL/Mesa for offscreen
+# rendering), the project's Python venv (.venv, pinned in scripts/requirements.txt) and the release
+# binaries. A second run skips everything already done.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$(pwd)
+
+log() { printf '[setup] %s\n' "$*" >&2; }
+
+# --- Debian packages -------------------------------------------------------------------------
+APT_PKGS=(libhdf5-dev pkg-config libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libglvnd0 libopengl0)
+missing=()
+for p in "${APT_PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  log "installing Debian packages: ${missing[*]}"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+else
+  log "Debian packages present"
+fi
+
+# --- Python venv -----------------------------------------------------------------------------
+VENV="${VLA_VENV:-$ROOT/.venv}"
+REQ="$ROOT/scripts/requirements.txt"
+STAMP="$VENV/.vla-requirements.sha256"
+want=$(sha256sum "$REQ" | cut -d' ' -f1)
+if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] && [ -x "$VENV/bin/python" ]; then
+  log "venv up to date ($VENV)"
+else
+  PY=${PYTHON:-python3}
+  log "creating venv $VENV with $($PY --version)"
+  [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
+  "$VENV/bin/pip" install -q --disable-pip-version-check -r "$REQ"
+  # LIBERO must import without prompts or downloads.
+  MUJOCO_GL=egl "$VENV/bin/python" -c "import libero.libero.envs, h5py, safetensors" 2>/dev/null
+  echo "$want" > "$STAMP"
+  log "venv ready"
+fi
+
+# --- Rust build ------------------------------------------------------------------------------
+if [ "${VLA_SKIP_BUILD:-0}" != "1" ]; then
+  log "building release binaries (cargo build --release)"
+  cargo build --release --quiet --workspace --bins
+fi
+log "done: binaries in target/release (vla, train)"
