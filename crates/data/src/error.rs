@@ -34,11 +34,19 @@ pub enum DataError {
 
     /// A task has fewer demonstrations than the construction asks for.
     #[error("task '{task}': {requested} demonstrations requested but only {available} available")]
-    NotEnoughDemos { task: String, requested: usize, available: usize },
+    NotEnoughDemos {
+        task: String,
+        requested: usize,
+        available: usize,
+    },
 
     /// A numeric parameter outside its valid range.
     #[error("invalid {name} = {value}: {reason}")]
-    InvalidParameter { name: &'static str, value: String, reason: String },
+    InvalidParameter {
+        name: &'static str,
+        value: String,
+        reason: String,
+    },
 
     /// Bad demo entries handed to a sampling stream.
     #[error("sampling stream: {reason}")]
@@ -62,9 +70,17 @@ pub enum DataError {
 
     /// Filesystem error on a run file.
     #[error("{path}: {source}")]
-    Io { path: PathBuf, #[source] source: std::io::Error },
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 
     /// JSON (de)serialization error on a run file.
     #[error("{path}: invalid JSON: {source}")]
-    Json { path: PathBuf, #[source] source: serde_json::Error },
+    Json {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
 }

@@ -1,5 +1,6 @@
 //! data crate.
 pub mod construct;
+pub mod epoch_order;
 pub mod error;
 pub mod hash;
 pub mod instruction;

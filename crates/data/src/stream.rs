@@ -16,40 +16,13 @@
 
 use std::path::Path;
 
-use rand::distr::{weighted::WeightedIndex, Distribution};
-use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::epoch_order::EpochPlan;
+pub use crate::epoch_order::{demos_per_task, epoch_order, resample_probabilities, DemoEntry, Sampling, MAX_TASKS};
 use crate::error::{DataError, Result};
 use crate::hash::Fnv1a;
 use crate::json_io::{read_json, write_json_atomic};
-
-/// One demonstration the stream can draw frames from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct DemoEntry {
-    /// Task index (into the caller's task list); Eq. 2 counts entries per task.
-    pub task: usize,
-    /// Instruction id (into the caller's instruction table; augmented demos have their own).
-    pub instruction: usize,
-    /// Number of frames.
-    pub len: usize,
-    /// Source file index (into the caller's file list).
-    pub file: usize,
-    /// Demo index within that file.
-    pub demo: usize,
-    /// True for APA-generated demos.
-    pub augmented: bool,
-}
-
-/// How samples are drawn.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Sampling {
-    Natural,
-    Resampled { q: f64 },
-}
 
 /// Where a stream is: the next sample is `position` of `epoch`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -79,121 +52,6 @@ pub struct Sample {
     pub position: usize,
 }
 
-/// Eq. 2: p_j = n_j^q / Σ_i n_i^q over tasks with n_j > 0 (tasks with no demos get 0,
-/// also at q = 0). q must lie in [0, 1].
-pub fn resample_probabilities(demo_counts: &[usize], q: f64) -> Result<Vec<f64>> {
-    if !(0.0..=1.0).contains(&q) {
-        return Err(DataError::InvalidParameter {
-            name: "q",
-            value: q.to_string(),
-            reason: "the re-sampling exponent must lie in [0, 1]".into(),
-        });
-    }
-    let w: Vec<f64> = demo_counts.iter().map(|&n| if n == 0 { 0.0 } else { (n as f64).powf(q) }).collect();
-    let total: f64 = w.iter().sum();
-    if total <= 0.0 {
-        return Err(DataError::Stream { reason: "no task has any demonstration".into() });
-    }
-    Ok(w.into_iter().map(|x| x / total).collect())
-}
-
-/// Number of entries of each task, indexed by task (length = max task index + 1).
-pub fn demos_per_task(entries: &[DemoEntry]) -> Vec<usize> {
-    let n_tasks = entries.iter().map(|e| e.task + 1).max().unwrap_or(0);
-    let mut counts = vec![0; n_tasks];
-    for e in entries {
-        counts[e.task] += 1;
-    }
-    counts
-}
-
-/// Upper bound on task indices (they index dense per-task tables).
-pub const MAX_TASKS: usize = 1 << 16;
-
-fn validate(entries: &[DemoEntry], sampling: Sampling) -> Result<usize> {
-    let bad = |reason: String| DataError::Stream { reason };
-    if entries.is_empty() {
-        return Err(bad("no demo entries".into()));
-    }
-    let mut total = 0usize;
-    for (i, e) in entries.iter().enumerate() {
-        if e.task >= MAX_TASKS {
-            return Err(bad(format!("entry {i} has task index {} (at most {MAX_TASKS} tasks)", e.task)));
-        }
-        if e.len == 0 {
-            return Err(bad(format!("entry {i} (file {}, demo {}) has no frames", e.file, e.demo)));
-        }
-        total += e.len;
-    }
-    if u32::try_from(total).is_err() || u32::try_from(entries.len()).is_err() {
-        return Err(bad(format!("{total} frames in {} entries exceed the u32 index space", entries.len())));
-    }
-    if let Sampling::Resampled { q } = sampling {
-        resample_probabilities(&demos_per_task(entries), q)?;
-    }
-    Ok(total)
-}
-
-fn epoch_rng(seed: u64, epoch: u64) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(epoch);
-    rng
-}
-
-/// What an epoch is drawn from, checked once.
-#[derive(Debug, Clone)]
-enum Plan {
-    Natural,
-    Resampled { pick_task: WeightedIndex<f64>, by_task: Vec<Vec<u32>> },
-}
-
-fn plan(entries: &[DemoEntry], sampling: Sampling) -> Result<(Plan, usize)> {
-    let total = validate(entries, sampling)?;
-    let plan = match sampling {
-        Sampling::Natural => Plan::Natural,
-        Sampling::Resampled { q } => {
-            let p = resample_probabilities(&entries.iter().fold(vec![0usize; demos_per_task(entries).len()], |mut c, e| { c[e.task] += e.len; c }), q)?;
-            let pick_task = WeightedIndex::new(&p).map_err(|e| DataError::Stream { reason: e.to_string() })?;
-            let mut by_task: Vec<Vec<u32>> = vec![Vec::new(); p.len()];
-            for (i, e) in entries.iter().enumerate() {
-                for _ in 0..e.len { by_task[e.task].push(i as u32); }
-            }
-            Plan::Resampled { pick_task, by_task }
-        }
-    };
-    Ok((plan, total))
-}
-
-fn draw_order(entries: &[DemoEntry], plan: &Plan, total: usize, seed: u64, epoch: u64) -> Vec<(u32, u32)> {
-    let mut rng = epoch_rng(seed, epoch);
-    match plan {
-        Plan::Natural => {
-            let mut order: Vec<(u32, u32)> = Vec::with_capacity(total);
-            for (i, e) in entries.iter().enumerate() {
-                order.extend((0..e.len as u32).map(|f| (i as u32, f)));
-            }
-            order.shuffle(&mut rng);
-            order
-        }
-        Plan::Resampled { pick_task, by_task } => (0..total)
-            .map(|_| {
-                // Tasks drawn have weight > 0, hence at least one entry.
-                let demos = &by_task[pick_task.sample(&mut rng)];
-                let entry = demos[rng.random_range(0..demos.len())];
-                let frame = rng.random_range(0..entries[entry as usize].len as u32);
-                (entry, frame)
-            })
-            .collect(),
-    }
-}
-
-/// The full sample order of one epoch as (entry, frame) pairs: a pure function of its
-/// arguments (what [`SampleStream`] replays).
-pub fn epoch_order(entries: &[DemoEntry], sampling: Sampling, seed: u64, epoch: u64) -> Result<Vec<(u32, u32)>> {
-    let (plan, total) = plan(entries, sampling)?;
-    Ok(draw_order(entries, &plan, total, seed, epoch))
-}
-
 fn fingerprint(entries: &[DemoEntry], sampling: Sampling, seed: u64) -> u64 {
     let mut h = Fnv1a::default();
     h.u64(seed).u64(entries.len() as u64);
@@ -215,8 +73,7 @@ pub struct SampleStream {
     sampling: Sampling,
     seed: u64,
     fingerprint: u64,
-    plan: Plan,
-    total: usize,
+    plan: EpochPlan,
     epoch: u64,
     position: usize,
     order: Vec<(u32, u32)>,
@@ -226,17 +83,30 @@ impl SampleStream {
     /// A stream starting at epoch 0, position 0.
     pub fn new(entries: Vec<DemoEntry>, sampling: Sampling, seed: u64) -> Result<Self> {
         let fingerprint = fingerprint(&entries, sampling, seed);
-        SampleStream::resume(entries, sampling, seed, StreamState { epoch: 0, position: 0, fingerprint })
+        SampleStream::resume(
+            entries,
+            sampling,
+            seed,
+            StreamState {
+                epoch: 0,
+                position: 0,
+                fingerprint,
+            },
+        )
     }
 
     /// The APA stream: natural order over originals (flag unset) plus augmented demos
     /// (flag set); entries are the originals followed by the augmented ones.
     pub fn apa(originals: Vec<DemoEntry>, augmented: Vec<DemoEntry>, seed: u64) -> Result<Self> {
         if let Some(i) = originals.iter().position(|e| e.augmented) {
-            return Err(DataError::Stream { reason: format!("original entry {i} has the augmented flag set") });
+            return Err(DataError::Stream {
+                reason: format!("original entry {i} has the augmented flag set"),
+            });
         }
         if let Some(i) = augmented.iter().position(|e| !e.augmented) {
-            return Err(DataError::Stream { reason: format!("augmented entry {i} has the augmented flag unset") });
+            return Err(DataError::Stream {
+                reason: format!("augmented entry {i} has the augmented flag unset"),
+            });
         }
         let mut entries = originals;
         entries.extend(augmented);
@@ -248,22 +118,27 @@ impl SampleStream {
     pub fn resume(entries: Vec<DemoEntry>, sampling: Sampling, seed: u64, state: StreamState) -> Result<Self> {
         let current = fingerprint(&entries, sampling, seed);
         if state.fingerprint != current {
-            return Err(DataError::ResumeMismatch { saved: state.fingerprint, current });
-        }
-        let (plan, total) = plan(&entries, sampling)?;
-        if state.position > total {
-            return Err(DataError::Stream {
-                reason: format!("saved position {} exceeds the epoch length {total}", state.position),
+            return Err(DataError::ResumeMismatch {
+                saved: state.fingerprint,
+                current,
             });
         }
-        let order = draw_order(&entries, &plan, total, seed, state.epoch);
+        let plan = EpochPlan::new(&entries, sampling)?;
+        if state.position > plan.total {
+            return Err(DataError::Stream {
+                reason: format!(
+                    "saved position {} exceeds the epoch length {}",
+                    state.position, plan.total
+                ),
+            });
+        }
+        let order = plan.draw(&entries, seed, state.epoch);
         Ok(SampleStream {
             entries,
             sampling,
             seed,
             fingerprint: current,
             plan,
-            total,
             epoch: state.epoch,
             position: state.position,
             order,
@@ -272,7 +147,11 @@ impl SampleStream {
 
     /// The state to save; [`SampleStream::resume`] with it yields the same next samples.
     pub fn state(&self) -> StreamState {
-        StreamState { epoch: self.epoch, position: self.position, fingerprint: self.fingerprint }
+        StreamState {
+            epoch: self.epoch,
+            position: self.position,
+            fingerprint: self.fingerprint,
+        }
     }
 
     /// Draw the next sample, moving to the next epoch when the current one is exhausted.
@@ -280,10 +159,15 @@ impl SampleStream {
         if self.position == self.order.len() {
             self.epoch += 1;
             self.position = 0;
-            self.order = draw_order(&self.entries, &self.plan, self.total, self.seed, self.epoch);
+            self.order = self.plan.draw(&self.entries, self.seed, self.epoch);
         }
         let (entry, frame) = self.order[self.position];
-        let sample = Sample { entry: entry as usize, frame: frame as usize, epoch: self.epoch, position: self.position };
+        let sample = Sample {
+            entry: entry as usize,
+            frame: frame as usize,
+            epoch: self.epoch,
+            position: self.position,
+        };
         self.position += 1;
         sample
     }
@@ -295,7 +179,7 @@ impl SampleStream {
 
     /// Samples per epoch (= total frames of all entries).
     pub fn epoch_len(&self) -> usize {
-        self.total
+        self.plan.total
     }
 
     /// Samples left before the current epoch ends.
@@ -339,44 +223,36 @@ mod tests {
             for d in 0..n {
                 // Lengths differ across tasks and demos, so frame-weighted sampling would show.
                 let len = 20 + 13 * task + (d * 7) % 11;
-                out.push(DemoEntry { task, instruction: task, len, file: task, demo: d, augmented: false });
+                out.push(DemoEntry {
+                    task,
+                    instruction: task,
+                    len,
+                    file: task,
+                    demo: d,
+                    augmented: false,
+                });
             }
         }
         out
     }
 
     #[test]
-    fn probabilities_follow_eq_2() {
-        let p = resample_probabilities(&[4, 1], 0.5).unwrap();
-        assert!((p[0] - 2.0 / 3.0).abs() < 1e-12 && (p[1] - 1.0 / 3.0).abs() < 1e-12);
-        assert_eq!(resample_probabilities(&[46, 5], 1.0).unwrap(), [46.0 / 51.0, 5.0 / 51.0]);
-        assert_eq!(resample_probabilities(&[46, 0, 5], 0.0).unwrap(), [0.5, 0.0, 0.5]);
-        for q in [-0.1, 1.5, f64::NAN] {
-            assert!(resample_probabilities(&[1, 2], q).is_err(), "q = {q}");
-        }
-        assert!(resample_probabilities(&[0, 0], 0.5).is_err());
-    }
-
-    #[test]
-    fn natural_epoch_covers_every_frame_once() {
+    fn natural_stream_walks_whole_epochs() {
         let entries = lt_entries(&[5, 3, 2]);
         let total: usize = entries.iter().map(|e| e.len).sum();
         let mut stream = SampleStream::new(entries.clone(), Sampling::Natural, 3).unwrap();
         assert_eq!(stream.epoch_len(), total);
         for epoch in 0..3u64 {
-            let mut seen: Vec<Vec<u32>> = entries.iter().map(|e| vec![0; e.len]).collect();
-            for _ in 0..total {
+            let expected = epoch_order(&entries, Sampling::Natural, 3, epoch).unwrap();
+            for (position, &(e, f)) in expected.iter().enumerate() {
                 let s = stream.next_sample();
-                assert_eq!(s.epoch, epoch);
-                seen[s.entry][s.frame] += 1;
+                assert_eq!(
+                    (s.entry, s.frame, s.epoch, s.position),
+                    (e as usize, f as usize, epoch, position)
+                );
             }
-            assert!(seen.iter().flatten().all(|&c| c == 1), "epoch {epoch}: a frame missed or repeated");
+            assert_eq!(stream.remaining_in_epoch(), 0);
         }
-        // Epochs are shuffled differently, and not left in index order.
-        let e0 = epoch_order(&entries, Sampling::Natural, 3, 0).unwrap();
-        let e1 = epoch_order(&entries, Sampling::Natural, 3, 1).unwrap();
-        assert_ne!(e0, e1);
-        assert!(e0.windows(2).any(|w| w[0] > w[1]));
     }
 
     #[test]
@@ -409,7 +285,10 @@ mod tests {
         // Within task 0 the demos are drawn uniformly (expected p_0 n / 46 each).
         let expected = p[0] * n as f64 / 46.0;
         for &h in &demo_hits[..46] {
-            assert!((h as f64 - expected).abs() < 5.0 * expected.sqrt(), "demo hits {h} vs {expected:.0}");
+            assert!(
+                (h as f64 - expected).abs() < 5.0 * expected.sqrt(),
+                "demo hits {h} vs {expected:.0}"
+            );
         }
     }
 
@@ -422,20 +301,5 @@ mod tests {
         assert_eq!(s.epoch_len(), total);
         let s = SampleStream::new(entries, Sampling::Resampled { q: 1.0 }, 0).unwrap();
         assert_eq!(s.task_probabilities().unwrap(), [0.8, 0.2]);
-    }
-
-    #[test]
-    fn bad_entries_and_q_are_rejected() {
-        assert!(SampleStream::new(vec![], Sampling::Natural, 0).is_err());
-        let mut entries = lt_entries(&[2]);
-        assert!(SampleStream::new(entries.clone(), Sampling::Resampled { q: 1.2 }, 0)
-            .unwrap_err()
-            .to_string()
-            .contains("[0, 1]"));
-        entries[1].len = 0;
-        let msg = SampleStream::new(entries, Sampling::Natural, 0).unwrap_err().to_string();
-        assert!(msg.contains("entry 1") && msg.contains("no frames"), "{msg}");
-        let huge = vec![DemoEntry { task: MAX_TASKS, instruction: 0, len: 1, file: 0, demo: 0, augmented: false }];
-        assert!(SampleStream::new(huge, Sampling::Natural, 0).is_err());
     }
 }

@@ -99,16 +99,31 @@ const fn task(
     primary_object: &'static str,
     target: &'static str,
 ) -> Task {
-    Task { suite, suite_index, name, instruction, bddl_language, primary_object, target }
+    Task {
+        suite,
+        suite_index,
+        name,
+        instruction,
+        bddl_language,
+        primary_object,
+        target,
+    }
 }
 
 const fn core(index: usize, task: Task, full: usize, lt: usize, lt_shuffled: usize) -> CoreTask {
-    CoreTask { index, task, full, lt, lt_shuffled }
+    CoreTask {
+        index,
+        task,
+        full,
+        lt,
+        lt_shuffled,
+    }
 }
 
 use Suite::{LiberoGoal as G, LiberoObject as O, LiberoSpatial as S};
 
 /// The ten LIBERO-Core tasks in the order of the paper's Table 1.
+#[rustfmt::skip]
 pub static CORE_TASKS: [CoreTask; 10] = [
     core(1, task(S, 8, "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate",
         "pick up the black bowl next to the plate and place it on the plate",
@@ -154,6 +169,7 @@ pub static CORE_TASKS: [CoreTask; 10] = [
 
 /// The libero_spatial and libero_object tasks that are not in LIBERO-Core, in LIBERO's
 /// suite order: the pretraining set.
+#[rustfmt::skip]
 pub static PRETRAIN_TASKS: [Task; 15] = [
     task(S, 0, "pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate",
         "pick up the black bowl between the plate and the ramekin and place it on the plate",
@@ -219,12 +235,17 @@ pub fn core_by_index(index: usize) -> Result<&'static CoreTask> {
     index
         .checked_sub(1)
         .and_then(|i| CORE_TASKS.get(i))
-        .ok_or(DataError::CoreIndex { index, n: CORE_TASKS.len() })
+        .ok_or(DataError::CoreIndex {
+            index,
+            n: CORE_TASKS.len(),
+        })
 }
 
 /// The Core entry of a task, if it is one of the ten.
 pub fn core_entry(task: &Task) -> Option<&'static CoreTask> {
-    CORE_TASKS.iter().find(|c| c.task.suite == task.suite && c.task.name == task.name)
+    CORE_TASKS
+        .iter()
+        .find(|c| c.task.suite == task.suite && c.task.name == task.name)
 }
 
 /// Look a task up by `suite/name` or by bare name (which must then be unique).
@@ -258,9 +279,11 @@ mod tests {
         let lt: Vec<usize> = CORE_TASKS.iter().map(|c| c.lt).collect();
         assert_eq!(full, [46, 47, 45, 42, 47, 39, 47, 39, 45, 38]);
         assert_eq!(lt, [46, 28, 19, 15, 11, 9, 8, 7, 6, 5]);
-        let mut shuffled: Vec<(usize, &str)> =
-            CORE_TASKS.iter().map(|c| (c.lt_shuffled, c.task.primary_object)).collect();
-        shuffled.sort_by(|a, b| b.0.cmp(&a.0));
+        let mut shuffled: Vec<(usize, &str)> = CORE_TASKS
+            .iter()
+            .map(|c| (c.lt_shuffled, c.task.primary_object))
+            .collect();
+        shuffled.sort_by_key(|s| std::cmp::Reverse(s.0));
         let counts: Vec<usize> = shuffled.iter().map(|s| s.0).collect();
         assert_eq!(counts, [42, 29, 21, 15, 12, 10, 8, 7, 6, 5]);
         assert_eq!(core_by_index(4).unwrap().lt_shuffled, 42);
@@ -282,8 +305,17 @@ mod tests {
             assert!(t.primary_object.ends_with("_1"), "{}", t.primary_object);
         }
         assert_eq!(ids.len(), 25);
-        assert_eq!(PRETRAIN_TASKS.iter().filter(|t| t.suite == Suite::LiberoSpatial).count(), 7);
-        assert_eq!(PRETRAIN_TASKS.iter().filter(|t| t.suite == Suite::LiberoObject).count(), 8);
+        assert_eq!(
+            PRETRAIN_TASKS
+                .iter()
+                .filter(|t| t.suite == Suite::LiberoSpatial)
+                .count(),
+            7
+        );
+        assert_eq!(
+            PRETRAIN_TASKS.iter().filter(|t| t.suite == Suite::LiberoObject).count(),
+            8
+        );
     }
 
     #[test]
@@ -295,9 +327,18 @@ mod tests {
         assert_eq!((t.suite, t.suite_index), (Suite::LiberoObject, 4));
         assert_eq!(core_entry(t).unwrap().index, 4);
         assert!(core_entry(&PRETRAIN_TASKS[0]).is_none());
-        assert!(matches!(find_task("libero_goal/open_the_microwave"), Err(DataError::UnknownTask { .. })));
-        assert!(matches!(find_task("libero_90/put_the_wine_bottle_on_the_rack"), Err(DataError::UnknownTask { .. })));
-        assert!(matches!(core_by_index(0), Err(DataError::CoreIndex { index: 0, n: 10 })));
+        assert!(matches!(
+            find_task("libero_goal/open_the_microwave"),
+            Err(DataError::UnknownTask { .. })
+        ));
+        assert!(matches!(
+            find_task("libero_90/put_the_wine_bottle_on_the_rack"),
+            Err(DataError::UnknownTask { .. })
+        ));
+        assert!(matches!(
+            core_by_index(0),
+            Err(DataError::CoreIndex { index: 0, n: 10 })
+        ));
         assert!(matches!(core_by_index(11), Err(DataError::CoreIndex { index: 11, .. })));
         assert_eq!(Suite::parse("libero_spatial"), Some(Suite::LiberoSpatial));
     }

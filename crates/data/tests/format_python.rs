@@ -1,0 +1,89 @@
+//! Interop with h5py (the venv's Python): a file h5py writes in LIBERO's official layout
+//! (opengl, upside-down frames) reads correctly and upright here; a file we write passes an
+//! h5py check of attributes, shapes, dtypes, chunking and values. Needs the project venv
+//! (scripts/setup.sh).
+
+mod format_support;
+
+use data::format::{validate, DatasetReader, DatasetWriter, ImageConvention};
+use format_support::*;
+
+fn check_official_like(path: &std::path::Path, lenient: bool) {
+    let r = DatasetReader::open(path).unwrap();
+    let h = r.header();
+    assert_eq!(h.image_convention, ImageConvention::OpenGl);
+    assert_eq!(h.language_instruction(), Some(INSTRUCTION));
+    assert_eq!(h.env_name, "Libero_Tabletop_Manipulation");
+    assert_eq!(h.bddl_file_content, "(define (problem LIBERO_Tabletop_Manipulation))");
+    assert_eq!(h.env_args["env_kwargs"]["camera_heights"], 8);
+    assert_eq!(r.num_demos(), 11);
+    let names = r.demo_names();
+    assert_eq!(names[2], "demo_2");
+    assert_eq!(names[10], "demo_10");
+    for i in 0..11 {
+        let t_len = 3 + i;
+        assert_eq!(r.demo_len(i).unwrap(), t_len);
+        for t in [0, t_len - 1] {
+            let up = image(8, 6, |y, x, c| pixel(i, t, y, x, c));
+            assert_eq!(r.frame(i, t).unwrap(), up, "demo {i} frame {t} not upright");
+            let wrist = r.wrist_frame(i, t).unwrap();
+            if lenient {
+                assert_eq!(wrist, None);
+            } else {
+                assert_eq!(wrist, Some(image(8, 6, |y, x, c| wrist_pixel(i, t, y, x, c))));
+            }
+        }
+        let acts = r.actions(i).unwrap();
+        assert_eq!(acts.len(), t_len);
+        assert_eq!(acts[2][6], action(i, 2, 6) as f32);
+        let demo = r.read_demo(i).unwrap();
+        assert_eq!(demo.rewards[t_len - 1], 1);
+        assert_eq!(demo.dones[..t_len - 1].iter().map(|&v| v as usize).sum::<usize>(), 0);
+        assert_eq!(demo.dones[t_len - 1], 1);
+        assert_eq!(demo.model_file, format!("<mujoco model=\"demo{i}\"/>"));
+        assert_eq!(demo.states[1].len(), STATE_DIM);
+        let tol = if lenient { 1e-3 } else { 0.0 };
+        assert!((demo.states[1][4] - state(i, 1, 4)).abs() <= tol * state(i, 1, 4).abs());
+        assert_eq!(demo.init_state, (0..STATE_DIM).map(|j| state(i, 0, j)).collect::<Vec<_>>());
+        assert!(demo.extra.is_empty(), "{:?}", demo.extra);
+        assert_eq!(demo.agentview[1], image(8, 6, |y, x, c| pixel(i, 1, y, x, c)));
+    }
+    let rep = validate(path).unwrap();
+    assert_eq!(rep.num_demos, 11);
+    assert_eq!(rep.total_frames, (0..11).map(|i| 3 + i).sum::<usize>());
+    assert_eq!(rep.image_size, (8, 6));
+}
+
+#[test]
+fn reads_h5py_official_layout_upright() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("official.hdf5");
+    run_python("write_official.py", &[path.to_str().unwrap(), "official"]);
+    check_official_like(&path, false);
+}
+
+#[test]
+fn reads_f32_int64_bool_and_fixed_string_variants() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lenient.hdf5");
+    run_python("write_official.py", &[path.to_str().unwrap(), "lenient"]);
+    check_official_like(&path, true);
+}
+
+#[test]
+fn h5py_reads_our_files() {
+    for (conv, wrist) in [(ImageConvention::OpenCv, true), (ImageConvention::OpenGl, false)] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ours.hdf5");
+        let mut w = DatasetWriter::create(&path, &header(conv)).unwrap();
+        for d in 0..3 {
+            w.add_demo(&make_demo(d, 4 + d, 8, 6, wrist)).unwrap();
+        }
+        w.finish().unwrap();
+        let out = run_python(
+            "check_ours.py",
+            &[path.to_str().unwrap(), "3", "4", "8", "6", if wrist { "1" } else { "0" }, conv.as_str()],
+        );
+        assert_eq!(out.trim(), "ok");
+    }
+}
