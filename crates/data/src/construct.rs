@@ -219,8 +219,41 @@ impl DatasetSpec {
         write_json_atomic(path, self)
     }
 
+    /// Read a saved spec, checking it is consistent (unique tasks and demo ids, kept count
+    /// matching the request and not above the available count).
     pub fn load(path: &Path) -> Result<DatasetSpec> {
-        read_json(path)
+        let spec: DatasetSpec = read_json(path)?;
+        let fail = |value: String, reason: String| DataError::InvalidParameter {
+            name: "dataset spec",
+            value: format!("{} ({value})", path.display()),
+            reason,
+        };
+        for (i, t) in spec.tasks.iter().enumerate() {
+            if spec.tasks[..i].iter().any(|o| o.task == t.task) {
+                return Err(fail(t.task.clone(), "task listed twice".into()));
+            }
+            if t.demos.len() > t.available || matches!(t.requested, DemoCount::Exactly(k) if k != t.demos.len()) {
+                return Err(fail(
+                    t.task.clone(),
+                    format!(
+                        "keeps {} demos of {} available, requested {:?}",
+                        t.demos.len(),
+                        t.available,
+                        t.requested
+                    ),
+                ));
+            }
+            if let Some(d) = t
+                .demos
+                .iter()
+                .enumerate()
+                .find(|(j, d)| t.demos[..*j].contains(d))
+                .map(|(_, d)| d)
+            {
+                return Err(fail(t.task.clone(), format!("demo {d} kept twice")));
+            }
+        }
+        Ok(spec)
     }
 }
 
@@ -323,5 +356,13 @@ mod tests {
         let path = dir.path().join("dataset_spec.json");
         spec.save(&path).unwrap();
         assert_eq!(DatasetSpec::load(&path).unwrap(), spec);
+        let mut broken = spec.clone();
+        broken.tasks[0].demos.pop();
+        broken.save(&path).unwrap();
+        let msg = DatasetSpec::load(&path).unwrap_err().to_string();
+        assert!(
+            msg.contains("dataset_spec.json") && msg.contains("keeps 2 demos"),
+            "{msg}"
+        );
     }
 }

@@ -38,8 +38,11 @@ pub struct NormStats {
 
 /// Quantile `q` ∈ [0, 1] of ascending `sorted` values with numpy's default ("linear")
 /// rule: position h = (n − 1) q, value x[⌊h⌋] + (h − ⌊h⌋)(x[⌊h⌋+1] − x[⌊h⌋]).
-/// `sorted` must be non-empty.
+/// Returns NaN for an empty slice.
 pub fn quantile_linear(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
     let h = (sorted.len() - 1) as f64 * q.clamp(0.0, 1.0);
     let lo = h.floor() as usize;
     let hi = (lo + 1).min(sorted.len() - 1);
@@ -179,8 +182,37 @@ impl NormStats {
         write_json_atomic(path, self)
     }
 
+    /// Read a saved file, checking that every field has the same length, values are
+    /// finite and q01 <= q99.
     pub fn load(path: &Path) -> Result<NormStats> {
-        read_json(path)
+        let stats: NormStats = read_json(path)?;
+        let fail = |reason: String| DataError::Stats {
+            source_name: path.display().to_string(),
+            reason,
+        };
+        let d = stats.dims();
+        for (field, v) in [
+            ("q99", &stats.q99),
+            ("mean", &stats.mean),
+            ("std", &stats.std),
+            ("min", &stats.min),
+            ("max", &stats.max),
+        ] {
+            if v.len() != d {
+                return Err(fail(format!("field {field} has {} entries but q01 has {d}", v.len())));
+            }
+        }
+        let all = [&stats.q01, &stats.q99, &stats.mean, &stats.std, &stats.min, &stats.max];
+        if all.iter().any(|v| v.iter().any(|x| !x.is_finite())) {
+            return Err(fail("non-finite value".into()));
+        }
+        if let Some(i) = (0..d).find(|&i| stats.q01[i] > stats.q99[i]) {
+            return Err(fail(format!(
+                "dimension {i}: q01 {} > q99 {}",
+                stats.q01[i], stats.q99[i]
+            )));
+        }
+        Ok(stats)
     }
 }
 
@@ -198,6 +230,7 @@ mod tests {
         assert!((quantile_linear(&v, 0.99) - 3.97).abs() < 1e-12);
         assert_eq!(quantile_linear(&[5.0], 0.99), 5.0);
         assert_eq!(quantile_linear(&v, 1.0), 4.0);
+        assert!(quantile_linear(&[], 0.5).is_nan());
     }
 
     #[test]
@@ -269,5 +302,10 @@ mod tests {
         let path = dir.path().join("norm_stats.json");
         s.save(&path).unwrap();
         assert_eq!(NormStats::load(&path).unwrap(), s);
+        let mut broken = s.clone();
+        broken.q99.pop();
+        broken.save(&path).unwrap();
+        let msg = NormStats::load(&path).unwrap_err().to_string();
+        assert!(msg.contains("norm_stats.json") && msg.contains("q99"), "{msg}");
     }
 }

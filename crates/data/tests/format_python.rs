@@ -87,3 +87,33 @@ fn h5py_reads_our_files() {
         assert_eq!(out.trim(), "ok");
     }
 }
+
+/// libhdf5 holds an flock on open files; a child spawned while one is open must not inherit
+/// the descriptor (else it keeps the lock after we close and h5py cannot open the file).
+#[test]
+fn spawned_children_do_not_inherit_hdf5_locks() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("locked.hdf5");
+    let mut w = DatasetWriter::create(&path, &header(ImageConvention::OpenCv)).unwrap();
+    for d in 0..2 {
+        w.add_demo(&make_demo(d, 4 + d, 8, 6, false)).unwrap();
+    }
+    let reader_of_other = {
+        let other = dir.path().join("other.hdf5");
+        let mut w2 = DatasetWriter::create(&other, &header(ImageConvention::OpenCv)).unwrap();
+        w2.add_demo(&make_demo(0, 4, 8, 6, false)).unwrap();
+        w2.finish().unwrap();
+        DatasetReader::open(&other).unwrap()
+    };
+    // a long-lived child started while both files are open
+    let mut child = std::process::Command::new(venv_python())
+        .args(["-c", "import time; time.sleep(60)"])
+        .spawn()
+        .unwrap();
+    w.finish().unwrap();
+    let out = run_python("check_ours.py", &[path.to_str().unwrap(), "2", "4", "8", "6", "0", "opencv"]);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert_eq!(out.trim(), "ok");
+    assert_eq!(reader_of_other.num_demos(), 1);
+}

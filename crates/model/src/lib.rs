@@ -1,1 +1,43 @@
-//! model crate.
+//! The tiny miniVLA policy in Candle (paper §3: a vision-language-action policy mapping an image
+//! and an instruction to 7-DoF actions; our testbed stands in for miniVLA).
+//!
+//! - `vision`: ViT over the agentview (+ optional wrist) image, patchified by index arithmetic,
+//!   learned position embeddings, MLP projector into the LM width; optional proprio token.
+//! - `text`: word-level `tokenizers` tokenizer trained in-process on the instructions.
+//! - `lm`: Llama/Qwen-style decoder (RMSNorm, RoPE, SwiGLU, causal attention) over
+//!   `[image tokens | text tokens | BOA | action tokens]`.
+//! - `action_tokens`: OpenVLA-style 256-bin action tokenizer from q01/q99 statistics.
+//! - `vla`: teacher-forced loss on the 7 action tokens, greedy KV-cached decoding.
+//! - `ops`: differentiable custom ops (softmax, RMSNorm, SiLU/SwiGLU, RoPE, fused attention,
+//!   cross-entropy) — candle-nn 0.11's fused versions have no backward.
+//! - `checkpoint`: safetensors save/load keyed by VarBuilder paths, with shape checks.
+//!
+//! Parameter and FLOP counts of the presets are tabulated in `crates/model/README.md`
+//! (`VlaConfig::num_params`, `VlaConfig::flops_per_sample`).
+
+pub mod action_tokens;
+pub mod attention;
+pub mod batch;
+pub mod block;
+pub mod checkpoint;
+pub mod config;
+pub mod error;
+pub mod image;
+pub mod init;
+pub mod kv_cache;
+pub mod layers;
+pub mod lm;
+pub mod ops;
+pub mod text;
+pub mod vision;
+pub mod vla;
+
+pub use action_tokens::{ActionStats, ActionTokenizer, ACTION_DIMS, GRIPPER_DIM, N_BINS};
+pub use batch::Batch;
+pub use checkpoint::{count_params, load_model, load_weights, save_weights, tensor_shapes};
+pub use config::{VlaConfig, VlaConfigOverrides, PROPRIO_DIM};
+pub use error::{ModelError, Result};
+pub use image::hwc_u8_to_tensor;
+pub use init::seeded_var_builder;
+pub use text::{EncodedText, TextTokenizer};
+pub use vla::Vla;

@@ -38,7 +38,10 @@ pub struct EncodedText {
 /// Word-level instruction tokenizer with fixed-length padding.
 #[derive(Clone)]
 pub struct TextTokenizer {
+    /// Carries padding/truncation so the JSON records `max_len`.
     inner: Tokenizer,
+    /// The same tokenizer without padding/truncation, used by `encode`.
+    raw: Tokenizer,
     max_len: usize,
     pad_id: u32,
     unk_id: u32,
@@ -112,15 +115,20 @@ impl TextTokenizer {
         }));
         tk.with_truncation(Some(TruncationParams { max_length: max_len, ..Default::default() }))
             .map_err(tk_err)?;
-        Ok(Self { inner: tk, max_len, pad_id, unk_id })
+        let mut raw = tk.clone();
+        raw.with_padding(None);
+        raw.with_truncation(None).map_err(tk_err)?;
+        Ok(Self { inner: tk, raw, max_len, pad_id, unk_id })
     }
 
     /// Encodes one instruction, padded/truncated to `max_len`.
     pub fn encode(&self, text: &str) -> Result<EncodedText> {
-        let enc = self.inner.encode(text, false).map_err(tk_err)?;
-        let ids = enc.get_ids().to_vec();
-        let len = enc.get_attention_mask().iter().filter(|&&m| m != 0).count();
-        let truncated = !enc.get_overflowing().is_empty();
+        let enc = self.raw.encode(text, false).map_err(tk_err)?;
+        let mut ids = enc.get_ids().to_vec();
+        let truncated = ids.len() > self.max_len;
+        ids.truncate(self.max_len);
+        let len = ids.len();
+        ids.resize(self.max_len, self.pad_id);
         Ok(EncodedText { ids, len, truncated })
     }
 

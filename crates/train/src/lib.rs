@@ -2,4 +2,7 @@
 //! evaluation and the `vla` / `train` command-line programs.
 pub mod cli;
 pub mod cmd;
+pub mod config;
 pub mod logging;
+pub mod rundir;
+pub mod schedule;

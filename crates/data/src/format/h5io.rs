@@ -30,7 +30,36 @@ pub(crate) fn open_file(path: &Path) -> Result<File> {
     if !meta.is_file() {
         return Err(FormatError::NotHdf5 { path: path.into(), detail: "not a regular file".into() });
     }
-    File::open(path).map_err(|e| FormatError::NotHdf5 { path: path.into(), detail: e.to_string() })
+    let file = File::with_options()
+        .with_fapl(|p| p.sec2())
+        .open(path)
+        .map_err(|e| FormatError::NotHdf5 { path: path.into(), detail: e.to_string() })?;
+    set_cloexec(&file);
+    Ok(file)
+}
+
+/// Marks an open file's descriptor close-on-exec. libhdf5 1.10 opens files without O_CLOEXEC
+/// and holds an flock on them, so a child process spawned while a file is open inherits the
+/// descriptor and keeps the lock after we close it; h5py then fails on that file with "unable
+/// to lock file". Only valid for files opened with the sec2 driver (handle = `int` fd), which
+/// is how this module opens and creates every file.
+pub(crate) fn set_cloexec(file: &File) {
+    use hdf5_sys::h5f::H5Fget_vfd_handle;
+    use hdf5_sys::h5p::H5P_DEFAULT;
+    if std::env::var_os("XX_NO_CLOEXEC").is_some() { return; }
+    let mut handle: *mut std::ffi::c_void = std::ptr::null_mut();
+    let id = file.id();
+    // SAFETY: for the sec2 driver H5Fget_vfd_handle stores a pointer to the driver's `int fd`,
+    // valid while the file is open; fcntl on a valid fd has no memory effects.
+    hdf5::sync::sync(|| unsafe {
+        if H5Fget_vfd_handle(id, H5P_DEFAULT, &mut handle) >= 0 && !handle.is_null() {
+            let fd = *(handle as *const std::ffi::c_int);
+            let flags = libc::fcntl(fd, libc::F_GETFD);
+            if flags >= 0 {
+                libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC);
+            }
+        }
+    });
 }
 
 pub(crate) fn group(path: &Path, parent: &Group, name: &str, full: &str) -> Result<Group> {

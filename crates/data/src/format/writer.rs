@@ -46,9 +46,10 @@ impl DatasetWriter {
             .check()
             .map_err(|d| FormatError::invalid_input(&path, names::DATA, d))?;
         let file = File::with_options()
-            .with_fapl(|p| p.fclose_degree(FileCloseDegree::Strong))
+            .with_fapl(|p| p.sec2().fclose_degree(FileCloseDegree::Strong))
             .create(&tmp)
             .map_err(|e| FormatError::hdf5(&tmp, "/", e))?;
+        h5io::set_cloexec(&file);
         let w = Self {
             path,
             tmp,

@@ -17,7 +17,7 @@ use candle_core::{bail, CpuStorage, Layout, Result, Storage, Tensor};
 pub(crate) fn slice_f32<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Result<&'a [f32]> {
     let data = match s {
         CpuStorage::F32(v) => v.as_slice(),
-        other => bail!("{op}: expected f32 input, got {:?}", other.dtype()),
+        _ => bail!("{op}: expected an f32 tensor"),
     };
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&data[a..b]),

@@ -124,7 +124,7 @@ mod tests {
         let x = Var::from_vec(randn(&[3, 5, 37], 1, 4.0), (3, 5, 37), &dev).unwrap();
         let r = Tensor::from_vec(randn(&[3, 5, 37], 2, 1.0), (3, 5, 37), &dev).unwrap();
         let ours = softmax_scaled(x.as_tensor(), 0.7, false).unwrap();
-        let reference = candle_nn::ops::softmax((x.as_tensor() * 0.7).unwrap(), D::Minus1).unwrap();
+        let reference = candle_nn::ops::softmax(&(x.as_tensor() * 0.7).unwrap(), D::Minus1).unwrap();
         assert!(max_abs_diff(&ours, &reference) < 1e-6);
         let g1 = (ours * &r).unwrap().sum_all().unwrap().backward().unwrap();
         let g2 = (reference * &r).unwrap().sum_all().unwrap().backward().unwrap();

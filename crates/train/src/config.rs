@@ -1,0 +1,321 @@
+//! Experiment configuration: the TOML file users write (`train --config configs/apa.toml`), read
+//! into serde structs that reject unknown keys, with `--set section.key=value` overrides applied to
+//! the TOML tree before parsing, then validated into [`Config`] before any work starts.
+//!
+//! Sections: `[model]` (policy preset), `[data]` (which demonstrations, which stream — paper §III-B,
+//! §III-C Eq. 2, §IV), `[optim]` (AdamW and the schedule), `[train]` (steps, batch, seed, run
+//! directory, fine-tuning) and `[eval]` (closed-loop defaults for `vla eval`).
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("config {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("--set {arg}: {message}")]
+    Override { arg: String, message: String },
+    #[error("config {path}: {field}: {message}")]
+    Invalid { path: PathBuf, field: String, message: String },
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelSection {
+    /// `tiny` (CI-sized) or `small`.
+    pub preset: String,
+    /// Override the preset's image size (pixels, square).
+    pub image_size: Option<usize>,
+    /// Add proprioception tokens (ee pose + gripper).
+    pub proprio: Option<bool>,
+}
+
+impl Default for ModelSection {
+    fn default() -> Self {
+        Self { preset: "tiny".into(), image_size: None, proprio: None }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum StreamKind {
+    /// Every frame of every kept demo once per epoch, shuffled.
+    Natural,
+    /// Paper Eq. 2: task j with p_j ∝ n_j^q, then a demo and a frame uniformly.
+    Resample,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataSection {
+    /// Directory with one LIBERO HDF5 file per task (`vla datagen --out`), or official LIBERO files.
+    pub root: PathBuf,
+    /// Task set: `core`, `pretrain`, `core:1,4`, or `suite/name` lists.
+    pub tasks: String,
+    /// Demos kept per task: `full`, `lt`, `lt-shuffled`, or explicit counts like `"46,28,19"`.
+    pub counts: String,
+    /// Seed of the per-task random subset (LT construction).
+    pub subset_seed: u64,
+    pub stream: StreamKind,
+    /// Re-sampling exponent q ∈ [0, 1] (only for `stream = "resample"`).
+    pub q: f64,
+    /// Directory of APA-augmented demos (`vla augment --out`); none = no augmentation.
+    pub augmented: Option<PathBuf>,
+    /// APA Step 3: rewrite original instructions as "approach the X then ... and ...".
+    pub format_instructions: bool,
+    /// Loader threads decoding frames ahead of the training step.
+    pub loader_threads: usize,
+    /// Batches decoded ahead (bounds the loader's memory).
+    pub prefetch: usize,
+}
+
+impl Default for DataSection {
+    fn default() -> Self {
+        Self {
+            root: PathBuf::from("data/libero_core_full"),
+            tasks: "core".into(),
+            counts: "full".into(),
+            subset_seed: 0,
+            stream: StreamKind::Natural,
+            q: 1.0,
+            augmented: None,
+            format_instructions: false,
+            loader_threads: 1,
+            prefetch: 4,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    Constant,
+    Cosine,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimSection {
+    pub lr: f64,
+    pub min_lr: f64,
+    pub weight_decay: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    pub warmup_steps: usize,
+    pub schedule: Schedule,
+    /// Clip the global gradient norm to this value (0 = off).
+    pub grad_clip: f64,
+}
+
+impl Default for OptimSection {
+    fn default() -> Self {
+        Self {
+            lr: 3e-4,
+            min_lr: 3e-5,
+            weight_decay: 0.01,
+            beta1: 0.9,
+            beta2: 0.95,
+            eps: 1e-8,
+            warmup_steps: 100,
+            schedule: Schedule::Cosine,
+            grad_clip: 1.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainSection {
+    /// Run directory (checkpoints, metrics.jsonl, resolved config).
+    pub out: PathBuf,
+    /// Train for this many epochs of the stream...
+    pub epochs: Option<usize>,
+    /// ...or this many optimizer steps (takes precedence when both are set).
+    pub steps: Option<usize>,
+    pub batch_size: usize,
+    pub seed: u64,
+    pub log_every: usize,
+    pub checkpoint_every: usize,
+    /// Fine-tune from this checkpoint (weights only; fresh optimizer), e.g. "runs/pretrain/last".
+    pub init_from: Option<PathBuf>,
+}
+
+impl Default for TrainSection {
+    fn default() -> Self {
+        Self {
+            out: PathBuf::from("runs/default"),
+            epochs: None,
+            steps: Some(1000),
+            batch_size: 32,
+            seed: 0,
+            log_every: 10,
+            checkpoint_every: 500,
+            init_from: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalSection {
+    pub tasks: String,
+    pub episodes: usize,
+    pub seeds: Vec<u64>,
+    /// Policy steps per episode; the paper's code allows 350.
+    pub max_steps: usize,
+    pub workers: usize,
+    pub fast_render: bool,
+}
+
+impl Default for EvalSection {
+    fn default() -> Self {
+        Self { tasks: "core".into(), episodes: 30, seeds: vec![0, 1, 2], max_steps: 350, workers: 2, fast_render: false }
+    }
+}
+
+/// The whole file. Every section is optional and every key has a default.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub model: ModelSection,
+    pub data: DataSection,
+    pub optim: OptimSection,
+    pub train: TrainSection,
+    pub eval: EvalSection,
+}
+
+/// Applies `section.key=value` to a TOML tree. The value is parsed as TOML (numbers, booleans,
+/// arrays, quoted strings); anything that does not parse is taken as a bare string.
+pub fn apply_override(doc: &mut toml::Table, arg: &str) -> Result<(), ConfigError> {
+    let err = |m: &str| ConfigError::Override { arg: arg.to_string(), message: m.to_string() };
+    let (key, value) = arg.split_once('=').ok_or_else(|| err("expected section.key=value"))?;
+    let (section, field) = key.trim().split_once('.').ok_or_else(|| err("the key must be section.key, e.g. train.steps"))?;
+    let value = value.trim();
+    let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+        Ok(mut t) => t.remove("v").ok_or_else(|| err("empty value"))?,
+        Err(_) => toml::Value::String(value.to_string()),
+    };
+    let sec = doc.entry(section.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let table = sec.as_table_mut().ok_or_else(|| err(&format!("{section} is not a section")))?;
+    table.insert(field.to_string(), parsed);
+    Ok(())
+}
+
+impl Config {
+    /// Reads a config file, applies overrides, and validates it.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        Self::from_toml_str(&text, path, overrides)
+    }
+
+    pub fn from_toml_str(text: &str, path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
+        let perr = |message: String| ConfigError::Parse { path: path.into(), message };
+        let mut doc: toml::Table = toml::from_str(text).map_err(|e| perr(e.to_string()))?;
+        for o in overrides {
+            apply_override(&mut doc, o)?;
+        }
+        let cfg: Config = doc.try_into().map_err(|e: toml::de::Error| perr(e.to_string()))?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    /// Checks values serde cannot: ranges, mutually dependent keys, existing paths.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |field: &str, message: String| Err(ConfigError::Invalid { path: path.into(), field: field.into(), message });
+        if !matches!(self.model.preset.as_str(), "tiny" | "small") {
+            return bad("model.preset", format!("unknown preset {:?}; expected \"tiny\" or \"small\"", self.model.preset));
+        }
+        if !(0.0..=1.0).contains(&self.data.q) || !self.data.q.is_finite() {
+            return bad("data.q", format!("{} is outside [0, 1] (paper Eq. 2)", self.data.q));
+        }
+        if self.train.batch_size == 0 {
+            return bad("train.batch_size", "must be at least 1".into());
+        }
+        match (self.train.steps, self.train.epochs) {
+            (None, None) => return bad("train", "set train.steps or train.epochs".into()),
+            (Some(0), _) => return bad("train.steps", "must be at least 1".into()),
+            (None, Some(0)) => return bad("train.epochs", "must be at least 1".into()),
+            _ => {}
+        }
+        let o = &self.optim;
+        if !(o.lr > 0.0 && o.lr.is_finite()) {
+            return bad("optim.lr", format!("{} must be a positive number", o.lr));
+        }
+        if !(o.min_lr >= 0.0 && o.min_lr <= o.lr) {
+            return bad("optim.min_lr", format!("{} must be in [0, lr = {}]", o.min_lr, o.lr));
+        }
+        if !(0.0..1.0).contains(&o.beta1) || !(0.0..1.0).contains(&o.beta2) {
+            return bad("optim.beta1/beta2", "must be in [0, 1)".into());
+        }
+        if o.grad_clip < 0.0 || o.weight_decay < 0.0 {
+            return bad("optim.grad_clip/weight_decay", "must be non-negative".into());
+        }
+        if self.train.log_every == 0 || self.train.checkpoint_every == 0 {
+            return bad("train.log_every/checkpoint_every", "must be at least 1".into());
+        }
+        if self.data.loader_threads == 0 || self.data.prefetch == 0 {
+            return bad("data.loader_threads/prefetch", "must be at least 1".into());
+        }
+        if !self.data.root.is_dir() {
+            return bad("data.root", format!("dataset directory {} does not exist (run `vla datagen --out {}` first)", self.data.root.display(), self.data.root.display()));
+        }
+        if let Some(a) = &self.data.augmented {
+            if !a.is_dir() {
+                return bad("data.augmented", format!("augmented-demo directory {} does not exist (run `vla augment` first)", a.display()));
+            }
+        }
+        if let Some(i) = &self.train.init_from {
+            if !i.exists() {
+                return bad("train.init_from", format!("checkpoint {} does not exist", i.display()));
+            }
+        }
+        if self.eval.episodes == 0 || self.eval.max_steps == 0 || self.eval.workers == 0 {
+            return bad("eval", "episodes, max_steps and workers must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str, overrides: &[&str]) -> Result<Config, ConfigError> {
+        let dir = tempfile::tempdir().unwrap();
+        let text = text.replace("ROOT", &dir.path().display().to_string());
+        let ov: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        Config::from_toml_str(&text, Path::new("test.toml"), &ov)
+    }
+
+    #[test]
+    fn defaults_and_overrides() {
+        let c = parse("[data]\nroot = \"ROOT\"\n", &["train.steps=7", "data.stream=resample", "data.q=0.25", "train.out=runs/x"]).unwrap();
+        assert_eq!(c.train.steps, Some(7));
+        assert_eq!(c.data.stream, StreamKind::Resample);
+        assert_eq!(c.data.q, 0.25);
+        assert_eq!(c.train.out, PathBuf::from("runs/x"));
+    }
+
+    #[test]
+    fn unknown_key_is_rejected_with_its_name() {
+        let e = parse("[data]\nroot = \"ROOT\"\nsampler = 3\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("sampler"), "{e}");
+        let e = parse("[data]\nroot = \"ROOT\"\n[trian]\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("trian"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_are_rejected_before_work() {
+        let e = parse("[data]\nroot = \"ROOT\"\nq = 1.5\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("data.q") && e.contains("1.5"), "{e}");
+        let e = parse("[data]\nroot = \"ROOT\"\n[train]\nbatch_size = 0\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("batch_size"), "{e}");
+        let e = parse("[data]\nroot = \"/no/such/dir\"\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("/no/such/dir"), "{e}");
+        let e = parse("[data]\nroot = \"ROOT\"\n", &["nodot=1"]).unwrap_err().to_string();
+        assert!(e.contains("section.key"), "{e}");
+    }
+}
