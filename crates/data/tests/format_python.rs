@@ -56,6 +56,7 @@ fn check_official_like(path: &std::path::Path, lenient: bool) {
 
 #[test]
 fn reads_h5py_official_layout_upright() {
+    let _guard = spawn_guard();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("official.hdf5");
     run_python("write_official.py", &[path.to_str().unwrap(), "official"]);
@@ -64,6 +65,7 @@ fn reads_h5py_official_layout_upright() {
 
 #[test]
 fn reads_f32_int64_bool_and_fixed_string_variants() {
+    let _guard = spawn_guard();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("lenient.hdf5");
     run_python("write_official.py", &[path.to_str().unwrap(), "lenient"]);
@@ -72,6 +74,7 @@ fn reads_f32_int64_bool_and_fixed_string_variants() {
 
 #[test]
 fn h5py_reads_our_files() {
+    let _guard = spawn_guard();
     for (conv, wrist) in [(ImageConvention::OpenCv, true), (ImageConvention::OpenGl, false)] {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("ours.hdf5");
@@ -92,6 +95,7 @@ fn h5py_reads_our_files() {
 /// the descriptor (else it keeps the lock after we close and h5py cannot open the file).
 #[test]
 fn spawned_children_do_not_inherit_hdf5_locks() {
+    let _guard = spawn_guard();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("locked.hdf5");
     let mut w = DatasetWriter::create(&path, &header(ImageConvention::OpenCv)).unwrap();
@@ -106,10 +110,8 @@ fn spawned_children_do_not_inherit_hdf5_locks() {
         DatasetReader::open(&other).unwrap()
     };
     // a long-lived child started while both files are open
-    let mut child = std::process::Command::new(venv_python())
-        .args(["-c", "import time; time.sleep(60)"])
-        .spawn()
-        .unwrap();
+    let mut child =
+        std::process::Command::new(venv_python()).args(["-c", "import time; time.sleep(60)"]).spawn().unwrap();
     w.finish().unwrap();
     let out = run_python("check_ours.py", &[path.to_str().unwrap(), "2", "4", "8", "6", "0", "opencv"]);
     child.kill().unwrap();

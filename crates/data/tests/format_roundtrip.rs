@@ -40,8 +40,8 @@ fn round_trip_both_conventions() {
             }
             let acts = r.actions(i).unwrap();
             for (t, a) in acts.iter().enumerate() {
-                for j in 0..7 {
-                    assert_eq!(a[j], action(i, t, j) as f32);
+                for (j, v) in a.iter().enumerate() {
+                    assert_eq!(*v, action(i, t, j) as f32);
                 }
             }
             let p = r.proprio(i).unwrap();
@@ -85,7 +85,10 @@ fn demos_are_listed_in_numeric_order() {
     let expected: Vec<String> = (0..12).map(|i| format!("demo_{i}")).collect();
     assert_eq!(r.demo_names(), expected);
     assert_eq!(r.demo_len(10).unwrap(), 14);
-    assert_eq!(r.frame(10, 3).unwrap().pixel(2, 1), [pixel(10, 3, 2, 1, 0), pixel(10, 3, 2, 1, 1), pixel(10, 3, 2, 1, 2)]);
+    assert_eq!(
+        r.frame(10, 3).unwrap().pixel(2, 1),
+        [pixel(10, 3, 2, 1, 0), pixel(10, 3, 2, 1, 1), pixel(10, 3, 2, 1, 2)]
+    );
     assert_eq!(r.wrist_frame(0, 0).unwrap(), None);
 }
 

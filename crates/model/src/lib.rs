@@ -29,6 +29,7 @@ pub mod layers;
 pub mod lm;
 pub mod ops;
 pub mod text;
+pub mod threads;
 pub mod vision;
 pub mod vla;
 
@@ -40,4 +41,5 @@ pub use error::{ModelError, Result};
 pub use image::hwc_u8_to_tensor;
 pub use init::seeded_var_builder;
 pub use text::{EncodedText, TextTokenizer};
+pub use threads::{configure_threads, in_pool};
 pub use vla::Vla;

@@ -11,6 +11,7 @@ use crate::layers::{linear, INIT_STD};
 use crate::lm::Lm;
 use crate::ops::cross_entropy::{accuracy, argmax, cross_entropy};
 use crate::ops::with_f32;
+use crate::threads::in_pool;
 use crate::vision::{Projector, VisionEncoder};
 use candle_core::{Device, Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
@@ -114,6 +115,17 @@ impl Vla {
 
     /// `predict`, also returning the logits of every decoding step: [B, 7, 256].
     pub fn predict_with_logits(
+        &self,
+        images: &Tensor,
+        wrist: Option<&Tensor>,
+        proprio: Option<&Tensor>,
+        text_ids: &Tensor,
+        text_len: &[usize],
+    ) -> Result<(Vec<[u32; ACTION_DIMS]>, Tensor)> {
+        in_pool(|| self.decode(images, wrist, proprio, text_ids, text_len))
+    }
+
+    fn decode(
         &self,
         images: &Tensor,
         wrist: Option<&Tensor>,

@@ -4,8 +4,10 @@
 //! - [`env`]: the [`Env`] trait and [`LocalEnv`], one LIBERO scene in this process.
 //! - [`worker`]: `vla sim-worker` subprocesses speaking a framed protocol, and [`RemoteEnv`], so
 //!   that several scenes step at once (rendering is geometry-bound and does not scale with threads).
+//! - [`expert`]: scripted experts (waypoint state machines over live poses) for LIBERO tasks.
 pub mod env;
 pub mod error;
+pub mod expert;
 pub mod obs;
 pub mod python;
 pub mod worker;

@@ -14,6 +14,12 @@ struct Cli {
 enum Cmd {
     /// Open a LIBERO task, reset, step, and report what the simulator returns.
     SimCheck(crate::cmd::sim_check::Args),
+    /// Generate expert demonstrations in the official LIBERO HDF5 layout (resumable).
+    Datagen(crate::cmd::datagen::Args),
+    /// Validate LIBERO-layout HDF5 files and print what they hold.
+    Inspect(crate::cmd::inspect::Args),
+    /// Run the scripted experts from official init states and print a per-task success table.
+    ExpertCheck(crate::cmd::expert_check::Args),
     /// Serve one LIBERO environment over stdin/stdout (used by the worker pool; not for people).
     #[command(hide = true)]
     SimWorker,
@@ -27,6 +33,9 @@ pub fn main() -> ExitCode {
 fn dispatch(cli: Cli) -> ExitCode {
     let r = match cli.cmd {
         Cmd::SimCheck(a) => crate::cmd::sim_check::run(a),
+        Cmd::Datagen(a) => crate::cmd::datagen::run(a),
+        Cmd::Inspect(a) => crate::cmd::inspect::run(a),
+        Cmd::ExpertCheck(a) => crate::cmd::expert_check::run(a),
         Cmd::SimWorker => sim::serve_stdio().map_err(anyhow::Error::from),
     };
     match r {

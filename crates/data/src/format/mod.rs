@@ -10,8 +10,10 @@
 //! - `DatasetReader` — header, numeric demo order, single-frame hyperslab reads.
 //! - `validate` → `Report` — what `vla inspect` prints.
 
+mod attrs;
 pub mod error;
 mod h5io;
+pub mod image;
 pub mod layout;
 pub mod parts;
 pub mod reader;

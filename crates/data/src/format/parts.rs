@@ -137,7 +137,11 @@ pub fn merge_parts(dir: impl AsRef<Path>, header: &DatasetHeader, out_path: impl
         validate(&part_path)?;
         let r = DatasetReader::open(&part_path)?;
         if r.num_demos() != 1 {
-            return Err(FormatError::inconsistent(&part_path, "data", format!("a part holds one demo, found {}", r.num_demos())));
+            return Err(FormatError::inconsistent(
+                &part_path,
+                "data",
+                format!("a part holds one demo, found {}", r.num_demos()),
+            ));
         }
         let want = header.language_instruction();
         let got = r.header().language_instruction();

@@ -19,6 +19,7 @@ use hdf5::{Dataset, File, Group};
 use ndarray::Ix3;
 use serde_json::Value;
 
+use super::attrs;
 use super::error::{FormatError, Result};
 use super::h5io;
 use super::layout::{names, AttrValue, DatasetHeader, Demo, Image, ImageConvention};
@@ -53,18 +54,18 @@ pub struct DatasetReader {
 /// Parses the attributes of group `data` into a header.
 pub(crate) fn read_header(path: &Path, data: &Group) -> Result<DatasetHeader> {
     let g = names::DATA;
-    let s = |name: &str| h5io::read_str_attr(path, data, g, name);
+    let s = |name: &str| attrs::read_str_attr(path, data, g, name);
     let json = |name: &str| -> Result<Value> {
         let text = s(name)?;
         serde_json::from_str(&text)
-            .map_err(|e| FormatError::bad_value(path, &h5io::attr_obj(g, name), format!("not valid JSON: {e}")))
+            .map_err(|e| FormatError::bad_value(path, &attrs::attr_obj(g, name), format!("not valid JSON: {e}")))
     };
     let problem_info = json(names::PROBLEM_INFO)?;
     let conv_text = s(names::IMAGE_CONVENTION)?;
     let image_convention = ImageConvention::parse(&conv_text).ok_or_else(|| {
         FormatError::bad_value(
             path,
-            &h5io::attr_obj(g, names::IMAGE_CONVENTION),
+            &attrs::attr_obj(g, names::IMAGE_CONVENTION),
             format!("expected 'opengl' or 'opencv', found '{conv_text}'"),
         )
     })?;
@@ -76,19 +77,15 @@ pub(crate) fn read_header(path: &Path, data: &Group) -> Result<DatasetHeader> {
         env_args: json(names::ENV_ARGS)?,
         image_convention,
     };
-    header
-        .check()
-        .map_err(|d| FormatError::bad_value(path, &h5io::attr_obj(g, names::PROBLEM_INFO), d))?;
+    header.check().map_err(|d| FormatError::bad_value(path, &attrs::attr_obj(g, names::PROBLEM_INFO), d))?;
     Ok(header)
 }
 
 /// `demo_<i>` members of `data`, sorted by i. Other members are ignored.
 pub(crate) fn demo_names(path: &Path, data: &Group) -> Result<Vec<String>> {
     let members = data.member_names().map_err(|e| FormatError::hdf5(path, names::DATA, e))?;
-    let mut demos: Vec<(u64, String)> = members
-        .into_iter()
-        .filter_map(|m| names::parse_demo(&m).map(|i| (i, m)))
-        .collect();
+    let mut demos: Vec<(u64, String)> =
+        members.into_iter().filter_map(|m| names::parse_demo(&m).map(|i| (i, m))).collect();
     demos.sort();
     Ok(demos.into_iter().map(|(_, m)| m).collect())
 }
@@ -114,11 +111,10 @@ impl DatasetReader {
                 return Err(FormatError::inconsistent(&path, &actions.obj, "demo has no steps (T = 0)"));
             }
             let av = schema::required(&path, &group, &gname, &schema::AGENTVIEW, Some(len))?;
-            let wrist = schema::check(&path, &group, &gname, &schema::EYE_IN_HAND, Some(len))?
-                .map(|c| {
-                    let s = hw(&c.shape);
-                    (c.ds, s)
-                });
+            let wrist = schema::check(&path, &group, &gname, &schema::EYE_IN_HAND, Some(len))?.map(|c| {
+                let s = hw(&c.shape);
+                (c.ds, s)
+            });
             demos.push(DemoEntry { name, group, len, image: hw(&av.shape), agentview: av.ds, wrist });
         }
         Ok(Self { path, _file: file, header, demos })
@@ -199,16 +195,17 @@ impl DatasetReader {
         let e = self.entry(i)?;
         let obj = format!("{}/{leaf}", self.gname(i)?);
         if t >= e.len {
-            return Err(FormatError::OutOfRange { path: self.path.as_path().into(), object: obj, index: t, len: e.len });
+            return Err(FormatError::OutOfRange {
+                path: self.path.as_path().into(),
+                object: obj,
+                index: t,
+                len: e.len,
+            });
         }
-        let arr = ds
-            .read_slice::<u8, _, Ix3>((t, .., .., ..))
-            .map_err(|err| FormatError::hdf5(&self.path, &obj, err))?;
-        let data = if arr.is_standard_layout() {
-            arr.into_raw_vec_and_offset().0
-        } else {
-            arr.iter().copied().collect()
-        };
+        let arr =
+            ds.read_slice::<u8, _, Ix3>((t, .., .., ..)).map_err(|err| FormatError::hdf5(&self.path, &obj, err))?;
+        let data =
+            if arr.is_standard_layout() { arr.into_raw_vec_and_offset().0 } else { arr.iter().copied().collect() };
         let mut img = Image { h: size.0, w: size.1, data };
         self.header.image_convention.to_upright(&mut img);
         Ok(img)
@@ -241,13 +238,13 @@ impl DatasetReader {
     /// `init_state` attribute of demo `i` (flattened MuJoCo state at t=0).
     pub fn init_state(&self, i: usize) -> Result<Vec<f64>> {
         let e = self.entry(i)?;
-        h5io::read_f64s_attr(&self.path, &e.group, &self.gname(i)?, names::INIT_STATE)
+        attrs::read_f64s_attr(&self.path, &e.group, &self.gname(i)?, names::INIT_STATE)
     }
 
     /// `model_file` attribute of demo `i` (MJCF xml).
     pub fn model_file(&self, i: usize) -> Result<String> {
         let e = self.entry(i)?;
-        h5io::read_str_attr(&self.path, &e.group, &self.gname(i)?, names::MODEL_FILE)
+        attrs::read_str_attr(&self.path, &e.group, &self.gname(i)?, names::MODEL_FILE)
     }
 
     /// States `[T,D]` of demo `i`, one Vec per step.
@@ -268,7 +265,7 @@ impl DatasetReader {
             if names::DEMO_ATTRS.contains(&name.as_str()) {
                 continue;
             }
-            match h5io::read_attr_value(&self.path, &e.group, &gname, &name)? {
+            match attrs::read_attr_value(&self.path, &e.group, &gname, &name)? {
                 Some(v) => {
                     out.insert(name, v);
                 }

@@ -43,7 +43,8 @@ pub(crate) const ROBOT_STATES: Spec = spec(names::ROBOT_STATES, &[Some(9)], "[T,
 pub(crate) const REWARDS: Spec = spec(names::REWARDS, &[], "[T]", Kind::Numeric);
 pub(crate) const DONES: Spec = spec(names::DONES, &[], "[T]", Kind::Numeric);
 pub(crate) const AGENTVIEW: Spec = spec(names::AGENTVIEW, &[None, None, Some(3)], "[T,H,W,3]", Kind::U8);
-pub(crate) const EYE_IN_HAND: Spec = Spec { required: false, ..spec(names::EYE_IN_HAND, &[None, None, Some(3)], "[T,H,W,3]", Kind::U8) };
+pub(crate) const EYE_IN_HAND: Spec =
+    Spec { required: false, ..spec(names::EYE_IN_HAND, &[None, None, Some(3)], "[T,H,W,3]", Kind::U8) };
 pub(crate) const GRIPPER_STATES: Spec = spec(names::GRIPPER_STATES, &[Some(2)], "[T,2]", Kind::Float);
 pub(crate) const JOINT_STATES: Spec = spec(names::JOINT_STATES, &[Some(7)], "[T,7]", Kind::Float);
 pub(crate) const EE_STATES: Spec = spec(names::EE_STATES, &[Some(6)], "[T,6]", Kind::Float);
@@ -113,5 +114,6 @@ pub(crate) fn check(path: &Path, g: &Group, gname: &str, spec: &Spec, t: Option<
 
 /// Like `check` for a required spec: never `None`.
 pub(crate) fn required(path: &Path, g: &Group, gname: &str, spec: &Spec, t: Option<usize>) -> Result<Checked> {
-    check(path, g, gname, spec, t)?.ok_or_else(|| FormatError::missing(path, &format!("{gname}/{}", spec.name), "dataset"))
+    check(path, g, gname, spec, t)?
+        .ok_or_else(|| FormatError::missing(path, &format!("{gname}/{}", spec.name), "dataset"))
 }

@@ -11,6 +11,7 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+use super::attrs;
 use super::error::{FormatError, Result};
 use super::h5io;
 use super::layout::{names, ImageConvention};
@@ -64,11 +65,11 @@ pub fn validate(path: impl AsRef<Path>) -> Result<Report> {
     let file = h5io::open_file(path)?;
     let data = h5io::group(path, &file, names::DATA, names::DATA)?;
 
-    let num_demos = h5io::read_int_attr(path, &data, names::DATA, names::NUM_DEMOS)?;
+    let num_demos = attrs::read_int_attr(path, &data, names::DATA, names::NUM_DEMOS)?;
     if num_demos != r.num_demos() as i64 {
         return Err(FormatError::inconsistent(
             path,
-            &h5io::attr_obj(names::DATA, names::NUM_DEMOS),
+            &attrs::attr_obj(names::DATA, names::NUM_DEMOS),
             format!("says {num_demos} but the file has {} demo_<i> groups", r.num_demos()),
         ));
     }
@@ -103,11 +104,11 @@ pub fn validate(path: impl AsRef<Path>) -> Result<Report> {
     }
 
     let total_frames: usize = demo_lens.iter().sum();
-    let total = h5io::read_int_attr(path, &data, names::DATA, names::TOTAL)?;
+    let total = attrs::read_int_attr(path, &data, names::DATA, names::TOTAL)?;
     if total != total_frames as i64 {
         return Err(FormatError::inconsistent(
             path,
-            &h5io::attr_obj(names::DATA, names::TOTAL),
+            &attrs::attr_obj(names::DATA, names::TOTAL),
             format!("says {total} but the demos hold {total_frames} frames"),
         ));
     }
@@ -148,16 +149,16 @@ fn check_demo(path: &Path, g: &hdf5::Group, gname: &str, t: usize) -> Result<()>
         }
     }
 
-    let num_samples = h5io::read_int_attr(path, g, gname, names::NUM_SAMPLES)?;
+    let num_samples = attrs::read_int_attr(path, g, gname, names::NUM_SAMPLES)?;
     if num_samples != t as i64 {
         return Err(FormatError::inconsistent(
             path,
-            &h5io::attr_obj(gname, names::NUM_SAMPLES),
+            &attrs::attr_obj(gname, names::NUM_SAMPLES),
             format!("says {num_samples} but {gname}/actions has {t} steps"),
         ));
     }
-    let init = h5io::read_f64s_attr(path, g, gname, names::INIT_STATE)?;
-    let init_obj = h5io::attr_obj(gname, names::INIT_STATE);
+    let init = attrs::read_f64s_attr(path, g, gname, names::INIT_STATE)?;
+    let init_obj = attrs::attr_obj(gname, names::INIT_STATE);
     if init.len() != state_dim {
         return Err(FormatError::Shape {
             path: path.into(),
@@ -167,9 +168,14 @@ fn check_demo(path: &Path, g: &hdf5::Group, gname: &str, t: usize) -> Result<()>
         });
     }
     if let Some(k) = init.iter().position(|v| !v.is_finite()) {
-        return Err(FormatError::NonFinite { path: path.into(), object: init_obj, value: init[k], at: format!("index {k}") });
+        return Err(FormatError::NonFinite {
+            path: path.into(),
+            object: init_obj,
+            value: init[k],
+            at: format!("index {k}"),
+        });
     }
-    h5io::read_str_attr(path, g, gname, names::MODEL_FILE)?;
+    attrs::read_str_attr(path, g, gname, names::MODEL_FILE)?;
     Ok(())
 }
 

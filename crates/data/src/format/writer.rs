@@ -13,6 +13,7 @@ use hdf5::file::FileCloseDegree;
 use hdf5::{File, Group};
 use ndarray::ArrayView3;
 
+use super::attrs;
 use super::error::{FormatError, Result};
 use super::h5io::{self, GZIP_LEVEL};
 use super::layout::{names, DatasetHeader, Demo, Image, ImageConvention};
@@ -42,9 +43,7 @@ impl DatasetWriter {
     pub fn create(path: impl AsRef<Path>, header: &DatasetHeader) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
         let tmp = tmp_path(&path);
-        header
-            .check()
-            .map_err(|d| FormatError::invalid_input(&path, names::DATA, d))?;
+        header.check().map_err(|d| FormatError::invalid_input(&path, names::DATA, d))?;
         let file = File::with_options()
             .with_fapl(|p| p.sec2().fclose_degree(FileCloseDegree::Strong))
             .create(&tmp)
@@ -80,37 +79,41 @@ impl DatasetWriter {
     }
 
     fn file(&self) -> Result<&File> {
-        self.file
-            .as_ref()
-            .ok_or_else(|| FormatError::invalid_input(&self.path, "/", "writer already finished"))
+        self.file.as_ref().ok_or_else(|| FormatError::invalid_input(&self.path, "/", "writer already finished"))
     }
 
     fn data(&self) -> Result<Group> {
         self.file()?.group(names::DATA).map_err(|e| FormatError::hdf5(&self.tmp, names::DATA, e))
     }
 
-    /// Fixes the image sizes with the first demo and refuses later demos that differ.
-    fn check_sizes(&mut self, obj: &str, image: (usize, usize), wrist: Option<(usize, usize)>) -> Result<()> {
-        match (self.image_size, self.wrist_size) {
-            (Some(im), Some(wr)) => {
-                if im != image || wr != wrist {
-                    return Err(FormatError::invalid_input(
-                        &self.path,
-                        obj,
-                        format!("frame sizes agentview {image:?} / eye_in_hand {wrist:?} differ from the first demo's {im:?} / {wr:?}"),
-                    ));
-                }
-            }
-            _ => {
-                self.image_size = Some(image);
-                self.wrist_size = Some(wrist);
+    /// Refuses frame sizes that differ from the first demo's (set by `commit_sizes`).
+    fn check_sizes(&self, obj: &str, image: (usize, usize), wrist: Option<(usize, usize)>) -> Result<()> {
+        if let (Some(im), Some(wr)) = (self.image_size, self.wrist_size) {
+            if im != image || wr != wrist {
+                return Err(FormatError::invalid_input(
+                    &self.path,
+                    obj,
+                    format!(
+                        "frame sizes agentview {image:?} / eye_in_hand {wrist:?} differ from the first demo's {im:?} / {wr:?}"
+                    ),
+                ));
             }
         }
         Ok(())
     }
 
+    /// Records a written demo.
+    fn commit(&mut self, len: usize, image: (usize, usize), wrist: Option<(usize, usize)>) -> usize {
+        self.image_size.get_or_insert(image);
+        self.wrist_size.get_or_insert(wrist);
+        self.num_demos += 1;
+        self.total += len;
+        self.num_demos - 1
+    }
+
     /// Appends `demo` as `data/demo_<n>` and returns n. Frames in `demo` are upright; they are
-    /// stored in the header's convention.
+    /// stored in the header's convention. A refused or failed demo leaves nothing behind and
+    /// the writer usable.
     pub fn add_demo(&mut self, demo: &Demo) -> Result<usize> {
         let i = self.num_demos;
         let obj = format!("{}/{}", names::DATA, names::demo(i));
@@ -119,10 +122,14 @@ impl DatasetWriter {
         let wrist = demo.eye_in_hand.as_ref().and_then(|w| w.first()).map(|im| (im.h, im.w));
         self.check_sizes(&obj, image, wrist)?;
         let data = self.data()?;
-        write_demo_group(&self.tmp, &data, &names::demo(i), demo, self.convention)?;
-        self.num_demos += 1;
-        self.total += demo.len();
-        Ok(i)
+        if let Err(e) = write_demo_group(&self.tmp, &data, &names::demo(i), demo, self.convention) {
+            // Drop the partial group so the writer stays usable (the next demo reuses the name).
+            if data.link_exists(&names::demo(i)) {
+                let _ = data.unlink(&names::demo(i));
+            }
+            return Err(e);
+        }
+        Ok(self.commit(demo.len(), image, wrist))
     }
 
     /// Appends a demo group copied verbatim (HDF5 object copy: no decompression) from another
@@ -139,9 +146,7 @@ impl DatasetWriter {
         self.check_sizes(&obj, image, wrist)?;
         let data = self.data()?;
         src.copy_to(&data, &names::demo(i)).map_err(|e| FormatError::hdf5(&self.tmp, &obj, e))?;
-        self.num_demos += 1;
-        self.total += len;
-        Ok(i)
+        Ok(self.commit(len, image, wrist))
     }
 
     /// Image convention frames are stored in.
@@ -152,8 +157,8 @@ impl DatasetWriter {
     /// Writes the counts, closes and fsyncs the file and renames it onto `path`.
     pub fn finish(mut self) -> Result<PathBuf> {
         let data = self.data()?;
-        h5io::write_int_attr(&self.tmp, &data, names::DATA, names::NUM_DEMOS, self.num_demos as i64)?;
-        h5io::write_int_attr(&self.tmp, &data, names::DATA, names::TOTAL, self.total as i64)?;
+        attrs::write_int_attr(&self.tmp, &data, names::DATA, names::NUM_DEMOS, self.num_demos as i64)?;
+        attrs::write_int_attr(&self.tmp, &data, names::DATA, names::TOTAL, self.total as i64)?;
         drop(data);
         if let Some(f) = self.file.take() {
             f.close().map_err(|e| FormatError::hdf5(&self.tmp, "/", e))?;
@@ -176,9 +181,7 @@ impl Drop for DatasetWriter {
 
 /// fsyncs `tmp`, renames it onto `path`, fsyncs the directory (best effort on the last).
 pub(crate) fn publish(tmp: &Path, path: &Path) -> Result<()> {
-    std::fs::File::open(tmp)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| FormatError::io(tmp, e))?;
+    std::fs::File::open(tmp).and_then(|f| f.sync_all()).map_err(|e| FormatError::io(tmp, e))?;
     std::fs::rename(tmp, path).map_err(|e| FormatError::io(path, e))?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         if let Ok(d) = std::fs::File::open(dir) {
@@ -191,16 +194,22 @@ pub(crate) fn publish(tmp: &Path, path: &Path) -> Result<()> {
 /// The attributes of group `data`, except the counts written by `finish()`.
 pub(crate) fn write_header(path: &Path, data: &Group, h: &DatasetHeader) -> Result<()> {
     let g = names::DATA;
-    h5io::write_str_attr(path, data, g, names::ENV_NAME, &h.env_name)?;
-    h5io::write_str_attr(path, data, g, names::PROBLEM_INFO, &h.problem_info.to_string())?;
-    h5io::write_str_attr(path, data, g, names::BDDL_FILE_NAME, &h.bddl_file_name)?;
-    h5io::write_str_attr(path, data, g, names::BDDL_FILE_CONTENT, &h.bddl_file_content)?;
-    h5io::write_str_attr(path, data, g, names::ENV_ARGS, &h.env_args.to_string())?;
-    h5io::write_str_attr(path, data, g, names::IMAGE_CONVENTION, h.image_convention.as_str())
+    attrs::write_str_attr(path, data, g, names::ENV_NAME, &h.env_name)?;
+    attrs::write_str_attr(path, data, g, names::PROBLEM_INFO, &h.problem_info.to_string())?;
+    attrs::write_str_attr(path, data, g, names::BDDL_FILE_NAME, &h.bddl_file_name)?;
+    attrs::write_str_attr(path, data, g, names::BDDL_FILE_CONTENT, &h.bddl_file_content)?;
+    attrs::write_str_attr(path, data, g, names::ENV_ARGS, &h.env_args.to_string())?;
+    attrs::write_str_attr(path, data, g, names::IMAGE_CONVENTION, h.image_convention.as_str())
 }
 
 /// Writes `demo` (already checked) as group `data/<name>`.
-pub(crate) fn write_demo_group(path: &Path, data: &Group, name: &str, demo: &Demo, conv: ImageConvention) -> Result<()> {
+pub(crate) fn write_demo_group(
+    path: &Path,
+    data: &Group,
+    name: &str,
+    demo: &Demo,
+    conv: ImageConvention,
+) -> Result<()> {
     let gname = format!("{}/{name}", names::DATA);
     let g = data.create_group(name).map_err(|e| FormatError::hdf5(path, &gname, e))?;
     let obs = g.create_group(names::OBS).map_err(|e| FormatError::hdf5(path, &format!("{gname}/obs"), e))?;
@@ -234,11 +243,11 @@ pub(crate) fn write_demo_group(path: &Path, data: &Group, name: &str, demo: &Dem
         write_frames(path, &obs, leaf(names::EYE_IN_HAND), &o(names::EYE_IN_HAND), w, conv)?;
     }
 
-    h5io::write_int_attr(path, &g, &gname, names::NUM_SAMPLES, t as i64)?;
-    h5io::write_f64s_attr(path, &g, &gname, names::INIT_STATE, &demo.init_state)?;
-    h5io::write_str_attr(path, &g, &gname, names::MODEL_FILE, &demo.model_file)?;
+    attrs::write_int_attr(path, &g, &gname, names::NUM_SAMPLES, t as i64)?;
+    attrs::write_f64s_attr(path, &g, &gname, names::INIT_STATE, &demo.init_state)?;
+    attrs::write_str_attr(path, &g, &gname, names::MODEL_FILE, &demo.model_file)?;
     for (k, v) in &demo.extra {
-        h5io::write_attr_value(path, &g, &gname, k, v)?;
+        attrs::write_attr_value(path, &g, &gname, k, v)?;
     }
     Ok(())
 }
@@ -263,7 +272,8 @@ fn write_frames(path: &Path, g: &Group, name: &str, obj: &str, frames: &[Image],
             conv.from_upright(&mut scratch);
             &scratch.data
         };
-        let view = ArrayView3::from_shape((h, w, 3), bytes).map_err(|e| FormatError::invalid_input(path, obj, e.to_string()))?;
+        let view = ArrayView3::from_shape((h, w, 3), bytes)
+            .map_err(|e| FormatError::invalid_input(path, obj, e.to_string()))?;
         ds.write_slice(view, (t, .., .., ..)).map_err(h5)?;
     }
     Ok(())

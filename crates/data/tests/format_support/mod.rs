@@ -50,7 +50,7 @@ fn row<const N: usize>(f: impl Fn(usize) -> f64) -> [f64; N] {
 pub fn make_demo(d: usize, t: usize, h: usize, w: usize, wrist: bool) -> Demo {
     let mut extra = BTreeMap::new();
     extra.insert("source_seed".to_string(), AttrValue::Int(1000 + d as i64));
-    extra.insert("flag_matches_official_init".to_string(), AttrValue::Bool(d % 2 == 0));
+    extra.insert("flag_matches_official_init".to_string(), AttrValue::Bool(d & 1 == 0));
     extra.insert("note".to_string(), AttrValue::Text(format!("demo {d}")));
     extra.insert("score".to_string(), AttrValue::Float(0.5 + d as f64));
     Demo {
@@ -91,15 +91,31 @@ pub fn venv_python() -> PathBuf {
     };
     let p = venv.join("bin/python");
     if !p.exists() {
-        panic!("{} not found: run scripts/setup.sh to create the project's Python venv (h5py, numpy), or set VLA_VENV", p.display());
+        panic!(
+            "{} not found: run scripts/setup.sh to create the project's Python venv (h5py, numpy), or set VLA_VENV",
+            p.display()
+        );
     }
     p
+}
+
+/// Serialises the tests of one binary that spawn processes. libhdf5 opens files without
+/// O_CLOEXEC; the format code marks descriptors close-on-exec right after opening, but a child
+/// spawned by another test thread inside that window would inherit a descriptor and its lock.
+pub fn spawn_guard() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Runs tests/python/<script> with args; panics with its output when it fails.
 pub fn run_python(script: &str, args: &[&str]) -> String {
     let script_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python").join(script);
-    let out = Command::new(venv_python()).arg(&script_path).args(args).output().expect("spawn python");
+    let out = Command::new(venv_python())
+        .env("PYTHONDONTWRITEBYTECODE", "1")
+        .arg(&script_path)
+        .args(args)
+        .output()
+        .expect("spawn python");
     let stdout = String::from_utf8_lossy(&out.stdout).to_string();
     let stderr = String::from_utf8_lossy(&out.stderr).to_string();
     assert!(out.status.success(), "{script} {args:?} failed ({}):\nstdout:\n{stdout}\nstderr:\n{stderr}", out.status);

@@ -99,18 +99,17 @@ impl FusedAttention {
     /// Loads rotated q, k of one (batch, head) and fills `p` with the attention probabilities.
     fn probs(&self, qkv: &[f32], dm: &Dims, bi: usize, hi: usize, sc: &mut Scratch) {
         let Dims { t, d, hd, .. } = *dm;
-        for ti in 0..t {
-            let row = &qkv[(bi * t + ti) * 3 * d..][..3 * d];
-            let (qs, ks) = (&row[hi * hd..][..hd], &row[d + hi * hd..][..hd]);
-            let (qd, kd) = (&mut sc.q[ti * hd..][..hd], &mut sc.k[ti * hd..][..hd]);
-            match &self.rope {
-                Some(r) => {
-                    r.rotate(qd, qs, ti, false);
-                    r.rotate(kd, ks, ti, false);
-                }
-                None => {
-                    qd.copy_from_slice(qs);
-                    kd.copy_from_slice(ks);
+        let q_src = &qkv[bi * t * 3 * d + hi * hd..];
+        let k_src = &q_src[d..];
+        match &self.rope {
+            Some(r) => {
+                r.rotate_rows(&mut sc.q, q_src, 3 * d, t, false);
+                r.rotate_rows(&mut sc.k, k_src, 3 * d, t, false);
+            }
+            None => {
+                for ti in 0..t {
+                    sc.q[ti * hd..][..hd].copy_from_slice(&q_src[ti * 3 * d..][..hd]);
+                    sc.k[ti * hd..][..hd].copy_from_slice(&k_src[ti * 3 * d..][..hd]);
                 }
             }
         }
@@ -186,25 +185,20 @@ impl CustomOp1 for FusedAttention {
                             mm(t, hd, t, sc.dq.as_mut_ptr(), hd, sc.ds.as_ptr(), t, 1, sc.k.as_ptr(), hd, 1, 1.0);
                             mm(t, hd, t, sc.dk.as_mut_ptr(), hd, sc.ds.as_ptr(), 1, t, sc.q.as_ptr(), hd, 1, 1.0);
                         }
+                        if let Some(r) = &self.rope {
+                            // Back from the rotated frame; q/k scratch is free to reuse now.
+                            r.rotate_rows(&mut sc.q, &sc.dq, hd, t, true);
+                            r.rotate_rows(&mut sc.k, &sc.dk, hd, t, true);
+                        } else {
+                            sc.q.copy_from_slice(&sc.dq);
+                            sc.k.copy_from_slice(&sc.dk);
+                        }
                         for ti in 0..t {
                             let base = (bi * t + ti) * 3 * d + hi * hd;
                             // SAFETY: disjoint head columns of this task (see above).
-                            let (dq, dk) = unsafe {
-                                (
-                                    std::slice::from_raw_parts_mut(gptr.0.add(base), hd),
-                                    std::slice::from_raw_parts_mut(gptr.0.add(base + d), hd),
-                                )
-                            };
-                            let (sq, sk) = (&sc.dq[ti * hd..][..hd], &sc.dk[ti * hd..][..hd]);
-                            match &self.rope {
-                                Some(r) => {
-                                    r.rotate(dq, sq, ti, true);
-                                    r.rotate(dk, sk, ti, true);
-                                }
-                                None => {
-                                    dq.copy_from_slice(sq);
-                                    dk.copy_from_slice(sk);
-                                }
+                            unsafe {
+                                std::ptr::copy_nonoverlapping(sc.q.as_ptr().add(ti * hd), gptr.0.add(base), hd);
+                                std::ptr::copy_nonoverlapping(sc.k.as_ptr().add(ti * hd), gptr.0.add(base + d), hd);
                             }
                         }
                     },

@@ -3,6 +3,7 @@
 //! `[B, H, T, hd]`, optionally rotated at positions `0..T`, with backward (inverse rotation and
 //! scatter back). The fused attention kernel and the KV cache call `RopeTable::rotate` directly.
 
+use super::simd::simd_kernel;
 use super::{slice_f32, with_f32};
 use candle_core::{bail, CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
@@ -45,15 +46,51 @@ impl RopeTable {
     #[inline]
     pub fn rotate(&self, dst: &mut [f32], src: &[f32], pos: usize, inverse: bool) {
         let half = self.head_dim / 2;
-        let c = &self.cos[pos * half..(pos + 1) * half];
-        let s = &self.sin[pos * half..(pos + 1) * half];
-        let sign = if inverse { -1.0 } else { 1.0 };
-        let (x1, x2) = src.split_at(half);
-        let (d1, d2) = dst.split_at_mut(half);
+        rotate_one(dst, src, &self.cos[pos * half..][..half], &self.sin[pos * half..][..half], inverse);
+    }
+
+    /// Rotates `rows` vectors at positions 0..rows: row r of `src` starts at `r * src_stride`,
+    /// row r of `dst` at `r * head_dim` (contiguous).
+    pub fn rotate_rows(&self, dst: &mut [f32], src: &[f32], src_stride: usize, rows: usize, inverse: bool) {
+        assert!(rows <= self.max_pos, "rope: {rows} positions exceed the table ({})", self.max_pos);
+        rotate_rows_kernel(dst, src, src_stride, rows, self.head_dim, &self.cos, &self.sin, inverse);
+    }
+}
+
+#[inline(always)]
+fn rotate_one(dst: &mut [f32], src: &[f32], c: &[f32], s: &[f32], inverse: bool) {
+    let half = c.len();
+    let (x1, x2) = src[..2 * half].split_at(half);
+    let (d1, d2) = dst[..2 * half].split_at_mut(half);
+    if inverse {
         for i in 0..half {
-            let si = sign * s[i];
-            d1[i] = x1[i] * c[i] - x2[i] * si;
-            d2[i] = x2[i] * c[i] + x1[i] * si;
+            d1[i] = x1[i] * c[i] + x2[i] * s[i];
+            d2[i] = x2[i] * c[i] - x1[i] * s[i];
+        }
+    } else {
+        for i in 0..half {
+            d1[i] = x1[i] * c[i] - x2[i] * s[i];
+            d2[i] = x2[i] * c[i] + x1[i] * s[i];
+        }
+    }
+}
+
+simd_kernel! {
+    fn rotate_rows_kernel(
+        dst: &mut [f32],
+        src: &[f32],
+        src_stride: usize,
+        rows: usize,
+        hd: usize,
+        cos: &[f32],
+        sin: &[f32],
+        inverse: bool,
+    ) {
+        let half = hd / 2;
+        for r in 0..rows {
+            let c = &cos[r * half..][..half];
+            let s = &sin[r * half..][..half];
+            rotate_one(&mut dst[r * hd..][..hd], &src[r * src_stride..][..hd], c, s, inverse);
         }
     }
 }

@@ -1,2 +1,5 @@
 //! One module per `vla` subcommand.
+pub mod datagen;
+pub mod expert_check;
+pub mod inspect;
 pub mod sim_check;

@@ -1,0 +1,138 @@
+//! Benchmark of the two presets: parameters, FLOPs, batch-1 inference latency (ms per 7-token
+//! action, KV-cached greedy decoding) and training throughput (batch 32, AdamW, samples/s).
+//!
+//! `cargo run --release -p model --example bench_model [tiny|small ...] [--train-steps N]`
+//! (`--train-steps 0`: inference only, 500 timed calls).
+//! Threads: `model::configure_threads` (RAYON_NUM_THREADS, else one per core: 2 here); Candle's
+//! elementwise ops on the calling thread (set BENCH_CANDLE_THREADS=2 for Candle's barrier pool).
+//! Each training step runs inside `model::in_pool`.
+//! mimalloc returns freed pages to the OS after 10 ms; `MIMALLOC_PURGE_DELAY=-1` keeps them.
+
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
+use model::{count_params, seeded_var_builder, Batch, Vla, VlaConfig};
+use rand::{Rng, SeedableRng};
+use std::time::Instant;
+
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+const TEXT_LEN: usize = 16;
+
+fn batch(cfg: &VlaConfig, b: usize, seed: u64) -> Batch {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let dev = Device::Cpu;
+    let s = cfg.image_size;
+    let mut img = || Tensor::from_vec((0..b * 3 * s * s).map(|_| rng.random::<f32>()).collect::<Vec<_>>(), (b, 3, s, s), &dev);
+    let images = img().unwrap();
+    let wrist = if cfg.use_wrist { Some(img().unwrap()) } else { None };
+    let proprio = cfg.use_proprio.then(|| Tensor::zeros((b, 8), candle_core::DType::F32, &dev).unwrap());
+    let ids: Vec<u32> = (0..b * TEXT_LEN).map(|i| 2 + (i as u32 * 7919) % (cfg.text_vocab_size as u32 - 2)).collect();
+    let acts: Vec<u32> = (0..b * 7).map(|i| (i as u32 * 104_729) % 256).collect();
+    Batch {
+        images,
+        wrist,
+        proprio,
+        text_ids: Tensor::from_vec(ids, (b, TEXT_LEN), &dev).unwrap(),
+        text_len: vec![TEXT_LEN; b],
+        action_tokens: Tensor::from_vec(acts, (b, 7), &dev).unwrap(),
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn bench(name: &str, cfg: &VlaConfig, train_steps: usize) -> candle_core::Result<()> {
+    let vm = VarMap::new();
+    let model = Vla::new(cfg, seeded_var_builder(&vm, 0))?;
+    let n = count_params(&vm);
+    let flops = cfg.flops_per_sample_at(TEXT_LEN);
+    println!(
+        "== {name}: {n} parameters ({:.2} M), {:.1} MFLOP forward / sample at {TEXT_LEN} text tokens, sequence {} tokens",
+        n as f64 / 1e6,
+        flops as f64 / 1e6,
+        cfg.prefix_len() + TEXT_LEN + 7
+    );
+
+    // Batch-1 inference.
+    let one = batch(cfg, 1, 1);
+    for _ in 0..5 {
+        model.predict(&one.images, one.wrist.as_ref(), one.proprio.as_ref(), &one.text_ids, &one.text_len)?;
+    }
+    let mut lat = Vec::new();
+    for _ in 0..if train_steps == 0 { 500 } else { 50 } {
+        let t = Instant::now();
+        model::in_pool(|| model.predict(&one.images, one.wrist.as_ref(), one.proprio.as_ref(), &one.text_ids, &one.text_len))?;
+        lat.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let mean = lat.iter().sum::<f64>() / lat.len() as f64;
+    println!("inference batch 1: median {:.2} ms, mean {mean:.2} ms per 7-token action", median(lat));
+
+    if train_steps == 0 {
+        return Ok(());
+    }
+    // Training, batch 32.
+    let bs = 32;
+    let b = batch(cfg, bs, 2);
+    let mut opt = AdamW::new(vm.all_vars(), ParamsAdamW { lr: 1e-4, ..Default::default() })?;
+    for _ in 0..3 {
+        let (loss, _) = model.loss(&b, true)?;
+        opt.backward_step(&loss)?;
+    }
+    let (mut tf, mut tb, mut to) = (0.0, 0.0, 0.0);
+    let start = Instant::now();
+    for _ in 0..train_steps {
+        let (t0, t1, t2, t3) = model::in_pool(|| -> candle_core::Result<_> {
+            let t0 = Instant::now();
+            let (loss, _) = model.loss(&b, true)?;
+            let t1 = Instant::now();
+            let grads = loss.backward()?;
+            let t2 = Instant::now();
+            opt.step(&grads)?;
+            Ok((t0, t1, t2, Instant::now()))
+        })?;
+        tf += (t1 - t0).as_secs_f64();
+        tb += (t2 - t1).as_secs_f64();
+        to += (t3 - t2).as_secs_f64();
+    }
+    let total = start.elapsed().as_secs_f64();
+    let k = train_steps as f64;
+    println!(
+        "training batch {bs}: {:.1} samples/s ({:.1} ms/step: forward {:.1}, backward {:.1}, AdamW {:.1}); {:.1} GFLOP/s at 3x forward FLOPs",
+        bs as f64 * k / total,
+        1e3 * total / k,
+        1e3 * tf / k,
+        1e3 * tb / k,
+        1e3 * to / k,
+        3.0 * flops as f64 * bs as f64 * k / total / 1e9
+    );
+    Ok(())
+}
+
+fn main() -> candle_core::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut presets = Vec::new();
+    let mut train_steps = 10;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--train-steps" => {
+                train_steps = it.next().and_then(|s| s.parse().ok()).unwrap_or(train_steps);
+            }
+            other => presets.push(other.to_string()),
+        }
+    }
+    if presets.is_empty() {
+        presets = vec!["tiny".into(), "small".into()];
+    }
+    let candle_elem = std::env::var("BENCH_CANDLE_THREADS").ok().and_then(|s| s.parse().ok()).or(Some(1));
+    let threads = model::configure_threads(None, candle_elem);
+    println!("threads: {threads} (candle elementwise: {candle_elem:?})");
+    for p in &presets {
+        let cfg = VlaConfig::preset(p).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        bench(p, &cfg, train_steps)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,67 @@
+//! Laying a bottle on the wine rack (LIBERO-Goal "put the wine bottle on the rack").
+//!
+//! The goal `On(wine_bottle_1, wine_rack_1_top_region)` holds when the bottle lies horizontal
+//! along x on the rack's top boards (tilted 31°, with a lip) with its origin, the base, inside the
+//! region's footprint. The hand grasps the neck top-down, lifts, pitches +90° about world y (tool
+//! pointing −x, so the base swings toward −x), moves over the rack, lowers, opens and backs off
+//! along +x, the tool axis, before rising: backing off toward −x, or rising first, drags the bottle
+//! off the boards after a momentary success.
+//!
+//! This is a [`PickPlace`] with a placing orientation and a retreat; this file holds the geometry.
+use super::pick_place::{PickNoise, PickPlace};
+use std::f64::consts::FRAC_PI_2;
+
+/// Parameters for laying a top-down-grasped bottle on a rack region.
+#[derive(Debug, Clone)]
+pub struct RackPlace {
+    pub bottle: String,
+    pub region: String,
+    /// Neck grasp height above the bottle's origin (its base).
+    pub neck_height: f64,
+    /// End-effector z while carrying and rotating.
+    pub carry_z: f64,
+    /// The bottle origin's offset from the region centre when the gripper opens.
+    pub release_offset: [f64; 3],
+    /// How far to back off along +x after opening.
+    pub retreat_x: f64,
+}
+
+impl RackPlace {
+    pub fn new(bottle: &str, region: &str) -> Self {
+        Self {
+            bottle: bottle.to_string(),
+            region: region.to_string(),
+            neck_height: 0.12,
+            carry_z: 1.30,
+            release_offset: [-0.013, -0.019, 0.043],
+            retreat_x: 0.08,
+        }
+    }
+
+    /// The equivalent pick-and-place: neck grasp, pitch +90° at carry height, release, retreat +x.
+    pub fn to_pick_place(&self) -> PickPlace {
+        let mut p = PickPlace::new(&self.bottle, &self.region);
+        p.grasp_offset = [0.0, 0.0, self.neck_height];
+        p.hover = 0.08;
+        p.carry_z = self.carry_z;
+        p.place_orientation = Some((0.0, FRAC_PI_2));
+        p.release_offset = self.release_offset;
+        p.retreat = [self.retreat_x, 0.0, 0.0];
+        p.rise = 0.08;
+        p.noise = PickNoise { grasp_xy: 0.002, grasp_z: 0.005, release_xy: 0.003, release_z: 0.003, height: 0.02, speed_spread: 0.3 };
+        p
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rack_is_a_pitched_pick_place_with_a_plus_x_retreat() {
+        let p = RackPlace::new("wine_bottle_1", "wine_rack_1_top_region").to_pick_place();
+        assert_eq!(p.place_orientation, Some((0.0, FRAC_PI_2)));
+        assert!(p.retreat[0] > 0.0 && p.retreat[1] == 0.0 && p.retreat[2] == 0.0);
+        assert!((p.grasp_offset[2] - 0.12).abs() < 1e-12);
+    }
+}

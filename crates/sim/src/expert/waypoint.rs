@@ -1,0 +1,241 @@
+//! The waypoint state machine shared by all scripted experts.
+//!
+//! A skill ([`Skill`]) hands out one [`Waypoint`] at a time, computed from live object poses when
+//! the phase begins; [`Scripted`] servos the end effector to it (optionally re-targeting every
+//! step onto a moving object) and asks for the next one when it is reached, when an object
+//! condition holds, or when the phase runs out of steps. Skills keep their own stage, so they can
+//! branch (e.g. re-grasp after a failed lift).
+use super::controller::{compose, dist, rotation_action, rotation_error, translation_action, add, quat_from_xyzw};
+use super::noise::Jitter;
+use super::Expert;
+use crate::env::Env;
+use crate::error::Result;
+use crate::obs::Observation;
+use nalgebra::UnitQuaternion;
+
+/// Re-target every step: the end-effector goal is `object position + offset`.
+#[derive(Debug, Clone)]
+pub struct Follow {
+    pub object: String,
+    pub offset: [f64; 3],
+}
+
+/// End the phase early once `object`'s coordinate `axis` is past `value` (above it when `above`).
+#[derive(Debug, Clone)]
+pub struct Until {
+    pub object: String,
+    pub axis: usize,
+    pub value: f64,
+    pub above: bool,
+}
+
+/// One phase of a scripted motion.
+#[derive(Debug, Clone)]
+pub struct Waypoint {
+    pub name: &'static str,
+    pub pos: [f64; 3],
+    pub rot: UnitQuaternion<f64>,
+    pub gripper: f32,
+    /// Largest translation action norm (≤ 1, i.e. ≤ 5 cm per step).
+    pub speed: f64,
+    /// Largest rotation action norm (≤ 1, i.e. ≤ 0.5 rad per step).
+    pub rot_speed: f64,
+    pub pos_tol: f64,
+    pub rot_tol: f64,
+    /// The phase lasts at least this many steps (gripper closing, settling).
+    pub min_steps: usize,
+    /// ... and at most this many, reached or not.
+    pub max_steps: usize,
+    pub follow: Option<Follow>,
+    pub until: Option<Until>,
+    /// Per-step uniform noise on the translation action (action units), for free-space moves.
+    pub wobble: f64,
+}
+
+impl Waypoint {
+    /// A move to `pos` / `rot` with default speed and tolerances (1 cm, 0.05 rad, ≤ 150 steps).
+    pub fn to(name: &'static str, pos: [f64; 3], rot: UnitQuaternion<f64>, gripper: f32) -> Self {
+        Self {
+            name,
+            pos,
+            rot,
+            gripper,
+            speed: 1.0,
+            rot_speed: 1.0,
+            pos_tol: 0.01,
+            rot_tol: 0.05,
+            min_steps: 0,
+            max_steps: 150,
+            follow: None,
+            until: None,
+            wobble: 0.0,
+        }
+    }
+
+    /// Stay at `pos` / `rot` for exactly `steps` steps (e.g. while the gripper closes).
+    pub fn hold(name: &'static str, pos: [f64; 3], rot: UnitQuaternion<f64>, gripper: f32, steps: usize) -> Self {
+        let mut w = Self::to(name, pos, rot, gripper);
+        w.pos_tol = f64::INFINITY;
+        w.rot_tol = f64::INFINITY;
+        w.min_steps = steps;
+        w.max_steps = steps;
+        w
+    }
+
+    pub fn speed(mut self, s: f64) -> Self {
+        self.speed = s;
+        self
+    }
+    pub fn rot_speed(mut self, s: f64) -> Self {
+        self.rot_speed = s;
+        self
+    }
+    pub fn tol(mut self, pos: f64, rot: f64) -> Self {
+        self.pos_tol = pos;
+        self.rot_tol = rot;
+        self
+    }
+    pub fn steps(mut self, min: usize, max: usize) -> Self {
+        self.min_steps = min;
+        self.max_steps = max.max(min);
+        self
+    }
+    pub fn follow(mut self, object: &str, offset: [f64; 3]) -> Self {
+        self.follow = Some(Follow { object: object.to_string(), offset });
+        self
+    }
+    pub fn until(mut self, object: &str, axis: usize, value: f64, above: bool) -> Self {
+        self.until = Some(Until { object: object.to_string(), axis, value, above });
+        self
+    }
+    pub fn wobble(mut self, w: f64) -> Self {
+        self.wobble = w;
+        self
+    }
+}
+
+/// A task script: hands out the next waypoint from live state, or `None` when it is done.
+pub trait Skill: Send {
+    fn next(&mut self, env: &mut dyn Env, obs: &Observation, jitter: &mut Jitter) -> Result<Option<Waypoint>>;
+}
+
+/// Most phase switches one `act` call may make (a guard against scripts of zero-length phases).
+const MAX_SWITCHES: usize = 16;
+
+/// An [`Expert`] driving a [`Skill`]'s waypoints with the pose servo.
+pub struct Scripted<S: Skill> {
+    skill: S,
+    jitter: Jitter,
+    current: Option<Waypoint>,
+    in_phase: usize,
+    step: usize,
+    finished: bool,
+    grasp_started: Option<usize>,
+    last_gripper: f32,
+    log: Vec<(&'static str, usize)>,
+}
+
+impl<S: Skill> Scripted<S> {
+    /// Runs `skill`, drawing per-step noise from `jitter` (the stream the skill was built from).
+    pub fn new(skill: S, jitter: Jitter) -> Self {
+        Self {
+            skill,
+            jitter,
+            current: None,
+            in_phase: 0,
+            step: 0,
+            finished: false,
+            grasp_started: None,
+            last_gripper: -1.0,
+            log: Vec::new(),
+        }
+    }
+
+    fn phase_done(&self, w: &Waypoint, obs: &Observation, env: &mut dyn Env) -> Result<bool> {
+        if self.in_phase >= w.max_steps {
+            tracing::debug!(phase = w.name, step = self.step, "phase ran out of steps");
+            return Ok(true);
+        }
+        if self.in_phase < w.min_steps {
+            return Ok(false);
+        }
+        if let Some(u) = &w.until {
+            let p = env.object_pose(&u.object)?.pos[u.axis];
+            if (u.above && p >= u.value) || (!u.above && p <= u.value) {
+                return Ok(true);
+            }
+        }
+        let rot_err = rotation_error(&quat_from_xyzw(obs.ee_quat), &w.rot).norm();
+        Ok(dist(obs.ee_pos, w.pos) <= w.pos_tol && rot_err <= w.rot_tol)
+    }
+}
+
+impl<S: Skill> Expert for Scripted<S> {
+    fn act(&mut self, env: &mut dyn Env, obs: &Observation) -> Result<[f32; 7]> {
+        for _ in 0..MAX_SWITCHES {
+            if self.finished {
+                break;
+            }
+            if self.current.is_none() {
+                match self.skill.next(env, obs, &mut self.jitter)? {
+                    Some(w) => {
+                        self.log.push((w.name, self.step));
+                        self.current = Some(w);
+                        self.in_phase = 0;
+                    }
+                    None => {
+                        self.finished = true;
+                        break;
+                    }
+                }
+            }
+            let Some(mut w) = self.current.take() else { continue };
+            if let Some(f) = &w.follow {
+                w.pos = add(env.object_pose(&f.object)?.pos, f.offset);
+            }
+            if self.phase_done(&w, obs, env)? {
+                continue; // `current` stays None: the next loop turn asks for the next phase
+            }
+            let mut t = translation_action(obs.ee_pos, w.pos, w.speed);
+            if w.wobble > 0.0 {
+                for v in &mut t {
+                    *v += self.jitter.sym(w.wobble);
+                }
+            }
+            let r = rotation_action(&quat_from_xyzw(obs.ee_quat), &w.rot, w.rot_speed);
+            let a = compose(t, r, w.gripper);
+            if w.gripper > 0.0 && self.grasp_started.is_none() {
+                self.grasp_started = Some(self.step);
+            }
+            self.last_gripper = w.gripper;
+            self.current = Some(w);
+            self.in_phase += 1;
+            self.step += 1;
+            return Ok(a);
+        }
+        if !self.finished {
+            tracing::warn!(step = self.step, "expert switched phases {MAX_SWITCHES} times in one step; stopping");
+            self.finished = true;
+        }
+        Ok([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self.last_gripper])
+    }
+
+    fn finished(&self) -> bool {
+        self.finished
+    }
+
+    fn phase(&self) -> &str {
+        if self.finished {
+            return "done";
+        }
+        self.current.as_ref().map(|w| w.name).or_else(|| self.log.last().map(|l| l.0)).unwrap_or("start")
+    }
+
+    fn grasp_started(&self) -> Option<usize> {
+        self.grasp_started
+    }
+
+    fn phase_log(&self) -> &[(&'static str, usize)] {
+        &self.log
+    }
+}

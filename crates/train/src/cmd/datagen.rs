@@ -1,0 +1,338 @@
+//! `vla datagen`: demonstrations from the scripted experts in the real simulator, written in the
+//! official LIBERO HDF5 layout (one `<task>_demo.hdf5` per task, like LIBERO's own files).
+//!
+//! Every demo starts from a freshly sampled layout (LIBERO's placement sampler, seeded) plus a
+//! small seeded perturbation of the arm joints — never from the task's 50 official init states,
+//! which are held out for closed-loop evaluation; a layout whose objects all sit within 1 cm of an
+//! official one is refused. Only rollouts the environment's own success predicate accepts are kept.
+//! Each finished demo is its own part file (atomic rename), so a killed run continues where it
+//! stopped; parts are merged into the task file when all its demos exist.
+use anyhow::{bail, Context, Result};
+use data::format::{merge_parts, AttrValue, DatasetHeader, Demo, Image, ImageConvention, PartDir};
+use data::task_set::{parse_counts, parse_task_set, DemoCount};
+use data::tasks::Task;
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use sim::{Env, EnvOptions, RemoteEnv, Reset};
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Task set: core, pretrain, all, core:1,4, or suite/name lists.
+    #[arg(long, default_value = "core")]
+    pub tasks: String,
+    /// Demos per task: full, lt, lt-shuffled, or a list like 5,5,3 (one per task) or one number.
+    #[arg(long, default_value = "full")]
+    pub counts: String,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 2)]
+    pub workers: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 128)]
+    pub image_size: usize,
+    /// Also record the wrist camera.
+    #[arg(long)]
+    pub wrist: bool,
+    /// Faster rendering that changes the look (reflections off).
+    #[arg(long)]
+    pub fast_render: bool,
+    /// Step limit of one expert rollout.
+    #[arg(long, default_value_t = 600)]
+    pub max_steps: usize,
+    /// Rollouts tried per demo before giving up on the task.
+    #[arg(long, default_value_t = 6)]
+    pub max_attempts: usize,
+    /// Standard deviation (rad) of the seeded perturbation of the 7 arm joints at the start.
+    #[arg(long, default_value_t = 0.02)]
+    pub joint_noise: f64,
+}
+
+#[derive(Debug, Clone)]
+struct Job {
+    task: &'static Task,
+    slot: usize,
+}
+
+#[derive(Debug, Default, Clone, Serialize)]
+struct TaskTally {
+    task: String,
+    demos: usize,
+    attempts: usize,
+    failed_rollouts: usize,
+    refused_official_layouts: usize,
+    frames: usize,
+}
+
+const NOOP: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
+
+/// Demo file name LIBERO uses for a task.
+pub fn task_file(out: &Path, task: &Task) -> PathBuf {
+    out.join(format!("{}_demo.hdf5", task.name))
+}
+
+fn part_dir(out: &Path, task: &Task) -> PathBuf {
+    out.join(".parts").join(task.name)
+}
+
+fn attempt_seed(seed: u64, task: &Task, slot: usize, attempt: usize) -> u64 {
+    let mut h = data::hash::Fnv1a::default();
+    h.u64(seed);
+    h.str(&task.id());
+    h.u64(slot as u64);
+    h.u64(attempt as u64);
+    h.finish()
+}
+
+fn header_for(env: &dyn Env) -> DatasetHeader {
+    let info = env.info();
+    DatasetHeader {
+        env_name: info.problem_name.clone(),
+        problem_info: DatasetHeader::libero_problem_info(&info.problem_name, &info.bddl_language),
+        bddl_file_name: info.bddl_file.clone(),
+        bddl_file_content: info.bddl_content.clone(),
+        env_args: serde_json::from_str(&info.env_args_json).unwrap_or(serde_json::Value::Null),
+        image_convention: ImageConvention::OpenCv,
+    }
+}
+
+/// Horizontal positions of every movable object in the current scene.
+fn object_xy(env: &mut dyn Env) -> Result<Vec<[f64; 2]>> {
+    let names = env.info().movable_objects.clone();
+    names.iter().map(|n| env.object_pose(n).map(|p| [p.pos[0], p.pos[1]]).map_err(Into::into)).collect()
+}
+
+/// Object layouts of the official init states, for refusing look-alikes.
+fn official_layouts(env: &mut dyn Env) -> Result<Vec<Vec<[f64; 2]>>> {
+    let states = env.init_states()?;
+    let mut out = Vec::with_capacity(states.len());
+    for s in &states {
+        env.set_state(s)?;
+        out.push(object_xy(env)?);
+    }
+    Ok(out)
+}
+
+fn matches_official(layout: &[[f64; 2]], official: &[Vec<[f64; 2]>]) -> bool {
+    official.iter().any(|o| {
+        o.len() == layout.len() && o.iter().zip(layout).all(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]) < 0.01)
+    })
+}
+
+struct Worker {
+    exe: PathBuf,
+    id: usize,
+    opts: EnvOptions,
+    env: Option<(String, RemoteEnv, Vec<Vec<[f64; 2]>>)>,
+}
+
+impl Worker {
+    fn env_for(&mut self, task: &Task) -> Result<(&mut RemoteEnv, &[Vec<[f64; 2]>])> {
+        if self.env.as_ref().map(|(n, _, _)| n.as_str()) != Some(task.name) {
+            self.env = None;
+            let mut env = RemoteEnv::spawn(&self.exe, &["sim-worker"], self.id, task.suite.as_str(), task.name, &self.opts)
+                .with_context(|| format!("opening {} in worker {}", task.id(), self.id))?;
+            let official = official_layouts(&mut env)?;
+            self.env = Some((task.name.to_string(), env, official));
+        }
+        let (_, env, official) = self.env.as_mut().context("worker environment missing")?;
+        Ok((env, official))
+    }
+}
+
+/// Result of one rollout attempt.
+enum Attempt {
+    Kept(Box<Demo>),
+    Failed,
+    RefusedOfficialLayout,
+}
+
+fn image_of(obs: &sim::Observation) -> Result<Image> {
+    Image::new(obs.image_size, obs.image_size, obs.agentview.clone()).map_err(|e| anyhow::anyhow!(e))
+}
+
+fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64, a: &Args) -> Result<Attempt> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    env.reset(&Reset::Sampled(seed))?;
+    if matches_official(&object_xy(env)?, official) {
+        return Ok(Attempt::RefusedOfficialLayout);
+    }
+    // Perturb the arm joints (qpos[0..7] follow the time entry) and let the scene settle.
+    let mut state = env.get_state()?;
+    for j in 0..7 {
+        let n: f64 = rng.sample(rand_distr::StandardNormal);
+        state[1 + j] += a.joint_noise * n;
+    }
+    env.set_state(&state)?;
+    let mut obs = env.step(&NOOP)?.obs;
+    for _ in 0..4 {
+        obs = env.step(&NOOP)?.obs;
+    }
+    let mut expert = sim::expert::expert_for(task.suite.as_str(), task.name, seed)?;
+    let mut d = Demo { init_state: env.get_state()?, model_file: env.model_xml()?, ..Default::default() };
+    let mut wrist = Vec::new();
+    for _ in 0..a.max_steps {
+        if expert.finished() {
+            break;
+        }
+        let action = expert.act(env, &obs)?;
+        d.states.push(env.get_state()?);
+        d.agentview.push(image_of(&obs)?);
+        if let Some(w) = &obs.wrist {
+            wrist.push(Image::new(obs.image_size, obs.image_size, w.clone()).map_err(|e| anyhow::anyhow!(e))?);
+        }
+        d.robot_states.push(obs.robot_state());
+        d.gripper_states.push(obs.gripper_qpos);
+        d.joint_states.push(obs.joint_pos);
+        d.ee_states.push(obs.ee_state());
+        d.actions.push(action.map(f64::from));
+        let out = env.step(&action)?;
+        d.rewards.push(u8::from(out.reward > 0.0));
+        d.dones.push(0);
+        obs = out.obs;
+    }
+    // Judge the final state, not a momentary one: settle, then ask the BDDL goal.
+    for _ in 0..10 {
+        env.step(&NOOP)?;
+    }
+    if !expert.finished() || !env.check_success()? || d.actions.is_empty() {
+        return Ok(Attempt::Failed);
+    }
+    if let Some(last) = d.dones.last_mut() {
+        *last = 1;
+    }
+    if !wrist.is_empty() {
+        d.eye_in_hand = Some(wrist);
+    }
+    d.extra.insert("source_seed".into(), AttrValue::Int(seed as i64));
+    d.extra.insert("flag_matches_official_init".into(), AttrValue::Bool(false));
+    d.extra.insert("expert".into(), AttrValue::Text(format!("sim::expert/{}", task.name)));
+    Ok(Attempt::Kept(Box::new(d)))
+}
+
+pub fn run(a: Args) -> Result<()> {
+    anyhow::ensure!(a.workers >= 1, "--workers must be at least 1");
+    let tasks = parse_task_set(&a.tasks)?;
+    let counts = parse_counts(&a.counts, &tasks)?;
+    let counts: Vec<usize> = counts
+        .iter()
+        .zip(&tasks)
+        .map(|(c, t)| match c {
+            DemoCount::Exactly(n) => Ok(*n),
+            DemoCount::All => bail!("--counts all has no meaning for datagen ({}): give a number", t.id()),
+        })
+        .collect::<Result<_>>()?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let exe = std::env::current_exe().context("locating the vla executable")?;
+    let opts = EnvOptions { image_size: a.image_size, wrist: a.wrist, fast_render: a.fast_render, ..Default::default() };
+
+    let mut jobs = VecDeque::new();
+    let mut done_already = 0usize;
+    let mut tallies: Vec<TaskTally> = Vec::new();
+    for (task, &n) in tasks.iter().zip(&counts) {
+        tallies.push(TaskTally { task: task.id(), ..Default::default() });
+        if task_file(&a.out, task).exists() {
+            done_already += n;
+            continue;
+        }
+        let parts = PartDir::create(part_dir(&a.out, task))?;
+        parts.remove_stale_tmp()?;
+        for slot in 0..n {
+            if parts.is_finished(slot) {
+                done_already += 1;
+            } else {
+                jobs.push_back(Job { task, slot });
+            }
+        }
+    }
+    let total: usize = counts.iter().sum();
+    tracing::info!("datagen: {} tasks, {total} demos ({done_already} already done), {} workers", tasks.len(), a.workers);
+    let bar = ProgressBar::new(total as u64).with_position(done_already as u64);
+    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} demos {elapsed_precise} eta {eta} {msg}")?);
+    let started = Instant::now();
+    let queue = Mutex::new(jobs);
+    let tally = Mutex::new(tallies);
+    let new_demos = Mutex::new(0usize);
+    let results: Vec<Result<()>> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..a.workers)
+            .map(|id| {
+                let (exe, opts, queue, tally, bar, a, new_demos, tasks) = (&exe, &opts, &queue, &tally, &bar, &a, &new_demos, &tasks);
+                s.spawn(move || -> Result<()> {
+                    let mut w = Worker { exe: exe.clone(), id, opts: opts.clone(), env: None };
+                    loop {
+                        let Some(job) = queue.lock().map_err(|_| anyhow::anyhow!("queue poisoned"))?.pop_front() else {
+                            return Ok(());
+                        };
+                        let ti = tasks.iter().position(|t| t.name == job.task.name).unwrap_or(0);
+                        let mut kept = false;
+                        for attempt in 0..a.max_attempts {
+                            let seed = attempt_seed(a.seed, job.task, job.slot, attempt);
+                            let (env, official) = w.env_for(job.task)?;
+                            let header = header_for(&*env);
+                            let r = rollout(env, official, job.task, seed, a)?;
+                            let mut t = tally.lock().map_err(|_| anyhow::anyhow!("tally poisoned"))?;
+                            t[ti].attempts += 1;
+                            match r {
+                                Attempt::Kept(d) => {
+                                    t[ti].demos += 1;
+                                    t[ti].frames += d.len();
+                                    drop(t);
+                                    PartDir::create(part_dir(&a.out, job.task))?.write(job.slot, &header, &d)?;
+                                    kept = true;
+                                    break;
+                                }
+                                Attempt::Failed => t[ti].failed_rollouts += 1,
+                                Attempt::RefusedOfficialLayout => t[ti].refused_official_layouts += 1,
+                            }
+                        }
+                        if !kept {
+                            bail!("{}: no successful expert rollout for demo {} in {} attempts", job.task.id(), job.slot, a.max_attempts);
+                        }
+                        *new_demos.lock().map_err(|_| anyhow::anyhow!("poisoned"))? += 1;
+                        bar.inc(1);
+                        bar.set_message(job.task.name.chars().take(40).collect::<String>());
+                    }
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked")))).collect()
+    });
+    bar.finish();
+    for r in results {
+        r?;
+    }
+    // Merge every complete task into its file.
+    for (task, &n) in tasks.iter().zip(&counts) {
+        let file = task_file(&a.out, task);
+        if file.exists() {
+            continue;
+        }
+        let parts = PartDir::create(part_dir(&a.out, task))?;
+        let finished = parts.finished()?;
+        anyhow::ensure!(finished.len() >= n, "{}: {} of {n} demos finished", task.id(), finished.len());
+        let header = parts.open(finished[0])?.header().clone();
+        let summary = merge_parts(parts.dir(), &header, &file)?;
+        std::fs::remove_dir_all(parts.dir()).ok();
+        tracing::info!("{}: {} demos, {} frames", file.display(), summary.demos, summary.frames);
+    }
+    let _ = std::fs::remove_dir(a.out.join(".parts"));
+    let secs = started.elapsed().as_secs_f64();
+    let made = *new_demos.lock().map_err(|_| anyhow::anyhow!("poisoned"))?;
+    let tallies = tally.into_inner().map_err(|_| anyhow::anyhow!("poisoned"))?;
+    println!("{:<75} {:>5} {:>8} {:>7} {:>7} {:>8}", "task", "demos", "attempts", "failed", "refused", "frames");
+    for t in &tallies {
+        println!("{:<75} {:>5} {:>8} {:>7} {:>7} {:>8}", t.task, t.demos, t.attempts, t.failed_rollouts, t.refused_official_layouts, t.frames);
+    }
+    println!("{made} new demos in {secs:.0} s ({:.1} demos/hour) with {} workers", made as f64 * 3600.0 / secs.max(1e-9), a.workers);
+    crate::rundir::write_json(&a.out.join("datagen-last-run.json"), &serde_json::json!({
+        "tasks": tallies, "new_demos": made, "seconds": secs, "workers": a.workers, "seed": a.seed,
+        "image_size": a.image_size, "fast_render": a.fast_render,
+    }))?;
+    Ok(())
+}

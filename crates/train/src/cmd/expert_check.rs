@@ -1,0 +1,340 @@
+//! `vla expert-check`: runs the scripted experts from the official init states of their tasks in
+//! parallel simulator workers and prints a per-task success table. Exits non-zero when a task is
+//! below `--min-rate`, so it doubles as the acceptance check of the demonstration source.
+//!
+//! Each worker thread owns one `vla sim-worker` process and keeps it while consecutive episodes
+//! belong to the same task (opening a scene costs seconds; resetting it a fraction of one).
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use sim::expert::{expert_for, run_episode, supported_tasks, tasks_in, TaskSet};
+use sim::{Env, EnvOptions, LocalEnv, RemoteEnv, Reset};
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::time::Instant;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Tasks: core, pretrain, all, or comma-separated suite/task names.
+    #[arg(long, default_value = "core")]
+    pub tasks: String,
+    /// Episodes per task, from official init states `--first-init ..`.
+    #[arg(long, default_value_t = 50)]
+    pub episodes: usize,
+    /// First official init state to use.
+    #[arg(long, default_value_t = 0)]
+    pub first_init: usize,
+    /// Worker processes (0 = run in this process, one episode at a time).
+    #[arg(long, default_value_t = 2)]
+    pub workers: usize,
+    /// Faster rendering that changes the look (reflections off).
+    #[arg(long)]
+    pub fast_render: bool,
+    #[arg(long, default_value_t = 128)]
+    pub image_size: usize,
+    /// Step limit of one expert episode.
+    #[arg(long, default_value_t = 600)]
+    pub max_steps: usize,
+    /// Fail (exit non-zero) when a task's success rate is below this.
+    #[arg(long, default_value_t = 0.9)]
+    pub min_rate: f64,
+    /// Base of the per-episode expert seeds.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print every episode (phases with their start steps) as it finishes.
+    #[arg(long)]
+    pub verbose: bool,
+    /// Also write the per-episode results here as JSON.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone)]
+struct Job {
+    task: usize,
+    init: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+struct EpisodeResult {
+    suite: String,
+    task: String,
+    init: usize,
+    seed: u64,
+    success: bool,
+    finished: bool,
+    steps: usize,
+    grasp_step: Option<usize>,
+    wall_s: f64,
+    error: Option<String>,
+    phases: Vec<(String, usize)>,
+}
+
+/// The tasks a `--tasks` value names.
+fn parse_tasks(spec: &str) -> Result<Vec<(String, String)>> {
+    let own = |v: Vec<(&str, &str)>| v.into_iter().map(|(s, t)| (s.to_string(), t.to_string())).collect();
+    match spec.trim() {
+        "core" => Ok(own(tasks_in(TaskSet::Core))),
+        "pretrain" => Ok(own(tasks_in(TaskSet::Pretrain))),
+        "all" => Ok(own(supported_tasks())),
+        list => {
+            let mut out = Vec::new();
+            for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+                match item.split_once('/') {
+                    Some((s, t)) => out.push((s.to_string(), t.to_string())),
+                    None => {
+                        let hits: Vec<_> = supported_tasks().into_iter().filter(|(_, t)| *t == item).collect();
+                        match hits.as_slice() {
+                            [(s, t)] => out.push((s.to_string(), t.to_string())),
+                            [] => bail!("--tasks: no supported task named {item:?} (give suite/task, or core, pretrain, all)"),
+                            _ => bail!("--tasks: {item:?} is ambiguous; give it as suite/task"),
+                        }
+                    }
+                }
+            }
+            if out.is_empty() {
+                bail!("--tasks {spec:?} names no task");
+            }
+            Ok(out)
+        }
+    }
+}
+
+/// Seed of one episode: distinct per task and init state, shifted by `--seed`.
+fn episode_seed(base: u64, task: usize, init: usize) -> u64 {
+    base.wrapping_mul(1_000_003).wrapping_add((task as u64) * 1000 + init as u64)
+}
+
+/// Takes the next job, preferring one of the task this worker has open.
+fn take_job(queue: &Mutex<VecDeque<Job>>, current: Option<usize>) -> Option<Job> {
+    let mut q = queue.lock().ok()?;
+    if let Some(t) = current {
+        if let Some(i) = q.iter().position(|j| j.task == t) {
+            return q.remove(i);
+        }
+    }
+    q.pop_front()
+}
+
+fn run_one(env: &mut dyn Env, suite: &str, task: &str, job: &Job, a: &Args) -> (sim::Result<sim::expert::Episode>, u64) {
+    let seed = episode_seed(a.seed, job.task, job.init);
+    let r = expert_for(suite, task, seed).and_then(|mut ex| run_episode(env, ex.as_mut(), &Reset::Init(job.init), a.max_steps, false));
+    (r, seed)
+}
+
+fn worker(id: usize, tasks: &[(String, String)], queue: &Mutex<VecDeque<Job>>, a: &Args, opts: &EnvOptions, bar: &ProgressBar, results: &Mutex<Vec<EpisodeResult>>) -> Result<()> {
+    let exe = std::env::current_exe().context("locating the vla executable")?;
+    let mut env: Option<(usize, Box<dyn Env>)> = None;
+    while let Some(job) = take_job(queue, env.as_ref().map(|e| e.0)) {
+        let (suite, task) = &tasks[job.task];
+        if env.as_ref().map(|e| e.0) != Some(job.task) {
+            drop(env.take()); // close the previous scene before opening the next
+            let e: Box<dyn Env> = if a.workers == 0 {
+                Box::new(LocalEnv::open(suite, task, opts).with_context(|| format!("opening {suite}/{task}"))?)
+            } else {
+                Box::new(RemoteEnv::spawn(&exe, &["sim-worker"], id, suite, task, opts).with_context(|| format!("worker {id}: opening {suite}/{task}"))?)
+            };
+            env = Some((job.task, e));
+        }
+        let Some((_, e)) = env.as_mut() else { continue };
+        let t = Instant::now();
+        let (r, seed) = run_one(e.as_mut(), suite, task, &job, a);
+        let mut res = EpisodeResult {
+            suite: suite.clone(),
+            task: task.clone(),
+            init: job.init,
+            seed,
+            success: false,
+            finished: false,
+            steps: 0,
+            grasp_step: None,
+            wall_s: t.elapsed().as_secs_f64(),
+            error: None,
+            phases: Vec::new(),
+        };
+        match r {
+            Ok(ep) => {
+                res.success = ep.success;
+                res.finished = ep.finished;
+                res.steps = ep.steps;
+                res.grasp_step = ep.grasp_step;
+                res.phases = ep.phases.iter().map(|(n, s)| (n.to_string(), *s)).collect();
+            }
+            Err(err) => {
+                // A crashed or hung worker is replaced; the episode counts as a failure.
+                tracing::warn!(worker = id, task = %task, init = job.init, "episode failed: {err}");
+                if let sim::SimError::Invalid(_) = err {
+                    return Err(err.into());
+                }
+                res.error = Some(err.to_string());
+                env = None;
+            }
+        }
+        if a.verbose {
+            let phases: Vec<String> = res.phases.iter().map(|(n, s)| format!("{n}@{s}")).collect();
+            bar.println(format!(
+                "{} init {:2}: {} in {} steps ({:.1} s){} [{}]",
+                task,
+                job.init,
+                if res.success { "success" } else { "FAIL" },
+                res.steps,
+                res.wall_s,
+                res.error.as_ref().map(|e| format!(" error: {e}")).unwrap_or_default(),
+                phases.join(" ")
+            ));
+        }
+        bar.inc(1);
+        if let Ok(mut r) = results.lock() {
+            r.push(res);
+            let ok = r.iter().filter(|x| x.success).count();
+            bar.set_message(format!("{ok}/{} succeeded", r.len()));
+        }
+    }
+    Ok(())
+}
+
+#[derive(Debug, Default)]
+struct Row {
+    episodes: usize,
+    successes: usize,
+    errors: usize,
+    steps: usize,
+    wall_s: f64,
+}
+
+fn write_json(path: &PathBuf, results: &[EpisodeResult]) -> Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    let text = serde_json::to_string_pretty(results)?;
+    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let tasks = parse_tasks(&a.tasks)?;
+    for (s, t) in &tasks {
+        expert_for(s, t, 0)?; // unsupported tasks fail here, before any worker starts
+    }
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let opts = EnvOptions { image_size: a.image_size, fast_render: a.fast_render, ..Default::default() };
+    let jobs: VecDeque<Job> = (0..tasks.len()).flat_map(|task| (a.first_init..a.first_init + a.episodes).map(move |init| Job { task, init })).collect();
+    let total = jobs.len();
+    let queue = Mutex::new(jobs);
+    let results = Mutex::new(Vec::new());
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes, eta {eta} — {msg}")
+            .map_err(|e| anyhow::anyhow!("progress bar template: {e}"))?
+            .progress_chars("=> "),
+    );
+    let t0 = Instant::now();
+    let threads = a.workers.max(1);
+    let outcomes: Vec<Result<()>> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..threads)
+            .map(|id| {
+                let (tasks, queue, a, opts, bar, results) = (&tasks, &queue, &a, &opts, &bar, &results);
+                s.spawn(move || worker(id, tasks, queue, a, opts, bar, results))
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked")))).collect()
+    });
+    bar.finish_and_clear();
+    for o in outcomes {
+        o?;
+    }
+    let mut results = results.into_inner().map_err(|_| anyhow::anyhow!("results lock poisoned"))?;
+    results.sort_by(|x, y| (x.suite.as_str(), x.task.as_str(), x.init).cmp(&(y.suite.as_str(), y.task.as_str(), y.init)));
+    if let Some(p) = &a.out {
+        write_json(p, &results)?;
+    }
+    let loadavg = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "expert check: {} tasks x {} episodes (init {}..{}), {} workers, {:.0} s, load {}",
+        tasks.len(),
+        a.episodes,
+        a.first_init,
+        a.first_init + a.episodes - 1,
+        threads,
+        t0.elapsed().as_secs_f64(),
+        loadavg.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
+    );
+    println!("{:<90} {:>7} {:>6} {:>7} {:>7} {:>6}", "task", "success", "rate", "steps", "s/ep", "errors");
+    let mut below = Vec::new();
+    let mut all = Row::default();
+    for (suite, task) in &tasks {
+        let mut r = Row::default();
+        for x in results.iter().filter(|x| &x.suite == suite && &x.task == task) {
+            r.episodes += 1;
+            r.successes += usize::from(x.success);
+            r.errors += usize::from(x.error.is_some());
+            r.steps += x.steps;
+            r.wall_s += x.wall_s;
+        }
+        let rate = r.successes as f64 / r.episodes.max(1) as f64;
+        let name = format!("{suite}/{task}");
+        println!(
+            "{:<90} {:>7} {:>6.2} {:>7.1} {:>7.1} {:>6}",
+            name,
+            format!("{}/{}", r.successes, r.episodes),
+            rate,
+            r.steps as f64 / r.episodes.max(1) as f64,
+            r.wall_s / r.episodes.max(1) as f64,
+            r.errors
+        );
+        if rate < a.min_rate {
+            below.push(format!("{name} ({rate:.2})"));
+        }
+        all.episodes += r.episodes;
+        all.successes += r.successes;
+        all.steps += r.steps;
+    }
+    println!(
+        "{:<90} {:>7} {:>6.2} {:>7.1}",
+        "total",
+        format!("{}/{}", all.successes, all.episodes),
+        all.successes as f64 / all.episodes.max(1) as f64,
+        all.steps as f64 / all.episodes.max(1) as f64
+    );
+    if !below.is_empty() {
+        bail!("{} task(s) below --min-rate {}: {}", below.len(), a.min_rate, below.join(", "));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn task_specs() {
+        assert_eq!(parse_tasks("core").unwrap().len(), 10);
+        assert_eq!(parse_tasks("all").unwrap().len(), supported_tasks().len());
+        let t = parse_tasks("libero_goal/put_the_wine_bottle_on_the_rack, put_the_cream_cheese_in_the_bowl").unwrap();
+        assert_eq!(t[0], ("libero_goal".to_string(), "put_the_wine_bottle_on_the_rack".to_string()));
+        assert_eq!(t[1].0, "libero_goal");
+        assert!(parse_tasks("no_such_task").is_err());
+        assert!(parse_tasks(" , ").is_err());
+    }
+
+    #[test]
+    fn seeds_differ_per_episode() {
+        let mut seen = std::collections::HashSet::new();
+        for task in 0..25 {
+            for init in 0..50 {
+                assert!(seen.insert(episode_seed(7, task, init)));
+            }
+        }
+    }
+
+    #[test]
+    fn workers_prefer_their_open_task() {
+        let q = Mutex::new(VecDeque::from(vec![Job { task: 0, init: 0 }, Job { task: 1, init: 0 }, Job { task: 1, init: 1 }]));
+        assert_eq!(take_job(&q, Some(1)).map(|j| (j.task, j.init)), Some((1, 0)));
+        assert_eq!(take_job(&q, None).map(|j| (j.task, j.init)), Some((0, 0)));
+        assert_eq!(take_job(&q, Some(0)).map(|j| (j.task, j.init)), Some((1, 1)));
+        assert!(take_job(&q, Some(0)).is_none());
+    }
+}

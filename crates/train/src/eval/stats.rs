@@ -1,0 +1,203 @@
+//! Closed-loop statistics of the paper's phase-wise failure analysis (§III-D): per-task counts
+//! n_appr / n_exec / n_succ, p_appr (Eq. 3), p_exec (Eq. 4), success rates with a Wilson 95%
+//! interval, relative risk per task (Eq. 5) and its geometric mean over the tail tasks (Eq. 6).
+//! All pure functions.
+use serde::{Deserialize, Serialize};
+
+/// How one rollout ended, in the paper's two phases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Never reached the primary object's vicinity.
+    ApproachFailed,
+    /// Reached it, then failed to complete the task.
+    ExecutionFailed,
+    Success,
+}
+
+/// Phase counts of one task.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PhaseCounts {
+    pub n_appr: usize,
+    pub n_exec: usize,
+    pub n_succ: usize,
+}
+
+impl PhaseCounts {
+    pub fn add(&mut self, o: Outcome) {
+        match o {
+            Outcome::ApproachFailed => self.n_appr += 1,
+            Outcome::ExecutionFailed => self.n_exec += 1,
+            Outcome::Success => self.n_succ += 1,
+        }
+    }
+    pub fn total(&self) -> usize {
+        self.n_appr + self.n_exec + self.n_succ
+    }
+    /// Eq. 3: unconditional probability of failing in the approach phase.
+    pub fn p_appr(&self) -> Option<f64> {
+        ratio(self.n_appr, self.total())
+    }
+    /// Eq. 4: probability of failing in execution given a successful approach.
+    pub fn p_exec(&self) -> Option<f64> {
+        ratio(self.n_exec, self.n_exec + self.n_succ)
+    }
+    pub fn success_rate(&self) -> Option<f64> {
+        ratio(self.n_succ, self.total())
+    }
+}
+
+fn ratio(a: usize, b: usize) -> Option<f64> {
+    (b > 0).then(|| a as f64 / b as f64)
+}
+
+/// Wilson score interval for a binomial proportion at 95% (z = 1.96).
+pub fn wilson_95(successes: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let (n, p) = (n as f64, successes as f64 / n as f64);
+    let denom = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / denom;
+    let half = z * ((p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt()) / denom;
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// Mean and sample standard deviation.
+pub fn mean_std(xs: &[f64]) -> (f64, f64) {
+    if xs.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let m = xs.iter().sum::<f64>() / xs.len() as f64;
+    if xs.len() < 2 {
+        return (m, 0.0);
+    }
+    let v = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (xs.len() - 1) as f64;
+    (m, v.sqrt())
+}
+
+/// Which phase a relative risk is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    Approach,
+    Execution,
+}
+
+/// A per-task relative risk and whether a zero correction was needed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RelativeRisk {
+    pub rr: f64,
+    /// True when a zero count forced the Haldane–Anscombe correction (+0.5 to the failure and
+    /// non-failure counts of this phase in both groups).
+    pub corrected: bool,
+}
+
+/// (failures, trials) of a phase.
+fn phase_counts(c: &PhaseCounts, phase: Phase) -> (usize, usize) {
+    match phase {
+        Phase::Approach => (c.n_appr, c.total()),
+        Phase::Execution => (c.n_exec, c.n_exec + c.n_succ),
+    }
+}
+
+/// Eq. 5: RR = p_phase(exposed) / p_phase(reference). A zero in either group's failures (or no
+/// trials of the phase) would make the ratio 0, infinite or undefined; then both groups get
+/// +0.5 failures and +0.5 non-failures (Haldane–Anscombe), which keeps the ratio finite and
+/// equal to 1 when both groups are zero. `None` when a group has no trials even after correction
+/// would be meaningless (no trials in both).
+pub fn relative_risk(exposed: &PhaseCounts, reference: &PhaseCounts, phase: Phase) -> Option<RelativeRisk> {
+    let (fe, ne) = phase_counts(exposed, phase);
+    let (fr, nr) = phase_counts(reference, phase);
+    if ne == 0 && nr == 0 {
+        return None;
+    }
+    let zero = fe == 0 || fr == 0 || ne == 0 || nr == 0;
+    let (fe, ne, fr, nr) = if zero {
+        (fe as f64 + 0.5, ne as f64 + 1.0, fr as f64 + 0.5, nr as f64 + 1.0)
+    } else {
+        (fe as f64, ne as f64, fr as f64, nr as f64)
+    };
+    Some(RelativeRisk { rr: (fe / ne) / (fr / nr), corrected: zero })
+}
+
+/// Eq. 6: geometric mean of per-task relative risks.
+pub fn geometric_mean(xs: &[f64]) -> Option<f64> {
+    if xs.is_empty() || xs.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+        return None;
+    }
+    Some((xs.iter().map(|x| x.ln()).sum::<f64>() / xs.len() as f64).exp())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn counts(a: usize, e: usize, s: usize) -> PhaseCounts {
+        PhaseCounts { n_appr: a, n_exec: e, n_succ: s }
+    }
+
+    #[test]
+    fn phase_probabilities_match_the_paper_definitions() {
+        // 90 rollouts, 10 approach failures, 20 execution failures.
+        let c = counts(10, 20, 60);
+        assert!((c.p_appr().unwrap() - 10.0 / 90.0).abs() < 1e-12);
+        assert!((c.p_exec().unwrap() - 20.0 / 80.0).abs() < 1e-12);
+        assert!((c.success_rate().unwrap() - 60.0 / 90.0).abs() < 1e-12);
+        assert_eq!(counts(0, 0, 0).p_appr(), None);
+        assert_eq!(counts(5, 0, 0).p_exec(), None);
+    }
+
+    #[test]
+    fn wilson_interval_known_values() {
+        let (lo, hi) = wilson_95(5, 10);
+        assert!((lo - 0.2366).abs() < 1e-3 && (hi - 0.7634).abs() < 1e-3, "{lo} {hi}");
+        let (lo, hi) = wilson_95(0, 30);
+        assert_eq!(lo, 0.0);
+        assert!((hi - 0.1135).abs() < 1e-3, "{hi}");
+        let (lo, hi) = wilson_95(30, 30);
+        assert!((lo - 0.8865).abs() < 1e-3 && hi == 1.0);
+    }
+
+    #[test]
+    fn relative_risk_and_geometric_mean() {
+        // Table 3, task 4: p_appr 0.111 (LT) vs 0.078 (FULL) at 90 rollouts each: 10/90 vs 7/90.
+        let rr = relative_risk(&counts(10, 20, 60), &counts(7, 20, 63), Phase::Approach).unwrap();
+        assert!(!rr.corrected);
+        assert!((rr.rr - 10.0 / 7.0).abs() < 1e-12);
+        // Zero in the reference: corrected and finite.
+        let rr = relative_risk(&counts(30, 0, 0), &counts(0, 5, 25), Phase::Approach).unwrap();
+        assert!(rr.corrected && rr.rr.is_finite() && rr.rr > 1.0);
+        // Both zero: exactly 1 after correction when trials are equal.
+        let rr = relative_risk(&counts(0, 3, 27), &counts(0, 4, 26), Phase::Approach).unwrap();
+        assert!(rr.corrected && (rr.rr - 1.0).abs() < 1e-12);
+        // No execution trials in the exposed group: corrected, still finite.
+        let rr = relative_risk(&counts(30, 0, 0), &counts(3, 9, 18), Phase::Execution).unwrap();
+        assert!(rr.corrected && rr.rr.is_finite());
+        let g = geometric_mean(&[4.0, 1.0, 0.25, 16.0]).unwrap();
+        assert!((g - 2.0).abs() < 1e-12);
+        assert_eq!(geometric_mean(&[]), None);
+    }
+
+    #[test]
+    fn table3_geometric_mean_of_the_approach_relative_risk() {
+        // Paper Table 3, tail tasks 4-10: p_appr under LT and FULL. Eq. 6 gives the reported
+        // RR_appr ≈ 400.89% (401.6% from the rounded table values). The same equations on the
+        // table's p_exec columns give ≈ 84.2%, not the 164.34% the text reports.
+        let lt = [0.111, 0.322, 0.189, 0.933, 0.433, 0.711, 0.411];
+        let full = [0.078, 0.022, 0.044, 0.100, 0.167, 0.422, 0.089];
+        let rr: Vec<f64> = lt.iter().zip(full).map(|(l, f)| l / f).collect();
+        assert!((geometric_mean(&rr).unwrap() - 4.0157).abs() < 1e-3);
+        let lt = [0.322, 0.533, 0.556, 0.067, 0.544, 0.244, 0.589];
+        let full = [0.244, 0.289, 0.667, 0.378, 0.422, 0.278, 0.800];
+        let rr: Vec<f64> = lt.iter().zip(full).map(|(l, f)| l / f).collect();
+        assert!((geometric_mean(&rr).unwrap() - 0.8418).abs() < 1e-3);
+    }
+
+    #[test]
+    fn mean_std_sample() {
+        let (m, s) = mean_std(&[1.0, 2.0, 3.0]);
+        assert!((m - 2.0).abs() < 1e-12 && (s - 1.0).abs() < 1e-12);
+    }
+}
