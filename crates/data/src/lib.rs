@@ -10,3 +10,5 @@ pub mod stream;
 pub mod task_set;
 pub mod tasks;
 pub mod format;
+pub mod loader;
+pub mod training_set;

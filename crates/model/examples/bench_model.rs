@@ -2,7 +2,7 @@
 //! action, KV-cached greedy decoding) and training throughput (batch 32, AdamW, samples/s).
 //!
 //! `cargo run --release -p model --example bench_model [tiny|small ...] [--train-steps N]`
-//! (`--train-steps 0`: inference only, 500 timed calls).
+//! (`--train-steps 0`: inference only, 500 timed calls; `--table`: parameter/FLOP table only).
 //! Threads: `model::configure_threads` (RAYON_NUM_THREADS, else one per core: 2 here); Candle's
 //! elementwise ops on the calling thread (set BENCH_CANDLE_THREADS=2 for Candle's barrier pool).
 //! Each training step runs inside `model::in_pool`.
@@ -23,7 +23,8 @@ fn batch(cfg: &VlaConfig, b: usize, seed: u64) -> Batch {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let dev = Device::Cpu;
     let s = cfg.image_size;
-    let mut img = || Tensor::from_vec((0..b * 3 * s * s).map(|_| rng.random::<f32>()).collect::<Vec<_>>(), (b, 3, s, s), &dev);
+    let mut img =
+        || Tensor::from_vec((0..b * 3 * s * s).map(|_| rng.random::<f32>()).collect::<Vec<_>>(), (b, 3, s, s), &dev);
     let images = img().unwrap();
     let wrist = if cfg.use_wrist { Some(img().unwrap()) } else { None };
     let proprio = cfg.use_proprio.then(|| Tensor::zeros((b, 8), candle_core::DType::F32, &dev).unwrap());
@@ -64,7 +65,9 @@ fn bench(name: &str, cfg: &VlaConfig, train_steps: usize) -> candle_core::Result
     let mut lat = Vec::new();
     for _ in 0..if train_steps == 0 { 500 } else { 50 } {
         let t = Instant::now();
-        model::in_pool(|| model.predict(&one.images, one.wrist.as_ref(), one.proprio.as_ref(), &one.text_ids, &one.text_len))?;
+        model::in_pool(|| {
+            model.predict(&one.images, one.wrist.as_ref(), one.proprio.as_ref(), &one.text_ids, &one.text_len)
+        })?;
         lat.push(t.elapsed().as_secs_f64() * 1e3);
     }
     let mean = lat.iter().sum::<f64>() / lat.len() as f64;
@@ -111,8 +114,33 @@ fn bench(name: &str, cfg: &VlaConfig, train_steps: usize) -> candle_core::Result
     Ok(())
 }
 
+/// Markdown table of parameters and FLOPs for the presets with and without the optional inputs.
+fn table() {
+    println!("| config | params | prefix tokens | fwd MFLOP/sample (16 text tok) | fwd MFLOP/sample (max_text_len) |");
+    println!("|---|---:|---:|---:|---:|");
+    for name in ["tiny", "small"] {
+        for (w, p) in [(false, false), (true, true)] {
+            let Ok(base) = VlaConfig::preset(name) else { continue };
+            let cfg = VlaConfig { use_wrist: w, use_proprio: p, ..base };
+            let label = if w { format!("{name} + wrist + proprio") } else { name.to_string() };
+            println!(
+                "| {label} | {} | {} | {:.1} | {:.1} ({} tok) |",
+                cfg.num_params(),
+                cfg.prefix_len(),
+                cfg.flops_per_sample_at(TEXT_LEN) as f64 / 1e6,
+                cfg.flops_per_sample() as f64 / 1e6,
+                cfg.max_text_len
+            );
+        }
+    }
+}
+
 fn main() -> candle_core::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.iter().any(|a| a == "--table") {
+        table();
+        return Ok(());
+    }
     let mut presets = Vec::new();
     let mut train_steps = 10;
     let mut it = args.iter();

@@ -54,7 +54,8 @@ impl Attention {
     pub fn decode_step(&self, x: &Tensor, cache: &mut KvCache, layer: usize, pos: &[usize]) -> Result<Tensor> {
         let qkv = self.qkv_proj.forward(x)?; // [B, 1, 3D]
         let (b, _, c) = qkv.dims3()?;
-        let ctx = with_f32(&qkv, "kv-cache decode", |data| cache.decode_attend(layer, data, pos, self.rope.as_deref()))?;
+        let ctx =
+            with_f32(&qkv, "kv-cache decode", |data| cache.decode_attend(layer, data, pos, self.rope.as_deref()))?;
         let ctx = Tensor::from_vec(ctx, (b, 1, c / 3), x.device())?;
         self.o_proj.forward(&ctx)
     }

@@ -32,10 +32,8 @@ pub fn save_weights(varmap: &VarMap, path: &Path) -> Result<()> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = std::path::PathBuf::from(tmp);
-    candle_core::safetensors::save(&tensors, &tmp).map_err(|e| ModelError::Format {
-        path: tmp.clone(),
-        msg: format!("writing failed: {e}"),
-    })?;
+    candle_core::safetensors::save(&tensors, &tmp)
+        .map_err(|e| ModelError::Format { path: tmp.clone(), msg: format!("writing failed: {e}") })?;
     std::fs::rename(&tmp, path).map_err(io_err(path))?;
     tracing::debug!(path = %path.display(), tensors = tensors.len(), "saved weights");
     Ok(())
@@ -78,11 +76,8 @@ pub fn load_weights(varmap: &VarMap, path: &Path) -> Result<()> {
                 dtype: format!("{:?}", view.dtype()),
             });
         }
-        let data: Vec<f32> = view
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let data: Vec<f32> =
+            view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         values.push((var, Tensor::from_vec(data, expected, &Device::Cpu)?));
     }
     let extra: Vec<String> = st.names().into_iter().filter(|n| !vars.contains_key(*n)).map(str::to_string).collect();

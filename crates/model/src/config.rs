@@ -127,31 +127,28 @@ impl VlaConfig {
                 return bad(field, "must be > 0".into());
             }
         }
-        if self.image_size % self.patch_size != 0 {
-            return bad(
-                "patch_size",
-                format!("{} does not divide image_size {}", self.patch_size, self.image_size),
-            );
+        if !self.image_size.is_multiple_of(self.patch_size) {
+            return bad("patch_size", format!("{} does not divide image_size {}", self.patch_size, self.image_size));
         }
-        if self.vision_width % self.vision_heads != 0 {
+        if !self.vision_width.is_multiple_of(self.vision_heads) {
             return bad(
                 "vision_heads",
                 format!("{} does not divide vision_width {}", self.vision_heads, self.vision_width),
             );
         }
-        if self.width % self.heads != 0 {
+        if !self.width.is_multiple_of(self.heads) {
             return bad("heads", format!("{} does not divide width {}", self.heads, self.width));
         }
-        if (self.width / self.heads) % 2 != 0 {
+        if !(self.width / self.heads).is_multiple_of(2) {
             return bad("heads", format!("head dim {} must be even for RoPE", self.width / self.heads));
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return bad("dropout", format!("{} is not in [0, 1)", self.dropout));
         }
-        if !(self.rope_theta > 1.0) {
+        if self.rope_theta.is_nan() || self.rope_theta <= 1.0 {
             return bad("rope_theta", format!("{} must be > 1", self.rope_theta));
         }
-        if !(self.norm_eps > 0.0) {
+        if self.norm_eps.is_nan() || self.norm_eps <= 0.0 {
             return bad("norm_eps", format!("{} must be > 0", self.norm_eps));
         }
         Ok(())
@@ -207,14 +204,11 @@ impl VlaConfig {
         let np = self.patches_per_image() as u64;
         let pdim = 3 * (self.patch_size * self.patch_size) as u64;
         let block = |t: u64, w: u64, hidden: u64| 2 * t * (4 * w * w + 3 * w * hidden) + 4 * t * t * w;
-        let per_image = 2 * np * pdim * vw
-            + self.vision_layers as u64 * block(np, vw, fv)
-            + 2 * np * (vw * d + d * d);
+        let per_image = 2 * np * pdim * vw + self.vision_layers as u64 * block(np, vw, fv) + 2 * np * (vw * d + d * d);
         let vision = per_image * self.num_cameras() as u64;
         let proprio = if self.use_proprio { 2 * PROPRIO_DIM as u64 * d } else { 0 };
         let t = (self.prefix_len() + text_len + ACTION_DIMS) as u64;
-        let lm = self.layers as u64 * block(t, d, self.mlp_hidden as u64)
-            + 2 * ACTION_DIMS as u64 * d * N_BINS as u64;
+        let lm = self.layers as u64 * block(t, d, self.mlp_hidden as u64) + 2 * ACTION_DIMS as u64 * d * N_BINS as u64;
         vision + proprio + lm
     }
 
@@ -258,9 +252,24 @@ impl VlaConfigOverrides {
             ($($f:ident),*) => { $( if let Some(v) = self.$f { c.$f = v; } )* };
         }
         set!(
-            image_size, patch_size, vision_width, vision_layers, vision_heads, vision_mlp,
-            use_wrist, use_proprio, width, layers, heads, mlp_hidden, text_vocab_size,
-            max_text_len, rope_theta, norm_eps, dropout, fused_attention
+            image_size,
+            patch_size,
+            vision_width,
+            vision_layers,
+            vision_heads,
+            vision_mlp,
+            use_wrist,
+            use_proprio,
+            width,
+            layers,
+            heads,
+            mlp_hidden,
+            text_vocab_size,
+            max_text_len,
+            rope_theta,
+            norm_eps,
+            dropout,
+            fused_attention
         );
         c.validate()?;
         Ok(c)
@@ -292,8 +301,7 @@ mod tests {
 
     #[test]
     fn overrides_apply_and_are_validated() {
-        let o: VlaConfigOverrides =
-            serde_json::from_str(r#"{"preset":"tiny","width":64,"use_wrist":true}"#).unwrap();
+        let o: VlaConfigOverrides = serde_json::from_str(r#"{"preset":"tiny","width":64,"use_wrist":true}"#).unwrap();
         let c = o.resolve().unwrap();
         assert_eq!(c.width, 64);
         assert!(c.use_wrist);

@@ -32,23 +32,14 @@ pub enum ModelError {
 
     /// A tensor of the model is missing from the checkpoint.
     #[error("checkpoint {path}: tensor `{tensor}` (shape {expected:?}) is missing from the file")]
-    MissingTensor {
-        path: PathBuf,
-        tensor: String,
-        expected: Vec<usize>,
-    },
+    MissingTensor { path: PathBuf, tensor: String, expected: Vec<usize> },
 
     /// A tensor in the checkpoint has a different shape than the model's.
     #[error(
         "checkpoint {path}: tensor `{tensor}` has shape {found:?} in the file but {expected:?} in \
          the model (was the checkpoint written with another model config?)"
     )]
-    ShapeMismatch {
-        path: PathBuf,
-        tensor: String,
-        expected: Vec<usize>,
-        found: Vec<usize>,
-    },
+    ShapeMismatch { path: PathBuf, tensor: String, expected: Vec<usize>, found: Vec<usize> },
 
     /// The checkpoint holds tensors the model does not have.
     #[error("checkpoint {path}: tensors not in the model: {names:?}")]
@@ -56,11 +47,7 @@ pub enum ModelError {
 
     /// A checkpoint tensor is stored in a dtype other than f32.
     #[error("checkpoint {path}: tensor `{tensor}` has dtype {dtype}, expected F32")]
-    DType {
-        path: PathBuf,
-        tensor: String,
-        dtype: String,
-    },
+    DType { path: PathBuf, tensor: String, dtype: String },
 
     /// A Candle error while moving checkpoint data into the model.
     #[error(transparent)]

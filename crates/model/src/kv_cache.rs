@@ -58,7 +58,13 @@ impl KvCache {
     }
 
     /// Attention output [B, D] for one new token per sample (`qkv` [B, 1, 3D]) at `pos[b]`.
-    pub fn decode_attend(&mut self, layer: usize, qkv: &[f32], pos: &[usize], rope: Option<&RopeTable>) -> Result<Vec<f32>> {
+    pub fn decode_attend(
+        &mut self,
+        layer: usize,
+        qkv: &[f32],
+        pos: &[usize],
+        rope: Option<&RopeTable>,
+    ) -> Result<Vec<f32>> {
         let (d, hd, h, cap) = (self.width(), self.head_dim, self.heads, self.cap);
         if pos.len() != self.batch || qkv.len() != self.batch * 3 * d || layer >= self.k.len() {
             bail!("kv-cache decode: {} positions / {} values for batch {}", pos.len(), qkv.len(), self.batch);

@@ -65,18 +65,12 @@ impl TextTokenizer {
         if max_len == 0 {
             return Err(ModelError::Tokenizer("max_len must be > 0".into()));
         }
-        let model = WordLevel::builder()
-            .unk_token(UNK_TOKEN.to_string())
-            .build()
-            .map_err(tk_err)?;
+        let model = WordLevel::builder().unk_token(UNK_TOKEN.to_string()).build().map_err(tk_err)?;
         let mut tk = Tokenizer::new(model);
         tk.with_normalizer(Some(Lowercase)).map_err(tk_err)?;
         tk.with_pre_tokenizer(Some(Whitespace));
         let trainer = WordLevelTrainer::builder()
-            .special_tokens(vec![
-                AddedToken::from(PAD_TOKEN, true),
-                AddedToken::from(UNK_TOKEN, true),
-            ])
+            .special_tokens(vec![AddedToken::from(PAD_TOKEN, true), AddedToken::from(UNK_TOKEN, true)])
             .show_progress(false)
             .vocab_size(usize::MAX)
             .build()
@@ -88,12 +82,10 @@ impl TextTokenizer {
 
     /// Wraps a trained tokenizer; `max_len` overrides (and installs) padding and truncation.
     fn from_tokenizer(mut tk: Tokenizer, max_len: Option<usize>) -> Result<Self> {
-        let pad_id = tk
-            .token_to_id(PAD_TOKEN)
-            .ok_or_else(|| ModelError::Tokenizer(format!("vocabulary has no {PAD_TOKEN}")))?;
-        let unk_id = tk
-            .token_to_id(UNK_TOKEN)
-            .ok_or_else(|| ModelError::Tokenizer(format!("vocabulary has no {UNK_TOKEN}")))?;
+        let pad_id =
+            tk.token_to_id(PAD_TOKEN).ok_or_else(|| ModelError::Tokenizer(format!("vocabulary has no {PAD_TOKEN}")))?;
+        let unk_id =
+            tk.token_to_id(UNK_TOKEN).ok_or_else(|| ModelError::Tokenizer(format!("vocabulary has no {UNK_TOKEN}")))?;
         let max_len = match max_len {
             Some(n) => n,
             None => match tk.get_padding().map(|p| &p.strategy) {
@@ -113,8 +105,7 @@ impl TextTokenizer {
             pad_type_id: 0,
             pad_token: PAD_TOKEN.to_string(),
         }));
-        tk.with_truncation(Some(TruncationParams { max_length: max_len, ..Default::default() }))
-            .map_err(tk_err)?;
+        tk.with_truncation(Some(TruncationParams { max_length: max_len, ..Default::default() })).map_err(tk_err)?;
         let mut raw = tk.clone();
         raw.with_padding(None);
         raw.with_truncation(None).map_err(tk_err)?;
@@ -169,10 +160,7 @@ impl TextTokenizer {
 
 impl std::fmt::Debug for TextTokenizer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("TextTokenizer")
-            .field("vocab_size", &self.vocab_size())
-            .field("max_len", &self.max_len)
-            .finish()
+        f.debug_struct("TextTokenizer").field("vocab_size", &self.vocab_size()).field("max_len", &self.max_len).finish()
     }
 }
 
@@ -245,11 +233,7 @@ mod tests {
         let mut words: Vec<String> = corpus()
             .iter()
             .flat_map(|s| {
-                s.to_lowercase()
-                    .replace('.', " . ")
-                    .split_whitespace()
-                    .map(str::to_string)
-                    .collect::<Vec<_>>()
+                s.to_lowercase().replace('.', " . ").split_whitespace().map(str::to_string).collect::<Vec<_>>()
             })
             .collect();
         words.sort();

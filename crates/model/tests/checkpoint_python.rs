@@ -38,10 +38,12 @@ print(json.dumps({k: [list(v.shape), str(v.dtype), float(v.astype('float64').sum
         let (shape, dtype, sum) = seen.get(name).unwrap_or_else(|| panic!("python did not find `{name}`"));
         assert_eq!(shape.as_slice(), var.dims(), "{name}");
         assert_eq!(dtype, "float32", "{name}");
-        let ours: f64 = var.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().map(|&v| v as f64).sum();
+        let ours: f64 =
+            var.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().map(|&v| v as f64).sum();
         assert!((ours - sum).abs() <= 1e-6 * (1.0 + ours.abs()), "{name}: sum {ours} vs python {sum}");
     }
-    for name in ["lm.layers.3.self_attn.qkv_proj.weight", "vision.camera_embed", "proprio.weight", "action_head.weight"] {
+    for name in ["lm.layers.3.self_attn.qkv_proj.weight", "vision.camera_embed", "proprio.weight", "action_head.weight"]
+    {
         assert!(seen.contains_key(name), "missing `{name}`");
     }
 }

@@ -37,7 +37,13 @@ fn check(cfg: &VlaConfig) {
     let m = model(cfg);
     let batch = common::random_batch(cfg, 5, 12, 21);
     let (toks, logits) = m
-        .predict_with_logits(&batch.images, batch.wrist.as_ref(), batch.proprio.as_ref(), &batch.text_ids, &batch.text_len)
+        .predict_with_logits(
+            &batch.images,
+            batch.wrist.as_ref(),
+            batch.proprio.as_ref(),
+            &batch.text_ids,
+            &batch.text_len,
+        )
         .unwrap();
     let (ref_toks, ref_logits) = full_recompute(&m, &batch);
     assert_eq!(toks, ref_toks);
@@ -45,7 +51,9 @@ fn check(cfg: &VlaConfig) {
     let d = logits.iter().zip(&ref_logits).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
     assert!(d < 1e-4, "max logit difference {d}");
     // The plain predict API agrees.
-    let p = m.predict(&batch.images, batch.wrist.as_ref(), batch.proprio.as_ref(), &batch.text_ids, &batch.text_len).unwrap();
+    let p = m
+        .predict(&batch.images, batch.wrist.as_ref(), batch.proprio.as_ref(), &batch.text_ids, &batch.text_len)
+        .unwrap();
     assert_eq!(p, toks);
 }
 

@@ -9,6 +9,8 @@ use model::{seeded_var_builder, Vla, VlaConfig};
 
 #[test]
 fn tiny_model_overfits_eight_samples() {
+    // Sets RAYON_NUM_THREADS (see model::threads); this binary runs a single test.
+    model::configure_threads(None, Some(1));
     let cfg = VlaConfig::tiny();
     let vm = VarMap::new();
     let model = Vla::new(&cfg, seeded_var_builder(&vm, 0)).unwrap();
@@ -33,7 +35,7 @@ fn tiny_model_overfits_eight_samples() {
             println!("step {step}: loss {l:.4} acc {a:.3}");
             break;
         }
-        opt.backward_step(&loss).unwrap();
+        model::in_pool(|| opt.backward_step(&loss)).unwrap();
     }
     let (step, loss) = reached.expect("did not reach 95% action-token accuracy in 300 steps");
     println!("reached >= 95% accuracy at step {step} (loss {loss:.4}, initial {:.4})", first_loss.unwrap());

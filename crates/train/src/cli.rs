@@ -20,6 +20,8 @@ enum Cmd {
     Inspect(crate::cmd::inspect::Args),
     /// Run the scripted experts from official init states and print a per-task success table.
     ExpertCheck(crate::cmd::expert_check::Args),
+    /// Train a policy: `vla train --config configs/lt.toml`.
+    Train(crate::cmd::train::Args),
     /// Serve one LIBERO environment over stdin/stdout (used by the worker pool; not for people).
     #[command(hide = true)]
     SimWorker,
@@ -36,6 +38,7 @@ fn dispatch(cli: Cli) -> ExitCode {
         Cmd::Datagen(a) => crate::cmd::datagen::run(a),
         Cmd::Inspect(a) => crate::cmd::inspect::run(a),
         Cmd::ExpertCheck(a) => crate::cmd::expert_check::run(a),
+        Cmd::Train(a) => crate::cmd::train::run(a),
         Cmd::SimWorker => sim::serve_stdio().map_err(anyhow::Error::from),
     };
     match r {

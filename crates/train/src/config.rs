@@ -21,22 +21,8 @@ pub enum ConfigError {
     Invalid { path: PathBuf, field: String, message: String },
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct ModelSection {
-    /// `tiny` (CI-sized) or `small`.
-    pub preset: String,
-    /// Override the preset's image size (pixels, square).
-    pub image_size: Option<usize>,
-    /// Add proprioception tokens (ee pose + gripper).
-    pub proprio: Option<bool>,
-}
-
-impl Default for ModelSection {
-    fn default() -> Self {
-        Self { preset: "tiny".into(), image_size: None, proprio: None }
-    }
-}
+/// `[model]`: a preset (`tiny` / `small`) plus optional per-field overrides (model crate).
+pub type ModelSection = model::VlaConfigOverrides;
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -225,8 +211,8 @@ impl Config {
     /// Checks values serde cannot: ranges, mutually dependent keys, existing paths.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let bad = |field: &str, message: String| Err(ConfigError::Invalid { path: path.into(), field: field.into(), message });
-        if !matches!(self.model.preset.as_str(), "tiny" | "small") {
-            return bad("model.preset", format!("unknown preset {:?}; expected \"tiny\" or \"small\"", self.model.preset));
+        if let Err(e) = self.model.resolve() {
+            return bad("model", e.to_string());
         }
         if !(0.0..=1.0).contains(&self.data.q) || !self.data.q.is_finite() {
             return bad("data.q", format!("{} is outside [0, 1] (paper Eq. 2)", self.data.q));

@@ -6,3 +6,4 @@ pub mod config;
 pub mod logging;
 pub mod rundir;
 pub mod schedule;
+pub mod trainer;

@@ -39,8 +39,25 @@ unsafe fn mm(
     beta: f32,
 ) {
     gemm::gemm(
-        m, n, k, dst, 1, dst_rs as isize, false, lhs, lhs_cs as isize, lhs_rs as isize, rhs,
-        rhs_cs as isize, rhs_rs as isize, 0.0, beta, false, false, false, Parallelism::None,
+        m,
+        n,
+        k,
+        dst,
+        1,
+        dst_rs as isize,
+        false,
+        lhs,
+        lhs_cs as isize,
+        lhs_rs as isize,
+        rhs,
+        rhs_cs as isize,
+        rhs_rs as isize,
+        0.0,
+        beta,
+        false,
+        false,
+        false,
+        Parallelism::None,
     );
 }
 
@@ -138,11 +155,10 @@ impl CustomOp1 for FusedAttention {
             |sc, bh| {
                 let (bi, hi) = (bh / h, bh % h);
                 self.probs(qkv, &dm, bi, hi, sc);
-                let optr = optr;
                 // SAFETY: task (bi, hi) alone writes out[bi, :, hi*hd..(hi+1)*hd]; v is read-only.
                 unsafe {
                     let v = qkv.as_ptr().add(bi * t * 3 * d + 2 * d + hi * hd);
-                    let o = optr.0.add(bi * t * d + hi * hd);
+                    let o = optr.get().add(bi * t * d + hi * hd);
                     mm(t, hd, t, o, d, sc.p.as_ptr(), t, 1, v, 3 * d, 1, 1.0);
                 }
             },
@@ -163,13 +179,12 @@ impl CustomOp1 for FusedAttention {
                     |sc, bh| {
                         let (bi, hi) = (bh / h, bh % h);
                         self.probs(qkv, &dm, bi, hi, sc);
-                        let gptr = gptr;
                         // SAFETY: task (bi, hi) alone writes the head-hi columns of batch bi in
                         // the q, k and v parts of dqkv; the inputs are read-only.
                         unsafe {
                             let v = qkv.as_ptr().add(bi * t * 3 * d + 2 * d + hi * hd);
                             let dov = dout.as_ptr().add(bi * t * d + hi * hd);
-                            let dv = gptr.0.add(bi * t * 3 * d + 2 * d + hi * hd);
+                            let dv = gptr.get().add(bi * t * 3 * d + 2 * d + hi * hd);
                             // dV = P^T dO
                             mm(t, hd, t, dv, 3 * d, sc.p.as_ptr(), 1, t, dov, d, 1, 1.0);
                             // dP = dO V^T
@@ -197,8 +212,8 @@ impl CustomOp1 for FusedAttention {
                             let base = (bi * t + ti) * 3 * d + hi * hd;
                             // SAFETY: disjoint head columns of this task (see above).
                             unsafe {
-                                std::ptr::copy_nonoverlapping(sc.q.as_ptr().add(ti * hd), gptr.0.add(base), hd);
-                                std::ptr::copy_nonoverlapping(sc.k.as_ptr().add(ti * hd), gptr.0.add(base + d), hd);
+                                std::ptr::copy_nonoverlapping(sc.q.as_ptr().add(ti * hd), gptr.get().add(base), hd);
+                                std::ptr::copy_nonoverlapping(sc.k.as_ptr().add(ti * hd), gptr.get().add(base + d), hd);
                             }
                         }
                     },
@@ -211,12 +226,7 @@ impl CustomOp1 for FusedAttention {
 }
 
 /// Multi-head attention of `qkv` [B, T, 3D] -> [B, T, D]; RoPE at positions 0..T if `rope`.
-pub fn fused_attention(
-    qkv: &Tensor,
-    heads: usize,
-    causal: bool,
-    rope: Option<&Arc<RopeTable>>,
-) -> Result<Tensor> {
+pub fn fused_attention(qkv: &Tensor, heads: usize, causal: bool, rope: Option<&Arc<RopeTable>>) -> Result<Tensor> {
     if heads == 0 {
         bail!("fused-attention: heads must be > 0");
     }
@@ -224,12 +234,7 @@ pub fn fused_attention(
 }
 
 /// The same attention from composed ops (head split + RoPE op, matmuls, custom softmax).
-pub fn composed_attention(
-    qkv: &Tensor,
-    heads: usize,
-    causal: bool,
-    rope: Option<&Arc<RopeTable>>,
-) -> Result<Tensor> {
+pub fn composed_attention(qkv: &Tensor, heads: usize, causal: bool, rope: Option<&Arc<RopeTable>>) -> Result<Tensor> {
     use super::rope::split_heads;
     let (b, t, c) = qkv.dims3()?;
     let d = c / 3;

@@ -64,11 +64,7 @@ pub fn cross_entropy(logits: &Tensor, targets: &[u32]) -> Result<Tensor> {
 pub fn accuracy(logits: &Tensor, targets: &[u32]) -> Result<f32> {
     let (n, c) = logits.dims2()?;
     with_f32(logits, "accuracy", |xs| {
-        let hits = xs
-            .chunks_exact(c)
-            .zip(targets)
-            .filter(|(row, &t)| argmax(row) == t as usize)
-            .count();
+        let hits = xs.chunks_exact(c).zip(targets).filter(|(row, &t)| argmax(row) == t as usize).count();
         Ok(hits as f32 / n.max(1) as f32)
     })
 }

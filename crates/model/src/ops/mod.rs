@@ -49,6 +49,13 @@ pub(crate) struct SyncPtr(pub *mut f32);
 unsafe impl Send for SyncPtr {}
 unsafe impl Sync for SyncPtr {}
 
+impl SyncPtr {
+    /// The pointer (a method, so closures capture the whole `Send` wrapper, not the field).
+    pub(crate) fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod testutil {
     use candle_core::{Device, Result, Tensor, Var};
@@ -68,13 +75,7 @@ pub(crate) mod testutil {
     }
 
     /// Compares d/dx sum(f(x) * r) from backprop with central finite differences.
-    pub fn check_grad_fd(
-        f: &dyn Fn(&Tensor) -> Result<Tensor>,
-        shape: &[usize],
-        seed: u64,
-        eps: f32,
-        tol: f32,
-    ) {
+    pub fn check_grad_fd(f: &dyn Fn(&Tensor) -> Result<Tensor>, shape: &[usize], seed: u64, eps: f32, tol: f32) {
         let dev = Device::Cpu;
         let x0 = randn(shape, seed, 1.0);
         let x = Var::from_vec(x0.clone(), shape, &dev).unwrap();
@@ -95,11 +96,7 @@ pub(crate) mod testutil {
             let mut m = x0.clone();
             m[i] -= eps;
             let fd = (eval(p) - eval(m)) / (2.0 * eps);
-            assert!(
-                (fd - g[i]).abs() <= tol * scale,
-                "element {i}: finite difference {fd} vs backprop {}",
-                g[i]
-            );
+            assert!((fd - g[i]).abs() <= tol * scale, "element {i}: finite difference {fd} vs backprop {}", g[i]);
         }
     }
 }

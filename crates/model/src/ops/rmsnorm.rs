@@ -57,9 +57,7 @@ impl CustomOp2 for RmsNormOp {
         }
         let mut y = vec![0f32; x.len()];
         let chunk = rows_per_task(x.len() / d, d) * d;
-        y.par_chunks_mut(chunk)
-            .zip(x.par_chunks(chunk))
-            .for_each(|(yc, xc)| norm_rows(yc, xc, w, self.eps));
+        y.par_chunks_mut(chunk).zip(x.par_chunks(chunk)).for_each(|(yc, xc)| norm_rows(yc, xc, w, self.eps));
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 

@@ -175,7 +175,7 @@ pub fn split_heads(
     offset: usize,
     rope: Option<&Arc<RopeTable>>,
 ) -> Result<Tensor> {
-    if heads == 0 || width % heads != 0 {
+    if heads == 0 || !width.is_multiple_of(heads) {
         bail!("split-heads: {heads} heads do not divide width {width}");
     }
     x.contiguous()?.apply_op1(SplitHeads { heads, width, offset, rope: rope.cloned() })

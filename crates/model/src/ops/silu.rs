@@ -92,16 +92,14 @@ impl CustomOp1 for SwiGluOp {
         let x = slice_f32(st, l, self.name())?;
         let dims = l.dims();
         let two_f = *dims.last().unwrap_or(&0);
-        if two_f == 0 || two_f % 2 != 0 {
+        if two_f == 0 || !two_f.is_multiple_of(2) {
             bail!("swiglu: last dimension must be even and > 0, got {dims:?}");
         }
         let f = two_f / 2;
         let rows = x.len() / two_f;
         let mut y = vec![0f32; rows * f];
         let per = rows_per_task(rows, two_f);
-        y.par_chunks_mut(per * f)
-            .zip(x.par_chunks(per * two_f))
-            .for_each(|(yc, xc)| swiglu_rows(yc, xc, f));
+        y.par_chunks_mut(per * f).zip(x.par_chunks(per * two_f)).for_each(|(yc, xc)| swiglu_rows(yc, xc, f));
         let mut out = dims.to_vec();
         *out.last_mut().unwrap_or(&mut 0) = f;
         Ok((CpuStorage::F32(y), Shape::from(out)))

@@ -55,7 +55,7 @@ pub fn exp_approx(x: f32) -> f32 {
     y = y * r + 8.333_452e-3;
     y = y * r + 4.166_579_6e-2;
     y = y * r + 1.666_666_5e-1;
-    y = y * r + 5.000_000_1e-1;
+    y = y * r + 0.5;
     y = y * z + r + 1.0;
     let bits = ((fx as i32 + 127) as u32) << 23;
     y * f32::from_bits(bits)

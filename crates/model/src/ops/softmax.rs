@@ -85,13 +85,13 @@ impl CustomOp1 for SoftmaxOp {
             with_f32(dy, self.name(), |dys| {
                 let mut dx = vec![0f32; ys.len()];
                 let chunk = rows_per_task(ys.len() / s.max(1), s) * s;
-                dx.par_chunks_mut(chunk)
-                    .zip(ys.par_chunks(chunk).zip(dys.par_chunks(chunk)))
-                    .for_each(|(dxc, (yc, dyc))| {
+                dx.par_chunks_mut(chunk).zip(ys.par_chunks(chunk).zip(dys.par_chunks(chunk))).for_each(
+                    |(dxc, (yc, dyc))| {
                         for ((a, b), c) in dxc.chunks_exact_mut(s).zip(yc.chunks_exact(s)).zip(dyc.chunks_exact(s)) {
                             softmax_bwd_row(a, b, c, self.scale);
                         }
-                    });
+                    },
+                );
                 Ok(dx)
             })
         })?;
@@ -106,7 +106,7 @@ pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
 
 /// `softmax(scale * x)` over the last dimension, optionally causal-masked.
 pub fn softmax_scaled(x: &Tensor, scale: f32, causal: bool) -> Result<Tensor> {
-    if !(scale > 0.0) {
+    if scale.is_nan() || scale <= 0.0 {
         bail!("softmax: scale must be > 0, got {scale}");
     }
     x.contiguous()?.apply_op1(SoftmaxOp { scale, causal })
@@ -138,9 +138,8 @@ mod tests {
         let (t, s) = (4, 6);
         let x = Tensor::from_vec(randn(&[2, t, s], 3, 3.0), (2, t, s), &dev).unwrap();
         let ours = softmax_scaled(&x, 1.0, true).unwrap();
-        let mask: Vec<f32> = (0..t)
-            .flat_map(|i| (0..s).map(move |j| if j <= i + s - t { 0.0 } else { f32::NEG_INFINITY }))
-            .collect();
+        let mask: Vec<f32> =
+            (0..t).flat_map(|i| (0..s).map(move |j| if j <= i + s - t { 0.0 } else { f32::NEG_INFINITY })).collect();
         let mask = Tensor::from_vec(mask, (t, s), &dev).unwrap();
         let reference = candle_nn::ops::softmax(&x.broadcast_add(&mask).unwrap(), D::Minus1).unwrap();
         assert!(max_abs_diff(&ours, &reference) < 1e-6);

@@ -173,7 +173,7 @@ fn worker(id: usize, tasks: &[(String, String)], queue: &Mutex<VecDeque<Job>>, a
         }
         if a.verbose {
             let phases: Vec<String> = res.phases.iter().map(|(n, s)| format!("{n}@{s}")).collect();
-            bar.println(format!(
+            let line = format!(
                 "{} init {:2}: {} in {} steps ({:.1} s){} [{}]",
                 task,
                 job.init,
@@ -182,7 +182,12 @@ fn worker(id: usize, tasks: &[(String, String)], queue: &Mutex<VecDeque<Job>>, a
                 res.wall_s,
                 res.error.as_ref().map(|e| format!(" error: {e}")).unwrap_or_default(),
                 phases.join(" ")
-            ));
+            );
+            if bar.is_hidden() {
+                println!("{line}"); // println on a hidden bar (no terminal) would drop the line
+            } else {
+                bar.println(line);
+            }
         }
         bar.inc(1);
         if let Ok(mut r) = results.lock() {

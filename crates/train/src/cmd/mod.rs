@@ -3,3 +3,4 @@ pub mod datagen;
 pub mod expert_check;
 pub mod inspect;
 pub mod sim_check;
+pub mod train;

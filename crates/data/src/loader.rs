@@ -1,0 +1,182 @@
+//! The batch loader: a background thread draws samples from a [`SampleStream`], decodes their
+//! frames (one HDF5 hyperslab read each) and resizes them to the model's input size on a
+//! dedicated rayon pool, and hands finished batches over a bounded channel, so decoding runs ahead
+//! of the training step while memory stays bounded (`prefetch` batches, never the dataset).
+//!
+//! Each batch carries the stream state *after* it was drawn: a checkpoint taken after training on
+//! batch k stores that state, and a resumed run continues with batch k+1 exactly.
+use crate::error::{DataError, Result};
+use crate::format::Image;
+use crate::stream::{SampleStream, StreamState};
+use crate::training_set::{TrainingSet, PROPRIO_DIM};
+use rayon::prelude::*;
+use std::sync::mpsc::{sync_channel, Receiver};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// One batch in plain memory (the trainer turns it into tensors).
+#[derive(Debug, Clone)]
+pub struct RawBatch {
+    /// Side of the square frames.
+    pub image_size: usize,
+    /// B frames, each image_size x image_size x 3, upright, row-major.
+    pub images: Vec<u8>,
+    pub proprio: Vec<[f32; PROPRIO_DIM]>,
+    pub actions: Vec<[f32; 7]>,
+    /// Instruction index (into `TrainingSet::instructions`) per sample.
+    pub instructions: Vec<usize>,
+    pub tasks: Vec<usize>,
+    pub state_after: StreamState,
+}
+
+impl RawBatch {
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
+}
+
+/// Resizes an upright frame to `size` x `size`: box averaging when the source is an integer
+/// multiple (e.g. 128 → 64), nearest neighbour otherwise. Pure function.
+pub fn resize(img: &Image, size: usize) -> Vec<u8> {
+    if img.h == size && img.w == size {
+        return img.data.clone();
+    }
+    let mut out = vec![0u8; size * size * 3];
+    if img.h % size == 0 && img.w % size == 0 {
+        let (fy, fx) = (img.h / size, img.w / size);
+        let n = (fy * fx) as u32;
+        for y in 0..size {
+            for x in 0..size {
+                for c in 0..3 {
+                    let mut s = 0u32;
+                    for dy in 0..fy {
+                        let row = (y * fy + dy) * img.w;
+                        for dx in 0..fx {
+                            s += u32::from(img.data[(row + x * fx + dx) * 3 + c]);
+                        }
+                    }
+                    out[(y * size + x) * 3 + c] = ((s + n / 2) / n) as u8;
+                }
+            }
+        }
+    } else {
+        for y in 0..size {
+            let sy = y * img.h / size;
+            for x in 0..size {
+                let sx = x * img.w / size;
+                let (d, s) = ((y * size + x) * 3, (sy * img.w + sx) * 3);
+                out[d..d + 3].copy_from_slice(&img.data[s..s + 3]);
+            }
+        }
+    }
+    out
+}
+
+/// Decodes one batch of samples.
+pub fn decode_batch(set: &TrainingSet, samples: &[crate::stream::Sample], size: usize, state_after: StreamState) -> Result<RawBatch> {
+    let frames: Vec<Result<Vec<u8>>> = samples
+        .par_iter()
+        .map(|s| {
+            let d = set.demos.get(s.entry).ok_or_else(|| DataError::Stream { reason: format!("sample entry {} out of range", s.entry) })?;
+            let (path, reader) = &set.files[d.file];
+            let img = reader
+                .frame(d.demo, s.frame)
+                .map_err(|e| DataError::Stream { reason: format!("{}: {e}", path.display()) })?;
+            Ok(resize(&img, size))
+        })
+        .collect();
+    let mut images = Vec::with_capacity(samples.len() * size * size * 3);
+    for f in frames {
+        images.extend_from_slice(&f?);
+    }
+    let mut b = RawBatch {
+        image_size: size,
+        images,
+        proprio: Vec::with_capacity(samples.len()),
+        actions: Vec::with_capacity(samples.len()),
+        instructions: Vec::with_capacity(samples.len()),
+        tasks: Vec::with_capacity(samples.len()),
+        state_after,
+    };
+    for s in samples {
+        let d = &set.demos[s.entry];
+        b.actions.push(d.actions[s.frame]);
+        b.proprio.push(d.proprio[s.frame]);
+        b.instructions.push(d.instruction);
+        b.tasks.push(d.task);
+    }
+    Ok(b)
+}
+
+/// Background batch producer.
+pub struct Loader {
+    rx: Receiver<Result<RawBatch>>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl Loader {
+    /// Starts decoding `batch_size`-sample batches from `stream` with `threads` decoding threads,
+    /// keeping at most `prefetch` finished batches in memory.
+    pub fn start(set: Arc<TrainingSet>, mut stream: SampleStream, batch_size: usize, image_size: usize, prefetch: usize, threads: usize) -> Result<Self> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads.max(1))
+            .thread_name(|i| format!("loader-{i}"))
+            .build()
+            .map_err(|e| DataError::Stream { reason: format!("loader thread pool: {e}") })?;
+        let (tx, rx) = sync_channel(prefetch.max(1));
+        let handle = std::thread::Builder::new()
+            .name("loader".into())
+            .spawn(move || loop {
+                let samples = stream.next_batch(batch_size);
+                let state = stream.state();
+                let b = pool.install(|| decode_batch(&set, &samples, image_size, state));
+                let failed = b.is_err();
+                if tx.send(b).is_err() || failed {
+                    return;
+                }
+            })
+            .map_err(|e| DataError::Stream { reason: format!("starting the loader thread: {e}") })?;
+        Ok(Self { rx, handle: Some(handle) })
+    }
+
+    /// The next batch (blocks until it is decoded).
+    pub fn next_batch(&self) -> Result<RawBatch> {
+        self.rx.recv().map_err(|_| DataError::Stream { reason: "the loader thread stopped".into() })?
+    }
+}
+
+impl Drop for Loader {
+    fn drop(&mut self) {
+        // Dropping the receiver makes the producer's next send fail and the thread return.
+        let (_tx, rx) = sync_channel(1);
+        drop(std::mem::replace(&mut self.rx, rx));
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_resize_averages_blocks() {
+        let mut data = vec![0u8; 4 * 4 * 3];
+        for y in 0..4 {
+            for x in 0..4 {
+                let v = (y * 4 + x) as u8 * 10;
+                data[(y * 4 + x) * 3..(y * 4 + x) * 3 + 3].copy_from_slice(&[v, v, 255 - v]);
+            }
+        }
+        let img = Image::new(4, 4, data).unwrap();
+        let out = resize(&img, 2);
+        // top-left block: values 0, 10, 40, 50 -> mean 25
+        assert_eq!(&out[0..3], &[25, 25, 230]);
+        assert_eq!(resize(&img, 4), img.data);
+        assert_eq!(resize(&img, 3).len(), 27);
+    }
+}

@@ -1,0 +1,195 @@
+//! The demonstrations one training run sees: per-task LIBERO files under a root directory (ours
+//! from `vla datagen` or official ones, named `<task>_demo.hdf5`), a seeded per-task subset
+//! (FULL / LT / any counts, paper §III-B), plus optional APA-augmented demos (paper §IV) and the
+//! instruction each demo is trained with (Step 3 formatting on or off).
+//!
+//! Actions and proprioception of every kept demo are held in memory (a few MB for the whole
+//! LIBERO-Core-FULL set); images stay on disk and are read frame by frame by the loader.
+use crate::construct::{select_demos, AvailableDemos, DatasetSpec};
+use crate::error::{DataError, Result};
+use crate::format::DatasetReader;
+use crate::instruction::format_original;
+use crate::stream::DemoEntry;
+use crate::task_set::DemoCount;
+use crate::tasks::Task;
+use std::path::{Path, PathBuf};
+
+/// Proprioception per frame: ee position (3), ee axis-angle (3), gripper qpos (2).
+pub const PROPRIO_DIM: usize = 8;
+
+/// How augmented demos enter the run.
+#[derive(Debug, Clone, Default)]
+pub struct Augmentation {
+    /// Directory of `vla augment` output (`*.hdf5`, one file per tail task).
+    pub dir: Option<PathBuf>,
+}
+
+/// What to build.
+#[derive(Debug, Clone)]
+pub struct SetSpec<'a> {
+    pub root: &'a Path,
+    pub tasks: &'a [&'static Task],
+    pub counts: &'a [DemoCount],
+    pub subset_seed: u64,
+    pub augmented_dir: Option<&'a Path>,
+    /// APA Step 3: originals get "approach the X then VP1 and VP2", augmented "approach the X".
+    pub format_instructions: bool,
+}
+
+/// One demo of the run.
+#[derive(Debug, Clone)]
+pub struct DemoData {
+    pub file: usize,
+    /// Position of the demo in its file (numeric order).
+    pub demo: usize,
+    pub task: usize,
+    pub augmented: bool,
+    pub instruction: usize,
+    pub actions: Vec<[f32; 7]>,
+    pub proprio: Vec<[f32; PROPRIO_DIM]>,
+}
+
+pub struct TrainingSet {
+    pub files: Vec<(PathBuf, DatasetReader)>,
+    pub demos: Vec<DemoData>,
+    pub instructions: Vec<String>,
+    /// Task ids (`suite/name`) in task-index order.
+    pub task_ids: Vec<String>,
+    pub spec: DatasetSpec,
+    pub image_size: (usize, usize),
+}
+
+fn io(path: &Path, e: impl std::fmt::Display) -> DataError {
+    DataError::Stream { reason: format!("{}: {e}", path.display()) }
+}
+
+/// The file holding a task's demos under `root`.
+pub fn task_file(root: &Path, task: &Task) -> Result<PathBuf> {
+    let candidates = [root.join(format!("{}_demo.hdf5", task.name)), root.join(format!("{}.hdf5", task.name))];
+    candidates.iter().find(|p| p.is_file()).cloned().ok_or_else(|| DataError::Stream {
+        reason: format!(
+            "{} has no demonstrations of {} (expected {}); generate them with `vla datagen --out {}`",
+            root.display(),
+            task.id(),
+            candidates[0].display(),
+            root.display()
+        ),
+    })
+}
+
+fn intern(list: &mut Vec<String>, s: String) -> usize {
+    list.iter().position(|x| *x == s).unwrap_or_else(|| {
+        list.push(s);
+        list.len() - 1
+    })
+}
+
+fn load_demo(reader: &DatasetReader, path: &Path, i: usize) -> Result<(Vec<[f32; 7]>, Vec<[f32; PROPRIO_DIM]>)> {
+    let actions = reader.actions(i).map_err(|e| io(path, e))?;
+    let p = reader.proprio(i).map_err(|e| io(path, e))?;
+    let proprio = p
+        .ee_states
+        .iter()
+        .zip(&p.gripper_states)
+        .map(|(e, g)| [e[0], e[1], e[2], e[3], e[4], e[5], g[0], g[1]])
+        .collect::<Vec<_>>();
+    if proprio.len() != actions.len() {
+        return Err(io(path, format!("demo {i}: {} proprio rows for {} actions", proprio.len(), actions.len())));
+    }
+    Ok((actions, proprio))
+}
+
+impl TrainingSet {
+    pub fn build(s: &SetSpec<'_>) -> Result<Self> {
+        let mut files = Vec::new();
+        let mut available = Vec::new();
+        for task in s.tasks {
+            let path = task_file(s.root, task)?;
+            let reader = DatasetReader::open(&path).map_err(|e| io(&path, e))?;
+            let demos = reader.demo_names().iter().map(|n| n.to_string()).collect();
+            available.push(AvailableDemos { task: task.id(), demos });
+            files.push((path, reader));
+        }
+        let spec = select_demos(&available, s.counts, s.subset_seed)?;
+        let mut instructions = Vec::new();
+        let mut demos = Vec::new();
+        let mut image_size = None;
+        for (ti, (task, sel)) in s.tasks.iter().zip(&spec.tasks).enumerate() {
+            let (path, reader) = &files[ti];
+            let text = if s.format_instructions { format_original(task.instruction)? } else { task.instruction.to_string() };
+            let instr = intern(&mut instructions, text);
+            let names = reader.demo_names();
+            for name in &sel.demos {
+                let i = names.iter().position(|n| n == name).ok_or_else(|| io(path, format!("no demo {name}")))?;
+                let (actions, proprio) = load_demo(reader, path, i)?;
+                let size = reader.image_size(i).map_err(|e| io(path, e))?;
+                if *image_size.get_or_insert(size) != size {
+                    return Err(io(path, format!("{name}: frames are {size:?}, other files {:?}", image_size)));
+                }
+                demos.push(DemoData { file: ti, demo: i, task: ti, augmented: false, instruction: instr, actions, proprio });
+            }
+        }
+        if let Some(dir) = s.augmented_dir {
+            let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
+                .map_err(|e| io(dir, e))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "hdf5"))
+                .collect();
+            paths.sort();
+            for path in paths {
+                let reader = DatasetReader::open(&path).map_err(|e| io(&path, e))?;
+                let fi = files.len();
+                for i in 0..reader.num_demos() {
+                    let extra = reader.demo_extra(i).map_err(|e| io(&path, e))?;
+                    let tail = match extra.get("apa_tail_task") {
+                        Some(crate::format::AttrValue::Text(t)) => t.clone(),
+                        _ => return Err(io(&path, format!("demo {i} has no apa_tail_task attribute (not written by `vla augment`)"))),
+                    };
+                    let Some(ti) = s.tasks.iter().position(|t| t.id() == tail) else { continue };
+                    let short = reader.header().language_instruction().unwrap_or_default().to_string();
+                    let text = if s.format_instructions { short } else { s.tasks[ti].instruction.to_string() };
+                    let instr = intern(&mut instructions, text);
+                    let (actions, proprio) = load_demo(&reader, &path, i)?;
+                    demos.push(DemoData { file: fi, demo: i, task: ti, augmented: true, instruction: instr, actions, proprio });
+                }
+                files.push((path, reader));
+            }
+        }
+        if demos.is_empty() {
+            return Err(DataError::Stream { reason: "the training set is empty".into() });
+        }
+        Ok(Self {
+            files,
+            demos,
+            instructions,
+            task_ids: s.tasks.iter().map(|t| t.id()).collect(),
+            spec,
+            image_size: image_size.unwrap_or((0, 0)),
+        })
+    }
+
+    /// Stream entries, one per demo in `demos` order (originals first, then augmented), so a
+    /// sample's `entry` indexes `demos` directly.
+    pub fn entries(&self) -> Vec<DemoEntry> {
+        self.demos
+            .iter()
+            .map(|d| DemoEntry {
+                task: d.task,
+                instruction: d.instruction,
+                len: d.actions.len(),
+                file: d.file,
+                demo: d.demo,
+                augmented: d.augmented,
+            })
+            .collect()
+    }
+
+    pub fn total_frames(&self) -> usize {
+        self.demos.iter().map(|d| d.actions.len()).sum()
+    }
+
+    /// Every action of the training set (for normalization statistics).
+    pub fn all_actions(&self) -> impl Iterator<Item = &[f32; 7]> {
+        self.demos.iter().flat_map(|d| d.actions.iter())
+    }
+}

@@ -1,0 +1,30 @@
+//! `vla train --config FILE [--set section.key=value ...] [--resume]` (also the `train` binary).
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Experiment config (TOML), e.g. configs/apa.toml.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Override a config value, e.g. --set train.steps=200 (repeatable).
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Continue the run in train.out from its last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let cfg = crate::config::Config::load(&a.config, &a.set).with_context(|| format!("loading {}", a.config.display()))?;
+    let s = crate::trainer::run(&cfg, a.resume)?;
+    println!(
+        "trained {}: {} steps, last loss {:.4}, {:.0} samples/s; checkpoint {}",
+        s.out.display(),
+        s.steps,
+        s.last_loss,
+        s.samples_per_s,
+        s.last_checkpoint.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,59 @@
+//! A checkpoint directory is self-contained, so evaluation and fine-tuning need nothing else:
+//! `model.safetensors` (names = module paths), `optimizer.safetensors` (AdamW moments),
+//! `state.json` (step, optimizer step, stream position), `model_config.json`, `tokenizer.json`,
+//! `action_stats.json` (q01 / q99) and `run_config.toml` (the resolved experiment config, e.g.
+//! whether APA instruction formatting was on, which evaluation must reproduce).
+use crate::config::Config;
+use crate::rundir::{write_atomic, write_json};
+use anyhow::{Context, Result};
+use data::stream::StreamState;
+use model::{ActionStats, TextTokenizer, VlaConfig};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TrainState {
+    /// Optimizer steps completed.
+    pub step: usize,
+    pub total_steps: usize,
+    pub optimizer_t: u64,
+    pub stream: StreamState,
+    pub last_loss: f64,
+}
+
+/// Everything a policy needs at inference time.
+pub struct PolicyFiles {
+    pub model_config: VlaConfig,
+    pub tokenizer: TextTokenizer,
+    pub action_stats: ActionStats,
+    pub run_config: Config,
+}
+
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
+/// Writes the inference-time files into `dir`.
+pub fn write_policy_files(dir: &Path, f: &PolicyFiles) -> Result<()> {
+    write_json(&dir.join("model_config.json"), &f.model_config)?;
+    write_atomic(&dir.join("tokenizer.json"), f.tokenizer.to_json()?.as_bytes())?;
+    write_json(&dir.join("action_stats.json"), &f.action_stats)?;
+    write_atomic(&dir.join("run_config.toml"), toml::to_string_pretty(&f.run_config)?.as_bytes())?;
+    Ok(())
+}
+
+/// Reads the inference-time files of a checkpoint directory.
+pub fn read_policy_files(dir: &Path) -> Result<PolicyFiles> {
+    let tok_path = dir.join("tokenizer.json");
+    let tok = std::fs::read_to_string(&tok_path).with_context(|| format!("reading {}", tok_path.display()))?;
+    let cfg_path = dir.join("run_config.toml");
+    let run_text = std::fs::read_to_string(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?;
+    let run_config: Config = toml::from_str(&run_text).with_context(|| format!("parsing {}", cfg_path.display()))?;
+    Ok(PolicyFiles {
+        model_config: read_json(&dir.join("model_config.json"))?,
+        tokenizer: TextTokenizer::from_json(&tok).with_context(|| format!("parsing {}", tok_path.display()))?,
+        action_stats: read_json(&dir.join("action_stats.json"))?,
+        run_config,
+    })
+}

@@ -1,0 +1,153 @@
+//! Everything a run needs before its first step, built from the config and, when resuming or
+//! fine-tuning, from a checkpoint: the training set and stream, normalization statistics, the
+//! tokenizer, the encoded instructions and the model with its weights.
+use super::checkpoint::{read_json, read_policy_files, PolicyFiles, TrainState};
+use super::EncodedInstructions;
+use crate::config::{Config, StreamKind};
+use anyhow::{bail, Context, Result};
+use candle_nn::VarMap;
+use data::stats::{NormStats, NormStatsBuilder};
+use data::stream::{SampleStream, Sampling};
+use data::task_set::{parse_counts, parse_task_set};
+use data::training_set::{SetSpec, TrainingSet};
+use model::{ActionStats, TextTokenizer, Vla, VlaConfig};
+use std::path::Path;
+use std::sync::Arc;
+
+pub struct Setup {
+    pub set: Arc<TrainingSet>,
+    pub stream: SampleStream,
+    pub text: EncodedInstructions,
+    pub files: PolicyFiles,
+    pub norm_stats: NormStats,
+    pub varmap: VarMap,
+    pub model: Vla,
+    pub total_steps: usize,
+}
+
+/// Words every run's tokenizer knows: all registry instructions, plain and APA-formatted, and the
+/// augmented template for every primary object — so a model pretrained on some tasks can be
+/// fine-tuned on others (or with APA formatting) without unknown words.
+pub fn tokenizer_corpus(extra: &[String]) -> Vec<String> {
+    let mut out: Vec<String> = extra.to_vec();
+    for t in data::tasks::all_tasks() {
+        out.push(t.instruction.to_string());
+        if let Ok(f) = data::instruction::format_original(t.instruction) {
+            out.push(f);
+        }
+        if let Ok(p) = data::instruction::parse_instruction(t.instruction) {
+            out.push(data::instruction::format_augmented(&p.target_object));
+        }
+    }
+    out
+}
+
+fn action_stats(n: &NormStats) -> Result<ActionStats> {
+    let arr = |v: &[f32], what: &str| -> Result<[f32; 7]> {
+        v.try_into().map_err(|_| anyhow::anyhow!("normalization statistics: {what} has {} dims, expected 7", v.len()))
+    };
+    Ok(ActionStats { q01: arr(&n.q01, "q01")?, q99: arr(&n.q99, "q99")? })
+}
+
+fn same_experiment(a: &Config, b: &Config) -> bool {
+    let strip = |c: &Config| {
+        let mut c = c.clone();
+        c.train.steps = None;
+        c.train.epochs = None;
+        c.eval = Default::default();
+        c
+    };
+    strip(a) == strip(b)
+}
+
+pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
+    let tasks = parse_task_set(&cfg.data.tasks).context("data.tasks")?;
+    let counts = parse_counts(&cfg.data.counts, &tasks).context("data.counts")?;
+    let set = TrainingSet::build(&SetSpec {
+        root: &cfg.data.root,
+        tasks: &tasks,
+        counts: &counts,
+        subset_seed: cfg.data.subset_seed,
+        augmented_dir: cfg.data.augmented.as_deref(),
+        format_instructions: cfg.data.format_instructions,
+    })?;
+    let mut nb = NormStatsBuilder::new(7);
+    for d in &set.demos {
+        let flat: Vec<f32> = d.actions.iter().flatten().copied().collect();
+        nb.push_flat(&format!("{} demo {}", set.files[d.file].0.display(), d.demo), &flat)?;
+    }
+    let norm_stats = nb.finish()?;
+    let n_aug = set.demos.iter().filter(|d| d.augmented).count();
+    tracing::info!(
+        "training set: {} demos ({} augmented), {} frames, {} instructions, tasks {:?}",
+        set.demos.len(),
+        n_aug,
+        set.total_frames(),
+        set.instructions.len(),
+        set.spec.demo_counts()
+    );
+
+    // Model config, tokenizer and the checkpoint whose weights we start from.
+    let (model_config, tokenizer, weights): (VlaConfig, TextTokenizer, Option<std::path::PathBuf>) = if let Some(ck) = resume_from {
+        let f = read_policy_files(ck)?;
+        if !same_experiment(&f.run_config, cfg) {
+            bail!("--resume: the config differs from the one {} was trained with (only train.steps / train.epochs and [eval] may change)", ck.display());
+        }
+        (f.model_config, f.tokenizer, Some(ck.to_path_buf()))
+    } else if let Some(init) = &cfg.train.init_from {
+        let ck = crate::rundir::resolve_checkpoint(init).context("train.init_from")?;
+        let f = read_policy_files(&ck)?;
+        let wanted = cfg.model.resolve()?;
+        if wanted != f.model_config {
+            bail!("train.init_from: the [model] section resolves to a different architecture than {} (its model_config.json); fine-tuning keeps the checkpoint's architecture — make [model] match it", ck.display());
+        }
+        tracing::info!("fine-tuning from {} (weights only; fresh optimizer)", ck.display());
+        (f.model_config, f.tokenizer, Some(ck))
+    } else {
+        let tok = TextTokenizer::train_with_max_len(&tokenizer_corpus(&set.instructions), cfg.model.resolve()?.max_text_len)?;
+        (cfg.model.resolve()?, tok, None)
+    };
+    if tokenizer.vocab_size() > model_config.text_vocab_size {
+        bail!("the tokenizer has {} words but model.text_vocab_size is {}", tokenizer.vocab_size(), model_config.text_vocab_size);
+    }
+    let mut text = EncodedInstructions { ids: Vec::new(), lens: Vec::new() };
+    for s in &set.instructions {
+        let e = tokenizer.encode(s)?;
+        if e.truncated {
+            tracing::warn!("instruction cut to {} tokens: {s:?}", model_config.max_text_len);
+        }
+        if e.ids[..e.len].contains(&tokenizer.unk_id()) {
+            tracing::warn!("instruction has words the tokenizer does not know (mapped to [UNK]): {s:?}");
+        }
+        text.ids.push(e.ids);
+        text.lens.push(e.len);
+    }
+
+    let sampling = match cfg.data.stream {
+        StreamKind::Natural => Sampling::Natural,
+        StreamKind::Resample => Sampling::Resampled { q: cfg.data.q },
+    };
+    let entries = set.entries();
+    let stream = match resume_from {
+        Some(ck) => {
+            let st: TrainState = read_json(&ck.join("state.json"))?;
+            SampleStream::resume(entries, sampling, cfg.train.seed, st.stream)?
+        }
+        None => SampleStream::new(entries, sampling, cfg.train.seed)?,
+    };
+    let total_steps = match (cfg.train.steps, cfg.train.epochs) {
+        (Some(s), _) => s,
+        (None, Some(e)) => e * stream.epoch_len().div_ceil(cfg.train.batch_size),
+        (None, None) => bail!("set train.steps or train.epochs"),
+    };
+
+    let varmap = VarMap::new();
+    let model = Vla::new(&model_config, model::seeded_var_builder(&varmap, cfg.train.seed))?;
+    if let Some(ck) = &weights {
+        model::load_weights(&varmap, &ck.join("model.safetensors"))?;
+    }
+    tracing::info!("model: {} parameters; {} steps of batch {}", model::count_params(&varmap), total_steps, cfg.train.batch_size);
+    let action_stats = action_stats(&norm_stats)?;
+    let files = PolicyFiles { model_config, tokenizer, action_stats, run_config: cfg.clone() };
+    Ok(Setup { set: Arc::new(set), stream, text, files, norm_stats, varmap, model, total_steps })
+}

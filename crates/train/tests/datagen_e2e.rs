@@ -1,0 +1,63 @@
+//! `vla datagen` end to end in the real simulator: a small set of two Core tasks, killed midway and
+//! resumed; the files validate; a stored demo replayed from its stored init state succeeds again.
+use data::format::DatasetReader;
+use sim::{Env, EnvOptions, LocalEnv, Reset};
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn vla() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_vla"))
+}
+
+fn finished_parts(dir: &Path) -> usize {
+    std::fs::read_dir(dir).map(|d| d.filter_map(|e| e.ok()).filter(|e| e.path().extension().is_some_and(|x| x == "hdf5")).count()).unwrap_or(0)
+}
+
+#[test]
+fn datagen_small_set_resumes_after_a_kill_and_replays() {
+    let out = tempfile::tempdir().unwrap();
+    let args = ["datagen", "--tasks", "core:1,4", "--counts", "2,1", "--workers", "1", "--fast-render", "--image-size", "64", "--seed", "3"];
+    // Start, wait for the first finished demo part, kill.
+    let mut child = vla().args(args).arg("--out").arg(out.path()).spawn().unwrap();
+    let parts = out.path().join(".parts").join("pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate");
+    let t = Instant::now();
+    while finished_parts(&parts) < 1 {
+        assert!(t.elapsed() < Duration::from_secs(300), "no demo part after 300 s");
+        assert!(child.try_wait().unwrap().is_none(), "datagen exited early");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Rerun: continues where it stopped.
+    let st = vla().args(args).arg("--out").arg(out.path()).output().unwrap();
+    let stdout = String::from_utf8_lossy(&st.stdout);
+    assert!(st.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&st.stderr));
+    let bowl = out.path().join("pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate_demo.hdf5");
+    let ketchup = out.path().join("pick_up_the_ketchup_and_place_it_in_the_basket_demo.hdf5");
+    let st = vla().arg("inspect").arg(&bowl).arg(&ketchup).output().unwrap();
+    let text = String::from_utf8_lossy(&st.stdout);
+    assert!(st.status.success(), "{text}");
+    assert!(text.contains("2 valid, 0 invalid; 3 demos"), "{text}");
+    let r = DatasetReader::open(&bowl).unwrap();
+    assert_eq!(r.num_demos(), 2);
+    assert!(!out.path().join(".parts").exists(), "parts left behind");
+
+    // Replay demo 0 from its init state, without the settle steps (the state is already settled).
+    let d = r.read_demo(0).unwrap();
+    let opts = EnvOptions { image_size: 64, fast_render: true, settle_steps: 0, ..Default::default() };
+    let mut env = LocalEnv::open("libero_spatial", "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate", &opts).unwrap();
+    env.reset(&Reset::State(d.init_state.clone())).unwrap();
+    for a in &d.actions {
+        let a: Vec<f32> = a.iter().map(|&v| v as f32).collect();
+        env.step(&a).unwrap();
+    }
+    for _ in 0..10 {
+        env.step(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]).unwrap();
+    }
+    assert!(env.check_success().unwrap(), "replayed demo did not succeed");
+    // The layout is not one of the official init states.
+    let official = env.init_states().unwrap();
+    let nearest = official.iter().map(|o| o.iter().zip(&d.init_state).skip(10).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)).fold(f64::INFINITY, f64::min);
+    assert!(nearest > 1e-3);
+}
