@@ -40,7 +40,9 @@ pub struct DataSection {
     pub root: PathBuf,
     /// Task set: `core`, `pretrain`, `core:1,4`, or `suite/name` lists.
     pub tasks: String,
-    /// Demos kept per task: `full`, `lt`, `lt-shuffled`, or explicit counts like `"46,28,19"`.
+    /// Demos kept per task: `full`, `lt`, `lt-shuffled`, or explicit counts like `"46,28,19"`
+    /// (a number or an array of numbers is accepted too).
+    #[serde(deserialize_with = "counts_spec")]
     pub counts: String,
     /// Seed of the per-task random subset (LT construction).
     pub subset_seed: u64,
@@ -72,6 +74,22 @@ impl Default for DataSection {
             prefetch: 4,
         }
     }
+}
+
+/// `counts` as a string, a single number, or an array of numbers.
+fn counts_spec<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Spec {
+        Text(String),
+        One(u64),
+        Many(Vec<u64>),
+    }
+    Ok(match Spec::deserialize(d)? {
+        Spec::Text(s) => s,
+        Spec::One(n) => n.to_string(),
+        Spec::Many(v) => v.iter().map(u64::to_string).collect::<Vec<_>>().join(","),
+    })
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
@@ -162,6 +180,29 @@ impl Default for EvalSection {
     }
 }
 
+/// `[apa]`: Approaching-Phase Augmentation (paper §IV), used by `vla augment`; its output
+/// directory is `data.augmented`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ApaSection {
+    /// Augmented demos per tail task (paper: 3 / 6 / 9; best 6).
+    pub n_aug: usize,
+    /// Seed of the head-pool selection and of the pairing of head segments with tail tasks.
+    pub seed: u64,
+    /// Head demos to draw segments from (0 = every head demo of the training set).
+    pub head_pool: usize,
+    /// Render size of the grafted rollouts (match the datagen size).
+    pub image_size: usize,
+    pub fast_render: bool,
+    pub workers: usize,
+}
+
+impl Default for ApaSection {
+    fn default() -> Self {
+        Self { n_aug: 6, seed: 0, head_pool: 0, image_size: 128, fast_render: false, workers: 2 }
+    }
+}
+
 /// The whole file. Every section is optional and every key has a default.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -171,6 +212,7 @@ pub struct Config {
     pub optim: OptimSection,
     pub train: TrainSection,
     pub eval: EvalSection,
+    pub apa: ApaSection,
 }
 
 /// Applies `section.key=value` to a TOML tree. The value is parsed as TOML (numbers, booleans,
@@ -248,11 +290,6 @@ impl Config {
         if !self.data.root.is_dir() {
             return bad("data.root", format!("dataset directory {} does not exist (run `vla datagen --out {}` first)", self.data.root.display(), self.data.root.display()));
         }
-        if let Some(a) = &self.data.augmented {
-            if !a.is_dir() {
-                return bad("data.augmented", format!("augmented-demo directory {} does not exist (run `vla augment` first)", a.display()));
-            }
-        }
         if let Some(i) = &self.train.init_from {
             if !i.exists() {
                 return bad("train.init_from", format!("checkpoint {} does not exist", i.display()));
@@ -283,6 +320,10 @@ mod tests {
         assert_eq!(c.data.stream, StreamKind::Resample);
         assert_eq!(c.data.q, 0.25);
         assert_eq!(c.train.out, PathBuf::from("runs/x"));
+        let c = parse("[data]\nroot = \"ROOT\"\ncounts = [5, 4]\n", &[]).unwrap();
+        assert_eq!(c.data.counts, "5,4");
+        let c = parse("[data]\nroot = \"ROOT\"\n", &["data.counts=3"]).unwrap();
+        assert_eq!(c.data.counts, "3");
     }
 
     #[test]

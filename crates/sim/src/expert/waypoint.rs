@@ -203,6 +203,15 @@ impl<S: Skill> Expert for Scripted<S> {
                 }
             }
             let r = rotation_action(&quat_from_xyzw(obs.ee_quat), &w.rot, w.rot_speed);
+            tracing::trace!(
+                step = self.step,
+                phase = w.name,
+                ee = ?obs.ee_pos,
+                target = ?w.pos,
+                pos_err = dist(obs.ee_pos, w.pos),
+                rot_err = rotation_error(&quat_from_xyzw(obs.ee_quat), &w.rot).norm(),
+                "servo"
+            );
             let a = compose(t, r, w.gripper);
             if w.gripper > 0.0 && self.grasp_started.is_none() {
                 self.grasp_started = Some(self.step);

@@ -61,6 +61,11 @@ fn same_experiment(a: &Config, b: &Config) -> bool {
 }
 
 pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
+    if let Some(a) = &cfg.data.augmented {
+        if !a.is_dir() {
+            bail!("data.augmented: augmented-demo directory {} does not exist; create it with `vla augment --config <this config>`", a.display());
+        }
+    }
     let tasks = parse_task_set(&cfg.data.tasks).context("data.tasks")?;
     let counts = parse_counts(&cfg.data.counts, &tasks).context("data.counts")?;
     let set = TrainingSet::build(&SetSpec {

@@ -1,0 +1,80 @@
+//! Shared fixtures of the trainer tests: small synthetic LIBERO-layout datasets written with the
+//! project's own writer (the trainer is under test here, not the simulator), and config files.
+#![allow(dead_code)]
+use data::format::{DatasetHeader, DatasetWriter, Demo, Image, ImageConvention};
+use data::tasks::Task;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// Writes `demos` synthetic demos of `len` steps for `task` into `root/<task>_demo.hdf5`.
+/// Frames carry a pattern that depends on the step so that images relate to actions.
+pub fn write_task(root: &Path, task: &Task, demos: usize, len: usize, seed: u64) {
+    let header = DatasetHeader {
+        env_name: task.name.into(),
+        problem_info: DatasetHeader::libero_problem_info(task.name, task.bddl_language),
+        bddl_file_name: format!("{}.bddl", task.name),
+        bddl_file_content: String::new(),
+        env_args: serde_json::json!({}),
+        image_convention: ImageConvention::OpenCv,
+    };
+    std::fs::create_dir_all(root).unwrap();
+    let mut w = DatasetWriter::create(root.join(format!("{}_demo.hdf5", task.name)), &header).unwrap();
+    for d in 0..demos {
+        let mut demo = Demo { init_state: vec![0.0; 4], model_file: "<mujoco/>".into(), ..Default::default() };
+        for t in 0..len {
+            let phase = (t as f64 / len as f64 + d as f64 * 0.1 + seed as f64 * 0.01) * std::f64::consts::TAU;
+            let a = [phase.sin() * 0.5, phase.cos() * 0.5, 0.2 * (2.0 * phase).sin(), 0.0, 0.0, 0.05, if t * 2 < len { -1.0 } else { 1.0 }];
+            let mut img = vec![0u8; 64 * 64 * 3];
+            for (i, px) in img.iter_mut().enumerate() {
+                *px = ((i / 3 % 64) as f64 * 2.0 + 100.0 * (1.0 + phase.sin())) as u8;
+            }
+            demo.actions.push(a);
+            demo.states.push(vec![t as f64, 0.0, 0.0, 0.0]);
+            demo.robot_states.push([0.0; 9]);
+            demo.rewards.push(0);
+            demo.dones.push(u8::from(t + 1 == len));
+            demo.agentview.push(Image::new(64, 64, img).unwrap());
+            demo.gripper_states.push([0.04, -0.04]);
+            demo.joint_states.push([0.0; 7]);
+            demo.ee_states.push([0.1 * phase.sin(), 0.0, 1.0, 3.14, 0.0, 0.0]);
+        }
+        w.add_demo(&demo).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// A dataset with Core tasks 1 and 4.
+pub fn dataset(root: &Path) {
+    write_task(root, &data::tasks::CORE_TASKS[0].task, 4, 24, 1);
+    write_task(root, &data::tasks::CORE_TASKS[3].task, 3, 20, 2);
+}
+
+pub fn config(dir: &Path, root: &Path, out: &Path, extra: &str) -> PathBuf {
+    let text = format!(
+        "[model]\npreset = \"tiny\"\n[data]\nroot = \"{}\"\ntasks = \"core:1,4\"\ncounts = \"4,3\"\n[train]\nout = \"{}\"\nsteps = 16\nbatch_size = 8\nlog_every = 1\ncheckpoint_every = 4\nseed = 5\n[optim]\nwarmup_steps = 3\n{extra}\n",
+        root.display(),
+        out.display()
+    );
+    let p = dir.join(format!("cfg-{}.toml", out.file_name().and_then(|n| n.to_str()).unwrap_or("x")));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+pub fn train(config: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_train")).arg("--config").arg(config).args(args).env("RAYON_NUM_THREADS", "2").output().unwrap()
+}
+
+pub fn losses(run: &Path) -> Vec<(u64, f64)> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            (v["step"].as_u64().unwrap(), v["loss"].as_f64().unwrap())
+        })
+        .collect()
+}
+
+pub fn text(o: &Output) -> String {
+    format!("{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}

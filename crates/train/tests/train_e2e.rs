@@ -1,0 +1,117 @@
+//! The trainer end to end through the `train` binary: determinism, exact resume after a kill,
+//! fine-tuning from a checkpoint with new instructions, bad configs, and a NaN stop.
+mod common;
+use common::*;
+use std::time::{Duration, Instant};
+
+#[test]
+fn same_config_and_seed_give_identical_losses() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset(&root);
+    let (a, b) = (d.path().join("a"), d.path().join("b"));
+    for out in [&a, &b] {
+        let o = train(&config(d.path(), &root, out, ""), &[]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    let (la, lb) = (losses(&a), losses(&b));
+    assert_eq!(la.len(), 16);
+    assert_eq!(la, lb);
+    assert!(la.iter().all(|(_, l)| l.is_finite()));
+    for f in ["config.toml", "tokenizer.json", "norm_stats.json", "dataset_spec.json", "last", "ckpt-00000016/model.safetensors", "ckpt-00000016/optimizer.safetensors", "ckpt-00000016/state.json"] {
+        assert!(a.join(f).exists(), "{f} missing");
+    }
+    // An existing run is never overwritten without --resume.
+    let o = train(&config(d.path(), &root, &a, ""), &[]);
+    assert!(!o.status.success() && text(&o).contains("--resume"), "{}", text(&o));
+}
+
+#[test]
+fn a_killed_run_resumes_exactly() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset(&root);
+    let extra = "";
+    let (full, killed) = (d.path().join("full"), d.path().join("killed"));
+    let steps = ["--set", "train.steps=240", "--set", "train.checkpoint_every=40", "--set", "train.log_every=1"];
+    let o = train(&config(d.path(), &root, &full, extra), &steps);
+    assert!(o.status.success(), "{}", text(&o));
+    let cfg = config(d.path(), &root, &killed, extra);
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_train")).arg("--config").arg(&cfg).args(steps).spawn().unwrap();
+    let t = Instant::now();
+    while !killed.join("ckpt-00000080").exists() {
+        assert!(t.elapsed() < Duration::from_secs(300), "no checkpoint after 300 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let before = losses(&killed).len();
+    assert!(before < 240, "the run finished before it was killed; make it longer");
+    let o = train(&cfg, &[&steps[..], &["--resume"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(losses(&killed), losses(&full), "resumed losses differ from the uninterrupted run");
+}
+
+#[test]
+fn fine_tuning_from_a_checkpoint_with_new_instructions() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset(&root);
+    let pre = d.path().join("pre");
+    let o = train(&config(d.path(), &root, &pre, ""), &["--set", "data.tasks=core:4", "--set", "data.counts=3"]);
+    assert!(o.status.success(), "{}", text(&o));
+    // Fine-tune on another task, with APA-formatted instructions the pretraining set never had.
+    let ft = d.path().join("ft");
+    let extra = format!("init_from = \"{}\"\n", pre.join("last").display());
+    let cfg = config(d.path(), &root, &ft, "");
+    let text_cfg = std::fs::read_to_string(&cfg).unwrap().replace("seed = 5\n", &format!("seed = 5\n{extra}"));
+    std::fs::write(&cfg, text_cfg).unwrap();
+    let o = train(&cfg, &["--set", "data.tasks=core:1", "--set", "data.counts=4", "--set", "data.format_instructions=true", "--set", "optim.schedule=constant", "--set", "optim.lr=1e-4"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = text(&o);
+    assert!(!out.contains("[UNK]"), "fine-tuning instructions hit unknown words: {out}");
+    let st: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(ft.join("ckpt-00000016/state.json")).unwrap()).unwrap();
+    assert_eq!(st["optimizer_t"], 16, "fine-tuning must start with a fresh optimizer");
+    assert_eq!(std::fs::read_to_string(ft.join("tokenizer.json")).unwrap(), std::fs::read_to_string(pre.join("tokenizer.json")).unwrap());
+    // Starting from pretrained weights: the first fine-tuning loss is below a fresh model's.
+    let fresh = d.path().join("fresh");
+    let o = train(&config(d.path(), &root, &fresh, ""), &["--set", "data.tasks=core:1", "--set", "data.counts=4", "--set", "data.format_instructions=true"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(losses(&ft)[0].1 < losses(&fresh)[0].1, "{:?} vs {:?}", losses(&ft)[0], losses(&fresh)[0]);
+}
+
+#[test]
+fn bad_configs_fail_before_any_work() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset(&root);
+    let out = d.path().join("bad");
+    let cfg = config(d.path(), &root, &out, "");
+    for (args, needle) in [
+        (vec!["--set", "data.sampler=3"], "sampler"),
+        (vec!["--set", "data.q=1.5"], "data.q"),
+        (vec!["--set", "data.root=/no/such/dataset"], "/no/such/dataset"),
+        (vec!["--set", "train.batch_size=0"], "batch_size"),
+        (vec!["--set", "model.preset=huge"], "huge"),
+    ] {
+        let o = train(&cfg, &args);
+        assert!(!o.status.success(), "{args:?} was accepted");
+        assert!(text(&o).contains(needle), "{args:?}: {}", text(&o));
+        assert!(!out.exists(), "{args:?}: a run directory was created");
+    }
+    let o = train(&d.path().join("missing.toml"), &[]);
+    assert!(!o.status.success() && text(&o).contains("missing.toml"));
+}
+
+#[test]
+fn a_diverging_loss_stops_the_run_and_keeps_the_last_checkpoint() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset(&root);
+    let out = d.path().join("nan");
+    let o = train(&config(d.path(), &root, &out, ""), &["--set", "optim.lr=1e30", "--set", "optim.min_lr=0", "--set", "optim.grad_clip=0", "--set", "optim.warmup_steps=0", "--set", "optim.schedule=constant", "--set", "train.checkpoint_every=1"]);
+    let t = text(&o);
+    assert!(!o.status.success(), "a diverging run succeeded: {t}");
+    assert!(t.contains("loss became"), "{t}");
+    assert!(out.join("last").exists(), "the last good checkpoint is gone");
+}
