@@ -1,4 +1,8 @@
-//! data crate.
+//! Formats and datasets: the LIBERO / robomimic HDF5 layout ([`format`]), the task registry
+//! ([`tasks`], [`task_set`]: the paper's Table 1 and appendix), dataset construction ([`construct`]:
+//! the truncated-Pareto long tail, head / tail split, §III-B), sampling streams ([`stream`]:
+//! natural, re-sampled Eq. 2, APA), normalization statistics ([`stats`]), the training set and
+//! batch loader ([`training_set`], [`loader`]) and APA instruction formatting ([`instruction`], §IV).
 pub mod construct;
 pub mod epoch_order;
 pub mod error;

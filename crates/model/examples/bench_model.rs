@@ -40,6 +40,14 @@ fn batch(cfg: &VlaConfig, b: usize, seed: u64) -> Batch {
     }
 }
 
+/// User + system CPU seconds of this process so far (Linux /proc/self/stat, 100 ticks/s).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+    let tick = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (tick(11) + tick(12)) / 100.0
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -85,6 +93,7 @@ fn bench(name: &str, cfg: &VlaConfig, train_steps: usize) -> candle_core::Result
         opt.backward_step(&loss)?;
     }
     let (mut tf, mut tb, mut to) = (0.0, 0.0, 0.0);
+    let cpu0 = cpu_seconds();
     let start = Instant::now();
     for _ in 0..train_steps {
         let (t0, t1, t2, t3) = model::in_pool(|| -> candle_core::Result<_> {
@@ -101,6 +110,7 @@ fn bench(name: &str, cfg: &VlaConfig, train_steps: usize) -> candle_core::Result
         to += (t3 - t2).as_secs_f64();
     }
     let total = start.elapsed().as_secs_f64();
+    let cpu = cpu_seconds() - cpu0;
     let k = train_steps as f64;
     println!(
         "training batch {bs}: {:.1} samples/s ({:.1} ms/step: forward {:.1}, backward {:.1}, AdamW {:.1}); {:.1} GFLOP/s at 3x forward FLOPs",
@@ -110,6 +120,13 @@ fn bench(name: &str, cfg: &VlaConfig, train_steps: usize) -> candle_core::Result
         1e3 * tb / k,
         1e3 * to / k,
         3.0 * flops as f64 * bs as f64 * k / total / 1e9
+    );
+    let threads = rayon::current_num_threads();
+    println!(
+        "  CPU time {cpu:.2} s for {} samples: {:.1} samples per CPU-second x {threads} threads = {:.1} samples/s if uncontended",
+        bs * train_steps,
+        bs as f64 * k / cpu,
+        threads as f64 * bs as f64 * k / cpu,
     );
     Ok(())
 }

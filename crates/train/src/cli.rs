@@ -22,6 +22,8 @@ enum Cmd {
     ExpertCheck(crate::cmd::expert_check::Args),
     /// Train a policy: `vla train --config configs/lt.toml`.
     Train(crate::cmd::train::Args),
+    /// Benchmark: loader batches/s vs training steps/s, and peak memory.
+    BenchLoader(crate::cmd::bench_loader::Args),
     /// Serve one LIBERO environment over stdin/stdout (used by the worker pool; not for people).
     #[command(hide = true)]
     SimWorker,
@@ -39,6 +41,7 @@ fn dispatch(cli: Cli) -> ExitCode {
         Cmd::Inspect(a) => crate::cmd::inspect::run(a),
         Cmd::ExpertCheck(a) => crate::cmd::expert_check::run(a),
         Cmd::Train(a) => crate::cmd::train::run(a),
+        Cmd::BenchLoader(a) => crate::cmd::bench_loader::run(a),
         Cmd::SimWorker => sim::serve_stdio().map_err(anyhow::Error::from),
     };
     match r {

@@ -327,6 +327,29 @@ mod tests {
     }
 
     #[test]
+    fn every_example_config_parses_and_validates() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let tmp = tempfile::tempdir().unwrap();
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_none_or(|x| x != "toml") {
+                continue;
+            }
+            let text = std::fs::read_to_string(&p).unwrap();
+            let mut c: Config = toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            // Paths point at data and runs that exist only after datagen / pretraining.
+            c.data.root = tmp.path().to_path_buf();
+            if c.train.init_from.is_some() {
+                c.train.init_from = Some(tmp.path().to_path_buf());
+            }
+            c.validate(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            n += 1;
+        }
+        assert!(n >= 7, "only {n} configs found in {}", dir.display());
+    }
+
+    #[test]
     fn unknown_key_is_rejected_with_its_name() {
         let e = parse("[data]\nroot = \"ROOT\"\nsampler = 3\n", &[]).unwrap_err().to_string();
         assert!(e.contains("sampler"), "{e}");

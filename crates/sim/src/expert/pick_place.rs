@@ -201,7 +201,12 @@ impl Skill for PickPlaceSkill {
                 if self.lift_failed(env)? {
                     return Ok(Some(self.regrasp(ee)));
                 }
-                Waypoint::to("orient", [ee[0], ee[1], self.carry_z], self.place_rot, CLOSE).speed(0.5).rot_speed(0.6 * fast).tol(0.02, 0.06).steps(0, 80)
+                Waypoint::to("orient", [ee[0], ee[1], self.carry_z], self.place_rot, CLOSE)
+                    .speed(0.5)
+                    .rot_speed(0.6 * fast)
+                    .tol(0.02, 0.06)
+                    .steps(0, 80)
+                    .integral()
             }
             Stage::Carry => {
                 if self.lift_failed(env)? {
@@ -217,6 +222,7 @@ impl Skill for PickPlaceSkill {
                     .tol(0.015, 0.08)
                     .steps(0, 200)
                     .wobble(0.05)
+                    .integral()
             }
             Stage::Lower => {
                 let obj = env.object_pose(&self.p.object)?.pos;
@@ -229,6 +235,7 @@ impl Skill for PickPlaceSkill {
                     .speed(0.5 * fast)
                     .tol(0.006, 0.06)
                     .steps(0, 120)
+                    .integral()
             }
             Stage::Open => {
                 self.release_at = ee;
@@ -240,7 +247,7 @@ impl Skill for PickPlaceSkill {
                 if self.p.retreat == [0.0; 3] {
                     return self.next(env, obs, j);
                 }
-                Waypoint::to("retreat", add(self.release_at, self.p.retreat), self.place_rot, OPEN).speed(0.5 * fast).tol(0.01, 0.1).steps(0, 60)
+                Waypoint::to("retreat", add(self.release_at, self.p.retreat), self.place_rot, OPEN).speed(0.5 * fast).tol(0.01, 0.1).steps(0, 60).integral()
             }
             Stage::Rise => {
                 self.stage = Stage::Done;

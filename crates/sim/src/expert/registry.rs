@@ -36,6 +36,7 @@ pub struct Entry {
 enum Rim {
     PlusY,
     PlusX,
+    MinusX,
 }
 
 /// The rim's distance from the bowl's origin and the grasp height above it.
@@ -47,6 +48,7 @@ fn bowl(target: &str, rim: Rim, carry_z: f64, release_dz: f64) -> PickPlace {
     let (offset, yaw) = match rim {
         Rim::PlusY => ([0.0, RIM_R, RIM_DZ], 0.0),
         Rim::PlusX => ([RIM_R, 0.0, RIM_DZ], FRAC_PI_2),
+        Rim::MinusX => ([-RIM_R, 0.0, RIM_DZ], FRAC_PI_2),
     };
     p.grasp_offset = offset;
     p.grasp_yaw = yaw;
@@ -81,8 +83,9 @@ fn core_spatial_next_to_plate() -> Recipe {
     bowl_on_plate(Rim::PlusY)
 }
 fn core_spatial_next_to_cookie_box() -> Recipe {
-    // The +y rim catches the cookie box's edge and the −y rim the cabinet: grasp the +x rim.
-    bowl_on_plate(Rim::PlusX)
+    // The +y rim catches the cookie box's edge, the −y rim the cabinet, and the +x rim is at the
+    // edge of the arm's reach (x ≈ 0.19): grasp the −x rim, fingers closing along x.
+    bowl_on_plate(Rim::MinusX)
 }
 fn core_spatial_on_cookie_box() -> Recipe {
     bowl_on_plate(Rim::PlusY)

@@ -11,7 +11,18 @@ use super::Expert;
 use crate::env::Env;
 use crate::error::Result;
 use crate::obs::Observation;
-use nalgebra::UnitQuaternion;
+use nalgebra::{UnitQuaternion, Vector3};
+use std::collections::VecDeque;
+
+/// `v` scaled down to norm at most `max`.
+fn cap(v: Vector3<f64>, max: f64) -> Vector3<f64> {
+    let n = v.norm();
+    if n > max {
+        v * (max / n)
+    } else {
+        v
+    }
+}
 
 /// Re-target every step: the end-effector goal is `object position + offset`.
 #[derive(Debug, Clone)]
@@ -50,6 +61,12 @@ pub struct Waypoint {
     pub until: Option<Until>,
     /// Per-step uniform noise on the translation action (action units), for free-space moves.
     pub wobble: f64,
+    /// Integral action against the steady-state error the OSC leaves under load (a held object,
+    /// an extended arm). Only for free-space moves: against a contact it would push harder.
+    pub integral: bool,
+    /// End the phase when the hand has stopped moving (blocked by a contact or at the edge of
+    /// its reach) instead of waiting for `max_steps`.
+    pub stall: bool,
 }
 
 impl Waypoint {
@@ -69,6 +86,8 @@ impl Waypoint {
             follow: None,
             until: None,
             wobble: 0.0,
+            integral: false,
+            stall: true,
         }
     }
 
@@ -112,6 +131,14 @@ impl Waypoint {
         self.wobble = w;
         self
     }
+    pub fn integral(mut self) -> Self {
+        self.integral = true;
+        self
+    }
+    pub fn no_stall(mut self) -> Self {
+        self.stall = false;
+        self
+    }
 }
 
 /// A task script: hands out the next waypoint from live state, or `None` when it is done.
@@ -121,6 +148,17 @@ pub trait Skill: Send {
 
 /// Most phase switches one `act` call may make (a guard against scripts of zero-length phases).
 const MAX_SWITCHES: usize = 16;
+/// Stall test: over this many steps the hand moved less than `STALL_POS` and turned less than
+/// `STALL_ROT`.
+const STALL_WINDOW: usize = 8;
+const STALL_POS: f64 = 0.002;
+const STALL_ROT: f64 = 0.01;
+/// Integral action: gain per step, the error band it accumulates in, and its largest contribution.
+const KI: f64 = 0.15;
+const I_BAND_POS: f64 = 0.03;
+const I_MAX_POS: f64 = 0.03;
+const I_BAND_ROT: f64 = 0.3;
+const I_MAX_ROT: f64 = 0.25;
 
 /// An [`Expert`] driving a [`Skill`]'s waypoints with the pose servo.
 pub struct Scripted<S: Skill> {
@@ -133,6 +171,10 @@ pub struct Scripted<S: Skill> {
     grasp_started: Option<usize>,
     last_gripper: f32,
     log: Vec<(&'static str, usize)>,
+    /// Recent end-effector poses of this phase (for the stall test).
+    recent: VecDeque<([f64; 3], UnitQuaternion<f64>)>,
+    i_pos: Vector3<f64>,
+    i_rot: Vector3<f64>,
 }
 
 impl<S: Skill> Scripted<S> {
@@ -148,7 +190,18 @@ impl<S: Skill> Scripted<S> {
             grasp_started: None,
             last_gripper: -1.0,
             log: Vec::new(),
+            recent: VecDeque::new(),
+            i_pos: Vector3::zeros(),
+            i_rot: Vector3::zeros(),
         }
+    }
+
+    fn stalled(&self) -> bool {
+        if self.recent.len() < STALL_WINDOW {
+            return false;
+        }
+        let (Some(old), Some(new)) = (self.recent.front(), self.recent.back()) else { return false };
+        dist(old.0, new.0) < STALL_POS && rotation_error(&old.1, &new.1).norm() < STALL_ROT
     }
 
     fn phase_done(&self, w: &Waypoint, obs: &Observation, env: &mut dyn Env) -> Result<bool> {
@@ -164,6 +217,10 @@ impl<S: Skill> Scripted<S> {
             if (u.above && p >= u.value) || (!u.above && p <= u.value) {
                 return Ok(true);
             }
+        }
+        if w.stall && self.stalled() {
+            tracing::debug!(phase = w.name, step = self.step, err = dist(obs.ee_pos, w.pos), "hand stalled; next phase");
+            return Ok(true);
         }
         let rot_err = rotation_error(&quat_from_xyzw(obs.ee_quat), &w.rot).norm();
         Ok(dist(obs.ee_pos, w.pos) <= w.pos_tol && rot_err <= w.rot_tol)
@@ -182,6 +239,9 @@ impl<S: Skill> Expert for Scripted<S> {
                         self.log.push((w.name, self.step));
                         self.current = Some(w);
                         self.in_phase = 0;
+                        self.recent.clear();
+                        self.i_pos = Vector3::zeros();
+                        self.i_rot = Vector3::zeros();
                     }
                     None => {
                         self.finished = true;
@@ -193,23 +253,41 @@ impl<S: Skill> Expert for Scripted<S> {
             if let Some(f) = &w.follow {
                 w.pos = add(env.object_pose(&f.object)?.pos, f.offset);
             }
+            let ee_rot = quat_from_xyzw(obs.ee_quat);
+            self.recent.push_back((obs.ee_pos, ee_rot));
+            while self.recent.len() > STALL_WINDOW {
+                self.recent.pop_front();
+            }
             if self.phase_done(&w, obs, env)? {
                 continue; // `current` stays None: the next loop turn asks for the next phase
             }
-            let mut t = translation_action(obs.ee_pos, w.pos, w.speed);
+            let (mut goal, mut goal_rot) = (w.pos, w.rot);
+            if w.integral {
+                let e = Vector3::new(w.pos[0] - obs.ee_pos[0], w.pos[1] - obs.ee_pos[1], w.pos[2] - obs.ee_pos[2]);
+                if e.norm() < I_BAND_POS {
+                    self.i_pos = cap(self.i_pos + e * KI, I_MAX_POS);
+                }
+                let er = rotation_error(&ee_rot, &w.rot);
+                if er.norm() < I_BAND_ROT {
+                    self.i_rot = cap(self.i_rot + er * KI, I_MAX_ROT);
+                }
+                goal = add(goal, [self.i_pos.x, self.i_pos.y, self.i_pos.z]);
+                goal_rot = UnitQuaternion::from_scaled_axis(self.i_rot) * goal_rot;
+            }
+            let mut t = translation_action(obs.ee_pos, goal, w.speed);
             if w.wobble > 0.0 {
                 for v in &mut t {
                     *v += self.jitter.sym(w.wobble);
                 }
             }
-            let r = rotation_action(&quat_from_xyzw(obs.ee_quat), &w.rot, w.rot_speed);
+            let r = rotation_action(&ee_rot, &goal_rot, w.rot_speed);
             tracing::trace!(
                 step = self.step,
                 phase = w.name,
                 ee = ?obs.ee_pos,
                 target = ?w.pos,
                 pos_err = dist(obs.ee_pos, w.pos),
-                rot_err = rotation_error(&quat_from_xyzw(obs.ee_quat), &w.rot).norm(),
+                rot_err = rotation_error(&ee_rot, &w.rot).norm(),
                 "servo"
             );
             let a = compose(t, r, w.gripper);

@@ -69,6 +69,8 @@ struct EpisodeResult {
     wall_s: f64,
     error: Option<String>,
     phases: Vec<(String, usize)>,
+    /// Final positions of the task's objects of interest (object, then target).
+    final_positions: Vec<(String, [f64; 3])>,
 }
 
 /// The tasks a `--tasks` value names.
@@ -117,9 +119,18 @@ fn take_job(queue: &Mutex<VecDeque<Job>>, current: Option<usize>) -> Option<Job>
     q.pop_front()
 }
 
-fn run_one(env: &mut dyn Env, suite: &str, task: &str, job: &Job, a: &Args) -> (sim::Result<sim::expert::Episode>, u64) {
+type Outcome = (sim::expert::Episode, Vec<(String, [f64; 3])>);
+
+fn run_one(env: &mut dyn Env, suite: &str, task: &str, job: &Job, a: &Args) -> (sim::Result<Outcome>, u64) {
     let seed = episode_seed(a.seed, job.task, job.init);
-    let r = expert_for(suite, task, seed).and_then(|mut ex| run_episode(env, ex.as_mut(), &Reset::Init(job.init), a.max_steps, false));
+    let r = expert_for(suite, task, seed).and_then(|mut ex| {
+        let ep = run_episode(env, ex.as_mut(), &Reset::Init(job.init), a.max_steps, false)?;
+        let mut at = Vec::new();
+        for name in env.info().obj_of_interest.clone() {
+            at.push((name.clone(), env.object_pose(&name)?.pos));
+        }
+        Ok((ep, at))
+    });
     (r, seed)
 }
 
@@ -152,9 +163,11 @@ fn worker(id: usize, tasks: &[(String, String)], queue: &Mutex<VecDeque<Job>>, a
             wall_s: t.elapsed().as_secs_f64(),
             error: None,
             phases: Vec::new(),
+            final_positions: Vec::new(),
         };
         match r {
-            Ok(ep) => {
+            Ok((ep, at)) => {
+                res.final_positions = at;
                 res.success = ep.success;
                 res.finished = ep.finished;
                 res.steps = ep.steps;
@@ -173,15 +186,18 @@ fn worker(id: usize, tasks: &[(String, String)], queue: &Mutex<VecDeque<Job>>, a
         }
         if a.verbose {
             let phases: Vec<String> = res.phases.iter().map(|(n, s)| format!("{n}@{s}")).collect();
+            let at: Vec<String> =
+                res.final_positions.iter().map(|(n, p)| format!("{n} ({:.3}, {:.3}, {:.3})", p[0], p[1], p[2])).collect();
             let line = format!(
-                "{} init {:2}: {} in {} steps ({:.1} s){} [{}]",
+                "{} init {:2}: {} in {} steps ({:.1} s){} [{}] final: {}",
                 task,
                 job.init,
                 if res.success { "success" } else { "FAIL" },
                 res.steps,
                 res.wall_s,
                 res.error.as_ref().map(|e| format!(" error: {e}")).unwrap_or_default(),
-                phases.join(" ")
+                phases.join(" "),
+                at.join(", ")
             );
             if bar.is_hidden() {
                 println!("{line}"); // println on a hidden bar (no terminal) would drop the line

@@ -1,4 +1,5 @@
 //! One module per `vla` subcommand.
+pub mod bench_loader;
 pub mod datagen;
 pub mod expert_check;
 pub mod inspect;

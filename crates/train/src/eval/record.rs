@@ -1,0 +1,253 @@
+//! What an evaluation leaves on disk while it runs, so that it can be killed and resumed:
+//!
+//! - `episodes.jsonl`: one [`EpisodeRecord`] per finished episode, appended and flushed line by
+//!   line. A rerun with the same `--out` skips every (task, seed, episode) already recorded.
+//!   A last line cut by a kill (no trailing newline) is dropped on open; a later record of the
+//!   same key replaces an earlier one (how retried errors supersede their failures).
+//! - `eval_config.json`: the settings the episodes were recorded under ([`Manifest`]). A rerun
+//!   under other settings (another checkpoint, step limit, render size, ...) is refused instead
+//!   of mixing results.
+use super::error::{EvalError, Result};
+use super::plan::EpisodeKey;
+use super::stats::Outcome;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// One finished (or failed-to-run) episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    /// `suite/name`.
+    pub task: String,
+    pub seed: u64,
+    pub episode: usize,
+    /// Official init state the episode started from.
+    pub init: usize,
+    pub success: bool,
+    /// Policy steps taken (settle steps excluded).
+    pub steps: usize,
+    pub max_steps: usize,
+    /// The approach rule (`phases.rs`) fired at some step.
+    pub approach_reached: bool,
+    /// Step after which it fired (0 = already at the start).
+    pub approach_step: Option<usize>,
+    /// Scripted experts only: the step the gripper was first commanded to close.
+    pub grasp_step: Option<usize>,
+    /// Phase outcome; `None` when the episode failed to run.
+    pub outcome: Option<Outcome>,
+    /// Why the episode could not run (simulator, worker or policy error).
+    pub error: Option<String>,
+    pub worker: usize,
+    pub wall_s: f64,
+    /// Time inside the policy (inference, or the expert's own scene queries).
+    pub policy_s: f64,
+    /// Time in `step` and the per-step object-pose query.
+    pub env_s: f64,
+    /// GIF written for this episode, relative to the output directory.
+    pub video: Option<String>,
+}
+
+impl EpisodeRecord {
+    pub fn key(&self) -> EpisodeKey {
+        EpisodeKey { task: self.task.clone(), seed: self.seed, episode: self.episode }
+    }
+}
+
+/// The append-only episode log of one output directory.
+pub struct EpisodeLog {
+    path: PathBuf,
+    file: Mutex<std::fs::File>,
+    records: Mutex<BTreeMap<EpisodeKey, EpisodeRecord>>,
+}
+
+/// Parses JSON lines; drops an unterminated last line (a write cut by a kill). Returns the
+/// records and the byte length of the intact prefix.
+pub fn parse_lines(path: &Path, text: &str) -> Result<(Vec<EpisodeRecord>, usize)> {
+    let intact = text.rfind('\n').map(|i| i + 1).unwrap_or(0);
+    let mut out = Vec::new();
+    for (i, line) in text[..intact].lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let r: EpisodeRecord = serde_json::from_str(line)
+            .map_err(|e| EvalError::Parse { path: path.to_path_buf(), line: Some(i + 1), message: e.to_string() })?;
+        out.push(r);
+    }
+    Ok((out, intact))
+}
+
+impl EpisodeLog {
+    /// Opens (creating) `path` and loads what it holds.
+    pub fn open(path: &Path) -> Result<Self> {
+        let text = match std::fs::read_to_string(path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+            Err(e) => return Err(EvalError::io(path)(e)),
+        };
+        let (list, intact) = parse_lines(path, &text)?;
+        if intact < text.len() {
+            tracing::warn!("{}: dropping an unfinished last line ({} bytes) left by an interrupted run", path.display(), text.len() - intact);
+            let f = std::fs::OpenOptions::new().write(true).open(path).map_err(EvalError::io(path))?;
+            f.set_len(intact as u64).map_err(EvalError::io(path))?;
+        }
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(EvalError::io(path))?;
+        let records = list.into_iter().map(|r| (r.key(), r)).collect();
+        Ok(Self { path: path.to_path_buf(), file: Mutex::new(file), records: Mutex::new(records) })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The record of a key, if any.
+    pub fn get(&self, key: &EpisodeKey) -> Option<EpisodeRecord> {
+        self.records.lock().ok()?.get(key).cloned()
+    }
+
+    /// Appends one record as a line and flushes it.
+    pub fn append(&self, r: &EpisodeRecord) -> Result<()> {
+        let mut line = serde_json::to_vec(r).map_err(|e| EvalError::Parse { path: self.path.clone(), line: None, message: e.to_string() })?;
+        line.push(b'\n');
+        {
+            let mut f = self.file.lock().map_err(|_| EvalError::Plan("episode log lock poisoned".into()))?;
+            f.write_all(&line).map_err(EvalError::io(&self.path))?;
+            f.flush().map_err(EvalError::io(&self.path))?;
+        }
+        if let Ok(mut m) = self.records.lock() {
+            m.insert(r.key(), r.clone());
+        }
+        Ok(())
+    }
+
+    /// Every record, by key.
+    pub fn records(&self) -> BTreeMap<EpisodeKey, EpisodeRecord> {
+        self.records.lock().map(|m| m.clone()).unwrap_or_default()
+    }
+}
+
+/// The settings that make episodes comparable; stored as `eval_config.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// `vla`, `expert` or `zero`.
+    pub policy: String,
+    /// Resolved checkpoint directory (VLA only).
+    pub checkpoint: Option<String>,
+    /// `original` (LIBERO's instruction) or `apa` (Step 3 formatting), VLA only.
+    pub instructions: Option<String>,
+    pub step_limit: String,
+    /// Simulator render size (square); frames are resized to the model's input size.
+    pub render_size: usize,
+    pub fast_render: bool,
+    pub settle_steps: usize,
+    pub approach_rule: super::phases::ApproachRule,
+}
+
+impl Manifest {
+    /// Writes the manifest, or checks it against the one already in `path`.
+    pub fn write_or_check(&self, path: &Path) -> Result<()> {
+        match std::fs::read_to_string(path) {
+            Ok(text) => {
+                let old: Manifest = serde_json::from_str(&text)
+                    .map_err(|e| EvalError::Parse { path: path.to_path_buf(), line: None, message: e.to_string() })?;
+                let (a, b) = (serde_json::to_value(&old).unwrap_or_default(), serde_json::to_value(self).unwrap_or_default());
+                if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
+                    for (k, v) in b {
+                        let before = a.get(k).cloned().unwrap_or_default();
+                        if before != *v {
+                            return Err(EvalError::Mismatch { path: path.to_path_buf(), field: k.clone(), before: before.to_string(), now: v.to_string() });
+                        }
+                    }
+                }
+                Ok(())
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                let bytes = serde_json::to_vec_pretty(self).map_err(|e| EvalError::Parse { path: path.to_path_buf(), line: None, message: e.to_string() })?;
+                crate::rundir::write_atomic(path, &bytes).map_err(|e| EvalError::Io { path: path.to_path_buf(), source: std::io::Error::other(format!("{e:#}")) })
+            }
+            Err(e) => Err(EvalError::io(path)(e)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(task: &str, episode: usize, success: bool) -> EpisodeRecord {
+        EpisodeRecord {
+            task: task.into(),
+            seed: 0,
+            episode,
+            init: episode,
+            success,
+            steps: 10,
+            max_steps: 350,
+            approach_reached: success,
+            approach_step: success.then_some(3),
+            grasp_step: None,
+            outcome: Some(if success { Outcome::Success } else { Outcome::ApproachFailed }),
+            error: None,
+            worker: 0,
+            wall_s: 1.0,
+            policy_s: 0.1,
+            env_s: 0.5,
+            video: None,
+        }
+    }
+
+    #[test]
+    fn log_appends_reloads_and_drops_a_cut_line() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("episodes.jsonl");
+        let log = EpisodeLog::open(&p).unwrap();
+        log.append(&rec("s/a", 0, true)).unwrap();
+        log.append(&rec("s/a", 1, false)).unwrap();
+        drop(log);
+        // A kill mid-write leaves half a line.
+        let mut f = std::fs::OpenOptions::new().append(true).open(&p).unwrap();
+        f.write_all(b"{\"task\":\"s/a\",\"se").unwrap();
+        drop(f);
+        let log = EpisodeLog::open(&p).unwrap();
+        assert_eq!(log.records().len(), 2);
+        // A later record of the same key wins.
+        log.append(&rec("s/a", 1, true)).unwrap();
+        drop(log);
+        let log = EpisodeLog::open(&p).unwrap();
+        let k = EpisodeKey { task: "s/a".into(), seed: 0, episode: 1 };
+        assert!(log.get(&k).unwrap().success);
+        assert_eq!(std::fs::read_to_string(&p).unwrap().lines().count(), 3);
+    }
+
+    #[test]
+    fn a_corrupt_complete_line_names_file_and_line() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("episodes.jsonl");
+        let good = serde_json::to_string(&rec("s/a", 0, true)).unwrap();
+        std::fs::write(&p, format!("{good}\nnot json\n")).unwrap();
+        let e = EpisodeLog::open(&p).err().unwrap().to_string();
+        assert!(e.contains("episodes.jsonl line 2"), "{e}");
+    }
+
+    #[test]
+    fn manifest_mismatch_is_refused() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("eval_config.json");
+        let m = Manifest {
+            policy: "zero".into(),
+            checkpoint: None,
+            instructions: None,
+            step_limit: "350".into(),
+            render_size: 128,
+            fast_render: false,
+            settle_steps: 10,
+            approach_rule: Default::default(),
+        };
+        m.write_or_check(&p).unwrap();
+        m.write_or_check(&p).unwrap();
+        let other = Manifest { step_limit: "220".into(), ..m };
+        let e = other.write_or_check(&p).unwrap_err().to_string();
+        assert!(e.contains("step_limit") && e.contains("220"), "{e}");
+    }
+}

@@ -1,0 +1,102 @@
+//! One closed-loop episode under the LIBERO protocol: reset to an official init state (the bridge
+//! then runs the 10 settle no-op steps), then up to `max_steps` policy steps; the episode is a
+//! success as soon as the environment reports `done` (LIBERO's `done` is its BDDL goal check,
+//! `_check_success()`, after every step) and stops there, as LIBERO's evaluation does.
+//!
+//! Every step the end-effector position and the primary object's pose feed the
+//! [`ApproachTracker`], which splits a failure into the paper's two phases (§III-D).
+use super::error::Result;
+use super::phases::{ApproachRule, ApproachTracker};
+use super::policy::EpisodePolicy;
+use super::stats::Outcome;
+use sim::{Env, Reset};
+use std::time::Instant;
+
+/// What one episode did.
+#[derive(Debug, Clone, Default)]
+pub struct Rollout {
+    pub success: bool,
+    pub steps: usize,
+    pub approach_step: Option<usize>,
+    pub grasp_step: Option<usize>,
+    pub policy_s: f64,
+    pub env_s: f64,
+    /// Agentview frames (render size, upright) when recording: the first observation, then one
+    /// every `frame_stride` steps and the last.
+    pub frames: Vec<Vec<u8>>,
+}
+
+impl Rollout {
+    pub fn outcome(&self) -> Outcome {
+        classify(self.success, self.approach_step.is_some())
+    }
+}
+
+/// The phase outcome of an episode: success, else whether the approach was reached.
+pub fn classify(success: bool, approach_reached: bool) -> Outcome {
+    match (success, approach_reached) {
+        (true, _) => Outcome::Success,
+        (false, true) => Outcome::ExecutionFailed,
+        (false, false) => Outcome::ApproachFailed,
+    }
+}
+
+/// Settings of one episode.
+#[derive(Debug, Clone, Copy)]
+pub struct RolloutSpec<'a> {
+    pub init: usize,
+    pub max_steps: usize,
+    /// The object whose vicinity ends the approach phase (`obj_of_interest[0]`).
+    pub primary: &'a str,
+    pub rule: ApproachRule,
+    /// Keep frames for a video, one every `frame_stride` steps (0 = no frames).
+    pub frame_stride: usize,
+}
+
+/// Runs one episode in `env` with `policy`.
+pub fn run_rollout(env: &mut dyn Env, policy: &mut dyn EpisodePolicy, spec: &RolloutSpec<'_>) -> Result<Rollout> {
+    let mut r = Rollout::default();
+    let mut obs = env.reset(&Reset::Init(spec.init))?;
+    let mut tracker = ApproachTracker::new(spec.rule);
+    let start = env.object_pose(spec.primary)?;
+    tracker.update(0, obs.ee_pos, start.pos);
+    if spec.frame_stride > 0 {
+        r.frames.push(obs.agentview.clone());
+    }
+    for t in 1..=spec.max_steps {
+        let t0 = Instant::now();
+        let action = policy.act(env, &obs)?;
+        let t1 = Instant::now();
+        let out = env.step(&action)?;
+        let pose = env.object_pose(spec.primary)?;
+        r.policy_s += (t1 - t0).as_secs_f64();
+        r.env_s += t1.elapsed().as_secs_f64();
+        tracker.update(t, out.obs.ee_pos, pose.pos);
+        r.steps = t;
+        obs = out.obs;
+        let last = out.done || t == spec.max_steps;
+        if spec.frame_stride > 0 && (t % spec.frame_stride == 0 || last) {
+            r.frames.push(obs.agentview.clone());
+        }
+        if out.done {
+            r.success = true;
+            break;
+        }
+    }
+    r.approach_step = tracker.reached_at();
+    r.grasp_step = policy.grasp_step();
+    Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outcomes() {
+        assert_eq!(classify(true, true), Outcome::Success);
+        assert_eq!(classify(true, false), Outcome::Success);
+        assert_eq!(classify(false, true), Outcome::ExecutionFailed);
+        assert_eq!(classify(false, false), Outcome::ApproachFailed);
+    }
+}

@@ -1,0 +1,188 @@
+//! The trained policy in the loop: a checkpoint directory (weights, model config, tokenizer,
+//! action statistics, run config) turned into per-step actions with KV-cached greedy decoding.
+//!
+//! Inputs are prepared exactly as training saw them (`trainer::to_batch` over the loader):
+//! - the agentview frame (upright, rendered at the datagen size) goes through
+//!   `data::loader::resize` to `model_config.image_size`, then `model::hwc_u8_to_tensor`;
+//!   the wrist frame likewise when the model uses it;
+//! - proprio is `[ee_pos(3), ee_axis_angle(3), gripper_qpos(2)]` of the current observation, as
+//!   the datasets store `ee_states` + `gripper_states`, only with `use_proprio`;
+//! - the instruction is LIBERO's `task.instruction`, or its APA Step 3 form
+//!   `format_original(...)` when the run trained with `data.format_instructions` (paper §IV).
+//! The 7 decoded tokens become an action through the run's `ActionTokenizer` (bin centres,
+//! de-normalised with q01/q99; the gripper exactly ±1).
+use super::error::{EvalError, Result};
+use super::policy::{EpisodePolicy, PolicySource};
+use crate::config::Config;
+use crate::trainer::checkpoint::read_policy_files;
+use candle_core::{Device, Tensor};
+use data::format::Image;
+use data::tasks::Task;
+use model::{ActionTokenizer, Vla, VlaConfig};
+use sim::{Env, Observation};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// The instruction a task is prompted with, encoded.
+#[derive(Debug, Clone)]
+pub struct Prompt {
+    pub text: String,
+    pub ids: Vec<u32>,
+    pub len: usize,
+}
+
+pub struct VlaSource {
+    model: Vla,
+    _varmap: candle_nn::VarMap,
+    cfg: VlaConfig,
+    actions: ActionTokenizer,
+    prompts: HashMap<String, Prompt>,
+    run_config: Config,
+    dir: PathBuf,
+}
+
+/// `original` or `apa`: which instruction wording the run trained with.
+pub fn instruction_mode(run: &Config) -> &'static str {
+    if run.data.format_instructions {
+        "apa"
+    } else {
+        "original"
+    }
+}
+
+/// The evaluation prompt of a task under a run's config.
+pub fn prompt_text(run: &Config, task: &Task) -> Result<String> {
+    if run.data.format_instructions {
+        data::instruction::format_original(task.instruction).map_err(|e| EvalError::Policy(format!("{}: {e}", task.id())))
+    } else {
+        Ok(task.instruction.to_string())
+    }
+}
+
+/// Resizes one upright `render` x `render` frame to the model's input size, as the loader does.
+pub fn prepare_frame(frame: &[u8], render: usize, model_size: usize) -> Result<Vec<u8>> {
+    let img = Image::new(render, render, frame.to_vec()).map_err(EvalError::Policy)?;
+    Ok(data::loader::resize(&img, model_size))
+}
+
+/// The proprio vector of an observation, in the datasets' order.
+pub fn proprio_of(obs: &Observation) -> [f32; model::PROPRIO_DIM] {
+    let (p, o, g) = (obs.ee_pos, obs.ee_axis_angle, obs.gripper_qpos);
+    [p[0], p[1], p[2], o[0], o[1], o[2], g[0], g[1]].map(|v| v as f32)
+}
+
+impl VlaSource {
+    /// Loads a checkpoint directory and encodes the prompts of `tasks`.
+    pub fn load(dir: &Path, tasks: &[&Task]) -> Result<Self> {
+        let files = read_policy_files(dir).map_err(|e| EvalError::Policy(format!("{e:#}")))?;
+        let weights = dir.join("model.safetensors");
+        let (varmap, model) = model::load_model(&files.model_config, &weights).map_err(|e| EvalError::Policy(format!("{}: {e}", weights.display())))?;
+        let actions = ActionTokenizer::new(files.action_stats.clone()).map_err(|e| EvalError::Policy(format!("{}: {e}", dir.join("action_stats.json").display())))?;
+        let mut prompts = HashMap::new();
+        for t in tasks {
+            let text = prompt_text(&files.run_config, t)?;
+            let enc = files.tokenizer.encode(&text).map_err(|e| EvalError::Policy(e.to_string()))?;
+            if enc.ids[..enc.len].contains(&files.tokenizer.unk_id()) {
+                tracing::warn!("{}: the prompt {text:?} has words the checkpoint's tokenizer does not know", t.id());
+            }
+            if enc.truncated {
+                tracing::warn!("{}: the prompt {text:?} was cut to {} tokens", t.id(), enc.len);
+            }
+            prompts.insert(t.id(), Prompt { text, ids: enc.ids, len: enc.len });
+        }
+        Ok(Self { model, _varmap: varmap, cfg: files.model_config, actions, prompts, run_config: files.run_config, dir: dir.to_path_buf() })
+    }
+
+    pub fn config(&self) -> &VlaConfig {
+        &self.cfg
+    }
+
+    pub fn run_config(&self) -> &Config {
+        &self.run_config
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    pub fn prompt(&self, task_id: &str) -> Option<&Prompt> {
+        self.prompts.get(task_id)
+    }
+
+    /// One action for one observation (batch 1).
+    pub fn act(&self, prompt: &Prompt, obs: &Observation) -> Result<[f32; 7]> {
+        let (n, r) = (self.cfg.image_size, obs.image_size);
+        let frame = prepare_frame(&obs.agentview, r, n)?;
+        let images = model::hwc_u8_to_tensor(&[&frame], n, n)?;
+        let wrist = if self.cfg.use_wrist {
+            let w = obs.wrist.as_ref().ok_or_else(|| EvalError::Policy("the model uses the wrist camera but the simulator sent none".into()))?;
+            let f = prepare_frame(w, r, n)?;
+            Some(model::hwc_u8_to_tensor(&[&f], n, n)?)
+        } else {
+            None
+        };
+        let proprio = if self.cfg.use_proprio { Some(Tensor::from_vec(proprio_of(obs).to_vec(), (1, model::PROPRIO_DIM), &Device::Cpu)?) } else { None };
+        let w = prompt.len.max(1);
+        let text = Tensor::from_vec(prompt.ids[..w].to_vec(), (1, w), &Device::Cpu)?;
+        let tokens = self.model.predict(&images, wrist.as_ref(), proprio.as_ref(), &text, &[prompt.len])?;
+        let t = tokens.first().ok_or_else(|| EvalError::Policy("the model returned no action".into()))?;
+        Ok(self.actions.decode(t))
+    }
+}
+
+struct VlaEpisode<'a> {
+    src: &'a VlaSource,
+    prompt: &'a Prompt,
+}
+
+impl EpisodePolicy for VlaEpisode<'_> {
+    fn act(&mut self, _env: &mut dyn Env, obs: &Observation) -> Result<[f32; 7]> {
+        self.src.act(self.prompt, obs)
+    }
+}
+
+impl PolicySource for VlaSource {
+    fn kind(&self) -> &str {
+        "vla"
+    }
+    fn episode(&self, task: &Task, _seed: u64, _episode: usize) -> Result<Box<dyn EpisodePolicy + '_>> {
+        let prompt = self.prompts.get(&task.id()).ok_or_else(|| EvalError::Policy(format!("no prompt prepared for {}", task.id())))?;
+        Ok(Box::new(VlaEpisode { src: self, prompt }))
+    }
+    fn needs_wrist(&self) -> bool {
+        self.cfg.use_wrist
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_are_resized_like_the_loader_and_proprio_is_in_dataset_order() {
+        let frame: Vec<u8> = (0..128 * 128 * 3).map(|i| (i % 251) as u8).collect();
+        let img = Image::new(128, 128, frame.clone()).unwrap();
+        assert_eq!(prepare_frame(&frame, 128, 64).unwrap(), data::loader::resize(&img, 64));
+        assert_eq!(prepare_frame(&frame, 128, 128).unwrap(), frame);
+        assert!(prepare_frame(&frame[..10], 128, 64).is_err());
+        let obs = Observation {
+            ee_pos: [1.0, 2.0, 3.0],
+            ee_axis_angle: [4.0, 5.0, 6.0],
+            gripper_qpos: [7.0, 8.0],
+            ..Default::default()
+        };
+        assert_eq!(proprio_of(&obs), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
+    }
+
+    #[test]
+    fn prompts_follow_the_run_config() {
+        let t = &data::tasks::CORE_TASKS[3].task;
+        let mut c = Config::default();
+        assert_eq!(prompt_text(&c, t).unwrap(), t.instruction);
+        assert_eq!(instruction_mode(&c), "original");
+        c.data.format_instructions = true;
+        let p = prompt_text(&c, t).unwrap();
+        assert!(p.starts_with("approach the ketchup then"), "{p}");
+        assert_eq!(instruction_mode(&c), "apa");
+    }
+}
