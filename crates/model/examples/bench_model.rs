@@ -123,7 +123,7 @@ fn bench(name: &str, cfg: &VlaConfig, train_steps: usize) -> candle_core::Result
     );
     let threads = rayon::current_num_threads();
     println!(
-        "  CPU time {cpu:.2} s for {} samples: {:.1} samples per CPU-second x {threads} threads = {:.1} samples/s if uncontended",
+        "  CPU time {cpu:.2} s for {} samples: {:.1} samples per CPU-second ({:.1} x {threads} threads; a rough bound when other jobs share the cores)",
         bs * train_steps,
         bs as f64 * k / cpu,
         threads as f64 * bs as f64 * k / cpu,

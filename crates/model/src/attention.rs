@@ -49,7 +49,7 @@ impl Attention {
         self.o_proj.forward(&ctx)
     }
 
-    /// One new token per sample at position `pos[b]`, attending to cache slots 0..=pos[b].
+    /// One new token per sample at position `pos[b]`, attending to cache slots `0..=pos[b]`.
     /// [B, 1, D] -> [B, 1, D]
     pub fn decode_step(&self, x: &Tensor, cache: &mut KvCache, layer: usize, pos: &[usize]) -> Result<Tensor> {
         let qkv = self.qkv_proj.forward(x)?; // [B, 1, 3D]

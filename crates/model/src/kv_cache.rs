@@ -1,6 +1,6 @@
 //! Key/value cache for greedy action decoding. Per layer it holds rotated keys and values
 //! [B, H, cap, hd]. The prefill stores positions 0..T of the full-sequence pass; each decode step
-//! writes sample b's new token at slot `pos[b]` and attends to slots 0..=pos[b]. Because every
+//! writes sample b's new token at slot `pos[b]` and attends to slots `0..=pos[b]`. Because every
 //! sample's real tokens are contiguous from slot 0 (text padding sits after its BOA token), slots
 //! past a short sample's BOA hold padding that is overwritten before it could ever be read.
 

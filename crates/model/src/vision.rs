@@ -51,8 +51,14 @@ impl VisionEncoder {
         })
     }
 
+    pub fn patches(&self) -> usize {
+        self.patches
+    }
+}
+
+impl ModuleT for VisionEncoder {
     /// Patches [B * cams, N, 3p^2] (rows ordered (sample, camera)) -> features [B * cams, N, Dv].
-    pub fn forward_t(&self, patches: &Tensor, train: bool) -> Result<Tensor> {
+    fn forward_t(&self, patches: &Tensor, train: bool) -> Result<Tensor> {
         let (rows, n, _) = patches.dims3()?;
         let mut x = self.patch_embed.forward(patches)?.broadcast_add(&self.pos_embed)?; // [R, N, Dv]
         if let Some(cam) = &self.camera_embed {
@@ -66,10 +72,6 @@ impl VisionEncoder {
             x = layer.forward_t(&x, train)?;
         }
         self.norm.forward(&x)
-    }
-
-    pub fn patches(&self) -> usize {
-        self.patches
     }
 }
 

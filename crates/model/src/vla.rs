@@ -13,7 +13,7 @@ use crate::ops::cross_entropy::{accuracy, argmax, cross_entropy};
 use crate::ops::with_f32;
 use crate::threads::in_pool;
 use crate::vision::{Projector, VisionEncoder};
-use candle_core::{Device, Module, Result, Tensor};
+use candle_core::{Device, Module, ModuleT, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 
 #[derive(Debug, Clone)]

@@ -95,7 +95,7 @@ impl CustomOp2 for RmsNormOp {
     }
 }
 
-/// RMSNorm of `x` [.., D] with weight `w` [D].
+/// RMSNorm of `x` `[.., D]` with weight `w` `[D]`.
 pub fn rms_norm(x: &Tensor, w: &Tensor, eps: f32) -> Result<Tensor> {
     x.contiguous()?.apply_op2(&w.contiguous()?, RmsNormOp { eps })
 }
