@@ -9,7 +9,7 @@ ROOT=$(pwd)
 log() { printf '[setup] %s\n' "$*" >&2; }
 
 # --- Debian packages -------------------------------------------------------------------------
-APT_PKGS=(libhdf5-dev pkg-config libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libglvnd0 libopengl0)
+APT_PKGS=(libhdf5-dev pkg-config libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libglvnd0 libopengl0 fonts-dejavu-core)
 missing=()
 for p in "${APT_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -3,6 +3,7 @@
 //! the truncated-Pareto long tail, head / tail split, §III-B), sampling streams ([`stream`]:
 //! natural, re-sampled Eq. 2, APA), normalization statistics ([`stats`]), the training set and
 //! batch loader ([`training_set`], [`loader`]) and APA instruction formatting ([`instruction`], §IV).
+pub mod apa;
 pub mod construct;
 pub mod epoch_order;
 pub mod error;

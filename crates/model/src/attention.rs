@@ -13,12 +13,12 @@ use std::sync::Arc;
 
 #[derive(Debug, Clone)]
 pub struct Attention {
-    qkv_proj: Linear,
-    o_proj: Linear,
-    heads: usize,
-    causal: bool,
+    pub(crate) qkv_proj: Linear,
+    pub(crate) o_proj: Linear,
+    pub(crate) heads: usize,
+    pub(crate) causal: bool,
     fused: bool,
-    rope: Option<Arc<RopeTable>>,
+    pub(crate) rope: Option<Arc<RopeTable>>,
 }
 
 impl Attention {

@@ -39,6 +39,17 @@ fn check_images(x: &Tensor, what: &str, size: usize) -> Result<usize> {
 /// Normalised patches [B * cams, N, 3 * p * p] (rows ordered (sample, camera); patch vectors
 /// ordered (channel, dy, dx); patches in raster order) from one or two image tensors.
 pub fn patchify(images: &Tensor, wrist: Option<&Tensor>, size: usize, patch: usize) -> Result<Tensor> {
+    let (out, rows, n, pd) = patchify_vec(images, wrist, size, patch)?;
+    Tensor::from_vec(out, (rows, n, pd), &Device::Cpu)
+}
+
+/// `patchify` as a flat vector, with its shape `(B * cams, N, 3 * p * p)`.
+pub(crate) fn patchify_vec(
+    images: &Tensor,
+    wrist: Option<&Tensor>,
+    size: usize,
+    patch: usize,
+) -> Result<(Vec<f32>, usize, usize, usize)> {
     let b = check_images(images, "images", size)?;
     if let Some(w) = wrist {
         let bw = check_images(w, "wrist images", size)?;
@@ -71,7 +82,7 @@ pub fn patchify(images: &Tensor, wrist: Option<&Tensor>, size: usize, patch: usi
             }
         }
     });
-    Tensor::from_vec(out, (b * ncam, n, pd), &Device::Cpu)
+    Ok((out, b * ncam, n, pd))
 }
 
 #[cfg(test)]

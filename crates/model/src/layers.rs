@@ -18,8 +18,8 @@ pub fn linear(in_dim: usize, out_dim: usize, bias: bool, std: f64, vb: VarBuilde
 /// RMSNorm with a learned scale initialised to one.
 #[derive(Debug, Clone)]
 pub struct RmsNorm {
-    weight: Tensor,
-    eps: f32,
+    pub(crate) weight: Tensor,
+    pub(crate) eps: f32,
 }
 
 impl RmsNorm {
@@ -53,8 +53,8 @@ pub struct BlockConfig {
 /// SwiGLU MLP: `down(silu(gate) * up)` with one fused `gate_up_proj` [2F, D].
 #[derive(Debug, Clone)]
 pub struct Mlp {
-    gate_up_proj: Linear,
-    down_proj: Linear,
+    pub(crate) gate_up_proj: Linear,
+    pub(crate) down_proj: Linear,
 }
 
 impl Mlp {

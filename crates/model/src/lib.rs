@@ -10,6 +10,8 @@
 //! - `vla`: teacher-forced loss on the 7 action tokens, greedy KV-cached decoding.
 //! - `ops`: differentiable custom ops (softmax, RMSNorm, SiLU/SwiGLU, RoPE, fused attention,
 //!   cross-entropy) — candle-nn 0.11's fused versions have no backward.
+//! - `engine`: the training loss as one fused op on raw buffers (micro-batches across threads,
+//!   hand-written backward); `Vla::loss` uses it, `Vla::loss_layers` is the layer-graph reference.
 //! - `checkpoint`: safetensors save/load keyed by VarBuilder paths, with shape checks.
 //!
 //! Parameter and FLOP counts of the presets are tabulated in `crates/model/README.md`
@@ -21,6 +23,7 @@ pub mod batch;
 pub mod block;
 pub mod checkpoint;
 pub mod config;
+mod engine;
 pub mod error;
 pub mod image;
 pub mod init;

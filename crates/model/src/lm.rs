@@ -13,9 +13,9 @@ use std::sync::Arc;
 
 #[derive(Debug, Clone)]
 pub struct Lm {
-    embed_tokens: Embedding,
-    layers: Vec<Block>,
-    norm: RmsNorm,
+    pub(crate) embed_tokens: Embedding,
+    pub(crate) layers: Vec<Block>,
+    pub(crate) norm: RmsNorm,
     heads: usize,
     head_dim: usize,
     max_pos: usize,

@@ -13,11 +13,11 @@ use candle_nn::{Init, Linear, VarBuilder};
 
 #[derive(Debug, Clone)]
 pub struct VisionEncoder {
-    patch_embed: Linear,
-    pos_embed: Tensor,
-    camera_embed: Option<Tensor>,
-    layers: Vec<Block>,
-    norm: RmsNorm,
+    pub(crate) patch_embed: Linear,
+    pub(crate) pos_embed: Tensor,
+    pub(crate) camera_embed: Option<Tensor>,
+    pub(crate) layers: Vec<Block>,
+    pub(crate) norm: RmsNorm,
     width: usize,
     patches: usize,
 }
@@ -78,8 +78,8 @@ impl ModuleT for VisionEncoder {
 /// `fc2(silu(fc1(x)))`: vision width -> LM width.
 #[derive(Debug, Clone)]
 pub struct Projector {
-    fc1: Linear,
-    fc2: Linear,
+    pub(crate) fc1: Linear,
+    pub(crate) fc2: Linear,
 }
 
 impl Projector {

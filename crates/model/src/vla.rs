@@ -19,11 +19,11 @@ use candle_nn::{Linear, VarBuilder};
 #[derive(Debug, Clone)]
 pub struct Vla {
     cfg: VlaConfig,
-    vision: VisionEncoder,
-    projector: Projector,
-    proprio: Option<Linear>,
-    lm: Lm,
-    action_head: Linear,
+    pub(crate) vision: VisionEncoder,
+    pub(crate) projector: Projector,
+    pub(crate) proprio: Option<Linear>,
+    pub(crate) lm: Lm,
+    pub(crate) action_head: Linear,
 }
 
 impl Vla {
@@ -93,7 +93,21 @@ impl Vla {
     }
 
     /// Mean cross-entropy over the 7 action tokens and action-token accuracy (both scalars).
+    ///
+    /// With `fused_attention` (the default) this runs the training engine (`crate::engine`):
+    /// one fused op over all parameters whose gradient, when `train` is set, is computed in the
+    /// same pass, so `loss.backward()` costs almost nothing. Otherwise it is `loss_layers`.
     pub fn loss(&self, batch: &Batch, train: bool) -> Result<(Tensor, Tensor)> {
+        if self.cfg.fused_attention {
+            crate::engine::loss(self, batch, train, None)
+        } else {
+            self.loss_layers(batch, train)
+        }
+    }
+
+    /// `loss` through the Candle layer graph (`action_logits` + `ops::cross_entropy`): the
+    /// reference the engine is tested against, and the path of `fused_attention = false`.
+    pub fn loss_layers(&self, batch: &Batch, train: bool) -> Result<(Tensor, Tensor)> {
         let logits = self.action_logits(batch, train)?;
         let targets: Vec<u32> = batch.action_tokens.flatten_all()?.to_vec1::<u32>()?;
         let loss = cross_entropy(&logits, &targets)?;

@@ -260,6 +260,49 @@ class Bridge:
                 ids.append(g)
         return ids
 
+    # ---------------------------------------------------------------- scene layout (APA grafting)
+    def scene_layout(self):
+        """Joints by name with their qpos / dof addresses, and the root body and joints of every
+        movable object and fixture, so a flattened state can be mapped between scenes by name
+        (swapping one object for another keeps the state length but changes the joint order)."""
+        e = self.env.env
+        m = e.sim.model
+        widths = {0: (7, 6), 1: (4, 3), 2: (1, 1), 3: (1, 1)}  # free, ball, slide, hinge
+        joints = []
+        for j in range(m.njnt):
+            nq, nv = widths[int(m.jnt_type[j])]
+            joints.append((m.joint_id2name(j), int(m.jnt_type[j]), int(m.jnt_qposadr[j]), nq,
+                           int(m.jnt_dofadr[j]), nv, m.body_id2name(int(m.jnt_bodyid[j]))))
+        objects = [(n, o.root_body, list(o.joints)) for n, o in e.objects_dict.items()]
+        fixtures = [(n, o.root_body, list(getattr(o, "joints", []))) for n, o in e.fixtures_dict.items()]
+        return joints, objects, fixtures, int(m.nq), int(m.nv)
+
+    def body_poses(self, names):
+        """Model-level pose (relative to the parent body; wxyz) of each named body. LIBERO samples
+        fixture poses into these at every reset; they are not part of the flattened state."""
+        m = self.env.env.sim.model
+        out = []
+        for n in names:
+            bid = m.body_name2id(n) if n in m.body_names else -1
+            if bid < 0:
+                raise KeyError(f"no body named {n!r} in this scene")
+            out.append((np.array(m.body_pos[bid], dtype=np.float64), np.array(m.body_quat[bid], dtype=np.float64)))
+        return out
+
+    def set_body_poses(self, names, poses):
+        """Writes model-level body poses (rows of x, y, z, qw, qx, qy, qz) and recomputes the
+        kinematics, e.g. to give a grafted scene the fixture layout of the source demo."""
+        m = self.env.env.sim.model
+        poses = np.asarray(poses, dtype=np.float64).reshape(len(names), 7)
+        for n, p in zip(names, poses):
+            if n not in m.body_names:
+                raise KeyError(f"no body named {n!r} in this scene")
+            bid = m.body_name2id(n)
+            m.body_pos[bid] = p[:3]
+            m.body_quat[bid] = p[3:] / np.linalg.norm(p[3:])
+        self._activate()
+        self.env.env.sim.forward()
+
     def close(self):
         if self.env is not None:
             self.env.close()
@@ -275,3 +318,14 @@ def write_temp_bddl(text):
 
 def rename_word(text, old, new):
     return re.sub(r"\b%s\b" % re.escape(old), new, text)
+
+
+def task_bddl(suite, task):
+    """The BDDL text of a benchmark task (without opening its scene)."""
+    from libero.libero import get_libero_path
+
+    for name, _lang, folder, bddl in list_tasks(suite):
+        if name == task:
+            with open(os.path.join(get_libero_path("bddl_files"), folder, bddl), "r") as f:
+                return f.read()
+    raise ValueError(f"unknown task {task!r} in suite {suite}")

@@ -2,7 +2,7 @@
 //! and APA grafting program against; [`LocalEnv`] implements it with the embedded interpreter in
 //! this process, and `RemoteEnv` (worker.rs) with a `vla sim-worker` subprocess.
 use crate::error::{Result, SimError};
-use crate::obs::{validate_action, EnvOptions, Observation, Pose, Reset, StepOutput, TaskInfo};
+use crate::obs::{validate_action, EnvOptions, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout, SceneObject, StepOutput, TaskInfo};
 use crate::python::{ctx, with_bridge};
 use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
@@ -26,6 +26,13 @@ pub trait Env: Send {
     fn init_states(&mut self) -> Result<Vec<Vec<f64>>>;
     /// The current MJCF model as XML (LIBERO datasets store it per demo).
     fn model_xml(&mut self) -> Result<String>;
+    /// Joints by name with their state addresses, and the scene's objects and fixtures.
+    fn scene_layout(&mut self) -> Result<SceneLayout>;
+    /// Model-level poses (relative to the parent body) of named bodies, e.g. fixture root bodies,
+    /// which LIBERO samples at every reset and which are not part of the flattened state.
+    fn body_poses(&mut self, bodies: &[String]) -> Result<Vec<Pose>>;
+    /// Writes model-level body poses, then recomputes the kinematics. A later reset resamples them.
+    fn set_body_poses(&mut self, poses: &[(String, Pose)]) -> Result<()>;
 }
 
 /// An environment in this process's embedded interpreter.
@@ -207,6 +214,49 @@ impl Env for LocalEnv {
     fn model_xml(&mut self) -> Result<String> {
         self.call("model_xml", |o| o.call_method0("model_xml")?.extract())
     }
+
+    fn scene_layout(&mut self) -> Result<SceneLayout> {
+        type Joint = (String, i64, usize, usize, usize, usize, String);
+        type Obj = (String, String, Vec<String>);
+        let (joints, objects, fixtures, nq, nv): (Vec<Joint>, Vec<Obj>, Vec<Obj>, usize, usize) =
+            self.call("scene_layout", |o| o.call_method0("scene_layout")?.extract())?;
+        let joints = joints
+            .into_iter()
+            .map(|(name, t, qpos_addr, nq, dof_addr, nv, body)| {
+                let kind = JointKind::from_mujoco(t)
+                    .ok_or_else(|| SimError::Protocol(format!("joint {name}: unknown MuJoCo joint type {t}")))?;
+                Ok(JointSlot { name, kind, qpos_addr, nq, dof_addr, nv, body })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let obj = |v: Vec<Obj>| v.into_iter().map(|(name, root_body, joints)| SceneObject { name, root_body, joints }).collect();
+        Ok(SceneLayout { joints, objects: obj(objects), fixtures: obj(fixtures), nq, nv })
+    }
+
+    fn body_poses(&mut self, bodies: &[String]) -> Result<Vec<Pose>> {
+        let names = bodies.to_vec();
+        self.call("body_poses", |o| {
+            let v: Vec<(PyReadonlyArray1<f64>, PyReadonlyArray1<f64>)> = o.call_method1("body_poses", (names,))?.extract()?;
+            v.iter()
+                .map(|(p, q)| {
+                    let (p, q) = (p.as_slice()?, q.as_slice()?);
+                    Ok(Pose { pos: [p[0], p[1], p[2]], quat_wxyz: [q[0], q[1], q[2], q[3]] })
+                })
+                .collect()
+        })
+    }
+
+    fn set_body_poses(&mut self, poses: &[(String, Pose)]) -> Result<()> {
+        for (n, p) in poses {
+            let q = p.quat_wxyz;
+            let norm = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+            if p.pos.iter().chain(q.iter()).any(|v| !v.is_finite()) || norm < 1e-9 {
+                return Err(SimError::Invalid(format!("body {n}: pose must be finite with a non-zero quaternion")));
+            }
+        }
+        let names: Vec<String> = poses.iter().map(|(n, _)| n.clone()).collect();
+        let rows: Vec<Vec<f64>> = poses.iter().map(|(_, p)| p.pos.iter().chain(p.quat_wxyz.iter()).copied().collect()).collect();
+        self.call("set_body_poses", |o| o.call_method1("set_body_poses", (names, rows)).map(|_| ()))
+    }
 }
 
 impl Drop for LocalEnv {
@@ -222,4 +272,9 @@ pub fn list_tasks(suite: &str) -> Result<Vec<(String, String)>> {
             ctx(py, m.call_method1("list_tasks", (suite,)).and_then(|v| v.extract()), &format!("listing {suite}"))?;
         Ok(v.into_iter().map(|(n, l, _, _)| (n, l)).collect())
     })
+}
+
+/// The BDDL text of a benchmark task, read without opening its scene (in this process).
+pub fn task_bddl(suite: &str, task: &str) -> Result<String> {
+    with_bridge(|py, m| ctx(py, m.call_method1("task_bddl", (suite, task)).and_then(|v| v.extract()), &format!("reading the BDDL of {suite}/{task}")))
 }

@@ -5,14 +5,16 @@
 //! - [`worker`]: `vla sim-worker` subprocesses speaking a framed protocol, and [`RemoteEnv`], so
 //!   that several scenes step at once (rendering is geometry-bound and does not scale with threads).
 //! - [`expert`]: scripted experts (waypoint state machines over live poses) for LIBERO tasks.
+//! - [`graft`]: APA object grafting (paper §IV Step 2): BDDL edits, state mapping by joint name.
 pub mod env;
 pub mod error;
 pub mod expert;
+pub mod graft;
 pub mod obs;
 pub mod python;
 pub mod worker;
 
 pub use env::{list_tasks, Env, LocalEnv};
 pub use error::{Result, SimError};
-pub use obs::{EnvOptions, Observation, Pose, Reset, StepOutput, TaskInfo};
+pub use obs::{EnvOptions, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout, SceneObject, StepOutput, TaskInfo};
 pub use worker::{serve_stdio, RemoteEnv};

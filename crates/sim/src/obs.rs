@@ -81,6 +81,73 @@ pub struct Pose {
     pub quat_wxyz: [f64; 4],
 }
 
+/// MuJoCo joint types, as `mjtJoint` numbers them.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+pub enum JointKind {
+    Free,
+    Ball,
+    Slide,
+    Hinge,
+}
+
+impl JointKind {
+    pub fn from_mujoco(t: i64) -> Option<Self> {
+        match t {
+            0 => Some(Self::Free),
+            1 => Some(Self::Ball),
+            2 => Some(Self::Slide),
+            3 => Some(Self::Hinge),
+            _ => None,
+        }
+    }
+}
+
+/// Where one joint lives in the flattened state `[time, qpos, qvel]`: qpos[qpos_addr..+nq] and
+/// qvel[dof_addr..+nv].
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq)]
+pub struct JointSlot {
+    pub name: String,
+    pub kind: JointKind,
+    pub qpos_addr: usize,
+    pub nq: usize,
+    pub dof_addr: usize,
+    pub nv: usize,
+    /// The body the joint moves.
+    pub body: String,
+}
+
+/// A movable object or fixture of a LIBERO scene: its root body and its joints.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq)]
+pub struct SceneObject {
+    pub name: String,
+    pub root_body: String,
+    pub joints: Vec<String>,
+}
+
+/// The joint layout of a scene plus its objects and fixtures (APA grafting maps states by name).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq, Default)]
+pub struct SceneLayout {
+    pub joints: Vec<JointSlot>,
+    pub objects: Vec<SceneObject>,
+    pub fixtures: Vec<SceneObject>,
+    /// Total qpos / qvel widths: the flattened state has 1 + nq + nv values.
+    pub nq: usize,
+    pub nv: usize,
+}
+
+impl SceneLayout {
+    pub fn joint(&self, name: &str) -> Option<&JointSlot> {
+        self.joints.iter().find(|j| j.name == name)
+    }
+    pub fn object(&self, name: &str) -> Option<&SceneObject> {
+        self.objects.iter().find(|o| o.name == name)
+    }
+    /// Length of the flattened state of this scene.
+    pub fn state_len(&self) -> usize {
+        1 + self.nq + self.nv
+    }
+}
+
 /// What LIBERO says about the opened task.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 pub struct TaskInfo {

@@ -7,7 +7,7 @@
 //! the timeout kills the worker instead of hanging.
 use crate::env::{Env, LocalEnv};
 use crate::error::{Result, SimError};
-use crate::obs::{EnvOptions, Observation, Pose, Reset, StepOutput, TaskInfo};
+use crate::obs::{EnvOptions, Observation, Pose, Reset, SceneLayout, StepOutput, TaskInfo};
 use serde::{Deserialize, Serialize};
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
@@ -28,6 +28,11 @@ enum Request {
     SetState(Vec<f64>),
     InitStates,
     ModelXml,
+    SceneLayout,
+    BodyPoses(Vec<String>),
+    SetBodyPoses(Vec<(String, Pose)>),
+    /// A benchmark task's BDDL text; needs no opened scene.
+    TaskBddl { suite: String, task: String },
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -41,6 +46,9 @@ enum Response {
     State(Vec<f64>),
     States(Vec<Vec<f64>>),
     Text(String),
+    Layout(SceneLayout),
+    Poses(Vec<Pose>),
+    Done,
     Error { invalid: bool, message: String },
 }
 
@@ -132,9 +140,12 @@ fn handle(env: &mut Option<LocalEnv>, req: Request) -> Result<Response> {
         *env = Some(e);
         return Ok(Response::Opened(info));
     }
+    if let Request::TaskBddl { suite, task } = &req {
+        return Ok(Response::Text(crate::env::task_bddl(suite, task)?));
+    }
     let e = env.as_mut().ok_or_else(|| SimError::Invalid("no task opened in this worker".into()))?;
     Ok(match req {
-        Request::Open { .. } => unreachable!("handled above"),
+        Request::Open { .. } | Request::TaskBddl { .. } => unreachable!("handled above"),
         Request::Reset(r) => Response::Obs(e.reset(&r)?),
         Request::Step(a) => Response::Step(e.step(&a)?),
         Request::CheckSuccess => Response::Bool(e.check_success()?),
@@ -144,6 +155,12 @@ fn handle(env: &mut Option<LocalEnv>, req: Request) -> Result<Response> {
         Request::SetState(s) => Response::Obs(e.set_state(&s)?),
         Request::InitStates => Response::States(e.init_states()?),
         Request::ModelXml => Response::Text(e.model_xml()?),
+        Request::SceneLayout => Response::Layout(e.scene_layout()?),
+        Request::BodyPoses(b) => Response::Poses(e.body_poses(&b)?),
+        Request::SetBodyPoses(p) => {
+            e.set_body_poses(&p)?;
+            Response::Done
+        }
     })
 }
 
@@ -215,6 +232,27 @@ impl RemoteEnv {
             (other, _) => return Err(me.unexpected(other)),
         }
         Ok(me)
+    }
+
+    /// Opens another task (or an edited scene, `opts.bddl_override`) in the same worker process,
+    /// closing the current one; cheaper than a new worker (no interpreter start-up).
+    pub fn reopen(&mut self, suite: &str, task: &str, opts: &EnvOptions) -> Result<()> {
+        let req = Request::Open { suite: suite.into(), task: task.into(), opts: opts.clone() };
+        match self.request(&req)? {
+            (Response::Opened(info), _) => {
+                self.info = info;
+                Ok(())
+            }
+            (other, _) => Err(self.unexpected(other)),
+        }
+    }
+
+    /// The BDDL text of a benchmark task, read by the worker's interpreter.
+    pub fn task_bddl(&mut self, suite: &str, task: &str) -> Result<String> {
+        match self.request(&Request::TaskBddl { suite: suite.into(), task: task.into() })? {
+            (Response::Text(t), _) => Ok(t),
+            (other, _) => Err(self.unexpected(other)),
+        }
     }
 
     /// Longest wait for one answer before the worker is declared hung and killed (default 600 s).
@@ -320,6 +358,24 @@ impl Env for RemoteEnv {
     fn model_xml(&mut self) -> Result<String> {
         match self.request(&Request::ModelXml)? {
             (Response::Text(s), _) => Ok(s),
+            (r, _) => Err(self.unexpected(r)),
+        }
+    }
+    fn scene_layout(&mut self) -> Result<SceneLayout> {
+        match self.request(&Request::SceneLayout)? {
+            (Response::Layout(l), _) => Ok(l),
+            (r, _) => Err(self.unexpected(r)),
+        }
+    }
+    fn body_poses(&mut self, bodies: &[String]) -> Result<Vec<Pose>> {
+        match self.request(&Request::BodyPoses(bodies.to_vec()))? {
+            (Response::Poses(p), _) => Ok(p),
+            (r, _) => Err(self.unexpected(r)),
+        }
+    }
+    fn set_body_poses(&mut self, poses: &[(String, Pose)]) -> Result<()> {
+        match self.request(&Request::SetBodyPoses(poses.to_vec()))? {
+            (Response::Done, _) => Ok(()),
             (r, _) => Err(self.unexpected(r)),
         }
     }

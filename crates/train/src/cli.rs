@@ -16,12 +16,18 @@ enum Cmd {
     SimCheck(crate::cmd::sim_check::Args),
     /// Generate expert demonstrations in the official LIBERO HDF5 layout (resumable).
     Datagen(crate::cmd::datagen::Args),
+    /// APA (paper §IV): graft tail objects into head-demo approach segments: `vla augment --config configs/apa.toml`.
+    Augment(crate::cmd::augment::Args),
     /// Validate LIBERO-layout HDF5 files and print what they hold.
     Inspect(crate::cmd::inspect::Args),
     /// Run the scripted experts from official init states and print a per-task success table.
     ExpertCheck(crate::cmd::expert_check::Args),
     /// Train a policy: `vla train --config configs/lt.toml`.
     Train(crate::cmd::train::Args),
+    /// Evaluate a policy closed-loop in LIBERO with the phase-wise failure analysis (resumable).
+    Eval(crate::cmd::eval::Args),
+    /// Compare two evaluations: relative risk per phase (paper Eq. 5-6, Table 3) and Fig. 1.
+    Compare(crate::cmd::compare::Args),
     /// Benchmark: loader batches/s vs training steps/s, and peak memory.
     BenchLoader(crate::cmd::bench_loader::Args),
     /// Serve one LIBERO environment over stdin/stdout (used by the worker pool; not for people).
@@ -38,9 +44,12 @@ fn dispatch(cli: Cli) -> ExitCode {
     let r = match cli.cmd {
         Cmd::SimCheck(a) => crate::cmd::sim_check::run(a),
         Cmd::Datagen(a) => crate::cmd::datagen::run(a),
+        Cmd::Augment(a) => crate::cmd::augment::run(a),
         Cmd::Inspect(a) => crate::cmd::inspect::run(a),
         Cmd::ExpertCheck(a) => crate::cmd::expert_check::run(a),
         Cmd::Train(a) => crate::cmd::train::run(a),
+        Cmd::Eval(a) => crate::cmd::eval::run(a),
+        Cmd::Compare(a) => crate::cmd::compare::run(a),
         Cmd::BenchLoader(a) => crate::cmd::bench_loader::run(a),
         Cmd::SimWorker => sim::serve_stdio().map_err(anyhow::Error::from),
     };

@@ -195,11 +195,45 @@ pub struct ApaSection {
     pub image_size: usize,
     pub fast_render: bool,
     pub workers: usize,
+    /// Step 1: where the approach ends — the first closing gripper command (`gripper_action`) or
+    /// the first step the fingers close by more than `qpos_min_drop` m (`gripper_qpos`).
+    pub cut: ApaCut,
+    pub qpos_min_drop: f64,
+    /// Step 2: a graft whose object moves more than `disturbance_m` before the segment ends is
+    /// cut before that (`cut`, if it still ends near the object) or dropped (`drop`).
+    pub disturbance: data::apa::DisturbanceRule,
+    pub disturbance_m: f64,
+    /// Also a disturbance: the end effector leaving the source demo's path by more than this (m;
+    /// contact deflects the robot; 0 = off, e.g. for demos that do not replay exactly).
+    pub path_deviation_m: f64,
+    /// Head segments tried per tail task before giving up on n_aug (0 = the whole pool).
+    pub max_tries: usize,
+}
+
+/// How `vla augment` finds the end of a head demo's approach phase (paper §IV Step 1).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ApaCut {
+    GripperAction,
+    GripperQpos,
 }
 
 impl Default for ApaSection {
     fn default() -> Self {
-        Self { n_aug: 6, seed: 0, head_pool: 0, image_size: 128, fast_render: false, workers: 2 }
+        Self {
+            n_aug: 6,
+            seed: 0,
+            head_pool: 0,
+            image_size: 128,
+            fast_render: false,
+            workers: 2,
+            cut: ApaCut::GripperAction,
+            qpos_min_drop: 1e-3,
+            disturbance: data::apa::DisturbanceRule::Cut,
+            disturbance_m: 1e-3,
+            path_deviation_m: 1e-3,
+            max_tries: 0,
+        }
     }
 }
 
@@ -294,6 +328,19 @@ impl Config {
             if !i.exists() {
                 return bad("train.init_from", format!("checkpoint {} does not exist", i.display()));
             }
+        }
+        let a = &self.apa;
+        if a.n_aug == 0 || a.workers == 0 {
+            return bad("apa.n_aug/workers", "must be at least 1".into());
+        }
+        if !(8..=1024).contains(&a.image_size) {
+            return bad("apa.image_size", format!("{} is outside 8..=1024", a.image_size));
+        }
+        if !(a.disturbance_m.is_finite() && a.disturbance_m > 0.0) || !(a.qpos_min_drop.is_finite() && a.qpos_min_drop > 0.0) {
+            return bad("apa.disturbance_m/qpos_min_drop", "must be positive distances in metres".into());
+        }
+        if !(a.path_deviation_m.is_finite() && a.path_deviation_m >= 0.0) {
+            return bad("apa.path_deviation_m", format!("{} must be a distance in metres (0 = off)", a.path_deviation_m));
         }
         if self.eval.episodes == 0 || self.eval.max_steps == 0 || self.eval.workers == 0 {
             return bad("eval", "episodes, max_steps and workers must be at least 1".into());

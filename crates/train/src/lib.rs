@@ -3,6 +3,7 @@
 pub mod cli;
 pub mod cmd;
 pub mod config;
+pub mod eval;
 pub mod logging;
 pub mod rundir;
 pub mod schedule;

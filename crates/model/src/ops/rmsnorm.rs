@@ -11,7 +11,7 @@ struct RmsNormOp {
 }
 
 simd_kernel! {
-    fn norm_rows(y: &mut [f32], x: &[f32], w: &[f32], eps: f32) {
+    pub(crate) fn norm_rows(y: &mut [f32], x: &[f32], w: &[f32], eps: f32) {
         let d = w.len();
         for (yr, xr) in y.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
             let rstd = 1.0 / (dot(xr, xr) / d as f32 + eps).sqrt();

@@ -10,7 +10,7 @@ use rayon::prelude::*;
 const CHUNK: usize = 16_384;
 
 simd_kernel! {
-    fn silu_slice(y: &mut [f32], x: &[f32]) {
+    pub(crate) fn silu_slice(y: &mut [f32], x: &[f32]) {
         for i in 0..y.len() {
             y[i] = x[i] * sigmoid(x[i]);
         }
@@ -18,7 +18,7 @@ simd_kernel! {
 }
 
 simd_kernel! {
-    fn silu_bwd_slice(dx: &mut [f32], x: &[f32], dy: &[f32]) {
+    pub(crate) fn silu_bwd_slice(dx: &mut [f32], x: &[f32], dy: &[f32]) {
         for i in 0..dx.len() {
             let s = sigmoid(x[i]);
             dx[i] = dy[i] * s * (1.0 + x[i] * (1.0 - s));
@@ -28,7 +28,7 @@ simd_kernel! {
 
 simd_kernel! {
     /// Rows of [2F] -> rows of [F].
-    fn swiglu_rows(y: &mut [f32], x: &[f32], f: usize) {
+    pub(crate) fn swiglu_rows(y: &mut [f32], x: &[f32], f: usize) {
         for (yr, xr) in y.chunks_exact_mut(f).zip(x.chunks_exact(2 * f)) {
             let (g, u) = xr.split_at(f);
             for i in 0..f {
@@ -39,7 +39,7 @@ simd_kernel! {
 }
 
 simd_kernel! {
-    fn swiglu_bwd_rows(dx: &mut [f32], x: &[f32], dy: &[f32], f: usize) {
+    pub(crate) fn swiglu_bwd_rows(dx: &mut [f32], x: &[f32], dy: &[f32], f: usize) {
         for ((dxr, xr), dyr) in dx.chunks_exact_mut(2 * f).zip(x.chunks_exact(2 * f)).zip(dy.chunks_exact(f)) {
             let (g, u) = xr.split_at(f);
             let (dg, du) = dxr.split_at_mut(f);

@@ -127,3 +127,28 @@ pub fn run_episode(env: &mut dyn Env, expert: &mut dyn Expert, reset: &Reset, ma
     ep.phases = expert.phase_log().to_vec();
     Ok(ep)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unsupported_task_names_the_supported_ones() {
+        let err = expert_for("libero_goal", "turn_on_the_stove", 0).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(err.contains("no scripted expert for libero_goal/turn_on_the_stove"), "{err}");
+        for (s, t) in supported_tasks() {
+            assert!(err.contains(&format!("{s}/{t}")), "error does not list {s}/{t}");
+        }
+    }
+
+    #[test]
+    fn task_groups_partition_the_supported_tasks() {
+        let (core, pre) = (tasks_in(TaskSet::Core), tasks_in(TaskSet::Pretrain));
+        assert_eq!(core.len(), 10);
+        assert_eq!(core.len() + pre.len(), supported_tasks().len());
+        assert!(core.iter().all(|t| !pre.contains(t)));
+        for (s, t) in supported_tasks() {
+            assert!(expert_for(s, t, 3).is_ok(), "{s}/{t}");
+        }
+    }
+}

@@ -19,7 +19,9 @@ use nalgebra::UnitQuaternion;
 pub struct Push {
     pub object: String,
     pub region: String,
-    /// End-effector z relative to the object's origin while pushing (fingertips just above the table).
+    /// End-effector z target relative to the object's origin while pushing. Below the plate's floor
+    /// (top at origin + 0.006), so the closed fingertips press on it and drag the plate by friction
+    /// as well as by the rim; with a weak press they slide over the floor and ride up the sloped rim.
     pub push_dz: f64,
     /// Object y at which the first leg ends, relative to the region centre.
     pub leg1_dy: f64,
@@ -37,7 +39,7 @@ impl Push {
         Self {
             object: object.to_string(),
             region: region.to_string(),
-            push_dz: 0.011,
+            push_dz: 0.005,
             leg1_dy: 0.025,
             leg2_dx: 0.0,
             avoid: None,
@@ -76,7 +78,7 @@ impl PushSkill {
         Self {
             stage: Stage::Approach,
             rot: grasp_orientation(j.sym(0.05), 0.0),
-            speed: j.speed(0.6, 0.3),
+            speed: j.speed(0.4, 0.25),
             push_dz: p.push_dz + j.sym(0.001),
             leg1_y: p.leg1_dy + j.sym(0.006),
             leg2_x: p.leg2_dx + j.sym(0.008),
@@ -96,7 +98,7 @@ impl Skill for PushSkill {
             Stage::Approach => {
                 self.stage = Stage::Descend;
                 let z = plate[2] + 0.10 + j.range(0.0, 0.03);
-                Waypoint::to("approach", [plate[0], plate[1], z], self.rot, CLOSE).speed(self.speed / 0.6).tol(0.01, 0.05).wobble(0.05)
+                Waypoint::to("approach", [plate[0], plate[1], z], self.rot, CLOSE).speed(j.speed(1.0, 0.3)).tol(0.01, 0.05).wobble(0.05)
             }
             Stage::Descend => {
                 self.stage = Stage::Leg1;

@@ -1,6 +1,9 @@
 //! One module per `vla` subcommand.
+pub mod augment;
 pub mod bench_loader;
+pub mod compare;
 pub mod datagen;
+pub mod eval;
 pub mod expert_check;
 pub mod inspect;
 pub mod sim_check;

@@ -53,7 +53,8 @@ impl ApproachTracker {
     pub fn update(&mut self, step: usize, ee: [f64; 3], obj: [f64; 3]) -> bool {
         let start = *self.start.get_or_insert(obj);
         if self.reached_at.is_none() {
-            let moved = ((obj[0] - start[0]).powi(2) + (obj[1] - start[1]).powi(2) + (obj[2] - start[2]).powi(2)).sqrt();
+            let moved =
+                ((obj[0] - start[0]).powi(2) + (obj[1] - start[1]).powi(2) + (obj[2] - start[2]).powi(2)).sqrt();
             if self.rule.near(ee, obj) || moved > self.rule.displacement {
                 self.reached_at = Some(step);
             }

@@ -40,7 +40,9 @@ impl StepLimit {
             "libero" => Ok(Self::Libero),
             t => match t.parse::<usize>() {
                 Ok(n) if n > 0 => Ok(Self::Fixed(n)),
-                _ => Err(EvalError::Plan(format!("--max-steps {s:?}: give a positive number of policy steps or `libero`"))),
+                _ => Err(EvalError::Plan(format!(
+                    "--max-steps {s:?}: give a positive number of policy steps or `libero`"
+                ))),
             },
         }
     }
@@ -163,7 +165,9 @@ pub fn parse_seeds(s: &str) -> Result<Vec<u64>> {
     s.split(',')
         .map(str::trim)
         .filter(|t| !t.is_empty())
-        .map(|t| t.parse::<u64>().map_err(|_| EvalError::Plan(format!("--seeds {s:?}: {t:?} is not a non-negative integer"))))
+        .map(|t| {
+            t.parse::<u64>().map_err(|_| EvalError::Plan(format!("--seeds {s:?}: {t:?} is not a non-negative integer")))
+        })
         .collect()
 }
 

@@ -28,6 +28,10 @@ pub trait PolicySource: Sync {
     fn needs_wrist(&self) -> bool {
         false
     }
+    /// The instruction the policy is prompted with for a task, when it takes one.
+    fn prompt(&self, _task_id: &str) -> Option<String> {
+        None
+    }
 }
 
 /// Holds still with the gripper open, like LIBERO's settle action.

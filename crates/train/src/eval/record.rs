@@ -71,8 +71,11 @@ pub fn parse_lines(path: &Path, text: &str) -> Result<(Vec<EpisodeRecord>, usize
         if line.trim().is_empty() {
             continue;
         }
-        let r: EpisodeRecord = serde_json::from_str(line)
-            .map_err(|e| EvalError::Parse { path: path.to_path_buf(), line: Some(i + 1), message: e.to_string() })?;
+        let r: EpisodeRecord = serde_json::from_str(line).map_err(|e| EvalError::Parse {
+            path: path.to_path_buf(),
+            line: Some(i + 1),
+            message: e.to_string(),
+        })?;
         out.push(r);
     }
     Ok((out, intact))
@@ -88,7 +91,11 @@ impl EpisodeLog {
         };
         let (list, intact) = parse_lines(path, &text)?;
         if intact < text.len() {
-            tracing::warn!("{}: dropping an unfinished last line ({} bytes) left by an interrupted run", path.display(), text.len() - intact);
+            tracing::warn!(
+                "{}: dropping an unfinished last line ({} bytes) left by an interrupted run",
+                path.display(),
+                text.len() - intact
+            );
             let f = std::fs::OpenOptions::new().write(true).open(path).map_err(EvalError::io(path))?;
             f.set_len(intact as u64).map_err(EvalError::io(path))?;
         }
@@ -108,7 +115,11 @@ impl EpisodeLog {
 
     /// Appends one record as a line and flushes it.
     pub fn append(&self, r: &EpisodeRecord) -> Result<()> {
-        let mut line = serde_json::to_vec(r).map_err(|e| EvalError::Parse { path: self.path.clone(), line: None, message: e.to_string() })?;
+        let mut line = serde_json::to_vec(r).map_err(|e| EvalError::Parse {
+            path: self.path.clone(),
+            line: None,
+            message: e.to_string(),
+        })?;
         line.push(b'\n');
         {
             let mut f = self.file.lock().map_err(|_| EvalError::Plan("episode log lock poisoned".into()))?;
@@ -149,22 +160,38 @@ impl Manifest {
     pub fn write_or_check(&self, path: &Path) -> Result<()> {
         match std::fs::read_to_string(path) {
             Ok(text) => {
-                let old: Manifest = serde_json::from_str(&text)
-                    .map_err(|e| EvalError::Parse { path: path.to_path_buf(), line: None, message: e.to_string() })?;
-                let (a, b) = (serde_json::to_value(&old).unwrap_or_default(), serde_json::to_value(self).unwrap_or_default());
+                let old: Manifest = serde_json::from_str(&text).map_err(|e| EvalError::Parse {
+                    path: path.to_path_buf(),
+                    line: None,
+                    message: e.to_string(),
+                })?;
+                let (a, b) =
+                    (serde_json::to_value(&old).unwrap_or_default(), serde_json::to_value(self).unwrap_or_default());
                 if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
                     for (k, v) in b {
                         let before = a.get(k).cloned().unwrap_or_default();
                         if before != *v {
-                            return Err(EvalError::Mismatch { path: path.to_path_buf(), field: k.clone(), before: before.to_string(), now: v.to_string() });
+                            return Err(EvalError::Mismatch {
+                                path: path.to_path_buf(),
+                                field: k.clone(),
+                                before: before.to_string(),
+                                now: v.to_string(),
+                            });
                         }
                     }
                 }
                 Ok(())
             }
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                let bytes = serde_json::to_vec_pretty(self).map_err(|e| EvalError::Parse { path: path.to_path_buf(), line: None, message: e.to_string() })?;
-                crate::rundir::write_atomic(path, &bytes).map_err(|e| EvalError::Io { path: path.to_path_buf(), source: std::io::Error::other(format!("{e:#}")) })
+                let bytes = serde_json::to_vec_pretty(self).map_err(|e| EvalError::Parse {
+                    path: path.to_path_buf(),
+                    line: None,
+                    message: e.to_string(),
+                })?;
+                crate::rundir::write_atomic(path, &bytes).map_err(|e| EvalError::Io {
+                    path: path.to_path_buf(),
+                    source: std::io::Error::other(format!("{e:#}")),
+                })
             }
             Err(e) => Err(EvalError::io(path)(e)),
         }

@@ -16,7 +16,8 @@ pub fn write_gif(path: &Path, frames: &[Vec<u8>], size: usize, delay_cs: u16) ->
     let tmp = path.with_extension("gif.tmp");
     {
         let file = std::fs::File::create(&tmp).map_err(EvalError::io(&tmp))?;
-        let mut enc = gif::Encoder::new(std::io::BufWriter::new(file), side, side, &[]).map_err(|e| fail(e.to_string()))?;
+        let mut enc =
+            gif::Encoder::new(std::io::BufWriter::new(file), side, side, &[]).map_err(|e| fail(e.to_string()))?;
         enc.set_repeat(gif::Repeat::Infinite).map_err(|e| fail(e.to_string()))?;
         for (i, f) in frames.iter().enumerate() {
             if f.len() != size * size * 3 {
@@ -44,7 +45,8 @@ mod tests {
     fn gif_round_trip() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("a.gif");
-        let frames: Vec<Vec<u8>> = (0..3).map(|k| (0..16 * 16 * 3).map(|i| ((i * 7 + k * 40) % 256) as u8).collect()).collect();
+        let frames: Vec<Vec<u8>> =
+            (0..3).map(|k| (0..16 * 16 * 3).map(|i| ((i * 7 + k * 40) % 256) as u8).collect()).collect();
         write_gif(&p, &frames, 16, 10).unwrap();
         let mut opts = gif::DecodeOptions::new();
         opts.set_color_output(gif::ColorOutput::RGBA);

@@ -9,6 +9,7 @@
 //!   the datasets store `ee_states` + `gripper_states`, only with `use_proprio`;
 //! - the instruction is LIBERO's `task.instruction`, or its APA Step 3 form
 //!   `format_original(...)` when the run trained with `data.format_instructions` (paper §IV).
+//!
 //! The 7 decoded tokens become an action through the run's `ActionTokenizer` (bin centres,
 //! de-normalised with q01/q99; the gripper exactly ±1).
 use super::error::{EvalError, Result};
@@ -53,7 +54,8 @@ pub fn instruction_mode(run: &Config) -> &'static str {
 /// The evaluation prompt of a task under a run's config.
 pub fn prompt_text(run: &Config, task: &Task) -> Result<String> {
     if run.data.format_instructions {
-        data::instruction::format_original(task.instruction).map_err(|e| EvalError::Policy(format!("{}: {e}", task.id())))
+        data::instruction::format_original(task.instruction)
+            .map_err(|e| EvalError::Policy(format!("{}: {e}", task.id())))
     } else {
         Ok(task.instruction.to_string())
     }
@@ -76,8 +78,10 @@ impl VlaSource {
     pub fn load(dir: &Path, tasks: &[&Task]) -> Result<Self> {
         let files = read_policy_files(dir).map_err(|e| EvalError::Policy(format!("{e:#}")))?;
         let weights = dir.join("model.safetensors");
-        let (varmap, model) = model::load_model(&files.model_config, &weights).map_err(|e| EvalError::Policy(format!("{}: {e}", weights.display())))?;
-        let actions = ActionTokenizer::new(files.action_stats.clone()).map_err(|e| EvalError::Policy(format!("{}: {e}", dir.join("action_stats.json").display())))?;
+        let (varmap, model) = model::load_model(&files.model_config, &weights)
+            .map_err(|e| EvalError::Policy(format!("{}: {e}", weights.display())))?;
+        let actions = ActionTokenizer::new(files.action_stats.clone())
+            .map_err(|e| EvalError::Policy(format!("{}: {e}", dir.join("action_stats.json").display())))?;
         let mut prompts = HashMap::new();
         for t in tasks {
             let text = prompt_text(&files.run_config, t)?;
@@ -90,7 +94,15 @@ impl VlaSource {
             }
             prompts.insert(t.id(), Prompt { text, ids: enc.ids, len: enc.len });
         }
-        Ok(Self { model, _varmap: varmap, cfg: files.model_config, actions, prompts, run_config: files.run_config, dir: dir.to_path_buf() })
+        Ok(Self {
+            model,
+            _varmap: varmap,
+            cfg: files.model_config,
+            actions,
+            prompts,
+            run_config: files.run_config,
+            dir: dir.to_path_buf(),
+        })
     }
 
     pub fn config(&self) -> &VlaConfig {
@@ -115,13 +127,19 @@ impl VlaSource {
         let frame = prepare_frame(&obs.agentview, r, n)?;
         let images = model::hwc_u8_to_tensor(&[&frame], n, n)?;
         let wrist = if self.cfg.use_wrist {
-            let w = obs.wrist.as_ref().ok_or_else(|| EvalError::Policy("the model uses the wrist camera but the simulator sent none".into()))?;
+            let w = obs.wrist.as_ref().ok_or_else(|| {
+                EvalError::Policy("the model uses the wrist camera but the simulator sent none".into())
+            })?;
             let f = prepare_frame(w, r, n)?;
             Some(model::hwc_u8_to_tensor(&[&f], n, n)?)
         } else {
             None
         };
-        let proprio = if self.cfg.use_proprio { Some(Tensor::from_vec(proprio_of(obs).to_vec(), (1, model::PROPRIO_DIM), &Device::Cpu)?) } else { None };
+        let proprio = if self.cfg.use_proprio {
+            Some(Tensor::from_vec(proprio_of(obs).to_vec(), (1, model::PROPRIO_DIM), &Device::Cpu)?)
+        } else {
+            None
+        };
         let w = prompt.len.max(1);
         let text = Tensor::from_vec(prompt.ids[..w].to_vec(), (1, w), &Device::Cpu)?;
         let tokens = self.model.predict(&images, wrist.as_ref(), proprio.as_ref(), &text, &[prompt.len])?;
@@ -146,11 +164,17 @@ impl PolicySource for VlaSource {
         "vla"
     }
     fn episode(&self, task: &Task, _seed: u64, _episode: usize) -> Result<Box<dyn EpisodePolicy + '_>> {
-        let prompt = self.prompts.get(&task.id()).ok_or_else(|| EvalError::Policy(format!("no prompt prepared for {}", task.id())))?;
+        let prompt = self
+            .prompts
+            .get(&task.id())
+            .ok_or_else(|| EvalError::Policy(format!("no prompt prepared for {}", task.id())))?;
         Ok(Box::new(VlaEpisode { src: self, prompt }))
     }
     fn needs_wrist(&self) -> bool {
         self.cfg.use_wrist
+    }
+    fn prompt(&self, task_id: &str) -> Option<String> {
+        self.prompts.get(task_id).map(|p| p.text.clone())
     }
 }
 

@@ -1,0 +1,204 @@
+//! One pre-norm transformer block (`x + attn(norm(x))`, then `h + mlp(norm(h))`, optional dropout
+//! on both branches) on raw row-major buffers, forward and backward, for the training engine.
+//! The same maths as `block::Block` with `ops::attention` and `ops::silu::swiglu`; the forward
+//! keeps what the backward needs in `BlockActs`, and the backward accumulates the parameter
+//! gradients into the flat gradient vector at the offsets of `BlockP`.
+
+use super::attention::{attn_bwd, attn_fwd, AttnDims, AttnScratch};
+use super::gemm::{linear_dw, linear_dx, linear_fwd};
+use super::kernels::{add_assign, dropout_mask, mul_assign, rms_bwd_acc};
+use super::params::{BlockP, LinearP};
+use crate::ops::rmsnorm::norm_rows;
+use crate::ops::rope::RopeTable;
+use crate::ops::silu::{swiglu_bwd_rows, swiglu_rows};
+
+/// A contiguous sequence of `len` rows starting at row `start`; its attention probabilities sit
+/// at `p_off` of the probability buffer (`heads * len * len` floats).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Seq {
+    pub start: usize,
+    pub len: usize,
+    pub p_off: usize,
+}
+
+/// Per-block dropout: probability and the seed of this block's masks.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Dropout {
+    pub p: f32,
+    pub seed: u64,
+}
+
+/// The first `n` elements of `v`, growing it if needed (contents are stale; callers overwrite).
+pub(crate) fn buf(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
+    if v.len() < n {
+        v.resize(n, 0.0);
+    }
+    &mut v[..n]
+}
+
+/// What the forward pass of one block keeps for its backward.
+#[derive(Default)]
+pub(crate) struct BlockActs {
+    xn1: Vec<f32>,
+    qkv: Vec<f32>,
+    qr: Vec<f32>,
+    kr: Vec<f32>,
+    p: Vec<f32>,
+    ctx: Vec<f32>,
+    h: Vec<f32>,
+    xn2: Vec<f32>,
+    gu: Vec<f32>,
+    s: Vec<f32>,
+    mask1: Vec<f32>,
+    mask2: Vec<f32>,
+}
+
+/// Backward scratch shared by all blocks of a thread.
+#[derive(Default)]
+pub(crate) struct BlockScratch {
+    tw: Vec<f32>,
+    tw2: Vec<f32>,
+    tf: Vec<f32>,
+    twide: Vec<f32>,
+    attn: AttnScratch,
+}
+
+fn weight(params: &[f32], l: LinearP) -> &[f32] {
+    &params[l.w..l.w + l.out * l.inp]
+}
+
+fn weight_grad(grads: &mut [f32], l: LinearP) -> &mut [f32] {
+    &mut grads[l.w..l.w + l.out * l.inp]
+}
+
+fn probs_len(seqs: &[Seq], heads: usize) -> usize {
+    seqs.iter().map(|s| s.p_off + heads * s.len * s.len).max().unwrap_or(0)
+}
+
+/// `out` [R, w] = block(x [R, w]); attention runs within each of `seqs`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn block_fwd(
+    bp: &BlockP,
+    params: &[f32],
+    x: &[f32],
+    out: &mut [f32],
+    a: &mut BlockActs,
+    seqs: &[Seq],
+    rope: Option<&RopeTable>,
+    dropout: Option<Dropout>,
+) {
+    let (w, f) = (bp.width, bp.hidden);
+    let r = x.len() / w;
+    let xn1 = buf(&mut a.xn1, r * w);
+    norm_rows(xn1, x, &params[bp.ln1..bp.ln1 + w], bp.eps);
+    let qkv = buf(&mut a.qkv, r * 3 * w);
+    linear_fwd(qkv, xn1, weight(params, bp.qkv), r, 3 * w, w);
+    let (qr, kr, ctx) = (buf(&mut a.qr, r * w), buf(&mut a.kr, r * w), buf(&mut a.ctx, r * w));
+    let p = buf(&mut a.p, probs_len(seqs, bp.heads));
+    for s in seqs {
+        let dm = AttnDims { t: s.len, d: w, heads: bp.heads, causal: bp.causal };
+        let rows = s.start * w..(s.start + s.len) * w;
+        attn_fwd(
+            &qkv[s.start * 3 * w..(s.start + s.len) * 3 * w],
+            &mut ctx[rows.clone()],
+            &mut qr[rows.clone()],
+            &mut kr[rows],
+            &mut p[s.p_off..s.p_off + bp.heads * s.len * s.len],
+            dm,
+            rope,
+        );
+    }
+    let h = buf(&mut a.h, r * w);
+    linear_fwd(h, ctx, weight(params, bp.o), r, w, w);
+    if let Some(d) = dropout {
+        let m = buf(&mut a.mask1, r * w);
+        dropout_mask(m, d.p, d.seed);
+        mul_assign(h, m);
+    }
+    add_assign(h, x);
+    let xn2 = buf(&mut a.xn2, r * w);
+    norm_rows(xn2, h, &params[bp.ln2..bp.ln2 + w], bp.eps);
+    let gu = buf(&mut a.gu, r * 2 * f);
+    linear_fwd(gu, xn2, weight(params, bp.gu), r, 2 * f, w);
+    let s = buf(&mut a.s, r * f);
+    swiglu_rows(s, gu, f);
+    linear_fwd(out, s, weight(params, bp.down), r, w, f);
+    if let Some(d) = dropout {
+        let m = buf(&mut a.mask2, r * w);
+        dropout_mask(m, d.p, d.seed ^ 0x9E37_79B9_7F4A_7C15);
+        mul_assign(out, m);
+    }
+    add_assign(out, h);
+}
+
+/// Backward of `block_fwd`: `g` holds dL/d(out) on entry and dL/d(x) on return; the parameter
+/// gradients are added into `grads`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn block_bwd(
+    bp: &BlockP,
+    params: &[f32],
+    grads: &mut [f32],
+    x: &[f32],
+    g: &mut [f32],
+    a: &BlockActs,
+    sc: &mut BlockScratch,
+    seqs: &[Seq],
+    rope: Option<&RopeTable>,
+    dropout: bool,
+) {
+    let (w, f) = (bp.width, bp.hidden);
+    let r = x.len() / w;
+    let (rw, rf) = (r * w, r * f);
+    // MLP branch: out = h + mask2 * down(swiglu(gu(norm2(h)))).
+    let tw = buf(&mut sc.tw, rw);
+    let dm: &[f32] = if dropout {
+        tw.copy_from_slice(g);
+        mul_assign(tw, &a.mask2[..rw]);
+        tw
+    } else {
+        g
+    };
+    let tf = buf(&mut sc.tf, rf);
+    linear_dx(tf, dm, weight(params, bp.down), r, w, f, false);
+    linear_dw(weight_grad(grads, bp.down), dm, &a.s[..rf], r, w, f);
+    let dgu = buf(&mut sc.twide, r * (2 * f).max(3 * w));
+    let dgu = &mut dgu[..2 * rf];
+    swiglu_bwd_rows(dgu, &a.gu[..2 * rf], tf, f);
+    let dxn2 = buf(&mut sc.tw2, rw);
+    linear_dx(dxn2, dgu, weight(params, bp.gu), r, 2 * f, w, false);
+    linear_dw(weight_grad(grads, bp.gu), dgu, &a.xn2[..rw], r, 2 * f, w);
+    rms_bwd_acc(g, &mut grads[bp.ln2..bp.ln2 + w], &a.h[..rw], dxn2, &params[bp.ln2..bp.ln2 + w], bp.eps);
+    // Attention branch: h = x + mask1 * o(attn(qkv(norm1(x)))).
+    let tw = buf(&mut sc.tw, rw);
+    let da: &[f32] = if dropout {
+        tw.copy_from_slice(g);
+        mul_assign(tw, &a.mask1[..rw]);
+        tw
+    } else {
+        g
+    };
+    let dctx = buf(&mut sc.tw2, rw);
+    linear_dx(dctx, da, weight(params, bp.o), r, w, w, false);
+    linear_dw(weight_grad(grads, bp.o), da, &a.ctx[..rw], r, w, w);
+    let dqkv = &mut sc.twide[..3 * rw];
+    for s in seqs {
+        let dm = AttnDims { t: s.len, d: w, heads: bp.heads, causal: bp.causal };
+        let rows = s.start * w..(s.start + s.len) * w;
+        let wide = s.start * 3 * w..(s.start + s.len) * 3 * w;
+        attn_bwd(
+            &a.qkv[wide.clone()],
+            &a.qr[rows.clone()],
+            &a.kr[rows.clone()],
+            &a.p[s.p_off..s.p_off + bp.heads * s.len * s.len],
+            &dctx[rows],
+            &mut dqkv[wide],
+            &mut sc.attn,
+            dm,
+            rope,
+        );
+    }
+    let dxn1 = buf(&mut sc.tw, rw);
+    linear_dx(dxn1, dqkv, weight(params, bp.qkv), r, 3 * w, w, false);
+    linear_dw(weight_grad(grads, bp.qkv), dqkv, &a.xn1[..rw], r, 3 * w, w);
+    rms_bwd_acc(g, &mut grads[bp.ln1..bp.ln1 + w], x, dxn1, &params[bp.ln1..bp.ln1 + w], bp.eps);
+}

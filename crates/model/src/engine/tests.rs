@@ -1,0 +1,148 @@
+//! The engine against the Candle layer graph (loss, accuracy and every gradient), its dropout
+//! gradient against finite differences, and the lazy-backward path.
+
+use super::*;
+use crate::{seeded_var_builder, PROPRIO_DIM};
+use candle_nn::VarMap;
+use rand::{Rng, SeedableRng};
+
+fn batch(cfg: &VlaConfig, b: usize, max_len: usize, seed: u64) -> Batch {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let dev = Device::Cpu;
+    let s = cfg.image_size;
+    let mut img = || {
+        let v: Vec<f32> = (0..b * 3 * s * s).map(|_| rng.random::<f32>()).collect();
+        Tensor::from_vec(v, (b, 3, s, s), &dev).unwrap()
+    };
+    let images = img();
+    let wrist = cfg.use_wrist.then(img);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed + 1);
+    let proprio = cfg.use_proprio.then(|| {
+        let v: Vec<f32> = (0..b * PROPRIO_DIM).map(|_| rng.random::<f32>() - 0.5).collect();
+        Tensor::from_vec(v, (b, PROPRIO_DIM), &dev).unwrap()
+    });
+    let text_len: Vec<usize> = (0..b).map(|_| rng.random_range(1..=max_len)).collect();
+    let mut ids = vec![0u32; b * max_len];
+    for (i, &l) in text_len.iter().enumerate() {
+        for j in 0..l {
+            ids[i * max_len + j] = rng.random_range(2..cfg.text_vocab_size as u32);
+        }
+    }
+    let acts: Vec<u32> = (0..b * 7).map(|_| rng.random_range(0..256)).collect();
+    Batch {
+        images,
+        wrist,
+        proprio,
+        text_ids: Tensor::from_vec(ids, (b, max_len), &dev).unwrap(),
+        text_len,
+        action_tokens: Tensor::from_vec(acts, (b, 7), &dev).unwrap(),
+    }
+}
+
+fn grads_of(vm: &VarMap, loss: &Tensor) -> Vec<(String, Vec<f32>)> {
+    let gs = loss.backward().unwrap();
+    let data = vm.data().lock().unwrap();
+    let mut out: Vec<_> = data
+        .iter()
+        .map(|(k, v)| {
+            let g = gs.get(v.as_tensor()).unwrap_or_else(|| panic!("`{k}` received no gradient"));
+            (k.clone(), g.flatten_all().unwrap().to_vec1::<f32>().unwrap())
+        })
+        .collect();
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
+}
+
+fn assert_close(a: &[(String, Vec<f32>)], b: &[(String, Vec<f32>)], tol: f32) {
+    assert_eq!(a.len(), b.len());
+    for ((name, x), (_, y)) in a.iter().zip(b) {
+        let scale = x.iter().fold(1e-6f32, |m, v| m.max(v.abs()));
+        let d = x.iter().zip(y).fold(0f32, |m, (p, q)| m.max((p - q).abs()));
+        assert!(d <= tol * scale, "`{name}`: max diff {d} (scale {scale})");
+    }
+}
+
+fn engine_matches_layers(cfg: &VlaConfig, b: usize) {
+    let vm = VarMap::new();
+    let vla = Vla::new(cfg, seeded_var_builder(&vm, 4)).unwrap();
+    let bt = batch(cfg, b, 9, 17);
+    let (l1, a1) = vla.loss(&bt, true).unwrap();
+    let (l2, a2) = vla.loss_layers(&bt, true).unwrap();
+    let (l1v, l2v) = (l1.to_scalar::<f32>().unwrap(), l2.to_scalar::<f32>().unwrap());
+    assert!((l1v - l2v).abs() < 1e-5, "loss {l1v} vs {l2v}");
+    assert_eq!(a1.to_scalar::<f32>().unwrap(), a2.to_scalar::<f32>().unwrap());
+    assert_close(&grads_of(&vm, &l1), &grads_of(&vm, &l2), 1e-3);
+}
+
+#[test]
+fn engine_matches_the_layer_graph() {
+    engine_matches_layers(&VlaConfig::tiny(), 11);
+}
+
+#[test]
+fn engine_matches_the_layer_graph_with_wrist_and_proprio() {
+    let cfg = VlaConfig { use_wrist: true, use_proprio: true, ..VlaConfig::tiny() };
+    engine_matches_layers(&cfg, 5);
+}
+
+#[test]
+fn backward_scales_and_recomputes_when_not_trained_eagerly() {
+    let cfg = VlaConfig::tiny();
+    let vm = VarMap::new();
+    let vla = Vla::new(&cfg, seeded_var_builder(&vm, 2)).unwrap();
+    let bt = batch(&cfg, 3, 6, 5);
+    let (eager, _) = loss(&vla, &bt, true, None).unwrap();
+    let (lazy, _) = loss(&vla, &bt, false, None).unwrap();
+    let g1 = grads_of(&vm, &(eager * 3.0).unwrap());
+    let g2: Vec<_> = grads_of(&vm, &lazy).into_iter().map(|(k, g)| (k, g.iter().map(|v| v * 3.0).collect())).collect();
+    assert_close(&g1, &g2, 1e-6);
+}
+
+#[test]
+fn dropout_gradient_matches_finite_differences() {
+    let cfg = VlaConfig { dropout: 0.2, use_proprio: true, layers: 2, ..VlaConfig::tiny() };
+    let vm = VarMap::new();
+    let vla = Vla::new(&cfg, seeded_var_builder(&vm, 8)).unwrap();
+    let bt = batch(&cfg, 3, 5, 9);
+    let eval = |seed| loss(&vla, &bt, true, Some(seed)).unwrap().0;
+    let l0 = eval(7);
+    assert_eq!(l0.to_scalar::<f32>().unwrap(), eval(7).to_scalar::<f32>().unwrap(), "same seed, same masks");
+    assert_ne!(l0.to_scalar::<f32>().unwrap(), eval(8).to_scalar::<f32>().unwrap(), "masks change with the seed");
+    let no_drop = loss(&vla, &bt, false, Some(7)).unwrap().0.to_scalar::<f32>().unwrap();
+    assert_ne!(l0.to_scalar::<f32>().unwrap(), no_drop);
+    // Directional derivative along a random direction v over all parameters: (L(p + e v) - L(p - e v)) / 2e.
+    let gs = l0.backward().unwrap();
+    let vars = vm.all_vars();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let dirs: Vec<Tensor> = vars
+        .iter()
+        .map(|v| {
+            let n = v.elem_count();
+            Tensor::from_vec((0..n).map(|_| rng.random::<f32>() - 0.5).collect::<Vec<_>>(), v.shape(), &Device::Cpu)
+                .unwrap()
+        })
+        .collect();
+    let mut analytic = 0f64;
+    for (v, dir) in vars.iter().zip(&dirs) {
+        let g = gs.get(v.as_tensor()).unwrap();
+        analytic += (g * dir).unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() as f64;
+    }
+    let originals: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().copy().unwrap()).collect();
+    let eps = 1e-3;
+    let at = |sign: f64| {
+        for ((v, o), dir) in vars.iter().zip(&originals).zip(&dirs) {
+            v.set(&(o + (dir * (sign * eps)).unwrap()).unwrap()).unwrap();
+        }
+        eval(7).to_scalar::<f32>().unwrap() as f64
+    };
+    let fd = (at(1.0) - at(-1.0)) / (2.0 * eps);
+    assert!((fd - analytic).abs() <= 2e-2 * analytic.abs().max(1e-2), "finite difference {fd} vs backprop {analytic}");
+}
+
+#[test]
+fn micro_batches_cover_the_batch_with_bounded_size() {
+    assert_eq!(micro_batch_size(32, 2), 4);
+    assert_eq!(micro_batch_size(1, 2), 1);
+    assert_eq!(micro_batch_size(256, 2), 8);
+    assert_eq!(micro_batch_size(5, 0), 2);
+}

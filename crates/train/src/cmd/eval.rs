@@ -1,0 +1,238 @@
+//! `vla eval`: closed-loop evaluation in LIBERO under its protocol (official init states, 10 settle
+//! steps, a step limit per episode) with the paper's phase split (§III-D), resumable.
+//!
+//! `vla eval --checkpoint runs/lt/last --tasks core --episodes 30 --seeds 0,1,2 --workers 2 --out runs/lt/eval`
+//!
+//! Unset `--tasks/--episodes/--seeds/--max-steps/--workers` come from the checkpoint's `[eval]`
+//! section (then the defaults core / 30 / 0,1,2 / 350 / 2). The render size defaults to the frame
+//! size of the run's training data, since frames are then resized to the model's input exactly as
+//! in training. `--policy expert` and `--policy zero` run the scripted experts and a zero-action
+//! policy through the same path (harness checks: ~100% and ~0%).
+//! Prints the table, policy ms/step and environment steps/s; exits non-zero when any planned
+//! episode failed to run (the report says how many, and a rerun with `--retry-errors` redoes them).
+use crate::config::{Config, EvalSection};
+use crate::eval::groups::Grouping;
+use crate::eval::phases::ApproachRule;
+use crate::eval::plan::{parse_seeds, Plan, StepLimit};
+use crate::eval::policy::{ExpertSource, PolicySource, ZeroSource};
+use crate::eval::record::Manifest;
+use crate::eval::runner::RunOptions;
+use crate::eval::vla_policy::{instruction_mode, VlaSource};
+use crate::eval::{evaluate, EvalSettings};
+use anyhow::{bail, Context, Result};
+use data::task_set::parse_task_set;
+use sim::EnvOptions;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PolicyKind {
+    /// The trained policy of --checkpoint.
+    Vla,
+    /// The scripted experts (harness check: should score ~100%).
+    Expert,
+    /// Zero actions with the gripper open (harness check: should score 0%).
+    Zero,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Checkpoint directory, run directory (its `last`) or `.../last` file; needed for --policy vla.
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "vla")]
+    pub policy: PolicyKind,
+    /// Tasks: core, core:1,4, core:2-5, pretrain, or suite/name lists.
+    #[arg(long)]
+    pub tasks: Option<String>,
+    /// Episodes per task and seed (each from a different official init state; at most 50).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Comma-separated seeds, e.g. 0,1,2.
+    #[arg(long)]
+    pub seeds: Option<String>,
+    /// Simulator worker processes (at most 2 on this machine's 2 cores).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Output directory (episodes.jsonl, eval.json, eval.md, success.png, videos/).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Policy steps per episode: a number (the paper's code: 350) or `libero` (220 / 280 / 300
+    /// for libero_spatial / libero_object / libero_goal).
+    #[arg(long)]
+    pub max_steps: Option<String>,
+    /// Faster rendering that changes the look (reflections off); match the training data.
+    #[arg(long)]
+    pub fast_render: bool,
+    /// Simulator render size (default: the training data's frame size, else 128).
+    #[arg(long)]
+    pub image_size: Option<usize>,
+    /// Save GIFs of the first N episodes of each task under <out>/videos.
+    #[arg(long, default_value_t = 0)]
+    pub save_video: usize,
+    /// Run again the episodes an earlier run recorded as errors.
+    #[arg(long)]
+    pub retry_errors: bool,
+    /// Inference threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// Frame size of the run's training data (the first task file that opens), if any.
+fn training_frame_size(run: &Config) -> Option<usize> {
+    let tasks = parse_task_set(&run.data.tasks).ok()?;
+    tasks.iter().find_map(|t| {
+        let f = data::training_set::task_file(&run.data.root, t).ok()?;
+        let r = data::format::DatasetReader::open(&f).ok()?;
+        let (h, w) = r.image_size(0).ok()?;
+        (h == w).then_some(h)
+    })
+}
+
+/// Warns when the datagen run that wrote the training data used another render mode.
+fn check_render_mode(run: &Config, fast_render: bool) {
+    let p = run.data.root.join("datagen-last-run.json");
+    let Ok(text) = std::fs::read_to_string(&p) else { return };
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+    if let Some(f) = v.get("fast_render").and_then(|f| f.as_bool()) {
+        if f != fast_render {
+            tracing::warn!("the training data was rendered with fast_render = {f} ({}), this evaluation uses {fast_render}: the images will look different", p.display());
+        }
+    }
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let threads = model::configure_threads(a.threads, Some(1));
+    // The policy, and the defaults its run recorded.
+    let (ckpt, vla_run): (Option<PathBuf>, Option<Config>) = match a.policy {
+        PolicyKind::Vla => {
+            let c = a
+                .checkpoint
+                .as_ref()
+                .context("--policy vla needs --checkpoint (a run directory, .../last or a checkpoint directory)")?;
+            let dir = crate::rundir::resolve_checkpoint(c)?;
+            let run = crate::trainer::checkpoint::read_policy_files(&dir)?.run_config;
+            (Some(dir), Some(run))
+        }
+        _ => {
+            if a.checkpoint.is_some() {
+                tracing::warn!("--checkpoint is ignored with --policy {:?}", a.policy);
+            }
+            (None, None)
+        }
+    };
+    let defaults = vla_run.as_ref().map(|r| r.eval.clone()).unwrap_or_else(EvalSection::default);
+    let tasks = parse_task_set(a.tasks.as_deref().unwrap_or(&defaults.tasks)).context("--tasks")?;
+    let seeds = match &a.seeds {
+        Some(s) => parse_seeds(s)?,
+        None => defaults.seeds.clone(),
+    };
+    let step_limit = match &a.max_steps {
+        Some(s) => StepLimit::parse(s)?,
+        None => StepLimit::Fixed(defaults.max_steps),
+    };
+    let plan = Plan::new(tasks.clone(), seeds, a.episodes.unwrap_or(defaults.episodes), step_limit)?;
+    let workers = a.workers.unwrap_or(defaults.workers);
+    if workers == 0 {
+        bail!("--workers must be at least 1");
+    }
+    let fast_render = a.fast_render || defaults.fast_render;
+    let render_size = match (a.image_size, &vla_run) {
+        (Some(s), _) => s,
+        (None, Some(run)) => training_frame_size(run).unwrap_or_else(|| {
+            tracing::warn!(
+                "cannot read the training data's frame size under {}; rendering at 128 (set --image-size)",
+                run.data.root.display()
+            );
+            128
+        }),
+        (None, None) => 128,
+    };
+    if let Some(run) = &vla_run {
+        check_render_mode(run, fast_render);
+    }
+
+    let source: Box<dyn PolicySource> = match a.policy {
+        PolicyKind::Vla => {
+            let dir = ckpt.as_deref().context("checkpoint missing")?;
+            let s = VlaSource::load(dir, &tasks)?;
+            tracing::info!(
+                "policy {} ({} instructions, {}x{} input, {threads} inference threads)",
+                dir.display(),
+                instruction_mode(s.run_config()),
+                s.config().image_size,
+                s.config().image_size
+            );
+            Box::new(s)
+        }
+        PolicyKind::Expert => Box::new(ExpertSource::check(&tasks)?),
+        PolicyKind::Zero => Box::new(ZeroSource),
+    };
+    let grouping = match (&ckpt, &vla_run) {
+        (Some(dir), Some(run)) => Grouping::for_checkpoint(dir, run),
+        _ => Grouping::libero_core_lt(),
+    };
+    let env = EnvOptions { image_size: render_size, wrist: source.needs_wrist(), fast_render, ..Default::default() };
+    let rule = ApproachRule::default();
+    let manifest = Manifest {
+        policy: source.kind().to_string(),
+        checkpoint: ckpt.as_ref().map(|d| std::fs::canonicalize(d).unwrap_or_else(|_| d.clone()).display().to_string()),
+        instructions: vla_run.as_ref().map(|r| instruction_mode(r).to_string()),
+        step_limit: step_limit.to_string(),
+        render_size,
+        fast_render,
+        settle_steps: env.settle_steps,
+        approach_rule: rule,
+    };
+    let settings = EvalSettings {
+        plan,
+        run: RunOptions {
+            worker_exe: std::env::current_exe().context("locating the vla executable")?,
+            workers,
+            env,
+            rule,
+            save_video: a.save_video,
+            out: a.out.clone(),
+        },
+        manifest,
+        retry_errors: a.retry_errors,
+    };
+    let r = evaluate(&settings, source.as_ref(), &grouping)?;
+    let s = &r.summary;
+    println!("{}", s.to_markdown());
+    let rep = &r.report;
+    if rep.new_episodes > 0 {
+        println!(
+            "this run: {} new episodes ({} skipped as already recorded), {} policy steps in {:.0} s with {} workers: policy inference {:.2} ms/step, environment {:.1} ms/step per worker, {:.1} env steps/s in total ({} worker processes started)",
+            rep.new_episodes,
+            r.skipped,
+            rep.steps,
+            rep.wall_s,
+            rep.workers,
+            1e3 * rep.policy_s / rep.steps.max(1) as f64,
+            1e3 * rep.env_s / rep.steps.max(1) as f64,
+            rep.steps as f64 / rep.wall_s.max(1e-9),
+            rep.worker_spawns
+        );
+    } else {
+        println!("this run: no new episodes ({} already recorded in {})", r.skipped, a.out.display());
+    }
+    println!(
+        "wrote {}",
+        [Path::new("eval.json"), Path::new("eval.md"), Path::new("success.png")]
+            .iter()
+            .map(|f| a.out.join(f).display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    if s.failed + s.missing > 0 {
+        bail!(
+            "{} of {} planned episodes did not run ({} errors, {} missing); the figures above leave them out. See {}; rerun with --retry-errors to try them again",
+            s.failed + s.missing,
+            s.planned,
+            s.failed,
+            s.missing,
+            a.out.join("episodes.jsonl").display()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,305 @@
+//! The paper's phase-wise comparison of two evaluations (§III-D, Table 3, Fig. 1): an exposed
+//! group (e.g. a policy trained on LIBERO-Core-LT) against a reference (the same recipe on
+//! LIBERO-Core-FULL). Per task: p_appr, p_exec and the success rate of both; the relative risk of
+//! each phase RR = p_exposed / p_reference (Eq. 5); over the tail tasks the geometric mean of the
+//! per-task RRs (Eq. 6); and the relative degradation of the success rate
+//! (succ_ref − succ_exp) / succ_ref (Fig. 1).
+//!
+//! Zeros: a phase with no failures (or no trials) in either group would make Eq. 5 zero,
+//! infinite or undefined. Then that task's RR uses the Haldane–Anscombe correction of
+//! `stats::relative_risk` (+0.5 failures and +0.5 non-failures in both groups) and is marked `*`.
+//! A degradation with a zero reference success rate is undefined and left out (`-`).
+//! Head and tail follow the exposed evaluation's groups (its training counts).
+use super::groups::Group;
+use super::stats::{geometric_mean, relative_risk, Phase, PhaseCounts, RelativeRisk};
+use super::summary::{pct, prob, EvalSummary, TaskSummary};
+use serde::{Deserialize, Serialize};
+
+/// One evaluation's figures for a task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Side {
+    pub counts: PhaseCounts,
+    pub p_appr: Option<f64>,
+    pub p_exec: Option<f64>,
+    pub success_rate: Option<f64>,
+    pub seed_std: Option<f64>,
+}
+
+impl Side {
+    fn of(t: &TaskSummary) -> Self {
+        Self {
+            counts: t.counts,
+            p_appr: t.p_appr,
+            p_exec: t.p_exec,
+            success_rate: t.success_rate,
+            seed_std: t.seed_std,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CompareRow {
+    pub task: String,
+    pub label: String,
+    pub instruction: String,
+    pub group: Group,
+    pub reference: Side,
+    pub exposed: Side,
+    pub rr_appr: Option<RelativeRisk>,
+    pub rr_exec: Option<RelativeRisk>,
+    /// (succ_ref − succ_exp) / succ_ref.
+    pub degradation: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Comparison {
+    pub exposed: String,
+    pub reference: String,
+    pub rows: Vec<CompareRow>,
+    /// Eq. 6 over the tail tasks.
+    pub rr_appr: Option<f64>,
+    pub rr_exec: Option<f64>,
+    pub tail_tasks: usize,
+    /// Tail tasks whose RR needed the zero correction, per phase.
+    pub corrected_appr: usize,
+    pub corrected_exec: usize,
+    pub only_in_exposed: Vec<String>,
+    pub only_in_reference: Vec<String>,
+    /// Protocol settings that differ between the two evaluations (should be empty).
+    pub protocol_differences: Vec<String>,
+}
+
+/// The protocol settings of two evaluations that differ, as `field: a vs b`.
+pub fn protocol_differences(a: &EvalSummary, b: &EvalSummary) -> Vec<String> {
+    let (ma, mb) = (&a.manifest, &b.manifest);
+    let mut out = Vec::new();
+    let mut check = |name: &str, x: String, y: String| {
+        if x != y {
+            out.push(format!("{name}: {x} vs {y}"));
+        }
+    };
+    check("step_limit", ma.step_limit.clone(), mb.step_limit.clone());
+    check("render_size", ma.render_size.to_string(), mb.render_size.to_string());
+    check("fast_render", ma.fast_render.to_string(), mb.fast_render.to_string());
+    check("settle_steps", ma.settle_steps.to_string(), mb.settle_steps.to_string());
+    check("approach_rule", format!("{:?}", ma.approach_rule), format!("{:?}", mb.approach_rule));
+    check("seeds", format!("{:?}", a.seeds), format!("{:?}", b.seeds));
+    check("episodes_per_seed", a.episodes_per_seed.to_string(), b.episodes_per_seed.to_string());
+    out
+}
+
+/// Matches the tasks of two evaluations and computes Eq. 5, Eq. 6 and the degradation.
+pub fn compare(exposed: &EvalSummary, reference: &EvalSummary, exposed_name: &str, reference_name: &str) -> Comparison {
+    let mut rows = Vec::new();
+    let mut only_in_exposed = Vec::new();
+    for e in &exposed.tasks {
+        let Some(r) = reference.tasks.iter().find(|r| r.task == e.task) else {
+            only_in_exposed.push(e.task.clone());
+            continue;
+        };
+        let degradation = match (r.success_rate, e.success_rate) {
+            (Some(rs), Some(es)) if rs > 0.0 => Some((rs - es) / rs),
+            _ => None,
+        };
+        rows.push(CompareRow {
+            task: e.task.clone(),
+            label: e.label.clone(),
+            instruction: e.instruction.clone(),
+            group: e.group,
+            reference: Side::of(r),
+            exposed: Side::of(e),
+            rr_appr: relative_risk(&e.counts, &r.counts, Phase::Approach),
+            rr_exec: relative_risk(&e.counts, &r.counts, Phase::Execution),
+            degradation,
+        });
+    }
+    let only_in_reference = reference
+        .tasks
+        .iter()
+        .filter(|r| !exposed.tasks.iter().any(|e| e.task == r.task))
+        .map(|r| r.task.clone())
+        .collect();
+    let tail: Vec<&CompareRow> = rows.iter().filter(|r| r.group == Group::Tail).collect();
+    let gm = |f: &dyn Fn(&CompareRow) -> Option<RelativeRisk>| -> (Option<f64>, usize) {
+        let rr: Vec<RelativeRisk> = tail.iter().filter_map(|r| f(r)).collect();
+        let v: Vec<f64> = rr.iter().map(|r| r.rr).collect();
+        // Eq. 6 needs every tail task; a task without trials in both groups leaves it undefined.
+        let g = if v.len() == tail.len() { geometric_mean(&v) } else { None };
+        (g, rr.iter().filter(|r| r.corrected).count())
+    };
+    let (rr_appr, corrected_appr) = gm(&|r| r.rr_appr);
+    let (rr_exec, corrected_exec) = gm(&|r| r.rr_exec);
+    Comparison {
+        exposed: exposed_name.to_string(),
+        reference: reference_name.to_string(),
+        tail_tasks: tail.len(),
+        rows,
+        rr_appr,
+        rr_exec,
+        corrected_appr,
+        corrected_exec,
+        only_in_exposed,
+        only_in_reference,
+        protocol_differences: protocol_differences(exposed, reference),
+    }
+}
+
+fn rr_cell(r: Option<RelativeRisk>) -> String {
+    match r {
+        Some(r) => format!("{:.1}{}", 100.0 * r.rr, if r.corrected { "*" } else { "" }),
+        None => "-".into(),
+    }
+}
+
+impl Comparison {
+    /// Table 3 with RR columns, as markdown.
+    pub fn to_markdown(&self) -> String {
+        let mut o = format!("exposed: `{}`; reference: `{}`\n\n", self.exposed, self.reference);
+        if !self.protocol_differences.is_empty() {
+            o += &format!("WARNING: the two evaluations ran under different protocols: {}\n\n", self.protocol_differences.join("; "));
+        }
+        o += "| group | task | ref p_appr | ref p_exec | ref success % | exp p_appr | exp p_exec | exp success % | RR_appr % | RR_exec % | degradation % |\n";
+        o += "|---|---|---|---|---|---|---|---|---|---|---|\n";
+        let sr = |s: &Side| match (s.success_rate, s.seed_std) {
+            (Some(m), Some(sd)) => format!("{:.1} ± {:.1}", 100.0 * m, 100.0 * sd),
+            (m, _) => pct(m),
+        };
+        for r in &self.rows {
+            let tail = r.group == Group::Tail;
+            o += &format!(
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                r.group.as_str(),
+                r.label,
+                prob(r.reference.p_appr),
+                prob(r.reference.p_exec),
+                sr(&r.reference),
+                prob(r.exposed.p_appr),
+                prob(r.exposed.p_exec),
+                sr(&r.exposed),
+                if tail { rr_cell(r.rr_appr) } else { "-".into() },
+                if tail { rr_cell(r.rr_exec) } else { "-".into() },
+                pct(r.degradation)
+            );
+        }
+        let g = |x: Option<f64>| x.map(|v| format!("{:.2}", 100.0 * v)).unwrap_or_else(|| "-".into());
+        o += &format!(
+            "| **RR (Eq. 6)** | geometric mean over {} tail tasks | | | | | | | **{}** | **{}** | |\n",
+            self.tail_tasks,
+            g(self.rr_appr),
+            g(self.rr_exec)
+        );
+        o += &format!(
+            "\n`*` a zero failure count (or no trials) in a group: Haldane–Anscombe correction, +0.5 failures and +0.5 non-failures in both groups ({} tail tasks for RR_appr, {} for RR_exec). RR > 100% means the exposed policy fails that phase more often. Degradation = (succ_ref − succ_exp) / succ_ref; `-` where the reference never succeeded.\n",
+            self.corrected_appr, self.corrected_exec
+        );
+        if !self.only_in_exposed.is_empty() || !self.only_in_reference.is_empty() {
+            o += &format!(
+                "tasks in one evaluation only (left out): {}\n",
+                [self.only_in_exposed.clone(), self.only_in_reference.clone()].concat().join(", ")
+            );
+        }
+        o
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::groups::Grouping;
+    use crate::eval::plan::{Plan, StepLimit};
+    use crate::eval::record::{EpisodeRecord, Manifest};
+    use crate::eval::stats::Outcome;
+    use crate::eval::summary::summarize;
+    use std::collections::BTreeMap;
+
+    /// An evaluation of Core tasks 1, 4, 5 with given (n_appr, n_exec, n_succ) per task.
+    fn eval(counts: [(usize, usize, usize); 3]) -> EvalSummary {
+        let tasks = data::task_set::parse_task_set("core:1,4,5").unwrap();
+        let n: usize = counts[0].0 + counts[0].1 + counts[0].2;
+        let plan = Plan::new(tasks, vec![0], n, StepLimit::Fixed(350)).unwrap();
+        let mut recs = BTreeMap::new();
+        for j in &plan.jobs {
+            let (a, e, _) = counts[j.task];
+            let o = if j.episode < a {
+                Outcome::ApproachFailed
+            } else if j.episode < a + e {
+                Outcome::ExecutionFailed
+            } else {
+                Outcome::Success
+            };
+            let r = EpisodeRecord {
+                task: plan.key(j).task,
+                seed: 0,
+                episode: j.episode,
+                init: j.init,
+                success: o == Outcome::Success,
+                steps: 1,
+                max_steps: 350,
+                approach_reached: o != Outcome::ApproachFailed,
+                approach_step: (o != Outcome::ApproachFailed).then_some(1),
+                grasp_step: None,
+                outcome: Some(o),
+                error: None,
+                worker: 0,
+                wall_s: 0.0,
+                policy_s: 0.0,
+                env_s: 0.0,
+                video: None,
+            };
+            recs.insert(r.key(), r);
+        }
+        let m = Manifest {
+            policy: "vla".into(),
+            checkpoint: None,
+            instructions: None,
+            step_limit: "350".into(),
+            render_size: 128,
+            fast_render: false,
+            settle_steps: 10,
+            approach_rule: Default::default(),
+        };
+        summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None)
+    }
+
+    #[test]
+    fn relative_risks_geometric_mean_and_degradation() {
+        // Reference: task 4 fails approach 2/10, task 5 0/10 (zero → corrected).
+        let reference = eval([(0, 2, 8), (2, 2, 6), (0, 5, 5)]);
+        let exposed = eval([(1, 2, 7), (4, 2, 4), (6, 2, 2)]);
+        let c = compare(&exposed, &reference, "lt", "full");
+        assert_eq!(c.tail_tasks, 2);
+        let t4 = &c.rows[1];
+        assert_eq!(t4.label, "T4");
+        let rr = t4.rr_appr.unwrap();
+        assert!(!rr.corrected && (rr.rr - 2.0).abs() < 1e-12);
+        let t5 = &c.rows[2];
+        let rr5 = t5.rr_appr.unwrap();
+        assert!(rr5.corrected);
+        assert!((rr5.rr - (6.5 / 11.0) / (0.5 / 11.0)).abs() < 1e-9);
+        assert!((c.rr_appr.unwrap() - (2.0 * rr5.rr).sqrt()).abs() < 1e-9);
+        assert_eq!(c.corrected_appr, 1);
+        // Degradation of task 4: (0.6 − 0.4) / 0.6.
+        assert!((t4.degradation.unwrap() - 1.0 / 3.0).abs() < 1e-12);
+        let md = c.to_markdown();
+        assert!(md.contains("| tail | T5 |") && md.contains('*'), "{md}");
+        assert!(md.contains("| head | T1 |"), "{md}");
+        let mut other = reference.clone();
+        other.manifest.step_limit = "220".into();
+        let c = compare(&exposed, &other, "lt", "full");
+        assert_eq!(c.protocol_differences, vec!["step_limit: 350 vs 220".to_string()]);
+        assert!(c.to_markdown().contains("WARNING"));
+    }
+
+    #[test]
+    fn zero_reference_success_leaves_degradation_undefined() {
+        let reference = eval([(0, 0, 4), (4, 0, 0), (0, 4, 0)]);
+        let exposed = eval([(0, 0, 4), (4, 0, 0), (4, 0, 0)]);
+        let c = compare(&exposed, &reference, "a", "b");
+        assert!(c.protocol_differences.is_empty());
+        assert_eq!(c.rows[1].degradation, None);
+        // Task 4: no execution trials in either group → no RR, so Eq. 6 is undefined.
+        assert!(c.rows[1].rr_exec.is_none());
+        assert_eq!(c.rr_exec, None);
+        assert!(c.rr_appr.is_some());
+    }
+}

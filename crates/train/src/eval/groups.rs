@@ -1,0 +1,138 @@
+//! Head and tail tasks of an evaluation (paper §III-B: the top 30% of tasks by training demo count
+//! form the head, the rest the tail). They come from what the evaluated policy trained on:
+//! the run's `dataset_spec.json` (next to its checkpoints) when present, else the counts of the
+//! checkpoint's `run_config.toml` (`data.tasks` / `data.counts`). Scripted experts and the zero
+//! policy did not train, so they take the LIBERO-Core-LT counts, which makes their tables line
+//! up with an LT run's. Evaluated tasks the policy never trained on are `other`.
+use crate::config::Config;
+use data::construct::{split_head_tail, DatasetSpec, HEAD_FRACTION};
+use data::task_set::{parse_counts, parse_task_set, DemoCount};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Group {
+    Head,
+    Tail,
+    Other,
+}
+
+impl Group {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Head => "head",
+            Self::Tail => "tail",
+            Self::Other => "other",
+        }
+    }
+}
+
+/// Training demo count and group of every task the policy trained on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Grouping {
+    /// Where the counts came from (for the report).
+    pub source: String,
+    /// Task id → (training demos, group).
+    pub tasks: BTreeMap<String, (usize, Group)>,
+}
+
+impl Grouping {
+    /// Head = top 30% of `counts` (ties by list order), like the dataset construction.
+    pub fn from_counts(counts: &[(String, usize)], source: impl Into<String>) -> Self {
+        let n: Vec<usize> = counts.iter().map(|c| c.1).collect();
+        let ht = split_head_tail(&n, HEAD_FRACTION);
+        let tasks = counts
+            .iter()
+            .enumerate()
+            .map(|(i, (id, c))| (id.clone(), (*c, if ht.head.contains(&i) { Group::Head } else { Group::Tail })))
+            .collect();
+        Self { source: source.into(), tasks }
+    }
+
+    /// LIBERO-Core-LT (paper Table 1): tasks 1-3 head, 4-10 tail.
+    pub fn libero_core_lt() -> Self {
+        let counts: Vec<(String, usize)> = data::tasks::CORE_TASKS.iter().map(|c| (c.task.id(), c.lt)).collect();
+        Self::from_counts(&counts, "LIBERO-Core-LT counts (paper Table 1)")
+    }
+
+    /// A run's saved selection, with the head flags it was built with.
+    pub fn from_spec(spec: &DatasetSpec, source: impl Into<String>) -> Self {
+        let tasks = spec
+            .tasks
+            .iter()
+            .map(|t| (t.task.clone(), (t.demos.len(), if t.head { Group::Head } else { Group::Tail })))
+            .collect();
+        Self { source: source.into(), tasks }
+    }
+
+    /// The grouping of a checkpoint (see the module docs).
+    pub fn for_checkpoint(ckpt: &Path, run: &Config) -> Self {
+        if let Some(run_dir) = ckpt.parent() {
+            let p = run_dir.join("dataset_spec.json");
+            if p.is_file() {
+                match DatasetSpec::load(&p) {
+                    Ok(spec) => return Self::from_spec(&spec, p.display().to_string()),
+                    Err(e) => tracing::warn!("{}: {e}; taking the counts from the run config", p.display()),
+                }
+            }
+        }
+        let from_config = || -> Option<Self> {
+            let tasks = parse_task_set(&run.data.tasks).ok()?;
+            let counts = parse_counts(&run.data.counts, &tasks).ok()?;
+            let mut list = Vec::new();
+            for (t, c) in tasks.iter().zip(counts) {
+                match c {
+                    DemoCount::Exactly(n) => list.push((t.id(), n)),
+                    DemoCount::All => return None,
+                }
+            }
+            Some(Self::from_counts(
+                &list,
+                format!("run config data.tasks = {:?}, data.counts = {:?}", run.data.tasks, run.data.counts),
+            ))
+        };
+        from_config().unwrap_or_else(|| {
+            tracing::warn!("the checkpoint's training counts are unknown (no dataset_spec.json, data.counts = {:?}); head/tail follow the LIBERO-Core-LT counts", run.data.counts);
+            Self::libero_core_lt()
+        })
+    }
+
+    pub fn group(&self, task_id: &str) -> Group {
+        self.tasks.get(task_id).map(|t| t.1).unwrap_or(Group::Other)
+    }
+
+    pub fn count(&self, task_id: &str) -> Option<usize> {
+        self.tasks.get(task_id).map(|t| t.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lt_head_is_tasks_1_to_3() {
+        let g = Grouping::libero_core_lt();
+        for c in &data::tasks::CORE_TASKS {
+            let want = if c.index <= 3 { Group::Head } else { Group::Tail };
+            assert_eq!(g.group(&c.task.id()), want, "task {}", c.index);
+            assert_eq!(g.count(&c.task.id()), Some(c.lt));
+        }
+        assert_eq!(g.group("libero_object/pick_up_the_milk_and_place_it_in_the_basket"), Group::Other);
+    }
+
+    #[test]
+    fn counts_from_a_run_config() {
+        let mut c = Config::default();
+        c.data.tasks = "core:4,5,6".into();
+        c.data.counts = "3,9,1".into();
+        let g = Grouping::for_checkpoint(Path::new("/nonexistent/ckpt-1"), &c);
+        let t = |i: usize| data::tasks::CORE_TASKS[i - 1].task.id();
+        assert_eq!(g.group(&t(5)), Group::Head);
+        assert_eq!(g.group(&t(4)), Group::Tail);
+        assert_eq!(g.count(&t(6)), Some(1));
+        assert_eq!(g.group(&t(1)), Group::Other);
+    }
+}

@@ -1,0 +1,28 @@
+//! Closed-loop evaluation in LIBERO and the paper's phase-wise failure analysis (§III-D).
+//!
+//! - [`plan`]: which episodes run (official init states by a seeded permutation, step limits).
+//! - [`policy`], [`vla_policy`]: what acts — the trained VLA, the scripted experts, zero actions.
+//! - [`rollout`]: one episode under the LIBERO protocol, with the [`phases`] approach tracker.
+//! - [`runner`]: episodes in parallel simulator worker processes, resumable via [`record`].
+//! - [`summary`], [`groups`], [`stats`]: per-task and head/tail figures (Eq. 3-4, Wilson CIs).
+//! - [`compare`]: relative risk per phase (Eq. 5) and its geometric mean (Eq. 6), Fig. 1.
+//! - [`plot`], [`video`]: PNG bar charts and GIF rollouts.
+//! - [`driver`]: one evaluation end to end on an output directory (what `vla eval` runs).
+pub mod compare;
+pub mod driver;
+pub mod error;
+pub mod groups;
+pub mod phases;
+pub mod plan;
+pub mod plot;
+pub mod policy;
+pub mod record;
+pub mod rollout;
+pub mod runner;
+pub mod stats;
+pub mod summary;
+pub mod video;
+pub mod vla_policy;
+
+pub use driver::{evaluate, read_summary, EvalSettings, Evaluated};
+pub use error::{EvalError, Result};

@@ -1,0 +1,426 @@
+//! The evaluation report (`eval.json`, `eval.md`, stdout): per task the success rate with a
+//! Wilson 95% interval, the per-seed success rates and their mean ± sample std (the paper's ±,
+//! in percentage points here), the phase counts n_appr / n_exec / n_succ and p_appr / p_exec
+//! (paper Eq. 3-4); per group (head, tail, overall) the mean over tasks of the same figures,
+//! with a ± over seeds of the per-seed group means. Results are never silently partial: the
+//! report counts planned, ran (finished, with an outcome), failed (an error stopped the episode)
+//! and missing (no record at all) episodes.
+use super::groups::{Group, Grouping};
+use super::plan::{EpisodeKey, Plan};
+use super::record::{EpisodeRecord, Manifest};
+use super::runner::RunReport;
+use super::stats::{mean_std, wilson_95, PhaseCounts};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Format version of `eval.json`.
+pub const SUMMARY_VERSION: u32 = 1;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SeedRate {
+    pub seed: u64,
+    pub episodes: usize,
+    pub success_rate: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskSummary {
+    /// `suite/name`.
+    pub task: String,
+    /// Paper Table 1 index for LIBERO-Core tasks.
+    pub index: Option<usize>,
+    /// `T4` for Core task 4, else the task name.
+    pub label: String,
+    pub instruction: String,
+    pub group: Group,
+    pub train_demos: Option<usize>,
+    pub planned: usize,
+    pub ran: usize,
+    pub failed: usize,
+    pub missing: usize,
+    pub counts: PhaseCounts,
+    pub success_rate: Option<f64>,
+    pub ci95: Option<[f64; 2]>,
+    pub p_appr: Option<f64>,
+    pub p_exec: Option<f64>,
+    pub per_seed: Vec<SeedRate>,
+    pub seed_mean: Option<f64>,
+    pub seed_std: Option<f64>,
+    pub mean_steps: Option<f64>,
+    pub mean_approach_step: Option<f64>,
+    /// Successes the approach rule did not see (should be 0: the rule would be wrong).
+    pub success_without_approach: usize,
+    /// Scripted experts: episodes whose approach step came after the grasp began.
+    pub approach_after_grasp: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroupSummary {
+    /// `head`, `tail` or `overall`.
+    pub group: String,
+    pub tasks: usize,
+    /// Mean over the group's tasks.
+    pub success_rate: Option<f64>,
+    /// Std over seeds of the per-seed mean success rate of the group.
+    pub seed_std: Option<f64>,
+    pub p_appr: Option<f64>,
+    pub p_exec: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Timing {
+    /// Policy time per step over every finished episode of the plan.
+    pub policy_ms_per_step: Option<f64>,
+    /// `step` + object-pose query per step, as one worker sees it.
+    pub env_ms_per_step: Option<f64>,
+    /// This run: policy steps per second over all workers together.
+    pub steps_per_s: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalSummary {
+    pub version: u32,
+    pub manifest: Manifest,
+    pub seeds: Vec<u64>,
+    pub episodes_per_seed: usize,
+    pub init_states: String,
+    pub grouping: String,
+    pub planned: usize,
+    pub ran: usize,
+    pub failed: usize,
+    pub missing: usize,
+    pub tasks: Vec<TaskSummary>,
+    pub groups: Vec<GroupSummary>,
+    pub timing: Timing,
+    /// What the last `vla eval` invocation itself ran.
+    pub last_run: Option<RunReport>,
+}
+
+fn mean(xs: &[f64]) -> Option<f64> {
+    (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
+}
+
+/// Builds the report of `plan` from the recorded episodes.
+pub fn summarize(
+    plan: &Plan,
+    records: &BTreeMap<EpisodeKey, EpisodeRecord>,
+    grouping: &Grouping,
+    manifest: &Manifest,
+    prompts: &dyn Fn(&str) -> Option<String>,
+    run: Option<RunReport>,
+) -> EvalSummary {
+    let mut tasks = Vec::new();
+    let (mut p_s, mut e_s, mut steps) = (0.0, 0.0, 0usize);
+    for (ti, t) in plan.tasks.iter().enumerate() {
+        let id = t.id();
+        let index = data::tasks::core_entry(t).map(|c| c.index);
+        let mut s = TaskSummary {
+            task: id.clone(),
+            index,
+            label: index.map(|i| format!("T{i}")).unwrap_or_else(|| t.name.to_string()),
+            instruction: prompts(&id).unwrap_or_else(|| t.instruction.to_string()),
+            group: grouping.group(&id),
+            train_demos: grouping.count(&id),
+            planned: 0,
+            ran: 0,
+            failed: 0,
+            missing: 0,
+            counts: PhaseCounts::default(),
+            success_rate: None,
+            ci95: None,
+            p_appr: None,
+            p_exec: None,
+            per_seed: Vec::new(),
+            seed_mean: None,
+            seed_std: None,
+            mean_steps: None,
+            mean_approach_step: None,
+            success_without_approach: 0,
+            approach_after_grasp: 0,
+        };
+        let (mut st, mut ap) = (Vec::new(), Vec::new());
+        for &seed in &plan.seeds {
+            let mut c = PhaseCounts::default();
+            for j in plan.jobs.iter().filter(|j| j.task == ti && j.seed == seed) {
+                s.planned += 1;
+                match records.get(&plan.key(j)) {
+                    None => s.missing += 1,
+                    Some(r) => match (r.outcome, &r.error) {
+                        (Some(o), None) => {
+                            c.add(o);
+                            s.counts.add(o);
+                            s.ran += 1;
+                            st.push(r.steps as f64);
+                            if let Some(a) = r.approach_step {
+                                ap.push(a as f64);
+                            }
+                            s.success_without_approach += usize::from(r.success && !r.approach_reached);
+                            s.approach_after_grasp +=
+                                usize::from(matches!((r.approach_step, r.grasp_step), (Some(a), Some(g)) if a > g));
+                            p_s += r.policy_s;
+                            e_s += r.env_s;
+                            steps += r.steps;
+                        }
+                        _ => s.failed += 1,
+                    },
+                }
+            }
+            s.per_seed.push(SeedRate { seed, episodes: c.total(), success_rate: c.success_rate() });
+        }
+        s.success_rate = s.counts.success_rate();
+        s.ci95 = (s.ran > 0).then(|| {
+            let (lo, hi) = wilson_95(s.counts.n_succ, s.ran);
+            [lo, hi]
+        });
+        s.p_appr = s.counts.p_appr();
+        s.p_exec = s.counts.p_exec();
+        let rates: Vec<f64> = s.per_seed.iter().filter_map(|r| r.success_rate).collect();
+        if !rates.is_empty() {
+            let (m, sd) = mean_std(&rates);
+            s.seed_mean = Some(m);
+            s.seed_std = Some(sd);
+        }
+        s.mean_steps = mean(&st);
+        s.mean_approach_step = mean(&ap);
+        tasks.push(s);
+    }
+    let groups = ["head", "tail", "overall"]
+        .into_iter()
+        .map(|g| {
+            let members: Vec<&TaskSummary> = tasks.iter().filter(|t| g == "overall" || t.group.as_str() == g).collect();
+            let pick = |f: &dyn Fn(&TaskSummary) -> Option<f64>| {
+                mean(&members.iter().filter_map(|t| f(t)).collect::<Vec<_>>())
+            };
+            // Per seed: the mean over the group's tasks, then the std of those means.
+            let per_seed: Vec<f64> = plan
+                .seeds
+                .iter()
+                .filter_map(|seed| {
+                    mean(
+                        &members
+                            .iter()
+                            .filter_map(|t| t.per_seed.iter().find(|r| r.seed == *seed).and_then(|r| r.success_rate))
+                            .collect::<Vec<_>>(),
+                    )
+                })
+                .collect();
+            GroupSummary {
+                group: g.to_string(),
+                tasks: members.len(),
+                success_rate: pick(&|t| t.success_rate),
+                seed_std: (!per_seed.is_empty()).then(|| mean_std(&per_seed).1),
+                p_appr: pick(&|t| t.p_appr),
+                p_exec: pick(&|t| t.p_exec),
+            }
+        })
+        .collect();
+    let timing = Timing {
+        policy_ms_per_step: (steps > 0).then(|| 1e3 * p_s / steps as f64),
+        env_ms_per_step: (steps > 0).then(|| 1e3 * e_s / steps as f64),
+        steps_per_s: run.as_ref().filter(|r| r.wall_s > 0.0 && r.steps > 0).map(|r| r.steps as f64 / r.wall_s),
+    };
+    EvalSummary {
+        version: SUMMARY_VERSION,
+        manifest: manifest.clone(),
+        seeds: plan.seeds.clone(),
+        episodes_per_seed: plan.episodes,
+        init_states: "episode e of seed s starts from official init state perm_s[e], perm_s = Fisher-Yates shuffle of 0..50 by ChaCha8(seed s)".into(),
+        grouping: grouping.source.clone(),
+        planned: tasks.iter().map(|t| t.planned).sum(),
+        ran: tasks.iter().map(|t| t.ran).sum(),
+        failed: tasks.iter().map(|t| t.failed).sum(),
+        missing: tasks.iter().map(|t| t.missing).sum(),
+        tasks,
+        groups,
+        timing,
+        last_run: run,
+    }
+}
+
+/// `0.567` → `56.7`; `None` → `-`.
+pub fn pct(x: Option<f64>) -> String {
+    x.map(|v| format!("{:.1}", 100.0 * v)).unwrap_or_else(|| "-".into())
+}
+
+/// A probability with 3 decimals, as the paper's Table 3.
+pub fn prob(x: Option<f64>) -> String {
+    x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into())
+}
+
+fn pm(m: Option<f64>, s: Option<f64>) -> String {
+    match (m, s) {
+        (Some(m), Some(s)) => format!("{:.1} ± {:.1}", 100.0 * m, 100.0 * s),
+        (Some(m), None) => format!("{:.1}", 100.0 * m),
+        _ => "-".into(),
+    }
+}
+
+fn short(s: &str, n: usize) -> String {
+    if s.chars().count() <= n {
+        s.to_string()
+    } else {
+        format!("{}…", s.chars().take(n - 1).collect::<String>())
+    }
+}
+
+impl EvalSummary {
+    /// The report as a markdown table (also what `vla eval` prints).
+    pub fn to_markdown(&self) -> String {
+        let m = &self.manifest;
+        let mut o = String::new();
+        o += &format!(
+            "policy `{}`{}{}; {} seeds x {} episodes per task; step limit {}; render {} px{}; {} settle steps\n\n",
+            m.policy,
+            m.checkpoint.as_ref().map(|c| format!(" ({c})")).unwrap_or_default(),
+            m.instructions.as_ref().map(|i| format!(", {i} instructions")).unwrap_or_default(),
+            self.seeds.len(),
+            self.episodes_per_seed,
+            m.step_limit,
+            m.render_size,
+            if m.fast_render { " (fast render)" } else { "" },
+            m.settle_steps
+        );
+        o += "| # | task | group | demos | n | success % | 95% CI | seeds mean ± std | n_appr | n_exec | n_succ | p_appr | p_exec | steps | errors |\n";
+        o += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        for t in &self.tasks {
+            let ci = t.ci95.map(|[a, b]| format!("{:.1}–{:.1}", 100.0 * a, 100.0 * b)).unwrap_or_else(|| "-".into());
+            o += &format!(
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                t.label,
+                short(&t.instruction, 56),
+                t.group.as_str(),
+                t.train_demos.map(|d| d.to_string()).unwrap_or_else(|| "-".into()),
+                t.ran,
+                pct(t.success_rate),
+                ci,
+                pm(t.seed_mean, t.seed_std),
+                t.counts.n_appr,
+                t.counts.n_exec,
+                t.counts.n_succ,
+                prob(t.p_appr),
+                prob(t.p_exec),
+                t.mean_steps.map(|s| format!("{s:.0}")).unwrap_or_else(|| "-".into()),
+                t.failed + t.missing
+            );
+        }
+        for g in &self.groups {
+            if g.tasks == 0 {
+                continue;
+            }
+            o += &format!(
+                "| **{}** | mean of {} tasks | | | | {} | | {} | | | | {} | {} | | |\n",
+                g.group,
+                g.tasks,
+                pct(g.success_rate),
+                pm(g.success_rate, g.seed_std),
+                prob(g.p_appr),
+                prob(g.p_exec)
+            );
+        }
+        o += &format!(
+            "\nepisodes: {} planned, {} ran, {} failed to run, {} missing. Head/tail from {}.\n",
+            self.planned, self.ran, self.failed, self.missing, self.grouping
+        );
+        let warn: Vec<String> = self
+            .tasks
+            .iter()
+            .filter(|t| t.success_without_approach > 0)
+            .map(|t| format!("{} ({})", t.label, t.success_without_approach))
+            .collect();
+        if !warn.is_empty() {
+            o += &format!(
+                "WARNING: successes without a detected approach (the approach rule missed them): {}\n",
+                warn.join(", ")
+            );
+        }
+        let f = |x: Option<f64>, unit: &str| x.map(|v| format!("{v:.1} {unit}")).unwrap_or_else(|| "-".into());
+        o += &format!(
+            "timing: policy {} per step, environment {} per step and worker, {} in total this run\n",
+            f(self.timing.policy_ms_per_step, "ms"),
+            f(self.timing.env_ms_per_step, "ms"),
+            f(self.timing.steps_per_s, "steps/s")
+        );
+        o
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::plan::StepLimit;
+    use crate::eval::stats::Outcome;
+
+    fn rec(plan: &Plan, j: &crate::eval::plan::Job, o: Option<Outcome>) -> EpisodeRecord {
+        EpisodeRecord {
+            task: plan.key(j).task,
+            seed: j.seed,
+            episode: j.episode,
+            init: j.init,
+            success: o == Some(Outcome::Success),
+            steps: 100,
+            max_steps: j.max_steps,
+            approach_reached: o.is_some_and(|o| o != Outcome::ApproachFailed),
+            approach_step: o.filter(|o| *o != Outcome::ApproachFailed).map(|_| 40),
+            grasp_step: None,
+            outcome: o,
+            error: o.is_none().then(|| "worker died".to_string()),
+            worker: 0,
+            wall_s: 5.0,
+            policy_s: 1.0,
+            env_s: 4.0,
+            video: None,
+        }
+    }
+
+    #[test]
+    fn counts_rates_groups_and_missing_episodes() {
+        let tasks = data::task_set::parse_task_set("core:1,4").unwrap();
+        let plan = Plan::new(tasks, vec![0, 1], 4, StepLimit::Fixed(350)).unwrap();
+        let mut recs = BTreeMap::new();
+        for j in &plan.jobs {
+            // Task 1: seed 0 all succeed, seed 1 half. Task 4: one approach failure, one
+            // execution failure, one error, one missing per seed.
+            let o = match (j.task, j.seed, j.episode) {
+                (0, 0, _) => Some(Outcome::Success),
+                (0, 1, e) => Some(if e < 2 { Outcome::Success } else { Outcome::ExecutionFailed }),
+                (1, _, 0) => Some(Outcome::ApproachFailed),
+                (1, _, 1) => Some(Outcome::ExecutionFailed),
+                (1, _, 2) => None,
+                _ => continue,
+            };
+            let r = rec(&plan, j, o);
+            recs.insert(r.key(), r);
+        }
+        let m = Manifest {
+            policy: "zero".into(),
+            checkpoint: None,
+            instructions: None,
+            step_limit: "350".into(),
+            render_size: 128,
+            fast_render: false,
+            settle_steps: 10,
+            approach_rule: Default::default(),
+        };
+        let s = summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None);
+        assert_eq!((s.planned, s.ran, s.failed, s.missing), (16, 12, 2, 2));
+        let t1 = &s.tasks[0];
+        assert_eq!(t1.counts, PhaseCounts { n_appr: 0, n_exec: 2, n_succ: 6 });
+        assert_eq!(t1.success_rate, Some(0.75));
+        assert_eq!(t1.per_seed[0].success_rate, Some(1.0));
+        assert_eq!(t1.per_seed[1].success_rate, Some(0.5));
+        assert!((t1.seed_std.unwrap() - (0.125f64).sqrt()).abs() < 1e-12);
+        assert_eq!(t1.group, Group::Head);
+        let t4 = &s.tasks[1];
+        assert_eq!((t4.ran, t4.failed, t4.missing), (4, 2, 2));
+        assert_eq!(t4.p_appr, Some(0.5));
+        assert_eq!(t4.p_exec, Some(1.0));
+        assert_eq!(t4.group, Group::Tail);
+        assert_eq!(s.groups[2].success_rate, Some((0.75 + 0.0) / 2.0));
+        assert_eq!(s.timing.policy_ms_per_step, Some(10.0));
+        let md = s.to_markdown();
+        assert!(md.contains("| T4 |") && md.contains("16 planned, 12 ran, 2 failed to run, 2 missing"), "{md}");
+        // eval.json round-trips (what `vla compare` reads).
+        let back: EvalSummary = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        assert_eq!((back.planned, back.tasks.len(), back.tasks[1].counts), (16, 2, t4.counts));
+    }
+}

@@ -1,0 +1,238 @@
+//! APA (paper §IV) end to end in the real simulator, on expert demos made by `vla datagen` here:
+//! Step 1 segments end at the object; `vla augment` grafts a tail object into a head scene, the
+//! grafted frames really show it (and only it changed), the fixtures and the arm path are the
+//! source demo's, a rerun is a no-op, and the trainer reads the output with both instruction
+//! rules. Small on purpose: 64x64, fast render, one graft. Needs scripts/setup.sh.
+use data::apa::{approach_end, CutRule};
+use data::format::{AttrValue, DatasetReader, Image};
+use data::task_set::DemoCount;
+use data::training_set::{SetSpec, TrainingSet};
+use sim::graft::body_pose_in_mjcf;
+use sim::{Env, EnvOptions, LocalEnv, Reset};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use train::eval::phases::ApproachRule;
+
+const BOWL_TASK: &str = "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate";
+const CHEESE_TASK: &str = "put_the_cream_cheese_in_the_bowl";
+
+fn vla() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_vla"))
+}
+
+/// Two bowl demos (head task, Core 1) and one cream-cheese demo (tail task, Core 8).
+fn dataset() -> &'static Path {
+    static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let st = vla()
+            .args(["datagen", "--tasks", "core:1,8", "--counts", "2,1", "--workers", "1", "--fast-render", "--image-size", "64", "--seed", "5", "--out"])
+            .arg(dir.path())
+            .output()
+            .expect("run vla datagen");
+        assert!(st.status.success(), "datagen failed (run scripts/setup.sh if the venv is missing):\n{}", String::from_utf8_lossy(&st.stderr));
+        dir
+    })
+    .path()
+}
+
+fn opts() -> EnvOptions {
+    EnvOptions { image_size: 64, fast_render: true, settle_steps: 0, ..Default::default() }
+}
+
+fn dist_xy(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+#[test]
+fn step1_segments_of_expert_demos_end_at_the_object() {
+    let root = dataset();
+    for (suite, task, object) in [("libero_spatial", BOWL_TASK, "akita_black_bowl_1"), ("libero_goal", CHEESE_TASK, "cream_cheese_1")] {
+        let r = DatasetReader::open(root.join(format!("{task}_demo.hdf5"))).unwrap();
+        let mut env = LocalEnv::open(suite, task, &opts()).unwrap();
+        for i in 0..r.num_demos() {
+            let actions = r.actions(i).unwrap();
+            let grip = r.proprio(i).unwrap().gripper_states;
+            let end = approach_end("demo", &actions, &grip, CutRule::GripperAction).unwrap();
+            let end_q = approach_end("demo", &actions, &grip, CutRule::GripperQpos { min_drop: 1e-3 }).unwrap();
+            assert!(end_q >= end && end_q <= end + 3, "{task} demo {i}: gripper command closes at {end}, fingers at {end_q}");
+            let states = r.states(i).unwrap();
+            let start = env.set_state(&states[0]).unwrap().ee_pos;
+            let obs = env.set_state(&states[end]).unwrap();
+            let obj = env.object_pose(object).unwrap().pos;
+            let (dxy, dz) = (dist_xy(obs.ee_pos, obj), obs.ee_pos[2] - obj[2]);
+            println!("{task} demo {i}: approach {end} of {} steps ends {dxy:.3} m beside, {dz:+.3} m above {object}", actions.len());
+            assert!(ApproachRule::default().near(obs.ee_pos, obj), "{task} demo {i}: the cut at {end} is {dxy:.3} m / {dz:+.3} m from {object}");
+            assert!(dxy < 0.07 && (-0.05..0.2).contains(&dz));
+            assert!(dist_xy(start, obj) > 0.1 || start[2] - obj[2] > 0.15, "{task} demo {i}: the segment starts at the object already");
+            assert!(obs.gripper_qpos[0] - obs.gripper_qpos[1] > 0.06, "{task} demo {i}: the gripper is not open at the cut");
+        }
+    }
+}
+
+fn changed_pixels(a: &Image, b: &Image, threshold: u8) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    for y in 0..a.h {
+        for x in 0..a.w {
+            let (p, q) = (a.pixel(y, x), b.pixel(y, x));
+            if p.iter().zip(q.iter()).any(|(u, v)| u.abs_diff(*v) > threshold) {
+                out.push((y, x));
+            }
+        }
+    }
+    out
+}
+
+fn text(r: &DatasetReader, key: &str) -> String {
+    match r.demo_extra(0).unwrap().get(key) {
+        Some(AttrValue::Text(t)) => t.clone(),
+        other => panic!("{key}: {other:?}"),
+    }
+}
+
+fn write_config(dir: &Path, root: &Path) -> PathBuf {
+    let cfg = format!(
+        "[data]\nroot = \"{}\"\ntasks = \"core:1,8\"\ncounts = \"2,1\"\naugmented = \"{}\"\nformat_instructions = true\n\
+         [train]\nsteps = 1\n[apa]\nn_aug = 1\nimage_size = 64\nfast_render = true\nworkers = 1\n",
+        root.display(),
+        dir.join("aug").display()
+    );
+    let path = dir.join("apa.toml");
+    std::fs::write(&path, cfg).unwrap();
+    path
+}
+
+#[test]
+fn augment_grafts_the_tail_object_into_the_head_scene() {
+    let root = dataset();
+    let work = tempfile::tempdir().unwrap();
+    let cfg = write_config(work.path(), root);
+    let st = vla().args(["augment", "--config"]).arg(&cfg).output().unwrap();
+    let stdout = String::from_utf8_lossy(&st.stdout).to_string();
+    assert!(st.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&st.stderr));
+    println!("{stdout}");
+    let out = work.path().join("aug");
+    let file = out.join(format!("{CHEESE_TASK}_apa.hdf5"));
+    let r = DatasetReader::open(&file).unwrap();
+    assert_eq!(r.num_demos(), 1);
+    assert_eq!(r.header().language_instruction(), Some("approach the cream cheese"));
+    assert_eq!(text(&r, "apa_tail_task"), format!("libero_goal/{CHEESE_TASK}"));
+    assert_eq!(text(&r, "apa_tail_object"), "cream_cheese_1");
+    assert_eq!(text(&r, "apa_head_task"), format!("libero_spatial/{BOWL_TASK}"));
+    let graft = r.read_demo(0).unwrap();
+    let h = DatasetReader::open(text(&r, "apa_head_file")).unwrap();
+    let hi = h.demo_names().iter().position(|n| *n == text(&r, "apa_head_demo")).unwrap();
+    let src = h.read_demo(hi).unwrap();
+    let n = graft.len();
+    assert!(n >= 10 && n <= src.len(), "graft of {n} steps from a {}-step demo", src.len());
+    assert_eq!(graft.actions[..], src.actions[..n], "the head segment's actions");
+
+    // The frames really show the tail object and nothing else changed: every changed pixel of the
+    // first frame lies in one small box (the bowl's place, now the cream cheese's).
+    let changed = changed_pixels(&graft.agentview[0], &src.agentview[0], 40);
+    let (ys, xs): (Vec<usize>, Vec<usize>) = changed.iter().copied().unzip();
+    let span = |v: &[usize]| v.iter().max().unwrap_or(&0) - v.iter().min().unwrap_or(&0) + 1;
+    println!("first frame: {} pixels changed in a {}x{} box", changed.len(), span(&ys), span(&xs));
+    assert!(changed.len() >= 12, "the grafted object is not visible ({} pixels changed)", changed.len());
+    assert!(span(&ys) <= 20 && span(&xs) <= 20, "changes spread over {}x{} pixels: the scene around the object differs", span(&ys), span(&xs));
+
+    // Fixtures are where the source episode had them; the arm follows the source path.
+    for body in ["wooden_cabinet_1_main", "flat_stove_1_main"] {
+        let (a, b) = (body_pose_in_mjcf(&graft.model_file, body).unwrap(), body_pose_in_mjcf(&src.model_file, body).unwrap());
+        assert!(a.pos.iter().zip(b.pos).all(|(x, y)| (x - y).abs() < 1e-5), "{body}: {:?} vs {:?}", a.pos, b.pos);
+    }
+    for t in 0..n {
+        let d = dist_xy(graft.ee_states[t][..3].try_into().unwrap(), src.ee_states[t][..3].try_into().unwrap());
+        assert!(d < 1e-3, "step {t}: end effector {d:.4} m off the source path");
+    }
+
+    // The grafted scene holds the object with its pose observation, at the head object's x, y.
+    let bddl = out.join("bddl").join(format!("{BOWL_TASK}+{CHEESE_TASK}.bddl"));
+    let o = EnvOptions { bddl_override: Some(bddl.display().to_string()), ..opts() };
+    let mut env = LocalEnv::open("libero_spatial", BOWL_TASK, &o).unwrap();
+    assert!(env.info().movable_objects.iter().any(|m| m == "cream_cheese_1"));
+    assert!(!env.info().movable_objects.iter().any(|m| m == "akita_black_bowl_1"));
+    assert_eq!(env.info().primary_object(), Some("cream_cheese_1"));
+    env.reset(&Reset::State(graft.init_state.clone())).unwrap();
+    let cheese = env.object_pose("cream_cheese_1").unwrap().pos;
+    let mut head = LocalEnv::open("libero_spatial", BOWL_TASK, &opts()).unwrap();
+    head.reset(&Reset::State(src.init_state.clone())).unwrap();
+    let bowl = head.object_pose("akita_black_bowl_1").unwrap().pos;
+    assert!(dist_xy(cheese, bowl) < 1e-6, "cheese at {cheese:?}, the source's bowl at {bowl:?}");
+    let last = graft.ee_states[n - 1];
+    assert!(ApproachRule::default().near([last[0], last[1], last[2]], cheese), "the grafted demo does not end near the cheese");
+
+    // A rerun is a no-op; the sheet is there.
+    let mtime = std::fs::metadata(&file).unwrap().modified().unwrap();
+    let st = vla().args(["augment", "--config"]).arg(&cfg).output().unwrap();
+    let again = String::from_utf8_lossy(&st.stdout);
+    assert!(st.status.success() && again.contains("up to date"), "{again}");
+    assert_eq!(std::fs::metadata(&file).unwrap().modified().unwrap(), mtime);
+    let sheet = image::open(out.join("contact_sheet.png")).unwrap();
+    assert_eq!(sheet.height(), 2 + 2 * (192 + 2), "two tail rows of 64-pixel frames scaled 3x");
+
+    // The trainer takes it: "approach the X" with formatting on, the tail's own instruction off.
+    let tasks = data::task_set::parse_task_set("core:1,8").unwrap();
+    let counts = [DemoCount::Exactly(2), DemoCount::Exactly(1)];
+    for (format, want) in [(true, "approach the cream cheese"), (false, "put the cream cheese in the bowl")] {
+        let spec = SetSpec { root, tasks: &tasks, counts: &counts, subset_seed: 0, augmented_dir: Some(&out), format_instructions: format };
+        let set = TrainingSet::build(&spec).unwrap();
+        let aug: Vec<_> = set.demos.iter().filter(|d| d.augmented).collect();
+        assert!(!aug.is_empty());
+        let cheese_aug = aug.iter().find(|d| set.task_ids[d.task].ends_with(CHEESE_TASK)).expect("cream cheese graft");
+        assert_eq!(set.instructions[cheese_aug.instruction], want);
+        assert_eq!(cheese_aug.actions.len(), n);
+    }
+}
+
+#[test]
+fn states_map_by_joint_name_and_fixture_poses_travel_between_real_scenes() {
+    let mut head = LocalEnv::open("libero_spatial", BOWL_TASK, &opts()).unwrap();
+    let bddl = head.info().bddl_content.clone();
+    let g = sim::graft::graft_bddl(&bddl, "akita_black_bowl_1", "ketchup", None, "approach the ketchup").unwrap();
+    let path = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(path.path(), &g.text).unwrap();
+    let o = EnvOptions { bddl_override: Some(path.path().display().to_string()), ..opts() };
+    let mut graft = LocalEnv::open("libero_spatial", BOWL_TASK, &o).unwrap();
+    let (hl, gl) = (head.scene_layout().unwrap(), graft.scene_layout().unwrap());
+    assert_eq!(hl.state_len(), gl.state_len(), "a swapped object keeps the state length");
+    assert_ne!(hl.joints.iter().map(|j| &j.name).collect::<Vec<_>>(), gl.joints.iter().map(|j| &j.name).collect::<Vec<_>>());
+
+    head.reset(&Reset::Sampled(3)).unwrap();
+    let hs = head.get_state().unwrap();
+    graft.reset(&Reset::Sampled(4)).unwrap();
+    let gs = graft.get_state().unwrap();
+    let others = ["akita_black_bowl_2", "cookies_1", "glazed_rim_porcelain_ramekin_1", "plate_1"];
+    let mapped = sim::graft::map_state_by_joint_name(&hl, &hs, &gl, &gs, &["ketchup_1_joint0"], &["akita_black_bowl_1_joint0"]).unwrap();
+    let obs = graft.set_state(&mapped).unwrap();
+    let hobs = head.set_state(&hs).unwrap();
+    assert_eq!(obs.joint_pos, hobs.joint_pos);
+    for o in others {
+        let (a, b) = (graft.object_pose(o).unwrap().pos, head.object_pose(o).unwrap().pos);
+        assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9), "{o}: {a:?} vs {b:?}");
+    }
+    // Copying the vector as is is accepted and scrambles the scene.
+    graft.set_state(&hs).unwrap();
+    let moved = others.iter().map(|o| dist_xy(graft.object_pose(o).unwrap().pos, head.object_pose(o).unwrap().pos)).fold(0.0, f64::max);
+    assert!(moved > 0.01, "the naive copy moved no object by more than {moved:.4} m");
+
+    // Fixture poses: the stored MJCF holds the sampled ones; copying them by body moves the
+    // grafted scene's cabinet and stove onto the head scene's.
+    let bodies: Vec<String> = hl.fixtures.iter().map(|f| f.root_body.clone()).collect();
+    assert!(bodies.iter().any(|b| b.starts_with("wooden_cabinet_1")), "{bodies:?}");
+    let live = head.body_poses(&bodies).unwrap();
+    let xml = head.model_xml().unwrap();
+    let mut copied = Vec::new();
+    for (b, p) in bodies.iter().zip(&live) {
+        let saved = body_pose_in_mjcf(&xml, b).unwrap();
+        assert!(saved.pos.iter().zip(p.pos).chain(saved.quat_wxyz.iter().zip(p.quat_wxyz)).all(|(x, y)| (x - y).abs() < 1e-5), "{b}: {saved:?} vs {p:?}");
+        copied.push((b.clone(), saved));
+    }
+    let before = graft.object_pose("wooden_cabinet_1").unwrap().pos;
+    let target = head.object_pose("wooden_cabinet_1").unwrap().pos;
+    assert!(dist_xy(before, target) > 1e-4, "the two sampled layouts put the cabinet at the same place");
+    graft.set_body_poses(&copied).unwrap();
+    let after = graft.object_pose("wooden_cabinet_1").unwrap().pos;
+    assert!(dist_xy(after, target) < 1e-5, "cabinet at {after:?}, head scene's at {target:?}");
+}
