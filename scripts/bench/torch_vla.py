@@ -15,8 +15,6 @@ Prints `TORCH_RESULT key=value ...` lines that bench_train.sh parses.
 """
 
 import argparse
-import math
-import os
 import time
 
 import torch
@@ -207,11 +205,16 @@ def main():
     text = torch.randint(2, c["vocab"], (b, a.text_len))
     boa = torch.full((b, 1), c["vocab"] + N_BINS, dtype=torch.long)
     ids = torch.cat((text, boa, acts[:, :ACTION_DIMS - 1] + c["vocab"]), dim=1)
+    # Weight decay on matrices only, like the Candle side (model::AdamW).
+    groups = [
+        {"params": [p for p in model.parameters() if p.ndim >= 2], "weight_decay": 0.01},
+        {"params": [p for p in model.parameters() if p.ndim < 2], "weight_decay": 0.0},
+    ]
     try:
-        opt = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=0.01, fused=True)
+        opt = torch.optim.AdamW(groups, lr=1e-4, fused=True)
         kind = "fused"
     except (RuntimeError, TypeError, ValueError):
-        opt = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=0.01)
+        opt = torch.optim.AdamW(groups, lr=1e-4)
         kind = "default"
 
     def step():
@@ -232,9 +235,8 @@ def main():
     sps = b * a.steps / total
     print(f"training batch {b} (AdamW {kind}): {sps:.1f} samples/s ({1e3 * total / a.steps:.1f} ms/step), "
           f"loss {loss.item():.4f}; {b * a.steps / cpu:.1f} samples per CPU-second")
-    print(f"TORCH_RESULT train_sps={sps:.3f}", flush=True)
+    print(f"TORCH_RESULT train_sps={sps:.3f} cpu_sps={b * a.steps / cpu:.3f}", flush=True)
 
 
 if __name__ == "__main__":
-    os.environ.setdefault("OMP_NUM_THREADS", "2")
     main()

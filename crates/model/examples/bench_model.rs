@@ -1,21 +1,31 @@
-//! Benchmark of the two presets: parameters, FLOPs, batch-1 inference latency (ms per 7-token
+//! Benchmark of the presets: parameters, FLOPs, batch-1 inference latency (ms per 7-token
 //! action, KV-cached greedy decoding) and training throughput (batch 32, AdamW, samples/s).
+//! `scripts/bench_train.sh` runs it back to back with the PyTorch reference of the same model
+//! (`scripts/bench/torch_vla.py`) and parses its `CANDLE_RESULT` lines.
 //!
-//! `cargo run --release -p model --example bench_model [tiny|small ...] [--train-steps N]`
-//! (`--train-steps 0`: inference only, 500 timed calls; `--table`: parameter/FLOP table only).
-//! Threads: `model::configure_threads` (RAYON_NUM_THREADS, else one per core: 2 here); Candle's
-//! elementwise ops on the calling thread (set BENCH_CANDLE_THREADS=2 for Candle's barrier pool).
-//! Each training step runs inside `model::in_pool`.
-//! mimalloc returns freed pages to the OS after 10 ms; `MIMALLOC_PURGE_DELAY=-1` keeps them.
+//! `cargo run --release -p model --example bench_model [tiny|small ...] [--train-steps N]
+//! [--infer-calls N] [--batch B] [--layers]` (`--train-steps 0`: inference only; `--table`: the
+//! parameter/FLOP table only; `--layers`: train through the Candle layer graph instead of the
+//! engine, for comparison). Threads: `model::configure_threads` (RAYON_NUM_THREADS, else one per
+//! core: 2 here); Candle's elementwise ops on the calling thread. Each step runs in `in_pool`.
+//! The optimiser is `model::AdamW` (fused, in place; PyTorch's default hyper-parameters).
+//! mimalloc's purge delay is set to -1 (keep freed pages) unless MIMALLOC_PURGE_DELAY is set.
 
 use candle_core::{Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
-use model::{count_params, seeded_var_builder, Batch, Vla, VlaConfig};
+use candle_nn::VarMap;
+use model::{count_params, seeded_var_builder, AdamW, AdamWConfig, Batch, Vla, VlaConfig};
 use rand::{Rng, SeedableRng};
 use std::time::Instant;
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+extern "C" {
+    /// mimalloc's option setter (linked in by the `mimalloc` crate).
+    fn mi_option_set(option: std::ffi::c_int, value: std::ffi::c_long);
+}
+/// `mi_option_purge_delay` in mimalloc's `mi_option_e`.
+const MI_OPTION_PURGE_DELAY: std::ffi::c_int = 15;
 
 const TEXT_LEN: usize = 16;
 
@@ -48,86 +58,107 @@ fn cpu_seconds() -> f64 {
     (tick(11) + tick(12)) / 100.0
 }
 
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim().to_string()
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
 
-fn bench(name: &str, cfg: &VlaConfig, train_steps: usize) -> candle_core::Result<()> {
+struct Opts {
+    train_steps: usize,
+    infer_calls: usize,
+    batch: usize,
+    layers: bool,
+}
+
+fn bench(name: &str, cfg: &VlaConfig, o: &Opts) -> candle_core::Result<()> {
     let vm = VarMap::new();
     let model = Vla::new(cfg, seeded_var_builder(&vm, 0))?;
     let n = count_params(&vm);
     let flops = cfg.flops_per_sample_at(TEXT_LEN);
     println!(
-        "== {name}: {n} parameters ({:.2} M), {:.1} MFLOP forward / sample at {TEXT_LEN} text tokens, sequence {} tokens",
+        "== candle {name}: {n} parameters ({:.2} M), {:.1} MFLOP forward / sample at {TEXT_LEN} text tokens, sequence {} tokens",
         n as f64 / 1e6,
         flops as f64 / 1e6,
         cfg.prefix_len() + TEXT_LEN + 7
     );
+    println!("CANDLE_RESULT preset={name} params={n}");
+    println!("load before: {}", loadavg());
 
     // Batch-1 inference.
     let one = batch(cfg, 1, 1);
+    let predict = || model.predict(&one.images, one.wrist.as_ref(), one.proprio.as_ref(), &one.text_ids, &one.text_len);
     for _ in 0..5 {
-        model.predict(&one.images, one.wrist.as_ref(), one.proprio.as_ref(), &one.text_ids, &one.text_len)?;
+        predict()?;
     }
     let mut lat = Vec::new();
-    for _ in 0..if train_steps == 0 { 500 } else { 50 } {
+    for _ in 0..o.infer_calls.max(1) {
         let t = Instant::now();
-        model::in_pool(|| {
-            model.predict(&one.images, one.wrist.as_ref(), one.proprio.as_ref(), &one.text_ids, &one.text_len)
-        })?;
+        model::in_pool(predict)?;
         lat.push(t.elapsed().as_secs_f64() * 1e3);
     }
     let mean = lat.iter().sum::<f64>() / lat.len() as f64;
-    println!("inference batch 1: median {:.2} ms, mean {mean:.2} ms per 7-token action", median(lat));
-
-    if train_steps == 0 {
+    let med = median(lat);
+    println!("inference batch 1: median {med:.2} ms, mean {mean:.2} ms per 7-token action");
+    println!("CANDLE_RESULT infer_ms={med:.3}");
+    if o.train_steps == 0 {
+        println!("load after: {}", loadavg());
         return Ok(());
     }
-    // Training, batch 32.
-    let bs = 32;
+
+    // Training.
+    let bs = o.batch;
     let b = batch(cfg, bs, 2);
-    let mut opt = AdamW::new(vm.all_vars(), ParamsAdamW { lr: 1e-4, ..Default::default() })?;
+    let mut opt = AdamW::new(vm.all_vars(), AdamWConfig::default())?;
+    let loss_of = |b: &Batch| if o.layers { model.loss_layers(b, true) } else { model.loss(b, true) };
     for _ in 0..3 {
-        let (loss, _) = model.loss(&b, true)?;
-        opt.backward_step(&loss)?;
+        let (loss, _) = model::in_pool(|| loss_of(&b))?;
+        let grads = model::in_pool(|| loss.backward())?;
+        opt.step(&grads, 1e-4, 1.0)?;
     }
     let (mut tf, mut tb, mut to) = (0.0, 0.0, 0.0);
+    let mut last = 0f32;
     let cpu0 = cpu_seconds();
     let start = Instant::now();
-    for _ in 0..train_steps {
-        let (t0, t1, t2, t3) = model::in_pool(|| -> candle_core::Result<_> {
+    for _ in 0..o.train_steps {
+        let (t0, t1, t2, t3, l) = model::in_pool(|| -> candle_core::Result<_> {
             let t0 = Instant::now();
-            let (loss, _) = model.loss(&b, true)?;
+            let (loss, _) = loss_of(&b)?;
             let t1 = Instant::now();
             let grads = loss.backward()?;
             let t2 = Instant::now();
-            opt.step(&grads)?;
-            Ok((t0, t1, t2, Instant::now()))
+            opt.step(&grads, 1e-4, 1.0)?;
+            Ok((t0, t1, t2, Instant::now(), loss.to_scalar::<f32>()?))
         })?;
         tf += (t1 - t0).as_secs_f64();
         tb += (t2 - t1).as_secs_f64();
         to += (t3 - t2).as_secs_f64();
+        last = l;
     }
     let total = start.elapsed().as_secs_f64();
     let cpu = cpu_seconds() - cpu0;
-    let k = train_steps as f64;
+    let k = o.train_steps as f64;
+    let sps = bs as f64 * k / total;
     println!(
-        "training batch {bs}: {:.1} samples/s ({:.1} ms/step: forward {:.1}, backward {:.1}, AdamW {:.1}); {:.1} GFLOP/s at 3x forward FLOPs",
-        bs as f64 * k / total,
+        "training batch {bs} ({}): {sps:.1} samples/s ({:.1} ms/step: loss+gradients {:.1}, backward {:.1}, AdamW {:.1}), loss {last:.4}; {:.1} GFLOP/s at 3x forward FLOPs",
+        if o.layers { "layer graph" } else { "engine" },
         1e3 * total / k,
         1e3 * tf / k,
         1e3 * tb / k,
         1e3 * to / k,
         3.0 * flops as f64 * bs as f64 * k / total / 1e9
     );
-    let threads = rayon::current_num_threads();
+    let cpu_sps = bs as f64 * k / cpu;
     println!(
-        "  CPU time {cpu:.2} s for {} samples: {:.1} samples per CPU-second ({:.1} x {threads} threads; a rough bound when other jobs share the cores)",
-        bs * train_steps,
-        bs as f64 * k / cpu,
-        threads as f64 * bs as f64 * k / cpu,
+        "  CPU time {cpu:.2} s for {} samples: {cpu_sps:.1} samples per CPU-second ({} threads)",
+        bs * o.train_steps,
+        rayon::current_num_threads()
     );
+    println!("CANDLE_RESULT train_sps={sps:.3} cpu_sps={cpu_sps:.3}");
+    println!("load after: {}", loadavg());
     Ok(())
 }
 
@@ -153,19 +184,25 @@ fn table() {
 }
 
 fn main() -> candle_core::Result<()> {
+    if std::env::var_os("MIMALLOC_PURGE_DELAY").is_none() {
+        // SAFETY: a plain option setter of the allocator linked into this binary.
+        unsafe { mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
+    }
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.iter().any(|a| a == "--table") {
         table();
         return Ok(());
     }
     let mut presets = Vec::new();
-    let mut train_steps = 10;
+    let mut o = Opts { train_steps: 10, infer_calls: 50, batch: 32, layers: false };
     let mut it = args.iter();
     while let Some(a) = it.next() {
+        let mut num = |default: usize| it.next().and_then(|s| s.parse().ok()).unwrap_or(default);
         match a.as_str() {
-            "--train-steps" => {
-                train_steps = it.next().and_then(|s| s.parse().ok()).unwrap_or(train_steps);
-            }
+            "--train-steps" => o.train_steps = num(o.train_steps),
+            "--infer-calls" => o.infer_calls = num(o.infer_calls),
+            "--batch" => o.batch = num(o.batch).max(1),
+            "--layers" => o.layers = true,
             other => presets.push(other.to_string()),
         }
     }
@@ -177,7 +214,7 @@ fn main() -> candle_core::Result<()> {
     println!("threads: {threads} (candle elementwise: {candle_elem:?})");
     for p in &presets {
         let cfg = VlaConfig::preset(p).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
-        bench(p, &cfg, train_steps)?;
+        bench(p, &cfg, &o)?;
     }
     Ok(())
 }

@@ -12,6 +12,7 @@
 //!   cross-entropy) — candle-nn 0.11's fused versions have no backward.
 //! - `engine`: the training loss as one fused op on raw buffers (micro-batches across threads,
 //!   hand-written backward); `Vla::loss` uses it, `Vla::loss_layers` is the layer-graph reference.
+//! - `optim`: AdamW as one fused in-place pass per parameter.
 //! - `checkpoint`: safetensors save/load keyed by VarBuilder paths, with shape checks.
 //!
 //! Parameter and FLOP counts of the presets are tabulated in `crates/model/README.md`
@@ -31,6 +32,7 @@ pub mod kv_cache;
 pub mod layers;
 pub mod lm;
 pub mod ops;
+pub mod optim;
 pub mod text;
 pub mod threads;
 pub mod vision;
@@ -43,6 +45,7 @@ pub use config::{VlaConfig, VlaConfigOverrides, PROPRIO_DIM};
 pub use error::{ModelError, Result};
 pub use image::hwc_u8_to_tensor;
 pub use init::seeded_var_builder;
+pub use optim::{AdamW, AdamWConfig};
 pub use text::{EncodedText, TextTokenizer};
 pub use threads::{configure_threads, in_pool};
 pub use vla::Vla;

@@ -196,7 +196,8 @@ pub struct ApaSection {
     pub fast_render: bool,
     pub workers: usize,
     /// Step 1: where the approach ends — the first closing gripper command (`gripper_action`) or
-    /// the first step the fingers close by more than `qpos_min_drop` m (`gripper_qpos`).
+    /// the first step from which the fingers close for 3 steps by more than `qpos_min_drop` m
+    /// (`gripper_qpos`).
     pub cut: ApaCut,
     pub qpos_min_drop: f64,
     /// Step 2: a graft whose object moves more than `disturbance_m` before the segment ends is
@@ -228,7 +229,7 @@ impl Default for ApaSection {
             fast_render: false,
             workers: 2,
             cut: ApaCut::GripperAction,
-            qpos_min_drop: 1e-3,
+            qpos_min_drop: 5e-3,
             disturbance: data::apa::DisturbanceRule::Cut,
             disturbance_m: 1e-3,
             path_deviation_m: 1e-3,
@@ -336,7 +337,7 @@ impl Config {
         if !(8..=1024).contains(&a.image_size) {
             return bad("apa.image_size", format!("{} is outside 8..=1024", a.image_size));
         }
-        if !(a.disturbance_m.is_finite() && a.disturbance_m > 0.0) || !(a.qpos_min_drop.is_finite() && a.qpos_min_drop > 0.0) {
+        if !(a.disturbance_m.is_finite() && a.disturbance_m > 0.0 && a.qpos_min_drop.is_finite() && a.qpos_min_drop > 0.0) {
             return bad("apa.disturbance_m/qpos_min_drop", "must be positive distances in metres".into());
         }
         if !(a.path_deviation_m.is_finite() && a.path_deviation_m >= 0.0) {

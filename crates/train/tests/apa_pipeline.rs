@@ -21,20 +21,21 @@ fn vla() -> Command {
     Command::new(env!("CARGO_BIN_EXE_vla"))
 }
 
-/// Two bowl demos (head task, Core 1) and one cream-cheese demo (tail task, Core 8).
+/// Two bowl demos (head task, Core 1) and one cream-cheese demo (tail task, Core 8), made afresh
+/// once per test run under Cargo's target tmp directory.
 fn dataset() -> &'static Path {
-    static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir = tempfile::tempdir().expect("tempdir");
+        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("apa_pipeline_data");
+        let _ = std::fs::remove_dir_all(&dir);
         let st = vla()
             .args(["datagen", "--tasks", "core:1,8", "--counts", "2,1", "--workers", "1", "--fast-render", "--image-size", "64", "--seed", "5", "--out"])
-            .arg(dir.path())
+            .arg(&dir)
             .output()
             .expect("run vla datagen");
         assert!(st.status.success(), "datagen failed (run scripts/setup.sh if the venv is missing):\n{}", String::from_utf8_lossy(&st.stderr));
         dir
     })
-    .path()
 }
 
 fn opts() -> EnvOptions {
@@ -55,8 +56,8 @@ fn step1_segments_of_expert_demos_end_at_the_object() {
             let actions = r.actions(i).unwrap();
             let grip = r.proprio(i).unwrap().gripper_states;
             let end = approach_end("demo", &actions, &grip, CutRule::GripperAction).unwrap();
-            let end_q = approach_end("demo", &actions, &grip, CutRule::GripperQpos { min_drop: 1e-3 }).unwrap();
-            assert!(end_q >= end && end_q <= end + 3, "{task} demo {i}: gripper command closes at {end}, fingers at {end_q}");
+            let end_q = approach_end("demo", &actions, &grip, CutRule::GripperQpos { min_drop: 5e-3 }).unwrap();
+            assert!(end_q >= end && end_q <= end + 2, "{task} demo {i}: gripper command closes at {end}, fingers at {end_q}");
             let states = r.states(i).unwrap();
             let start = env.set_state(&states[0]).unwrap().ee_pos;
             let obs = env.set_state(&states[end]).unwrap();
@@ -170,7 +171,7 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
     assert!(st.status.success() && again.contains("up to date"), "{again}");
     assert_eq!(std::fs::metadata(&file).unwrap().modified().unwrap(), mtime);
     let sheet = image::open(out.join("contact_sheet.png")).unwrap();
-    assert_eq!(sheet.height(), 2 + 2 * (192 + 2), "two tail rows of 64-pixel frames scaled 3x");
+    assert_eq!((sheet.width(), sheet.height()), (2 + 6 * (192 + 2) + 10, 2 + 192 + 2), "one tail row of six 64-pixel frames scaled 3x");
 
     // The trainer takes it: "approach the X" with formatting on, the tail's own instruction off.
     let tasks = data::task_set::parse_task_set("core:1,8").unwrap();
@@ -189,6 +190,10 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
 #[test]
 fn states_map_by_joint_name_and_fixture_poses_travel_between_real_scenes() {
     let mut head = LocalEnv::open("libero_spatial", BOWL_TASK, &opts()).unwrap();
+    head.reset(&Reset::Sampled(3)).unwrap();
+    let hs = head.get_state().unwrap();
+    // MuJoCo saves the model loaded last in the process, so read it before opening another scene.
+    let xml = head.model_xml().unwrap();
     let bddl = head.info().bddl_content.clone();
     let g = sim::graft::graft_bddl(&bddl, "akita_black_bowl_1", "ketchup", None, "approach the ketchup").unwrap();
     let path = tempfile::NamedTempFile::new().unwrap();
@@ -199,8 +204,6 @@ fn states_map_by_joint_name_and_fixture_poses_travel_between_real_scenes() {
     assert_eq!(hl.state_len(), gl.state_len(), "a swapped object keeps the state length");
     assert_ne!(hl.joints.iter().map(|j| &j.name).collect::<Vec<_>>(), gl.joints.iter().map(|j| &j.name).collect::<Vec<_>>());
 
-    head.reset(&Reset::Sampled(3)).unwrap();
-    let hs = head.get_state().unwrap();
     graft.reset(&Reset::Sampled(4)).unwrap();
     let gs = graft.get_state().unwrap();
     let others = ["akita_black_bowl_2", "cookies_1", "glazed_rim_porcelain_ramekin_1", "plate_1"];
@@ -222,7 +225,6 @@ fn states_map_by_joint_name_and_fixture_poses_travel_between_real_scenes() {
     let bodies: Vec<String> = hl.fixtures.iter().map(|f| f.root_body.clone()).collect();
     assert!(bodies.iter().any(|b| b.starts_with("wooden_cabinet_1")), "{bodies:?}");
     let live = head.body_poses(&bodies).unwrap();
-    let xml = head.model_xml().unwrap();
     let mut copied = Vec::new();
     for (b, p) in bodies.iter().zip(&live) {
         let saved = body_pose_in_mjcf(&xml, b).unwrap();

@@ -7,10 +7,18 @@
 //! Two readings of "starts closing", selectable:
 //! - [`CutRule::GripperAction`]: the first action whose gripper command is > 0 (close) after one
 //!   that was <= 0 (open). Exact for scripted and teleoperated LIBERO demos (commands are ±1).
-//! - [`CutRule::GripperQpos`]: the first step after which the finger opening (qpos[0] − qpos[1])
-//!   shrinks by more than `min_drop` metres; for data whose actions do not carry a clean command.
+//! - [`CutRule::GripperQpos`]: the first step from which the finger opening (qpos[0] − qpos[1])
+//!   shrinks at each of the next [`CLOSING_STEPS`] steps and by more than `min_drop` metres in
+//!   total; for data whose actions do not carry a clean command. A sustained fall is needed
+//!   because contact squeezes open fingers too: in a cream-cheese demo the opening fell 6 mm in
+//!   single steps of up to 2 mm during the descent, 18 steps before the close command, while a
+//!   real closing falls 8 mm over its first three steps. On 95 expert demos (bowls, cream cheese)
+//!   this rule with 5 mm cuts at the same step as the command rule.
 use super::{ApaError, Result};
 use serde::{Deserialize, Serialize};
+
+/// Consecutive shrinking steps that make a closing for [`CutRule::GripperQpos`].
+pub const CLOSING_STEPS: usize = 3;
 
 /// How the end of the approach is found.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -45,7 +53,8 @@ pub fn approach_end(demo: &str, actions: &[[f32; 7]], gripper: &[[f32; 2]], rule
                 return Err(fail(format!("{} gripper rows for {} actions", gripper.len(), actions.len())));
             }
             let width = |t: usize| f64::from(gripper[t][0]) - f64::from(gripper[t][1]);
-            (0..gripper.len() - 1).find(|&t| width(t) - width(t + 1) > min_drop)
+            let k = CLOSING_STEPS;
+            (0..gripper.len().saturating_sub(k)).find(|&t| (t..t + k).all(|i| width(i + 1) < width(i)) && width(t) - width(t + k) > min_drop)
         }
     };
     match end {
@@ -65,9 +74,9 @@ mod tests {
         for t in close_at..len {
             a[t][6] = 1.0;
         }
-        // The fingers react one step after the command.
+        // The fingers react during the first closing step and keep closing.
         for (k, t) in (close_at + 1..len).enumerate() {
-            let w = (0.04 - 0.006 * (k + 1) as f32).max(0.02);
+            let w = (0.04 - 0.002 * (k + 1) as f32).max(0.01);
             g[t] = [w, -w];
         }
         (a, g)
@@ -77,21 +86,28 @@ mod tests {
     fn both_rules_find_the_start_of_the_grasp() {
         let (a, g) = demo(37, 60);
         assert_eq!(approach_end("d", &a, &g, CutRule::GripperAction).unwrap(), 37);
-        assert_eq!(approach_end("d", &a, &g, CutRule::GripperQpos { min_drop: 1e-3 }).unwrap(), 37);
+        let q = CutRule::GripperQpos { min_drop: 5e-3 };
+        assert_eq!(approach_end("d", &a, &g, q).unwrap(), 37);
         // Only the first closing counts (a re-grasp later does not move the cut).
         let mut a2 = a.clone();
         for t in 45..50 {
             a2[t][6] = -1.0;
         }
         assert_eq!(approach_end("d", &a2, &g, CutRule::GripperAction).unwrap(), 37);
-        // Finger jitter below the threshold is not a closing.
+        // A contact squeeze (a few millimetres in single steps, then steady) is not a closing.
         let mut g2 = g.clone();
-        g2[10] = [0.0399, -0.0399];
-        assert_eq!(approach_end("d", &a, &g2, CutRule::GripperQpos { min_drop: 1e-3 }).unwrap(), 37);
+        for (t, w) in [(10, 0.0396), (11, 0.0394), (12, 0.0389), (13, 0.0386), (14, 0.0385)] {
+            g2[t] = [w, -w];
+        }
+        for t in 15..=37 {
+            g2[t] = [0.0385, -0.0385];
+        }
+        assert_eq!(approach_end("d", &a, &g2, CutRule::GripperQpos { min_drop: 1e-3 }).unwrap(), 9, "a low threshold takes the squeeze");
+        assert_eq!(approach_end("d", &a, &g2, q).unwrap(), 37);
         // Opening (the width growing) is not a closing.
         let mut g3 = g.clone();
         g3[0] = [0.02, -0.02];
-        assert_eq!(approach_end("d", &a, &g3, CutRule::GripperQpos { min_drop: 1e-3 }).unwrap(), 37);
+        assert_eq!(approach_end("d", &a, &g3, q).unwrap(), 37);
     }
 
     #[test]
@@ -104,6 +120,6 @@ mod tests {
         assert!(approach_end("d", &[], &[], CutRule::GripperAction).is_err());
         let (a, g) = demo(5, 10);
         assert!(approach_end("d", &a, &g, CutRule::GripperQpos { min_drop: 0.0 }).is_err());
-        assert!(approach_end("d", &a, &g[..3], CutRule::GripperQpos { min_drop: 1e-3 }).is_err());
+        assert!(approach_end("d", &a, &g[..3], CutRule::GripperQpos { min_drop: 5e-3 }).is_err());
     }
 }

@@ -30,6 +30,7 @@ impl<'a> View<'a> {
 }
 
 /// `dst[m x n] (row stride dst_rs) = (acc ? dst : 0) + scale * lhs[m x k] * rhs[k x n]`.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn matmul(
     dst: &mut [f32],
     dst_rs: usize,

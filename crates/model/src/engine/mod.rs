@@ -6,8 +6,9 @@
 //! matrix products (gradient buffers zero-filled and added per op, a rayon fork-join per op that
 //! stalls whenever another process holds one of the two cores, page faults on fresh buffers).
 //! Here the batch is split into micro-batches that rayon hands out to its threads; each runs the
-//! full forward and backward single-threaded in a reused per-thread workspace and accumulates into
-//! a per-thread gradient vector, so a step has one parallel region and no per-op allocation.
+//! full forward and backward single-threaded in a reused per-thread workspace into its own
+//! gradient vector (summed in a fixed order, so results do not depend on the scheduling), so a
+//! step has one parallel region and no per-op allocation.
 //!
 //! Interface: the op's input is the concatenation of every parameter (`params::ParamLayout`);
 //! Candle's `cat` backward hands each variable its slice of the returned gradient, so
@@ -25,6 +26,7 @@ mod gemm;
 mod kernels;
 mod params;
 mod pass;
+mod tail;
 
 use crate::action_tokens::ACTION_DIMS;
 use crate::batch::{action_rows, check_inputs, text_rows, Batch};
@@ -45,10 +47,12 @@ thread_local! {
     static WORKSPACE: RefCell<Workspace> = RefCell::new(Workspace::default());
 }
 
-/// Samples per micro-batch: about four tasks per thread (so a thread that another process
-/// delays is covered by the others), at most 8 samples so activations stay cache-sized.
+/// Samples per micro-batch: at most 8 (larger products run faster, measured best at 8 for both
+/// presets on one thread), with at least two tasks per thread so that when another process
+/// delays one thread the others take over its share; tasks are balanced in size.
 pub(crate) fn micro_batch_size(batch: usize, threads: usize) -> usize {
-    batch.div_ceil(4 * threads.max(1)).clamp(1, 8)
+    let tasks = (2 * threads.max(1)).max(batch.div_ceil(8)).min(batch.max(1));
+    batch.div_ceil(tasks).max(1)
 }
 
 #[derive(Default)]
@@ -79,37 +83,38 @@ impl LossOp {
         let threads = rayon::current_num_threads().max(1);
         let mb = micro_batch_size(b, threads);
         let chunks: Vec<_> = (0..b).step_by(mb).map(|s| s..(s + mb).min(b)).collect();
-        let grads: Vec<Mutex<Vec<f32>>> = (0..threads)
-            .map(|_| Mutex::new(if with_grad { vec![0f32; params.len()] } else { Vec::new() }))
-            .collect();
         let model = Model { cfg: &self.cfg, lay: &self.layout, rope: &self.rope, params };
         let scale = 1.0 / (b * ACTION_DIMS) as f32;
-        let outcomes: Vec<Result<Outcome>> = chunks
+        // One gradient buffer per micro-batch, summed in a fixed order afterwards: the result does
+        // not depend on which thread ran which micro-batch (runs are bit-for-bit reproducible).
+        let outcomes: Vec<(Outcome, Vec<f32>)> = chunks
             .into_par_iter()
             .map(|range| {
-                let ti = rayon::current_thread_index().unwrap_or(0) % threads;
-                let mut g = grads[ti].lock().map_err(|_| candle_core::Error::Msg("gradient lock poisoned".into()))?;
-                WORKSPACE.with(|ws| {
+                let mut g = if with_grad { vec![0f32; params.len()] } else { Vec::new() };
+                let o = WORKSPACE.with(|ws| {
                     let mut ws = ws.borrow_mut();
                     let train = with_grad.then(|| Train { grads: &mut g[..], scale });
-                    Ok(run(&model, &self.data, range, &mut ws, train, self.dropout))
-                })
+                    run(&model, &self.data, range, &mut ws, train, self.dropout)
+                });
+                (o, g)
             })
             .collect();
         let (mut loss, mut hits) = (0f64, 0usize);
-        for o in outcomes {
-            let o = o?;
+        let mut grads = Vec::with_capacity(outcomes.len());
+        for (o, g) in outcomes {
             loss += o.loss_sum;
             hits += o.hits;
+            grads.push(g);
         }
         let denom = (b * ACTION_DIMS) as f64;
-        let grad = if with_grad {
-            let mut all: Vec<Vec<f32>> = grads.into_iter().map(|m| m.into_inner().unwrap_or_default()).collect();
-            let mut first = all.remove(0);
-            let n = first.len();
-            for other in all.iter().filter(|g| g.len() == n) {
-                first.par_chunks_mut(1 << 14).zip(other.par_chunks(1 << 14)).for_each(|(a, b)| kernels::add_assign(a, b));
-            }
+        let grad = if with_grad && !grads.is_empty() {
+            let mut first = grads.remove(0);
+            const CHUNK: usize = 1 << 14;
+            first.par_chunks_mut(CHUNK).enumerate().for_each(|(i, acc)| {
+                for other in &grads {
+                    kernels::add_assign(acc, &other[i * CHUNK..(i * CHUNK + acc.len()).min(other.len())]);
+                }
+            });
             Some(first)
         } else {
             None

@@ -131,14 +131,18 @@ impl ParamLayout {
         let lblocks = vla.lm.layers.iter().map(|b| c.block(b, d, cfg.mlp_hidden, eps)).collect::<Result<Vec<_>>>()?;
         let lnorm = c.norm(&vla.lm.norm, d, "lm.norm")?;
         let head = c.linear(&vla.action_head, "action_head")?;
-        let biased = [("patch_embed", patch), ("fc1", fc1), ("fc2", fc2)].into_iter().chain(proprio.map(|p| ("proprio", p)));
+        let biased =
+            [("patch_embed", patch), ("fc1", fc1), ("fc2", fc2)].into_iter().chain(proprio.map(|p| ("proprio", p)));
         for (what, l) in biased {
             if l.b.is_none() {
                 bail!("training engine: {what} has no bias");
             }
         }
         if head.b.is_some() || head.out != crate::action_tokens::N_BINS {
-            bail!("training engine: the action head must be a bias-free linear layer to {} bins", crate::action_tokens::N_BINS);
+            bail!(
+                "training engine: the action head must be a bias-free linear layer to {} bins",
+                crate::action_tokens::N_BINS
+            );
         }
         let layout =
             Self { patch, pos, cam, vblocks, vnorm, fc1, fc2, proprio, embed, lblocks, lnorm, head, total: c.next };

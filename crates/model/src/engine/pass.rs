@@ -10,6 +10,7 @@ use super::block::{block_bwd, block_fwd, buf, BlockActs, BlockScratch, Dropout, 
 use super::gemm::{linear_dw, linear_dx, linear_fwd};
 use super::kernels::{add_assign, add_rows, col_sums_acc, cross_entropy_rows, dropout_mask, mul_assign, rms_bwd_acc};
 use super::params::{LinearP, ParamLayout};
+use super::tail::{tail_bwd, tail_fwd, TailActs};
 use crate::action_tokens::{ACTION_DIMS, N_BINS};
 use crate::config::{VlaConfig, PROPRIO_DIM};
 use crate::ops::rmsnorm::norm_rows;
@@ -48,6 +49,7 @@ pub(crate) struct Workspace {
     ptok: Vec<f32>,
     lx: Vec<Vec<f32>>,
     lacts: Vec<BlockActs>,
+    tail: TailActs,
     mask0: Vec<f32>,
     hsel: Vec<f32>,
     hn: Vec<f32>,
@@ -95,13 +97,15 @@ pub(crate) fn run(
     let rv = n * cams * np;
     let prefix = cfg.prefix_len();
     let seed = |k: u64| {
-        dropout.map(|(p, s)| Dropout { p, seed: s ^ ((range.start as u64) << 32) ^ k.wrapping_mul(0x2545_F491_4F6C_DD1D) })
+        dropout
+            .map(|(p, s)| Dropout { p, seed: s ^ ((range.start as u64) << 32) ^ k.wrapping_mul(0x2545_F491_4F6C_DD1D) })
     };
     let ws_len = |v: &mut Vec<Vec<f32>>, k: usize| v.resize_with(k, Vec::new);
     ws_len(&mut ws.vx, lay.vblocks.len() + 1);
-    ws_len(&mut ws.lx, lay.lblocks.len() + 1);
+    let nl = lay.lblocks.len();
+    ws_len(&mut ws.lx, nl);
     ws.vacts.resize_with(lay.vblocks.len(), Default::default);
-    ws.lacts.resize_with(lay.lblocks.len(), Default::default);
+    ws.lacts.resize_with(nl - 1, Default::default);
 
     // ---- Vision: patch embedding + position (+ camera) embedding, blocks, final norm.
     let patches = &data.patches[range.start * cams * np * pd..range.end * cams * np * pd];
@@ -115,8 +119,7 @@ pub(crate) fn run(
         }
     }
     let vheads = cfg.vision_heads;
-    let vseqs: Vec<Seq> =
-        (0..n * cams).map(|i| Seq { start: i * np, len: np, p_off: i * vheads * np * np }).collect();
+    let vseqs: Vec<Seq> = (0..n * cams).map(|i| Seq { start: i * np, len: np, p_off: i * vheads * np * np }).collect();
     for (l, bp) in lay.vblocks.iter().enumerate() {
         let (lo, hi) = ws.vx.split_at_mut(l + 1);
         let out = buf(&mut hi[0], rv * vw);
@@ -181,23 +184,28 @@ pub(crate) fn run(
         dropout_mask(mk, dr.p, dr.seed);
         mul_assign(x0, mk);
     }
-    for (l, bp) in lay.lblocks.iter().enumerate() {
+    for (l, bp) in lay.lblocks[..nl - 1].iter().enumerate() {
         let (lo, hi) = ws.lx.split_at_mut(l + 1);
         let out = buf(&mut hi[0], r * d);
         block_fwd(bp, params, &lo[l][..r * d], out, &mut ws.lacts[l], &seqs, Some(m.rope), seed(100 + l as u64));
     }
+    // The last block only at the action rows (the last 7 of each sequence): see `tail.rs`.
+    let n7 = n * ACTION_DIMS;
+    let hsel = buf(&mut ws.hsel, n7 * d);
+    let tail_seed = seed(100 + nl as u64 - 1);
+    tail_fwd(
+        &lay.lblocks[nl - 1],
+        params,
+        &ws.lx[nl - 1][..r * d],
+        hsel,
+        &mut ws.tail,
+        &seqs,
+        ACTION_DIMS,
+        m.rope,
+        tail_seed,
+    );
 
     // ---- Action rows -> final norm -> head -> cross-entropy.
-    let last = &ws.lx[lay.lblocks.len()][..r * d];
-    let n7 = n * ACTION_DIMS;
-    let action_row = |j: usize, i: usize, k: usize| seqs[j].start + prefix + data.text[i].len() + k;
-    let hsel = buf(&mut ws.hsel, n7 * d);
-    for (j, i) in range.clone().enumerate() {
-        for k in 0..ACTION_DIMS {
-            let row = action_row(j, i, k);
-            hsel[(j * ACTION_DIMS + k) * d..][..d].copy_from_slice(&last[row * d..(row + 1) * d]);
-        }
-    }
     let lnorm = &params[lay.lnorm..lay.lnorm + d];
     let hn = buf(&mut ws.hn, n7 * d);
     norm_rows(hn, hsel, lnorm, cfg.norm_eps);
@@ -220,14 +228,10 @@ pub(crate) fn run(
     gsel.fill(0.0);
     rms_bwd_acc(gsel, &mut grads[lay.lnorm..lay.lnorm + d], hsel, dhn, lnorm, cfg.norm_eps);
     let g = buf(&mut ws.g, r * d);
-    g.fill(0.0);
-    for (j, i) in range.clone().enumerate() {
-        for k in 0..ACTION_DIMS {
-            let row = action_row(j, i, k);
-            g[row * d..(row + 1) * d].copy_from_slice(&gsel[(j * ACTION_DIMS + k) * d..][..d]);
-        }
-    }
-    for (l, bp) in lay.lblocks.iter().enumerate().rev() {
+    let tail_x = &ws.lx[nl - 1][..r * d];
+    let drop = dropout.is_some();
+    tail_bwd(&lay.lblocks[nl - 1], params, grads, tail_x, gsel, g, &mut ws.tail, &seqs, ACTION_DIMS, m.rope, drop);
+    for (l, bp) in lay.lblocks[..nl - 1].iter().enumerate().rev() {
         let x = &ws.lx[l][..r * d];
         block_bwd(bp, params, grads, x, g, &ws.lacts[l], &mut ws.scratch, &seqs, Some(m.rope), dropout.is_some());
     }

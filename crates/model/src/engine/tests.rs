@@ -141,8 +141,27 @@ fn dropout_gradient_matches_finite_differences() {
 
 #[test]
 fn micro_batches_cover_the_batch_with_bounded_size() {
-    assert_eq!(micro_batch_size(32, 2), 4);
+    assert_eq!(micro_batch_size(32, 2), 8);
     assert_eq!(micro_batch_size(1, 2), 1);
     assert_eq!(micro_batch_size(256, 2), 8);
-    assert_eq!(micro_batch_size(5, 0), 2);
+    assert_eq!(micro_batch_size(5, 2), 2);
+    assert_eq!(micro_batch_size(12, 2), 3);
+    assert_eq!(micro_batch_size(66, 2), 8);
+    assert_eq!(micro_batch_size(5, 0), 3);
+}
+
+#[test]
+fn results_are_bit_for_bit_reproducible() {
+    let cfg = VlaConfig::tiny();
+    let vm = VarMap::new();
+    let vla = Vla::new(&cfg, seeded_var_builder(&vm, 6)).unwrap();
+    let bt = batch(&cfg, 13, 8, 3);
+    let run = || {
+        let (l, _) = vla.loss(&bt, true).unwrap();
+        (l.to_scalar::<f32>().unwrap(), grads_of(&vm, &l))
+    };
+    let first = run();
+    for _ in 0..3 {
+        assert_eq!(run(), first, "the loss or a gradient changed between identical calls");
+    }
 }

@@ -3,7 +3,8 @@
 //! baseline target, so without this the hand-written loops would be SSE2-only.
 //!
 //! `exp_approx` is a branch-free Cephes-style exp (range reduction + degree-6 polynomial, relative
-//! error ~2e-7) that vectorises, unlike libm's `expf`; softmax and SiLU are dominated by it.
+//! error ~2e-7) that vectorises (no float-to-int casts), unlike libm's `expf`; softmax and SiLU
+//! are dominated by it.
 
 /// Whether AVX2 and FMA are available (checked once).
 #[cfg(target_arch = "x86_64")]
@@ -57,8 +58,10 @@ pub fn exp_approx(x: f32) -> f32 {
     y = y * r + 1.666_666_5e-1;
     y = y * r + 0.5;
     y = y * z + r + 1.0;
-    let bits = ((fx as i32 + 127) as u32) << 23;
-    y * f32::from_bits(bits)
+    // 2^fx: fx + 127 is an integer in [0, 254], so adding 2^23 puts it in the low mantissa bits
+    // (a float-to-int `as` cast would saturate-check and keep the loop scalar).
+    let biased = (fx + (127.0 + 8_388_608.0)).to_bits() - 0x4B00_0000;
+    y * f32::from_bits(biased << 23)
 }
 
 /// Logistic sigmoid via `exp_approx`.

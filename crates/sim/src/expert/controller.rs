@@ -54,6 +54,15 @@ pub fn translation_action(ee: [f64; 3], target: [f64; 3], speed: f64) -> [f64; 3
     [e.x.clamp(-1.0, 1.0), e.y.clamp(-1.0, 1.0), e.z.clamp(-1.0, 1.0)]
 }
 
+/// Translation action with the height servoed on its own: the horizontal error is norm-capped at
+/// `speed` and the vertical one clipped to [-1, 1] independently. For pushing along the table:
+/// with one norm cap over all three axes a far horizontal goal squashes the height correction to
+/// almost nothing, and the hand drifts up while it moves.
+pub fn translation_action_split(ee: [f64; 3], target: [f64; 3], speed: f64) -> [f64; 3] {
+    let h = translation_action([ee[0], ee[1], 0.0], [target[0], target[1], 0.0], speed);
+    [h[0], h[1], ((target[2] - ee[2]) / POS_SCALE).clamp(-1.0, 1.0)]
+}
+
 /// World-frame rotation vector taking `current` to `target` along the shortest path (radians).
 pub fn rotation_error(current: &UnitQuaternion<f64>, target: &UnitQuaternion<f64>) -> Vector3<f64> {
     (target * current.inverse()).scaled_axis()
@@ -108,6 +117,14 @@ mod tests {
         // A small error is asked for in full: 1 cm is 0.2 units.
         let a = translation_action([0.0; 3], [0.0, 0.0, -0.01], 1.0);
         assert!((a[2] + 0.2).abs() < 1e-12, "{a:?}");
+    }
+
+    #[test]
+    fn split_translation_keeps_the_height_correction() {
+        let joint = translation_action([0.0; 3], [0.2, 0.0, -0.01], 0.5);
+        let split = translation_action_split([0.0; 3], [0.2, 0.0, -0.01], 0.5);
+        assert!(joint[2].abs() < 0.03, "{joint:?}");
+        assert!((split[2] + 0.2).abs() < 1e-12 && (split[0] - 0.5).abs() < 1e-12, "{split:?}");
     }
 
     #[test]

@@ -1,11 +1,18 @@
 //! Pushing a plate into a table region with the closed gripper (LIBERO-Goal "push the plate to the
 //! front of the stove").
 //!
-//! The plate is a disc with a rim; the closed fingers are lowered into its centre, just above the
-//! table, and drag it by the inner rim in two legs: first along +y (keeping clear, in x, of an
-//! obstacle such as the cream cheese next to the straight path), then, after lifting, re-centring
-//! and lowering again, along −x into the region. Each leg ends when the live plate position passes
-//! the goal coordinate, not when the hand gets somewhere.
+//! The plate is a light disc (11.5 g) whose rim is a ring of sloped slabs; the closed fingers are
+//! lowered into its centre, fingertips just above the table, and drag it by the inner rim in two
+//! legs: first along +y past an obstacle (the cream cheese sits next to the straight path), then,
+//! after lifting, re-centring and lowering again, along −x into the region. Measured:
+//! - the height must be servoed on its own axis (see `translation_action_split`): with one norm
+//!   cap the far horizontal goal squashes the height correction, the hand drifts up ~1 cm while
+//!   it moves and the fingers ride over the −x slab;
+//! - the second leg needs the fingertips lower (eef 3 mm above the plate's origin) than the first
+//!   (8 mm; lower and the +y leg stalls);
+//! - the plate drifts sideways in both legs, so each leg steers the cross coordinate back, and
+//!   each ends when the live plate position passes the goal
+//!   coordinate, not when the hand gets somewhere.
 use super::controller::{grasp_orientation, CLOSE};
 use super::noise::Jitter;
 use super::waypoint::{Skill, Waypoint};
@@ -19,11 +26,13 @@ use nalgebra::UnitQuaternion;
 pub struct Push {
     pub object: String,
     pub region: String,
-    /// End-effector z target relative to the object's origin while pushing. Below the plate's floor
-    /// (top at origin + 0.006), so the closed fingertips press on it and drag the plate by friction
-    /// as well as by the rim; with a weak press they slide over the floor and ride up the sloped rim.
-    pub push_dz: f64,
-    /// Object y at which the first leg ends, relative to the region centre.
+    /// End-effector height above the object's origin in the first and the second leg.
+    pub leg1_dz: f64,
+    pub leg2_dz: f64,
+    /// Horizontal speeds of the legs (action units).
+    pub leg1_speed: f64,
+    pub leg2_speed: f64,
+    /// Object y at which the first leg ends (and the second leg steers to), from the region centre.
     pub leg1_dy: f64,
     /// Object x at which the second leg ends, relative to the region centre.
     pub leg2_dx: f64,
@@ -39,8 +48,11 @@ impl Push {
         Self {
             object: object.to_string(),
             region: region.to_string(),
-            push_dz: 0.005,
-            leg1_dy: 0.025,
+            leg1_dz: 0.008,
+            leg2_dz: 0.003,
+            leg1_speed: 0.5,
+            leg2_speed: 0.4,
+            leg1_dy: 0.022,
             leg2_dx: 0.0,
             avoid: None,
             lift: 0.04,
@@ -61,16 +73,20 @@ enum Stage {
     Done,
 }
 
+/// How far ahead of the plate the hand's goal is put while pushing (the speed cap sets the pace).
+const LEAD: f64 = 0.2;
+
 /// The running state of one push episode.
 pub struct PushSkill {
     p: Push,
     stage: Stage,
     rot: UnitQuaternion<f64>,
-    speed: f64,
-    push_dz: f64,
+    speed1: f64,
+    speed2: f64,
+    dz1: f64,
+    dz2: f64,
     leg1_y: f64,
     leg2_x: f64,
-    keep_x: f64,
 }
 
 impl PushSkill {
@@ -78,11 +94,12 @@ impl PushSkill {
         Self {
             stage: Stage::Approach,
             rot: grasp_orientation(j.sym(0.05), 0.0),
-            speed: j.speed(0.4, 0.25),
-            push_dz: p.push_dz + j.sym(0.001),
-            leg1_y: p.leg1_dy + j.sym(0.006),
-            leg2_x: p.leg2_dx + j.sym(0.008),
-            keep_x: 0.0,
+            speed1: j.speed(p.leg1_speed, 0.15),
+            speed2: j.speed(p.leg2_speed, 0.15),
+            dz1: p.leg1_dz + j.sym(0.001),
+            dz2: p.leg2_dz + j.sym(0.001),
+            leg1_y: p.leg1_dy + j.sym(0.003),
+            leg2_x: p.leg2_dx + j.sym(0.005),
             p,
         }
     }
@@ -93,7 +110,7 @@ impl Skill for PushSkill {
         let ee = obs.ee_pos;
         let plate = env.object_pose(&self.p.object)?.pos;
         let region = env.object_pose(&self.p.region)?.pos;
-        let low = plate[2] + self.push_dz;
+        let obj = self.p.object.clone();
         let w = match self.stage {
             Stage::Approach => {
                 self.stage = Stage::Descend;
@@ -102,56 +119,64 @@ impl Skill for PushSkill {
             }
             Stage::Descend => {
                 self.stage = Stage::Leg1;
-                Waypoint::to("descend", [plate[0], plate[1], low], self.rot, CLOSE)
-                    .follow(&self.p.object, [0.0, 0.0, self.push_dz])
+                Waypoint::to("descend", [plate[0], plate[1], plate[2] + self.dz1], self.rot, CLOSE)
+                    .follow(&obj, [0.0, 0.0, self.dz1])
                     .speed(0.5)
                     .tol(0.004, 0.05)
-                    .steps(0, 60)
+                    .steps(0, 40)
             }
             Stage::Leg1 => {
                 self.stage = Stage::Lift;
-                self.keep_x = match &self.p.avoid {
-                    Some((name, clearance)) => {
-                        let o = env.object_pose(name)?.pos;
-                        plate[0].max(o[0] + clearance + j.range(0.0, 0.01))
-                    }
+                let keep_x = match &self.p.avoid {
+                    Some((name, clearance)) => plate[0].max(env.object_pose(name)?.pos[0] + clearance + j.range(0.0, 0.005)),
                     None => plate[0],
                 };
                 let goal_y = region[1] + self.leg1_y;
-                Waypoint::to("push-y", [self.keep_x, goal_y + 0.08, low], self.rot, CLOSE)
-                    .until(&self.p.object, 1, goal_y, true)
-                    .speed(self.speed)
+                // x goal mirrors the plate's drift about keep_x; y leads the plate; z tracks it.
+                Waypoint::to("push-y", [keep_x, plate[1] + LEAD, plate[2] + self.dz1], self.rot, CLOSE)
+                    .follow_affine(&obj, [-1.0, 1.0, 1.0], [2.0 * keep_x, LEAD, self.dz1])
+                    .until(&obj, 1, goal_y, true)
+                    .hold_height()
+                    .speed(self.speed1)
                     .tol(0.0, f64::INFINITY)
-                    .steps(0, 160)
+                    .steps(0, 220)
             }
             Stage::Lift => {
                 self.stage = Stage::Recentre;
-                Waypoint::to("lift", [ee[0], ee[1], low + self.p.lift], self.rot, CLOSE).speed(0.6).tol(0.01, 0.1).steps(0, 30)
+                Waypoint::to("lift", [ee[0], ee[1], ee[2] + self.p.lift], self.rot, CLOSE).speed(0.6).tol(0.01, 0.1).steps(0, 20)
             }
             Stage::Recentre => {
                 self.stage = Stage::Descend2;
-                Waypoint::to("recentre", [plate[0], plate[1], low + self.p.lift], self.rot, CLOSE).speed(0.6).tol(0.006, 0.1).steps(0, 40)
+                Waypoint::to("recentre", [plate[0], plate[1], plate[2] + 0.05], self.rot, CLOSE)
+                    .follow(&obj, [0.0, 0.0, 0.05])
+                    .speed(0.6)
+                    .tol(0.005, 0.1)
+                    .steps(0, 40)
             }
             Stage::Descend2 => {
                 self.stage = Stage::Leg2;
-                Waypoint::to("descend", [plate[0], plate[1], low], self.rot, CLOSE)
-                    .follow(&self.p.object, [0.0, 0.0, self.push_dz])
+                Waypoint::to("descend", [plate[0], plate[1], plate[2] + self.dz2], self.rot, CLOSE)
+                    .follow(&obj, [0.0, 0.0, self.dz2])
                     .speed(0.5)
                     .tol(0.004, 0.05)
-                    .steps(0, 60)
+                    .steps(0, 40)
             }
             Stage::Leg2 => {
                 self.stage = Stage::Rise;
                 let goal_x = region[0] + self.leg2_x;
-                Waypoint::to("push-x", [goal_x - 0.08, plate[1], low], self.rot, CLOSE)
-                    .until(&self.p.object, 0, goal_x, false)
-                    .speed(self.speed)
+                let goal_y = region[1] + self.leg1_y;
+                // x leads the plate; y holds the first leg's goal line (steering against the drift).
+                Waypoint::to("push-x", [plate[0] - LEAD, goal_y, plate[2] + self.dz2], self.rot, CLOSE)
+                    .follow_affine(&obj, [1.0, 0.0, 1.0], [-LEAD, goal_y, self.dz2])
+                    .until(&obj, 0, goal_x, false)
+                    .hold_height()
+                    .speed(self.speed2)
                     .tol(0.0, f64::INFINITY)
-                    .steps(0, 160)
+                    .steps(0, 220)
             }
             Stage::Rise => {
                 self.stage = Stage::Done;
-                Waypoint::to("rise", [ee[0], ee[1], ee[2] + 0.08], self.rot, CLOSE).speed(0.6).tol(0.015, 0.2).steps(0, 40)
+                Waypoint::to("rise", [ee[0], ee[1], ee[2] + 0.08], self.rot, CLOSE).speed(0.6).tol(0.015, 0.2).steps(0, 30)
             }
             Stage::Done => return Ok(None),
         };

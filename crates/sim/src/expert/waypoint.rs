@@ -5,7 +5,7 @@
 //! step onto a moving object) and asks for the next one when it is reached, when an object
 //! condition holds, or when the phase runs out of steps. Skills keep their own stage, so they can
 //! branch (e.g. re-grasp after a failed lift).
-use super::controller::{compose, dist, rotation_action, rotation_error, translation_action, add, quat_from_xyzw};
+use super::controller::{add, compose, dist, quat_from_xyzw, rotation_action, rotation_error, translation_action, translation_action_split};
 use super::noise::Jitter;
 use super::Expert;
 use crate::env::Env;
@@ -24,11 +24,19 @@ fn cap(v: Vector3<f64>, max: f64) -> Vector3<f64> {
     }
 }
 
-/// Re-target every step: the end-effector goal is `object position + offset`.
+/// Re-target every step: the end-effector goal is `gain ⊙ object position + offset` (per axis;
+/// gain 1 tracks the object, 0 fixes the coordinate, −1 mirrors it to steer against a drift).
 #[derive(Debug, Clone)]
 pub struct Follow {
     pub object: String,
+    pub gain: [f64; 3],
     pub offset: [f64; 3],
+}
+
+impl Follow {
+    pub fn target(&self, object: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|i| self.gain[i] * object[i] + self.offset[i])
+    }
 }
 
 /// End the phase early once `object`'s coordinate `axis` is past `value` (above it when `above`).
@@ -64,6 +72,9 @@ pub struct Waypoint {
     /// Integral action against the steady-state error the OSC leaves under load (a held object,
     /// an extended arm). Only for free-space moves: against a contact it would push harder.
     pub integral: bool,
+    /// Servo the height independently of the horizontal motion (see
+    /// [`super::controller::translation_action_split`]); for moves along a surface.
+    pub hold_height: bool,
     /// End the phase when the hand has stopped moving (blocked by a contact or at the edge of
     /// its reach) instead of waiting for `max_steps`.
     pub stall: bool,
@@ -87,6 +98,7 @@ impl Waypoint {
             until: None,
             wobble: 0.0,
             integral: false,
+            hold_height: false,
             stall: true,
         }
     }
@@ -119,8 +131,13 @@ impl Waypoint {
         self.max_steps = max.max(min);
         self
     }
-    pub fn follow(mut self, object: &str, offset: [f64; 3]) -> Self {
-        self.follow = Some(Follow { object: object.to_string(), offset });
+    /// Track `object`: goal = its position + `offset`, every step.
+    pub fn follow(self, object: &str, offset: [f64; 3]) -> Self {
+        self.follow_affine(object, [1.0; 3], offset)
+    }
+    /// Goal = `gain ⊙ object position + offset`, every step.
+    pub fn follow_affine(mut self, object: &str, gain: [f64; 3], offset: [f64; 3]) -> Self {
+        self.follow = Some(Follow { object: object.to_string(), gain, offset });
         self
     }
     pub fn until(mut self, object: &str, axis: usize, value: f64, above: bool) -> Self {
@@ -133,6 +150,10 @@ impl Waypoint {
     }
     pub fn integral(mut self) -> Self {
         self.integral = true;
+        self
+    }
+    pub fn hold_height(mut self) -> Self {
+        self.hold_height = true;
         self
     }
     pub fn no_stall(mut self) -> Self {
@@ -251,7 +272,7 @@ impl<S: Skill> Expert for Scripted<S> {
             }
             let Some(mut w) = self.current.take() else { continue };
             if let Some(f) = &w.follow {
-                w.pos = add(env.object_pose(&f.object)?.pos, f.offset);
+                w.pos = f.target(env.object_pose(&f.object)?.pos);
             }
             let ee_rot = quat_from_xyzw(obs.ee_quat);
             self.recent.push_back((obs.ee_pos, ee_rot));
@@ -274,7 +295,11 @@ impl<S: Skill> Expert for Scripted<S> {
                 goal = add(goal, [self.i_pos.x, self.i_pos.y, self.i_pos.z]);
                 goal_rot = UnitQuaternion::from_scaled_axis(self.i_rot) * goal_rot;
             }
-            let mut t = translation_action(obs.ee_pos, goal, w.speed);
+            let mut t = if w.hold_height {
+                translation_action_split(obs.ee_pos, goal, w.speed)
+            } else {
+                translation_action(obs.ee_pos, goal, w.speed)
+            };
             if w.wobble > 0.0 {
                 for v in &mut t {
                     *v += self.jitter.sym(w.wobble);

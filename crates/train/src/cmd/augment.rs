@@ -157,7 +157,10 @@ fn print_report(m: &Manifest) {
 }
 
 /// Head scenes and the grafted scene of every (head task, tail task) pair, using worker 0.
-fn prepare_scenes(w: &mut Worker, plan: &Plan, out: &Path) -> Result<(HashMap<String, HeadScene>, HashMap<(String, usize), Pair>)> {
+/// Head scenes by head task id, and grafted scenes by (head task id, tail index).
+type Scenes = (HashMap<String, HeadScene>, HashMap<(String, usize), Pair>);
+
+fn prepare_scenes(w: &mut Worker, plan: &Plan, out: &Path) -> Result<Scenes> {
     let mut heads = HashMap::new();
     for h in &plan.heads {
         if !plan.pool.iter().any(|s| s.head_task == h.id()) {

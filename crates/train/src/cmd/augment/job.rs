@@ -234,10 +234,9 @@ fn image(size: usize, data: &[u8]) -> Result<Image> {
 fn demo_of(r: &sim::graft::Replay, actions: &[[f32; 7]], len: usize, init_state: Vec<f64>, model_file: String, rec: &Record, tail_instance: &str) -> Result<Demo> {
     let mut d = Demo { init_state, model_file, ..Default::default() };
     let mut wrist = Vec::new();
-    for t in 0..len {
-        let o = &r.obs[t];
-        d.actions.push(actions[t].map(f64::from));
-        d.states.push(r.states[t].clone());
+    for ((o, a), s) in r.obs.iter().zip(actions).zip(&r.states).take(len) {
+        d.actions.push(a.map(f64::from));
+        d.states.push(s.clone());
         d.robot_states.push(o.robot_state());
         d.gripper_states.push(o.gripper_qpos);
         d.joint_states.push(o.joint_pos);
@@ -247,7 +246,10 @@ fn demo_of(r: &sim::graft::Replay, actions: &[[f32; 7]], len: usize, init_state:
             wrist.push(image(o.image_size, w)?);
         }
         d.rewards.push(0);
-        d.dones.push(u8::from(t + 1 == len));
+        d.dones.push(0);
+    }
+    if let Some(last) = d.dones.last_mut() {
+        *last = 1;
     }
     if !wrist.is_empty() {
         d.eye_in_hand = Some(wrist);

@@ -1,0 +1,221 @@
+//! The last LM block, computed only where the loss reads it. The loss uses the hidden states of
+//! the 7 action rows, which are the last 7 rows of every packed sequence; so in the last block
+//! keys and values are needed at every row but queries, the output projection, the residual and
+//! the MLP only at those 7 rows (a tail query block attending causally to the whole sequence).
+//! Same function as `block::block_fwd` followed by picking the rows, at ~1/5 of its cost for
+//! the presets' ~90-token sequences.
+
+use super::block::{buf, Dropout, Seq};
+use super::gemm::{linear_dw, linear_dx, linear_fwd, matmul, View};
+use super::kernels::{add_assign, dropout_mask, mul_assign, rms_bwd_acc};
+use super::params::BlockP;
+use crate::ops::rmsnorm::norm_rows;
+use crate::ops::rope::RopeTable;
+use crate::ops::silu::{swiglu_bwd_rows, swiglu_rows};
+use crate::ops::softmax::{softmax_bwd_row, softmax_row};
+
+/// What the tail forward keeps for its backward.
+#[derive(Default)]
+pub(crate) struct TailActs {
+    xn1: Vec<f32>,
+    xq: Vec<f32>,
+    kv: Vec<f32>,
+    q: Vec<f32>,
+    qr: Vec<f32>,
+    kr: Vec<f32>,
+    p: Vec<f32>,
+    ctx: Vec<f32>,
+    h: Vec<f32>,
+    xn2: Vec<f32>,
+    gu: Vec<f32>,
+    s: Vec<f32>,
+    mask1: Vec<f32>,
+    mask2: Vec<f32>,
+    // backward scratch
+    t1: Vec<f32>,
+    t2: Vec<f32>,
+    tf: Vec<f32>,
+    twide: Vec<f32>,
+    dkv: Vec<f32>,
+    dq: Vec<f32>,
+    dp: Vec<f32>,
+    dqh: Vec<f32>,
+    dkh: Vec<f32>,
+}
+
+/// Offsets of the tail rows: for sequence j, rows `start + len - nq ..` of `x`.
+fn tail_rows(seqs: &[Seq], nq: usize) -> impl Iterator<Item = (usize, usize)> + '_ {
+    seqs.iter().enumerate().map(move |(j, s)| (j, s.start + s.len - nq))
+}
+
+/// `out` [n * nq, w] = rows `len - nq..len` of every sequence of `block(x)`; `x` is [R, w].
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn tail_fwd(
+    bp: &BlockP,
+    params: &[f32],
+    x: &[f32],
+    out: &mut [f32],
+    a: &mut TailActs,
+    seqs: &[Seq],
+    nq: usize,
+    rope: &RopeTable,
+    dropout: Option<Dropout>,
+) {
+    let (w, f, heads) = (bp.width, bp.hidden, bp.heads);
+    let hd = w / heads;
+    let r = x.len() / w;
+    let rq = seqs.len() * nq;
+    let wqkv = &params[bp.qkv.w..bp.qkv.w + 3 * w * w];
+    let xn1 = buf(&mut a.xn1, r * w);
+    norm_rows(xn1, x, &params[bp.ln1..bp.ln1 + w], bp.eps);
+    let kv = buf(&mut a.kv, r * 2 * w);
+    linear_fwd(kv, xn1, &wqkv[w * w..], r, 2 * w, w);
+    let xq = buf(&mut a.xq, rq * w);
+    for (j, row) in tail_rows(seqs, nq) {
+        xq[j * nq * w..(j + 1) * nq * w].copy_from_slice(&xn1[row * w..(row + nq) * w]);
+    }
+    let q = buf(&mut a.q, rq * w);
+    linear_fwd(q, xq, &wqkv[..w * w], rq, w, w);
+    let (qr, kr, ctx) = (buf(&mut a.qr, rq * w), buf(&mut a.kr, r * w), buf(&mut a.ctx, rq * w));
+    let plen: usize = seqs.iter().map(|s| heads * nq * s.len).sum();
+    let p = buf(&mut a.p, plen);
+    let scale = 1.0 / (hd as f32).sqrt();
+    let mut p_off = 0;
+    for (j, s) in seqs.iter().enumerate() {
+        let t = s.len;
+        for hi in 0..heads {
+            let qh = &mut qr[(j * heads + hi) * nq * hd..][..nq * hd];
+            for k in 0..nq {
+                let src = &q[(j * nq + k) * w + hi * hd..][..hd];
+                rope.rotate(&mut qh[k * hd..(k + 1) * hd], src, t - nq + k, false);
+            }
+            let kh = &mut kr[(s.start * heads + hi * t) * hd..][..t * hd];
+            rope.rotate_rows(kh, &kv[s.start * 2 * w + hi * hd..], 2 * w, t, false);
+            let ph = &mut p[p_off..p_off + nq * t];
+            matmul(ph, t, nq, t, hd, View::rows(qh, nq, hd, hd), View::transposed(kh, t, hd, hd), false, scale);
+            for (k, row) in ph.chunks_exact_mut(t).enumerate() {
+                softmax_row(row, t - nq + k + 1, 1.0);
+            }
+            let v = View::rows(&kv[s.start * 2 * w + w + hi * hd..], t, hd, 2 * w);
+            matmul(&mut ctx[j * nq * w + hi * hd..], w, nq, hd, t, View::rows(ph, nq, t, t), v, false, 1.0);
+            p_off += nq * t;
+        }
+    }
+    let h = buf(&mut a.h, rq * w);
+    linear_fwd(h, ctx, &params[bp.o.w..bp.o.w + w * w], rq, w, w);
+    if let Some(d) = dropout {
+        let m = buf(&mut a.mask1, rq * w);
+        dropout_mask(m, d.p, d.seed);
+        mul_assign(h, m);
+    }
+    for (j, row) in tail_rows(seqs, nq) {
+        add_assign(&mut h[j * nq * w..(j + 1) * nq * w], &x[row * w..(row + nq) * w]);
+    }
+    let xn2 = buf(&mut a.xn2, rq * w);
+    norm_rows(xn2, h, &params[bp.ln2..bp.ln2 + w], bp.eps);
+    let gu = buf(&mut a.gu, rq * 2 * f);
+    linear_fwd(gu, xn2, &params[bp.gu.w..bp.gu.w + 2 * f * w], rq, 2 * f, w);
+    let s = buf(&mut a.s, rq * f);
+    swiglu_rows(s, gu, f);
+    linear_fwd(out, s, &params[bp.down.w..bp.down.w + w * f], rq, w, f);
+    if let Some(d) = dropout {
+        let m = buf(&mut a.mask2, rq * w);
+        dropout_mask(m, d.p, d.seed ^ 0x9E37_79B9_7F4A_7C15);
+        mul_assign(out, m);
+    }
+    add_assign(out, h);
+}
+
+/// Backward of `tail_fwd`: from `g` = dL/d(out) [n * nq, w], writes dL/dx [R, w] into `gx` and
+/// adds the parameter gradients into `grads`. `g` is used as scratch.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn tail_bwd(
+    bp: &BlockP,
+    params: &[f32],
+    grads: &mut [f32],
+    x: &[f32],
+    g: &mut [f32],
+    gx: &mut [f32],
+    a: &mut TailActs,
+    seqs: &[Seq],
+    nq: usize,
+    rope: &RopeTable,
+    dropout: bool,
+) {
+    let (w, f, heads) = (bp.width, bp.hidden, bp.heads);
+    let hd = w / heads;
+    let r = x.len() / w;
+    let rq = seqs.len() * nq;
+    let (rqw, rqf) = (rq * w, rq * f);
+    // MLP branch on the tail rows.
+    let t1 = buf(&mut a.t1, rqw);
+    t1.copy_from_slice(g);
+    if dropout {
+        mul_assign(t1, &a.mask2[..rqw]);
+    }
+    let tf = buf(&mut a.tf, rqf);
+    linear_dx(tf, t1, &params[bp.down.w..bp.down.w + w * f], rq, w, f, false);
+    linear_dw(&mut grads[bp.down.w..bp.down.w + w * f], t1, &a.s[..rqf], rq, w, f);
+    let dgu = buf(&mut a.twide, 2 * rqf);
+    swiglu_bwd_rows(dgu, &a.gu[..2 * rqf], tf, f);
+    let dxn2 = buf(&mut a.t2, rqw);
+    linear_dx(dxn2, dgu, &params[bp.gu.w..bp.gu.w + 2 * f * w], rq, 2 * f, w, false);
+    linear_dw(&mut grads[bp.gu.w..bp.gu.w + 2 * f * w], dgu, &a.xn2[..rqw], rq, 2 * f, w);
+    rms_bwd_acc(g, &mut grads[bp.ln2..bp.ln2 + w], &a.h[..rqw], dxn2, &params[bp.ln2..bp.ln2 + w], bp.eps);
+    // g = dL/dh now: the residual into x's tail rows, and the attention branch.
+    gx.fill(0.0);
+    for (j, row) in tail_rows(seqs, nq) {
+        gx[row * w..(row + nq) * w].copy_from_slice(&g[j * nq * w..(j + 1) * nq * w]);
+    }
+    if dropout {
+        mul_assign(g, &a.mask1[..rqw]);
+    }
+    let dctx = buf(&mut a.t1, rqw);
+    linear_dx(dctx, g, &params[bp.o.w..bp.o.w + w * w], rq, w, w, false);
+    linear_dw(&mut grads[bp.o.w..bp.o.w + w * w], g, &a.ctx[..rqw], rq, w, w);
+    let dkv = buf(&mut a.dkv, r * 2 * w);
+    let dq = buf(&mut a.dq, rqw);
+    let scale = 1.0 / (hd as f32).sqrt();
+    let mut p_off = 0;
+    for (j, s) in seqs.iter().enumerate() {
+        let t = s.len;
+        let (dp, dqh, dkh) = (buf(&mut a.dp, 2 * nq * t), buf(&mut a.dqh, nq * hd), buf(&mut a.dkh, t * hd));
+        let (dp, ds) = dp.split_at_mut(nq * t);
+        for hi in 0..heads {
+            let qh = &a.qr[(j * heads + hi) * nq * hd..][..nq * hd];
+            let kh = &a.kr[(s.start * heads + hi * t) * hd..][..t * hd];
+            let ph = &a.p[p_off..p_off + nq * t];
+            let dout = View::rows(&dctx[j * nq * w + hi * hd..], nq, hd, w);
+            let dv = &mut dkv[s.start * 2 * w + w + hi * hd..];
+            matmul(dv, 2 * w, t, hd, nq, View::transposed(ph, nq, t, t), dout, false, 1.0);
+            let v = View::transposed(&a.kv[s.start * 2 * w + w + hi * hd..], t, hd, 2 * w);
+            matmul(dp, t, nq, t, hd, dout, v, false, 1.0);
+            for k in 0..nq {
+                let rr = k * t..(k + 1) * t;
+                softmax_bwd_row(&mut ds[rr.clone()], &ph[rr.clone()], &dp[rr], scale);
+            }
+            matmul(dqh, hd, nq, hd, t, View::rows(ds, nq, t, t), View::rows(kh, t, hd, hd), false, 1.0);
+            matmul(dkh, hd, t, hd, nq, View::transposed(ds, nq, t, t), View::rows(qh, nq, hd, hd), false, 1.0);
+            for k in 0..nq {
+                let dst = &mut dq[(j * nq + k) * w + hi * hd..][..hd];
+                rope.rotate(dst, &dqh[k * hd..(k + 1) * hd], t - nq + k, true);
+            }
+            for ti in 0..t {
+                let dst = &mut dkv[(s.start + ti) * 2 * w + hi * hd..][..hd];
+                rope.rotate(dst, &dkh[ti * hd..(ti + 1) * hd], ti, true);
+            }
+            p_off += nq * t;
+        }
+    }
+    let wqkv = &params[bp.qkv.w..bp.qkv.w + 3 * w * w];
+    let dxn1 = buf(&mut a.twide, r * w);
+    linear_dx(dxn1, dkv, &wqkv[w * w..], r, 2 * w, w, false);
+    linear_dw(&mut grads[bp.qkv.w + w * w..bp.qkv.w + 3 * w * w], dkv, &a.xn1[..r * w], r, 2 * w, w);
+    let dxq = buf(&mut a.t2, rqw);
+    linear_dx(dxq, dq, &wqkv[..w * w], rq, w, w, false);
+    linear_dw(&mut grads[bp.qkv.w..bp.qkv.w + w * w], dq, &a.xq[..rqw], rq, w, w);
+    for (j, row) in tail_rows(seqs, nq) {
+        add_assign(&mut dxn1[row * w..(row + nq) * w], &dxq[j * nq * w..(j + 1) * nq * w]);
+    }
+    rms_bwd_acc(gx, &mut grads[bp.ln1..bp.ln1 + w], x, dxn1, &params[bp.ln1..bp.ln1 + w], bp.eps);
+}
