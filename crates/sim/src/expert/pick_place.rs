@@ -162,6 +162,10 @@ impl Skill for PickPlaceSkill {
         let ee = obs.ee_pos;
         let n = self.p.noise;
         let fast = self.speed;
+        if tracing::enabled!(tracing::Level::DEBUG) {
+            let (o, t) = (env.object_pose(&self.p.object)?.pos, env.object_pose(&self.p.target)?.pos);
+            tracing::debug!(stage = ?self.stage, ee = ?ee, object = ?o, target = ?t, "pick-place phase");
+        }
         let w = match self.stage {
             Stage::Approach => {
                 // Travel high over the grasp point (never lower than where we are or approach_z).

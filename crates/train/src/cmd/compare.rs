@@ -50,7 +50,9 @@ pub fn run(a: Args) -> Result<()> {
     let bars: Vec<Bar> = c
         .rows
         .iter()
-        .filter_map(|r| r.degradation.map(|d| Bar { label: r.label.clone(), value: 100.0 * d, interval: None, group: r.group }))
+        .filter_map(|r| {
+            r.degradation.map(|d| Bar { label: r.label.clone(), value: 100.0 * d, interval: None, group: r.group })
+        })
         .collect();
     let mut wrote = vec![out.join("compare.json"), out.join("compare.md")];
     if bars.is_empty() {
@@ -59,7 +61,13 @@ pub fn run(a: Args) -> Result<()> {
         let lo = bars.iter().map(|b| b.value).fold(0.0f64, f64::min);
         let hi = bars.iter().map(|b| b.value).fold(100.0f64, f64::max);
         let png = out.join("degradation.png");
-        bar_chart(&png, "relative degradation of the success rate, (ref - exposed) / ref", "degradation (%)", &bars, (lo - 10.0, hi + 10.0))?;
+        bar_chart(
+            &png,
+            "relative degradation of the success rate, (ref - exposed) / ref",
+            "degradation (%)",
+            &bars,
+            (lo - 10.0, hi + 10.0),
+        )?;
         wrote.push(png);
     }
     println!("{md}");

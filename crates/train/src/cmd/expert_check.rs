@@ -103,9 +103,15 @@ fn parse_tasks(spec: &str) -> Result<Vec<(String, String)>> {
     }
 }
 
-/// Seed of one episode: distinct per task and init state, shifted by `--seed`.
-fn episode_seed(base: u64, task: usize, init: usize) -> u64 {
-    base.wrapping_mul(1_000_003).wrapping_add((task as u64) * 1000 + init as u64)
+/// Seed of one episode: a function of `--seed`, the task's name and the init state only, so an
+/// episode can be re-run alone (`--tasks <it> --first-init <i> --episodes 1`) with the same noise.
+fn episode_seed(base: u64, suite: &str, task: &str, init: usize) -> u64 {
+    // FNV-1a over "suite/task": stable across runs and platforms.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in suite.bytes().chain(std::iter::once(b'/')).chain(task.bytes()) {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    h ^ base.wrapping_mul(1_000_003) ^ (init as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
 }
 
 /// Takes the next job, preferring one of the task this worker has open.
@@ -122,7 +128,7 @@ fn take_job(queue: &Mutex<VecDeque<Job>>, current: Option<usize>) -> Option<Job>
 type Outcome = (sim::expert::Episode, Vec<(String, [f64; 3])>);
 
 fn run_one(env: &mut dyn Env, suite: &str, task: &str, job: &Job, a: &Args) -> (sim::Result<Outcome>, u64) {
-    let seed = episode_seed(a.seed, job.task, job.init);
+    let seed = episode_seed(a.seed, suite, task, job.init);
     let r = expert_for(suite, task, seed).and_then(|mut ex| {
         let ep = run_episode(env, ex.as_mut(), &Reset::Init(job.init), a.max_steps, false)?;
         let mut at = Vec::new();
@@ -341,13 +347,15 @@ mod tests {
     }
 
     #[test]
-    fn seeds_differ_per_episode() {
+    fn seeds_differ_per_episode_and_do_not_depend_on_the_task_list() {
         let mut seen = std::collections::HashSet::new();
-        for task in 0..25 {
+        for (s, t) in supported_tasks() {
             for init in 0..50 {
-                assert!(seen.insert(episode_seed(7, task, init)));
+                assert!(seen.insert(episode_seed(7, s, t, init)), "{s}/{t} {init}");
             }
         }
+        assert_eq!(episode_seed(0, "libero_goal", "a", 3), episode_seed(0, "libero_goal", "a", 3));
+        assert_ne!(episode_seed(0, "libero_goal", "a", 3), episode_seed(1, "libero_goal", "a", 3));
     }
 
     #[test]

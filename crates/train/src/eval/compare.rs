@@ -5,10 +5,12 @@
 //! per-task RRs (Eq. 6); and the relative degradation of the success rate
 //! (succ_ref − succ_exp) / succ_ref (Fig. 1).
 //!
-//! Zeros: a phase with no failures (or no trials) in either group would make Eq. 5 zero,
-//! infinite or undefined. Then that task's RR uses the Haldane–Anscombe correction of
-//! `stats::relative_risk` (+0.5 failures and +0.5 non-failures in both groups) and is marked `*`.
-//! A degradation with a zero reference success rate is undefined and left out (`-`).
+//! Zeros: a phase with no failures in either group would make Eq. 5 zero or infinite. Then that
+//! task's RR uses the Haldane–Anscombe correction of `stats::relative_risk` (+0.5 failures and
+//! +0.5 non-failures in both groups) and is marked `*`. A phase a group never reached (no
+//! execution trials because every rollout failed the approach) has no p at all: that task's RR
+//! is undefined (`-`) and Eq. 6 is taken over the tail tasks where it is defined, with the count
+//! reported. A degradation with a zero reference success rate is undefined and left out (`-`).
 //! Head and tail follow the exposed evaluation's groups (its training counts).
 use super::groups::Group;
 use super::stats::{geometric_mean, relative_risk, Phase, PhaseCounts, RelativeRisk};
@@ -56,10 +58,13 @@ pub struct Comparison {
     pub exposed: String,
     pub reference: String,
     pub rows: Vec<CompareRow>,
-    /// Eq. 6 over the tail tasks.
+    /// Eq. 6 over the tail tasks where the task's RR is defined.
     pub rr_appr: Option<f64>,
     pub rr_exec: Option<f64>,
     pub tail_tasks: usize,
+    /// Tail tasks each geometric mean is over.
+    pub rr_appr_tasks: usize,
+    pub rr_exec_tasks: usize,
     /// Tail tasks whose RR needed the zero correction, per phase.
     pub corrected_appr: usize,
     pub corrected_exec: usize,
@@ -120,15 +125,13 @@ pub fn compare(exposed: &EvalSummary, reference: &EvalSummary, exposed_name: &st
         .map(|r| r.task.clone())
         .collect();
     let tail: Vec<&CompareRow> = rows.iter().filter(|r| r.group == Group::Tail).collect();
-    let gm = |f: &dyn Fn(&CompareRow) -> Option<RelativeRisk>| -> (Option<f64>, usize) {
+    let gm = |f: &dyn Fn(&CompareRow) -> Option<RelativeRisk>| -> (Option<f64>, usize, usize) {
         let rr: Vec<RelativeRisk> = tail.iter().filter_map(|r| f(r)).collect();
         let v: Vec<f64> = rr.iter().map(|r| r.rr).collect();
-        // Eq. 6 needs every tail task; a task without trials in both groups leaves it undefined.
-        let g = if v.len() == tail.len() { geometric_mean(&v) } else { None };
-        (g, rr.iter().filter(|r| r.corrected).count())
+        (geometric_mean(&v), v.len(), rr.iter().filter(|r| r.corrected).count())
     };
-    let (rr_appr, corrected_appr) = gm(&|r| r.rr_appr);
-    let (rr_exec, corrected_exec) = gm(&|r| r.rr_exec);
+    let (rr_appr, rr_appr_tasks, corrected_appr) = gm(&|r| r.rr_appr);
+    let (rr_exec, rr_exec_tasks, corrected_exec) = gm(&|r| r.rr_exec);
     Comparison {
         exposed: exposed_name.to_string(),
         reference: reference_name.to_string(),
@@ -136,6 +139,8 @@ pub fn compare(exposed: &EvalSummary, reference: &EvalSummary, exposed_name: &st
         rows,
         rr_appr,
         rr_exec,
+        rr_appr_tasks,
+        rr_exec_tasks,
         corrected_appr,
         corrected_exec,
         only_in_exposed,
@@ -156,7 +161,10 @@ impl Comparison {
     pub fn to_markdown(&self) -> String {
         let mut o = format!("exposed: `{}`; reference: `{}`\n\n", self.exposed, self.reference);
         if !self.protocol_differences.is_empty() {
-            o += &format!("WARNING: the two evaluations ran under different protocols: {}\n\n", self.protocol_differences.join("; "));
+            o += &format!(
+                "WARNING: the two evaluations ran under different protocols: {}\n\n",
+                self.protocol_differences.join("; ")
+            );
         }
         o += "| group | task | ref p_appr | ref p_exec | ref success % | exp p_appr | exp p_exec | exp success % | RR_appr % | RR_exec % | degradation % |\n";
         o += "|---|---|---|---|---|---|---|---|---|---|---|\n";
@@ -183,13 +191,16 @@ impl Comparison {
         }
         let g = |x: Option<f64>| x.map(|v| format!("{:.2}", 100.0 * v)).unwrap_or_else(|| "-".into());
         o += &format!(
-            "| **RR (Eq. 6)** | geometric mean over {} tail tasks | | | | | | | **{}** | **{}** | |\n",
+            "| **RR (Eq. 6)** | geometric mean over the tail tasks ({} of {} for RR_appr, {} of {} for RR_exec) | | | | | | | **{}** | **{}** | |\n",
+            self.rr_appr_tasks,
+            self.tail_tasks,
+            self.rr_exec_tasks,
             self.tail_tasks,
             g(self.rr_appr),
             g(self.rr_exec)
         );
         o += &format!(
-            "\n`*` a zero failure count (or no trials) in a group: Haldane–Anscombe correction, +0.5 failures and +0.5 non-failures in both groups ({} tail tasks for RR_appr, {} for RR_exec). RR > 100% means the exposed policy fails that phase more often. Degradation = (succ_ref − succ_exp) / succ_ref; `-` where the reference never succeeded.\n",
+            "\n`*` a zero failure count in a group: Haldane–Anscombe correction, +0.5 failures and +0.5 non-failures in both groups ({} tail tasks for RR_appr, {} for RR_exec). RR `-`: a group never reached that phase (no trials), so the task is left out of Eq. 6. RR > 100% means the exposed policy fails that phase more often. Degradation = (succ_ref − succ_exp) / succ_ref; `-` where the reference never succeeded.\n",
             self.corrected_appr, self.corrected_exec
         );
         if !self.only_in_exposed.is_empty() || !self.only_in_reference.is_empty() {
@@ -297,9 +308,11 @@ mod tests {
         let c = compare(&exposed, &reference, "a", "b");
         assert!(c.protocol_differences.is_empty());
         assert_eq!(c.rows[1].degradation, None);
-        // Task 4: no execution trials in either group → no RR, so Eq. 6 is undefined.
-        assert!(c.rows[1].rr_exec.is_none());
-        assert_eq!(c.rr_exec, None);
+        // Task 4: no execution trials in either group, task 5 none in the exposed one: no RR,
+        // and Eq. 6 over no task is undefined.
+        assert!(c.rows[1].rr_exec.is_none() && c.rows[2].rr_exec.is_none());
+        assert_eq!((c.rr_exec, c.rr_exec_tasks), (None, 0));
+        assert_eq!(c.rr_appr_tasks, 2);
         assert!(c.rr_appr.is_some());
     }
 }

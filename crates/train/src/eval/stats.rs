@@ -105,18 +105,19 @@ fn phase_counts(c: &PhaseCounts, phase: Phase) -> (usize, usize) {
     }
 }
 
-/// Eq. 5: RR = p_phase(exposed) / p_phase(reference). A zero in either group's failures (or no
-/// trials of the phase) would make the ratio 0, infinite or undefined; then both groups get
-/// +0.5 failures and +0.5 non-failures (Haldane–Anscombe), which keeps the ratio finite and
-/// equal to 1 when both groups are zero. `None` when a group has no trials even after correction
-/// would be meaningless (no trials in both).
+/// Eq. 5: RR = p_phase(exposed) / p_phase(reference). A zero failure count in either group would
+/// make the ratio 0 or infinite; then both groups get +0.5 failures and +0.5 non-failures
+/// (Haldane–Anscombe), which keeps the ratio finite and equal to 1 when both groups are zero
+/// (`corrected` is set). `None` when a group has no trials of the phase at all (e.g. no
+/// execution phase because every rollout failed the approach): its p is undefined, and a
+/// correction would invent one from nothing.
 pub fn relative_risk(exposed: &PhaseCounts, reference: &PhaseCounts, phase: Phase) -> Option<RelativeRisk> {
     let (fe, ne) = phase_counts(exposed, phase);
     let (fr, nr) = phase_counts(reference, phase);
-    if ne == 0 && nr == 0 {
+    if ne == 0 || nr == 0 {
         return None;
     }
-    let zero = fe == 0 || fr == 0 || ne == 0 || nr == 0;
+    let zero = fe == 0 || fr == 0;
     let (fe, ne, fr, nr) = if zero {
         (fe as f64 + 0.5, ne as f64 + 1.0, fr as f64 + 0.5, nr as f64 + 1.0)
     } else {
@@ -175,9 +176,8 @@ mod tests {
         // Both zero: exactly 1 after correction when trials are equal.
         let rr = relative_risk(&counts(0, 3, 27), &counts(0, 4, 26), Phase::Approach).unwrap();
         assert!(rr.corrected && (rr.rr - 1.0).abs() < 1e-12);
-        // No execution trials in the exposed group: corrected, still finite.
-        let rr = relative_risk(&counts(30, 0, 0), &counts(3, 9, 18), Phase::Execution).unwrap();
-        assert!(rr.corrected && rr.rr.is_finite());
+        // No execution trials in the exposed group: undefined, not invented.
+        assert_eq!(relative_risk(&counts(30, 0, 0), &counts(3, 9, 18), Phase::Execution), None);
         let g = geometric_mean(&[4.0, 1.0, 0.25, 16.0]).unwrap();
         assert!((g - 2.0).abs() < 1e-12);
         assert_eq!(geometric_mean(&[]), None);
