@@ -43,8 +43,18 @@ fn table4_configs_differ_only_in_the_ablated_component() {
 fn bad_apa_values_are_refused_by_name() {
     let root = tempfile::tempdir().unwrap();
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/apa.toml");
-    for (set, field) in [("apa.n_aug=0", "apa.n_aug"), ("apa.disturbance_m=0", "disturbance_m"), ("apa.path_deviation_m=-1", "path_deviation_m"), ("apa.image_size=4", "apa.image_size"), ("apa.disturbance=\"maybe\"", "maybe")] {
-        let sets = [format!("data.root={}", root.path().display()), format!("train.init_from={}", root.path().display()), set.to_string()];
+    for (set, field) in [
+        ("apa.n_aug=0", "apa.n_aug"),
+        ("apa.disturbance_m=0", "disturbance_m"),
+        ("apa.path_deviation_m=-1", "path_deviation_m"),
+        ("apa.image_size=4", "apa.image_size"),
+        ("apa.disturbance=\"maybe\"", "maybe"),
+    ] {
+        let sets = [
+            format!("data.root={}", root.path().display()),
+            format!("train.init_from={}", root.path().display()),
+            set.to_string(),
+        ];
         let e = Config::load(&path, &sets).unwrap_err().to_string();
         assert!(e.contains(field), "{set}: {e}");
     }

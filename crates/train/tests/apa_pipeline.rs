@@ -29,11 +29,29 @@ fn dataset() -> &'static Path {
         let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("apa_pipeline_data");
         let _ = std::fs::remove_dir_all(&dir);
         let st = vla()
-            .args(["datagen", "--tasks", "core:1,8", "--counts", "2,1", "--workers", "1", "--fast-render", "--image-size", "64", "--seed", "5", "--out"])
+            .args([
+                "datagen",
+                "--tasks",
+                "core:1,8",
+                "--counts",
+                "2,1",
+                "--workers",
+                "1",
+                "--fast-render",
+                "--image-size",
+                "64",
+                "--seed",
+                "5",
+                "--out",
+            ])
             .arg(&dir)
             .output()
             .expect("run vla datagen");
-        assert!(st.status.success(), "datagen failed (run scripts/setup.sh if the venv is missing):\n{}", String::from_utf8_lossy(&st.stderr));
+        assert!(
+            st.status.success(),
+            "datagen failed (run scripts/setup.sh if the venv is missing):\n{}",
+            String::from_utf8_lossy(&st.stderr)
+        );
         dir
     })
 }
@@ -49,7 +67,9 @@ fn dist_xy(a: [f64; 3], b: [f64; 3]) -> f64 {
 #[test]
 fn step1_segments_of_expert_demos_end_at_the_object() {
     let root = dataset();
-    for (suite, task, object) in [("libero_spatial", BOWL_TASK, "akita_black_bowl_1"), ("libero_goal", CHEESE_TASK, "cream_cheese_1")] {
+    for (suite, task, object) in
+        [("libero_spatial", BOWL_TASK, "akita_black_bowl_1"), ("libero_goal", CHEESE_TASK, "cream_cheese_1")]
+    {
         let r = DatasetReader::open(root.join(format!("{task}_demo.hdf5"))).unwrap();
         let mut env = LocalEnv::open(suite, task, &opts()).unwrap();
         for i in 0..r.num_demos() {
@@ -57,17 +77,32 @@ fn step1_segments_of_expert_demos_end_at_the_object() {
             let grip = r.proprio(i).unwrap().gripper_states;
             let end = approach_end("demo", &actions, &grip, CutRule::GripperAction).unwrap();
             let end_q = approach_end("demo", &actions, &grip, CutRule::GripperQpos { min_drop: 5e-3 }).unwrap();
-            assert!(end_q >= end && end_q <= end + 2, "{task} demo {i}: gripper command closes at {end}, fingers at {end_q}");
+            assert!(
+                end_q >= end && end_q <= end + 2,
+                "{task} demo {i}: gripper command closes at {end}, fingers at {end_q}"
+            );
             let states = r.states(i).unwrap();
             let start = env.set_state(&states[0]).unwrap().ee_pos;
             let obs = env.set_state(&states[end]).unwrap();
             let obj = env.object_pose(object).unwrap().pos;
             let (dxy, dz) = (dist_xy(obs.ee_pos, obj), obs.ee_pos[2] - obj[2]);
-            println!("{task} demo {i}: approach {end} of {} steps ends {dxy:.3} m beside, {dz:+.3} m above {object}", actions.len());
-            assert!(ApproachRule::default().near(obs.ee_pos, obj), "{task} demo {i}: the cut at {end} is {dxy:.3} m / {dz:+.3} m from {object}");
+            println!(
+                "{task} demo {i}: approach {end} of {} steps ends {dxy:.3} m beside, {dz:+.3} m above {object}",
+                actions.len()
+            );
+            assert!(
+                ApproachRule::default().near(obs.ee_pos, obj),
+                "{task} demo {i}: the cut at {end} is {dxy:.3} m / {dz:+.3} m from {object}"
+            );
             assert!(dxy < 0.07 && (-0.05..0.2).contains(&dz));
-            assert!(dist_xy(start, obj) > 0.1 || start[2] - obj[2] > 0.15, "{task} demo {i}: the segment starts at the object already");
-            assert!(obs.gripper_qpos[0] - obs.gripper_qpos[1] > 0.06, "{task} demo {i}: the gripper is not open at the cut");
+            assert!(
+                dist_xy(start, obj) > 0.1 || start[2] - obj[2] > 0.15,
+                "{task} demo {i}: the segment starts at the object already"
+            );
+            assert!(
+                obs.gripper_qpos[0] - obs.gripper_qpos[1] > 0.06,
+                "{task} demo {i}: the gripper is not open at the cut"
+            );
         }
     }
 }
@@ -136,11 +171,17 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
     let span = |v: &[usize]| v.iter().max().unwrap_or(&0) - v.iter().min().unwrap_or(&0) + 1;
     println!("first frame: {} pixels changed in a {}x{} box", changed.len(), span(&ys), span(&xs));
     assert!(changed.len() >= 12, "the grafted object is not visible ({} pixels changed)", changed.len());
-    assert!(span(&ys) <= 20 && span(&xs) <= 20, "changes spread over {}x{} pixels: the scene around the object differs", span(&ys), span(&xs));
+    assert!(
+        span(&ys) <= 20 && span(&xs) <= 20,
+        "changes spread over {}x{} pixels: the scene around the object differs",
+        span(&ys),
+        span(&xs)
+    );
 
     // Fixtures are where the source episode had them; the arm follows the source path.
     for body in ["wooden_cabinet_1_main", "flat_stove_1_main"] {
-        let (a, b) = (body_pose_in_mjcf(&graft.model_file, body).unwrap(), body_pose_in_mjcf(&src.model_file, body).unwrap());
+        let (a, b) =
+            (body_pose_in_mjcf(&graft.model_file, body).unwrap(), body_pose_in_mjcf(&src.model_file, body).unwrap());
         assert!(a.pos.iter().zip(b.pos).all(|(x, y)| (x - y).abs() < 1e-5), "{body}: {:?} vs {:?}", a.pos, b.pos);
     }
     for t in 0..n {
@@ -162,7 +203,10 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
     let bowl = head.object_pose("akita_black_bowl_1").unwrap().pos;
     assert!(dist_xy(cheese, bowl) < 1e-6, "cheese at {cheese:?}, the source's bowl at {bowl:?}");
     let last = graft.ee_states[n - 1];
-    assert!(ApproachRule::default().near([last[0], last[1], last[2]], cheese), "the grafted demo does not end near the cheese");
+    assert!(
+        ApproachRule::default().near([last[0], last[1], last[2]], cheese),
+        "the grafted demo does not end near the cheese"
+    );
 
     // A rerun is a no-op; the sheet is there.
     let mtime = std::fs::metadata(&file).unwrap().modified().unwrap();
@@ -171,13 +215,24 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
     assert!(st.status.success() && again.contains("up to date"), "{again}");
     assert_eq!(std::fs::metadata(&file).unwrap().modified().unwrap(), mtime);
     let sheet = image::open(out.join("contact_sheet.png")).unwrap();
-    assert_eq!((sheet.width(), sheet.height()), (2 + 6 * (192 + 2) + 10, 2 + 192 + 2), "one tail row of six 64-pixel frames scaled 3x");
+    assert_eq!(
+        (sheet.width(), sheet.height()),
+        (2 + 6 * (192 + 2) + 10, 2 + 192 + 2),
+        "one tail row of six 64-pixel frames scaled 3x"
+    );
 
     // The trainer takes it: "approach the X" with formatting on, the tail's own instruction off.
     let tasks = data::task_set::parse_task_set("core:1,8").unwrap();
     let counts = [DemoCount::Exactly(2), DemoCount::Exactly(1)];
     for (format, want) in [(true, "approach the cream cheese"), (false, "put the cream cheese in the bowl")] {
-        let spec = SetSpec { root, tasks: &tasks, counts: &counts, subset_seed: 0, augmented_dir: Some(&out), format_instructions: format };
+        let spec = SetSpec {
+            root,
+            tasks: &tasks,
+            counts: &counts,
+            subset_seed: 0,
+            augmented_dir: Some(&out),
+            format_instructions: format,
+        };
         let set = TrainingSet::build(&spec).unwrap();
         let aug: Vec<_> = set.demos.iter().filter(|d| d.augmented).collect();
         assert!(!aug.is_empty());
@@ -202,12 +257,17 @@ fn states_map_by_joint_name_and_fixture_poses_travel_between_real_scenes() {
     let mut graft = LocalEnv::open("libero_spatial", BOWL_TASK, &o).unwrap();
     let (hl, gl) = (head.scene_layout().unwrap(), graft.scene_layout().unwrap());
     assert_eq!(hl.state_len(), gl.state_len(), "a swapped object keeps the state length");
-    assert_ne!(hl.joints.iter().map(|j| &j.name).collect::<Vec<_>>(), gl.joints.iter().map(|j| &j.name).collect::<Vec<_>>());
+    assert_ne!(
+        hl.joints.iter().map(|j| &j.name).collect::<Vec<_>>(),
+        gl.joints.iter().map(|j| &j.name).collect::<Vec<_>>()
+    );
 
     graft.reset(&Reset::Sampled(4)).unwrap();
     let gs = graft.get_state().unwrap();
     let others = ["akita_black_bowl_2", "cookies_1", "glazed_rim_porcelain_ramekin_1", "plate_1"];
-    let mapped = sim::graft::map_state_by_joint_name(&hl, &hs, &gl, &gs, &["ketchup_1_joint0"], &["akita_black_bowl_1_joint0"]).unwrap();
+    let mapped =
+        sim::graft::map_state_by_joint_name(&hl, &hs, &gl, &gs, &["ketchup_1_joint0"], &["akita_black_bowl_1_joint0"])
+            .unwrap();
     let obs = graft.set_state(&mapped).unwrap();
     let hobs = head.set_state(&hs).unwrap();
     assert_eq!(obs.joint_pos, hobs.joint_pos);
@@ -217,7 +277,10 @@ fn states_map_by_joint_name_and_fixture_poses_travel_between_real_scenes() {
     }
     // Copying the vector as is is accepted and scrambles the scene.
     graft.set_state(&hs).unwrap();
-    let moved = others.iter().map(|o| dist_xy(graft.object_pose(o).unwrap().pos, head.object_pose(o).unwrap().pos)).fold(0.0, f64::max);
+    let moved = others
+        .iter()
+        .map(|o| dist_xy(graft.object_pose(o).unwrap().pos, head.object_pose(o).unwrap().pos))
+        .fold(0.0, f64::max);
     assert!(moved > 0.01, "the naive copy moved no object by more than {moved:.4} m");
 
     // Fixture poses: the stored MJCF holds the sampled ones; copying them by body moves the
@@ -228,7 +291,15 @@ fn states_map_by_joint_name_and_fixture_poses_travel_between_real_scenes() {
     let mut copied = Vec::new();
     for (b, p) in bodies.iter().zip(&live) {
         let saved = body_pose_in_mjcf(&xml, b).unwrap();
-        assert!(saved.pos.iter().zip(p.pos).chain(saved.quat_wxyz.iter().zip(p.quat_wxyz)).all(|(x, y)| (x - y).abs() < 1e-5), "{b}: {saved:?} vs {p:?}");
+        assert!(
+            saved
+                .pos
+                .iter()
+                .zip(p.pos)
+                .chain(saved.quat_wxyz.iter().zip(p.quat_wxyz))
+                .all(|(x, y)| (x - y).abs() < 1e-5),
+            "{b}: {saved:?} vs {p:?}"
+        );
         copied.push((b.clone(), saved));
     }
     let before = graft.object_pose("wooden_cabinet_1").unwrap().pos;

@@ -42,7 +42,10 @@ pub enum DropReason {
 #[serde(rename_all = "snake_case", tag = "verdict")]
 pub enum Verdict {
     /// Keep steps `[0, len)`; `cut` when that is shorter than the replayed segment.
-    Keep { len: usize, cut: bool },
+    Keep {
+        len: usize,
+        cut: bool,
+    },
     Drop(DropReason),
 }
 
@@ -82,7 +85,13 @@ pub fn earliest(a: Option<usize>, b: Option<usize>) -> Option<usize> {
 /// Judges one replay of `ee.len() - 1` steps: `ee[t]` and `object[t]` are the end-effector and
 /// object positions at observation t (t = 0 before the first action, t = len after the last);
 /// `disturbed_at` is the first disturbed observation (see the module docs), if any.
-pub fn judge(ee: &[[f64; 3]], object: &[[f64; 3]], disturbed_at: Option<usize>, rule: DisturbanceRule, near: impl Fn([f64; 3], [f64; 3]) -> bool) -> Verdict {
+pub fn judge(
+    ee: &[[f64; 3]],
+    object: &[[f64; 3]],
+    disturbed_at: Option<usize>,
+    rule: DisturbanceRule,
+    near: impl Fn([f64; 3], [f64; 3]) -> bool,
+) -> Verdict {
     if ee.is_empty() || object.is_empty() {
         return Verdict::Drop(DropReason::NotNear { len: 0 });
     }
@@ -117,10 +126,16 @@ mod tests {
     fn clean_rollouts_are_kept_whole() {
         let obj = vec![[0.0, 0.0, 0.9]; 11];
         for rule in [DisturbanceRule::Drop, DisturbanceRule::Cut] {
-            assert_eq!(judge(&path(), &obj, first_disturbance(&obj, 1e-3), rule, near), Verdict::Keep { len: 10, cut: false });
+            assert_eq!(
+                judge(&path(), &obj, first_disturbance(&obj, 1e-3), rule, near),
+                Verdict::Keep { len: 10, cut: false }
+            );
         }
         let far = vec![[0.5, 0.5, 0.9]; 11];
-        assert_eq!(judge(&path(), &far, None, DisturbanceRule::Cut, near), Verdict::Drop(DropReason::NotNear { len: 10 }));
+        assert_eq!(
+            judge(&path(), &far, None, DisturbanceRule::Cut, near),
+            Verdict::Drop(DropReason::NotNear { len: 10 })
+        );
     }
 
     #[test]
@@ -131,7 +146,10 @@ mod tests {
         obj[10] = [0.05, 0.0, 0.85];
         let at = first_disturbance(&obj, 1e-3);
         assert_eq!(at, Some(9));
-        assert_eq!(judge(&path(), &obj, at, DisturbanceRule::Drop, near), Verdict::Drop(DropReason::Disturbed { at: 9 }));
+        assert_eq!(
+            judge(&path(), &obj, at, DisturbanceRule::Drop, near),
+            Verdict::Drop(DropReason::Disturbed { at: 9 })
+        );
         // Observation 8 is at x = 0.06, within 7 cm: keep 8 steps.
         assert_eq!(judge(&path(), &obj, at, DisturbanceRule::Cut, near), Verdict::Keep { len: 8, cut: true });
         // Sub-millimetre settling is not a disturbance.
@@ -142,9 +160,15 @@ mod tests {
         let mut early = vec![[0.0, 0.0, 0.9]; 11];
         early[4..].iter_mut().for_each(|p| p[0] = 0.01);
         let at = first_disturbance(&early, 1e-3);
-        assert_eq!(judge(&path(), &early, at, DisturbanceRule::Cut, near), Verdict::Drop(DropReason::NotNear { len: 3 }));
+        assert_eq!(
+            judge(&path(), &early, at, DisturbanceRule::Cut, near),
+            Verdict::Drop(DropReason::NotNear { len: 3 })
+        );
         let still = vec![[0.0, 0.0, 0.9]; 11];
-        assert_eq!(judge(&path(), &still, Some(1), DisturbanceRule::Cut, near), Verdict::Drop(DropReason::CutToNothing { at: 1 }));
+        assert_eq!(
+            judge(&path(), &still, Some(1), DisturbanceRule::Cut, near),
+            Verdict::Drop(DropReason::CutToNothing { at: 1 })
+        );
         assert_eq!(Verdict::Keep { len: 3, cut: true }.kept_len(), Some(3));
         assert_eq!(judge(&[], &[], None, DisturbanceRule::Cut, near), Verdict::Drop(DropReason::NotNear { len: 0 }));
     }

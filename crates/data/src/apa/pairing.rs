@@ -21,7 +21,10 @@ const ORDER_STREAM: u64 = 0xA9A_0002;
 /// increasing order; every index when `pool` is 0 or at least `n_head_demos`.
 pub fn select_head_pool(n_head_demos: usize, pool: usize, seed: u64) -> Result<Vec<usize>> {
     if n_head_demos == 0 {
-        return Err(ApaError::Parameter { name: "head pool", reason: "there are no head-task demos to draw from".into() });
+        return Err(ApaError::Parameter {
+            name: "head pool",
+            reason: "there are no head-task demos to draw from".into(),
+        });
     }
     if pool == 0 || pool >= n_head_demos {
         return Ok((0..n_head_demos).collect());

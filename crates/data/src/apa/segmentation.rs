@@ -26,7 +26,9 @@ pub const CLOSING_STEPS: usize = 3;
 pub enum CutRule {
     #[default]
     GripperAction,
-    GripperQpos { min_drop: f64 },
+    GripperQpos {
+        min_drop: f64,
+    },
 }
 
 /// End (exclusive) of the approach segment of one demo: the index of the step at which the
@@ -41,7 +43,9 @@ pub fn approach_end(demo: &str, actions: &[[f32; 7]], gripper: &[[f32; 2]], rule
     let end = match rule {
         CutRule::GripperAction => {
             if actions[0][6] > 0.0 {
-                return Err(fail("the gripper is commanded closed from the first step, so there is no approach phase".into()));
+                return Err(fail(
+                    "the gripper is commanded closed from the first step, so there is no approach phase".into(),
+                ));
             }
             (1..actions.len()).find(|&t| actions[t - 1][6] <= 0.0 && actions[t][6] > 0.0)
         }
@@ -54,7 +58,8 @@ pub fn approach_end(demo: &str, actions: &[[f32; 7]], gripper: &[[f32; 2]], rule
             }
             let width = |t: usize| f64::from(gripper[t][0]) - f64::from(gripper[t][1]);
             let k = CLOSING_STEPS;
-            (0..gripper.len().saturating_sub(k)).find(|&t| (t..t + k).all(|i| width(i + 1) < width(i)) && width(t) - width(t + k) > min_drop)
+            (0..gripper.len().saturating_sub(k))
+                .find(|&t| (t..t + k).all(|i| width(i + 1) < width(i)) && width(t) - width(t + k) > min_drop)
         }
     };
     match end {
@@ -102,7 +107,11 @@ mod tests {
         for t in 15..=37 {
             g2[t] = [0.0385, -0.0385];
         }
-        assert_eq!(approach_end("d", &a, &g2, CutRule::GripperQpos { min_drop: 1e-3 }).unwrap(), 9, "a low threshold takes the squeeze");
+        assert_eq!(
+            approach_end("d", &a, &g2, CutRule::GripperQpos { min_drop: 1e-3 }).unwrap(),
+            9,
+            "a low threshold takes the squeeze"
+        );
         assert_eq!(approach_end("d", &a, &g2, q).unwrap(), 37);
         // Opening (the width growing) is not a closing.
         let mut g3 = g.clone();

@@ -33,6 +33,9 @@ pub struct PickPlace {
     pub place_orientation: Option<(f64, f64)>,
     /// Where the object's origin should be, relative to the target's, when the gripper opens.
     pub release_offset: [f64; 3],
+    /// After opening, re-centre the open fingers on the object before backing off: a tall object
+    /// released in a narrow container tilts against one finger and is dragged up with it.
+    pub clear_after_release: bool,
     /// Move this far (relative) after opening, before rising.
     pub retreat: [f64; 3],
     /// Rise this far after the retreat.
@@ -70,6 +73,7 @@ impl PickPlace {
             carry_z: 1.10,
             place_orientation: None,
             release_offset: [0.0, 0.0, 0.03],
+            clear_after_release: false,
             retreat: [0.0, 0.0, 0.0],
             rise: 0.08,
             noise: PickNoise::default(),
@@ -88,6 +92,7 @@ enum Stage {
     Carry,
     Lower,
     Open,
+    Clear,
     Retreat,
     Rise,
     Done,
@@ -106,6 +111,8 @@ pub struct PickPlaceSkill {
     object_z_at_grasp: f64,
     regrasps: usize,
     release_at: [f64; 3],
+    /// The object's offset from the hand when the lowering began.
+    held: [f64; 3],
 }
 
 /// Re-grasps allowed after a failed lift.
@@ -135,11 +142,10 @@ impl PickPlaceSkill {
             object_z_at_grasp: 0.0,
             regrasps: 0,
             release_at: [0.0; 3],
+            held: [0.0; 3],
         }
     }
-}
 
-impl PickPlaceSkill {
     /// True (and a re-grasp is due) when the lift left the object near where it was grasped.
     fn lift_failed(&mut self, env: &mut dyn Env) -> Result<bool> {
         let z = env.object_pose(&self.p.object)?.pos[2];
@@ -231,6 +237,7 @@ impl Skill for PickPlaceSkill {
             Stage::Lower => {
                 let obj = env.object_pose(&self.p.object)?.pos;
                 let held = sub(obj, ee);
+                self.held = held;
                 let off = sub(self.release_offset, held);
                 let tgt = env.object_pose(&self.p.target)?.pos;
                 self.stage = Stage::Open;
@@ -243,8 +250,21 @@ impl Skill for PickPlaceSkill {
             }
             Stage::Open => {
                 self.release_at = ee;
+                let obj = env.object_pose(&self.p.object)?.pos;
+                let tgt = env.object_pose(&self.p.target)?;
+                tracing::debug!(?ee, ?obj, ?tgt, "releasing");
+                self.stage = Stage::Clear;
+                Waypoint::hold("open", ee, self.place_rot, OPEN, j.count(12, 16))
+            }
+            Stage::Clear => {
                 self.stage = Stage::Retreat;
-                Waypoint::hold("open", ee, self.place_rot, OPEN, j.count(8, 12))
+                if !self.p.clear_after_release {
+                    return self.next(env, obs, j);
+                }
+                let obj = env.object_pose(&self.p.object)?.pos;
+                let at = [obj[0] - self.held[0], obj[1] - self.held[1], ee[2]];
+                self.release_at = at;
+                Waypoint::to("clear", at, self.place_rot, OPEN).speed(0.3).tol(0.003, 0.1).steps(0, 20)
             }
             Stage::Retreat => {
                 self.stage = Stage::Rise;
@@ -255,6 +275,7 @@ impl Skill for PickPlaceSkill {
             }
             Stage::Rise => {
                 self.stage = Stage::Done;
+                tracing::debug!(obj = ?env.object_pose(&self.p.object)?.pos, "rising");
                 Waypoint::to("rise", [ee[0], ee[1], ee[2] + self.p.rise], self.place_rot, OPEN).speed(0.6 * fast).tol(0.015, 0.2).steps(0, 40)
             }
             Stage::Done => return Ok(None),

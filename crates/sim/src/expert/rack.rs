@@ -20,7 +20,9 @@ pub struct RackPlace {
     pub neck_height: f64,
     /// End-effector z while carrying and rotating.
     pub carry_z: f64,
-    /// The bottle origin's offset from the region centre when the gripper opens.
+    /// The bottle origin's offset from the region centre when the gripper opens. The lowering
+    /// stalls on the boards short of x; a y offset under ~-8 mm is what keeps the bottle on them
+    /// (measured: -19 mm commanded gave 10/12, -28 mm 15/16).
     pub release_offset: [f64; 3],
     /// How far to back off along +x after opening.
     pub retreat_x: f64,
@@ -33,7 +35,7 @@ impl RackPlace {
             region: region.to_string(),
             neck_height: 0.12,
             carry_z: 1.30,
-            release_offset: [-0.013, -0.019, 0.043],
+            release_offset: [-0.013, -0.028, 0.043],
             retreat_x: 0.08,
         }
     }

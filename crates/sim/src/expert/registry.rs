@@ -74,6 +74,7 @@ fn basket(object: &str, grasp_dz: f64, release_h: f64) -> Recipe {
     p.approach_z = 0.22;
     p.carry_z = 0.30;
     p.release_offset = [0.0, 0.0, release_h];
+    p.clear_after_release = true;
     p.rise = 0.10;
     p.noise = PickNoise { grasp_xy: 0.003, grasp_z: 0.002, release_xy: 0.01, release_z: 0.01, height: 0.02, speed_spread: 0.3 };
     Recipe::PickPlace(p)
@@ -161,13 +162,13 @@ fn object_butter() -> Recipe {
     basket("butter_1", 0.003, 0.06)
 }
 fn object_milk() -> Recipe {
-    basket("milk_1", 0.02, 0.10)
+    basket("milk_1", 0.02, 0.085)
 }
 fn object_chocolate_pudding() -> Recipe {
     basket("chocolate_pudding_1", 0.003, 0.06)
 }
 fn object_orange_juice() -> Recipe {
-    basket("orange_juice_1", 0.02, 0.10)
+    basket("orange_juice_1", 0.02, 0.085)
 }
 
 const fn e(suite: &'static str, task: &'static str, set: TaskSet, recipe: fn() -> Recipe) -> Entry {

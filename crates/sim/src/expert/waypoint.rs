@@ -310,6 +310,7 @@ impl<S: Skill> Expert for Scripted<S> {
                 step = self.step,
                 phase = w.name,
                 ee = ?obs.ee_pos,
+                fingers = ?obs.gripper_qpos,
                 target = ?w.pos,
                 pos_err = dist(obs.ee_pos, w.pos),
                 rot_err = rotation_error(&ee_rot, &w.rot).norm(),

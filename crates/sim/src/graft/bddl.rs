@@ -53,7 +53,8 @@ fn first_word(s: &str) -> &str {
 
 /// The range of a top-level group and its body (the text after the keyword).
 fn section<'t>(text: &'t str, groups: &[(String, Range<usize>)], kw: &str) -> GraftResult<(Range<usize>, &'t str)> {
-    let (_, r) = groups.iter().find(|(k, _)| k == kw).ok_or_else(|| GraftError::Bddl(format!("no ({kw} ...) section")))?;
+    let (_, r) =
+        groups.iter().find(|(k, _)| k == kw).ok_or_else(|| GraftError::Bddl(format!("no ({kw} ...) section")))?;
     Ok((r.clone(), &text[r.start + 1 + kw.len()..r.end - 1]))
 }
 
@@ -82,7 +83,8 @@ fn parse_typed_list(body: &str, what: &str) -> GraftResult<Vec<(Vec<String>, Str
     let mut toks = body.split_whitespace();
     while let Some(t) = toks.next() {
         if t == "-" {
-            let cat = toks.next().ok_or_else(|| GraftError::Bddl(format!("({what} ...) ends with '-' and no category")))?;
+            let cat =
+                toks.next().ok_or_else(|| GraftError::Bddl(format!("({what} ...) ends with '-' and no category")))?;
             out.push((std::mem::take(&mut names), cat.to_string()));
         } else {
             names.push(t.to_string());
@@ -141,7 +143,11 @@ fn bddl_number(s: &str) -> GraftResult<f64> {
 
 /// The region an object starts in by `(On object <target>_<region>)`: (full key, target, the
 /// region entry's range in `text`). `None` when it starts on another object.
-fn init_region_of(text: &str, groups: &[(String, Range<usize>)], object: &str) -> GraftResult<Option<(String, String, Range<usize>)>> {
+fn init_region_of(
+    text: &str,
+    groups: &[(String, Range<usize>)],
+    object: &str,
+) -> GraftResult<Option<(String, String, Range<usize>)>> {
     let (_, init) = section(text, groups, ":init")?;
     let place = children(init).into_iter().find_map(|(_, r)| {
         let w: Vec<&str> = init[r.start + 1..r.end - 1].split_whitespace().collect();
@@ -177,7 +183,10 @@ pub fn init_region_yaw(bddl: &str, object: &str) -> GraftResult<Option<[f64; 2]>
         .skip(1)
         .collect();
     if nums.len() != 2 {
-        return Err(GraftError::Bddl(format!("the init region of {object}: :yaw_rotation needs two numbers, found {}", nums.len())));
+        return Err(GraftError::Bddl(format!(
+            "the init region of {object}: :yaw_rotation needs two numbers, found {}",
+            nums.len()
+        )));
     }
     let yaw = [bddl_number(nums[0])?, bddl_number(nums[1])?];
     Ok((yaw != [0.0, 0.0]).then_some(yaw))
@@ -199,7 +208,13 @@ pub const GRAFT_REGION: &str = "apa_graft_region";
 /// Builds the grafted scene's BDDL (module docs). `tail_yaw` (from [`init_region_yaw`] of the
 /// tail task) gives the tail object its task's orientation range through a copy of the head
 /// object's init region; `language` replaces the `:language` line.
-pub fn graft_bddl(head_bddl: &str, head_object: &str, tail_category: &str, tail_yaw: Option<[f64; 2]>, language: &str) -> GraftResult<BddlGraft> {
+pub fn graft_bddl(
+    head_bddl: &str,
+    head_object: &str,
+    tail_category: &str,
+    tail_yaw: Option<[f64; 2]>,
+    language: &str,
+) -> GraftResult<BddlGraft> {
     let bad = |m: String| GraftError::Bddl(m);
     if tail_category.is_empty() || !tail_category.bytes().all(is_word) {
         return Err(bad(format!("'{tail_category}' is not a LIBERO object category")));
@@ -230,7 +245,8 @@ pub fn graft_bddl(head_bddl: &str, head_object: &str, tail_category: &str, tail_
     if let Some(yaw) = tail_yaw {
         if let Some((place, target, r)) = init_region_of(head_bddl, &groups, head_object)? {
             let entry = &head_bddl[r.start + 1..r.end - 1];
-            let kept: Vec<&str> = children(entry).into_iter().filter(|(k, _)| k != ":yaw_rotation").map(|(_, sr)| &entry[sr]).collect();
+            let kept: Vec<&str> =
+                children(entry).into_iter().filter(|(k, _)| k != ":yaw_rotation").map(|(_, sr)| &entry[sr]).collect();
             let region = format!(
                 "  ({GRAFT_REGION}\n          {}\n          (:yaw_rotation (\n              ({:?} {:?})\n            )\n          )\n      )\n    ",
                 kept.join("\n          "),
@@ -353,7 +369,20 @@ mod tests {
         // The regions are untouched, the text still parses into the same sections.
         let g2 = top_groups(t).unwrap();
         let kws: Vec<&str> = g2.iter().map(|(k, _)| k.as_str()).collect();
-        assert_eq!(kws, ["problem", ":domain", ":language", ":regions", ":fixtures", ":objects", ":obj_of_interest", ":init", ":goal"]);
+        assert_eq!(
+            kws,
+            [
+                "problem",
+                ":domain",
+                ":language",
+                ":regions",
+                ":fixtures",
+                ":objects",
+                ":obj_of_interest",
+                ":init",
+                ":goal"
+            ]
+        );
     }
 
     #[test]
@@ -374,7 +403,8 @@ mod tests {
 
     #[test]
     fn the_tail_yaw_range_travels_in_a_copied_region() {
-        let g = graft_bddl(HEAD, "akita_black_bowl_1", "wine_bottle", Some([0.5, 1.0]), "approach the wine bottle").unwrap();
+        let g = graft_bddl(HEAD, "akita_black_bowl_1", "wine_bottle", Some([0.5, 1.0]), "approach the wine bottle")
+            .unwrap();
         assert!(g.yaw_applied);
         assert!(g.text.contains("(On wine_bottle_1 main_table_apa_graft_region)"), "{}", g.text);
         assert_eq!(init_region_yaw(&g.text, "wine_bottle_1").unwrap(), Some([0.5, 1.0]));

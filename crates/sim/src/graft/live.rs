@@ -64,7 +64,14 @@ pub struct GraftStart {
 /// 4. the fixture poses of the head demo's episode written into the model; then the state is set.
 ///
 /// The settle steps leave the gripper command saturated open, as in the recorded demos.
-pub fn start_graft(env: &mut dyn Env, layout: &SceneLayout, src: &GraftSource<'_>, tail_instance: &str, seed: u64, settle: usize) -> Result<GraftStart> {
+pub fn start_graft(
+    env: &mut dyn Env,
+    layout: &SceneLayout,
+    src: &GraftSource<'_>,
+    tail_instance: &str,
+    seed: u64,
+    settle: usize,
+) -> Result<GraftStart> {
     let tail_joint = object_free_joint(layout, tail_instance)?;
     let mut found = None;
     for k in 0..PLACEMENT_TRIES {
@@ -81,14 +88,22 @@ pub fn start_graft(env: &mut dyn Env, layout: &SceneLayout, src: &GraftSource<'_
         }
     }
     let Some((placed, placed_pose, placement_tries)) = found else {
-        return Err(SimError::Invalid(format!("{tail_instance} tipped over while settling in {PLACEMENT_TRIES} sampled placements")));
+        return Err(SimError::Invalid(format!(
+            "{tail_instance} tipped over while settling in {PLACEMENT_TRIES} sampled placements"
+        )));
     };
     let head_joint = object_free_joint(src.head_layout, src.head_object)?;
     let head_pose = free_joint_pose(src.head_layout, src.init_state, head_joint)?;
-    let drop: Vec<&str> = src.head_layout.object(src.head_object).map(|o| o.joints.iter().map(String::as_str).collect()).unwrap_or_default();
-    let keep: Vec<&str> = layout.object(tail_instance).map(|o| o.joints.iter().map(String::as_str).collect()).unwrap_or_default();
+    let drop: Vec<&str> = src
+        .head_layout
+        .object(src.head_object)
+        .map(|o| o.joints.iter().map(String::as_str).collect())
+        .unwrap_or_default();
+    let keep: Vec<&str> =
+        layout.object(tail_instance).map(|o| o.joints.iter().map(String::as_str).collect()).unwrap_or_default();
     let mut state = map_state_by_joint_name(src.head_layout, src.init_state, layout, &placed, &keep, &drop)?;
-    let tail_pose = Pose { pos: [head_pose.pos[0], head_pose.pos[1], placed_pose.pos[2]], quat_wxyz: placed_pose.quat_wxyz };
+    let tail_pose =
+        Pose { pos: [head_pose.pos[0], head_pose.pos[1], placed_pose.pos[2]], quat_wxyz: placed_pose.quat_wxyz };
     set_free_joint(layout, &mut state, tail_joint, &tail_pose)?;
     let fixture_poses = layout
         .fixtures

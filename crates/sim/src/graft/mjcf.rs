@@ -37,10 +37,16 @@ pub fn body_pose_in_mjcf(xml: &str, name: &str) -> GraftResult<Pose> {
             continue;
         }
         if let Some(other) = ["euler", "axisangle", "xyaxes", "zaxis"].into_iter().find(|k| attr(tag, k).is_some()) {
-            return Err(GraftError::Mjcf(format!("body {name}: orientation given as '{other}'; only quat is supported")));
+            return Err(GraftError::Mjcf(format!(
+                "body {name}: orientation given as '{other}'; only quat is supported"
+            )));
         }
-        let pos = attr(tag, "pos").map(|v| floats::<3>(v, &format!("body {name} pos"))).transpose()?.unwrap_or([0.0; 3]);
-        let quat = attr(tag, "quat").map(|v| floats::<4>(v, &format!("body {name} quat"))).transpose()?.unwrap_or([1.0, 0.0, 0.0, 0.0]);
+        let pos =
+            attr(tag, "pos").map(|v| floats::<3>(v, &format!("body {name} pos"))).transpose()?.unwrap_or([0.0; 3]);
+        let quat = attr(tag, "quat")
+            .map(|v| floats::<4>(v, &format!("body {name} quat")))
+            .transpose()?
+            .unwrap_or([1.0, 0.0, 0.0, 0.0]);
         return Ok(Pose { pos, quat_wxyz: quat });
     }
     Err(GraftError::Mjcf(format!("no <body name=\"{name}\"> in the model")))

@@ -13,7 +13,10 @@ fn slices(layout: &SceneLayout, name: &str, what: &str) -> GraftResult<(Range<us
     let q = 1 + j.qpos_addr..1 + j.qpos_addr + j.nq;
     let v = 1 + layout.nq + j.dof_addr..1 + layout.nq + j.dof_addr + j.nv;
     if q.end > 1 + layout.nq || v.end > layout.state_len() {
-        return Err(GraftError::State(format!("joint {name} lies outside the {what} layout (nq {}, nv {})", layout.nq, layout.nv)));
+        return Err(GraftError::State(format!(
+            "joint {name} lies outside the {what} layout (nq {}, nv {})",
+            layout.nq, layout.nv
+        )));
     }
     Ok((q, v))
 }
@@ -49,10 +52,16 @@ pub fn map_state_by_joint_name(
     let mut carried = HashSet::new();
     for j in dst.joints.iter().filter(|j| !keep.contains(&j.name.as_str())) {
         let s = src.joint(&j.name).ok_or_else(|| {
-            GraftError::State(format!("joint {} of the grafted scene has no counterpart in the source scene and is not kept", j.name))
+            GraftError::State(format!(
+                "joint {} of the grafted scene has no counterpart in the source scene and is not kept",
+                j.name
+            ))
         })?;
         if (s.kind, s.nq, s.nv) != (j.kind, j.nq, j.nv) {
-            return Err(GraftError::State(format!("joint {} is {:?} in the source scene but {:?} in the grafted one", j.name, s.kind, j.kind)));
+            return Err(GraftError::State(format!(
+                "joint {} is {:?} in the source scene but {:?} in the grafted one",
+                j.name, s.kind, j.kind
+            )));
         }
         let (sq, sv) = slices(src, &j.name, "source")?;
         let (dq, dv) = slices(dst, &j.name, "destination")?;
@@ -60,8 +69,13 @@ pub fn map_state_by_joint_name(
         out[dv].copy_from_slice(&src_state[sv]);
         carried.insert(j.name.as_str());
     }
-    if let Some(lost) = src.joints.iter().find(|j| !carried.contains(j.name.as_str()) && !drop.contains(&j.name.as_str())) {
-        return Err(GraftError::State(format!("joint {} of the source scene has no place in the grafted scene", lost.name)));
+    if let Some(lost) =
+        src.joints.iter().find(|j| !carried.contains(j.name.as_str()) && !drop.contains(&j.name.as_str()))
+    {
+        return Err(GraftError::State(format!(
+            "joint {} of the source scene has no place in the grafted scene",
+            lost.name
+        )));
     }
     Ok(out)
 }
@@ -112,14 +126,26 @@ mod tests {
                 JointKind::Ball => (4, 3),
                 _ => (1, 1),
             };
-            out.push(JointSlot { name: name.to_string(), kind: *kind, qpos_addr: q, nq, dof_addr: v, nv, body: format!("{name}_body") });
+            out.push(JointSlot {
+                name: name.to_string(),
+                kind: *kind,
+                qpos_addr: q,
+                nq,
+                dof_addr: v,
+                nv,
+                body: format!("{name}_body"),
+            });
             q += nq;
             v += nv;
         }
         let objects = joints
             .iter()
             .filter(|(_, k)| *k == JointKind::Free)
-            .map(|(n, _)| SceneObject { name: n.trim_end_matches("_joint0").into(), root_body: format!("{n}_body"), joints: vec![n.to_string()] })
+            .map(|(n, _)| SceneObject {
+                name: n.trim_end_matches("_joint0").into(),
+                root_body: format!("{n}_body"),
+                joints: vec![n.to_string()],
+            })
             .collect();
         SceneLayout { joints: out, objects, fixtures: vec![], nq: q, nv: v }
     }
@@ -144,8 +170,22 @@ mod tests {
     fn maps_by_name_across_a_swapped_object() {
         // Head: robot, bowl (head object), cookies, plate, drawer. Graft: ketchup where the bowl was
         // removed, added at the end, so everything after it shifts by one free joint.
-        let head = layout(&[("arm", Hinge), ("finger", Slide), ("bowl_joint0", Free), ("cookies_joint0", Free), ("plate_joint0", Free), ("drawer", Slide)]);
-        let graft = layout(&[("arm", Hinge), ("finger", Slide), ("cookies_joint0", Free), ("plate_joint0", Free), ("ketchup_joint0", Free), ("drawer", Slide)]);
+        let head = layout(&[
+            ("arm", Hinge),
+            ("finger", Slide),
+            ("bowl_joint0", Free),
+            ("cookies_joint0", Free),
+            ("plate_joint0", Free),
+            ("drawer", Slide),
+        ]);
+        let graft = layout(&[
+            ("arm", Hinge),
+            ("finger", Slide),
+            ("cookies_joint0", Free),
+            ("plate_joint0", Free),
+            ("ketchup_joint0", Free),
+            ("drawer", Slide),
+        ]);
         assert_eq!(head.state_len(), graft.state_len(), "same length, different order");
         let hs = state(&head, 0.0);
         let gs = state(&graft, 10_000.0);
@@ -183,10 +223,14 @@ mod tests {
         assert!(e.contains("ketchup_joint0"), "{e}");
         let e = map_state_by_joint_name(&head, &hs, &graft, &gs, &["ketchup_joint0"], &[]).unwrap_err().to_string();
         assert!(e.contains("bowl_joint0"), "{e}");
-        let e = map_state_by_joint_name(&head, &hs[1..], &graft, &gs, &["ketchup_joint0"], &["bowl_joint0"]).unwrap_err().to_string();
+        let e = map_state_by_joint_name(&head, &hs[1..], &graft, &gs, &["ketchup_joint0"], &["bowl_joint0"])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("source state has"), "{e}");
         let other = layout(&[("arm", Slide), ("ketchup_joint0", Free)]);
-        let e = map_state_by_joint_name(&head, &hs, &other, &state(&other, 0.0), &["ketchup_joint0"], &["bowl_joint0"]).unwrap_err().to_string();
+        let e = map_state_by_joint_name(&head, &hs, &other, &state(&other, 0.0), &["ketchup_joint0"], &["bowl_joint0"])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("joint arm"), "{e}");
         assert!(free_joint_pose(&head, &hs, "arm").is_err());
         assert!(object_free_joint(&head, "ketchup").is_err());

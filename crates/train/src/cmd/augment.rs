@@ -95,7 +95,11 @@ fn load_records(out: &Path, task: &data::tasks::Task) -> Result<BTreeMap<usize, 
     for e in std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))? {
         let p = e?.path();
         let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
-        let Some(c) = name.strip_prefix("attempt_").and_then(|n| n.strip_suffix(".json")).and_then(|n| n.parse::<usize>().ok()) else { continue };
+        let Some(c) =
+            name.strip_prefix("attempt_").and_then(|n| n.strip_suffix(".json")).and_then(|n| n.parse::<usize>().ok())
+        else {
+            continue;
+        };
         let r: Record = read_json(&p)?;
         // A kept attempt whose demo part is missing is redone.
         if !r.kept() || parts.is_finished(c) {
@@ -106,7 +110,8 @@ fn load_records(out: &Path, task: &data::tasks::Task) -> Result<BTreeMap<usize, 
 }
 
 fn summarize(task: &data::tasks::Task, instruction: &str, recs: &[&Record]) -> TailSummary {
-    let mut s = TailSummary { task: task.id(), instruction: instruction.to_string(), tried: recs.len(), ..Default::default() };
+    let mut s =
+        TailSummary { task: task.id(), instruction: instruction.to_string(), tried: recs.len(), ..Default::default() };
     for r in recs {
         s.kept_by_drop_rule += usize::from(r.verdict_drop_rule.kept_len().is_some());
         s.kept_by_cut_rule += usize::from(r.verdict_cut_rule.kept_len().is_some());
@@ -149,7 +154,8 @@ fn print_report(m: &Manifest) {
         );
     }
     let (kept, tried): (usize, usize) = m.tails.iter().fold((0, 0), |a, t| (a.0 + t.kept, a.1 + t.tried));
-    let (kd, kc): (usize, usize) = m.tails.iter().fold((0, 0), |a, t| (a.0 + t.kept_by_drop_rule, a.1 + t.kept_by_cut_rule));
+    let (kd, kc): (usize, usize) =
+        m.tails.iter().fold((0, 0), |a, t| (a.0 + t.kept_by_drop_rule, a.1 + t.kept_by_cut_rule));
     println!("{kept} augmented demos from {tried} grafts; of these grafts the drop rule keeps {kd}, the cut rule {kc} (configured: {:?})", m.settings.disturbance);
     if let Some(s) = &m.contact_sheet {
         println!("contact sheet: {}", s.display());
@@ -175,15 +181,29 @@ fn prepare_scenes(w: &mut Worker, plan: &Plan, out: &Path) -> Result<Scenes> {
     let mut pairs = HashMap::new();
     for (k, tail) in plan.tails.iter().enumerate() {
         let tail_bddl = w.task_bddl(tail.task)?;
-        let yaw = sim::graft::init_region_yaw(&tail_bddl, tail.task.primary_object).with_context(|| format!("BDDL of {}", tail.task.id()))?;
+        let yaw = sim::graft::init_region_yaw(&tail_bddl, tail.task.primary_object)
+            .with_context(|| format!("BDDL of {}", tail.task.id()))?;
         for h in &plan.heads {
             let Some(scene) = heads.get(&h.id()) else { continue };
-            let g = sim::graft::graft_bddl(&scene.info.bddl_content, h.primary_object, &tail.category, yaw, &tail.instruction)
-                .with_context(|| format!("grafting {} into {}", tail.task.primary_object, h.id()))?;
+            let g = sim::graft::graft_bddl(
+                &scene.info.bddl_content,
+                h.primary_object,
+                &tail.category,
+                yaw,
+                &tail.instruction,
+            )
+            .with_context(|| format!("grafting {} into {}", tail.task.primary_object, h.id()))?;
             let path = bddl_dir.join(format!("{}+{}.bddl", h.name, tail.task.name));
             crate::rundir::write_atomic(&path, g.text.as_bytes())?;
             let path = std::fs::canonicalize(&path).unwrap_or(path);
-            tracing::info!("{}: {} as {} (yaw range {:?}, applied {})", path.display(), tail.category, g.tail_instance, yaw, g.yaw_applied);
+            tracing::info!(
+                "{}: {} as {} (yaw range {:?}, applied {})",
+                path.display(),
+                tail.category,
+                g.tail_instance,
+                yaw,
+                g.yaw_applied
+            );
             pairs.insert((h.id(), k), Pair { head_task: h, bddl_path: path, tail_instance: g.tail_instance });
         }
     }
@@ -236,7 +256,11 @@ pub fn run(a: Args) -> Result<()> {
                 m.contact_sheet = Some(sheet_path.clone());
                 write_json_atomic(&manifest_path, &m)?;
             }
-            println!("{} is up to date ({} files); nothing to do", out.display(), m.tails.iter().filter(|t| t.file.is_some()).count());
+            println!(
+                "{} is up to date ({} files); nothing to do",
+                out.display(),
+                m.tails.iter().filter(|t| t.file.is_some()).count()
+            );
             print_report(&m);
             return Ok(());
         }
@@ -268,7 +292,8 @@ pub fn run(a: Args) -> Result<()> {
     );
 
     let exe = std::env::current_exe().context("locating the vla executable")?;
-    let mut workers: Vec<Worker> = (0..cfg.apa.workers).map(|i| Worker::new(exe.clone(), i, cfg.apa.image_size, cfg.apa.fast_render)).collect();
+    let mut workers: Vec<Worker> =
+        (0..cfg.apa.workers).map(|i| Worker::new(exe.clone(), i, cfg.apa.image_size, cfg.apa.fast_render)).collect();
     let mut records: Vec<BTreeMap<usize, Record>> = Vec::new();
     let mut done_tails = vec![false; plan.tails.len()];
     for (k, t) in plan.tails.iter().enumerate() {
@@ -284,12 +309,17 @@ pub fn run(a: Args) -> Result<()> {
     if done_tails.iter().all(|&d| d) {
         tracing::info!("every tail file exists; rebuilding the manifest only");
     }
-    let (heads, pairs) = if done_tails.iter().all(|&d| d) { (HashMap::new(), HashMap::new()) } else { prepare_scenes(&mut workers[0], &plan, &out)? };
+    let (heads, pairs) = if done_tails.iter().all(|&d| d) {
+        (HashMap::new(), HashMap::new())
+    } else {
+        prepare_scenes(&mut workers[0], &plan, &out)?
+    };
 
     let limit = if settings.max_tries == 0 { plan.pool.len() } else { settings.max_tries.min(plan.pool.len()) };
     let kept_of = |r: &BTreeMap<usize, Record>| r.values().filter(|x| x.kept()).count();
     let total = (plan.tails.len() * settings.n_aug) as u64;
-    let initial: usize = records.iter().zip(&done_tails).map(|(r, &d)| if d { settings.n_aug } else { kept_of(r) }).sum();
+    let initial: usize =
+        records.iter().zip(&done_tails).map(|(r, &d)| if d { settings.n_aug } else { kept_of(r) }).sum();
     let bar = ProgressBar::new(total).with_position(initial as u64);
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} grafts kept {elapsed_precise} eta {eta} {msg}")?);
     let dropped = Mutex::new(records.iter().flat_map(|r| r.values()).filter(|x| !x.kept()).count());
@@ -356,7 +386,9 @@ pub fn run(a: Args) -> Result<()> {
                     })
                 })
                 .collect();
-            hs.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked")))).collect()
+            hs.into_iter()
+                .map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked"))))
+                .collect()
         });
         for r in outcome {
             r?;
@@ -382,7 +414,13 @@ pub fn run(a: Args) -> Result<()> {
                 bail!("{}: demo parts {finished:?} do not match the kept attempts {kept:?}", parts.dir().display());
             }
             if summary.kept < settings.n_aug {
-                tracing::warn!("{}: only {} of {} grafts kept after {} attempts", t.task.id(), summary.kept, settings.n_aug, summary.tried);
+                tracing::warn!(
+                    "{}: only {} of {} grafts kept after {} attempts",
+                    t.task.id(),
+                    summary.kept,
+                    settings.n_aug,
+                    summary.tried
+                );
             }
             if !kept.is_empty() {
                 let header = parts.open(kept[0])?.header().clone();

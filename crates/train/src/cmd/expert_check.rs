@@ -80,6 +80,10 @@ fn parse_tasks(spec: &str) -> Result<Vec<(String, String)>> {
         "core" => Ok(own(tasks_in(TaskSet::Core))),
         "pretrain" => Ok(own(tasks_in(TaskSet::Pretrain))),
         "all" => Ok(own(supported_tasks())),
+        core if core.starts_with("core:") => {
+            let tasks = data::task_set::parse_task_set(core).with_context(|| "--tasks".to_string())?;
+            Ok(tasks.iter().map(|t| (t.suite.as_str().to_string(), t.name.to_string())).collect())
+        }
         list => {
             let mut out = Vec::new();
             for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
@@ -343,6 +347,8 @@ mod tests {
         assert_eq!(t[0], ("libero_goal".to_string(), "put_the_wine_bottle_on_the_rack".to_string()));
         assert_eq!(t[1].0, "libero_goal");
         assert!(parse_tasks("no_such_task").is_err());
+        assert_eq!(parse_tasks("core:6").unwrap(), [("libero_goal".to_string(), "push_the_plate_to_the_front_of_the_stove".to_string())]);
+        assert!(parse_tasks("core:11").is_err());
         assert!(parse_tasks(" , ").is_err());
     }
 

@@ -100,14 +100,20 @@ impl Worker {
     }
 
     /// Opens `suite/task` (optionally an edited scene) in this worker's process.
-    pub fn open(&mut self, task: &data::tasks::Task, bddl: Option<&Path>, wrist: bool) -> Result<(&mut RemoteEnv, &SceneLayout)> {
+    pub fn open(
+        &mut self,
+        task: &data::tasks::Task,
+        bddl: Option<&Path>,
+        wrist: bool,
+    ) -> Result<(&mut RemoteEnv, &SceneLayout)> {
         let key = bddl.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(task.id()));
         let reuse = self.env.as_ref().is_some_and(|(k, e, _)| *k == key && e.info().wrist == wrist);
         if !reuse {
             let opts = self.opts(bddl, wrist);
             let mut env = match self.env.take() {
                 Some((_, mut e, _)) => {
-                    e.reopen(task.suite.as_str(), task.name, &opts).with_context(|| format!("opening {} in worker {}", key.display(), self.id))?;
+                    e.reopen(task.suite.as_str(), task.name, &opts)
+                        .with_context(|| format!("opening {} in worker {}", key.display(), self.id))?;
                     e
                 }
                 None => RemoteEnv::spawn(&self.exe, &["sim-worker"], self.id, task.suite.as_str(), task.name, &opts)
@@ -156,8 +162,14 @@ impl Worker {
             let ctx = || format!("{} {}", seg.file.display(), seg.demo_name);
             let actions = r.actions(seg.demo).with_context(ctx)?;
             let p = r.proprio(seg.demo).with_context(ctx)?;
-            let src_ee: Vec<[f64; 3]> = p.ee_states.iter().take(seg.end + 1).map(|e| [e[0], e[1], e[2]].map(f64::from)).collect();
-            (r.init_state(seg.demo).with_context(ctx)?, r.model_file(seg.demo).with_context(ctx)?, actions[..seg.end].to_vec(), src_ee)
+            let src_ee: Vec<[f64; 3]> =
+                p.ee_states.iter().take(seg.end + 1).map(|e| [e[0], e[1], e[2]].map(f64::from)).collect();
+            (
+                r.init_state(seg.demo).with_context(ctx)?,
+                r.model_file(seg.demo).with_context(ctx)?,
+                actions[..seg.end].to_vec(),
+                src_ee,
+            )
         };
         let mut rec = Record {
             tail_task: tail.task.id(),
@@ -183,16 +195,24 @@ impl Worker {
         let kept = {
             let (env, layout) = self.open(pair.head_task, Some(&pair.bddl_path), seg.wrist)?;
             let layout = layout.clone();
-            let src = GraftSource { head_layout: &head.layout, head_object: pair.head_task.primary_object, init_state: &init_state, model_xml: &model_xml };
+            let src = GraftSource {
+                head_layout: &head.layout,
+                head_object: pair.head_task.primary_object,
+                init_state: &init_state,
+                model_xml: &model_xml,
+            };
             let start = start_graft(env, &layout, &src, &pair.tail_instance, seed, SETTLE)?;
             rec.tail_start = start.tail_pose.pos;
             rec.head_start = start.head_pose.pos;
             rec.placement_tries = start.placement_tries;
             let r = replay(env, start.obs.clone(), &actions, &pair.tail_instance)?;
             let ee = r.ee_pos();
-            let dist = |a: [f64; 3], b: [f64; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+            let dist = |a: [f64; 3], b: [f64; 3]| {
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+            };
             rec.touched_at = first_disturbance(&r.object_pos, s.disturbance_m);
-            rec.deflected_at = if s.path_deviation_m > 0.0 { first_deviation(&ee, &src_ee, s.path_deviation_m) } else { None };
+            rec.deflected_at =
+                if s.path_deviation_m > 0.0 { first_deviation(&ee, &src_ee, s.path_deviation_m) } else { None };
             rec.disturbed_at = earliest(rec.touched_at, rec.deflected_at);
             rec.max_displacement_m = r.object_pos.iter().map(|&p| dist(p, r.object_pos[0])).fold(0.0, f64::max);
             rec.max_path_deviation_m = ee.iter().zip(&src_ee).map(|(&a, &b)| dist(a, b)).fold(0.0, f64::max);
@@ -231,7 +251,15 @@ fn image(size: usize, data: &[u8]) -> Result<Image> {
 }
 
 /// The first `len` steps of a replay as a LIBERO-layout demo with the APA attributes.
-fn demo_of(r: &sim::graft::Replay, actions: &[[f32; 7]], len: usize, init_state: Vec<f64>, model_file: String, rec: &Record, tail_instance: &str) -> Result<Demo> {
+fn demo_of(
+    r: &sim::graft::Replay,
+    actions: &[[f32; 7]],
+    len: usize,
+    init_state: Vec<f64>,
+    model_file: String,
+    rec: &Record,
+    tail_instance: &str,
+) -> Result<Demo> {
     let mut d = Demo { init_state, model_file, ..Default::default() };
     let mut wrist = Vec::new();
     for ((o, a), s) in r.obs.iter().zip(actions).zip(&r.states).take(len) {

@@ -187,8 +187,13 @@ pub fn build(cfg: &Config) -> Result<Plan> {
     let mut tails = Vec::new();
     for &i in &split.tail {
         let task = tasks[i];
-        let target = parse_instruction(task.instruction).with_context(|| format!("tail task {}", task.id()))?.target_object;
-        tails.push(TailTask { task, category: object_category(task.primary_object).to_string(), instruction: format_augmented(&target) });
+        let target =
+            parse_instruction(task.instruction).with_context(|| format!("tail task {}", task.id()))?.target_object;
+        tails.push(TailTask {
+            task,
+            category: object_category(task.primary_object).to_string(),
+            instruction: format_augmented(&target),
+        });
     }
     let orders = candidate_order(pool.len(), tails.len(), cfg.apa.n_aug, cfg.apa.seed)?;
     Ok(Plan { heads, tails, pool, orders, unsegmented })

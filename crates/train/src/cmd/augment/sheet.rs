@@ -35,8 +35,13 @@ pub fn write(files: &[PathBuf], path: &Path) -> Result<Vec<Row>> {
         let extra = r.demo_extra(0)?;
         let head_file = PathBuf::from(text(&extra, "apa_head_file", f)?);
         let head_demo = text(&extra, "apa_head_demo", f)?;
-        let h = DatasetReader::open(&head_file).with_context(|| format!("opening the source file {}", head_file.display()))?;
-        let hi = h.demo_names().iter().position(|n| *n == head_demo).with_context(|| format!("{} has no {head_demo}", head_file.display()))?;
+        let h = DatasetReader::open(&head_file)
+            .with_context(|| format!("opening the source file {}", head_file.display()))?;
+        let hi = h
+            .demo_names()
+            .iter()
+            .position(|n| *n == head_demo)
+            .with_context(|| format!("{} has no {head_demo}", head_file.display()))?;
         let len = r.demo_len(0)?;
         let steps = [0, len / 2, len.saturating_sub(1)];
         let src = steps.iter().map(|&t| h.frame(hi, t)).collect::<std::result::Result<Vec<_>, _>>()?;
@@ -48,7 +53,8 @@ pub fn write(files: &[PathBuf], path: &Path) -> Result<Vec<Row>> {
         bail!("no augmented demos to show");
     }
     let size = tiles[0].0[0].w;
-    let refs: Vec<(Vec<&Image>, Vec<&Image>)> = tiles.iter().map(|(s, g)| (s.iter().collect(), g.iter().collect())).collect();
+    let refs: Vec<(Vec<&Image>, Vec<&Image>)> =
+        tiles.iter().map(|(s, g)| (s.iter().collect(), g.iter().collect())).collect();
     let layout = SheetLayout { scale: scale_for(size, 160), ..Default::default() };
     let img = compose(&refs, layout)?;
     let rgb = image::RgbImage::from_raw(img.w as u32, img.h as u32, img.data).context("contact sheet buffer size")?;
