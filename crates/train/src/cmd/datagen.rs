@@ -3,8 +3,12 @@
 //!
 //! Every demo starts from a freshly sampled layout (LIBERO's placement sampler, seeded) plus a
 //! small seeded perturbation of the arm joints — never from the task's 50 official init states,
-//! which are held out for closed-loop evaluation; a layout whose objects all sit within 1 cm of an
-//! official one is refused. Only rollouts the environment's own success predicate accepts are kept.
+//! which are held out for closed-loop evaluation. A sampled layout whose movable objects all sit
+//! within `--official-tolerance` (2 mm) of one official init state's is refused as a replay of it;
+//! every kept demo stores that distance (`nearest_official_init_m`). The test cannot be looser:
+//! LIBERO-Object samples each object in a ~2 cm range, so at 1 cm almost every layout of e.g. the
+//! alphabet-soup task "matches" some official one (measured: 6 of 6 sampled layouts).
+//! Only rollouts the environment's own success predicate accepts are kept.
 //! Each finished demo is its own part file (atomic rename), so a killed run continues where it
 //! stopped; parts are merged into the task file when all its demos exist.
 use anyhow::{bail, Context, Result};
@@ -52,6 +56,10 @@ pub struct Args {
     /// Standard deviation (rad) of the seeded perturbation of the 7 arm joints at the start.
     #[arg(long, default_value_t = 0.02)]
     pub joint_noise: f64,
+    /// Refuse a sampled layout whose movable objects are all within this distance (m) of one
+    /// official init state's.
+    #[arg(long, default_value_t = 0.002)]
+    pub official_tolerance: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -119,10 +127,14 @@ fn official_layouts(env: &mut dyn Env) -> Result<Vec<Vec<[f64; 2]>>> {
     Ok(out)
 }
 
-fn matches_official(layout: &[[f64; 2]], official: &[Vec<[f64; 2]>]) -> bool {
-    official.iter().any(|o| {
-        o.len() == layout.len() && o.iter().zip(layout).all(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]) < 0.01)
-    })
+/// How close a layout comes to an official one: the minimum over official layouts (with the same
+/// objects) of the largest per-object xy distance; infinity when none is comparable.
+fn distance_to_official(layout: &[[f64; 2]], official: &[Vec<[f64; 2]>]) -> f64 {
+    official
+        .iter()
+        .filter(|o| o.len() == layout.len())
+        .map(|o| o.iter().zip(layout).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max))
+        .fold(f64::INFINITY, f64::min)
 }
 
 struct Worker {
@@ -160,7 +172,13 @@ fn image_of(obs: &sim::Observation) -> Result<Image> {
 fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64, a: &Args) -> Result<Attempt> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     env.reset(&Reset::Sampled(seed))?;
-    if matches_official(&object_xy(env)?, official) {
+    let layout = object_xy(env)?;
+    let nearest = distance_to_official(&layout, official);
+    if nearest < a.official_tolerance {
+        tracing::info!(
+            "{}: sampled layout (seed {seed}) is within {nearest:.4} m of an official init state; refused",
+            task.id()
+        );
         return Ok(Attempt::RefusedOfficialLayout);
     }
     // Perturb the arm joints (qpos[0..7] follow the time entry) and let the scene settle.
@@ -202,6 +220,18 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
         env.step(&NOOP)?;
     }
     if !expert.finished() || !env.check_success()? || d.actions.is_empty() {
+        let names = env.info().obj_of_interest.clone();
+        let objects: Vec<String> = names
+            .iter()
+            .filter_map(|o| env.object_pose(o).ok().map(|p| format!("{o} {:.3?}", p.pos)))
+            .collect();
+        tracing::warn!(
+            "{}: rollout (seed {seed}) failed after {} steps (expert finished: {}); final {}",
+            task.id(),
+            d.actions.len(),
+            expert.finished(),
+            objects.join(", ")
+        );
         return Ok(Attempt::Failed);
     }
     if let Some(last) = d.dones.last_mut() {
@@ -212,6 +242,9 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
     }
     d.extra.insert("source_seed".into(), AttrValue::Int(seed as i64));
     d.extra.insert("flag_matches_official_init".into(), AttrValue::Bool(false));
+    if nearest.is_finite() {
+        d.extra.insert("nearest_official_init_m".into(), AttrValue::Float(nearest));
+    }
     d.extra.insert("expert".into(), AttrValue::Text(format!("sim::expert/{}", task.name)));
     Ok(Attempt::Kept(Box::new(d)))
 }
@@ -335,4 +368,22 @@ pub fn run(a: Args) -> Result<()> {
         "image_size": a.image_size, "fast_render": a.fast_render,
     }))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::distance_to_official;
+
+    #[test]
+    fn distance_to_official_is_the_worst_object_of_the_closest_layout() {
+        let official = vec![vec![[0.0, 0.0], [1.0, 1.0]], vec![[0.1, 0.0], [1.0, 1.003]]];
+        // Closest layout is the second one: its worst object is 3 mm away.
+        assert!((distance_to_official(&[[0.1, 0.0], [1.0, 1.0]], &official) - 0.003).abs() < 1e-12);
+        assert_eq!(distance_to_official(&[[0.0, 0.0], [1.0, 1.0]], &official), 0.0);
+        // One object far away makes the layout far, however close the others are.
+        assert!(distance_to_official(&[[0.0, 0.0], [1.5, 1.0]], &official) > 0.4);
+        // Layouts with other objects are not comparable.
+        assert_eq!(distance_to_official(&[[0.0, 0.0]], &official), f64::INFINITY);
+        assert_eq!(distance_to_official(&[[0.0, 0.0]], &[]), f64::INFINITY);
+    }
 }
