@@ -92,12 +92,27 @@ fn attempt(
 ) -> Result<Rollout> {
     let task = sh.plan.tasks[job.task];
     if slot.as_ref().map(|s| s.0) != Some(job.task) {
-        *slot = None; // close the previous scene first
-        if let Ok(mut r) = sh.report.lock() {
-            r.worker_spawns += 1;
-        }
-        let env =
-            RemoteEnv::spawn(&sh.opts.worker_exe, &["sim-worker"], id, task.suite.as_str(), task.name, &sh.opts.env)?;
+        // Reuse the worker process for the next task (the interpreter start and LIBERO imports
+        // cost seconds); a worker that cannot reopen is replaced by a fresh one.
+        let reopened = match slot.take() {
+            Some((_, mut env)) => match env.reopen(task.suite.as_str(), task.name, &sh.opts.env) {
+                Ok(()) => Some(env),
+                Err(e) => {
+                    tracing::warn!("worker {id}: reopening {} failed ({e}); starting a new worker", task.id());
+                    None
+                }
+            },
+            None => None,
+        };
+        let env = match reopened {
+            Some(env) => env,
+            None => {
+                if let Ok(mut r) = sh.report.lock() {
+                    r.worker_spawns += 1;
+                }
+                RemoteEnv::spawn(&sh.opts.worker_exe, &["sim-worker"], id, task.suite.as_str(), task.name, &sh.opts.env)?
+            }
+        };
         *slot = Some((job.task, env));
     }
     let Some((_, env)) = slot.as_mut() else {
