@@ -7,10 +7,10 @@
 use super::attention::{attn_bwd, attn_fwd, AttnDims, AttnScratch};
 use super::gemm::{linear_dw, linear_dx, linear_fwd};
 use super::kernels::{add_assign, dropout_mask, mul_assign, rms_bwd_acc};
+use super::mlp::{mlp_bwd, mlp_fwd, MlpActs};
 use super::params::{BlockP, LinearP};
 use crate::ops::rmsnorm::norm_rows;
 use crate::ops::rope::RopeTable;
-use crate::ops::silu::{swiglu_bwd_rows, swiglu_rows};
 
 /// A contiguous sequence of `len` rows starting at row `start`; its attention probabilities sit
 /// at `p_off` of the probability buffer (`heads * len * len` floats).
@@ -46,28 +46,31 @@ pub(crate) struct BlockActs {
     p: Vec<f32>,
     ctx: Vec<f32>,
     h: Vec<f32>,
-    xn2: Vec<f32>,
-    gu: Vec<f32>,
-    s: Vec<f32>,
     mask1: Vec<f32>,
-    mask2: Vec<f32>,
+    mlp: MlpActs,
+}
+
+/// Row buffers reused by the backward passes (contents are stale between uses).
+#[derive(Default)]
+pub(crate) struct RowScratch {
+    pub tw: Vec<f32>,
+    pub tw2: Vec<f32>,
+    pub tf: Vec<f32>,
+    pub twide: Vec<f32>,
 }
 
 /// Backward scratch shared by all blocks of a thread.
 #[derive(Default)]
 pub(crate) struct BlockScratch {
-    tw: Vec<f32>,
-    tw2: Vec<f32>,
-    tf: Vec<f32>,
-    twide: Vec<f32>,
+    rows: RowScratch,
     attn: AttnScratch,
 }
 
-fn weight(params: &[f32], l: LinearP) -> &[f32] {
+pub(crate) fn weight(params: &[f32], l: LinearP) -> &[f32] {
     &params[l.w..l.w + l.out * l.inp]
 }
 
-fn weight_grad(grads: &mut [f32], l: LinearP) -> &mut [f32] {
+pub(crate) fn weight_grad(grads: &mut [f32], l: LinearP) -> &mut [f32] {
     &mut grads[l.w..l.w + l.out * l.inp]
 }
 
@@ -87,7 +90,7 @@ pub(crate) fn block_fwd(
     rope: Option<&RopeTable>,
     dropout: Option<Dropout>,
 ) {
-    let (w, f) = (bp.width, bp.hidden);
+    let w = bp.width;
     let r = x.len() / w;
     let xn1 = buf(&mut a.xn1, r * w);
     norm_rows(xn1, x, &params[bp.ln1..bp.ln1 + w], bp.eps);
@@ -116,19 +119,7 @@ pub(crate) fn block_fwd(
         mul_assign(h, m);
     }
     add_assign(h, x);
-    let xn2 = buf(&mut a.xn2, r * w);
-    norm_rows(xn2, h, &params[bp.ln2..bp.ln2 + w], bp.eps);
-    let gu = buf(&mut a.gu, r * 2 * f);
-    linear_fwd(gu, xn2, weight(params, bp.gu), r, 2 * f, w);
-    let s = buf(&mut a.s, r * f);
-    swiglu_rows(s, gu, f);
-    linear_fwd(out, s, weight(params, bp.down), r, w, f);
-    if let Some(d) = dropout {
-        let m = buf(&mut a.mask2, r * w);
-        dropout_mask(m, d.p, d.seed ^ 0x9E37_79B9_7F4A_7C15);
-        mul_assign(out, m);
-    }
-    add_assign(out, h);
+    mlp_fwd(bp, params, h, out, &mut a.mlp, dropout);
 }
 
 /// Backward of `block_fwd`: `g` holds dL/d(out) on entry and dL/d(x) on return; the parameter
@@ -146,30 +137,13 @@ pub(crate) fn block_bwd(
     rope: Option<&RopeTable>,
     dropout: bool,
 ) {
-    let (w, f) = (bp.width, bp.hidden);
+    let w = bp.width;
     let r = x.len() / w;
-    let (rw, rf) = (r * w, r * f);
-    // MLP branch: out = h + mask2 * down(swiglu(gu(norm2(h)))).
-    let tw = buf(&mut sc.tw, rw);
-    let dm: &[f32] = if dropout {
-        tw.copy_from_slice(g);
-        mul_assign(tw, &a.mask2[..rw]);
-        tw
-    } else {
-        g
-    };
-    let tf = buf(&mut sc.tf, rf);
-    linear_dx(tf, dm, weight(params, bp.down), r, w, f, false);
-    linear_dw(weight_grad(grads, bp.down), dm, &a.s[..rf], r, w, f);
-    let dgu = buf(&mut sc.twide, r * (2 * f).max(3 * w));
-    let dgu = &mut dgu[..2 * rf];
-    swiglu_bwd_rows(dgu, &a.gu[..2 * rf], tf, f);
-    let dxn2 = buf(&mut sc.tw2, rw);
-    linear_dx(dxn2, dgu, weight(params, bp.gu), r, 2 * f, w, false);
-    linear_dw(weight_grad(grads, bp.gu), dgu, &a.xn2[..rw], r, 2 * f, w);
-    rms_bwd_acc(g, &mut grads[bp.ln2..bp.ln2 + w], &a.h[..rw], dxn2, &params[bp.ln2..bp.ln2 + w], bp.eps);
+    let rw = r * w;
+    // MLP branch: g becomes dL/dh.
+    mlp_bwd(bp, params, grads, &a.h[..rw], g, &a.mlp, dropout, &mut sc.rows);
     // Attention branch: h = x + mask1 * o(attn(qkv(norm1(x)))).
-    let tw = buf(&mut sc.tw, rw);
+    let tw = buf(&mut sc.rows.tw, rw);
     let da: &[f32] = if dropout {
         tw.copy_from_slice(g);
         mul_assign(tw, &a.mask1[..rw]);
@@ -177,10 +151,10 @@ pub(crate) fn block_bwd(
     } else {
         g
     };
-    let dctx = buf(&mut sc.tw2, rw);
+    let dctx = buf(&mut sc.rows.tw2, rw);
     linear_dx(dctx, da, weight(params, bp.o), r, w, w, false);
     linear_dw(weight_grad(grads, bp.o), da, &a.ctx[..rw], r, w, w);
-    let dqkv = &mut sc.twide[..3 * rw];
+    let dqkv = buf(&mut sc.rows.twide, 3 * rw);
     for s in seqs {
         let dm = AttnDims { t: s.len, d: w, heads: bp.heads, causal: bp.causal };
         let rows = s.start * w..(s.start + s.len) * w;
@@ -197,7 +171,7 @@ pub(crate) fn block_bwd(
             rope,
         );
     }
-    let dxn1 = buf(&mut sc.tw, rw);
+    let dxn1 = buf(&mut sc.rows.tw, rw);
     linear_dx(dxn1, dqkv, weight(params, bp.qkv), r, 3 * w, w, false);
     linear_dw(weight_grad(grads, bp.qkv), dqkv, &a.xn1[..rw], r, 3 * w, w);
     rms_bwd_acc(g, &mut grads[bp.ln1..bp.ln1 + w], x, dxn1, &params[bp.ln1..bp.ln1 + w], bp.eps);

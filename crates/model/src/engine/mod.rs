@@ -24,6 +24,7 @@ mod attention;
 mod block;
 mod gemm;
 mod kernels;
+mod mlp;
 mod params;
 mod pass;
 mod tail;

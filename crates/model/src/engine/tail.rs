@@ -5,13 +5,13 @@
 //! Same function as `block::block_fwd` followed by picking the rows, at ~1/5 of its cost for
 //! the presets' ~90-token sequences.
 
-use super::block::{buf, Dropout, Seq};
+use super::block::{buf, weight, weight_grad, Dropout, RowScratch, Seq};
 use super::gemm::{linear_dw, linear_dx, linear_fwd, matmul, View};
 use super::kernels::{add_assign, dropout_mask, mul_assign, rms_bwd_acc};
+use super::mlp::{mlp_bwd, mlp_fwd, MlpActs};
 use super::params::BlockP;
 use crate::ops::rmsnorm::norm_rows;
 use crate::ops::rope::RopeTable;
-use crate::ops::silu::{swiglu_bwd_rows, swiglu_rows};
 use crate::ops::softmax::{softmax_bwd_row, softmax_row};
 
 /// What the tail forward keeps for its backward.
@@ -26,16 +26,10 @@ pub(crate) struct TailActs {
     p: Vec<f32>,
     ctx: Vec<f32>,
     h: Vec<f32>,
-    xn2: Vec<f32>,
-    gu: Vec<f32>,
-    s: Vec<f32>,
     mask1: Vec<f32>,
-    mask2: Vec<f32>,
+    mlp: MlpActs,
     // backward scratch
-    t1: Vec<f32>,
-    t2: Vec<f32>,
-    tf: Vec<f32>,
-    twide: Vec<f32>,
+    rows: RowScratch,
     dkv: Vec<f32>,
     dq: Vec<f32>,
     dp: Vec<f32>,
@@ -61,11 +55,11 @@ pub(crate) fn tail_fwd(
     rope: &RopeTable,
     dropout: Option<Dropout>,
 ) {
-    let (w, f, heads) = (bp.width, bp.hidden, bp.heads);
+    let (w, heads) = (bp.width, bp.heads);
     let hd = w / heads;
     let r = x.len() / w;
     let rq = seqs.len() * nq;
-    let wqkv = &params[bp.qkv.w..bp.qkv.w + 3 * w * w];
+    let wqkv = weight(params, bp.qkv);
     let xn1 = buf(&mut a.xn1, r * w);
     norm_rows(xn1, x, &params[bp.ln1..bp.ln1 + w], bp.eps);
     let kv = buf(&mut a.kv, r * 2 * w);
@@ -102,7 +96,7 @@ pub(crate) fn tail_fwd(
         }
     }
     let h = buf(&mut a.h, rq * w);
-    linear_fwd(h, ctx, &params[bp.o.w..bp.o.w + w * w], rq, w, w);
+    linear_fwd(h, ctx, weight(params, bp.o), rq, w, w);
     if let Some(d) = dropout {
         let m = buf(&mut a.mask1, rq * w);
         dropout_mask(m, d.p, d.seed);
@@ -111,19 +105,7 @@ pub(crate) fn tail_fwd(
     for (j, row) in tail_rows(seqs, nq) {
         add_assign(&mut h[j * nq * w..(j + 1) * nq * w], &x[row * w..(row + nq) * w]);
     }
-    let xn2 = buf(&mut a.xn2, rq * w);
-    norm_rows(xn2, h, &params[bp.ln2..bp.ln2 + w], bp.eps);
-    let gu = buf(&mut a.gu, rq * 2 * f);
-    linear_fwd(gu, xn2, &params[bp.gu.w..bp.gu.w + 2 * f * w], rq, 2 * f, w);
-    let s = buf(&mut a.s, rq * f);
-    swiglu_rows(s, gu, f);
-    linear_fwd(out, s, &params[bp.down.w..bp.down.w + w * f], rq, w, f);
-    if let Some(d) = dropout {
-        let m = buf(&mut a.mask2, rq * w);
-        dropout_mask(m, d.p, d.seed ^ 0x9E37_79B9_7F4A_7C15);
-        mul_assign(out, m);
-    }
-    add_assign(out, h);
+    mlp_fwd(bp, params, h, out, &mut a.mlp, dropout);
 }
 
 /// Backward of `tail_fwd`: from `g` = dL/d(out) [n * nq, w], writes dL/dx [R, w] into `gx` and
@@ -142,26 +124,13 @@ pub(crate) fn tail_bwd(
     rope: &RopeTable,
     dropout: bool,
 ) {
-    let (w, f, heads) = (bp.width, bp.hidden, bp.heads);
+    let (w, heads) = (bp.width, bp.heads);
     let hd = w / heads;
     let r = x.len() / w;
     let rq = seqs.len() * nq;
-    let (rqw, rqf) = (rq * w, rq * f);
+    let rqw = rq * w;
     // MLP branch on the tail rows.
-    let t1 = buf(&mut a.t1, rqw);
-    t1.copy_from_slice(g);
-    if dropout {
-        mul_assign(t1, &a.mask2[..rqw]);
-    }
-    let tf = buf(&mut a.tf, rqf);
-    linear_dx(tf, t1, &params[bp.down.w..bp.down.w + w * f], rq, w, f, false);
-    linear_dw(&mut grads[bp.down.w..bp.down.w + w * f], t1, &a.s[..rqf], rq, w, f);
-    let dgu = buf(&mut a.twide, 2 * rqf);
-    swiglu_bwd_rows(dgu, &a.gu[..2 * rqf], tf, f);
-    let dxn2 = buf(&mut a.t2, rqw);
-    linear_dx(dxn2, dgu, &params[bp.gu.w..bp.gu.w + 2 * f * w], rq, 2 * f, w, false);
-    linear_dw(&mut grads[bp.gu.w..bp.gu.w + 2 * f * w], dgu, &a.xn2[..rqw], rq, 2 * f, w);
-    rms_bwd_acc(g, &mut grads[bp.ln2..bp.ln2 + w], &a.h[..rqw], dxn2, &params[bp.ln2..bp.ln2 + w], bp.eps);
+    mlp_bwd(bp, params, grads, &a.h[..rqw], g, &a.mlp, dropout, &mut a.rows);
     // g = dL/dh now: the residual into x's tail rows, and the attention branch.
     gx.fill(0.0);
     for (j, row) in tail_rows(seqs, nq) {
@@ -170,9 +139,9 @@ pub(crate) fn tail_bwd(
     if dropout {
         mul_assign(g, &a.mask1[..rqw]);
     }
-    let dctx = buf(&mut a.t1, rqw);
-    linear_dx(dctx, g, &params[bp.o.w..bp.o.w + w * w], rq, w, w, false);
-    linear_dw(&mut grads[bp.o.w..bp.o.w + w * w], g, &a.ctx[..rqw], rq, w, w);
+    let dctx = buf(&mut a.rows.tw, rqw);
+    linear_dx(dctx, g, weight(params, bp.o), rq, w, w, false);
+    linear_dw(weight_grad(grads, bp.o), g, &a.ctx[..rqw], rq, w, w);
     let dkv = buf(&mut a.dkv, r * 2 * w);
     let dq = buf(&mut a.dq, rqw);
     let scale = 1.0 / (hd as f32).sqrt();
@@ -207,11 +176,11 @@ pub(crate) fn tail_bwd(
             p_off += nq * t;
         }
     }
-    let wqkv = &params[bp.qkv.w..bp.qkv.w + 3 * w * w];
-    let dxn1 = buf(&mut a.twide, r * w);
+    let wqkv = weight(params, bp.qkv);
+    let dxn1 = buf(&mut a.rows.twide, r * w);
     linear_dx(dxn1, dkv, &wqkv[w * w..], r, 2 * w, w, false);
     linear_dw(&mut grads[bp.qkv.w + w * w..bp.qkv.w + 3 * w * w], dkv, &a.xn1[..r * w], r, 2 * w, w);
-    let dxq = buf(&mut a.t2, rqw);
+    let dxq = buf(&mut a.rows.tw2, rqw);
     linear_dx(dxq, dq, &wqkv[..w * w], rq, w, w, false);
     linear_dw(&mut grads[bp.qkv.w..bp.qkv.w + w * w], dq, &a.xq[..rqw], rq, w, w);
     for (j, row) in tail_rows(seqs, nq) {
