@@ -1,5 +1,6 @@
 //! The training side of the project: configs, the training loop, checkpoints, closed-loop
 //! evaluation and the `vla` / `train` command-line programs.
+pub mod alloc;
 pub mod cli;
 pub mod cmd;
 pub mod config;
