@@ -250,9 +250,6 @@ impl Skill for PickPlaceSkill {
             }
             Stage::Open => {
                 self.release_at = ee;
-                let obj = env.object_pose(&self.p.object)?.pos;
-                let tgt = env.object_pose(&self.p.target)?;
-                tracing::debug!(?ee, ?obj, ?tgt, "releasing");
                 self.stage = Stage::Clear;
                 Waypoint::hold("open", ee, self.place_rot, OPEN, j.count(12, 16))
             }
@@ -275,7 +272,6 @@ impl Skill for PickPlaceSkill {
             }
             Stage::Rise => {
                 self.stage = Stage::Done;
-                tracing::debug!(obj = ?env.object_pose(&self.p.object)?.pos, "rising");
                 Waypoint::to("rise", [ee[0], ee[1], ee[2] + self.p.rise], self.place_rot, OPEN).speed(0.6 * fast).tol(0.015, 0.2).steps(0, 40)
             }
             Stage::Done => return Ok(None),
