@@ -265,3 +265,27 @@ fn empty_file_without_demos() {
     let (_, s) = err(&path);
     assert!(s.ends_with("contains no demo_<i> groups"), "{s}");
 }
+
+#[test]
+fn corrupt_image_chunk_is_an_error_naming_the_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = good_file(dir.path());
+    let (addr, size) = {
+        let f = hdf5::File::open(&path).unwrap();
+        let ds = f.dataset("data/demo_0/obs/agentview_rgb").unwrap();
+        let c = ds.chunk_info(2).unwrap();
+        (c.addr, c.size as usize)
+    };
+    let mut bytes = std::fs::read(&path).unwrap();
+    for b in &mut bytes[addr as usize + 2..addr as usize + size] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(&path, &bytes).unwrap();
+    let r = DatasetReader::open(&path).unwrap();
+    assert_eq!(r.frame_access(0).unwrap(), "deflate-chunks");
+    // the other frames still read; the damaged one is an error, not garbage
+    assert!(r.frame(0, 0).is_ok() && r.frame(0, 3).is_ok());
+    let s = r.frame(0, 2).unwrap_err().to_string();
+    assert!(s.contains(&path.display().to_string()) && s.contains("data/demo_0/obs/agentview_rgb"), "{s}");
+    assert!(s.contains("frame 2"), "{s}");
+}

@@ -33,7 +33,8 @@ fn round_trip_both_conventions() {
             assert_eq!(r.image_size(i).unwrap(), (8, 6));
             // everything, frames upright whatever the convention
             assert_eq!(&r.read_demo(i).unwrap(), demo, "demo {i} ({conv:?})");
-            // random access
+            // random access, outside libhdf5 (our one-frame gzip chunks)
+            assert_eq!(r.frame_access(i).unwrap(), "deflate-chunks");
             for t in 0..demo.len() {
                 assert_eq!(r.frame(i, t).unwrap(), demo.agentview[t]);
                 assert_eq!(r.wrist_frame(i, t).unwrap().as_ref(), Some(&demo.eye_in_hand.as_ref().unwrap()[t]));

@@ -11,6 +11,7 @@
 //! - `validate` → `Report` — what `vla inspect` prints.
 
 mod attrs;
+mod direct;
 pub mod error;
 mod h5io;
 pub mod image;

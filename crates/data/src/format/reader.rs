@@ -3,16 +3,17 @@
 //! `open` parses the header and checks, for every demo, the datasets that random access
 //! serves (`actions`, `obs/agentview_rgb`, `obs/eye_in_hand_rgb`); the other datasets are
 //! checked when read. Demos are listed in numeric order (`demo_2` before `demo_10`).
-//! `frame` reads one frame through a hyperslab selection, so only that frame's chunk is read
-//! and decompressed, and returns it upright whatever the file's convention.
+//! `frame` reads one frame only and returns it upright whatever the file's convention.
 //!
 //! Threads: the reader is `Send + Sync` (HDF5 handles are plain ids). hdf5-metno serialises
-//! every HDF5 call behind one process-wide reentrant mutex, so concurrent reads from several
-//! threads are correct but do not overlap inside libhdf5 (chunk decompression included); a
-//! rayon loader gains parallelism only in the work it does after a read.
+//! every HDF5 call behind one process-wide reentrant mutex, so `frame` avoids libhdf5 where it
+//! can: on a demo's first frame read it looks up where that dataset's frames are stored
+//! (`direct.rs`) and from then on reads and inflates frames itself, so loader threads decode in
+//! parallel. Layouts `direct.rs` does not serve are read through an HDF5 hyperslab selection.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 use hdf5::types::TypeDescriptor;
 use hdf5::{Dataset, File, Group};
@@ -20,6 +21,7 @@ use ndarray::Ix3;
 use serde_json::Value;
 
 use super::attrs;
+use super::direct::FrameIndex;
 use super::error::{FormatError, Result};
 use super::h5io;
 use super::layout::{names, AttrValue, DatasetHeader, Demo, Image, ImageConvention};
@@ -41,12 +43,17 @@ struct DemoEntry {
     agentview: Dataset,
     image: (usize, usize),
     wrist: Option<(Dataset, (usize, usize))>,
+    /// Storage of the agentview frames, looked up on the first frame read (`None` inside: read
+    /// through HDF5).
+    direct: OnceLock<Option<FrameIndex>>,
 }
 
 /// Read access to one file; see the module docs.
 pub struct DatasetReader {
     path: PathBuf,
     _file: File,
+    /// The same file opened for plain reads (`direct.rs`).
+    raw: std::fs::File,
     header: DatasetHeader,
     demos: Vec<DemoEntry>,
 }
@@ -115,9 +122,10 @@ impl DatasetReader {
                 let s = hw(&c.shape);
                 (c.ds, s)
             });
-            demos.push(DemoEntry { name, group, len, image: hw(&av.shape), agentview: av.ds, wrist });
+            demos.push(DemoEntry { name, group, len, image: hw(&av.shape), agentview: av.ds, wrist, direct: OnceLock::new() });
         }
-        Ok(Self { path, _file: file, header, demos })
+        let raw = std::fs::File::open(&path).map_err(|e| FormatError::io(&path, e))?;
+        Ok(Self { path, _file: file, raw, header, demos })
     }
 
     pub fn path(&self) -> &Path {
@@ -211,10 +219,31 @@ impl DatasetReader {
         Ok(img)
     }
 
-    /// Agentview frame `t` of demo `i`, upright. Reads only that frame.
+    fn direct_index<'a>(&self, e: &'a DemoEntry) -> Option<&'a FrameIndex> {
+        e.direct.get_or_init(|| FrameIndex::build(&e.agentview, e.len, e.image.0 * e.image.1 * 3)).as_ref()
+    }
+
+    /// Agentview frame `t` of demo `i`, upright. Reads only that frame, outside libhdf5 when the
+    /// storage layout allows (see the module docs).
     pub fn frame(&self, i: usize, t: usize) -> Result<Image> {
         let e = self.entry(i)?;
-        self.read_frame(i, t, &e.agentview, e.image, names::AGENTVIEW)
+        let Some(index) = self.direct_index(e) else {
+            return self.read_frame(i, t, &e.agentview, e.image, names::AGENTVIEW);
+        };
+        let obj = format!("{}/{}", self.gname(i)?, names::AGENTVIEW);
+        if t >= e.len {
+            return Err(FormatError::OutOfRange { path: self.path.as_path().into(), object: obj, index: t, len: e.len });
+        }
+        let data = index.read(&self.raw, t, &self.path, &obj)?;
+        let mut img = Image { h: e.image.0, w: e.image.1, data };
+        self.header.image_convention.to_upright(&mut img);
+        Ok(img)
+    }
+
+    /// How `frame` reads demo `i`'s agentview frames: "contiguous", "deflate-chunks" or
+    /// "raw-chunks" (bypassing libhdf5), or "hdf5".
+    pub fn frame_access(&self, i: usize) -> Result<&'static str> {
+        Ok(self.direct_index(self.entry(i)?).map_or("hdf5", FrameIndex::kind))
     }
 
     /// Eye-in-hand frame `t` of demo `i`, upright; `None` when the demo has no wrist camera.

@@ -36,6 +36,10 @@ pub struct PickPlace {
     /// After opening, re-centre the open fingers on the object before backing off: a tall object
     /// released in a narrow container tilts against one finger and is dragged up with it.
     pub clear_after_release: bool,
+    /// The farthest +x the hand can reach in the placing orientation: carry and lowering targets
+    /// are clamped to it, so a target out of reach does not leave an x error that starves the
+    /// y and z motion (the translation action keeps the error's direction).
+    pub max_ee_x: Option<f64>,
     /// Move this far (relative) after opening, before rising.
     pub retreat: [f64; 3],
     /// Rise this far after the retreat.
@@ -74,6 +78,7 @@ impl PickPlace {
             place_orientation: None,
             release_offset: [0.0, 0.0, 0.03],
             clear_after_release: false,
+            max_ee_x: None,
             retreat: [0.0, 0.0, 0.0],
             rise: 0.08,
             noise: PickNoise::default(),
@@ -158,6 +163,14 @@ impl PickPlaceSkill {
         Ok(failed)
     }
 
+    /// `p` with x clamped to the hand's reach in the placing orientation.
+    fn reachable(&self, p: [f64; 3]) -> [f64; 3] {
+        match self.p.max_ee_x {
+            Some(m) if p[0] > m => [m, p[1], p[2]],
+            _ => p,
+        }
+    }
+
     fn regrasp(&self, ee: [f64; 3]) -> Waypoint {
         Waypoint::hold("regrasp-open", ee, self.grasp_rot, OPEN, 8)
     }
@@ -169,8 +182,8 @@ impl Skill for PickPlaceSkill {
         let n = self.p.noise;
         let fast = self.speed;
         if tracing::enabled!(tracing::Level::DEBUG) {
-            let (o, t) = (env.object_pose(&self.p.object)?.pos, env.object_pose(&self.p.target)?.pos);
-            tracing::debug!(stage = ?self.stage, ee = ?ee, object = ?o, target = ?t, "pick-place phase");
+            let (o, t) = (env.object_pose(&self.p.object)?, env.object_pose(&self.p.target)?.pos);
+            tracing::debug!(stage = ?self.stage, ee = ?ee, object = ?o.pos, object_quat = ?o.quat_wxyz, target = ?t, "pick-place phase");
         }
         let w = match self.stage {
             Stage::Approach => {
@@ -225,7 +238,7 @@ impl Skill for PickPlaceSkill {
                 let obj = env.object_pose(&self.p.object)?.pos;
                 let held = sub(obj, ee);
                 let tgt = env.object_pose(&self.p.target)?.pos;
-                let want = sub(add(tgt, self.release_offset), held);
+                let want = self.reachable(sub(add(tgt, self.release_offset), held));
                 self.stage = Stage::Lower;
                 Waypoint::to("carry", [want[0], want[1], self.carry_z], self.place_rot, CLOSE)
                     .speed(fast)
@@ -241,9 +254,11 @@ impl Skill for PickPlaceSkill {
                 let off = sub(self.release_offset, held);
                 let tgt = env.object_pose(&self.p.target)?.pos;
                 self.stage = Stage::Open;
-                Waypoint::to("lower", add(tgt, off), self.place_rot, CLOSE)
-                    .follow(&self.p.target, off)
-                    .speed(0.5 * fast)
+                let goal = add(tgt, off);
+                let w = Waypoint::to("lower", self.reachable(goal), self.place_rot, CLOSE);
+                // Follow a moving target; a clamped goal stays put (only fixtures are out of reach).
+                let w = if self.reachable(goal) == goal { w.follow(&self.p.target, off) } else { w };
+                w.speed(0.5 * fast)
                     .tol(0.006, 0.06)
                     .steps(0, 120)
                     .integral()
@@ -277,5 +292,21 @@ impl Skill for PickPlaceSkill {
             Stage::Done => return Ok(None),
         };
         Ok(Some(w))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn targets_beyond_the_reach_are_clamped_in_x_only() {
+        let mut p = PickPlace::new("bottle", "rack");
+        let free = PickPlaceSkill::new(p.clone(), &mut Jitter::new(0));
+        assert_eq!(free.reachable([0.3, -0.2, 1.1]), [0.3, -0.2, 1.1]);
+        p.max_ee_x = Some(-0.16);
+        let s = PickPlaceSkill::new(p, &mut Jitter::new(0));
+        assert_eq!(s.reachable([-0.14, -0.2, 1.1]), [-0.16, -0.2, 1.1]);
+        assert_eq!(s.reachable([-0.17, -0.2, 1.1]), [-0.17, -0.2, 1.1]);
     }
 }

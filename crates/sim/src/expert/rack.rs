@@ -24,6 +24,14 @@ pub struct RackPlace {
     /// stalls on the boards short of x; a y offset under ~-8 mm is what keeps the bottle on them
     /// (measured: -19 mm commanded gave 10/12, -28 mm 15/16).
     pub release_offset: [f64; 3],
+    /// The hand's reach in +x with the tool pointing −x (measured: it never passes x ≈ −0.152).
+    /// LIBERO re-samples the rack's pose on every reset, official init states included, over
+    /// x ∈ [−0.270, −0.250]; with the rack at the +x end the release target lies beyond this
+    /// reach, and without the clamp the leftover x error starved the y and z motion, so the
+    /// bottle was dropped on the lip (measured: 40/50 without it; 10/10 on inits 0–9 at −0.160,
+    /// 9/10 at −0.155). The bottle's base then lands up to ~3 cm short of the region centre in x,
+    /// well inside the region's ±0.10 m.
+    pub max_ee_x: f64,
     /// How far to back off along +x after opening.
     pub retreat_x: f64,
 }
@@ -36,6 +44,7 @@ impl RackPlace {
             neck_height: 0.12,
             carry_z: 1.30,
             release_offset: [-0.013, -0.028, 0.043],
+            max_ee_x: -0.160,
             retreat_x: 0.08,
         }
     }
@@ -48,6 +57,7 @@ impl RackPlace {
         p.carry_z = self.carry_z;
         p.place_orientation = Some((0.0, FRAC_PI_2));
         p.release_offset = self.release_offset;
+        p.max_ee_x = Some(self.max_ee_x);
         p.retreat = [self.retreat_x, 0.0, 0.0];
         p.rise = 0.08;
         p.noise = PickNoise { grasp_xy: 0.002, grasp_z: 0.005, release_xy: 0.003, release_z: 0.003, height: 0.02, speed_spread: 0.3 };
@@ -65,5 +75,6 @@ mod tests {
         assert_eq!(p.place_orientation, Some((0.0, FRAC_PI_2)));
         assert!(p.retreat[0] > 0.0 && p.retreat[1] == 0.0 && p.retreat[2] == 0.0);
         assert!((p.grasp_offset[2] - 0.12).abs() < 1e-12);
+        assert_eq!(p.max_ee_x, Some(-0.160));
     }
 }
