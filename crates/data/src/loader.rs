@@ -1,5 +1,6 @@
 //! The batch loader: a background thread draws samples from a [`SampleStream`], decodes their
-//! frames (one HDF5 hyperslab read each) and resizes them to the model's input size on a
+//! frames (one `pread` + inflate each, outside libhdf5 where the file's layout allows, see
+//! `format/direct.rs`, so the pool's threads decode in parallel) and resizes them to the model's input size on a
 //! dedicated rayon pool, and hands finished batches over a bounded channel, so decoding runs ahead
 //! of the training step while memory stays bounded (`prefetch` batches, never the dataset).
 //!
@@ -46,20 +47,24 @@ pub fn resize(img: &Image, size: usize) -> Vec<u8> {
     }
     let mut out = vec![0u8; size * size * 3];
     if img.h % size == 0 && img.w % size == 0 {
+        // Row slices and a per-row accumulator: no index arithmetic in the inner loops (this
+        // runs once per sampled frame, next to the inflate).
         let (fy, fx) = (img.h / size, img.w / size);
         let n = (fy * fx) as u32;
-        for y in 0..size {
-            for x in 0..size {
-                for c in 0..3 {
-                    let mut s = 0u32;
-                    for dy in 0..fy {
-                        let row = (y * fy + dy) * img.w;
-                        for dx in 0..fx {
-                            s += u32::from(img.data[(row + x * fx + dx) * 3 + c]);
-                        }
+        let mut acc = vec![0u32; size * 3];
+        for (y, out_row) in out.chunks_exact_mut(size * 3).enumerate() {
+            acc.fill(0);
+            for row in img.data[y * fy * img.w * 3..(y + 1) * fy * img.w * 3].chunks_exact(img.w * 3) {
+                for (a, block) in acc.chunks_exact_mut(3).zip(row.chunks_exact(fx * 3)) {
+                    for px in block.chunks_exact(3) {
+                        a[0] += u32::from(px[0]);
+                        a[1] += u32::from(px[1]);
+                        a[2] += u32::from(px[2]);
                     }
-                    out[(y * size + x) * 3 + c] = ((s + n / 2) / n) as u8;
                 }
+            }
+            for (o, &s) in out_row.iter_mut().zip(&acc) {
+                *o = ((s + n / 2) / n) as u8;
             }
         }
     } else {
@@ -178,5 +183,30 @@ mod tests {
         assert_eq!(&out[0..3], &[25, 25, 230]);
         assert_eq!(resize(&img, 4), img.data);
         assert_eq!(resize(&img, 3).len(), 27);
+    }
+
+    #[test]
+    fn box_resize_matches_the_per_pixel_mean_for_other_factors() {
+        let (h, w) = (12, 12);
+        let data: Vec<u8> = (0..h * w * 3).map(|i| ((i * 37 + i / 7) % 256) as u8).collect();
+        let img = Image::new(h, w, data.clone()).unwrap();
+        for size in [6, 4, 3] {
+            let f = h / size;
+            let out = resize(&img, size);
+            for y in 0..size {
+                for x in 0..size {
+                    for c in 0..3 {
+                        let mut s = 0u32;
+                        for dy in 0..f {
+                            for dx in 0..f {
+                                s += u32::from(data[((y * f + dy) * w + x * f + dx) * 3 + c]);
+                            }
+                        }
+                        let n = (f * f) as u32;
+                        assert_eq!(out[(y * size + x) * 3 + c], ((s + n / 2) / n) as u8, "size {size} at {y},{x},{c}");
+                    }
+                }
+            }
+        }
     }
 }

@@ -53,7 +53,8 @@ pub struct DataSection {
     pub augmented: Option<PathBuf>,
     /// APA Step 3: rewrite original instructions as "approach the X then ... and ...".
     pub format_instructions: bool,
-    /// Loader threads decoding frames ahead of the training step.
+    /// Loader threads decoding frames ahead of the training step. They idle once `prefetch`
+    /// batches are ready, so decoding costs training roughly 1/(loader/training ratio) of the CPU.
     pub loader_threads: usize,
     /// Batches decoded ahead (bounds the loader's memory).
     pub prefetch: usize,
@@ -70,7 +71,7 @@ impl Default for DataSection {
             q: 1.0,
             augmented: None,
             format_instructions: false,
-            loader_threads: 1,
+            loader_threads: 2,
             prefetch: 4,
         }
     }
