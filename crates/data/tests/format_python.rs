@@ -23,8 +23,9 @@ fn check_official_like(path: &std::path::Path, lenient: bool) {
     for i in 0..11 {
         let t_len = 3 + i;
         assert_eq!(r.demo_len(i).unwrap(), t_len);
-        // h5py's default storage, as in create_dataset.py: frames are read without libhdf5
-        assert_eq!(r.frame_access(i).unwrap(), "contiguous");
+        // h5py's default storage, as in create_dataset.py, is read without libhdf5; the lenient
+        // file (multi-frame gzip chunks behind a user block) through libhdf5
+        assert_eq!(r.frame_access(i).unwrap(), if lenient { "hdf5" } else { "contiguous" });
         for t in [0, t_len - 1] {
             let up = image(8, 6, |y, x, c| pixel(i, t, y, x, c));
             assert_eq!(r.frame(i, t).unwrap(), up, "demo {i} frame {t} not upright");

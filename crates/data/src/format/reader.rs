@@ -52,8 +52,9 @@ struct DemoEntry {
 pub struct DatasetReader {
     path: PathBuf,
     _file: File,
-    /// The same file opened for plain reads (`direct.rs`).
-    raw: std::fs::File,
+    /// The same file opened for plain reads (`direct.rs`); `None` when the file starts with a
+    /// user block, whose offset HDF5's addresses would not include.
+    raw: Option<std::fs::File>,
     header: DatasetHeader,
     demos: Vec<DemoEntry>,
 }
@@ -124,7 +125,7 @@ impl DatasetReader {
             });
             demos.push(DemoEntry { name, group, len, image: hw(&av.shape), agentview: av.ds, wrist, direct: OnceLock::new() });
         }
-        let raw = std::fs::File::open(&path).map_err(|e| FormatError::io(&path, e))?;
+        let raw = if file.userblock() == 0 { Some(std::fs::File::open(&path).map_err(|e| FormatError::io(&path, e))?) } else { None };
         Ok(Self { path, _file: file, raw, header, demos })
     }
 
@@ -219,22 +220,23 @@ impl DatasetReader {
         Ok(img)
     }
 
-    fn direct_index<'a>(&self, e: &'a DemoEntry) -> Option<&'a FrameIndex> {
-        e.direct.get_or_init(|| FrameIndex::build(&e.agentview, e.len, e.image.0 * e.image.1 * 3)).as_ref()
+    fn direct_index<'a>(&self, e: &'a DemoEntry) -> Option<(&'a FrameIndex, &std::fs::File)> {
+        let raw = self.raw.as_ref()?;
+        e.direct.get_or_init(|| FrameIndex::build(&e.agentview, e.len, e.image.0 * e.image.1 * 3)).as_ref().map(|i| (i, raw))
     }
 
     /// Agentview frame `t` of demo `i`, upright. Reads only that frame, outside libhdf5 when the
     /// storage layout allows (see the module docs).
     pub fn frame(&self, i: usize, t: usize) -> Result<Image> {
         let e = self.entry(i)?;
-        let Some(index) = self.direct_index(e) else {
+        let Some((index, raw)) = self.direct_index(e) else {
             return self.read_frame(i, t, &e.agentview, e.image, names::AGENTVIEW);
         };
         let obj = format!("{}/{}", self.gname(i)?, names::AGENTVIEW);
         if t >= e.len {
             return Err(FormatError::OutOfRange { path: self.path.as_path().into(), object: obj, index: t, len: e.len });
         }
-        let data = index.read(&self.raw, t, &self.path, &obj)?;
+        let data = index.read(raw, t, &self.path, &obj)?;
         let mut img = Image { h: e.image.0, w: e.image.1, data };
         self.header.image_convention.to_upright(&mut img);
         Ok(img)
@@ -243,7 +245,7 @@ impl DatasetReader {
     /// How `frame` reads demo `i`'s agentview frames: "contiguous", "deflate-chunks" or
     /// "raw-chunks" (bypassing libhdf5), or "hdf5".
     pub fn frame_access(&self, i: usize) -> Result<&'static str> {
-        Ok(self.direct_index(self.entry(i)?).map_or("hdf5", FrameIndex::kind))
+        Ok(self.direct_index(self.entry(i)?).map_or("hdf5", |(index, _)| index.kind()))
     }
 
     /// Eye-in-hand frame `t` of demo `i`, upright; `None` when the demo has no wrist camera.

@@ -4,7 +4,8 @@ contiguous unchunked image datasets; f64 floats; u8 rewards/dones; str attribute
 
 usage: write_official.py OUT.hdf5 official|lenient
 "lenient" stores what other tools write: f32 floats, int64 rewards, bool dones, fixed-length
-byte-string attributes, an int32 num_demos, and no eye_in_hand camera.
+byte-string attributes, an int32 num_demos, no eye_in_hand camera, gzip frames in h5py's
+automatic (multi-frame) chunks as robomimic writes them, and a 512-byte user block.
 """
 import json
 import sys
@@ -25,7 +26,7 @@ def main(out, variant):
         return np.bytes_(s.encode()) if lenient else s
 
     total = 0
-    with h5py.File(out, "w") as f:
+    with h5py.File(out, "w", userblock_size=512 if lenient else 0) as f:
         grp = f.create_group("data")
         grp.attrs["env_name"] = text("Libero_Tabletop_Manipulation")
         grp.attrs["problem_info"] = json.dumps(
@@ -46,7 +47,11 @@ def main(out, variant):
             obs.create_dataset("ee_states", data=ee.astype(fdt))
             obs.create_dataset("ee_pos", data=ee[:, :3].astype(fdt))
             obs.create_dataset("ee_ori", data=ee[:, 3:].astype(fdt))
-            obs.create_dataset("agentview_rgb", data=np.ascontiguousarray(upright_frames(d, t, H, W)[:, ::-1, ::-1]))
+            frames = np.ascontiguousarray(upright_frames(d, t, H, W)[:, ::-1, ::-1])
+            if lenient:
+                obs.create_dataset("agentview_rgb", data=frames, compression="gzip")
+            else:
+                obs.create_dataset("agentview_rgb", data=frames)
             if not lenient:
                 wr = upright_frames(d, t, H, W, wrist=True)
                 obs.create_dataset("eye_in_hand_rgb", data=np.ascontiguousarray(wr[:, ::-1, ::-1]))
