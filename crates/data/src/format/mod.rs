@@ -7,7 +7,8 @@
 //!
 //! - `DatasetWriter` — one per-task file, written to `<path>.tmp` and renamed on `finish()`.
 //! - `PartDir`, `merge_parts` — resumable datagen output (one part file per demo).
-//! - `DatasetReader` — header, numeric demo order, single-frame hyperslab reads.
+//! - `DatasetReader` — header, numeric demo order, single-frame reads (outside libhdf5 where the
+//!   storage layout allows, `direct.rs`).
 //! - `validate` → `Report` — what `vla inspect` prints.
 
 mod attrs;
