@@ -1,8 +1,9 @@
 //! The batch loader: a background thread draws samples from a [`SampleStream`], decodes their
-//! frames (one `pread` + inflate each, outside libhdf5 where the file's layout allows, see
-//! `format/direct.rs`, so the pool's threads decode in parallel) and resizes them to the model's input size on a
-//! dedicated rayon pool, and hands finished batches over a bounded channel, so decoding runs ahead
-//! of the training step while memory stays bounded (`prefetch` batches, never the dataset).
+//! frames and resizes them to the model's input size on a dedicated rayon pool, and hands
+//! finished batches over a bounded channel, so decoding runs ahead of the training step while
+//! memory stays bounded (`prefetch` batches, never the dataset). A frame is one `pread` +
+//! inflate outside libhdf5 where the file's layout allows (`format/direct.rs`), so the pool's
+//! threads decode in parallel.
 //!
 //! Each batch carries the stream state *after* it was drawn: a checkpoint taken after training on
 //! batch k stores that state, and a resumed run continues with batch k+1 exactly.

@@ -88,23 +88,18 @@ impl FrameIndex {
     /// The raw (stored-convention) bytes of frame `t` (`t` already range-checked), read from
     /// `file`; `path` and `obj` name the dataset in errors.
     pub(crate) fn read(&self, file: &File, t: usize, path: &Path, obj: &str) -> Result<Vec<u8>> {
-        let bad = |detail: String| FormatError::bad_value(path, obj, detail);
+        let bytes_at = |addr: u64, len: usize| -> Result<Vec<u8>> {
+            let mut out = vec![0u8; len];
+            file.read_exact_at(&mut out, addr).map_err(|e| FormatError::io(path, e))?;
+            Ok(out)
+        };
         match self {
-            Self::Contiguous { offset, frame_bytes } => {
-                let mut out = vec![0u8; *frame_bytes];
-                file.read_exact_at(&mut out, offset + (t * frame_bytes) as u64).map_err(|e| FormatError::io(path, e))?;
-                Ok(out)
-            }
-            Self::Raw { chunks, frame_bytes } => {
-                let mut out = vec![0u8; *frame_bytes];
-                file.read_exact_at(&mut out, chunks[t]).map_err(|e| FormatError::io(path, e))?;
-                Ok(out)
-            }
+            Self::Contiguous { offset, frame_bytes } => bytes_at(offset + (t * frame_bytes) as u64, *frame_bytes),
+            Self::Raw { chunks, frame_bytes } => bytes_at(chunks[t], *frame_bytes),
             Self::Deflated { chunks, frame_bytes } => {
                 let (addr, size) = chunks[t];
-                let mut packed = vec![0u8; size];
-                file.read_exact_at(&mut packed, addr).map_err(|e| FormatError::io(path, e))?;
-                inflate(&packed, *frame_bytes).map_err(|d| bad(format!("frame {t}: {d}")))
+                inflate(&bytes_at(addr, size)?, *frame_bytes)
+                    .map_err(|d| FormatError::bad_value(path, obj, format!("frame {t}: {d}")))
             }
         }
     }

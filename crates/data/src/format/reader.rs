@@ -200,7 +200,17 @@ impl DatasetReader {
         self.float_rows(i, &schema::ACTIONS)
     }
 
-    fn read_frame(&self, i: usize, t: usize, ds: &Dataset, size: (usize, usize), leaf: &str) -> Result<Image> {
+    /// Frame `t` of dataset `ds` (`leaf` under demo `i`), upright: through `direct` when given,
+    /// else through an HDF5 hyperslab selection.
+    fn read_frame(
+        &self,
+        i: usize,
+        t: usize,
+        ds: &Dataset,
+        size: (usize, usize),
+        leaf: &str,
+        direct: Option<(&FrameIndex, &std::fs::File)>,
+    ) -> Result<Image> {
         let e = self.entry(i)?;
         let obj = format!("{}/{leaf}", self.gname(i)?);
         if t >= e.len {
@@ -211,16 +221,23 @@ impl DatasetReader {
                 len: e.len,
             });
         }
-        let arr =
-            ds.read_slice::<u8, _, Ix3>((t, .., .., ..)).map_err(|err| FormatError::hdf5(&self.path, &obj, err))?;
-        let data =
-            if arr.is_standard_layout() { arr.into_raw_vec_and_offset().0 } else { arr.iter().copied().collect() };
+        let data = match direct {
+            Some((index, raw)) => index.read(raw, t, &self.path, &obj)?,
+            None => {
+                let arr = ds
+                    .read_slice::<u8, _, Ix3>((t, .., .., ..))
+                    .map_err(|err| FormatError::hdf5(&self.path, &obj, err))?;
+                if arr.is_standard_layout() { arr.into_raw_vec_and_offset().0 } else { arr.iter().copied().collect() }
+            }
+        };
         let mut img = Image { h: size.0, w: size.1, data };
         self.header.image_convention.to_upright(&mut img);
         Ok(img)
     }
 
-    fn direct_index<'a>(&self, e: &'a DemoEntry) -> Option<(&'a FrameIndex, &std::fs::File)> {
+    /// Where demo `e`'s agentview frames lie, looked up once, with the file to read them from;
+    /// `None` when they are read through HDF5.
+    fn direct_index<'a>(&'a self, e: &'a DemoEntry) -> Option<(&'a FrameIndex, &'a std::fs::File)> {
         let raw = self.raw.as_ref()?;
         e.direct.get_or_init(|| FrameIndex::build(&e.agentview, e.len, e.image.0 * e.image.1 * 3)).as_ref().map(|i| (i, raw))
     }
@@ -229,17 +246,7 @@ impl DatasetReader {
     /// storage layout allows (see the module docs).
     pub fn frame(&self, i: usize, t: usize) -> Result<Image> {
         let e = self.entry(i)?;
-        let Some((index, raw)) = self.direct_index(e) else {
-            return self.read_frame(i, t, &e.agentview, e.image, names::AGENTVIEW);
-        };
-        let obj = format!("{}/{}", self.gname(i)?, names::AGENTVIEW);
-        if t >= e.len {
-            return Err(FormatError::OutOfRange { path: self.path.as_path().into(), object: obj, index: t, len: e.len });
-        }
-        let data = index.read(raw, t, &self.path, &obj)?;
-        let mut img = Image { h: e.image.0, w: e.image.1, data };
-        self.header.image_convention.to_upright(&mut img);
-        Ok(img)
+        self.read_frame(i, t, &e.agentview, e.image, names::AGENTVIEW, self.direct_index(e))
     }
 
     /// How `frame` reads demo `i`'s agentview frames: "contiguous", "deflate-chunks" or
@@ -252,7 +259,7 @@ impl DatasetReader {
     pub fn wrist_frame(&self, i: usize, t: usize) -> Result<Option<Image>> {
         let e = self.entry(i)?;
         match &e.wrist {
-            Some((ds, size)) => self.read_frame(i, t, ds, *size, names::EYE_IN_HAND).map(Some),
+            Some((ds, size)) => self.read_frame(i, t, ds, *size, names::EYE_IN_HAND, None).map(Some),
             None => Ok(None),
         }
     }

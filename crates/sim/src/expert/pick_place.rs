@@ -255,9 +255,10 @@ impl Skill for PickPlaceSkill {
                 let tgt = env.object_pose(&self.p.target)?.pos;
                 self.stage = Stage::Open;
                 let goal = add(tgt, off);
-                let w = Waypoint::to("lower", self.reachable(goal), self.place_rot, CLOSE);
+                let reach = self.reachable(goal);
+                let w = Waypoint::to("lower", reach, self.place_rot, CLOSE);
                 // Follow a moving target; a clamped goal stays put (only fixtures are out of reach).
-                let w = if self.reachable(goal) == goal { w.follow(&self.p.target, off) } else { w };
+                let w = if reach == goal { w.follow(&self.p.target, off) } else { w };
                 w.speed(0.5 * fast)
                     .tol(0.006, 0.06)
                     .steps(0, 120)
