@@ -53,7 +53,10 @@ _SMALL = dict(
 PRESETS = {
     "tiny": _TINY,
     "small": _SMALL,
-    "libero128": dict(_SMALL, use_wrist=True, use_proprio=True, chunk=8, parallel_decoding=True),
+    # the experiment preset: tiny's widths at 128 px / patch 16, wrist + proprio, 8-action chunks
+    # decoded in parallel, dropout 0.1
+    "libero128": dict(_TINY, image_size=128, patch_size=16, use_wrist=True, use_proprio=True, dropout=0.1,
+                      chunk=8, parallel_decoding=True),
 }
 N_BINS = 256
 ACTION_DIM = 7
@@ -247,9 +250,15 @@ def config(a):
         if not text.lstrip().startswith("{"):
             with open(text) as f:
                 text = f.read()
-        c = dict(_TINY)
-        c.update({k: v for k, v in json.loads(text).items() if k in _TINY})
-        return c
+        given = json.loads(text)
+        # fused_attention selects a Candle kernel, not an architecture; anything else unknown is new.
+        unknown = sorted(set(given) - set(_TINY) - {"fused_attention"})
+        if unknown:
+            print(f"WARNING: torch_vla.py does not implement the VlaConfig field(s) {unknown}", flush=True)
+        missing = sorted(set(_TINY) - set(given))
+        if missing:
+            print(f"WARNING: the config JSON lacks {missing}; using the tiny preset's values", flush=True)
+        return dict(_TINY, **{k: v for k, v in given.items() if k in _TINY})
     return PRESETS[a.preset]
 
 

@@ -1,19 +1,21 @@
-//! Benchmark of the presets: parameters, FLOPs, batch-1 inference latency (ms per 7-token
-//! action, KV-cached greedy decoding) and training throughput (batch 32, AdamW, samples/s).
+//! Benchmark of the presets: parameters, FLOPs, batch-1 chunk-prediction latency (`Vla::predict`:
+//! ms per predicted chunk of `chunk` actions = `chunk * 7` tokens; one forward pass with parallel
+//! decoding, KV-cached greedy steps otherwise) and training throughput (batch 32, AdamW, samples/s).
 //! `scripts/bench_train.sh` runs it back to back with the PyTorch reference of the same model
 //! (`scripts/bench/torch_vla.py`) and parses its `CANDLE_RESULT` lines.
 //!
-//! `cargo run --release -p model --example bench_model [tiny|small ...] [--train-steps N]
+//! `cargo run --release -p model --example bench_model [tiny|small|libero128 ...] [--train-steps N]
 //! [--infer-calls N] [--batch B] [--layers]` (`--train-steps 0`: inference only; `--table`: the
-//! parameter/FLOP table only; `--layers`: train through the Candle layer graph instead of the
-//! engine, for comparison). Threads: `model::configure_threads` (RAYON_NUM_THREADS, else one per
+//! parameter/FLOP table only; `--config-json PRESET`: print the preset's `VlaConfig` as JSON, which
+//! bench_train.sh hands to torch_vla.py; `--layers`: train through the Candle layer graph instead
+//! of the engine, for comparison). Threads: `model::configure_threads` (RAYON_NUM_THREADS, else one per
 //! core: 2 here); Candle's elementwise ops on the calling thread. Each step runs in `in_pool`.
 //! The optimiser is `model::AdamW` (fused, in place; PyTorch's default hyper-parameters).
 //! mimalloc's purge delay is set to -1 (keep freed pages) unless MIMALLOC_PURGE_DELAY is set.
 
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
-use model::{count_params, seeded_var_builder, AdamW, AdamWConfig, Batch, Vla, VlaConfig};
+use model::{count_params, seeded_var_builder, AdamW, AdamWConfig, Batch, Vla, VlaConfig, PROPRIO_DIM};
 use rand::{Rng, SeedableRng};
 use std::time::Instant;
 
@@ -37,16 +39,17 @@ fn batch(cfg: &VlaConfig, b: usize, seed: u64) -> Batch {
         || Tensor::from_vec((0..b * 3 * s * s).map(|_| rng.random::<f32>()).collect::<Vec<_>>(), (b, 3, s, s), &dev);
     let images = img().unwrap();
     let wrist = if cfg.use_wrist { Some(img().unwrap()) } else { None };
-    let proprio = cfg.use_proprio.then(|| Tensor::zeros((b, 8), candle_core::DType::F32, &dev).unwrap());
+    let proprio = cfg.use_proprio.then(|| Tensor::zeros((b, PROPRIO_DIM), candle_core::DType::F32, &dev).unwrap());
     let ids: Vec<u32> = (0..b * TEXT_LEN).map(|i| 2 + (i as u32 * 7919) % (cfg.text_vocab_size as u32 - 2)).collect();
-    let acts: Vec<u32> = (0..b * 7).map(|i| (i as u32 * 104_729) % 256).collect();
+    let s_tok = cfg.action_tokens();
+    let acts: Vec<u32> = (0..b * s_tok).map(|i| (i as u32 * 104_729) % 256).collect();
     Batch {
         images,
         wrist,
         proprio,
         text_ids: Tensor::from_vec(ids, (b, TEXT_LEN), &dev).unwrap(),
         text_len: vec![TEXT_LEN; b],
-        action_tokens: Tensor::from_vec(acts, (b, 7), &dev).unwrap(),
+        action_tokens: Tensor::from_vec(acts, (b, s_tok), &dev).unwrap(),
     }
 }
 
@@ -79,20 +82,28 @@ fn bench(name: &str, cfg: &VlaConfig, o: &Opts) -> candle_core::Result<()> {
     let model = Vla::new(cfg, seeded_var_builder(&vm, 0))?;
     let n = count_params(&vm);
     let flops = cfg.flops_per_sample_at(TEXT_LEN);
+    let s_tok = cfg.action_tokens();
+    let mode = if cfg.parallel_decoding { "parallel" } else { "autoregressive" };
     println!(
-        "== candle {name}: {n} parameters ({:.2} M), {:.1} MFLOP forward / sample at {TEXT_LEN} text tokens, sequence {} tokens",
+        "== candle {name}: {n} parameters ({:.2} M; num_params() {}), {:.1} MFLOP forward / sample at {TEXT_LEN} text tokens, sequence {} tokens (chunk {}, {s_tok} action tokens, {mode})",
         n as f64 / 1e6,
+        cfg.num_params(),
         flops as f64 / 1e6,
-        cfg.prefix_len() + TEXT_LEN + 7
+        cfg.prefix_len() + TEXT_LEN + s_tok,
+        cfg.chunk
     );
+    if n != cfg.num_params() {
+        println!("WARNING: VarMap holds {n} parameters but VlaConfig::num_params() says {}", cfg.num_params());
+    }
     println!("CANDLE_RESULT preset={name} params={n}");
     println!("load before: {}", loadavg());
 
-    // Batch-1 inference.
+    // Batch-1 chunk prediction (`Vla::predict`, as `vla eval` calls it).
     let one = batch(cfg, 1, 1);
     let predict = || model.predict(&one.images, one.wrist.as_ref(), one.proprio.as_ref(), &one.text_ids, &one.text_len);
     for _ in 0..5 {
-        predict()?;
+        let chunk = predict()?;
+        assert_eq!(chunk[0].len(), cfg.chunk, "predict returned {} actions for chunk {}", chunk[0].len(), cfg.chunk);
     }
     let mut lat = Vec::new();
     for _ in 0..o.infer_calls.max(1) {
@@ -102,7 +113,11 @@ fn bench(name: &str, cfg: &VlaConfig, o: &Opts) -> candle_core::Result<()> {
     }
     let mean = lat.iter().sum::<f64>() / lat.len() as f64;
     let med = median(lat);
-    println!("inference batch 1: median {med:.2} ms, mean {mean:.2} ms per 7-token action");
+    let how = if cfg.parallel_decoding { "one forward".to_string() } else { format!("{s_tok} greedy steps, KV cache") };
+    println!(
+        "inference batch 1: median {med:.2} ms, mean {mean:.2} ms per chunk of {} action(s) ({how})",
+        cfg.chunk
+    );
     println!("CANDLE_RESULT infer_ms={med:.3}");
     if o.train_steps == 0 {
         println!("load after: {}", loadavg());
@@ -162,24 +177,27 @@ fn bench(name: &str, cfg: &VlaConfig, o: &Opts) -> candle_core::Result<()> {
     Ok(())
 }
 
-/// Markdown table of parameters and FLOPs for the presets with and without the optional inputs.
+/// Markdown table of parameters and FLOPs: the presets, and tiny / small with the optional inputs.
 fn table() {
-    println!("| config | params | prefix tokens | fwd MFLOP/sample (16 text tok) | fwd MFLOP/sample (max_text_len) |");
-    println!("|---|---:|---:|---:|---:|");
+    println!("| config | params | prefix tokens | action tokens | fwd MFLOP/sample (16 text tok) | fwd MFLOP/sample (max_text_len) |");
+    println!("|---|---:|---:|---:|---:|---:|");
+    let mut rows = Vec::new();
     for name in ["tiny", "small"] {
-        for (w, p) in [(false, false), (true, true)] {
-            let Ok(base) = VlaConfig::preset(name) else { continue };
-            let cfg = VlaConfig { use_wrist: w, use_proprio: p, ..base };
-            let label = if w { format!("{name} + wrist + proprio") } else { name.to_string() };
-            println!(
-                "| {label} | {} | {} | {:.1} | {:.1} ({} tok) |",
-                cfg.num_params(),
-                cfg.prefix_len(),
-                cfg.flops_per_sample_at(TEXT_LEN) as f64 / 1e6,
-                cfg.flops_per_sample() as f64 / 1e6,
-                cfg.max_text_len
-            );
-        }
+        let base = VlaConfig::preset(name).expect("preset");
+        rows.push((name.to_string(), base.clone()));
+        rows.push((format!("{name} + wrist + proprio"), VlaConfig { use_wrist: true, use_proprio: true, ..base }));
+    }
+    rows.push(("libero128".to_string(), VlaConfig::preset("libero128").expect("preset")));
+    for (label, cfg) in rows {
+        println!(
+            "| {label} | {} | {} | {} | {:.1} | {:.1} ({} tok) |",
+            cfg.num_params(),
+            cfg.prefix_len(),
+            cfg.action_tokens(),
+            cfg.flops_per_sample_at(TEXT_LEN) as f64 / 1e6,
+            cfg.flops_per_sample() as f64 / 1e6,
+            cfg.max_text_len
+        );
     }
 }
 
@@ -191,6 +209,12 @@ fn main() -> candle_core::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.iter().any(|a| a == "--table") {
         table();
+        return Ok(());
+    }
+    if let Some(i) = args.iter().position(|a| a == "--config-json") {
+        let name = args.get(i + 1).map(String::as_str).unwrap_or("tiny");
+        let cfg = VlaConfig::preset(name).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        println!("{}", serde_json::to_string(&cfg).map_err(|e| candle_core::Error::Msg(e.to_string()))?);
         return Ok(());
     }
     let mut presets = Vec::new();
@@ -207,7 +231,7 @@ fn main() -> candle_core::Result<()> {
         }
     }
     if presets.is_empty() {
-        presets = vec!["tiny".into(), "small".into()];
+        presets = vec!["tiny".into(), "small".into(), "libero128".into()];
     }
     let candle_elem = std::env::var("BENCH_CANDLE_THREADS").ok().and_then(|s| s.parse().ok()).or(Some(1));
     let threads = model::configure_threads(None, candle_elem);
