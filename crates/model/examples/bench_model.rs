@@ -39,14 +39,14 @@ fn batch(cfg: &VlaConfig, b: usize, seed: u64) -> Batch {
     let wrist = if cfg.use_wrist { Some(img().unwrap()) } else { None };
     let proprio = cfg.use_proprio.then(|| Tensor::zeros((b, 8), candle_core::DType::F32, &dev).unwrap());
     let ids: Vec<u32> = (0..b * TEXT_LEN).map(|i| 2 + (i as u32 * 7919) % (cfg.text_vocab_size as u32 - 2)).collect();
-    let acts: Vec<u32> = (0..b * 7).map(|i| (i as u32 * 104_729) % 256).collect();
+    let acts: Vec<u32> = (0..b * cfg.action_tokens()).map(|i| (i as u32 * 104_729) % 256).collect();
     Batch {
         images,
         wrist,
         proprio,
         text_ids: Tensor::from_vec(ids, (b, TEXT_LEN), &dev).unwrap(),
         text_len: vec![TEXT_LEN; b],
-        action_tokens: Tensor::from_vec(acts, (b, 7), &dev).unwrap(),
+        action_tokens: Tensor::from_vec(acts, (b, cfg.action_tokens()), &dev).unwrap(),
     }
 }
 

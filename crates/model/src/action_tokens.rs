@@ -8,12 +8,12 @@
 use crate::error::{ModelError, Result};
 use serde::{Deserialize, Serialize};
 
-/// Action dimensions per step.
-pub const ACTION_DIMS: usize = 7;
+/// Action dimensions per step (the sequence contract's `ACTION_DIM`, under its older name).
+pub use crate::sequence::ACTION_DIM as ACTION_DIMS;
+/// Uniform bins per dimension over [-1, 1].
+pub use crate::sequence::N_BINS;
 /// Index of the gripper dimension.
 pub const GRIPPER_DIM: usize = 6;
-/// Uniform bins per dimension over [-1, 1].
-pub const N_BINS: usize = 256;
 
 /// Per-dimension 1st and 99th percentiles of the training actions.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -1,13 +1,14 @@
 //! `Batch`, the training input, and the assembly of the LM token sequence.
 //!
-//! Each sample's LM sequence is `[prefix | text[..len] | BOA | a_0 .. a_5 | pad ..]`: its real
-//! tokens are contiguous from position 0 and padding comes only after them, so under the causal
-//! mask no real token ever attends to padding and the result is independent of how much padding
-//! there is (tested). Hidden states at positions `prefix + len + j` predict action token j.
-//! Sequences are cut to the longest text in the batch, not to the tokenizer's `max_len`.
+//! Each sample's LM sequence is `[prefix | text[..len] | BOA | slots | pad ..]` (the layout of
+//! `sequence.rs`): its real tokens are contiguous from position 0 and padding comes only after
+//! them, so under the causal mask no real token ever attends to padding and the result is
+//! independent of how much padding there is (tested). Hidden states at positions
+//! `prefix + len + j` predict action token j. Sequences are cut to the longest text in the batch,
+//! not to the tokenizer's `max_len`.
 
-use crate::action_tokens::{ACTION_DIMS, N_BINS};
-use crate::config::{VlaConfig, PROPRIO_DIM};
+use crate::config::VlaConfig;
+use crate::sequence::{SequenceLayout, ACTION_DIM, N_BINS, PROPRIO_DIM};
 use candle_core::{bail, DType, Result, Tensor};
 
 /// One training batch (all tensors on the CPU).
@@ -23,7 +24,8 @@ pub struct Batch {
     pub text_ids: Tensor,
     /// Real text tokens per sample (each <= L and <= `max_text_len`).
     pub text_len: Vec<usize>,
-    /// Action tokens, u32 [B, 7], each < 256.
+    /// Action tokens, u32 [B, chunk * 7], each < 256: column `k * 7 + j` is dimension j of the
+    /// k-th action of the chunk (k = 0 is the action at the observed frame).
     pub action_tokens: Tensor,
 }
 
@@ -81,44 +83,34 @@ pub(crate) fn text_rows(cfg: &VlaConfig, text_ids: &Tensor, text_len: &[usize], 
         .collect()
 }
 
-/// Action tokens [B, 7] as arrays, validated.
-pub(crate) fn action_rows(actions: &Tensor, b: usize) -> Result<Vec<[u32; ACTION_DIMS]>> {
-    if actions.dtype() != DType::U32 || actions.dims() != [b, ACTION_DIMS] {
-        bail!("action_tokens: expected u32 [{b}, {ACTION_DIMS}], got {:?} {:?}", actions.dtype(), actions.dims());
+/// Action tokens [B, S] (S = `chunk * 7`) as rows, validated.
+pub(crate) fn action_rows(cfg: &VlaConfig, actions: &Tensor, b: usize) -> Result<Vec<Vec<u32>>> {
+    let s = cfg.action_tokens();
+    if actions.dtype() != DType::U32 || actions.dims() != [b, s] {
+        bail!(
+            "action_tokens: expected u32 [{b}, {s}] (chunk {} x {ACTION_DIM}), got {:?} {:?}",
+            cfg.chunk,
+            actions.dtype(),
+            actions.dims()
+        );
     }
-    actions
-        .to_vec2::<u32>()?
-        .into_iter()
-        .map(|r| {
-            if let Some(&t) = r.iter().find(|&&t| t as usize >= N_BINS) {
-                bail!("action token {t} out of range 0..{N_BINS}");
-            }
-            let mut a = [0u32; ACTION_DIMS];
-            a.copy_from_slice(&r);
-            Ok(a)
-        })
-        .collect()
+    let rows = actions.to_vec2::<u32>()?;
+    if let Some(&t) = rows.iter().flatten().find(|&&t| t as usize >= N_BINS) {
+        bail!("action token {t} out of range 0..{N_BINS}");
+    }
+    Ok(rows)
 }
 
-/// LM input ids [B, Lb + 1 + n_act] (row-major) for `[text | BOA | first n_act action tokens | pad]`,
-/// where Lb is the longest text. Action bin k has id `text_vocab + k`, BOA `text_vocab + N_BINS`.
-pub(crate) fn lm_input_ids(
-    text: &[Vec<u32>],
-    actions: Option<&[[u32; ACTION_DIMS]]>,
-    n_act: usize,
-    text_vocab: usize,
-) -> (Vec<u32>, usize) {
-    let lb = text.iter().map(Vec::len).max().unwrap_or(0);
-    let width = lb + 1 + n_act;
-    let boa = (text_vocab + N_BINS) as u32;
+/// LM input ids [B, W] (row-major) for `[text | BOA | slot inputs | pad]` of every sample (see
+/// `SequenceLayout::input_ids`), padded to the longest; returns the ids and W.
+pub(crate) fn lm_input_ids(layout: &SequenceLayout, text: &[Vec<u32>], actions: Option<&[Vec<u32>]>) -> (Vec<u32>, usize) {
+    let rows: Vec<Vec<u32>> =
+        text.iter().enumerate().map(|(i, t)| layout.input_ids(t, actions.map(|a| &a[i][..])).collect()).collect();
+    let width = rows.iter().map(Vec::len).max().unwrap_or(0);
     let mut ids = Vec::with_capacity(text.len() * width);
-    for (i, row) in text.iter().enumerate() {
-        ids.extend_from_slice(row);
-        ids.push(boa);
-        if let Some(acts) = actions {
-            ids.extend(acts[i][..n_act].iter().map(|&a| text_vocab as u32 + a));
-        }
-        ids.resize((i + 1) * width, 0);
+    for row in rows {
+        ids.extend_from_slice(&row);
+        ids.resize(ids.len() + width - row.len(), 0);
     }
     (ids, width)
 }
@@ -129,13 +121,14 @@ mod tests {
 
     #[test]
     fn sequences_put_padding_after_the_action_tokens() {
+        let layout = SequenceLayout::of(&VlaConfig { text_vocab_size: 100, ..VlaConfig::tiny() });
         let text = vec![vec![5, 6, 7], vec![8]];
-        let acts = [[0, 1, 2, 3, 4, 5, 6], [10, 11, 12, 13, 14, 15, 16]];
-        let (ids, w) = lm_input_ids(&text, Some(&acts), 6, 100);
+        let acts = vec![vec![0, 1, 2, 3, 4, 5, 6], vec![10, 11, 12, 13, 14, 15, 16]];
+        let (ids, w) = lm_input_ids(&layout, &text, Some(&acts));
         assert_eq!(w, 3 + 1 + 6);
         assert_eq!(&ids[..w], &[5, 6, 7, 356, 100, 101, 102, 103, 104, 105]);
         assert_eq!(&ids[w..], &[8, 356, 110, 111, 112, 113, 114, 115, 0, 0]);
-        let (ids, w) = lm_input_ids(&text, None, 0, 100);
+        let (ids, w) = lm_input_ids(&layout, &text, None);
         assert_eq!((ids, w), (vec![5, 6, 7, 356, 8, 356, 0, 0], 4));
     }
 
@@ -152,11 +145,15 @@ mod tests {
     }
 
     #[test]
-    fn action_rows_are_range_checked() {
+    fn action_rows_are_range_and_shape_checked() {
         let dev = candle_core::Device::Cpu;
+        let cfg = VlaConfig::tiny();
         let ok = Tensor::new(&[[0u32, 1, 2, 3, 4, 5, 255]], &dev).unwrap();
-        assert_eq!(action_rows(&ok, 1).unwrap()[0][6], 255);
+        assert_eq!(action_rows(&cfg, &ok, 1).unwrap()[0][6], 255);
         let bad = Tensor::new(&[[0u32, 1, 2, 3, 4, 5, 256]], &dev).unwrap();
-        assert!(action_rows(&bad, 1).is_err());
+        assert!(action_rows(&cfg, &bad, 1).is_err());
+        let chunked = VlaConfig { chunk: 2, ..VlaConfig::tiny() };
+        let e = action_rows(&chunked, &ok, 1).unwrap_err().to_string();
+        assert!(e.contains("[1, 14]"), "{e}");
     }
 }

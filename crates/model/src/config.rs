@@ -1,15 +1,22 @@
 //! `VlaConfig`: every size of the policy, the `tiny` / `small` presets, TOML-style overrides,
 //! validation, and the analytic parameter / FLOP counts reported in the crate README.
 //!
-//! The token sequence the LM sees is `[agentview patches | wrist patches? | proprio? | text | BOA |
-//! 6 action tokens]` (paper §3, a miniVLA-style discrete-action policy); see `vla.rs`.
+//! The token sequence the LM sees is defined once in `sequence.rs`: `[agentview patches | wrist
+//! patches? | proprio? | text | BOA | K x 7 - 1 action slots]` (paper §III-A, a miniVLA-style
+//! discrete-action policy, with ACT / OpenVLA-OFT action chunks).
+//!
+//! Presets say what they are for: `tiny` (CI-sized, 64 px, one camera, single step), `small`
+//! (the same single-step design at a few million parameters, for the speed benchmark) and
+//! `libero128`, the experiment preset (128 px, agentview + wrist, proprio, 8-action chunks
+//! decoded in parallel) that every paper config uses.
 
-use crate::action_tokens::{ACTION_DIMS, N_BINS};
 use crate::error::{ModelError, Result};
+use crate::sequence::{SequenceLayout, N_BINS, PROPRIO_DIM};
 use serde::{Deserialize, Serialize};
 
-/// Proprioception floats per sample: end-effector position 3 + axis-angle 3 + gripper qpos 2.
-pub const PROPRIO_DIM: usize = 8;
+fn one() -> usize {
+    1
+}
 
 /// All hyper-parameters of the policy. Serialised next to every checkpoint by the trainer.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -49,6 +56,14 @@ pub struct VlaConfig {
     pub norm_eps: f32,
     /// Dropout on the embedded sequence and on every residual branch when training.
     pub dropout: f32,
+    /// Actions predicted per observation (K; the paper's single-step head is 1). Absent from
+    /// configs written before chunks existed, which were single-step.
+    #[serde(default = "one")]
+    pub chunk: usize,
+    /// Decode the K x 7 action tokens in one pass from learned query slots (OFT-style) instead
+    /// of autoregressively from teacher-forced tokens (see `sequence.rs`).
+    #[serde(default)]
+    pub parallel_decoding: bool,
     /// Use the fused attention kernel (`ops::attention`); `false` selects the composed path
     /// (head split + matmul + custom softmax), kept as a cross-check and fallback.
     pub fused_attention: bool,
@@ -75,7 +90,25 @@ impl VlaConfig {
             rope_theta: 10_000.0,
             norm_eps: 1e-5,
             dropout: 0.0,
+            chunk: 1,
+            parallel_decoding: false,
             fused_attention: true,
+        }
+    }
+
+    /// The experiment preset: 128 px frames (as LIBERO's baselines and BAKU), patch 16 (64
+    /// tokens per camera), agentview + wrist camera, proprio token, chunks of 8 actions decoded
+    /// in parallel; the `tiny` widths, so that a FULL run fits a few CPU hours.
+    pub fn libero128() -> Self {
+        Self {
+            image_size: 128,
+            patch_size: 16,
+            use_wrist: true,
+            use_proprio: true,
+            chunk: 8,
+            parallel_decoding: true,
+            dropout: 0.1,
+            ..Self::tiny()
         }
     }
 
@@ -97,11 +130,15 @@ impl VlaConfig {
         }
     }
 
-    /// A preset by name (`"tiny"` or `"small"`).
+    /// Every preset name.
+    pub const PRESETS: [&'static str; 3] = ["tiny", "small", "libero128"];
+
+    /// A preset by name (one of `PRESETS`).
     pub fn preset(name: &str) -> Result<Self> {
         match name {
             "tiny" => Ok(Self::tiny()),
             "small" => Ok(Self::small()),
+            "libero128" => Ok(Self::libero128()),
             other => Err(ModelError::UnknownPreset(other.to_string())),
         }
     }
@@ -121,6 +158,7 @@ impl VlaConfig {
             ("mlp_hidden", self.mlp_hidden),
             ("text_vocab_size", self.text_vocab_size),
             ("max_text_len", self.max_text_len),
+            ("chunk", self.chunk),
         ];
         for (field, v) in positive {
             if v == 0 {
@@ -154,6 +192,16 @@ impl VlaConfig {
         Ok(())
     }
 
+    /// The token layout (`sequence.rs`).
+    pub fn layout(&self) -> SequenceLayout {
+        SequenceLayout::of(self)
+    }
+
+    /// Action tokens per sample: `chunk * 7`.
+    pub fn action_tokens(&self) -> usize {
+        self.layout().action_tokens()
+    }
+
     /// Patches per image.
     pub fn patches_per_image(&self) -> usize {
         let side = self.image_size / self.patch_size;
@@ -162,7 +210,7 @@ impl VlaConfig {
 
     /// Tokens before the text: image patches (1 or 2 cameras) plus the proprio token.
     pub fn prefix_len(&self) -> usize {
-        self.patches_per_image() * self.num_cameras() + usize::from(self.use_proprio)
+        self.layout().prefix_len()
     }
 
     /// 1 (agentview) or 2 (agentview + wrist).
@@ -170,14 +218,14 @@ impl VlaConfig {
         1 + usize::from(self.use_wrist)
     }
 
-    /// Rows of the LM token embedding: text vocab, then `N_BINS` action bins, then BOA.
+    /// Rows of the LM token embedding: text vocab, `N_BINS` action bins, BOA, query slots.
     pub fn lm_vocab_size(&self) -> usize {
-        self.text_vocab_size + N_BINS + 1
+        self.layout().lm_vocab_size()
     }
 
-    /// Longest LM sequence: prefix + text + BOA + the 7 action tokens (the last never input).
+    /// Longest LM sequence: prefix + text + the action rows.
     pub fn max_seq_len(&self) -> usize {
-        self.prefix_len() + self.max_text_len + 1 + ACTION_DIMS
+        self.layout().seq_len(self.max_text_len)
     }
 
     /// Number of trainable parameters (equals the VarMap's element count; tested).
@@ -207,8 +255,8 @@ impl VlaConfig {
         let per_image = 2 * np * pdim * vw + self.vision_layers as u64 * block(np, vw, fv) + 2 * np * (vw * d + d * d);
         let vision = per_image * self.num_cameras() as u64;
         let proprio = if self.use_proprio { 2 * PROPRIO_DIM as u64 * d } else { 0 };
-        let t = (self.prefix_len() + text_len + ACTION_DIMS) as u64;
-        let lm = self.layers as u64 * block(t, d, self.mlp_hidden as u64) + 2 * ACTION_DIMS as u64 * d * N_BINS as u64;
+        let t = self.layout().seq_len(text_len) as u64;
+        let lm = self.layers as u64 * block(t, d, self.mlp_hidden as u64) + 2 * self.action_tokens() as u64 * d * N_BINS as u64;
         vision + proprio + lm
     }
 
@@ -241,6 +289,8 @@ pub struct VlaConfigOverrides {
     pub rope_theta: Option<f32>,
     pub norm_eps: Option<f32>,
     pub dropout: Option<f32>,
+    pub chunk: Option<usize>,
+    pub parallel_decoding: Option<bool>,
     pub fused_attention: Option<bool>,
 }
 
@@ -269,6 +319,8 @@ impl VlaConfigOverrides {
             rope_theta,
             norm_eps,
             dropout,
+            chunk,
+            parallel_decoding,
             fused_attention
         );
         c.validate()?;
@@ -290,6 +342,28 @@ mod tests {
         s.validate().unwrap();
         let n = s.num_params();
         assert!((3_000_000..=10_000_000).contains(&n), "small has {n} params");
+    }
+
+    #[test]
+    fn experiment_preset_is_what_its_name_says() {
+        let c = VlaConfig::libero128();
+        c.validate().unwrap();
+        assert_eq!((c.image_size, c.patches_per_image(), c.num_cameras()), (128, 64, 2));
+        assert!(c.use_proprio && c.parallel_decoding);
+        assert_eq!(c.action_tokens(), 56);
+        for name in VlaConfig::PRESETS {
+            VlaConfig::preset(name).unwrap().validate().unwrap();
+        }
+    }
+
+    #[test]
+    fn configs_without_chunk_fields_read_as_single_step() {
+        let mut v = serde_json::to_value(VlaConfig::tiny()).unwrap();
+        let m = v.as_object_mut().unwrap();
+        m.remove("chunk");
+        m.remove("parallel_decoding");
+        let c: VlaConfig = serde_json::from_value(v).unwrap();
+        assert_eq!((c.chunk, c.parallel_decoding), (1, false));
     }
 
     #[test]

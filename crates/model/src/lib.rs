@@ -7,7 +7,9 @@
 //! - `lm`: Llama/Qwen-style decoder (RMSNorm, RoPE, SwiGLU, causal attention) over
 //!   `[image tokens | text tokens | BOA | action tokens]`.
 //! - `action_tokens`: OpenVLA-style 256-bin action tokenizer from q01/q99 statistics.
-//! - `vla`: teacher-forced loss on the 7 action tokens, greedy KV-cached decoding.
+//! - `sequence`: the token layout `[images | proprio | text | BOA | action slots]`, defined once.
+//! - `vla`: cross-entropy on the chunk's K x 7 action tokens; parallel (one pass) or greedy
+//!   KV-cached autoregressive decoding.
 //! - `ops`: differentiable custom ops (softmax, RMSNorm, SiLU/SwiGLU, RoPE, fused attention,
 //!   cross-entropy) — candle-nn 0.11's fused versions have no backward.
 //! - `engine`: the training loss as one fused op on raw buffers (micro-batches across threads,
@@ -33,6 +35,7 @@ pub mod layers;
 pub mod lm;
 pub mod ops;
 pub mod optim;
+pub mod sequence;
 pub mod text;
 pub mod threads;
 pub mod vision;
@@ -41,7 +44,8 @@ pub mod vla;
 pub use action_tokens::{ActionStats, ActionTokenizer, ACTION_DIMS, GRIPPER_DIM, N_BINS};
 pub use batch::Batch;
 pub use checkpoint::{count_params, load_model, load_weights, save_weights, tensor_shapes};
-pub use config::{VlaConfig, VlaConfigOverrides, PROPRIO_DIM};
+pub use config::{VlaConfig, VlaConfigOverrides};
+pub use sequence::{SequenceLayout, ACTION_DIM, PROPRIO_DIM};
 pub use error::{ModelError, Result};
 pub use image::hwc_u8_to_tensor;
 pub use init::seeded_var_builder;

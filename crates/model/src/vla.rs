@@ -1,11 +1,12 @@
-//! `Vla`, the whole policy (paper §3 / miniVLA): ViT + projector (+ proprio token) -> prefix
-//! embeddings, then a causal LM over `[prefix | text | BOA | action tokens]` and a 256-way action
-//! head. Training is teacher-forced cross-entropy on the 7 action tokens only; inference decodes
-//! them greedily with a KV cache.
+//! `Vla`, the whole policy (paper §III-A / miniVLA): ViT + projector (+ proprio token) -> prefix
+//! embeddings, then a causal LM over `[prefix | text | BOA | action slots]` (`sequence.rs`) and a
+//! 256-way action head. Training is cross-entropy on the chunk's K x 7 action tokens only.
+//! Inference is one forward pass with parallel decoding (OFT-style query slots), or greedy
+//! KV-cached decoding of the tokens one by one when autoregressive.
 
-use crate::action_tokens::{ACTION_DIMS, N_BINS};
 use crate::batch::{action_rows, check_inputs, lm_input_ids, text_rows, Batch};
-use crate::config::{VlaConfig, PROPRIO_DIM};
+use crate::config::VlaConfig;
+use crate::sequence::{ACTION_DIM, N_BINS, PROPRIO_DIM};
 use crate::image::patchify;
 use crate::layers::{linear, INIT_STD};
 use crate::lm::Lm;
@@ -66,33 +67,47 @@ impl Vla {
         }
     }
 
-    /// Logits of the 7 action tokens under teacher forcing: [B * 7, 256] (row b * 7 + j).
+    /// The LM input after the prefix, embedded: [B, W, D] for `text | BOA | slot inputs`.
+    fn embed_inputs(&self, text: &[Vec<u32>], actions: Option<&[Vec<u32>]>) -> Result<Tensor> {
+        let (ids, width) = lm_input_ids(&self.cfg.layout(), text, actions);
+        self.lm.embed(&Tensor::from_vec(ids, (text.len(), width), &Device::Cpu)?)
+    }
+
+    /// Hidden states [B*S, D] of every sample's S action rows, from LM output `h` [B, T, D].
+    fn action_rows_of(&self, h: &Tensor, text: &[Vec<u32>]) -> Result<Tensor> {
+        let (b, t, _) = h.dims3()?;
+        let layout = self.cfg.layout();
+        let s = layout.action_tokens();
+        let rows: Vec<u32> = text
+            .iter()
+            .enumerate()
+            .flat_map(|(i, tx)| {
+                let start = i * t + layout.first_action_row(tx.len());
+                (0..s).map(move |j| (start + j) as u32)
+            })
+            .collect();
+        let rows = Tensor::from_vec(rows, b * s, &Device::Cpu)?;
+        h.reshape((b * t, self.cfg.width))?.index_select(&rows, 0)
+    }
+
+    /// Logits of the S = chunk x 7 action tokens (teacher-forced when autoregressive):
+    /// [B * S, 256] (row b * S + j).
     pub fn action_logits(&self, batch: &Batch, train: bool) -> Result<Tensor> {
         let b = check_inputs(&self.cfg, &batch.images, batch.wrist.as_ref(), batch.proprio.as_ref())?;
         let text = text_rows(&self.cfg, &batch.text_ids, &batch.text_len, b)?;
-        let actions = action_rows(&batch.action_tokens, b)?;
+        let actions = action_rows(&self.cfg, &batch.action_tokens, b)?;
         let prefix = self.prefix(&batch.images, batch.wrist.as_ref(), batch.proprio.as_ref(), train)?;
-        let (ids, width) = lm_input_ids(&text, Some(&actions), ACTION_DIMS - 1, self.cfg.text_vocab_size);
-        let tokens = self.lm.embed(&Tensor::from_vec(ids, (b, width), &Device::Cpu)?)?; // [B, W, D]
+        let tokens = self.embed_inputs(&text, Some(&actions))?; // [B, W, D]
         let mut x = Tensor::cat(&[&prefix, &tokens], 1)?; // [B, T, D]
         if train && self.cfg.dropout > 0.0 {
             x = candle_nn::ops::dropout(&x, self.cfg.dropout)?;
         }
-        let t = x.dim(1)?;
         let h = self.lm.forward_t(&x, train, None)?; // [B, T, D]
-        let p = self.cfg.prefix_len();
-        let rows: Vec<u32> = (0..b)
-            .flat_map(|i| {
-                let start = i * t + p + text[i].len();
-                (0..ACTION_DIMS).map(move |j| (start + j) as u32)
-            })
-            .collect();
-        let rows = Tensor::from_vec(rows, b * ACTION_DIMS, &Device::Cpu)?;
-        let h = h.reshape((b * t, self.cfg.width))?.index_select(&rows, 0)?; // [B*7, D]
-        self.action_head.forward(&self.lm.final_norm(&h)?) // [B*7, 256]
+        let h = self.action_rows_of(&h, &text)?; // [B*S, D]
+        self.action_head.forward(&self.lm.final_norm(&h)?) // [B*S, 256]
     }
 
-    /// Mean cross-entropy over the 7 action tokens and action-token accuracy (both scalars).
+    /// Mean cross-entropy over the S action tokens and action-token accuracy (both scalars).
     ///
     /// With `fused_attention` (the default) this runs the training engine (`crate::engine`):
     /// one fused op over all parameters whose gradient, when `train` is set, is computed in the
@@ -115,7 +130,9 @@ impl Vla {
         Ok((loss, Tensor::new(acc, &Device::Cpu)?))
     }
 
-    /// Greedy batched decoding of the 7 action tokens with a KV cache.
+    /// Greedy decoding of every sample's chunk: outer index the sample, inner the K actions in
+    /// time order. Parallel decoding is one forward pass; autoregressive decoding runs S steps
+    /// with a KV cache.
     pub fn predict(
         &self,
         images: &Tensor,
@@ -123,11 +140,11 @@ impl Vla {
         proprio: Option<&Tensor>,
         text_ids: &Tensor,
         text_len: &[usize],
-    ) -> Result<Vec<[u32; ACTION_DIMS]>> {
+    ) -> Result<Vec<Vec<[u32; ACTION_DIM]>>> {
         Ok(self.predict_with_logits(images, wrist, proprio, text_ids, text_len)?.0)
     }
 
-    /// `predict`, also returning the logits of every decoding step: [B, 7, 256].
+    /// `predict`, also returning the logits of every action token: [B, S, 256].
     pub fn predict_with_logits(
         &self,
         images: &Tensor,
@@ -135,54 +152,70 @@ impl Vla {
         proprio: Option<&Tensor>,
         text_ids: &Tensor,
         text_len: &[usize],
-    ) -> Result<(Vec<[u32; ACTION_DIMS]>, Tensor)> {
-        in_pool(|| self.decode(images, wrist, proprio, text_ids, text_len))
+    ) -> Result<(Vec<Vec<[u32; ACTION_DIM]>>, Tensor)> {
+        in_pool(|| {
+            let b = check_inputs(&self.cfg, images, wrist, proprio)?;
+            let text = text_rows(&self.cfg, text_ids, text_len, b)?;
+            let prefix = self.prefix(images, wrist, proprio, false)?;
+            let (tokens, logits) =
+                if self.cfg.parallel_decoding { self.decode_parallel(&prefix, &text)? } else { self.decode_steps(&prefix, &text)? };
+            let chunks = tokens
+                .iter()
+                .map(|row| {
+                    row.chunks_exact(ACTION_DIM)
+                        .map(|c| {
+                            let mut a = [0u32; ACTION_DIM];
+                            a.copy_from_slice(c);
+                            a
+                        })
+                        .collect()
+                })
+                .collect();
+            Ok((chunks, logits))
+        })
     }
 
-    fn decode(
-        &self,
-        images: &Tensor,
-        wrist: Option<&Tensor>,
-        proprio: Option<&Tensor>,
-        text_ids: &Tensor,
-        text_len: &[usize],
-    ) -> Result<(Vec<[u32; ACTION_DIMS]>, Tensor)> {
-        let b = check_inputs(&self.cfg, images, wrist, proprio)?;
-        let text = text_rows(&self.cfg, text_ids, text_len, b)?;
-        let prefix = self.prefix(images, wrist, proprio, false)?;
-        let (ids, width) = lm_input_ids(&text, None, 0, self.cfg.text_vocab_size);
-        let tokens = self.lm.embed(&Tensor::from_vec(ids, (b, width), &Device::Cpu)?)?;
-        let x = Tensor::cat(&[&prefix, &tokens], 1)?; // [B, T0, D]
+    /// All S tokens from one forward pass over `[prefix | text | BOA | query slots]`.
+    fn decode_parallel(&self, prefix: &Tensor, text: &[Vec<u32>]) -> Result<(Vec<Vec<u32>>, Tensor)> {
+        let b = text.len();
+        let s = self.cfg.action_tokens();
+        let x = Tensor::cat(&[prefix, &self.embed_inputs(text, None)?], 1)?; // [B, T, D]
+        let h = self.lm.forward_t(&x, false, None)?; // [B, T, D]
+        let h = self.action_rows_of(&h, text)?; // [B*S, D]
+        let logits = self.action_head.forward(&self.lm.final_norm(&h)?)?; // [B*S, 256]
+        let flat = with_f32(&logits, "predict", |l| Ok(l.to_vec()))?;
+        let tokens = flat.chunks_exact(s * N_BINS).map(|r| r.chunks_exact(N_BINS).map(|l| argmax(l) as u32).collect()).collect();
+        Ok((tokens, Tensor::from_vec(flat, (b, s, N_BINS), &Device::Cpu)?))
+    }
+
+    /// S greedy steps with a KV cache, each feeding the previous token back.
+    fn decode_steps(&self, prefix: &Tensor, text: &[Vec<u32>]) -> Result<(Vec<Vec<u32>>, Tensor)> {
+        let b = text.len();
+        let layout = self.cfg.layout();
+        let s = layout.action_tokens();
+        let x = Tensor::cat(&[prefix, &self.embed_inputs(text, None)?], 1)?; // [B, T0, D]
         let t0 = x.dim(1)?;
-        let p = self.cfg.prefix_len();
-        let mut cache = self.lm.new_cache(b, t0 + ACTION_DIMS - 1);
+        let mut cache = self.lm.new_cache(b, t0 + s - 1);
         let h = self.lm.forward_t(&x, false, Some(&mut cache))?; // [B, T0, D]
-        let rows: Vec<u32> = (0..b).map(|i| (i * t0 + p + text[i].len()) as u32).collect();
+        let rows: Vec<u32> = text.iter().enumerate().map(|(i, t)| (i * t0 + layout.first_action_row(t.len())) as u32).collect();
         let mut h = h.reshape((b * t0, self.cfg.width))?.index_select(&Tensor::new(rows, &Device::Cpu)?, 0)?; // [B, D]
-        let mut out = vec![[0u32; ACTION_DIMS]; b];
-        let mut logits_all = Vec::with_capacity(b * ACTION_DIMS * N_BINS);
-        for j in 0..ACTION_DIMS {
+        let mut out = vec![Vec::with_capacity(s); b];
+        let mut flat = vec![0f32; b * s * N_BINS];
+        for j in 0..s {
             let logits = self.action_head.forward(&self.lm.final_norm(&h)?)?; // [B, 256]
             let step = with_f32(&logits, "predict", |l| Ok(l.to_vec()))?;
             for (i, row) in step.chunks_exact(N_BINS).enumerate() {
-                out[i][j] = argmax(row) as u32;
+                out[i].push(argmax(row) as u32);
+                flat[(i * s + j) * N_BINS..][..N_BINS].copy_from_slice(row);
             }
-            logits_all.push(step);
-            if j + 1 == ACTION_DIMS {
+            if j + 1 == s {
                 break;
             }
-            let ids: Vec<u32> = out.iter().map(|a| self.cfg.text_vocab_size as u32 + a[j]).collect();
+            let ids: Vec<u32> = out.iter().map(|a| layout.action_id(a[j])).collect();
             let x = self.lm.embed(&Tensor::from_vec(ids, (b, 1), &Device::Cpu)?)?; // [B, 1, D]
-            let pos: Vec<usize> = text.iter().map(|t| p + t.len() + 1 + j).collect();
+            let pos: Vec<usize> = text.iter().map(|t| layout.first_action_row(t.len()) + 1 + j).collect();
             h = self.lm.decode_step(&x, &mut cache, &pos)?.squeeze(1)?; // [B, D]
         }
-        // logits_all is [7][B * 256]; reorder to [B, 7, 256].
-        let mut flat = vec![0f32; b * ACTION_DIMS * N_BINS];
-        for (j, step) in logits_all.iter().enumerate() {
-            for i in 0..b {
-                flat[(i * ACTION_DIMS + j) * N_BINS..][..N_BINS].copy_from_slice(&step[i * N_BINS..][..N_BINS]);
-            }
-        }
-        Ok((out, Tensor::from_vec(flat, (b, ACTION_DIMS, N_BINS), &Device::Cpu)?))
+        Ok((out, Tensor::from_vec(flat, (b, s, N_BINS), &Device::Cpu)?))
     }
 }

@@ -45,6 +45,20 @@ fn every_parameter_gets_a_finite_nonzero_gradient() {
 }
 
 #[test]
+fn every_parameter_gets_a_gradient_with_chunks_wrist_and_proprio() {
+    // The experiment preset: 8-action chunks decoded in parallel, wrist camera, proprio token.
+    let cfg = VlaConfig::libero128();
+    assert!(cfg.chunk == 8 && cfg.use_wrist && cfg.use_proprio && cfg.parallel_decoding);
+    let (loss, gs) = grads(&cfg);
+    assert!((loss - (256f32).ln()).abs() < 0.5, "initial loss {loss}");
+    for (name, g) in &gs {
+        assert!(g.iter().all(|v| v.is_finite()), "`{name}` has a non-finite gradient");
+        assert!(g.iter().any(|v| *v != 0.0), "`{name}` has an all-zero gradient");
+    }
+    assert_eq!(gs.len(), 6 * 6 + 14);
+}
+
+#[test]
 fn fused_and_composed_attention_give_the_same_loss_and_gradients() {
     let fused = VlaConfig { use_wrist: true, use_proprio: true, ..VlaConfig::tiny() };
     let composed = VlaConfig { fused_attention: false, ..fused.clone() };

@@ -43,6 +43,7 @@ fn tiny_model_overfits_eight_samples() {
     // Inference agrees with the memorised tokens.
     let pred = model.predict(&batch.images, None, None, &batch.text_ids, &batch.text_len).unwrap();
     let target = batch.action_tokens.to_vec2::<u32>().unwrap();
-    let hits: usize = pred.iter().zip(&target).map(|(p, t)| p.iter().zip(t).filter(|(a, b)| a == b).count()).sum();
+    let hits: usize =
+        pred.iter().zip(&target).map(|(p, t)| p.iter().flatten().zip(t).filter(|(a, b)| a == b).count()).sum();
     assert!(hits as f32 / 56.0 >= 0.95, "greedy decoding matched {hits}/56 tokens");
 }

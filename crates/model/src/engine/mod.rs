@@ -1,5 +1,5 @@
-//! The training engine: the whole VLA loss (paper §3's miniVLA policy, teacher-forced
-//! cross-entropy on the 7 action tokens) as ONE differentiable Candle op, written on raw f32
+//! The training engine: the whole VLA loss (paper §III-A's miniVLA policy, cross-entropy on the
+//! chunk's K x 7 action tokens) as ONE differentiable Candle op, written on raw f32
 //! buffers with hand-derived backward passes.
 //!
 //! Why: with one Candle op per layer, a training step spends about half its time outside the
@@ -29,7 +29,6 @@ mod params;
 mod pass;
 mod tail;
 
-use crate::action_tokens::ACTION_DIMS;
 use crate::batch::{action_rows, check_inputs, text_rows, Batch};
 use crate::config::VlaConfig;
 use crate::image::patchify_vec;
@@ -49,10 +48,13 @@ thread_local! {
 }
 
 /// Samples per micro-batch: at most 8 (larger products run faster, measured best at 8 for both
-/// presets on one thread), with at least two tasks per thread so that when another process
-/// delays one thread the others take over its share; tasks are balanced in size.
-pub(crate) fn micro_batch_size(batch: usize, threads: usize) -> usize {
-    let tasks = (2 * threads.max(1)).max(batch.div_ceil(8)).min(batch.max(1));
+/// presets on one thread), with at least four tasks (two per thread on this 2-core machine, so
+/// that when another process delays one thread the other takes over its share); tasks are
+/// balanced in size. It depends on the batch size only, never on the thread count: the
+/// micro-batch split fixes the dropout masks and the order of the gradient sums, so the same
+/// seed gives the same losses with any number of threads.
+pub(crate) fn micro_batch_size(batch: usize) -> usize {
+    let tasks = 4usize.max(batch.div_ceil(8)).min(batch.max(1));
     batch.div_ceil(tasks).max(1)
 }
 
@@ -81,11 +83,11 @@ impl LossOp {
             bail!("training engine: {} parameters, the layout has {}", params.len(), self.layout.total);
         }
         let b = self.data.text.len();
-        let threads = rayon::current_num_threads().max(1);
-        let mb = micro_batch_size(b, threads);
+        let mb = micro_batch_size(b);
         let chunks: Vec<_> = (0..b).step_by(mb).map(|s| s..(s + mb).min(b)).collect();
         let model = Model { cfg: &self.cfg, lay: &self.layout, rope: &self.rope, params };
-        let scale = 1.0 / (b * ACTION_DIMS) as f32;
+        let n_act = self.cfg.action_tokens();
+        let scale = 1.0 / (b * n_act) as f32;
         // One gradient buffer per micro-batch, summed in a fixed order afterwards: the result does
         // not depend on which thread ran which micro-batch (runs are bit-for-bit reproducible).
         let outcomes: Vec<(Outcome, Vec<f32>)> = chunks
@@ -107,7 +109,7 @@ impl LossOp {
             hits += o.hits;
             grads.push(g);
         }
-        let denom = (b * ACTION_DIMS) as f64;
+        let denom = (b * n_act) as f64;
         let grad = if with_grad && !grads.is_empty() {
             let mut first = grads.remove(0);
             const CHUNK: usize = 1 << 14;
@@ -166,7 +168,7 @@ impl CustomOp1 for LossOp {
 fn engine_batch(cfg: &VlaConfig, batch: &Batch) -> Result<EngineBatch> {
     let b = check_inputs(cfg, &batch.images, batch.wrist.as_ref(), batch.proprio.as_ref())?;
     let text = text_rows(cfg, &batch.text_ids, &batch.text_len, b)?;
-    let actions = action_rows(&batch.action_tokens, b)?;
+    let actions = action_rows(cfg, &batch.action_tokens, b)?;
     let wrist = if cfg.use_wrist { batch.wrist.as_ref() } else { None };
     let (patches, ..) = patchify_vec(&batch.images, wrist, cfg.image_size, cfg.patch_size)?;
     let proprio = match (&batch.proprio, cfg.use_proprio) {

@@ -1,9 +1,10 @@
 //! Forward (and, for training, backward) of the whole VLA over one micro-batch on one thread:
 //! ViT over the patches, projector, proprio token, token embeddings, the causal LM and the
-//! cross-entropy of the 7 action tokens (paper §3's miniVLA policy; the same maths as `vla.rs`).
+//! cross-entropy of the S = chunk x 7 action tokens (paper §III-A's miniVLA policy with action
+//! chunks; the same maths as `vla.rs`, the token layout of `sequence.rs`).
 //!
 //! Sequences are packed without padding: sample i's LM rows are its own
-//! `prefix + len_i + 7` tokens, and attention runs within each sample. This equals the padded
+//! `prefix + len_i + S` tokens, and attention runs within each sample. This equals the padded
 //! Candle forward because padding only ever comes after a sample's real tokens (see `batch.rs`).
 
 use super::block::{block_bwd, block_fwd, buf, BlockActs, BlockScratch, Dropout, Seq};
@@ -11,8 +12,8 @@ use super::gemm::{linear_dw, linear_dx, linear_fwd};
 use super::kernels::{add_assign, add_rows, col_sums_acc, cross_entropy_rows, dropout_mask, mul_assign, rms_bwd_acc};
 use super::params::{LinearP, ParamLayout};
 use super::tail::{tail_bwd, tail_fwd, TailActs};
-use crate::action_tokens::{ACTION_DIMS, N_BINS};
-use crate::config::{VlaConfig, PROPRIO_DIM};
+use crate::config::VlaConfig;
+use crate::sequence::{N_BINS, PROPRIO_DIM};
 use crate::ops::rmsnorm::norm_rows;
 use crate::ops::rope::RopeTable;
 use crate::ops::silu::{silu_bwd_slice, silu_slice};
@@ -26,7 +27,8 @@ pub(crate) struct EngineBatch {
     pub proprio: Option<Vec<f32>>,
     /// Real text tokens per sample.
     pub text: Vec<Vec<u32>>,
-    pub actions: Vec<[u32; ACTION_DIMS]>,
+    /// The S = chunk x 7 target action tokens per sample.
+    pub actions: Vec<Vec<u32>>,
 }
 
 /// Read-only model state shared by all micro-batches.
@@ -73,7 +75,7 @@ pub(crate) struct Outcome {
 pub(crate) struct Train<'a> {
     /// The flat gradient accumulator of this thread.
     pub grads: &'a mut [f32],
-    /// dL/dlogit scale: 1 / (7 * batch size) for the batch mean.
+    /// dL/dlogit scale: 1 / (S * batch size) for the batch mean.
     pub scale: f32,
 }
 
@@ -95,7 +97,9 @@ pub(crate) fn run(
     let pd = 3 * cfg.patch_size * cfg.patch_size;
     let n = range.len();
     let rv = n * cams * np;
-    let prefix = cfg.prefix_len();
+    let layout = cfg.layout();
+    let prefix = layout.prefix_len();
+    let n_act = layout.action_tokens();
     let seed = |k: u64| {
         dropout
             .map(|(p, s)| Dropout { p, seed: s ^ ((range.start as u64) << 32) ^ k.wrapping_mul(0x2545_F491_4F6C_DD1D) })
@@ -147,32 +151,23 @@ pub(crate) fn run(
         _ => None,
     };
 
-    // ---- LM input: [image tokens | proprio | text | BOA | a0..a5] per sample, packed.
+    // ---- LM input: [image tokens | proprio | text | BOA | slots] per sample, packed.
     let mut seqs = Vec::with_capacity(n);
     let mut start = 0;
     for i in range.clone() {
-        let len = prefix + data.text[i].len() + ACTION_DIMS;
+        let len = layout.seq_len(data.text[i].len());
         let p_off = seqs.last().map_or(0, |s: &Seq| s.p_off + cfg.heads * s.len * s.len);
         seqs.push(Seq { start, len, p_off });
         start += len;
     }
     let r = start;
-    let text_vocab = cfg.text_vocab_size;
-    let token_ids = |i: usize| {
-        let boa = (text_vocab + N_BINS) as u32;
-        let acts = data.actions[i];
-        data.text[i]
-            .iter()
-            .copied()
-            .chain(std::iter::once(boa))
-            .chain((0..ACTION_DIMS - 1).map(move |k| text_vocab as u32 + acts[k]))
-    };
+    let token_ids = |i: usize| layout.input_ids(&data.text[i], Some(&data.actions[i]));
     let x0 = buf(&mut ws.lx[0], r * d);
     for (j, (i, s)) in range.clone().zip(&seqs).enumerate() {
         let rows = &mut x0[s.start * d..(s.start + s.len) * d];
         rows[..cams * np * d].copy_from_slice(&po[j * cams * np * d..(j + 1) * cams * np * d]);
-        if let Some(t) = ptok {
-            rows[cams * np * d..(cams * np + 1) * d].copy_from_slice(&t[j * d..(j + 1) * d]);
+        if let (Some(t), Some(pr)) = (ptok, layout.proprio_row()) {
+            rows[pr * d..(pr + 1) * d].copy_from_slice(&t[j * d..(j + 1) * d]);
         }
         for (k, id) in token_ids(i).enumerate() {
             let e = lay.embed + id as usize * d;
@@ -189,8 +184,8 @@ pub(crate) fn run(
         let out = buf(&mut hi[0], r * d);
         block_fwd(bp, params, &lo[l][..r * d], out, &mut ws.lacts[l], &seqs, Some(m.rope), seed(100 + l as u64));
     }
-    // The last block only at the action rows (the last 7 of each sequence): see `tail.rs`.
-    let n7 = n * ACTION_DIMS;
+    // The last block only at the action rows (the last S of each sequence): see `tail.rs`.
+    let n7 = n * n_act;
     let hsel = buf(&mut ws.hsel, n7 * d);
     let tail_seed = seed(100 + nl as u64 - 1);
     tail_fwd(
@@ -200,7 +195,7 @@ pub(crate) fn run(
         hsel,
         &mut ws.tail,
         &seqs,
-        ACTION_DIMS,
+        n_act,
         m.rope,
         tail_seed,
     );
@@ -211,7 +206,7 @@ pub(crate) fn run(
     norm_rows(hn, hsel, lnorm, cfg.norm_eps);
     let logits = buf(&mut ws.logits, n7 * N_BINS);
     linear_fwd(logits, hn, lin(params, lay.head), n7, N_BINS, d);
-    let targets: Vec<u32> = range.clone().flat_map(|i| data.actions[i]).collect();
+    let targets: Vec<u32> = range.clone().flat_map(|i| data.actions[i].iter().copied()).collect();
     let Some(train) = train else {
         let (loss_sum, hits) = cross_entropy_rows(logits, &targets, N_BINS, None, 0.0);
         return Outcome { loss_sum, hits };
@@ -230,7 +225,7 @@ pub(crate) fn run(
     let g = buf(&mut ws.g, r * d);
     let tail_x = &ws.lx[nl - 1][..r * d];
     let drop = dropout.is_some();
-    tail_bwd(&lay.lblocks[nl - 1], params, grads, tail_x, gsel, g, &mut ws.tail, &seqs, ACTION_DIMS, m.rope, drop);
+    tail_bwd(&lay.lblocks[nl - 1], params, grads, tail_x, gsel, g, &mut ws.tail, &seqs, n_act, m.rope, drop);
     for (l, bp) in lay.lblocks[..nl - 1].iter().enumerate().rev() {
         let x = &ws.lx[l][..r * d];
         block_bwd(bp, params, grads, x, g, &ws.lacts[l], &mut ws.scratch, &seqs, Some(m.rope), dropout.is_some());
@@ -247,10 +242,10 @@ pub(crate) fn run(
             add_assign(&mut grads[e..e + d], &rows[(prefix + k) * d..(prefix + k + 1) * d]);
         }
     }
-    if let (Some(pl), Some(p)) = (lay.proprio, &data.proprio) {
+    if let (Some(pl), Some(p), Some(pr)) = (lay.proprio, &data.proprio, layout.proprio_row()) {
         let dt = buf(&mut ws.t2, n * d);
         for (j, s) in seqs.iter().enumerate() {
-            let row = s.start + cams * np;
+            let row = s.start + pr;
             dt[j * d..(j + 1) * d].copy_from_slice(&g[row * d..(row + 1) * d]);
         }
         let pin = &p[range.start * PROPRIO_DIM..range.end * PROPRIO_DIM];

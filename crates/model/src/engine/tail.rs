@@ -1,9 +1,10 @@
 //! The last LM block, computed only where the loss reads it. The loss uses the hidden states of
-//! the 7 action rows, which are the last 7 rows of every packed sequence; so in the last block
-//! keys and values are needed at every row but queries, the output projection, the residual and
-//! the MLP only at those 7 rows (a tail query block attending causally to the whole sequence).
-//! Same function as `block::block_fwd` followed by picking the rows, at ~1/5 of its cost for
-//! the presets' ~90-token sequences.
+//! the S action rows (S = chunk x 7), which are the last S rows of every packed sequence
+//! (`sequence.rs`); so in the last block keys and values are needed at every row but queries,
+//! the output projection, the residual and the MLP only at those S rows (a tail query block
+//! attending causally to the whole sequence). Same function as `block::block_fwd` followed by
+//! picking the rows, at ~1/5 of its cost for single-step ~90-token sequences and about 1/3 for
+//! the 8-action chunks of `libero128` (56 of ~200 rows).
 
 use super::block::{buf, weight, weight_grad, Dropout, RowScratch, Seq};
 use super::gemm::{linear_dw, linear_dx, linear_fwd, matmul, View};

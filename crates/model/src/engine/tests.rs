@@ -28,14 +28,15 @@ fn batch(cfg: &VlaConfig, b: usize, max_len: usize, seed: u64) -> Batch {
             ids[i * max_len + j] = rng.random_range(2..cfg.text_vocab_size as u32);
         }
     }
-    let acts: Vec<u32> = (0..b * 7).map(|_| rng.random_range(0..256)).collect();
+    let n_act = cfg.action_tokens();
+    let acts: Vec<u32> = (0..b * n_act).map(|_| rng.random_range(0..256)).collect();
     Batch {
         images,
         wrist,
         proprio,
         text_ids: Tensor::from_vec(ids, (b, max_len), &dev).unwrap(),
         text_len,
-        action_tokens: Tensor::from_vec(acts, (b, 7), &dev).unwrap(),
+        action_tokens: Tensor::from_vec(acts, (b, n_act), &dev).unwrap(),
     }
 }
 
@@ -83,6 +84,44 @@ fn engine_matches_the_layer_graph() {
 fn engine_matches_the_layer_graph_with_wrist_and_proprio() {
     let cfg = VlaConfig { use_wrist: true, use_proprio: true, ..VlaConfig::tiny() };
     engine_matches_layers(&cfg, 5);
+}
+
+#[test]
+fn engine_matches_the_layer_graph_for_every_preset_and_one_layer() {
+    // Every preset a config can name (the paper configs use `libero128`), at its own layer count
+    // and with one LM layer (where the tail block is the only one). Dropout is off here because
+    // the two paths draw different masks; its gradient has its own test below.
+    for name in VlaConfig::PRESETS {
+        let base = VlaConfig { dropout: 0.0, ..VlaConfig::preset(name).unwrap() };
+        engine_matches_layers(&base, 3);
+        engine_matches_layers(&VlaConfig { layers: 1, ..base }, 2);
+    }
+}
+
+#[test]
+fn engine_matches_the_layer_graph_with_autoregressive_chunks() {
+    let cfg = VlaConfig { chunk: 2, use_proprio: true, ..VlaConfig::tiny() };
+    engine_matches_layers(&cfg, 4);
+    let par = VlaConfig { chunk: 3, parallel_decoding: true, use_wrist: true, ..VlaConfig::tiny() };
+    engine_matches_layers(&par, 4);
+}
+
+#[test]
+fn losses_and_gradients_do_not_depend_on_the_thread_count() {
+    let cfg = VlaConfig { dropout: 0.1, ..VlaConfig::libero128() };
+    let vm = VarMap::new();
+    let vla = Vla::new(&cfg, seeded_var_builder(&vm, 12)).unwrap();
+    let bt = batch(&cfg, 12, 7, 4);
+    let with_threads = |n: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+        pool.install(|| {
+            let (l, a) = loss(&vla, &bt, true, Some(99)).unwrap();
+            (l.to_scalar::<f32>().unwrap(), a.to_scalar::<f32>().unwrap(), grads_of(&vm, &l))
+        })
+    };
+    let one = with_threads(1);
+    assert_eq!(with_threads(2), one, "2 threads changed the loss, accuracy or a gradient");
+    assert_eq!(with_threads(3), one, "3 threads changed the loss, accuracy or a gradient");
 }
 
 #[test]
@@ -141,13 +180,13 @@ fn dropout_gradient_matches_finite_differences() {
 
 #[test]
 fn micro_batches_cover_the_batch_with_bounded_size() {
-    assert_eq!(micro_batch_size(32, 2), 8);
-    assert_eq!(micro_batch_size(1, 2), 1);
-    assert_eq!(micro_batch_size(256, 2), 8);
-    assert_eq!(micro_batch_size(5, 2), 2);
-    assert_eq!(micro_batch_size(12, 2), 3);
-    assert_eq!(micro_batch_size(66, 2), 8);
-    assert_eq!(micro_batch_size(5, 0), 3);
+    assert_eq!(micro_batch_size(32), 8);
+    assert_eq!(micro_batch_size(1), 1);
+    assert_eq!(micro_batch_size(256), 8);
+    assert_eq!(micro_batch_size(5), 2);
+    assert_eq!(micro_batch_size(12), 3);
+    assert_eq!(micro_batch_size(66), 8);
+    assert_eq!(micro_batch_size(2), 1);
 }
 
 #[test]

@@ -7,7 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// A batch of `b` random samples: images in [0, 1], texts of random length in 1..=max_len,
-/// random action tokens; wrist / proprio filled when the config uses them.
+/// random action tokens (chunk x 7 per sample); wrist / proprio filled when the config uses them.
 pub fn random_batch(cfg: &VlaConfig, b: usize, max_len: usize, seed: u64) -> Batch {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let dev = Device::Cpu;
@@ -30,8 +30,9 @@ pub fn random_batch(cfg: &VlaConfig, b: usize, max_len: usize, seed: u64) -> Bat
         }
     }
     let text_ids = Tensor::from_vec(ids, (b, max_len), &dev).unwrap();
-    let acts: Vec<u32> = (0..b * 7).map(|_| rng.random_range(0..256)).collect();
-    let action_tokens = Tensor::from_vec(acts, (b, 7), &dev).unwrap();
+    let n_act = cfg.action_tokens();
+    let acts: Vec<u32> = (0..b * n_act).map(|_| rng.random_range(0..256)).collect();
+    let action_tokens = Tensor::from_vec(acts, (b, n_act), &dev).unwrap();
     Batch { images, wrist, proprio, text_ids, text_len, action_tokens }
 }
 

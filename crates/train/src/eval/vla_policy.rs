@@ -143,7 +143,10 @@ impl VlaSource {
         let w = prompt.len.max(1);
         let text = Tensor::from_vec(prompt.ids[..w].to_vec(), (1, w), &Device::Cpu)?;
         let tokens = self.model.predict(&images, wrist.as_ref(), proprio.as_ref(), &text, &[prompt.len])?;
-        let t = tokens.first().ok_or_else(|| EvalError::Policy("the model returned no action".into()))?;
+        let t = tokens
+            .first()
+            .and_then(|c| c.first())
+            .ok_or_else(|| EvalError::Policy("the model returned no action".into()))?;
         Ok(self.actions.decode(t))
     }
 }
