@@ -22,7 +22,11 @@ use serde::{Deserialize, Serialize};
 pub struct Side {
     pub counts: PhaseCounts,
     pub p_appr: Option<f64>,
+    /// Eq. 4 (what the RR uses).
     pub p_exec: Option<f64>,
+    /// n_exec / N, the paper's printed Table 3 column.
+    #[serde(default)]
+    pub p_exec_share: Option<f64>,
     pub success_rate: Option<f64>,
     pub seed_std: Option<f64>,
 }
@@ -33,6 +37,7 @@ impl Side {
             counts: t.counts,
             p_appr: t.p_appr,
             p_exec: t.p_exec,
+            p_exec_share: t.counts.p_exec_share(),
             success_rate: t.success_rate,
             seed_std: t.seed_std,
         }
@@ -166,8 +171,8 @@ impl Comparison {
                 self.protocol_differences.join("; ")
             );
         }
-        o += "| group | task | ref p_appr | ref p_exec | ref success % | exp p_appr | exp p_exec | exp success % | RR_appr % | RR_exec % | degradation % |\n";
-        o += "|---|---|---|---|---|---|---|---|---|---|---|\n";
+        o += "| group | task | ref p_appr | ref p_exec (Eq. 4) | ref n_exec/N | ref success % | exp p_appr | exp p_exec (Eq. 4) | exp n_exec/N | exp success % | RR_appr % | RR_exec % | degradation % |\n";
+        o += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         let sr = |s: &Side| match (s.success_rate, s.seed_std) {
             (Some(m), Some(sd)) => format!("{:.1} ± {:.1}", 100.0 * m, 100.0 * sd),
             (m, _) => pct(m),
@@ -175,14 +180,16 @@ impl Comparison {
         for r in &self.rows {
             let tail = r.group == Group::Tail;
             o += &format!(
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                 r.group.as_str(),
                 r.label,
                 prob(r.reference.p_appr),
                 prob(r.reference.p_exec),
+                prob(r.reference.p_exec_share),
                 sr(&r.reference),
                 prob(r.exposed.p_appr),
                 prob(r.exposed.p_exec),
+                prob(r.exposed.p_exec_share),
                 sr(&r.exposed),
                 if tail { rr_cell(r.rr_appr) } else { "-".into() },
                 if tail { rr_cell(r.rr_exec) } else { "-".into() },
@@ -191,7 +198,7 @@ impl Comparison {
         }
         let g = |x: Option<f64>| x.map(|v| format!("{:.2}", 100.0 * v)).unwrap_or_else(|| "-".into());
         o += &format!(
-            "| **RR (Eq. 6)** | geometric mean over the tail tasks ({} of {} for RR_appr, {} of {} for RR_exec) | | | | | | | **{}** | **{}** | |\n",
+            "| **RR (Eq. 6)** | geometric mean over the tail tasks ({} of {} for RR_appr, {} of {} for RR_exec) | | | | | | | | | **{}** | **{}** | |\n",
             self.rr_appr_tasks,
             self.tail_tasks,
             self.rr_exec_tasks,

@@ -1,9 +1,15 @@
 //! Head and tail tasks of an evaluation (paper §III-B: the top 30% of tasks by training demo count
-//! form the head, the rest the tail). They come from what the evaluated policy trained on:
-//! the run's `dataset_spec.json` (next to its checkpoints) when present, else the counts of the
-//! checkpoint's `run_config.toml` (`data.tasks` / `data.counts`). Scripted experts and the zero
-//! policy did not train, so they take the LIBERO-Core-LT counts, which makes their tables line
-//! up with an LT run's. Evaluated tasks the policy never trained on are `other`.
+//! form the head, the rest the tail).
+//!
+//! LIBERO-Core tasks are always grouped by the LIBERO-Core-LT counts: T1-T3 head, T4-T10 tail,
+//! for every run, as the paper's tables do (a FULL run's own counts would make T2, T5, T7 the
+//! head, and FULL vs LT would then compare different task groups). The training demo counts in
+//! the report still come from what the evaluated policy trained on: the run's
+//! `dataset_spec.json` (next to its checkpoints) when present, else the counts of the
+//! checkpoint's `run_config.toml` (`data.tasks` / `data.counts`). Runs on other tasks (e.g.
+//! pretraining) are grouped by their own counts. Scripted experts and the zero policy did not
+//! train and take the LIBERO-Core-LT counts. Evaluated tasks the policy never trained on are
+//! `other`.
 use crate::config::Config;
 use data::construct::{split_head_tail, DatasetSpec, HEAD_FRACTION};
 use data::task_set::{parse_counts, parse_task_set, DemoCount};
@@ -69,6 +75,25 @@ impl Grouping {
 
     /// The grouping of a checkpoint (see the module docs).
     pub fn for_checkpoint(ckpt: &Path, run: &Config) -> Self {
+        Self::own_counts(ckpt, run).with_core_lt_groups()
+    }
+
+    /// Core tasks regrouped by the LIBERO-Core-LT counts (T1-T3 head), their demo counts kept;
+    /// unchanged when any trained task is not a Core task.
+    pub fn with_core_lt_groups(mut self) -> Self {
+        let lt = Self::libero_core_lt();
+        if self.tasks.is_empty() || !self.tasks.keys().all(|id| lt.tasks.contains_key(id)) {
+            return self;
+        }
+        for (id, (_, g)) in self.tasks.iter_mut() {
+            *g = lt.group(id);
+        }
+        self.source = format!("the LIBERO-Core-LT counts (T1-T3 head, as in the paper, for every Core run); demos from {}", self.source);
+        self
+    }
+
+    /// The grouping by the run's own training counts.
+    fn own_counts(ckpt: &Path, run: &Config) -> Self {
         if let Some(run_dir) = ckpt.parent() {
             let p = run_dir.join("dataset_spec.json");
             if p.is_file() {
@@ -124,14 +149,34 @@ mod tests {
     }
 
     #[test]
+    fn core_runs_are_grouped_by_the_lt_counts_whatever_they_trained_on() {
+        // FULL counts would make T2, T5, T7 (47 demos each) the head; the report keeps T1-T3.
+        let mut c = Config::default();
+        c.data.tasks = "core".into();
+        c.data.counts = "full".into();
+        let g = Grouping::for_checkpoint(Path::new("/nonexistent/ckpt-1"), &c);
+        for core in &data::tasks::CORE_TASKS {
+            let want = if core.index <= 3 { Group::Head } else { Group::Tail };
+            assert_eq!(g.group(&core.task.id()), want, "task {}", core.index);
+            assert_eq!(g.count(&core.task.id()), Some(core.full));
+        }
+        assert!(g.source.contains("LIBERO-Core-LT"), "{}", g.source);
+        // Non-Core runs keep their own split.
+        let own = Grouping::from_counts(&[("a/x".to_string(), 9), ("a/y".to_string(), 1)], "test").with_core_lt_groups();
+        assert_eq!(own.group("a/x"), Group::Head);
+    }
+
+    #[test]
     fn counts_from_a_run_config() {
         let mut c = Config::default();
         c.data.tasks = "core:4,5,6".into();
         c.data.counts = "3,9,1".into();
         let g = Grouping::for_checkpoint(Path::new("/nonexistent/ckpt-1"), &c);
         let t = |i: usize| data::tasks::CORE_TASKS[i - 1].task.id();
-        assert_eq!(g.group(&t(5)), Group::Head);
+        // Core tasks: grouped by the LT counts (all three are tail), counts from the config.
+        assert_eq!(g.group(&t(5)), Group::Tail);
         assert_eq!(g.group(&t(4)), Group::Tail);
+        assert_eq!(g.count(&t(5)), Some(9));
         assert_eq!(g.count(&t(6)), Some(1));
         assert_eq!(g.group(&t(1)), Group::Other);
     }

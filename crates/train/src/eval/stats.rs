@@ -42,6 +42,12 @@ impl PhaseCounts {
     pub fn p_exec(&self) -> Option<f64> {
         ratio(self.n_exec, self.n_exec + self.n_succ)
     }
+    /// n_exec / N: the unconditional share of rollouts that fail in execution. This is what the
+    /// paper's Table 3 prints in its p_exec column (there p_appr + p_exec = 1 - success in every
+    /// row); Eq. 4 and the relative risk use the conditional `p_exec`.
+    pub fn p_exec_share(&self) -> Option<f64> {
+        ratio(self.n_exec, self.total())
+    }
     pub fn success_rate(&self) -> Option<f64> {
         ratio(self.n_succ, self.total())
     }
@@ -186,16 +192,43 @@ mod tests {
     #[test]
     fn table3_geometric_mean_of_the_approach_relative_risk() {
         // Paper Table 3, tail tasks 4-10: p_appr under LT and FULL. Eq. 6 gives the reported
-        // RR_appr ≈ 400.89% (401.6% from the rounded table values). The same equations on the
-        // table's p_exec columns give ≈ 84.2%, not the 164.34% the text reports.
+        // RR_appr ≈ 400.89% (401.6% from the rounded table values).
         let lt = [0.111, 0.322, 0.189, 0.933, 0.433, 0.711, 0.411];
         let full = [0.078, 0.022, 0.044, 0.100, 0.167, 0.422, 0.089];
         let rr: Vec<f64> = lt.iter().zip(full).map(|(l, f)| l / f).collect();
         assert!((geometric_mean(&rr).unwrap() - 4.0157).abs() < 1e-3);
-        let lt = [0.322, 0.533, 0.556, 0.067, 0.544, 0.244, 0.589];
-        let full = [0.244, 0.289, 0.667, 0.378, 0.422, 0.278, 0.800];
-        let rr: Vec<f64> = lt.iter().zip(full).map(|(l, f)| l / f).collect();
-        assert!((geometric_mean(&rr).unwrap() - 0.8418).abs() < 1e-3);
+    }
+
+    #[test]
+    fn table3_execution_column_is_the_unconditional_share_and_gives_the_reported_rr() {
+        // In every row of Table 3, p_appr + p_exec = 1 - success: the printed p_exec column is
+        // n_exec / N (`p_exec_share`), not Eq. 4's n_exec / (n_exec + n_succ). Converted to Eq. 4
+        // (divide by 1 - p_appr), the geometric mean of the LT/FULL ratios over T4-T10 is
+        // 164.25%, the paper's 164.34% up to the table's rounding: the paper is consistent.
+        // (Taking the printed column as if it were Eq. 4 would give 84.2% instead.)
+        let (lt_a, lt_e, lt_s): ([f64; 7], [f64; 7], [f64; 7]) = (
+            [0.111, 0.322, 0.189, 0.933, 0.433, 0.711, 0.411],
+            [0.322, 0.533, 0.556, 0.067, 0.544, 0.244, 0.589],
+            [0.567, 0.144, 0.256, 0.0, 0.022, 0.044, 0.0],
+        );
+        let (full_a, full_e, full_s): ([f64; 7], [f64; 7], [f64; 7]) = (
+            [0.078, 0.022, 0.044, 0.100, 0.167, 0.422, 0.089],
+            [0.244, 0.289, 0.667, 0.378, 0.422, 0.278, 0.800],
+            [0.678, 0.689, 0.289, 0.522, 0.411, 0.300, 0.111],
+        );
+        for i in 0..7 {
+            assert!((lt_a[i] + lt_e[i] + lt_s[i] - 1.0).abs() < 2e-3, "LT row {}", i + 4);
+            assert!((full_a[i] + full_e[i] + full_s[i] - 1.0).abs() < 2e-3, "FULL row {}", i + 4);
+        }
+        let eq4 = |a: f64, e: f64| e / (1.0 - a);
+        let rr: Vec<f64> = (0..7).map(|i| eq4(lt_a[i], lt_e[i]) / eq4(full_a[i], full_e[i])).collect();
+        assert!((geometric_mean(&rr).unwrap() - 1.6425).abs() < 1e-3, "{:?}", geometric_mean(&rr));
+        let as_printed: Vec<f64> = (0..7).map(|i| lt_e[i] / full_e[i]).collect();
+        assert!((geometric_mean(&as_printed).unwrap() - 0.8418).abs() < 1e-3);
+        // Our counts reproduce the conversion: T5 under LT, 90 rollouts: 29 / 48 / 13.
+        let c = counts(29, 48, 13);
+        assert!((c.p_exec_share().unwrap() - 48.0 / 90.0).abs() < 1e-12);
+        assert!((c.p_exec().unwrap() - eq4(29.0 / 90.0, 48.0 / 90.0)).abs() < 1e-12);
     }
 
     #[test]

@@ -42,7 +42,11 @@ pub struct TaskSummary {
     pub success_rate: Option<f64>,
     pub ci95: Option<[f64; 2]>,
     pub p_appr: Option<f64>,
+    /// Eq. 4: n_exec / (n_exec + n_succ).
     pub p_exec: Option<f64>,
+    /// n_exec / N, the column the paper's Table 3 prints as p_exec.
+    #[serde(default)]
+    pub p_exec_share: Option<f64>,
     pub per_seed: Vec<SeedRate>,
     pub seed_mean: Option<f64>,
     pub seed_std: Option<f64>,
@@ -65,6 +69,8 @@ pub struct GroupSummary {
     pub seed_std: Option<f64>,
     pub p_appr: Option<f64>,
     pub p_exec: Option<f64>,
+    #[serde(default)]
+    pub p_exec_share: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -130,6 +136,7 @@ pub fn summarize(
             ci95: None,
             p_appr: None,
             p_exec: None,
+            p_exec_share: None,
             per_seed: Vec::new(),
             seed_mean: None,
             seed_std: None,
@@ -174,6 +181,7 @@ pub fn summarize(
         });
         s.p_appr = s.counts.p_appr();
         s.p_exec = s.counts.p_exec();
+        s.p_exec_share = s.counts.p_exec_share();
         let rates: Vec<f64> = s.per_seed.iter().filter_map(|r| r.success_rate).collect();
         if !rates.is_empty() {
             let (m, sd) = mean_std(&rates);
@@ -211,6 +219,7 @@ pub fn summarize(
                 seed_std: (!per_seed.is_empty()).then(|| mean_std(&per_seed).1),
                 p_appr: pick(&|t| t.p_appr),
                 p_exec: pick(&|t| t.p_exec),
+                p_exec_share: pick(&|t| t.p_exec_share),
             }
         })
         .collect();
@@ -280,12 +289,12 @@ impl EvalSummary {
             if m.fast_render { " (fast render)" } else { "" },
             m.settle_steps
         );
-        o += "| # | task | group | demos | n | success % | 95% CI | seeds mean ± std | n_appr | n_exec | n_succ | p_appr | p_exec | steps | errors |\n";
-        o += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        o += "| # | task | group | demos | n | success % | 95% CI | seeds mean ± std | n_appr | n_exec | n_succ | p_appr | p_exec (Eq. 4) | n_exec/N (Table 3) | steps | errors |\n";
+        o += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for t in &self.tasks {
             let ci = t.ci95.map(|[a, b]| format!("{:.1}–{:.1}", 100.0 * a, 100.0 * b)).unwrap_or_else(|| "-".into());
             o += &format!(
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                 t.label,
                 short(&t.instruction, 56),
                 t.group.as_str(),
@@ -299,6 +308,7 @@ impl EvalSummary {
                 t.counts.n_succ,
                 prob(t.p_appr),
                 prob(t.p_exec),
+                prob(t.p_exec_share),
                 t.mean_steps.map(|s| format!("{s:.0}")).unwrap_or_else(|| "-".into()),
                 t.failed + t.missing
             );
@@ -308,13 +318,14 @@ impl EvalSummary {
                 continue;
             }
             o += &format!(
-                "| **{}** | mean of {} tasks | | | | {} | | {} | | | | {} | {} | | |\n",
+                "| **{}** | mean of {} tasks | | | | {} | | {} | | | | {} | {} | {} | | |\n",
                 g.group,
                 g.tasks,
                 pct(g.success_rate),
                 pm(g.success_rate, g.seed_std),
                 prob(g.p_appr),
-                prob(g.p_exec)
+                prob(g.p_exec),
+                prob(g.p_exec_share)
             );
         }
         o += &format!(
