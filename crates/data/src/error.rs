@@ -52,6 +52,10 @@ pub enum DataError {
     #[error("sampling stream: {reason}")]
     Stream { reason: String },
 
+    /// The run asks for the wrist camera but a demo of its training set has no wrist frames.
+    #[error("{path}: {dataset} is missing, but the model uses the wrist camera (model.use_wrist = true); record it with `vla datagen` (on by default) or set model.use_wrist = false")]
+    MissingWrist { path: PathBuf, dataset: String },
+
     /// A saved stream state that belongs to a different stream configuration.
     #[error("cannot resume sampling stream: saved state has fingerprint {saved:016x} but this stream (entries, sampling, seed) has {current:016x}")]
     ResumeMismatch { saved: u64, current: u64 },

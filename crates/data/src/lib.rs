@@ -2,8 +2,9 @@
 //! ([`tasks`], [`task_set`]: the paper's Table 1 and appendix), dataset construction ([`construct`]:
 //! the truncated-Pareto long tail, head / tail split, §III-B), sampling streams ([`stream`]:
 //! natural, re-sampled Eq. 2, APA), normalization statistics ([`stats`]), the training set and
-//! batch loader ([`training_set`], [`loader`]) and APA instruction formatting ([`instruction`], §IV).
+//! batch loader ([`training_set`], [`loader`], with training augmentation in [`augment`]) and APA instruction formatting ([`instruction`], §IV).
 pub mod apa;
+pub mod augment;
 pub mod construct;
 pub mod epoch_order;
 pub mod error;

@@ -5,11 +5,30 @@
 //! inflate outside libhdf5 where the file's layout allows (`format/direct.rs`), so the pool's
 //! threads decode in parallel.
 //!
+//! What a sample holds:
+//! - the agentview frame at its step t and, when asked ([`LoaderOptions::wrist`]), the
+//!   eye-in-hand frame at t, both resized the same way ([`resize`]);
+//! - the action chunk: the demo's next K actions t..t+K-1 ([`action_window`]). Past the demo's
+//!   end the last action is repeated. We repeat rather than mask because the last action of a
+//!   demo is the hold that ends it: repeating keeps the chunk's gripper state (closed stays
+//!   closed, open stays open) and teaches the policy to stay put at the end, and every target
+//!   stays a real action the tokenizer's statistics cover. K = 1 is exactly the single action
+//!   at t;
+//! - proprioception at t, the instruction and the task.
+//!
+//! Training augmentation ([`crate::augment`]) is applied to the model-size frames when
+//! configured: a random shift and an optional colour jitter, drawn independently per camera
+//! from (seed, the sample's epoch and position in the stream, camera), so batches do not depend
+//! on threads or timing.
+//!
 //! Each batch carries the stream state *after* it was drawn: a checkpoint taken after training on
-//! batch k stores that state, and a resumed run continues with batch k+1 exactly.
+//! batch k stores that state, and a resumed run continues with batch k+1 exactly (with the same
+//! augmentation draws, which depend on stream positions only).
+use crate::augment::{Augment, Camera};
 use crate::error::{DataError, Result};
-use crate::format::Image;
-use crate::stream::{SampleStream, StreamState};
+use crate::format::{names, Image};
+use crate::stats::ACTION_DIM;
+use crate::stream::{Sample, SampleStream, StreamState};
 use crate::training_set::{TrainingSet, PROPRIO_DIM};
 use rayon::prelude::*;
 use std::sync::mpsc::{sync_channel, Receiver};
@@ -21,10 +40,15 @@ use std::thread::JoinHandle;
 pub struct RawBatch {
     /// Side of the square frames.
     pub image_size: usize,
-    /// B frames, each image_size x image_size x 3, upright, row-major.
+    /// B agentview frames, each image_size x image_size x 3, upright, row-major.
     pub images: Vec<u8>,
+    /// B eye-in-hand frames laid out like `images`; `None` when the loader was not asked for
+    /// them.
+    pub wrist: Option<Vec<u8>>,
     pub proprio: Vec<[f32; PROPRIO_DIM]>,
-    pub actions: Vec<[f32; 7]>,
+    /// Per sample, its action chunk: K actions in time order (`actions[b][0]` is the action at
+    /// the observed frame).
+    pub actions: Vec<Vec<[f32; ACTION_DIM]>>,
     /// Instruction index (into `TrainingSet::instructions`) per sample.
     pub instructions: Vec<usize>,
     pub tasks: Vec<usize>,
@@ -37,6 +61,37 @@ impl RawBatch {
     }
     pub fn is_empty(&self) -> bool {
         self.actions.is_empty()
+    }
+    /// Actions per sample (K).
+    pub fn chunk(&self) -> usize {
+        self.actions.first().map_or(0, Vec::len)
+    }
+}
+
+/// What the loader produces.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoaderOptions {
+    pub batch_size: usize,
+    /// Side of the model-size frames.
+    pub image_size: usize,
+    /// Actions per sample (K >= 1).
+    pub chunk: usize,
+    /// Also decode the eye-in-hand frames.
+    pub wrist: bool,
+    /// Training augmentation (default: none).
+    pub augment: Augment,
+    /// Finished batches kept ahead.
+    pub prefetch: usize,
+    /// Decoding threads.
+    pub threads: usize,
+}
+
+/// The chunk of `k` actions starting at step `t`: `actions[t..t + k]`, with the last action
+/// repeated for steps past the end (see the module docs). Empty when `actions` is. Pure function.
+pub fn action_window<A: Copy>(actions: &[A], t: usize, k: usize) -> Vec<A> {
+    match actions.len() {
+        0 => Vec::new(),
+        n => (t..t + k).map(|i| actions[i.min(n - 1)]).collect(),
     }
 }
 
@@ -81,26 +136,43 @@ pub fn resize(img: &Image, size: usize) -> Vec<u8> {
     out
 }
 
-/// Decodes one batch of samples.
-pub fn decode_batch(set: &TrainingSet, samples: &[crate::stream::Sample], size: usize, state_after: StreamState) -> Result<RawBatch> {
-    let frames: Vec<Result<Vec<u8>>> = samples
-        .par_iter()
-        .map(|s| {
-            let d = set.demos.get(s.entry).ok_or_else(|| DataError::Stream { reason: format!("sample entry {} out of range", s.entry) })?;
-            let (path, reader) = &set.files[d.file];
-            let img = reader
-                .frame(d.demo, s.frame)
-                .map_err(|e| DataError::Stream { reason: format!("{}: {e}", path.display()) })?;
-            Ok(resize(&img, size))
-        })
-        .collect();
-    let mut images = Vec::with_capacity(samples.len() * size * size * 3);
-    for f in frames {
-        images.extend_from_slice(&f?);
+/// Decodes the frame of one sample and camera at model size, augmented.
+fn decode_frame(set: &TrainingSet, s: &Sample, o: &LoaderOptions, camera: Camera) -> Result<Vec<u8>> {
+    let d = set.demos.get(s.entry).ok_or_else(|| DataError::Stream { reason: format!("sample entry {} out of range", s.entry) })?;
+    let (path, reader) = &set.files[d.file];
+    let err = |e: crate::format::FormatError| DataError::Stream { reason: format!("{}: {e}", path.display()) };
+    let img: Image = match camera {
+        Camera::Agentview => reader.frame(d.demo, s.frame).map_err(err)?,
+        Camera::Wrist => reader.wrist_frame(d.demo, s.frame).map_err(err)?.ok_or_else(|| DataError::MissingWrist {
+            path: path.clone(),
+            dataset: format!("{}/{}/{}", names::DATA, reader.demo_names().get(d.demo).copied().unwrap_or("?"), names::EYE_IN_HAND),
+        })?,
+    };
+    let mut out = resize(&img, o.image_size);
+    if !o.augment.is_off() {
+        o.augment.apply(&mut out, o.image_size, &o.augment.draw(s.epoch, s.position, camera));
+    }
+    Ok(out)
+}
+
+/// Decodes one batch of samples (frames on the current rayon pool).
+pub fn decode_batch(set: &TrainingSet, samples: &[Sample], o: &LoaderOptions, state_after: StreamState) -> Result<RawBatch> {
+    let cameras: &[Camera] = if o.wrist { &[Camera::Agentview, Camera::Wrist] } else { &[Camera::Agentview] };
+    let jobs: Vec<(&Sample, Camera)> = samples.iter().flat_map(|s| cameras.iter().map(move |&c| (s, c))).collect();
+    let frames: Vec<Result<Vec<u8>>> = jobs.par_iter().map(|(s, c)| decode_frame(set, s, o, *c)).collect();
+    let frame_bytes = o.image_size * o.image_size * 3;
+    let mut images = Vec::with_capacity(samples.len() * frame_bytes);
+    let mut wrist = o.wrist.then(|| Vec::with_capacity(samples.len() * frame_bytes));
+    for ((_, c), f) in jobs.iter().zip(frames) {
+        match (c, &mut wrist) {
+            (Camera::Wrist, Some(w)) => w.extend_from_slice(&f?),
+            _ => images.extend_from_slice(&f?),
+        }
     }
     let mut b = RawBatch {
-        image_size: size,
+        image_size: o.image_size,
         images,
+        wrist,
         proprio: Vec::with_capacity(samples.len()),
         actions: Vec::with_capacity(samples.len()),
         instructions: Vec::with_capacity(samples.len()),
@@ -109,7 +181,7 @@ pub fn decode_batch(set: &TrainingSet, samples: &[crate::stream::Sample], size: 
     };
     for s in samples {
         let d = &set.demos[s.entry];
-        b.actions.push(d.actions[s.frame]);
+        b.actions.push(action_window(&d.actions, s.frame, o.chunk.max(1)));
         b.proprio.push(d.proprio[s.frame]);
         b.instructions.push(d.instruction);
         b.tasks.push(d.task);
@@ -124,21 +196,24 @@ pub struct Loader {
 }
 
 impl Loader {
-    /// Starts decoding `batch_size`-sample batches from `stream` with `threads` decoding threads,
-    /// keeping at most `prefetch` finished batches in memory.
-    pub fn start(set: Arc<TrainingSet>, mut stream: SampleStream, batch_size: usize, image_size: usize, prefetch: usize, threads: usize) -> Result<Self> {
+    /// Starts decoding batches from `stream` as `opts` says, keeping at most `opts.prefetch`
+    /// finished batches in memory.
+    pub fn start(set: Arc<TrainingSet>, mut stream: SampleStream, opts: LoaderOptions) -> Result<Self> {
+        if opts.wrist {
+            set.require_wrist()?;
+        }
         let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads.max(1))
+            .num_threads(opts.threads.max(1))
             .thread_name(|i| format!("loader-{i}"))
             .build()
             .map_err(|e| DataError::Stream { reason: format!("loader thread pool: {e}") })?;
-        let (tx, rx) = sync_channel(prefetch.max(1));
+        let (tx, rx) = sync_channel(opts.prefetch.max(1));
         let handle = std::thread::Builder::new()
             .name("loader".into())
             .spawn(move || loop {
-                let samples = stream.next_batch(batch_size);
+                let samples = stream.next_batch(opts.batch_size);
                 let state = stream.state();
-                let b = pool.install(|| decode_batch(&set, &samples, image_size, state));
+                let b = pool.install(|| decode_batch(&set, &samples, &opts, state));
                 let failed = b.is_err();
                 if tx.send(b).is_err() || failed {
                     return;
@@ -168,6 +243,19 @@ impl Drop for Loader {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn action_window_repeats_the_last_action_past_the_end() {
+        let a = [10, 11, 12, 13];
+        assert_eq!(action_window(&a, 0, 3), vec![10, 11, 12]);
+        assert_eq!(action_window(&a, 2, 3), vec![12, 13, 13]);
+        assert_eq!(action_window(&a, 3, 4), vec![13, 13, 13, 13]);
+        // K = 1 is the single action at t, as before chunks.
+        for t in 0..a.len() {
+            assert_eq!(action_window(&a, t, 1), vec![a[t]]);
+        }
+        assert!(action_window::<u8>(&[], 0, 2).is_empty());
+    }
 
     #[test]
     fn box_resize_averages_blocks() {

@@ -184,6 +184,23 @@ impl TrainingSet {
             .collect()
     }
 
+    /// Checks that every demo has eye-in-hand frames; the first one without names its file and
+    /// dataset (`data/demo_N/obs/eye_in_hand_rgb`). Runs that use the wrist camera call this
+    /// before training, so missing frames never surface as a failed step.
+    pub fn require_wrist(&self) -> Result<()> {
+        for d in &self.demos {
+            let (path, reader) = &self.files[d.file];
+            if reader.wrist_size(d.demo).map_err(|e| io(path, e))?.is_none() {
+                let name = reader.demo_names().get(d.demo).map_or_else(|| format!("demo {}", d.demo), |n| n.to_string());
+                return Err(DataError::MissingWrist {
+                    path: path.clone(),
+                    dataset: format!("{}/{name}/{}", crate::format::names::DATA, crate::format::names::EYE_IN_HAND),
+                });
+            }
+        }
+        Ok(())
+    }
+
     pub fn total_frames(&self) -> usize {
         self.demos.iter().map(|d| d.actions.len()).sum()
     }

@@ -3,7 +3,8 @@
 //! `open` parses the header and checks, for every demo, the datasets that random access
 //! serves (`actions`, `obs/agentview_rgb`, `obs/eye_in_hand_rgb`); the other datasets are
 //! checked when read. Demos are listed in numeric order (`demo_2` before `demo_10`).
-//! `frame` reads one frame only and returns it upright whatever the file's convention.
+//! `frame` (agentview) and `wrist_frame` (eye-in-hand) read one frame only and return it upright
+//! whatever the file's convention.
 //!
 //! Threads: the reader is `Send + Sync` (HDF5 handles are plain ids). hdf5-metno serialises
 //! every HDF5 call behind one process-wide reentrant mutex, so `frame` avoids libhdf5 where it
@@ -46,6 +47,8 @@ struct DemoEntry {
     /// Storage of the agentview frames, looked up on the first frame read (`None` inside: read
     /// through HDF5).
     direct: OnceLock<Option<FrameIndex>>,
+    /// The same for the eye-in-hand frames.
+    wrist_direct: OnceLock<Option<FrameIndex>>,
 }
 
 /// Read access to one file; see the module docs.
@@ -123,7 +126,7 @@ impl DatasetReader {
                 let s = hw(&c.shape);
                 (c.ds, s)
             });
-            demos.push(DemoEntry { name, group, len, image: hw(&av.shape), agentview: av.ds, wrist, direct: OnceLock::new() });
+            demos.push(DemoEntry { name, group, len, image: hw(&av.shape), agentview: av.ds, wrist, direct: OnceLock::new(), wrist_direct: OnceLock::new() });
         }
         let raw = if file.userblock() == 0 { Some(std::fs::File::open(&path).map_err(|e| FormatError::io(&path, e))?) } else { None };
         Ok(Self { path, _file: file, raw, header, demos })
@@ -242,6 +245,13 @@ impl DatasetReader {
         e.direct.get_or_init(|| FrameIndex::build(&e.agentview, e.len, e.image.0 * e.image.1 * 3)).as_ref().map(|i| (i, raw))
     }
 
+    /// The same for demo `e`'s eye-in-hand frames (`None` also when it has none).
+    fn wrist_direct_index<'a>(&'a self, e: &'a DemoEntry) -> Option<(&'a FrameIndex, &'a std::fs::File)> {
+        let raw = self.raw.as_ref()?;
+        let (ds, (h, w)) = e.wrist.as_ref()?;
+        e.wrist_direct.get_or_init(|| FrameIndex::build(ds, e.len, h * w * 3)).as_ref().map(|i| (i, raw))
+    }
+
     /// Agentview frame `t` of demo `i`, upright. Reads only that frame, outside libhdf5 when the
     /// storage layout allows (see the module docs).
     pub fn frame(&self, i: usize, t: usize) -> Result<Image> {
@@ -256,10 +266,11 @@ impl DatasetReader {
     }
 
     /// Eye-in-hand frame `t` of demo `i`, upright; `None` when the demo has no wrist camera.
+    /// Read like `frame` (outside libhdf5 where the layout allows).
     pub fn wrist_frame(&self, i: usize, t: usize) -> Result<Option<Image>> {
         let e = self.entry(i)?;
         match &e.wrist {
-            Some((ds, size)) => self.read_frame(i, t, ds, *size, names::EYE_IN_HAND, None).map(Some),
+            Some((ds, size)) => self.read_frame(i, t, ds, *size, names::EYE_IN_HAND, self.wrist_direct_index(e)).map(Some),
             None => Ok(None),
         }
     }
