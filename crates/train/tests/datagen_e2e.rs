@@ -1,5 +1,6 @@
 //! `vla datagen` end to end in the real simulator: a small set of two Core tasks, killed midway and
-//! resumed; the files validate; a stored demo replayed from its stored init state succeeds again.
+//! resumed; the files validate and hold the wrist camera; a stored demo replayed from its stored
+//! init state succeeds again.
 use data::format::DatasetReader;
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 use std::path::Path;
@@ -41,6 +42,9 @@ fn datagen_small_set_resumes_after_a_kill_and_replays() {
     assert!(text.contains("2 valid, 0 invalid; 3 demos"), "{text}");
     let r = DatasetReader::open(&bowl).unwrap();
     assert_eq!(r.num_demos(), 2);
+    // The wrist camera is recorded by default, at the agentview's size.
+    assert_eq!(r.wrist_size(0).unwrap(), Some((64, 64)));
+    assert!(r.wrist_frame(0, 0).unwrap().is_some_and(|w| w != r.frame(0, 0).unwrap()));
     assert!(!out.path().join(".parts").exists(), "parts left behind");
 
     // Replay demo 0 from its init state, without the settle steps (the state is already settled).

@@ -9,6 +9,9 @@
 //! LIBERO-Object samples each object in a ~2 cm range, so at 1 cm almost every layout of e.g. the
 //! alphabet-soup task "matches" some official one (measured: 6 of 6 sampled layouts).
 //! Only rollouts the environment's own success predicate accepts are kept.
+//! Like LIBERO's own files, every demo records the agentview and the wrist camera
+//! (`obs/eye_in_hand_rgb`, same size) unless `--no-wrist` is given; `--wrist` is still accepted
+//! and does nothing. A resumed run refuses part files recorded with the other wrist setting.
 //! Each finished demo is its own part file (atomic rename), so a killed run continues where it
 //! stopped; parts are merged into the task file when all its demos exist.
 use anyhow::{bail, Context, Result};
@@ -24,6 +27,9 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
+
+mod layouts;
+use layouts::{distance_to_official, object_xy, official_layouts};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
@@ -41,8 +47,12 @@ pub struct Args {
     pub seed: u64,
     #[arg(long, default_value_t = 128)]
     pub image_size: usize,
-    /// Also record the wrist camera.
+    /// Do not record the wrist camera (`obs/eye_in_hand_rgb`, recorded by default as in
+    /// LIBERO's files; policies with `model.use_wrist` need it).
     #[arg(long)]
+    pub no_wrist: bool,
+    /// Accepted for older scripts; the wrist camera is recorded by default.
+    #[arg(long, hide = true, conflicts_with = "no_wrist")]
     pub wrist: bool,
     /// Faster rendering that changes the look (reflections off).
     #[arg(long)]
@@ -110,33 +120,6 @@ fn header_for(env: &dyn Env) -> DatasetHeader {
     }
 }
 
-/// Horizontal positions of every movable object in the current scene.
-fn object_xy(env: &mut dyn Env) -> Result<Vec<[f64; 2]>> {
-    let names = env.info().movable_objects.clone();
-    names.iter().map(|n| env.object_pose(n).map(|p| [p.pos[0], p.pos[1]]).map_err(Into::into)).collect()
-}
-
-/// Object layouts of the official init states, for refusing look-alikes.
-fn official_layouts(env: &mut dyn Env) -> Result<Vec<Vec<[f64; 2]>>> {
-    let states = env.init_states()?;
-    let mut out = Vec::with_capacity(states.len());
-    for s in &states {
-        env.set_state(s)?;
-        out.push(object_xy(env)?);
-    }
-    Ok(out)
-}
-
-/// How close a layout comes to an official one: the minimum over official layouts (with the same
-/// objects) of the largest per-object xy distance; infinity when none is comparable.
-fn distance_to_official(layout: &[[f64; 2]], official: &[Vec<[f64; 2]>]) -> f64 {
-    official
-        .iter()
-        .filter(|o| o.len() == layout.len())
-        .map(|o| o.iter().zip(layout).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max))
-        .fold(f64::INFINITY, f64::min)
-}
-
 struct Worker {
     exe: PathBuf,
     id: usize,
@@ -202,7 +185,8 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
         let action = expert.act(env, &obs)?;
         d.states.push(env.get_state()?);
         d.agentview.push(image_of(&obs)?);
-        if let Some(w) = &obs.wrist {
+        if !a.no_wrist {
+            let w = obs.wrist.as_ref().context("the simulator sent no wrist frame although the wrist camera was asked for")?;
             wrist.push(Image::new(obs.image_size, obs.image_size, w.clone()).map_err(|e| anyhow::anyhow!(e))?);
         }
         d.robot_states.push(obs.robot_state());
@@ -249,6 +233,22 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
     Ok(Attempt::Kept(Box::new(d)))
 }
 
+/// Refuses to resume a part directory whose demos were recorded with the other wrist setting
+/// (the merged file would mix demos with and without `obs/eye_in_hand_rgb`).
+fn check_wrist_setting(parts: &PartDir, wrist: bool) -> Result<()> {
+    let Some(&first) = parts.finished()?.first() else { return Ok(()) };
+    let had = parts.open(first)?.wrist_size(0)?.is_some();
+    if had != wrist {
+        bail!(
+            "{} holds demos recorded {} the wrist camera; resume with{} --no-wrist, or remove the directory",
+            parts.dir().display(),
+            if had { "with" } else { "without" },
+            if had { "out" } else { "" }
+        );
+    }
+    Ok(())
+}
+
 pub fn run(a: Args) -> Result<()> {
     anyhow::ensure!(a.workers >= 1, "--workers must be at least 1");
     let tasks = parse_task_set(&a.tasks)?;
@@ -263,7 +263,7 @@ pub fn run(a: Args) -> Result<()> {
         .collect::<Result<_>>()?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let exe = std::env::current_exe().context("locating the vla executable")?;
-    let opts = EnvOptions { image_size: a.image_size, wrist: a.wrist, fast_render: a.fast_render, ..Default::default() };
+    let opts = EnvOptions { image_size: a.image_size, wrist: !a.no_wrist, fast_render: a.fast_render, ..Default::default() };
 
     let mut jobs = VecDeque::new();
     let mut done_already = 0usize;
@@ -276,6 +276,7 @@ pub fn run(a: Args) -> Result<()> {
         }
         let parts = PartDir::create(part_dir(&a.out, task))?;
         parts.remove_stale_tmp()?;
+        check_wrist_setting(&parts, !a.no_wrist)?;
         for slot in 0..n {
             if parts.is_finished(slot) {
                 done_already += 1;
@@ -365,25 +366,7 @@ pub fn run(a: Args) -> Result<()> {
     println!("{made} new demos in {secs:.0} s ({:.1} demos/hour) with {} workers", made as f64 * 3600.0 / secs.max(1e-9), a.workers);
     crate::rundir::write_json(&a.out.join("datagen-last-run.json"), &serde_json::json!({
         "tasks": tallies, "new_demos": made, "seconds": secs, "workers": a.workers, "seed": a.seed,
-        "image_size": a.image_size, "fast_render": a.fast_render,
+        "image_size": a.image_size, "fast_render": a.fast_render, "wrist": !a.no_wrist,
     }))?;
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::distance_to_official;
-
-    #[test]
-    fn distance_to_official_is_the_worst_object_of_the_closest_layout() {
-        let official = vec![vec![[0.0, 0.0], [1.0, 1.0]], vec![[0.1, 0.0], [1.0, 1.003]]];
-        // Closest layout is the second one: its worst object is 3 mm away.
-        assert!((distance_to_official(&[[0.1, 0.0], [1.0, 1.0]], &official) - 0.003).abs() < 1e-12);
-        assert_eq!(distance_to_official(&[[0.0, 0.0], [1.0, 1.0]], &official), 0.0);
-        // One object far away makes the layout far, however close the others are.
-        assert!(distance_to_official(&[[0.0, 0.0], [1.5, 1.0]], &official) > 0.4);
-        // Layouts with other objects are not comparable.
-        assert_eq!(distance_to_official(&[[0.0, 0.0]], &official), f64::INFINITY);
-        assert_eq!(distance_to_official(&[[0.0, 0.0]], &[]), f64::INFINITY);
-    }
 }
