@@ -58,6 +58,14 @@ pub struct DataSection {
     pub loader_threads: usize,
     /// Batches decoded ahead (bounds the loader's memory).
     pub prefetch: usize,
+    /// Training augmentation, random shift (DrQ / robomimic / LIBERO's baselines): each frame at
+    /// model size is padded by this many pixels with its edge pixels and cropped back at a random
+    /// offset, independently per camera. LIBERO's baselines use 4 at 128 px; 0 = off. Not scaled
+    /// with the image size.
+    pub augment_shift_px: usize,
+    /// Training augmentation, colour jitter: brightness and contrast factors drawn from
+    /// [1 - j, 1 + j] per frame and camera (e.g. 0.2); 0 = off.
+    pub augment_color_jitter: f64,
 }
 
 impl Default for DataSection {
@@ -73,6 +81,8 @@ impl Default for DataSection {
             format_instructions: false,
             loader_threads: 2,
             prefetch: 4,
+            augment_shift_px: 0,
+            augment_color_jitter: 0.0,
         }
     }
 }
@@ -289,9 +299,10 @@ impl Config {
     /// Checks values serde cannot: ranges, mutually dependent keys, existing paths.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let bad = |field: &str, message: String| Err(ConfigError::Invalid { path: path.into(), field: field.into(), message });
-        if let Err(e) = self.model.resolve() {
-            return bad("model", e.to_string());
-        }
+        let model = match self.model.resolve() {
+            Ok(m) => m,
+            Err(e) => return bad("model", e.to_string()),
+        };
         if !(0.0..=1.0).contains(&self.data.q) || !self.data.q.is_finite() {
             return bad("data.q", format!("{} is outside [0, 1] (paper Eq. 2)", self.data.q));
         }
@@ -322,6 +333,16 @@ impl Config {
         }
         if self.data.loader_threads == 0 || self.data.prefetch == 0 {
             return bad("data.loader_threads/prefetch", "must be at least 1".into());
+        }
+        if self.data.augment_shift_px > model.image_size / 4 {
+            return bad(
+                "data.augment_shift_px",
+                format!("{} px is more than a quarter of the {} px model input", self.data.augment_shift_px, model.image_size),
+            );
+        }
+        let j = self.data.augment_color_jitter;
+        if !(j.is_finite() && (0.0..1.0).contains(&j)) {
+            return bad("data.augment_color_jitter", format!("{j} is outside [0, 1) (factors are drawn from [1 - j, 1 + j])"));
         }
         if !self.data.root.is_dir() {
             return bad("data.root", format!("dataset directory {} does not exist (run `vla datagen --out {}` first)", self.data.root.display(), self.data.root.display()));
@@ -373,6 +394,12 @@ mod tests {
         assert_eq!(c.data.counts, "5,4");
         let c = parse("[data]\nroot = \"ROOT\"\n", &["data.counts=3"]).unwrap();
         assert_eq!(c.data.counts, "3");
+        // Augmentation is off unless asked for, and recorded in the run config when it is.
+        assert_eq!((c.data.augment_shift_px, c.data.augment_color_jitter), (0, 0.0));
+        let c = parse("[data]\nroot = \"ROOT\"\naugment_shift_px = 4\naugment_color_jitter = 0.2\n", &[]).unwrap();
+        assert_eq!((c.data.augment_shift_px, c.data.augment_color_jitter), (4, 0.2));
+        let text = toml::to_string_pretty(&c).unwrap();
+        assert!(text.contains("augment_shift_px = 4") && text.contains("augment_color_jitter = 0.2"), "{text}");
     }
 
     #[test]
@@ -414,6 +441,10 @@ mod tests {
         assert!(e.contains("batch_size"), "{e}");
         let e = parse("[data]\nroot = \"/no/such/dir\"\n", &[]).unwrap_err().to_string();
         assert!(e.contains("/no/such/dir"), "{e}");
+        let e = parse("[data]\nroot = \"ROOT\"\naugment_color_jitter = 1.5\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("augment_color_jitter"), "{e}");
+        let e = parse("[data]\nroot = \"ROOT\"\n", &["data.augment_shift_px=40"]).unwrap_err().to_string();
+        assert!(e.contains("augment_shift_px") && e.contains("40"), "{e}");
         let e = parse("[data]\nroot = \"ROOT\"\n", &["nodot=1"]).unwrap_err().to_string();
         assert!(e.contains("section.key"), "{e}");
     }

@@ -1,5 +1,6 @@
 //! The trainer end to end through the `train` binary: determinism, exact resume after a kill,
-//! fine-tuning from a checkpoint with new instructions, bad configs, and a NaN stop.
+//! fine-tuning from a checkpoint with new instructions, bad configs, a NaN stop, the wrist camera
+//! refused on data without it, and wrist + chunks + augmentation deterministic and resumable.
 mod common;
 use common::*;
 use std::time::{Duration, Instant};
@@ -114,4 +115,52 @@ fn a_diverging_loss_stops_the_run_and_keeps_the_last_checkpoint() {
     assert!(!o.status.success(), "a diverging run succeeded: {t}");
     assert!(t.contains("loss became"), "{t}");
     assert!(out.join("last").exists(), "the last good checkpoint is gone");
+}
+
+#[test]
+fn use_wrist_on_data_without_wrist_fails_before_training_naming_the_file() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset(&root);
+    let out = d.path().join("wrist");
+    let o = train(&config(d.path(), &root, &out, ""), &["--set", "model.use_wrist=true"]);
+    let t = text(&o);
+    assert!(!o.status.success(), "use_wrist on wrist-less data was accepted: {t}");
+    assert!(t.contains(&root.display().to_string()) && t.contains("_demo.hdf5"), "no file named: {t}");
+    assert!(t.contains("data/demo_") && t.contains("/obs/eye_in_hand_rgb"), "no dataset named: {t}");
+    assert!(!out.exists(), "a run directory was created");
+}
+
+#[test]
+fn wrist_chunks_and_augmentation_train_deterministically_and_resume_exactly() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset_with_wrist(&root);
+    let on = [
+        "--set", "model.use_wrist=true", "--set", "model.use_proprio=true", "--set", "model.chunk=4",
+        "--set", "data.augment_shift_px=4", "--set", "data.augment_color_jitter=0.2", "--set", "train.steps=8",
+        // Constant after warm-up, so a run stopped at step 4 and resumed to 8 has the same schedule.
+        "--set", "optim.schedule=constant",
+    ];
+    let (a, b, r) = (d.path().join("a"), d.path().join("b"), d.path().join("r"));
+    for out in [&a, &b] {
+        let o = train(&config(d.path(), &root, out, ""), &on);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    assert_eq!(losses(&a).len(), 8);
+    assert_eq!(losses(&a), losses(&b), "same seed, different losses");
+    let cfg = std::fs::read_to_string(a.join("config.toml")).unwrap();
+    assert!(cfg.contains("augment_shift_px = 4") && cfg.contains("augment_color_jitter = 0.2"), "{cfg}");
+    // Stop after the first checkpoint, then resume to the end: the same losses as straight through.
+    let rc = config(d.path(), &root, &r, "");
+    let o = train(&rc, &[&on[..], &["--set", "train.steps=4"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    let o = train(&rc, &[&on[..], &["--resume"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(losses(&r), losses(&a), "resumed losses differ from the uninterrupted run");
+    // Another seed draws other augmentations (and another initialisation): other losses.
+    let c = d.path().join("c");
+    let o = train(&config(d.path(), &root, &c, ""), &[&on[..], &["--set", "train.seed=6"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    assert_ne!(losses(&c), losses(&a));
 }

@@ -1,6 +1,7 @@
 //! `vla bench-loader --config FILE`: the loader alone (batches/s) against training steps/s on the
 //! same config, and the process's peak memory — the loader must stay well ahead of training
-//! (target ≥ 10x) without holding the dataset in memory.
+//! (target ≥ 10x) without holding the dataset in memory. The loader runs as training runs it:
+//! wrist frames with `model.use_wrist`, chunks of `model.chunk` actions, `[data]` augmentation.
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -32,8 +33,8 @@ pub fn run(a: Args) -> Result<()> {
     let t = Instant::now();
     let s = crate::trainer::setup::prepare(&cfg, None)?;
     println!("setup {:.1} s: {} demos, {} frames; peak RSS so far {:.0} MiB", t.elapsed().as_secs_f64(), s.set.demos.len(), s.set.total_frames(), peak_rss_mib());
-    let size = s.files.model_config.image_size;
-    let loader = data::loader::Loader::start(s.set.clone(), s.stream.clone(), cfg.train.batch_size, size, cfg.data.prefetch, cfg.data.loader_threads)?;
+    let opts = crate::trainer::setup::loader_options(&cfg, &s.files.model_config);
+    let loader = data::loader::Loader::start(s.set.clone(), s.stream.clone(), opts)?;
     let _ = loader.next_batch()?;
     let t = Instant::now();
     for _ in 0..a.batches {
@@ -41,7 +42,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let loader_bps = a.batches as f64 / t.elapsed().as_secs_f64();
     drop(loader);
-    let loader = data::loader::Loader::start(s.set.clone(), s.stream, cfg.train.batch_size, size, cfg.data.prefetch, cfg.data.loader_threads)?;
+    let loader = data::loader::Loader::start(s.set.clone(), s.stream, opts)?;
     let at = model::ActionTokenizer::new(s.files.action_stats.clone())?;
     let vars: Vec<(String, candle_core::Var)> = s.varmap.data().lock().map_err(|_| anyhow::anyhow!("poisoned"))?.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     let p = crate::trainer::optim::AdamWParams { beta1: cfg.optim.beta1, beta2: cfg.optim.beta2, eps: cfg.optim.eps, weight_decay: cfg.optim.weight_decay };

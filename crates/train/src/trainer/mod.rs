@@ -35,12 +35,22 @@ pub struct EncodedInstructions {
     pub lens: Vec<usize>,
 }
 
-/// RawBatch → model Batch.
+/// RawBatch → model Batch: agentview (and, with `use_wrist`, wrist) frames as f32 tensors, the
+/// text ids right-padded to the batch's longest instruction, proprio with `use_proprio`, and the
+/// action chunks as tokens u32 [B, K*7] (column k*7 + j = dim j of the chunk's k-th action).
 pub fn to_batch(raw: &RawBatch, text: &EncodedInstructions, at: &ActionTokenizer, cfg: &model::VlaConfig) -> Result<Batch> {
     let n = raw.len();
     let s = raw.image_size;
+    let dev = &candle_core::Device::Cpu;
     let frames: Vec<&[u8]> = raw.images.chunks_exact(s * s * 3).collect();
     let images = model::hwc_u8_to_tensor(&frames, s, s)?;
+    let wrist = if cfg.use_wrist {
+        let w = raw.wrist.as_ref().context("the model uses the wrist camera but the loader decoded no wrist frames")?;
+        let frames: Vec<&[u8]> = w.chunks_exact(s * s * 3).collect();
+        Some(model::hwc_u8_to_tensor(&frames, s, s)?)
+    } else {
+        None
+    };
     let width = raw.instructions.iter().map(|&i| text.lens[i]).max().unwrap_or(1).max(1);
     let mut ids = Vec::with_capacity(n * width);
     let mut lens = Vec::with_capacity(n);
@@ -48,16 +58,20 @@ pub fn to_batch(raw: &RawBatch, text: &EncodedInstructions, at: &ActionTokenizer
         ids.extend_from_slice(&text.ids[i][..width]);
         lens.push(text.lens[i]);
     }
-    let text_ids = candle_core::Tensor::from_vec(ids, (n, width), &candle_core::Device::Cpu)?;
-    let tokens: Vec<u32> = raw.actions.iter().flat_map(|a| at.encode(a)).collect();
-    let action_tokens = candle_core::Tensor::from_vec(tokens, (n, 7), &candle_core::Device::Cpu)?;
+    let text_ids = candle_core::Tensor::from_vec(ids, (n, width), dev)?;
+    let k = cfg.chunk;
+    if let Some(c) = raw.actions.iter().find(|c| c.len() != k) {
+        bail!("a sample carries {} actions but the model predicts chunks of {k} (model.chunk)", c.len());
+    }
+    let tokens: Vec<u32> = raw.actions.iter().flatten().flat_map(|a| at.encode(a)).collect();
+    let action_tokens = candle_core::Tensor::from_vec(tokens, (n, k * model::ACTION_DIM), dev)?;
     let proprio = if cfg.use_proprio {
         let flat: Vec<f32> = raw.proprio.iter().flatten().copied().collect();
-        Some(candle_core::Tensor::from_vec(flat, (n, 8), &candle_core::Device::Cpu)?)
+        Some(candle_core::Tensor::from_vec(flat, (n, model::PROPRIO_DIM), dev)?)
     } else {
         None
     };
-    Ok(Batch { images, wrist: None, proprio, text_ids, text_len: lens, action_tokens })
+    Ok(Batch { images, wrist, proprio, text_ids, text_len: lens, action_tokens })
 }
 
 fn save_checkpoint(run: &Path, step: usize, varmap: &candle_nn::VarMap, opt: &AdamW, state: &TrainState, files: &PolicyFiles) -> Result<PathBuf> {
@@ -86,8 +100,10 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
         }
         None
     };
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    // Everything that can be wrong with the config or the data fails here, before the run
+    // directory exists.
     let s = setup::prepare(cfg, prev.as_deref())?;
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let mut opt = AdamW::new(
         s.varmap.data().lock().map_err(|_| anyhow::anyhow!("var map poisoned"))?.iter().map(|(k, v)| (k.clone(), v.clone())).collect(),
         AdamWParams { beta1: cfg.optim.beta1, beta2: cfg.optim.beta2, eps: cfg.optim.eps, weight_decay: cfg.optim.weight_decay },
@@ -106,7 +122,7 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
     let mut metrics = Metrics::open(&out.join("metrics.jsonl"), prev.as_ref().map(|_| step))?;
 
     let total = s.total_steps;
-    let loader = Loader::start(s.set.clone(), s.stream, cfg.train.batch_size, s.files.model_config.image_size, cfg.data.prefetch, cfg.data.loader_threads)?;
+    let loader = Loader::start(s.set.clone(), s.stream, setup::loader_options(cfg, &s.files.model_config))?;
     let at = ActionTokenizer::new(s.files.action_stats.clone())?;
     let bar = ProgressBar::new(total as u64).with_position(step as u64);
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} steps {elapsed_precise} eta {eta} {msg}")?);
@@ -165,4 +181,56 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
     let _ = last_stream;
     tracing::info!("trained {} to step {step} ({threads} threads); last checkpoint {}", out.display(), last_ckpt.display());
     Ok(RunSummary { out, steps: step, last_loss, last_checkpoint: last_ckpt, samples_per_s: sps })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use data::stream::StreamState;
+
+    fn raw(chunk: usize, wrist: bool) -> RawBatch {
+        let s = 8;
+        let actions: Vec<Vec<[f32; 7]>> =
+            (0..2).map(|b| (0..chunk).map(|k| std::array::from_fn(|j| (b as f32 - 0.5) * 0.4 + k as f32 * 0.1 - j as f32 * 0.05)).collect()).collect();
+        RawBatch {
+            image_size: s,
+            images: (0..2 * s * s * 3).map(|i| (i % 200) as u8).collect(),
+            wrist: wrist.then(|| (0..2 * s * s * 3).map(|i| 255 - (i % 200) as u8).collect()),
+            proprio: vec![[0.5; 8]; 2],
+            actions,
+            instructions: vec![0, 0],
+            tasks: vec![0, 0],
+            state_after: StreamState { epoch: 0, position: 2, fingerprint: 0 },
+        }
+    }
+
+    #[test]
+    fn to_batch_lays_out_chunks_and_passes_the_wrist_frames() {
+        let text = EncodedInstructions { ids: vec![vec![3, 4, 0]], lens: vec![2] };
+        let at = ActionTokenizer::new(model::ActionStats { q01: [-1.0; 7], q99: [1.0; 7] }).unwrap();
+        let cfg = model::VlaConfig { image_size: 8, chunk: 3, use_wrist: true, use_proprio: true, ..model::VlaConfig::tiny() };
+        let r = raw(3, true);
+        let b = to_batch(&r, &text, &at, &cfg).unwrap();
+        assert_eq!(b.action_tokens.dims(), &[2, 3 * model::ACTION_DIM]);
+        let tokens = b.action_tokens.to_vec2::<u32>().unwrap();
+        for (row, chunk) in tokens.iter().zip(&r.actions) {
+            for (k, a) in chunk.iter().enumerate() {
+                assert_eq!(&row[k * 7..k * 7 + 7], &at.encode(a)[..], "action {k}");
+            }
+        }
+        let w = b.wrist.as_ref().expect("wrist tensor");
+        assert_eq!(w.dims(), b.images.dims());
+        let frames: Vec<&[u8]> = r.wrist.as_ref().unwrap().chunks_exact(8 * 8 * 3).collect();
+        let want = model::hwc_u8_to_tensor(&frames, 8, 8).unwrap();
+        assert_eq!(w.flatten_all().unwrap().to_vec1::<f32>().unwrap(), want.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+        assert_eq!(b.proprio.as_ref().map(|p| p.dims().to_vec()), Some(vec![2, model::PROPRIO_DIM]));
+        // Without use_wrist the frames are not passed; K = 1 gives [B, 7] as before chunks.
+        let one = model::VlaConfig { chunk: 1, use_wrist: false, ..cfg.clone() };
+        let b1 = to_batch(&raw(1, true), &text, &at, &one).unwrap();
+        assert!(b1.wrist.is_none());
+        assert_eq!(b1.action_tokens.dims(), &[2, 7]);
+        // Mismatches are errors, not silent shape bugs.
+        assert!(to_batch(&raw(2, true), &text, &at, &cfg).unwrap_err().to_string().contains("model.chunk"));
+        assert!(to_batch(&raw(3, false), &text, &at, &cfg).unwrap_err().to_string().contains("wrist"));
+    }
 }

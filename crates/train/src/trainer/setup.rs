@@ -1,11 +1,15 @@
 //! Everything a run needs before its first step, built from the config and, when resuming or
 //! fine-tuning, from a checkpoint: the training set and stream, normalization statistics, the
-//! tokenizer, the encoded instructions and the model with its weights.
+//! tokenizer, the encoded instructions and the model with its weights. A model that uses the
+//! wrist camera on demos without eye-in-hand frames is refused here, before training, naming the
+//! file and dataset.
 use super::checkpoint::{read_json, read_policy_files, PolicyFiles, TrainState};
 use super::EncodedInstructions;
 use crate::config::{Config, StreamKind};
 use anyhow::{bail, Context, Result};
 use candle_nn::VarMap;
+use data::augment::{augment_seed, Augment};
+use data::loader::LoaderOptions;
 use data::stats::{NormStats, NormStatsBuilder};
 use data::stream::{SampleStream, Sampling};
 use data::task_set::{parse_counts, parse_task_set};
@@ -40,6 +44,25 @@ pub fn tokenizer_corpus(extra: &[String]) -> Vec<String> {
         }
     }
     out
+}
+
+/// What the run's loader produces: model-size frames (wrist too with `use_wrist`), chunks of
+/// `model.chunk` actions, and the `[data]` augmentation seeded from `train.seed`
+/// ([`augment_seed`]; each draw then depends on the sample's stream position and camera only).
+pub fn loader_options(cfg: &Config, m: &VlaConfig) -> LoaderOptions {
+    LoaderOptions {
+        batch_size: cfg.train.batch_size,
+        image_size: m.image_size,
+        chunk: m.chunk,
+        wrist: m.use_wrist,
+        augment: Augment {
+            shift_px: cfg.data.augment_shift_px,
+            color_jitter: cfg.data.augment_color_jitter as f32,
+            seed: augment_seed(cfg.train.seed),
+        },
+        prefetch: cfg.data.prefetch,
+        threads: cfg.data.loader_threads,
+    }
 }
 
 fn action_stats(n: &NormStats) -> Result<ActionStats> {
@@ -112,6 +135,9 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
         let tok = TextTokenizer::train_with_max_len(&tokenizer_corpus(&set.instructions), cfg.model.resolve()?.max_text_len)?;
         (cfg.model.resolve()?, tok, None)
     };
+    if model_config.use_wrist {
+        set.require_wrist()?;
+    }
     if tokenizer.vocab_size() > model_config.text_vocab_size {
         bail!("the tokenizer has {} words but model.text_vocab_size is {}", tokenizer.vocab_size(), model_config.text_vocab_size);
     }

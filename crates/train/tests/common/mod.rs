@@ -9,6 +9,12 @@ use std::process::{Command, Output};
 /// Writes `demos` synthetic demos of `len` steps for `task` into `root/<task>_demo.hdf5`.
 /// Frames carry a pattern that depends on the step so that images relate to actions.
 pub fn write_task(root: &Path, task: &Task, demos: usize, len: usize, seed: u64) {
+    write_task_opts(root, task, demos, len, seed, false);
+}
+
+/// `write_task`, with a wrist camera (`obs/eye_in_hand_rgb`, the agentview pattern inverted)
+/// when `wrist`.
+pub fn write_task_opts(root: &Path, task: &Task, demos: usize, len: usize, seed: u64, wrist: bool) {
     let header = DatasetHeader {
         env_name: task.name.into(),
         problem_info: DatasetHeader::libero_problem_info(task.name, task.bddl_language),
@@ -33,6 +39,10 @@ pub fn write_task(root: &Path, task: &Task, demos: usize, len: usize, seed: u64)
             demo.robot_states.push([0.0; 9]);
             demo.rewards.push(0);
             demo.dones.push(u8::from(t + 1 == len));
+            if wrist {
+                let inv: Vec<u8> = img.iter().map(|v| 255 - v).collect();
+                demo.eye_in_hand.get_or_insert_with(Vec::new).push(Image::new(64, 64, inv).unwrap());
+            }
             demo.agentview.push(Image::new(64, 64, img).unwrap());
             demo.gripper_states.push([0.04, -0.04]);
             demo.joint_states.push([0.0; 7]);
@@ -43,10 +53,16 @@ pub fn write_task(root: &Path, task: &Task, demos: usize, len: usize, seed: u64)
     w.finish().unwrap();
 }
 
-/// A dataset with Core tasks 1 and 4.
+/// A dataset with Core tasks 1 and 4 (agentview only).
 pub fn dataset(root: &Path) {
     write_task(root, &data::tasks::CORE_TASKS[0].task, 4, 24, 1);
     write_task(root, &data::tasks::CORE_TASKS[3].task, 3, 20, 2);
+}
+
+/// The same dataset with the wrist camera.
+pub fn dataset_with_wrist(root: &Path) {
+    write_task_opts(root, &data::tasks::CORE_TASKS[0].task, 4, 24, 1, true);
+    write_task_opts(root, &data::tasks::CORE_TASKS[3].task, 3, 20, 2, true);
 }
 
 pub fn config(dir: &Path, root: &Path, out: &Path, extra: &str) -> PathBuf {
