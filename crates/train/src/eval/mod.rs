@@ -2,12 +2,14 @@
 //!
 //! - [`plan`]: which episodes run (official init states by a seeded permutation, step limits).
 //! - [`policy`], [`vla_policy`]: what acts — the trained VLA, the scripted experts, zero actions.
+//! - [`chunking`]: how the VLA's predicted action chunks are executed (horizon H, or ACT ensembling).
 //! - [`rollout`]: one episode under the LIBERO protocol, with the [`phases`] approach tracker.
 //! - [`runner`]: episodes in parallel simulator worker processes, resumable via [`record`].
 //! - [`summary`], [`groups`], [`stats`]: per-task and head/tail figures (Eq. 3-4, Wilson CIs).
 //! - [`compare`]: relative risk per phase (Eq. 5) and its geometric mean (Eq. 6), Fig. 1.
 //! - [`plot`], [`video`]: PNG bar charts and GIF rollouts.
 //! - [`driver`]: one evaluation end to end on an output directory (what `vla eval` runs).
+pub mod chunking;
 pub mod compare;
 pub mod driver;
 pub mod error;
