@@ -8,6 +8,11 @@
 //! size of the run's training data, since frames are then resized to the model's input exactly as
 //! in training. `--policy expert` and `--policy zero` run the scripted experts and a zero-action
 //! policy through the same path (harness checks: ~100% and ~0%).
+//!
+//! A checkpoint that predicts K actions per query (`model.chunk`) executes the first
+//! `--action-horizon H` of them (default K) before querying again, or, with `--ensemble`, queries
+//! every step and executes ACT's temporal ensemble (`eval/chunking.rs`). The two are mutually
+//! exclusive, and the choice is part of `eval_config.json`.
 //! Prints the table, policy ms/step and environment steps/s; exits non-zero when any planned
 //! episode failed to run (the report says how many, and a rerun with `--retry-errors` redoes them).
 use crate::config::{Config, EvalSection};
@@ -17,6 +22,7 @@ use crate::eval::plan::{parse_seeds, Plan, StepLimit};
 use crate::eval::policy::{ExpertSource, PolicySource, ZeroSource};
 use crate::eval::record::Manifest;
 use crate::eval::runner::RunOptions;
+use crate::eval::chunking::Execution;
 use crate::eval::vla_policy::{instruction_mode, VlaSource};
 use crate::eval::{evaluate, EvalSettings};
 use anyhow::{bail, Context, Result};
@@ -75,6 +81,17 @@ pub struct Args {
     /// Inference threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Execute the first H of the K actions the policy predicts per query, then query again
+    /// (1..=K; default K, the checkpoint's model.chunk). Not with --ensemble.
+    #[arg(long, conflicts_with = "ensemble")]
+    pub action_horizon: Option<usize>,
+    /// ACT temporal ensembling: query every step and execute the weighted mean of every stored
+    /// prediction for that step (weights exp(-m i), i = 0 the oldest; gripper snapped to ±1).
+    #[arg(long)]
+    pub ensemble: bool,
+    /// m of the ensembling weights exp(-m i) (default 0.01, ACT's); needs --ensemble.
+    #[arg(long, requires = "ensemble", allow_hyphen_values = true)]
+    pub ensemble_decay: Option<f64>,
 }
 
 /// Frame size of the run's training data (the first task file that opens), if any.
@@ -117,6 +134,9 @@ pub fn run(a: Args) -> Result<()> {
             if a.checkpoint.is_some() {
                 tracing::warn!("--checkpoint is ignored with --policy {:?}", a.policy);
             }
+            if a.action_horizon.is_some() || a.ensemble {
+                tracing::warn!("--action-horizon / --ensemble are ignored with --policy {:?}", a.policy);
+            }
             (None, None)
         }
     };
@@ -151,17 +171,23 @@ pub fn run(a: Args) -> Result<()> {
         check_render_mode(run, fast_render);
     }
 
+    let mut execution = None;
     let source: Box<dyn PolicySource> = match a.policy {
         PolicyKind::Vla => {
             let dir = ckpt.as_deref().context("checkpoint missing")?;
             let s = VlaSource::load(dir, &tasks)?;
+            let exec = Execution::resolve(s.config().chunk, a.action_horizon, a.ensemble, a.ensemble_decay)
+                .with_context(|| format!("checkpoint {}", dir.display()))?;
+            let s = s.with_execution(exec)?;
             tracing::info!(
-                "policy {} ({} instructions, {}x{} input, {threads} inference threads)",
+                "policy {} ({} instructions, {}x{} input, {}, {threads} inference threads)",
                 dir.display(),
                 instruction_mode(s.run_config()),
                 s.config().image_size,
-                s.config().image_size
+                s.config().image_size,
+                exec.describe()
             );
+            execution = Some(exec);
             Box::new(s)
         }
         PolicyKind::Expert => Box::new(ExpertSource::check(&tasks)?),
@@ -182,6 +208,7 @@ pub fn run(a: Args) -> Result<()> {
         fast_render,
         settle_steps: env.settle_steps,
         approach_rule: rule,
+        action_execution: execution,
     };
     let settings = EvalSettings {
         plan,
@@ -202,13 +229,18 @@ pub fn run(a: Args) -> Result<()> {
     let rep = &r.report;
     if rep.new_episodes > 0 {
         println!(
-            "this run: {} new episodes ({} skipped as already recorded), {} policy steps in {:.0} s with {} workers: policy inference {:.2} ms/step, environment {:.1} ms/step per worker, {:.1} env steps/s in total ({} worker processes started)",
+            "this run: {} new episodes ({} skipped as already recorded), {} policy steps in {:.0} s with {} workers: policy inference {:.2} ms/step{}, environment {:.1} ms/step per worker, {:.1} env steps/s in total ({} worker processes started)",
             rep.new_episodes,
             r.skipped,
             rep.steps,
             rep.wall_s,
             rep.workers,
             1e3 * rep.policy_s / rep.steps.max(1) as f64,
+            if rep.queries > 0 {
+                format!(" ({:.2} ms per query, {} queries)", 1e3 * rep.policy_s / rep.queries as f64, rep.queries)
+            } else {
+                String::new()
+            },
             1e3 * rep.env_s / rep.steps.max(1) as f64,
             rep.steps as f64 / rep.wall_s.max(1e-9),
             rep.worker_spawns

@@ -88,6 +88,8 @@ pub fn protocol_differences(a: &EvalSummary, b: &EvalSummary) -> Vec<String> {
     check("fast_render", ma.fast_render.to_string(), mb.fast_render.to_string());
     check("settle_steps", ma.settle_steps.to_string(), mb.settle_steps.to_string());
     check("approach_rule", format!("{:?}", ma.approach_rule), format!("{:?}", mb.approach_rule));
+    let exec = |m: &crate::eval::record::Manifest| m.execution().map(|e| e.describe()).unwrap_or_else(|| "-".into());
+    check("action_execution", exec(ma), exec(mb));
     check("seeds", format!("{:?}", a.seeds), format!("{:?}", b.seeds));
     check("episodes_per_seed", a.episodes_per_seed.to_string(), b.episodes_per_seed.to_string());
     out
@@ -255,6 +257,7 @@ mod tests {
                 wall_s: 0.0,
                 policy_s: 0.0,
                 env_s: 0.0,
+                queries: None,
                 video: None,
             };
             recs.insert(r.key(), r);
@@ -268,6 +271,7 @@ mod tests {
             fast_render: false,
             settle_steps: 10,
             approach_rule: Default::default(),
+            action_execution: None,
         };
         summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None)
     }

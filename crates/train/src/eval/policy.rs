@@ -12,6 +12,11 @@ use sim::{Env, Observation};
 pub trait EpisodePolicy: Send {
     /// The action for `obs`, the observation `env` just returned.
     fn act(&mut self, env: &mut dyn Env, obs: &Observation) -> Result<[f32; 7]>;
+    /// Forward passes of the policy so far this episode (models that execute action chunks;
+    /// `None` for the scripted policies, which have no separate query).
+    fn queries(&self) -> Option<usize> {
+        None
+    }
     /// Step at which the gripper was first commanded to close (scripted experts only).
     fn grasp_step(&self) -> Option<usize> {
         None

@@ -8,6 +8,7 @@
 //!   under other settings (another checkpoint, step limit, render size, ...) is refused instead
 //!   of mixing results.
 use super::error::{EvalError, Result};
+use super::chunking::Execution;
 use super::plan::EpisodeKey;
 use super::stats::Outcome;
 use serde::{Deserialize, Serialize};
@@ -45,6 +46,9 @@ pub struct EpisodeRecord {
     pub policy_s: f64,
     /// Time in `step` and the per-step object-pose query.
     pub env_s: f64,
+    /// Policy forward passes (VLA only; fewer than `steps` when chunks are executed open loop).
+    #[serde(default)]
+    pub queries: Option<usize>,
     /// GIF written for this episode, relative to the output directory.
     pub video: Option<String>,
 }
@@ -153,18 +157,29 @@ pub struct Manifest {
     pub fast_render: bool,
     pub settle_steps: usize,
     pub approach_rule: super::phases::ApproachRule,
+    /// How the VLA's action chunks are executed (K, and H or the ensembling decay); `None` for
+    /// the scripted policies. Manifests written before chunks existed lack it: for a VLA they
+    /// executed one action per query of a K = 1 model, [`Execution::single_step`].
+    #[serde(default)]
+    pub action_execution: Option<Execution>,
 }
 
 impl Manifest {
+    /// The chunk execution, with a VLA manifest from before chunks read as single-step.
+    pub fn execution(&self) -> Option<Execution> {
+        self.action_execution.or_else(|| (self.policy == "vla").then(Execution::single_step))
+    }
+
     /// Writes the manifest, or checks it against the one already in `path`.
     pub fn write_or_check(&self, path: &Path) -> Result<()> {
         match std::fs::read_to_string(path) {
             Ok(text) => {
-                let old: Manifest = serde_json::from_str(&text).map_err(|e| EvalError::Parse {
+                let mut old: Manifest = serde_json::from_str(&text).map_err(|e| EvalError::Parse {
                     path: path.to_path_buf(),
                     line: None,
                     message: e.to_string(),
                 })?;
+                old.action_execution = old.execution();
                 let (a, b) =
                     (serde_json::to_value(&old).unwrap_or_default(), serde_json::to_value(self).unwrap_or_default());
                 if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
@@ -220,6 +235,7 @@ mod tests {
             wall_s: 1.0,
             policy_s: 0.1,
             env_s: 0.5,
+            queries: None,
             video: None,
         }
     }
@@ -270,11 +286,49 @@ mod tests {
             fast_render: false,
             settle_steps: 10,
             approach_rule: Default::default(),
+            action_execution: None,
         };
         m.write_or_check(&p).unwrap();
         m.write_or_check(&p).unwrap();
-        let other = Manifest { step_limit: "220".into(), ..m };
+        let other = Manifest { step_limit: "220".into(), ..m.clone() };
         let e = other.write_or_check(&p).unwrap_err().to_string();
         assert!(e.contains("step_limit") && e.contains("220"), "{e}");
+    }
+
+    #[test]
+    fn chunk_execution_is_part_of_the_manifest() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("eval_config.json");
+        let whole = Execution::resolve(8, None, false, None).unwrap();
+        let m = Manifest {
+            policy: "vla".into(),
+            checkpoint: Some("/runs/a/ckpt-00001000".into()),
+            instructions: Some("original".into()),
+            step_limit: "350".into(),
+            render_size: 128,
+            fast_render: true,
+            settle_steps: 10,
+            approach_rule: Default::default(),
+            action_execution: Some(whole),
+        };
+        m.write_or_check(&p).unwrap();
+        assert!(std::fs::read_to_string(&p).unwrap().contains("\"action_horizon\": 8"));
+        m.write_or_check(&p).unwrap();
+        for other in [
+            Execution::resolve(8, Some(4), false, None).unwrap(),
+            Execution::resolve(8, None, true, None).unwrap(),
+            Execution::resolve(8, None, true, Some(0.1)).unwrap(),
+        ] {
+            let e = Manifest { action_execution: Some(other), ..m.clone() }.write_or_check(&p).unwrap_err().to_string();
+            assert!(e.contains("action_execution"), "{e}");
+        }
+        // A manifest from before chunks (no field) stands for K = 1, H = 1.
+        let legacy = d.path().join("legacy.json");
+        let mut v = serde_json::to_value(&m).unwrap();
+        v.as_object_mut().unwrap().remove("action_execution");
+        std::fs::write(&legacy, serde_json::to_vec(&v).unwrap()).unwrap();
+        let single = Manifest { action_execution: Some(Execution::single_step()), ..m.clone() };
+        single.write_or_check(&legacy).unwrap();
+        assert!(m.write_or_check(&legacy).is_err());
     }
 }

@@ -19,8 +19,11 @@ pub struct Rollout {
     pub steps: usize,
     pub approach_step: Option<usize>,
     pub grasp_step: Option<usize>,
+    /// Time inside the policy, every step (forward passes plus the steps served from a chunk).
     pub policy_s: f64,
     pub env_s: f64,
+    /// Forward passes, when the policy counts them (a chunk serves several steps).
+    pub queries: Option<usize>,
     /// Agentview frames (render size, upright) when recording: the first observation, then one
     /// every `frame_stride` steps and the last.
     pub frames: Vec<Vec<u8>>,
@@ -85,6 +88,7 @@ pub fn run_rollout(env: &mut dyn Env, policy: &mut dyn EpisodePolicy, spec: &Rol
     }
     r.approach_step = tracker.reached_at();
     r.grasp_step = policy.grasp_step();
+    r.queries = policy.queries();
     Ok(r)
 }
 

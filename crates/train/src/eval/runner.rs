@@ -44,6 +44,9 @@ pub struct RunReport {
     pub successes: usize,
     pub steps: usize,
     pub policy_s: f64,
+    /// Policy forward passes (VLA episodes only).
+    #[serde(default)]
+    pub queries: usize,
     pub env_s: f64,
     pub wall_s: f64,
     pub workers: usize,
@@ -156,6 +159,7 @@ fn worker(sh: &Shared<'_>, id: usize) -> Result<()> {
             wall_s: 0.0,
             policy_s: 0.0,
             env_s: 0.0,
+            queries: None,
             video: None,
         };
         match result {
@@ -168,6 +172,7 @@ fn worker(sh: &Shared<'_>, id: usize) -> Result<()> {
                 rec.outcome = Some(r.outcome());
                 rec.policy_s = r.policy_s;
                 rec.env_s = r.env_s;
+                rec.queries = r.queries;
                 if film && !r.frames.is_empty() {
                     let dir = sh.opts.out.join("videos");
                     let name = video_name(task.name, job.seed, job.episode, r.success);
@@ -202,6 +207,7 @@ fn worker(sh: &Shared<'_>, id: usize) -> Result<()> {
             r.steps += rec.steps;
             r.policy_s += rec.policy_s;
             r.env_s += rec.env_s;
+            r.queries += rec.queries.unwrap_or(0);
             sh.bar.set_message(format!("{}/{} succeeded, {} errors", r.successes, r.new_episodes, r.errors));
         }
         sh.bar.inc(1);

@@ -71,6 +71,10 @@ pub struct GroupSummary {
 pub struct Timing {
     /// Policy time per step over every finished episode of the plan.
     pub policy_ms_per_step: Option<f64>,
+    /// Policy time per forward pass (episodes that count queries: the VLA's), which a chunk
+    /// spreads over H steps.
+    #[serde(default)]
+    pub policy_ms_per_query: Option<f64>,
     /// `step` + object-pose query per step, as one worker sees it.
     pub env_ms_per_step: Option<f64>,
     /// This run: policy steps per second over all workers together.
@@ -111,6 +115,7 @@ pub fn summarize(
 ) -> EvalSummary {
     let mut tasks = Vec::new();
     let (mut p_s, mut e_s, mut steps) = (0.0, 0.0, 0usize);
+    let (mut q_s, mut queries) = (0.0, 0usize);
     for (ti, t) in plan.tasks.iter().enumerate() {
         let id = t.id();
         let index = data::tasks::core_entry(t).map(|c| c.index);
@@ -160,6 +165,10 @@ pub fn summarize(
                             p_s += r.policy_s;
                             e_s += r.env_s;
                             steps += r.steps;
+                            if let Some(q) = r.queries {
+                                q_s += r.policy_s;
+                                queries += q;
+                            }
                         }
                         _ => s.failed += 1,
                     },
@@ -216,6 +225,7 @@ pub fn summarize(
         .collect();
     let timing = Timing {
         policy_ms_per_step: (steps > 0).then(|| 1e3 * p_s / steps as f64),
+        policy_ms_per_query: (queries > 0).then(|| 1e3 * q_s / queries as f64),
         env_ms_per_step: (steps > 0).then(|| 1e3 * e_s / steps as f64),
         steps_per_s: run.as_ref().filter(|r| r.wall_s > 0.0 && r.steps > 0).map(|r| r.steps as f64 / r.wall_s),
     };
@@ -269,10 +279,11 @@ impl EvalSummary {
         let m = &self.manifest;
         let mut o = String::new();
         o += &format!(
-            "policy `{}`{}{}; {} seeds x {} episodes per task; step limit {}; render {} px{}; {} settle steps\n\n",
+            "policy `{}`{}{}{}; {} seeds x {} episodes per task; step limit {}; render {} px{}; {} settle steps\n\n",
             m.policy,
             m.checkpoint.as_ref().map(|c| format!(" ({c})")).unwrap_or_default(),
             m.instructions.as_ref().map(|i| format!(", {i} instructions")).unwrap_or_default(),
+            m.action_execution.as_ref().map(|e| format!(", {}", e.describe())).unwrap_or_default(),
             self.seeds.len(),
             self.episodes_per_seed,
             m.step_limit,
@@ -335,8 +346,9 @@ impl EvalSummary {
         }
         let f = |x: Option<f64>, unit: &str| x.map(|v| format!("{v:.1} {unit}")).unwrap_or_else(|| "-".into());
         o += &format!(
-            "timing: policy {} per step, environment {} per step and worker, {} in total this run\n",
+            "timing: policy {} per step ({} per query), environment {} per step and worker, {} in total this run\n",
             f(self.timing.policy_ms_per_step, "ms"),
+            f(self.timing.policy_ms_per_query, "ms"),
             f(self.timing.env_ms_per_step, "ms"),
             f(self.timing.steps_per_s, "steps/s")
         );
@@ -368,6 +380,7 @@ mod tests {
             wall_s: 5.0,
             policy_s: 1.0,
             env_s: 4.0,
+            queries: Some(25),
             video: None,
         }
     }
@@ -400,6 +413,7 @@ mod tests {
             fast_render: false,
             settle_steps: 10,
             approach_rule: Default::default(),
+            action_execution: None,
         };
         let s = summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None);
         assert_eq!((s.planned, s.ran, s.failed, s.missing), (16, 12, 2, 2));
@@ -417,6 +431,7 @@ mod tests {
         assert_eq!(t4.group, Group::Tail);
         assert_eq!(s.groups[2].success_rate, Some((0.75 + 0.0) / 2.0));
         assert_eq!(s.timing.policy_ms_per_step, Some(10.0));
+        assert_eq!(s.timing.policy_ms_per_query, Some(40.0));
         let md = s.to_markdown();
         assert!(md.contains("| T4 |") && md.contains("16 planned, 12 ran, 2 failed to run, 2 missing"), "{md}");
         // eval.json round-trips (what `vla compare` reads).

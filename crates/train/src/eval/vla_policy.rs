@@ -10,8 +10,11 @@
 //! - the instruction is LIBERO's `task.instruction`, or its APA Step 3 form
 //!   `format_original(...)` when the run trained with `data.format_instructions` (paper §IV).
 //!
-//! The 7 decoded tokens become an action through the run's `ActionTokenizer` (bin centres,
-//! de-normalised with q01/q99; the gripper exactly ±1).
+//! Each query decodes the K actions of a chunk (`model.chunk`); each action's 7 tokens become
+//! continuous values through the run's `ActionTokenizer` (bin centres, de-normalised with
+//! q01/q99; the gripper exactly ±1). Which of them run, and when the policy is queried again,
+//! is `chunking.rs`'s [`Executor`], one per episode.
+use super::chunking::{Action, Execution, Executor};
 use super::error::{EvalError, Result};
 use super::policy::{EpisodePolicy, PolicySource};
 use crate::config::Config;
@@ -40,6 +43,7 @@ pub struct VlaSource {
     prompts: HashMap<String, Prompt>,
     run_config: Config,
     dir: PathBuf,
+    execution: Execution,
 }
 
 /// `original` or `apa`: which instruction wording the run trained with.
@@ -74,7 +78,8 @@ pub fn proprio_of(obs: &Observation) -> [f32; model::PROPRIO_DIM] {
 }
 
 impl VlaSource {
-    /// Loads a checkpoint directory and encodes the prompts of `tasks`.
+    /// Loads a checkpoint directory and encodes the prompts of `tasks`. Chunks are executed
+    /// whole (H = K) until [`VlaSource::with_execution`] says otherwise.
     pub fn load(dir: &Path, tasks: &[&Task]) -> Result<Self> {
         let files = read_policy_files(dir).map_err(|e| EvalError::Policy(format!("{e:#}")))?;
         let weights = dir.join("model.safetensors");
@@ -94,15 +99,34 @@ impl VlaSource {
             }
             prompts.insert(t.id(), Prompt { text, ids: enc.ids, len: enc.len });
         }
+        let execution = Execution::resolve(files.model_config.chunk, None, false, None)?;
         Ok(Self {
             model,
             _varmap: varmap,
+            execution,
             cfg: files.model_config,
             actions,
             prompts,
             run_config: files.run_config,
             dir: dir.to_path_buf(),
         })
+    }
+
+    /// Sets how chunks are executed (validated against this checkpoint's K by the caller, see
+    /// [`Execution::resolve`]).
+    pub fn with_execution(mut self, execution: Execution) -> Result<Self> {
+        if execution.chunk != self.cfg.chunk {
+            return Err(EvalError::Policy(format!(
+                "execution planned for chunk {}, the checkpoint predicts {}",
+                execution.chunk, self.cfg.chunk
+            )));
+        }
+        self.execution = execution;
+        Ok(self)
+    }
+
+    pub fn execution(&self) -> Execution {
+        self.execution
     }
 
     pub fn config(&self) -> &VlaConfig {
@@ -121,8 +145,16 @@ impl VlaSource {
         self.prompts.get(task_id)
     }
 
-    /// One action for one observation (batch 1).
-    pub fn act(&self, prompt: &Prompt, obs: &Observation) -> Result<[f32; 7]> {
+    /// The first action of the chunk for one observation (one forward pass).
+    pub fn act(&self, prompt: &Prompt, obs: &Observation) -> Result<Action> {
+        self.predict_chunk(prompt, obs)?
+            .into_iter()
+            .next()
+            .ok_or_else(|| EvalError::Policy("the model returned an empty chunk".into()))
+    }
+
+    /// The K actions predicted from one observation (batch 1, one forward pass), in time order.
+    pub fn predict_chunk(&self, prompt: &Prompt, obs: &Observation) -> Result<Vec<Action>> {
         let (n, r) = (self.cfg.image_size, obs.image_size);
         let frame = prepare_frame(&obs.agentview, r, n)?;
         let images = model::hwc_u8_to_tensor(&[&frame], n, n)?;
@@ -143,19 +175,25 @@ impl VlaSource {
         let w = prompt.len.max(1);
         let text = Tensor::from_vec(prompt.ids[..w].to_vec(), (1, w), &Device::Cpu)?;
         let tokens = self.model.predict(&images, wrist.as_ref(), proprio.as_ref(), &text, &[prompt.len])?;
-        let t = tokens.first().ok_or_else(|| EvalError::Policy("the model returned no action".into()))?;
-        Ok(self.actions.decode(t))
+        let chunk = tokens.first().ok_or_else(|| EvalError::Policy("the model returned no action".into()))?;
+        Ok(chunk.iter().map(|t| self.actions.decode(t)).collect())
     }
 }
 
+/// One episode: the shared model plus this episode's own chunk queue / ensemble buffer.
 struct VlaEpisode<'a> {
     src: &'a VlaSource,
     prompt: &'a Prompt,
+    exec: Executor,
 }
 
 impl EpisodePolicy for VlaEpisode<'_> {
     fn act(&mut self, _env: &mut dyn Env, obs: &Observation) -> Result<[f32; 7]> {
-        self.src.act(self.prompt, obs)
+        let (src, prompt) = (self.src, self.prompt);
+        self.exec.next(|| src.predict_chunk(prompt, obs))
+    }
+    fn queries(&self) -> Option<usize> {
+        Some(self.exec.queries())
     }
 }
 
@@ -168,7 +206,7 @@ impl PolicySource for VlaSource {
             .prompts
             .get(&task.id())
             .ok_or_else(|| EvalError::Policy(format!("no prompt prepared for {}", task.id())))?;
-        Ok(Box::new(VlaEpisode { src: self, prompt }))
+        Ok(Box::new(VlaEpisode { src: self, prompt, exec: Executor::new(self.execution) }))
     }
     fn needs_wrist(&self) -> bool {
         self.cfg.use_wrist
