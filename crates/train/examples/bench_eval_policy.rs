@@ -1,6 +1,7 @@
 //! Benchmark of the evaluation's policy step without the simulator: frame resize (the loader's
-//! box filter), tensor conversion, KV-cached greedy decoding of 7 action tokens and
-//! de-tokenisation, on a checkpoint, batch 1 — what `vla eval` pays per policy step. Run it next
+//! box filter), tensor conversion, one query of the model (the K actions of a chunk, K x 7 action
+//! tokens) and de-tokenisation, on a checkpoint, batch 1 — what `vla eval` pays per query (with
+//! `--action-horizon H` a query serves H env steps; with `--ensemble` every step queries). Run it next
 //! to `vla eval`'s own figures (policy ms/step measured inside the loop, environment ms/step and
 //! steps/s), which include contention with the simulator workers.
 //!
@@ -38,7 +39,7 @@ fn main() -> anyhow::Result<()> {
         }
         obs.ee_pos = [0.01 * i as f64, 0.0, 1.0];
         let t = Instant::now();
-        let a = src.act(&prompt, &obs)?;
+        let a = src.predict_chunk(&prompt, &obs)?;
         if i >= 10 {
             times.push(t.elapsed().as_secs_f64() * 1e3);
         }
@@ -49,7 +50,8 @@ fn main() -> anyhow::Result<()> {
     let q = |f: f64| times[((times.len() - 1) as f64 * f).round() as usize];
     let c = src.config();
     println!(
-        "policy step ({} px model, {} px render, {} parameters, width {}, {} layers, {threads} threads): mean {mean:.2} ms, p50 {:.2}, p90 {:.2}, max {:.2} over {steps} steps; load {}",
+        "policy query (chunk {}, {} px model, {} px render, {} parameters, width {}, {} layers, {threads} threads): mean {mean:.2} ms, p50 {:.2}, p90 {:.2}, max {:.2} over {steps} queries; load {}",
+        c.chunk,
         c.image_size,
         render,
         c.num_params(),

@@ -6,10 +6,14 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn vla(args: &[&str]) -> Output {
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
+    // $VLA_VENV, else the workspace's .venv (how the simulator itself finds it).
+    let venv = std::env::var_os("VLA_VENV")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv"))
+        .join("bin/python");
     assert!(
         venv.exists(),
-        "{} is missing: run scripts/setup.sh to create the project's Python environment",
+        "{} is missing: run scripts/setup.sh to create the project's Python environment (or set VLA_VENV)",
         venv.display()
     );
     Command::new(env!("CARGO_BIN_EXE_vla")).args(args).output().expect("running vla")
@@ -78,4 +82,32 @@ fn a_tiny_trained_checkpoint_runs_closed_loop() {
     assert_eq!(t["train_demos"], 2);
     assert_eq!(t["group"], "head", "a single trained task is all head");
     assert!(s["timing"]["policy_ms_per_step"].as_f64().unwrap() > 0.0);
+
+    // Chunk execution: this K = 1 checkpoint executes one action per query (H = K = 1), and
+    // the manifest says so.
+    assert_eq!(m["action_execution"], serde_json::json!({"chunk": 1, "action_horizon": 1, "ensemble_decay": null}));
+    assert_eq!(rec["queries"], rec["steps"], "one forward pass per step");
+    assert!(s["timing"]["policy_ms_per_query"].as_f64().unwrap() > 0.0);
+    let ckpt = s_(&run.join("last"));
+    // Another execution on the same --out is refused, naming the setting.
+    let o = vla(&["eval", "--checkpoint", &ckpt, "--out", &s_(&out), "--ensemble"]);
+    let t = format!("{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(!o.status.success() && t.contains("action_execution"), "{t}");
+    // H outside 1..=K is refused with the range.
+    let o = vla(&["eval", "--checkpoint", &ckpt, "--out", &s_(&d.path().join("h2")), "--action-horizon", "2"]);
+    let t = format!("{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(!o.status.success() && t.contains("--action-horizon 2") && t.contains("1..=1"), "{t}");
+    // Ensembling with K = 1 averages one prediction per step: the same episode as H = 1.
+    let ens = d.path().join("eval-ensemble");
+    ok(vla(&["eval", "--checkpoint", &ckpt, "--out", &s_(&ens), "--ensemble"]));
+    let e: serde_json::Value =
+        serde_json::from_str(std::fs::read_to_string(ens.join("episodes.jsonl")).unwrap().trim()).unwrap();
+    assert_eq!((&e["steps"], &e["success"], &e["approach_step"]), (&rec["steps"], &rec["success"], &rec["approach_step"]));
+    assert_eq!(e["queries"], e["steps"]);
+    let es: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(ens.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(es["manifest"]["action_execution"]["ensemble_decay"], 0.01);
+}
+
+fn s_(p: &Path) -> String {
+    p.display().to_string()
 }

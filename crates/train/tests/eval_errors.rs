@@ -18,10 +18,14 @@ use train::eval::{evaluate, EvalSettings};
 static SIM: Mutex<()> = Mutex::new(());
 
 fn vla_exe() -> PathBuf {
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
+    // $VLA_VENV, else the workspace's .venv (how the simulator itself finds it).
+    let venv = std::env::var_os("VLA_VENV")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv"))
+        .join("bin/python");
     assert!(
         venv.exists(),
-        "{} is missing: run scripts/setup.sh to create the project's Python environment",
+        "{} is missing: run scripts/setup.sh to create the project's Python environment (or set VLA_VENV)",
         venv.display()
     );
     PathBuf::from(env!("CARGO_BIN_EXE_vla"))
@@ -71,6 +75,7 @@ fn a_policy_error_is_recorded_and_the_evaluation_goes_on() {
         fast_render: true,
         settle_steps: env.settle_steps,
         approach_rule: ApproachRule::default(),
+        action_execution: None,
     };
     let settings = EvalSettings {
         plan,

@@ -9,10 +9,14 @@ use std::sync::Mutex;
 static SIM: Mutex<()> = Mutex::new(());
 
 fn vla(args: &[&str], out: &Path) -> Output {
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
+    // $VLA_VENV, else the workspace's .venv (how the simulator itself finds it).
+    let venv = std::env::var_os("VLA_VENV")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv"))
+        .join("bin/python");
     assert!(
         venv.exists(),
-        "{} is missing: run scripts/setup.sh to create the project's Python environment",
+        "{} is missing: run scripts/setup.sh to create the project's Python environment (or set VLA_VENV)",
         venv.display()
     );
     Command::new(env!("CARGO_BIN_EXE_vla"))
