@@ -236,6 +236,120 @@ mod tests {
         assert_eq!(proprio_of(&obs), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
     }
 
+    /// The VLA source over a freshly initialised tiny model predicting `chunk` actions, with the
+    /// wrist camera and proprio on.
+    fn tiny_source(chunk: usize) -> VlaSource {
+        let mut cfg = VlaConfig::tiny();
+        cfg.chunk = chunk;
+        cfg.parallel_decoding = chunk > 1;
+        cfg.use_wrist = true;
+        cfg.use_proprio = true;
+        let varmap = candle_nn::VarMap::new();
+        let model = Vla::new(&cfg, model::seeded_var_builder(&varmap, 3)).unwrap();
+        let stats = model::ActionStats { q01: [-0.5; 7], q99: [0.5; 7] };
+        let task = &data::tasks::CORE_TASKS[0].task;
+        let prompt = Prompt { text: task.instruction.into(), ids: vec![5, 6, 7, 0], len: 3 };
+        VlaSource {
+            model,
+            _varmap: varmap,
+            execution: Execution::resolve(chunk, None, false, None).unwrap(),
+            cfg,
+            actions: ActionTokenizer::new(stats).unwrap(),
+            prompts: HashMap::from([(task.id(), prompt)]),
+            run_config: Config::default(),
+            dir: PathBuf::new(),
+        }
+    }
+
+    fn obs(size: usize, i: usize) -> Observation {
+        let frame: Vec<u8> = (0..size * size * 3).map(|j| ((i * 31 + j * 7) % 256) as u8).collect();
+        Observation {
+            image_size: size,
+            wrist: Some(frame.iter().map(|v| 255 - v).collect()),
+            agentview: frame,
+            ee_pos: [0.1 * i as f64, 0.0, 1.0],
+            gripper_qpos: [0.04, -0.04],
+            ..Default::default()
+        }
+    }
+
+    /// The VLA episode ignores the environment; every call fails loudly.
+    struct NoEnv(sim::TaskInfo);
+    impl Env for NoEnv {
+        fn info(&self) -> &sim::TaskInfo {
+            &self.0
+        }
+        fn reset(&mut self, _: &sim::Reset) -> sim::Result<Observation> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn step(&mut self, _: &[f32]) -> sim::Result<sim::StepOutput> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn check_success(&mut self) -> sim::Result<bool> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn object_pose(&mut self, _: &str) -> sim::Result<sim::Pose> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn region_half_size(&mut self, _: &str) -> sim::Result<[f64; 3]> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn get_state(&mut self) -> sim::Result<Vec<f64>> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn set_state(&mut self, _: &[f64]) -> sim::Result<Observation> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn init_states(&mut self) -> sim::Result<Vec<Vec<f64>>> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn model_xml(&mut self) -> sim::Result<String> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn scene_layout(&mut self) -> sim::Result<sim::SceneLayout> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn body_poses(&mut self, _: &[String]) -> sim::Result<Vec<sim::Pose>> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn set_body_poses(&mut self, _: &[(String, sim::Pose)]) -> sim::Result<()> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+    }
+
+    #[test]
+    fn a_chunk_model_is_queried_once_per_horizon_and_every_episode_starts_fresh() {
+        let task = &data::tasks::CORE_TASKS[0].task;
+        let src = tiny_source(3);
+        let p = src.prompt(&task.id()).unwrap().clone();
+        let chunk = src.predict_chunk(&p, &obs(64, 0)).unwrap();
+        assert_eq!(chunk.len(), 3);
+        assert!(chunk.iter().all(|a| a[6].abs() == 1.0 && a[..6].iter().all(|v| v.abs() <= 0.5)), "{chunk:?}");
+        assert_eq!(src.act(&p, &obs(64, 0)).unwrap(), chunk[0]);
+        let mut env = NoEnv(Default::default());
+        for (exec, queries) in [
+            (Execution::resolve(3, None, false, None).unwrap(), 2),
+            (Execution::resolve(3, Some(2), false, None).unwrap(), 3),
+            (Execution::resolve(3, None, true, None).unwrap(), 5),
+        ] {
+            let src = tiny_source(3).with_execution(exec).unwrap();
+            let mut firsts = Vec::new();
+            for episode in 0..2 {
+                let mut pol = src.episode(task, 0, episode).unwrap();
+                assert_eq!(pol.queries(), Some(0), "{exec:?}: episode {episode} starts with an empty queue");
+                let acts: Vec<[f32; 7]> = (0..5).map(|i| pol.act(&mut env, &obs(64, i)).unwrap()).collect();
+                assert_eq!(pol.queries(), Some(queries), "{exec:?}");
+                firsts.push(acts[0]);
+            }
+            assert_eq!(firsts[0], firsts[1], "{exec:?}: the second episode does not reuse the first one's chunk");
+            assert_eq!(firsts[0], chunk[0], "{exec:?}: step 0 executes the first action of the first chunk");
+        }
+        assert!(tiny_source(3).with_execution(Execution::single_step()).is_err(), "K mismatch refused");
+        let mut no_wrist = obs(64, 0);
+        no_wrist.wrist = None;
+        assert!(src.predict_chunk(&p, &no_wrist).is_err(), "a wrist model without a wrist frame");
+    }
+
     #[test]
     fn prompts_follow_the_run_config() {
         let t = &data::tasks::CORE_TASKS[3].task;
