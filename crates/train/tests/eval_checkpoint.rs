@@ -102,7 +102,10 @@ fn a_tiny_trained_checkpoint_runs_closed_loop() {
     ok(vla(&["eval", "--checkpoint", &ckpt, "--out", &s_(&ens), "--ensemble"]));
     let e: serde_json::Value =
         serde_json::from_str(std::fs::read_to_string(ens.join("episodes.jsonl")).unwrap().trim()).unwrap();
-    assert_eq!((&e["steps"], &e["success"], &e["approach_step"]), (&rec["steps"], &rec["success"], &rec["approach_step"]));
+    assert_eq!(
+        (&e["steps"], &e["success"], &e["approach_step"]),
+        (&rec["steps"], &rec["success"], &rec["approach_step"])
+    );
     assert_eq!(e["queries"], e["steps"]);
     let es: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(ens.join("eval.json")).unwrap()).unwrap();
     assert_eq!(es["manifest"]["action_execution"]["ensemble_decay"], 0.01);

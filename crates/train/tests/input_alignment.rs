@@ -135,7 +135,10 @@ fn eval_and_training_hand_the_model_the_same_input() {
         let wrist_raw = r.wrist_frame(0, t).unwrap().unwrap();
         let raw = r.frame(0, t).unwrap();
         assert_eq!(
-            (differing_pixels(&obs.agentview, &raw.data), differing_pixels(obs.wrist.as_ref().unwrap(), &wrist_raw.data)),
+            (
+                differing_pixels(&obs.agentview, &raw.data),
+                differing_pixels(obs.wrist.as_ref().unwrap(), &wrist_raw.data)
+            ),
             (0, 0),
             "frame {t}: the worker's observation and the recorded frame differ (agentview, wrist pixels)"
         );
@@ -157,7 +160,12 @@ fn eval_and_training_hand_the_model_the_same_input() {
     let g = r.proprio(0).unwrap().gripper_states;
     let close = actions.iter().position(|a| a[6] > 0.0).expect("the demo never closes the gripper");
     let width = |t: usize| g[t.min(g.len() - 1)][0] - g[t.min(g.len() - 1)][1];
-    assert!(width(close + 10) < width(close) - 0.005, "gripper +1 did not close: {} -> {}", width(close), width(close + 10));
+    assert!(
+        width(close + 10) < width(close) - 0.005,
+        "gripper +1 did not close: {} -> {}",
+        width(close),
+        width(close + 10)
+    );
     // -1 is open at the start: the opening is near its maximum (2 x 0.04 m).
     assert!(width(0) > 0.07, "the gripper is not open at the start: {}", width(0));
 
@@ -169,7 +177,8 @@ fn eval_and_training_hand_the_model_the_same_input() {
         assert_eq!(a.wrist, b.wrist, "frame {t}: the same state rendered twice differs (wrist)");
         let raw = r.frame(0, t).unwrap();
         let wrist_raw = r.wrist_frame(0, t).unwrap().unwrap();
-        let dp = (0..3).map(|i| (a.ee_pos[i] - f64::from(r.proprio(0).unwrap().ee_states[t][i])).abs()).fold(0.0, f64::max);
+        let dp =
+            (0..3).map(|i| (a.ee_pos[i] - f64::from(r.proprio(0).unwrap().ee_states[t][i])).abs()).fold(0.0, f64::max);
         eprintln!(
             "set_state(states[{t}]) vs recorded frame {t}: {} / {} agentview pixels, {} wrist pixels differ, ee_pos {dp:.2e} m",
             differing_pixels(&a.agentview, &raw.data),

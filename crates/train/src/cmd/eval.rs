@@ -8,21 +8,22 @@
 //! size of the run's training data, since frames are then resized to the model's input exactly as
 //! in training. `--policy expert` and `--policy zero` run the scripted experts and a zero-action
 //! policy through the same path (harness checks: ~100% and ~0%).
+//! Prints the table, policy ms per step and per query, and environment steps/s; exits non-zero
+//! when any planned episode failed to run (the report says how many, and a rerun with
+//! `--retry-errors` redoes them).
 //!
 //! A checkpoint that predicts K actions per query (`model.chunk`) executes the first
 //! `--action-horizon H` of them (default K) before querying again, or, with `--ensemble`, queries
 //! every step and executes ACT's temporal ensemble (`eval/chunking.rs`). The two are mutually
 //! exclusive, and the choice is part of `eval_config.json`.
-//! Prints the table, policy ms/step and environment steps/s; exits non-zero when any planned
-//! episode failed to run (the report says how many, and a rerun with `--retry-errors` redoes them).
 use crate::config::{Config, EvalSection};
+use crate::eval::chunking::Execution;
 use crate::eval::groups::Grouping;
 use crate::eval::phases::ApproachRule;
 use crate::eval::plan::{parse_seeds, Plan, StepLimit};
 use crate::eval::policy::{ExpertSource, PolicySource, ZeroSource};
 use crate::eval::record::Manifest;
 use crate::eval::runner::RunOptions;
-use crate::eval::chunking::Execution;
 use crate::eval::vla_policy::{instruction_mode, VlaSource};
 use crate::eval::{evaluate, EvalSettings};
 use anyhow::{bail, Context, Result};

@@ -21,8 +21,8 @@ use model::GRIPPER_DIM;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
-/// One action (`model::ACTION_DIM` floats, OSC_POSE deltas then the gripper).
-pub type Action = [f32; 7];
+/// One action (OSC_POSE deltas, then the gripper).
+pub type Action = [f32; model::ACTION_DIM];
 
 /// ACT's ensembling decay.
 pub const DEFAULT_ENSEMBLE_DECAY: f64 = 0.01;
@@ -106,7 +106,7 @@ pub fn ensemble_mean(predictions: &[Action], m: f64) -> Option<Action> {
     }
     let w = ensemble_weights(predictions.len(), m);
     let total: f64 = w.iter().sum();
-    let mut out = [0f32; 7];
+    let mut out = [0f32; model::ACTION_DIM];
     for (d, o) in out.iter_mut().enumerate() {
         let s: f64 = predictions.iter().zip(&w).map(|(a, w)| f64::from(a[d]) * w).sum();
         *o = (s / total) as f32;
@@ -129,11 +129,7 @@ impl EnsembleBuffer {
 
     /// Every stored prediction for `step`, oldest first.
     pub fn predictions_for(&self, step: usize) -> Vec<Action> {
-        self.chunks
-            .iter()
-            .filter(|(s, _)| *s <= step)
-            .filter_map(|(s, c)| c.get(step - s).copied())
-            .collect()
+        self.chunks.iter().filter(|(s, _)| *s <= step).filter_map(|(s, c)| c.get(step - s).copied()).collect()
     }
 
     /// Drops the chunks that predict nothing at or after `step`.
@@ -315,7 +311,8 @@ mod tests {
 
     #[test]
     fn k1_is_the_single_step_policy_under_both_modes() {
-        let a = |t: usize| -> Action { [0.1 * t as f32, -0.3, 0.7, 0.01, 0.0, 0.2, if t % 2 == 0 { 1.0 } else { -1.0 }] };
+        let a =
+            |t: usize| -> Action { [0.1 * t as f32, -0.3, 0.7, 0.01, 0.0, 0.2, if t % 2 == 0 { 1.0 } else { -1.0 }] };
         for exec in [Execution::single_step(), Execution::resolve(1, None, true, None).unwrap()] {
             let mut e = Executor::new(exec);
             for t in 0..5 {

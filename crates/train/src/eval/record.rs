@@ -7,8 +7,8 @@
 //! - `eval_config.json`: the settings the episodes were recorded under ([`Manifest`]). A rerun
 //!   under other settings (another checkpoint, step limit, render size, ...) is refused instead
 //!   of mixing results.
-use super::error::{EvalError, Result};
 use super::chunking::Execution;
+use super::error::{EvalError, Result};
 use super::plan::EpisodeKey;
 use super::stats::Outcome;
 use serde::{Deserialize, Serialize};
