@@ -22,7 +22,11 @@ use serde::{Deserialize, Serialize};
 pub struct Side {
     pub counts: PhaseCounts,
     pub p_appr: Option<f64>,
+    /// Eq. 4 (what the RR uses).
     pub p_exec: Option<f64>,
+    /// n_exec / N, the paper's printed Table 3 column.
+    #[serde(default)]
+    pub p_exec_share: Option<f64>,
     pub success_rate: Option<f64>,
     pub seed_std: Option<f64>,
 }
@@ -33,6 +37,7 @@ impl Side {
             counts: t.counts,
             p_appr: t.p_appr,
             p_exec: t.p_exec,
+            p_exec_share: t.counts.p_exec_share(),
             success_rate: t.success_rate,
             seed_std: t.seed_std,
         }
@@ -88,6 +93,8 @@ pub fn protocol_differences(a: &EvalSummary, b: &EvalSummary) -> Vec<String> {
     check("fast_render", ma.fast_render.to_string(), mb.fast_render.to_string());
     check("settle_steps", ma.settle_steps.to_string(), mb.settle_steps.to_string());
     check("approach_rule", format!("{:?}", ma.approach_rule), format!("{:?}", mb.approach_rule));
+    let exec = |m: &crate::eval::record::Manifest| m.execution().map(|e| e.describe()).unwrap_or_else(|| "-".into());
+    check("action_execution", exec(ma), exec(mb));
     check("seeds", format!("{:?}", a.seeds), format!("{:?}", b.seeds));
     check("episodes_per_seed", a.episodes_per_seed.to_string(), b.episodes_per_seed.to_string());
     out
@@ -166,8 +173,8 @@ impl Comparison {
                 self.protocol_differences.join("; ")
             );
         }
-        o += "| group | task | ref p_appr | ref p_exec | ref success % | exp p_appr | exp p_exec | exp success % | RR_appr % | RR_exec % | degradation % |\n";
-        o += "|---|---|---|---|---|---|---|---|---|---|---|\n";
+        o += "| group | task | ref p_appr | ref p_exec (Eq. 4) | ref n_exec/N | ref success % | exp p_appr | exp p_exec (Eq. 4) | exp n_exec/N | exp success % | RR_appr % | RR_exec % | degradation % |\n";
+        o += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         let sr = |s: &Side| match (s.success_rate, s.seed_std) {
             (Some(m), Some(sd)) => format!("{:.1} ± {:.1}", 100.0 * m, 100.0 * sd),
             (m, _) => pct(m),
@@ -175,14 +182,16 @@ impl Comparison {
         for r in &self.rows {
             let tail = r.group == Group::Tail;
             o += &format!(
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                 r.group.as_str(),
                 r.label,
                 prob(r.reference.p_appr),
                 prob(r.reference.p_exec),
+                prob(r.reference.p_exec_share),
                 sr(&r.reference),
                 prob(r.exposed.p_appr),
                 prob(r.exposed.p_exec),
+                prob(r.exposed.p_exec_share),
                 sr(&r.exposed),
                 if tail { rr_cell(r.rr_appr) } else { "-".into() },
                 if tail { rr_cell(r.rr_exec) } else { "-".into() },
@@ -191,7 +200,7 @@ impl Comparison {
         }
         let g = |x: Option<f64>| x.map(|v| format!("{:.2}", 100.0 * v)).unwrap_or_else(|| "-".into());
         o += &format!(
-            "| **RR (Eq. 6)** | geometric mean over the tail tasks ({} of {} for RR_appr, {} of {} for RR_exec) | | | | | | | **{}** | **{}** | |\n",
+            "| **RR (Eq. 6)** | geometric mean over the tail tasks ({} of {} for RR_appr, {} of {} for RR_exec) | | | | | | | | | **{}** | **{}** | |\n",
             self.rr_appr_tasks,
             self.tail_tasks,
             self.rr_exec_tasks,
@@ -255,6 +264,7 @@ mod tests {
                 wall_s: 0.0,
                 policy_s: 0.0,
                 env_s: 0.0,
+                queries: None,
                 video: None,
             };
             recs.insert(r.key(), r);
@@ -268,6 +278,7 @@ mod tests {
             fast_render: false,
             settle_steps: 10,
             approach_rule: Default::default(),
+            action_execution: None,
         };
         summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None)
     }

@@ -10,8 +10,11 @@
 //! - the instruction is LIBERO's `task.instruction`, or its APA Step 3 form
 //!   `format_original(...)` when the run trained with `data.format_instructions` (paper §IV).
 //!
-//! The 7 decoded tokens become an action through the run's `ActionTokenizer` (bin centres,
-//! de-normalised with q01/q99; the gripper exactly ±1).
+//! Each query decodes the K actions of a chunk (`model.chunk`); each action's 7 tokens become
+//! continuous values through the run's `ActionTokenizer` (bin centres, de-normalised with
+//! q01/q99; the gripper exactly ±1). Which of them run, and when the policy is queried again,
+//! is `chunking.rs`'s [`Executor`], one per episode.
+use super::chunking::{Action, Execution, Executor};
 use super::error::{EvalError, Result};
 use super::policy::{EpisodePolicy, PolicySource};
 use crate::config::Config;
@@ -40,6 +43,7 @@ pub struct VlaSource {
     prompts: HashMap<String, Prompt>,
     run_config: Config,
     dir: PathBuf,
+    execution: Execution,
 }
 
 /// `original` or `apa`: which instruction wording the run trained with.
@@ -74,7 +78,8 @@ pub fn proprio_of(obs: &Observation) -> [f32; model::PROPRIO_DIM] {
 }
 
 impl VlaSource {
-    /// Loads a checkpoint directory and encodes the prompts of `tasks`.
+    /// Loads a checkpoint directory and encodes the prompts of `tasks`. Chunks are executed
+    /// whole (H = K) until [`VlaSource::with_execution`] says otherwise.
     pub fn load(dir: &Path, tasks: &[&Task]) -> Result<Self> {
         let files = read_policy_files(dir).map_err(|e| EvalError::Policy(format!("{e:#}")))?;
         let weights = dir.join("model.safetensors");
@@ -94,15 +99,34 @@ impl VlaSource {
             }
             prompts.insert(t.id(), Prompt { text, ids: enc.ids, len: enc.len });
         }
+        let execution = Execution::resolve(files.model_config.chunk, None, false, None)?;
         Ok(Self {
             model,
             _varmap: varmap,
+            execution,
             cfg: files.model_config,
             actions,
             prompts,
             run_config: files.run_config,
             dir: dir.to_path_buf(),
         })
+    }
+
+    /// Sets how chunks are executed (validated against this checkpoint's K by the caller, see
+    /// [`Execution::resolve`]).
+    pub fn with_execution(mut self, execution: Execution) -> Result<Self> {
+        if execution.chunk != self.cfg.chunk {
+            return Err(EvalError::Policy(format!(
+                "execution planned for chunk {}, the checkpoint predicts {}",
+                execution.chunk, self.cfg.chunk
+            )));
+        }
+        self.execution = execution;
+        Ok(self)
+    }
+
+    pub fn execution(&self) -> Execution {
+        self.execution
     }
 
     pub fn config(&self) -> &VlaConfig {
@@ -121,8 +145,16 @@ impl VlaSource {
         self.prompts.get(task_id)
     }
 
-    /// One action for one observation (batch 1).
-    pub fn act(&self, prompt: &Prompt, obs: &Observation) -> Result<[f32; 7]> {
+    /// The first action of the chunk for one observation (one forward pass).
+    pub fn act(&self, prompt: &Prompt, obs: &Observation) -> Result<Action> {
+        self.predict_chunk(prompt, obs)?
+            .into_iter()
+            .next()
+            .ok_or_else(|| EvalError::Policy("the model returned an empty chunk".into()))
+    }
+
+    /// The K actions predicted from one observation (batch 1, one forward pass), in time order.
+    pub fn predict_chunk(&self, prompt: &Prompt, obs: &Observation) -> Result<Vec<Action>> {
         let (n, r) = (self.cfg.image_size, obs.image_size);
         let frame = prepare_frame(&obs.agentview, r, n)?;
         let images = model::hwc_u8_to_tensor(&[&frame], n, n)?;
@@ -143,22 +175,25 @@ impl VlaSource {
         let w = prompt.len.max(1);
         let text = Tensor::from_vec(prompt.ids[..w].to_vec(), (1, w), &Device::Cpu)?;
         let tokens = self.model.predict(&images, wrist.as_ref(), proprio.as_ref(), &text, &[prompt.len])?;
-        let t = tokens
-            .first()
-            .and_then(|c| c.first())
-            .ok_or_else(|| EvalError::Policy("the model returned no action".into()))?;
-        Ok(self.actions.decode(t))
+        let chunk = tokens.first().ok_or_else(|| EvalError::Policy("the model returned no action".into()))?;
+        Ok(chunk.iter().map(|t| self.actions.decode(t)).collect())
     }
 }
 
+/// One episode: the shared model plus this episode's own chunk queue / ensemble buffer.
 struct VlaEpisode<'a> {
     src: &'a VlaSource,
     prompt: &'a Prompt,
+    exec: Executor,
 }
 
 impl EpisodePolicy for VlaEpisode<'_> {
     fn act(&mut self, _env: &mut dyn Env, obs: &Observation) -> Result<[f32; 7]> {
-        self.src.act(self.prompt, obs)
+        let (src, prompt) = (self.src, self.prompt);
+        self.exec.next(|| src.predict_chunk(prompt, obs))
+    }
+    fn queries(&self) -> Option<usize> {
+        Some(self.exec.queries())
     }
 }
 
@@ -171,7 +206,7 @@ impl PolicySource for VlaSource {
             .prompts
             .get(&task.id())
             .ok_or_else(|| EvalError::Policy(format!("no prompt prepared for {}", task.id())))?;
-        Ok(Box::new(VlaEpisode { src: self, prompt }))
+        Ok(Box::new(VlaEpisode { src: self, prompt, exec: Executor::new(self.execution) }))
     }
     fn needs_wrist(&self) -> bool {
         self.cfg.use_wrist
@@ -199,6 +234,120 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(proprio_of(&obs), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
+    }
+
+    /// The VLA source over a freshly initialised tiny model predicting `chunk` actions, with the
+    /// wrist camera and proprio on.
+    fn tiny_source(chunk: usize) -> VlaSource {
+        let mut cfg = VlaConfig::tiny();
+        cfg.chunk = chunk;
+        cfg.parallel_decoding = chunk > 1;
+        cfg.use_wrist = true;
+        cfg.use_proprio = true;
+        let varmap = candle_nn::VarMap::new();
+        let model = Vla::new(&cfg, model::seeded_var_builder(&varmap, 3)).unwrap();
+        let stats = model::ActionStats { q01: [-0.5; 7], q99: [0.5; 7] };
+        let task = &data::tasks::CORE_TASKS[0].task;
+        let prompt = Prompt { text: task.instruction.into(), ids: vec![5, 6, 7, 0], len: 3 };
+        VlaSource {
+            model,
+            _varmap: varmap,
+            execution: Execution::resolve(chunk, None, false, None).unwrap(),
+            cfg,
+            actions: ActionTokenizer::new(stats).unwrap(),
+            prompts: HashMap::from([(task.id(), prompt)]),
+            run_config: Config::default(),
+            dir: PathBuf::new(),
+        }
+    }
+
+    fn obs(size: usize, i: usize) -> Observation {
+        let frame: Vec<u8> = (0..size * size * 3).map(|j| ((i * 31 + j * 7) % 256) as u8).collect();
+        Observation {
+            image_size: size,
+            wrist: Some(frame.iter().map(|v| 255 - v).collect()),
+            agentview: frame,
+            ee_pos: [0.1 * i as f64, 0.0, 1.0],
+            gripper_qpos: [0.04, -0.04],
+            ..Default::default()
+        }
+    }
+
+    /// The VLA episode ignores the environment; every call fails loudly.
+    struct NoEnv(sim::TaskInfo);
+    impl Env for NoEnv {
+        fn info(&self) -> &sim::TaskInfo {
+            &self.0
+        }
+        fn reset(&mut self, _: &sim::Reset) -> sim::Result<Observation> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn step(&mut self, _: &[f32]) -> sim::Result<sim::StepOutput> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn check_success(&mut self) -> sim::Result<bool> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn object_pose(&mut self, _: &str) -> sim::Result<sim::Pose> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn region_half_size(&mut self, _: &str) -> sim::Result<[f64; 3]> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn get_state(&mut self) -> sim::Result<Vec<f64>> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn set_state(&mut self, _: &[f64]) -> sim::Result<Observation> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn init_states(&mut self) -> sim::Result<Vec<Vec<f64>>> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn model_xml(&mut self) -> sim::Result<String> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn scene_layout(&mut self) -> sim::Result<sim::SceneLayout> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn body_poses(&mut self, _: &[String]) -> sim::Result<Vec<sim::Pose>> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+        fn set_body_poses(&mut self, _: &[(String, sim::Pose)]) -> sim::Result<()> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
+    }
+
+    #[test]
+    fn a_chunk_model_is_queried_once_per_horizon_and_every_episode_starts_fresh() {
+        let task = &data::tasks::CORE_TASKS[0].task;
+        let src = tiny_source(3);
+        let p = src.prompt(&task.id()).unwrap().clone();
+        let chunk = src.predict_chunk(&p, &obs(64, 0)).unwrap();
+        assert_eq!(chunk.len(), 3);
+        assert!(chunk.iter().all(|a| a[6].abs() == 1.0 && a[..6].iter().all(|v| v.abs() <= 0.5)), "{chunk:?}");
+        assert_eq!(src.act(&p, &obs(64, 0)).unwrap(), chunk[0]);
+        let mut env = NoEnv(Default::default());
+        for (exec, queries) in [
+            (Execution::resolve(3, None, false, None).unwrap(), 2),
+            (Execution::resolve(3, Some(2), false, None).unwrap(), 3),
+            (Execution::resolve(3, None, true, None).unwrap(), 5),
+        ] {
+            let src = tiny_source(3).with_execution(exec).unwrap();
+            let mut firsts = Vec::new();
+            for episode in 0..2 {
+                let mut pol = src.episode(task, 0, episode).unwrap();
+                assert_eq!(pol.queries(), Some(0), "{exec:?}: episode {episode} starts with an empty queue");
+                let acts: Vec<[f32; 7]> = (0..5).map(|i| pol.act(&mut env, &obs(64, i)).unwrap()).collect();
+                assert_eq!(pol.queries(), Some(queries), "{exec:?}");
+                firsts.push(acts[0]);
+            }
+            assert_eq!(firsts[0], firsts[1], "{exec:?}: the second episode does not reuse the first one's chunk");
+            assert_eq!(firsts[0], chunk[0], "{exec:?}: step 0 executes the first action of the first chunk");
+        }
+        assert!(tiny_source(3).with_execution(Execution::single_step()).is_err(), "K mismatch refused");
+        let mut no_wrist = obs(64, 0);
+        no_wrist.wrist = None;
+        assert!(src.predict_chunk(&p, &no_wrist).is_err(), "a wrist model without a wrist frame");
     }
 
     #[test]
