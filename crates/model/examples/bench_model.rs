@@ -114,10 +114,7 @@ fn bench(name: &str, cfg: &VlaConfig, o: &Opts) -> candle_core::Result<()> {
     let mean = lat.iter().sum::<f64>() / lat.len() as f64;
     let med = median(lat);
     let how = if cfg.parallel_decoding { "one forward".to_string() } else { format!("{s_tok} greedy steps, KV cache") };
-    println!(
-        "inference batch 1: median {med:.2} ms, mean {mean:.2} ms per chunk of {} action(s) ({how})",
-        cfg.chunk
-    );
+    println!("inference batch 1: median {med:.2} ms, mean {mean:.2} ms per chunk of {} action(s) ({how})", cfg.chunk);
     println!("CANDLE_RESULT infer_ms={med:.3}");
     if o.train_steps == 0 {
         println!("load after: {}", loadavg());
