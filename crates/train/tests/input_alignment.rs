@@ -3,11 +3,12 @@
 //! written by `vla datagen` and read back — agentview and wrist images (orientation, resize,
 //! normalisation), proprio values and order, and the gripper sign of the recorded actions.
 //!
-//! How the "same frame" is obtained: `vla datagen --joint-noise 0` records one demo; a `vla
-//! sim-worker` (what `vla eval` steps) then repeats datagen's calls from the demo's sampled
-//! layout (`Reset::Sampled(source_seed)`, `set_state(get_state())`, 5 no-op steps) and executes
-//! the recorded actions, so every observation is rendered the way the recorded one was. The
-//! simulator is deterministic under the same call sequence, so the frames must agree exactly.
+//! How the "same frame" is obtained: `vla datagen --joint-noise 0` records one demo (with the
+//! wrist camera, its default); a `vla sim-worker` (what `vla eval` steps) then repeats datagen's
+//! calls from the demo's sampled layout (`Reset::Sampled(source_seed)`, `set_state(get_state())`,
+//! 5 no-op steps) and executes the recorded actions, so every observation is rendered the way the
+//! recorded one was. The simulator is deterministic under the same call sequence, so the frames
+//! must agree exactly.
 //!
 //! Why not simply `Reset::State(states[t])`: robosuite renders after `sim.step()` without a
 //! final `forward()`, so a frame recorded during a rollout shows the kinematics one physics
@@ -95,7 +96,7 @@ fn eval_and_training_hand_the_model_the_same_input() {
     let venv = venv();
     let d = tempfile::tempdir().unwrap();
     let out = Command::new(vla_exe())
-        .args(["datagen", "--tasks", "core:1", "--counts", "1", "--workers", "1", "--wrist", "--fast-render"])
+        .args(["datagen", "--tasks", "core:1", "--counts", "1", "--workers", "1", "--fast-render"])
         .args(["--image-size", &RENDER.to_string(), "--joint-noise", "0", "--seed", "7", "--out"])
         .arg(d.path())
         .env("VLA_VENV", &venv)
