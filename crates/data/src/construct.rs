@@ -115,8 +115,12 @@ pub struct TaskSelection {
     pub requested: DemoCount,
     /// Whether the task is in the head (top 30% by kept count).
     pub head: bool,
-    /// Kept demo ids, in file order.
+    /// Kept demo ids, in file order: the demos the run trains on.
     pub demos: Vec<String>,
+    /// Demos of the selection held out for the validation loss (`data.val_demos`, see
+    /// [`crate::holdout`]), in file order; never trained on. Absent from the JSON when empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub val_demos: Vec<String>,
 }
 
 /// The exact training set of a run: task → kept demo ids.
@@ -188,6 +192,7 @@ pub fn select_demos(available: &[AvailableDemos], counts: &[DemoCount], seed: u6
             requested,
             head: split.head.contains(&i),
             demos,
+            val_demos: Vec::new(),
         })
         .collect();
     Ok(DatasetSpec { seed, tasks })
@@ -219,8 +224,8 @@ impl DatasetSpec {
         write_json_atomic(path, self)
     }
 
-    /// Read a saved spec, checking it is consistent (unique tasks and demo ids, kept count
-    /// matching the request and not above the available count).
+    /// Read a saved spec, checking it is consistent (unique tasks and demo ids, kept plus
+    /// held-out count matching the request and not above the available count).
     pub fn load(path: &Path) -> Result<DatasetSpec> {
         let spec: DatasetSpec = read_json(path)?;
         let fail = |value: String, reason: String| DataError::InvalidParameter {
@@ -232,24 +237,21 @@ impl DatasetSpec {
             if spec.tasks[..i].iter().any(|o| o.task == t.task) {
                 return Err(fail(t.task.clone(), "task listed twice".into()));
             }
-            if t.demos.len() > t.available || matches!(t.requested, DemoCount::Exactly(k) if k != t.demos.len()) {
+            let selected = t.demos.len() + t.val_demos.len();
+            if selected > t.available || matches!(t.requested, DemoCount::Exactly(k) if k != selected) {
                 return Err(fail(
                     t.task.clone(),
                     format!(
-                        "keeps {} demos of {} available, requested {:?}",
+                        "keeps {} demos (+ {} held out) of {} available, requested {:?}",
                         t.demos.len(),
+                        t.val_demos.len(),
                         t.available,
                         t.requested
                     ),
                 ));
             }
-            if let Some(d) = t
-                .demos
-                .iter()
-                .enumerate()
-                .find(|(j, d)| t.demos[..*j].contains(d))
-                .map(|(_, d)| d)
-            {
+            let all: Vec<&String> = t.demos.iter().chain(&t.val_demos).collect();
+            if let Some(d) = all.iter().enumerate().find(|(j, d)| all[..*j].contains(d)).map(|(_, d)| d) {
                 return Err(fail(t.task.clone(), format!("demo {d} kept twice")));
             }
         }

@@ -9,6 +9,7 @@ pub mod construct;
 pub mod epoch_order;
 pub mod error;
 pub mod hash;
+pub mod holdout;
 pub mod instruction;
 pub mod json_io;
 pub mod stats;

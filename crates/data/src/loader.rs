@@ -21,6 +21,9 @@
 //! from (seed, the sample's epoch and position in the stream, camera), so batches do not depend
 //! on threads or timing.
 //!
+//! Held-out validation frames ([`decode_validation`]) go through the same decoding, never
+//! augmented.
+//!
 //! Each batch carries the stream state *after* it was drawn: a checkpoint taken after training on
 //! batch k stores that state, and a resumed run continues with batch k+1 exactly (with the same
 //! augmentation draws, which depend on stream positions only).
@@ -29,7 +32,7 @@ use crate::error::{DataError, Result};
 use crate::format::{names, Image};
 use crate::stats::ACTION_DIM;
 use crate::stream::{Sample, SampleStream, StreamState};
-use crate::training_set::{TrainingSet, PROPRIO_DIM};
+use crate::training_set::{DemoData, TrainingSet, PROPRIO_DIM};
 use rayon::prelude::*;
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
@@ -136,33 +139,71 @@ pub fn resize(img: &Image, size: usize) -> Vec<u8> {
     out
 }
 
-/// Decodes the frame of one sample and camera at model size, augmented.
-fn decode_frame(set: &TrainingSet, s: &Sample, o: &LoaderOptions, camera: Camera) -> Result<Vec<u8>> {
-    let d = set.demos.get(s.entry).ok_or_else(|| DataError::Stream { reason: format!("sample entry {} out of range", s.entry) })?;
+/// One frame to decode: frame `frame` of `demo`, with the stream position its augmentation
+/// draw depends on.
+struct Item<'a> {
+    demo: &'a DemoData,
+    frame: usize,
+    epoch: u64,
+    position: usize,
+}
+
+/// Decodes the frame of one item and camera at model size, augmented.
+fn decode_frame(set: &TrainingSet, it: &Item<'_>, o: &LoaderOptions, camera: Camera) -> Result<Vec<u8>> {
+    let d = it.demo;
     let (path, reader) = &set.files[d.file];
     let err = |e: crate::format::FormatError| DataError::Stream { reason: format!("{}: {e}", path.display()) };
     let img: Image = match camera {
-        Camera::Agentview => reader.frame(d.demo, s.frame).map_err(err)?,
-        Camera::Wrist => reader.wrist_frame(d.demo, s.frame).map_err(err)?.ok_or_else(|| DataError::MissingWrist {
+        Camera::Agentview => reader.frame(d.demo, it.frame).map_err(err)?,
+        Camera::Wrist => reader.wrist_frame(d.demo, it.frame).map_err(err)?.ok_or_else(|| DataError::MissingWrist {
             path: path.clone(),
             dataset: format!("{}/{}/{}", names::DATA, reader.demo_names().get(d.demo).copied().unwrap_or("?"), names::EYE_IN_HAND),
         })?,
     };
     let mut out = resize(&img, o.image_size);
     if !o.augment.is_off() {
-        o.augment.apply(&mut out, o.image_size, &o.augment.draw(s.epoch, s.position, camera));
+        o.augment.apply(&mut out, o.image_size, &o.augment.draw(it.epoch, it.position, camera));
     }
     Ok(out)
 }
 
 /// Decodes one batch of samples (frames on the current rayon pool).
 pub fn decode_batch(set: &TrainingSet, samples: &[Sample], o: &LoaderOptions, state_after: StreamState) -> Result<RawBatch> {
+    let items = samples
+        .iter()
+        .map(|s| {
+            let demo = set.demos.get(s.entry).ok_or_else(|| DataError::Stream { reason: format!("sample entry {} out of range", s.entry) })?;
+            Ok(Item { demo, frame: s.frame, epoch: s.epoch, position: s.position })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    decode_items(set, &items, o, state_after)
+}
+
+/// Decodes held-out validation frames, (index into [`TrainingSet::val`], frame) each, as one
+/// batch without augmentation whatever `o` says (frames on the current rayon pool). The batch's
+/// `state_after` is meaningless (all zeros): validation draws nothing from the stream.
+pub fn decode_validation(set: &TrainingSet, frames: &[(usize, usize)], o: &LoaderOptions) -> Result<RawBatch> {
+    let items = frames
+        .iter()
+        .map(|&(v, frame)| {
+            let demo = set.val.get(v).ok_or_else(|| DataError::Stream { reason: format!("validation demo {v} out of range") })?;
+            if frame >= demo.actions.len() {
+                return Err(DataError::Stream { reason: format!("validation demo {v} has no frame {frame}") });
+            }
+            Ok(Item { demo, frame, epoch: 0, position: 0 })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let plain = LoaderOptions { augment: Augment::default(), ..*o };
+    decode_items(set, &items, &plain, StreamState { epoch: 0, position: 0, fingerprint: 0 })
+}
+
+fn decode_items(set: &TrainingSet, items: &[Item<'_>], o: &LoaderOptions, state_after: StreamState) -> Result<RawBatch> {
     let cameras: &[Camera] = if o.wrist { &[Camera::Agentview, Camera::Wrist] } else { &[Camera::Agentview] };
-    let jobs: Vec<(&Sample, Camera)> = samples.iter().flat_map(|s| cameras.iter().map(move |&c| (s, c))).collect();
+    let jobs: Vec<(&Item<'_>, Camera)> = items.iter().flat_map(|s| cameras.iter().map(move |&c| (s, c))).collect();
     let frames: Vec<Result<Vec<u8>>> = jobs.par_iter().map(|(s, c)| decode_frame(set, s, o, *c)).collect();
     let frame_bytes = o.image_size * o.image_size * 3;
-    let mut images = Vec::with_capacity(samples.len() * frame_bytes);
-    let mut wrist = o.wrist.then(|| Vec::with_capacity(samples.len() * frame_bytes));
+    let mut images = Vec::with_capacity(items.len() * frame_bytes);
+    let mut wrist = o.wrist.then(|| Vec::with_capacity(items.len() * frame_bytes));
     for ((_, c), f) in jobs.iter().zip(frames) {
         match (c, &mut wrist) {
             (Camera::Wrist, Some(w)) => w.extend_from_slice(&f?),
@@ -173,16 +214,16 @@ pub fn decode_batch(set: &TrainingSet, samples: &[Sample], o: &LoaderOptions, st
         image_size: o.image_size,
         images,
         wrist,
-        proprio: Vec::with_capacity(samples.len()),
-        actions: Vec::with_capacity(samples.len()),
-        instructions: Vec::with_capacity(samples.len()),
-        tasks: Vec::with_capacity(samples.len()),
+        proprio: Vec::with_capacity(items.len()),
+        actions: Vec::with_capacity(items.len()),
+        instructions: Vec::with_capacity(items.len()),
+        tasks: Vec::with_capacity(items.len()),
         state_after,
     };
-    for s in samples {
-        let d = &set.demos[s.entry];
-        b.actions.push(action_window(&d.actions, s.frame, o.chunk.max(1)));
-        b.proprio.push(d.proprio[s.frame]);
+    for it in items {
+        let d = it.demo;
+        b.actions.push(action_window(&d.actions, it.frame, o.chunk.max(1)));
+        b.proprio.push(d.proprio[it.frame]);
         b.instructions.push(d.instruction);
         b.tasks.push(d.task);
     }

@@ -1,13 +1,16 @@
 //! The demonstrations one training run sees: per-task LIBERO files under a root directory (ours
 //! from `vla datagen` or official ones, named `<task>_demo.hdf5`), a seeded per-task subset
 //! (FULL / LT / any counts, paper §III-B), plus optional APA-augmented demos (paper §IV) and the
-//! instruction each demo is trained with (Step 3 formatting on or off).
+//! instruction each demo is trained with (Step 3 formatting on or off). With `val_demos`, a
+//! seeded few demos of each task's selection are held out for the validation loss
+//! ([`crate::holdout`]): they are in [`TrainingSet::val`], not in the training demos.
 //!
 //! Actions and proprioception of every kept demo are held in memory (a few MB for the whole
 //! LIBERO-Core-FULL set); images stay on disk and are read frame by frame by the loader.
 use crate::construct::{select_demos, AvailableDemos, DatasetSpec};
 use crate::error::{DataError, Result};
 use crate::format::DatasetReader;
+use crate::holdout::hold_out;
 use crate::instruction::format_original;
 use crate::stream::DemoEntry;
 use crate::task_set::DemoCount;
@@ -34,6 +37,8 @@ pub struct SetSpec<'a> {
     pub augmented_dir: Option<&'a Path>,
     /// APA Step 3: originals get "approach the X then VP1 and VP2", augmented "approach the X".
     pub format_instructions: bool,
+    /// Demos per task held out of the selection for validation (0 = none).
+    pub val_demos: usize,
 }
 
 /// One demo of the run.
@@ -52,6 +57,8 @@ pub struct DemoData {
 pub struct TrainingSet {
     pub files: Vec<(PathBuf, DatasetReader)>,
     pub demos: Vec<DemoData>,
+    /// The held-out validation demos (original demos only, task order then file order).
+    pub val: Vec<DemoData>,
     pub instructions: Vec<String>,
     /// Task ids (`suite/name`) in task-index order.
     pub task_ids: Vec<String>,
@@ -110,23 +117,26 @@ impl TrainingSet {
             available.push(AvailableDemos { task: task.id(), demos });
             files.push((path, reader));
         }
-        let spec = select_demos(&available, s.counts, s.subset_seed)?;
+        let spec = hold_out(select_demos(&available, s.counts, s.subset_seed)?, s.val_demos, s.subset_seed)?;
         let mut instructions = Vec::new();
         let mut demos = Vec::new();
+        let mut val = Vec::new();
         let mut image_size = None;
         for (ti, (task, sel)) in s.tasks.iter().zip(&spec.tasks).enumerate() {
             let (path, reader) = &files[ti];
             let text = if s.format_instructions { format_original(task.instruction)? } else { task.instruction.to_string() };
             let instr = intern(&mut instructions, text);
             let names = reader.demo_names();
-            for name in &sel.demos {
-                let i = names.iter().position(|n| n == name).ok_or_else(|| io(path, format!("no demo {name}")))?;
-                let (actions, proprio) = load_demo(reader, path, i)?;
-                let size = reader.image_size(i).map_err(|e| io(path, e))?;
-                if *image_size.get_or_insert(size) != size {
-                    return Err(io(path, format!("{name}: frames are {size:?}, other files {:?}", image_size)));
+            for (list, out) in [(&sel.demos, &mut demos), (&sel.val_demos, &mut val)] {
+                for name in list {
+                    let i = names.iter().position(|n| n == name).ok_or_else(|| io(path, format!("no demo {name}")))?;
+                    let (actions, proprio) = load_demo(reader, path, i)?;
+                    let size = reader.image_size(i).map_err(|e| io(path, e))?;
+                    if *image_size.get_or_insert(size) != size {
+                        return Err(io(path, format!("{name}: frames are {size:?}, other files {:?}", image_size)));
+                    }
+                    out.push(DemoData { file: ti, demo: i, task: ti, augmented: false, instruction: instr, actions, proprio });
                 }
-                demos.push(DemoData { file: ti, demo: i, task: ti, augmented: false, instruction: instr, actions, proprio });
             }
         }
         if let Some(dir) = s.augmented_dir {
@@ -161,6 +171,7 @@ impl TrainingSet {
         Ok(Self {
             files,
             demos,
+            val,
             instructions,
             task_ids: s.tasks.iter().map(|t| t.id()).collect(),
             spec,
@@ -188,7 +199,7 @@ impl TrainingSet {
     /// dataset (`data/demo_N/obs/eye_in_hand_rgb`). Runs that use the wrist camera call this
     /// before training, so missing frames never surface as a failed step.
     pub fn require_wrist(&self) -> Result<()> {
-        for d in &self.demos {
+        for d in self.demos.iter().chain(&self.val) {
             let (path, reader) = &self.files[d.file];
             if reader.wrist_size(d.demo).map_err(|e| io(path, e))?.is_none() {
                 let name = reader.demo_names().get(d.demo).map_or_else(|| format!("demo {}", d.demo), |n| n.to_string());

@@ -36,6 +36,7 @@ fn training_set(root: &Path, wrist: bool) -> TrainingSet {
         subset_seed: 0,
         augmented_dir: None,
         format_instructions: false,
+        val_demos: 0,
     })
     .unwrap()
 }
