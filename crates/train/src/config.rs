@@ -66,6 +66,11 @@ pub struct DataSection {
     /// Training augmentation, colour jitter: brightness and contrast factors drawn from
     /// [1 - j, 1 + j] per frame and camera (e.g. 0.2); 0 = off.
     pub augment_color_jitter: f64,
+    /// Demos per task held out of the selection for the validation loss (0 = none, the paper's
+    /// setting). Drawn with a seed derived from `subset_seed`; listed in `dataset_spec.json`.
+    pub val_demos: usize,
+    /// At most this many validation frames are scored (every k-th frame of the held-out demos).
+    pub val_max_frames: usize,
 }
 
 impl Default for DataSection {
@@ -83,6 +88,8 @@ impl Default for DataSection {
             prefetch: 4,
             augment_shift_px: 0,
             augment_color_jitter: 0.0,
+            val_demos: 0,
+            val_max_frames: 256,
         }
     }
 }
@@ -156,6 +163,9 @@ pub struct TrainSection {
     pub checkpoint_every: usize,
     /// Fine-tune from this checkpoint (weights only; fresh optimizer), e.g. "runs/pretrain/last".
     pub init_from: Option<PathBuf>,
+    /// Validation loss every this many steps and at the last step (with `data.val_demos`);
+    /// unset = at every checkpoint (`checkpoint_every`).
+    pub val_every: Option<usize>,
 }
 
 impl Default for TrainSection {
@@ -169,6 +179,7 @@ impl Default for TrainSection {
             log_every: 10,
             checkpoint_every: 500,
             init_from: None,
+            val_every: None,
         }
     }
 }
@@ -344,6 +355,32 @@ impl Config {
         if !(j.is_finite() && (0.0..1.0).contains(&j)) {
             return bad("data.augment_color_jitter", format!("{j} is outside [0, 1) (factors are drawn from [1 - j, 1 + j])"));
         }
+        if self.train.val_every == Some(0) || (self.data.val_demos > 0 && self.data.val_max_frames == 0) {
+            return bad("train.val_every/data.val_max_frames", "must be at least 1".into());
+        }
+        if self.data.val_demos > 0 {
+            // Explicit counts are checked here; `all` counts once the files are read.
+            let counts = data::task_set::parse_task_set(&self.data.tasks)
+                .and_then(|t| data::task_set::parse_counts(&self.data.counts, &t).map(|c| (t, c)));
+            if let Ok((tasks, counts)) = counts {
+                for (t, c) in tasks.iter().zip(counts) {
+                    if let data::task_set::DemoCount::Exactly(k) = c {
+                        if k < self.data.val_demos + 1 {
+                            return bad(
+                                "data.val_demos",
+                                format!(
+                                    "task {} keeps {k} demos (data.counts), so holding out {} for validation leaves {} to train on; it needs at least {}",
+                                    t.id(),
+                                    self.data.val_demos,
+                                    k.saturating_sub(self.data.val_demos),
+                                    self.data.val_demos + 1
+                                ),
+                            );
+                        }
+                    }
+                }
+            }
+        }
         if !self.data.root.is_dir() {
             return bad("data.root", format!("dataset directory {} does not exist (run `vla datagen --out {}` first)", self.data.root.display(), self.data.root.display()));
         }
@@ -445,6 +482,11 @@ mod tests {
         assert!(e.contains("augment_color_jitter"), "{e}");
         let e = parse("[data]\nroot = \"ROOT\"\n", &["data.augment_shift_px=40"]).unwrap_err().to_string();
         assert!(e.contains("augment_shift_px") && e.contains("40"), "{e}");
+        let e = parse("[data]\nroot = \"ROOT\"\ntasks = \"core:1,4\"\ncounts = \"4,2\"\nval_demos = 2\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("data.val_demos") && e.contains("keeps 2 demos") && e.contains("at least 3"), "{e}");
+        assert!(parse("[data]\nroot = \"ROOT\"\ntasks = \"core:1,4\"\ncounts = \"4,3\"\nval_demos = 2\n", &[]).is_ok());
+        let e = parse("[data]\nroot = \"ROOT\"\n", &["train.val_every=0"]).unwrap_err().to_string();
+        assert!(e.contains("val_every"), "{e}");
         let e = parse("[data]\nroot = \"ROOT\"\n", &["nodot=1"]).unwrap_err().to_string();
         assert!(e.contains("section.key"), "{e}");
     }

@@ -232,6 +232,7 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
             subset_seed: 0,
             augmented_dir: Some(&out),
             format_instructions: format,
+            val_demos: 0,
         };
         let set = TrainingSet::build(&spec).unwrap();
         let aug: Vec<_> = set.demos.iter().filter(|d| d.augmented).collect();

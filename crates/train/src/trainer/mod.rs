@@ -1,11 +1,13 @@
 //! The training loop (`train --config FILE`): builds the training set and its stream (natural,
 //! re-sampled or APA — paper §III-B/C, §IV), the tokenizer and action statistics, the model
 //! (fresh, resumed, or fine-tuned from `init_from`), then steps AdamW over loader batches, logging
-//! `metrics.jsonl` and writing atomic checkpoints. A NaN / inf loss stops the run with a clear
-//! message and leaves the last good checkpoint in place.
+//! `metrics.jsonl` and writing atomic checkpoints. With `data.val_demos`, a validation loss over
+//! held-out demos is logged on its own lines ([`validate`]). A NaN / inf loss stops the run with a
+//! clear message and leaves the last good checkpoint in place.
 pub mod checkpoint;
 pub mod optim;
 pub mod setup;
+pub mod validate;
 
 use crate::config::Config;
 use crate::rundir::{ckpt_name, publish_checkpoint, resolve_checkpoint, write_atomic, Metrics};
@@ -122,7 +124,12 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
     let mut metrics = Metrics::open(&out.join("metrics.jsonl"), prev.as_ref().map(|_| step))?;
 
     let total = s.total_steps;
-    let loader = Loader::start(s.set.clone(), s.stream, setup::loader_options(cfg, &s.files.model_config))?;
+    let loader_opts = setup::loader_options(cfg, &s.files.model_config);
+    let validation = validate::Validation::new(&s.set, cfg.data.val_max_frames, cfg.train.batch_size);
+    if let Some(v) = &validation {
+        tracing::info!("validation loss over {} frames of the held-out demos", v.frames());
+    }
+    let loader = Loader::start(s.set.clone(), s.stream, loader_opts)?;
     let at = ActionTokenizer::new(s.files.action_stats.clone())?;
     let bar = ProgressBar::new(total as u64).with_position(step as u64);
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} steps {elapsed_precise} eta {eta} {msg}")?);
@@ -171,6 +178,17 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
                 "step": step, "loss": loss, "action_token_accuracy": acc, "lr": lr, "grad_norm": gnorm,
                 "samples_per_s": sps, "epoch": raw.state_after.epoch, "elapsed_s": started.elapsed().as_secs_f64(),
             }))?;
+        }
+        // Logged before the checkpoint, so a run killed in between drops the line on resume
+        // (it is past the last checkpoint) and logs it again.
+        if let Some(v) = validation.as_ref().filter(|_| validate::is_val_step(step, total, cfg.train.val_every, cfg.train.checkpoint_every)) {
+            let t = Instant::now();
+            let sc = model::in_pool(|| v.score(&s.set, &s.text, &at, &s.files.model_config, &loader_opts, vla))?;
+            tracing::info!("step {step}: val_loss {:.4} val_action_token_accuracy {:.3} ({} frames, {:.1} s)", sc.loss, sc.accuracy, sc.samples, t.elapsed().as_secs_f64());
+            metrics.log(&serde_json::json!({
+                "step": step, "val_loss": sc.loss, "val_action_token_accuracy": sc.accuracy, "val_samples": sc.samples,
+            }))?;
+            window_t += t.elapsed(); // samples/s counts training only
         }
         if step % cfg.train.checkpoint_every == 0 || step == total {
             let state = TrainState { step, total_steps: total, optimizer_t: opt.t, stream: raw.state_after, last_loss: loss };

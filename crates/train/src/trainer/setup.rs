@@ -98,6 +98,7 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
         subset_seed: cfg.data.subset_seed,
         augmented_dir: cfg.data.augmented.as_deref(),
         format_instructions: cfg.data.format_instructions,
+        val_demos: cfg.data.val_demos,
     })?;
     let mut nb = NormStatsBuilder::new(7);
     for d in &set.demos {
@@ -114,6 +115,14 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
         set.instructions.len(),
         set.spec.demo_counts()
     );
+    if !set.val.is_empty() {
+        tracing::info!(
+            "validation: {} held-out demos ({} per task, seed from data.subset_seed), {} frames",
+            set.val.len(),
+            cfg.data.val_demos,
+            set.val.iter().map(|d| d.actions.len()).sum::<usize>()
+        );
+    }
 
     // Model config, tokenizer and the checkpoint whose weights we start from.
     let (model_config, tokenizer, weights): (VlaConfig, TextTokenizer, Option<std::path::PathBuf>) = if let Some(ck) = resume_from {

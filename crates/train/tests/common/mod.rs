@@ -80,13 +80,19 @@ pub fn train(config: &Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_train")).arg("--config").arg(config).args(args).env("RAYON_NUM_THREADS", "2").output().unwrap()
 }
 
+/// (step, loss) of every training line of `metrics.jsonl`.
 pub fn losses(run: &Path) -> Vec<(u64, f64)> {
+    metric(run, "loss")
+}
+
+/// (step, value) of every `metrics.jsonl` line that has `key` (validation lines have `val_loss`).
+pub fn metric(run: &Path, key: &str) -> Vec<(u64, f64)> {
     std::fs::read_to_string(run.join("metrics.jsonl"))
         .unwrap()
         .lines()
-        .map(|l| {
+        .filter_map(|l| {
             let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            (v["step"].as_u64().unwrap(), v["loss"].as_f64().unwrap())
+            Some((v["step"].as_u64().unwrap(), v.get(key)?.as_f64().unwrap()))
         })
         .collect()
 }

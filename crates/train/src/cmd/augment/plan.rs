@@ -55,6 +55,9 @@ pub struct Settings {
     pub tasks: String,
     pub counts: String,
     pub subset_seed: u64,
+    /// `data.val_demos`: held-out demos are never grafted from (absent in older manifests).
+    #[serde(default)]
+    pub val_demos: usize,
     pub n_aug: usize,
     pub seed: u64,
     pub head_pool: usize,
@@ -77,6 +80,7 @@ impl Settings {
             tasks: cfg.data.tasks.clone(),
             counts: cfg.data.counts.clone(),
             subset_seed: cfg.data.subset_seed,
+            val_demos: cfg.data.val_demos,
             n_aug: a.n_aug,
             seed: a.seed,
             head_pool: a.head_pool,
@@ -132,7 +136,8 @@ pub fn build(cfg: &Config) -> Result<Plan> {
         files.push((path, r));
     }
     let head_counts: Vec<DemoCount> = split.head.iter().map(|&i| counts[i]).collect();
-    let spec = select_demos(&available, &head_counts, cfg.data.subset_seed)?;
+    // Without the demos held out for validation (each task's draw ignores the other tasks).
+    let spec = data::holdout::hold_out(select_demos(&available, &head_counts, cfg.data.subset_seed)?, cfg.data.val_demos, cfg.data.subset_seed)?;
     let mut head_demos: Vec<(usize, usize, String)> = Vec::new(); // (head index, demo index, name)
     for (hi, sel) in spec.tasks.iter().enumerate() {
         let names = files[hi].1.demo_names().iter().map(|d| d.to_string()).collect::<Vec<_>>();
