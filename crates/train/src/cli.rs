@@ -28,6 +28,8 @@ enum Cmd {
     Eval(crate::cmd::eval::Args),
     /// Compare two evaluations: relative risk per phase (paper Eq. 5-6, Table 3) and Fig. 1.
     Compare(crate::cmd::compare::Args),
+    /// Plot a run's training curves (loss, validation loss, accuracy, lr; selection success) as PNG.
+    Plot(crate::cmd::plot::Args),
     /// Benchmark: loader batches/s vs training steps/s, and peak memory.
     BenchLoader(crate::cmd::bench_loader::Args),
     /// Serve one LIBERO environment over stdin/stdout (used by the worker pool; not for people).
@@ -50,6 +52,7 @@ fn dispatch(cli: Cli) -> ExitCode {
         Cmd::Train(a) => crate::cmd::train::run(a),
         Cmd::Eval(a) => crate::cmd::eval::run(a),
         Cmd::Compare(a) => crate::cmd::compare::run(a),
+        Cmd::Plot(a) => crate::cmd::plot::run(a),
         Cmd::BenchLoader(a) => crate::cmd::bench_loader::run(a),
         Cmd::SimWorker => sim::serve_stdio().map_err(anyhow::Error::from),
     };

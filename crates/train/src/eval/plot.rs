@@ -41,7 +41,7 @@ const FONT_PATHS: &[&str] = &[
 ];
 
 /// Registers a sans-serif font once; false when none was found.
-fn font_ready() -> bool {
+pub(crate) fn font_ready() -> bool {
     static READY: OnceLock<bool> = OnceLock::new();
     *READY.get_or_init(|| {
         let env = std::env::var("VLA_FONT").ok();

@@ -5,7 +5,9 @@
 //! held-out demos is logged on its own lines ([`validate`]). A NaN / inf loss stops the run with a
 //! clear message and leaves the last good checkpoint in place.
 pub mod checkpoint;
+pub mod curves;
 pub mod optim;
+pub mod plot;
 pub mod setup;
 pub mod validate;
 
