@@ -1,6 +1,7 @@
 //! The trainer end to end through the `train` binary: determinism, exact resume after a kill,
 //! fine-tuning from a checkpoint with new instructions, bad configs, a NaN stop, the wrist camera
-//! refused on data without it, and wrist + chunks + augmentation deterministic and resumable.
+//! refused on data without it, wrist + chunks + augmentation deterministic and resumable, and
+//! the validation loss over held-out demos (`data.val_demos`) deterministic and resumable.
 mod common;
 use common::*;
 use std::time::{Duration, Instant};
@@ -163,4 +164,62 @@ fn wrist_chunks_and_augmentation_train_deterministically_and_resume_exactly() {
     let o = train(&config(d.path(), &root, &c, ""), &[&on[..], &["--set", "train.seed=6"]].concat());
     assert!(o.status.success(), "{}", text(&o));
     assert_ne!(losses(&c), losses(&a));
+}
+
+#[test]
+fn validation_loss_on_held_out_demos_is_deterministic_and_resumes_exactly() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset_with_wrist(&root);
+    // Wrist, chunks and training augmentation on: validation frames must be decoded the same
+    // way without augmentation, and must not disturb the training stream.
+    let on = [
+        "--set", "model.use_wrist=true", "--set", "model.chunk=4", "--set", "data.augment_shift_px=4",
+        "--set", "data.val_demos=1", "--set", "data.val_max_frames=20", "--set", "train.steps=8",
+        "--set", "optim.schedule=constant",
+    ];
+    let (a, b, r) = (d.path().join("a"), d.path().join("b"), d.path().join("r"));
+    for out in [&a, &b] {
+        let o = train(&config(d.path(), &root, out, ""), &on);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    // Validation at every checkpoint (checkpoint_every = 4) and the last step, on its own lines.
+    let val = metric(&a, "val_loss");
+    assert_eq!(val.iter().map(|v| v.0).collect::<Vec<_>>(), [4, 8], "{val:?}");
+    assert!(val.iter().all(|v| v.1.is_finite() && v.1 > 0.0));
+    assert_eq!(metric(&a, "val_samples"), [(4, 20.0), (8, 20.0)]);
+    assert_eq!(metric(&a, "val_action_token_accuracy").len(), 2);
+    assert_eq!(losses(&a).len(), 8);
+    assert_eq!((losses(&a), val.clone()), (losses(&b), metric(&b, "val_loss")), "same seed, different losses");
+    // One demo per task held out, recorded in the spec, the same in both runs.
+    let spec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("dataset_spec.json")).unwrap()).unwrap();
+    for (t, kept) in spec["tasks"].as_array().unwrap().iter().zip([3, 2]) {
+        assert_eq!(t["demos"].as_array().unwrap().len(), kept, "{t}");
+        let held = t["val_demos"].as_array().unwrap();
+        assert_eq!(held.len(), 1, "{t}");
+        assert!(!t["demos"].as_array().unwrap().contains(&held[0]), "{t}");
+    }
+    assert_eq!(std::fs::read_to_string(a.join("dataset_spec.json")).unwrap(), std::fs::read_to_string(b.join("dataset_spec.json")).unwrap());
+    // Stopped at the first checkpoint and resumed: the same training and validation lines.
+    let rc = config(d.path(), &root, &r, "");
+    let o = train(&rc, &[&on[..], &["--set", "train.steps=4"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    let o = train(&rc, &[&on[..], &["--resume"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(losses(&r), losses(&a), "resumed losses differ from the uninterrupted run");
+    assert_eq!(metric(&r, "val_loss"), val, "resumed validation losses differ");
+    // `vla plot` draws the run (default RUN_DIR/training.png).
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vla")).arg("plot").arg(&a).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(image::open(a.join("training.png")).is_ok(), "{}", text(&o));
+    // A task with fewer than val_demos + 1 demos fails before any work: explicit counts in the
+    // config check, `all` once the files are read.
+    let bad = d.path().join("bad");
+    for counts in ["data.counts=4,3", "data.counts=all"] {
+        let o = train(&config(d.path(), &root, &bad, ""), &["--set", "data.val_demos=3", "--set", counts]);
+        let t = text(&o);
+        assert!(!o.status.success(), "{counts}: accepted: {t}");
+        assert!(t.contains("data.val_demos") && t.contains("at least 4"), "{counts}: {t}");
+        assert!(!bad.exists(), "{counts}: a run directory was created");
+    }
 }
