@@ -187,7 +187,8 @@ fn validation_loss_on_held_out_demos_is_deterministic_and_resumes_exactly() {
     let val = metric(&a, "val_loss");
     assert_eq!(val.iter().map(|v| v.0).collect::<Vec<_>>(), [4, 8], "{val:?}");
     assert!(val.iter().all(|v| v.1.is_finite() && v.1 > 0.0));
-    assert_eq!(metric(&a, "val_samples"), [(4, 20.0), (8, 20.0)]);
+    // 24 + 20 held-out frames, at most 20: every 3rd frame, 8 + 7.
+    assert_eq!(metric(&a, "val_samples"), [(4, 15.0), (8, 15.0)]);
     assert_eq!(metric(&a, "val_action_token_accuracy").len(), 2);
     assert_eq!(losses(&a).len(), 8);
     assert_eq!((losses(&a), val.clone()), (losses(&b), metric(&b, "val_loss")), "same seed, different losses");
