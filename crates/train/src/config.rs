@@ -9,6 +9,9 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
+mod eval;
+pub use eval::EvalSection;
+
 #[derive(Debug, Error)]
 pub enum ConfigError {
     #[error("cannot read config {path}: {source}")]
@@ -170,24 +173,6 @@ impl Default for TrainSection {
             checkpoint_every: 500,
             init_from: None,
         }
-    }
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct EvalSection {
-    pub tasks: String,
-    pub episodes: usize,
-    pub seeds: Vec<u64>,
-    /// Policy steps per episode; the paper's code allows 350.
-    pub max_steps: usize,
-    pub workers: usize,
-    pub fast_render: bool,
-}
-
-impl Default for EvalSection {
-    fn default() -> Self {
-        Self { tasks: "core".into(), episodes: 30, seeds: vec![0, 1, 2], max_steps: 350, workers: 2, fast_render: false }
     }
 }
 
@@ -365,8 +350,8 @@ impl Config {
         if !(a.path_deviation_m.is_finite() && a.path_deviation_m >= 0.0) {
             return bad("apa.path_deviation_m", format!("{} must be a distance in metres (0 = off)", a.path_deviation_m));
         }
-        if self.eval.episodes == 0 || self.eval.max_steps == 0 || self.eval.workers == 0 {
-            return bad("eval", "episodes, max_steps and workers must be at least 1".into());
+        if let Err((field, message)) = self.eval.check() {
+            return bad(field, message);
         }
         Ok(())
     }

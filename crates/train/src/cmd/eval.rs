@@ -4,9 +4,10 @@
 //! `vla eval --checkpoint runs/lt/last --tasks core --episodes 30 --seeds 0,1,2 --workers 2 --out runs/lt/eval`
 //!
 //! Unset `--tasks/--episodes/--seeds/--max-steps/--workers` come from the checkpoint's `[eval]`
-//! section (then the defaults core / 30 / 0,1,2 / 350 / 2). The render size defaults to the frame
-//! size of the run's training data, since frames are then resized to the model's input exactly as
-//! in training. `--policy expert` and `--policy zero` run the scripted experts and a zero-action
+//! section (then the defaults core / 30 / 0,1,2 / 350 / 2), and so do the render mode and size
+//! and the chunk execution (`eval/section.rs`: the render follows the training data unless the
+//! section or a flag says otherwise), so `--checkpoint DIR --out OUT` alone reproduces the
+//! checkpoint's protocol (issue 14). `--policy expert` and `--policy zero` run the scripted experts and a zero-action
 //! policy through the same path (harness checks: ~100% and ~0%).
 //! Prints the table, policy ms per step and per query, and environment steps/s; exits non-zero
 //! when any planned episode failed to run (the report says how many, and a rerun with
@@ -17,19 +18,20 @@
 //! every step and executes ACT's temporal ensemble (`eval/chunking.rs`). The two are mutually
 //! exclusive, and the choice is part of `eval_config.json`.
 use crate::config::{Config, EvalSection};
-use crate::eval::chunking::Execution;
 use crate::eval::groups::Grouping;
 use crate::eval::phases::ApproachRule;
 use crate::eval::plan::{parse_seeds, Plan, StepLimit};
 use crate::eval::policy::{ExpertSource, PolicySource, ZeroSource};
 use crate::eval::record::Manifest;
 use crate::eval::runner::RunOptions;
-use crate::eval::vla_policy::{instruction_mode, VlaSource};
+use crate::eval::vla_policy::instruction_mode;
 use crate::eval::{evaluate, EvalSettings};
 use anyhow::{bail, Context, Result};
 use data::task_set::parse_task_set;
 use sim::EnvOptions;
 use std::path::{Path, PathBuf};
+
+pub mod defaults;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum PolicyKind {
@@ -43,7 +45,8 @@ pub enum PolicyKind {
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
-    /// Checkpoint directory, run directory (its `last`) or `.../last` file; needed for --policy vla.
+    /// Checkpoint directory, run directory (its `last`), or a run's `.../last` or `.../best`
+    /// pointer file (`best`: written by `vla select`); needed for --policy vla.
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "vla")]
@@ -67,10 +70,15 @@ pub struct Args {
     /// for libero_spatial / libero_object / libero_goal).
     #[arg(long)]
     pub max_steps: Option<String>,
-    /// Faster rendering that changes the look (reflections off); match the training data.
-    #[arg(long)]
+    /// Faster rendering that changes the look (reflections off). Default: the checkpoint's
+    /// `[eval] fast_render`, else the render mode its training data recorded.
+    #[arg(long, conflicts_with = "no_fast_render")]
     pub fast_render: bool,
-    /// Simulator render size (default: the training data's frame size, else 128).
+    /// LIBERO's default rendering even when the checkpoint or its training data used fast rendering.
+    #[arg(long)]
+    pub no_fast_render: bool,
+    /// Simulator render size (default: the checkpoint's `[eval] image_size`, else the training
+    /// data's frame size, else 128).
     #[arg(long)]
     pub image_size: Option<usize>,
     /// Save GIFs of the first N episodes of each task under <out>/videos.
@@ -83,39 +91,19 @@ pub struct Args {
     #[arg(long)]
     pub threads: Option<usize>,
     /// Execute the first H of the K actions the policy predicts per query, then query again
-    /// (1..=K; default K, the checkpoint's model.chunk). Not with --ensemble.
+    /// (1..=K; default the checkpoint's `[eval] action_horizon`, else K = model.chunk). Not with
+    /// --ensemble.
     #[arg(long, conflicts_with = "ensemble")]
     pub action_horizon: Option<usize>,
     /// ACT temporal ensembling: query every step and execute the weighted mean of every stored
     /// prediction for that step (weights exp(-m i), i = 0 the oldest; gripper snapped to ±1).
+    /// Default: the checkpoint's `[eval] ensemble`.
     #[arg(long)]
     pub ensemble: bool,
-    /// m of the ensembling weights exp(-m i) (default 0.01, ACT's); needs --ensemble.
-    #[arg(long, requires = "ensemble", allow_hyphen_values = true)]
+    /// m of the ensembling weights exp(-m i) (default the checkpoint's `[eval] ensemble_decay`,
+    /// 0.01, ACT's); needs --ensemble or `[eval] ensemble = true`.
+    #[arg(long, allow_hyphen_values = true)]
     pub ensemble_decay: Option<f64>,
-}
-
-/// Frame size of the run's training data (the first task file that opens), if any.
-fn training_frame_size(run: &Config) -> Option<usize> {
-    let tasks = parse_task_set(&run.data.tasks).ok()?;
-    tasks.iter().find_map(|t| {
-        let f = data::training_set::task_file(&run.data.root, t).ok()?;
-        let r = data::format::DatasetReader::open(&f).ok()?;
-        let (h, w) = r.image_size(0).ok()?;
-        (h == w).then_some(h)
-    })
-}
-
-/// Warns when the datagen run that wrote the training data used another render mode.
-fn check_render_mode(run: &Config, fast_render: bool) {
-    let p = run.data.root.join("datagen-last-run.json");
-    let Ok(text) = std::fs::read_to_string(&p) else { return };
-    let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
-    if let Some(f) = v.get("fast_render").and_then(|f| f.as_bool()) {
-        if f != fast_render {
-            tracing::warn!("the training data was rendered with fast_render = {f} ({}), this evaluation uses {fast_render}: the images will look different", p.display());
-        }
-    }
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -126,7 +114,7 @@ pub fn run(a: Args) -> Result<()> {
             let c = a
                 .checkpoint
                 .as_ref()
-                .context("--policy vla needs --checkpoint (a run directory, .../last or a checkpoint directory)")?;
+                .context("--policy vla needs --checkpoint (a run directory, .../last, .../best or a checkpoint directory)")?;
             let dir = crate::rundir::resolve_checkpoint(c)?;
             let run = crate::trainer::checkpoint::read_policy_files(&dir)?.run_config;
             (Some(dir), Some(run))
@@ -135,51 +123,39 @@ pub fn run(a: Args) -> Result<()> {
             if a.checkpoint.is_some() {
                 tracing::warn!("--checkpoint is ignored with --policy {:?}", a.policy);
             }
-            if a.action_horizon.is_some() || a.ensemble {
+            if a.action_horizon.is_some() || a.ensemble || a.ensemble_decay.is_some() {
                 tracing::warn!("--action-horizon / --ensemble are ignored with --policy {:?}", a.policy);
             }
             (None, None)
         }
     };
-    let defaults = vla_run.as_ref().map(|r| r.eval.clone()).unwrap_or_else(EvalSection::default);
-    let tasks = parse_task_set(a.tasks.as_deref().unwrap_or(&defaults.tasks)).context("--tasks")?;
+    let section = vla_run.as_ref().map(|r| r.eval.clone()).unwrap_or_else(EvalSection::default);
+    let tasks = parse_task_set(a.tasks.as_deref().unwrap_or(&section.tasks)).context("--tasks")?;
     let seeds = match &a.seeds {
         Some(s) => parse_seeds(s)?,
-        None => defaults.seeds.clone(),
+        None => section.seeds.clone(),
     };
     let step_limit = match &a.max_steps {
         Some(s) => StepLimit::parse(s)?,
-        None => StepLimit::Fixed(defaults.max_steps),
+        None => StepLimit::Fixed(section.max_steps),
     };
-    let plan = Plan::new(tasks.clone(), seeds, a.episodes.unwrap_or(defaults.episodes), step_limit)?;
-    let workers = a.workers.unwrap_or(defaults.workers);
+    let plan = Plan::new(tasks.clone(), seeds, a.episodes.unwrap_or(section.episodes), step_limit)?;
+    let workers = a.workers.unwrap_or(section.workers);
     if workers == 0 {
         bail!("--workers must be at least 1");
     }
-    let fast_render = a.fast_render || defaults.fast_render;
-    let render_size = match (a.image_size, &vla_run) {
-        (Some(s), _) => s,
-        (None, Some(run)) => training_frame_size(run).unwrap_or_else(|| {
-            tracing::warn!(
-                "cannot read the training data's frame size under {}; rendering at 128 (set --image-size)",
-                run.data.root.display()
-            );
-            128
-        }),
-        (None, None) => 128,
-    };
-    if let Some(run) = &vla_run {
-        check_render_mode(run, fast_render);
-    }
+    let (fast_render, render_size) = defaults::render_for(
+        vla_run.as_ref(),
+        defaults::fast_render_flag(a.fast_render, a.no_fast_render),
+        a.image_size,
+    );
 
     let mut execution = None;
     let source: Box<dyn PolicySource> = match a.policy {
         PolicyKind::Vla => {
             let dir = ckpt.as_deref().context("checkpoint missing")?;
-            let s = VlaSource::load(dir, &tasks)?;
-            let exec = Execution::resolve(s.config().chunk, a.action_horizon, a.ensemble, a.ensemble_decay)
-                .with_context(|| format!("checkpoint {}", dir.display()))?;
-            let s = s.with_execution(exec)?;
+            let (s, exec) =
+                defaults::load_policy(dir, &tasks, &section, a.action_horizon, a.ensemble, a.ensemble_decay)?;
             tracing::info!(
                 "policy {} ({} instructions, {}x{} input, {}, {threads} inference threads)",
                 dir.display(),
@@ -210,6 +186,7 @@ pub fn run(a: Args) -> Result<()> {
         settle_steps: env.settle_steps,
         approach_rule: rule,
         action_execution: execution,
+        starts: None,
     };
     let settings = EvalSettings {
         plan,

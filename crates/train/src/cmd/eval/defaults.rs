@@ -1,0 +1,128 @@
+//! What an evaluation takes from the checkpoint when a flag is unset (issue 14 item 6), shared
+//! by `vla eval` and `vla select`, so `vla eval --checkpoint DIR --out OUT` reproduces the
+//! checkpoint's protocol:
+//!
+//! - **Render mode**: `--fast-render` / `--no-fast-render`, else fast when the run config's
+//!   `[eval] fast_render` is true or the training data's `datagen-last-run.json` recorded
+//!   `fast_render = true` (the frames then look like the training frames), else LIBERO's default.
+//! - **Render size**: `--image-size`, else `[eval] image_size`, else the training data's frame
+//!   size (frames are then resized to the model input exactly as in training), else 128.
+//! - **Chunk execution**: `--action-horizon` / `--ensemble` / `--ensemble-decay`, else the
+//!   `[eval]` keys of the same names (`EvalSection::execution_choice`).
+use crate::config::{Config, EvalSection};
+use crate::eval::chunking::Execution;
+use crate::eval::vla_policy::VlaSource;
+use anyhow::{Context, Result};
+use data::task_set::parse_task_set;
+use data::tasks::Task;
+use std::path::{Path, PathBuf};
+
+/// Frame size of the run's training data (the first task file that opens), if any.
+pub fn training_frame_size(run: &Config) -> Option<usize> {
+    let tasks = parse_task_set(&run.data.tasks).ok()?;
+    tasks.iter().find_map(|t| {
+        let f = data::training_set::task_file(&run.data.root, t).ok()?;
+        let r = data::format::DatasetReader::open(&f).ok()?;
+        let (h, w) = r.image_size(0).ok()?;
+        (h == w).then_some(h)
+    })
+}
+
+/// The render mode the datagen run that wrote the training data recorded, with its file.
+pub fn recorded_fast_render(run: &Config) -> Option<(bool, PathBuf)> {
+    let p = run.data.root.join("datagen-last-run.json");
+    let text = std::fs::read_to_string(&p).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    v.get("fast_render").and_then(|f| f.as_bool()).map(|f| (f, p))
+}
+
+/// The render mode: the flag, else fast when the config or the training data says so.
+pub fn choose_fast_render(flag: Option<bool>, section: bool, recorded: Option<bool>) -> bool {
+    flag.unwrap_or(section || recorded == Some(true))
+}
+
+/// The render size: the flag, else the config key, else the training data's, else 128.
+pub fn choose_render_size(flag: Option<usize>, section: Option<usize>, data: Option<usize>) -> usize {
+    flag.or(section).or(data).unwrap_or(128)
+}
+
+/// `--fast-render` → `Some(true)`, `--no-fast-render` → `Some(false)`, neither → `None`.
+pub fn fast_render_flag(fast: bool, no_fast: bool) -> Option<bool> {
+    match (fast, no_fast) {
+        (true, _) => Some(true),
+        (false, true) => Some(false),
+        (false, false) => None,
+    }
+}
+
+/// Render mode and size for a policy of `run` (`None`: the scripted policies, which have no
+/// training data), with a warning when the frames will not look like the training frames.
+pub fn render_for(run: Option<&Config>, fast_flag: Option<bool>, size_flag: Option<usize>) -> (bool, usize) {
+    let section = run.map(|r| r.eval.clone()).unwrap_or_default();
+    let recorded = run.and_then(recorded_fast_render);
+    let fast = choose_fast_render(fast_flag, section.fast_render, recorded.as_ref().map(|r| r.0));
+    match (&recorded, run) {
+        (Some((f, p)), _) if *f != fast => tracing::warn!(
+            "the training data was rendered with fast_render = {f} ({}), this evaluation uses {fast}: the images will look different",
+            p.display()
+        ),
+        (None, Some(r)) if fast_flag.is_none() && !section.fast_render => tracing::warn!(
+            "no render mode recorded under {} (datagen-last-run.json) and none in the checkpoint's [eval] fast_render; rendering with fast_render = false (set --fast-render if the training data used it)",
+            r.data.root.display()
+        ),
+        _ => {}
+    }
+    let data_size = if size_flag.or(section.image_size).is_none() { run.and_then(training_frame_size) } else { None };
+    if let (None, None, None, Some(r)) = (size_flag, section.image_size, data_size, run) {
+        tracing::warn!(
+            "cannot read the training data's frame size under {}; rendering at 128 (set --image-size or eval.image_size)",
+            r.data.root.display()
+        );
+    }
+    (fast, choose_render_size(size_flag, section.image_size, data_size))
+}
+
+/// Loads the policy of checkpoint `dir` for `tasks` with the chunk execution the flags and the
+/// checkpoint's `[eval]` keys ask for.
+pub fn load_policy(
+    dir: &Path,
+    tasks: &[&'static Task],
+    section: &EvalSection,
+    horizon: Option<usize>,
+    ensemble: bool,
+    decay: Option<f64>,
+) -> Result<(VlaSource, Execution)> {
+    let s = VlaSource::load(dir, tasks)?;
+    let (h, e, m) = section.execution_choice(horizon, ensemble, decay);
+    let exec = Execution::resolve(s.config().chunk, h, e, m).with_context(|| format!("checkpoint {}", dir.display()))?;
+    Ok((s.with_execution(exec)?, exec))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_render_mode_follows_the_checkpoint_unless_a_flag_is_given() {
+        // Nothing given: the training data's mode.
+        assert!(choose_fast_render(None, false, Some(true)));
+        assert!(!choose_fast_render(None, false, Some(false)));
+        assert!(!choose_fast_render(None, false, None));
+        // The config's explicit `fast_render = true` wins over the data.
+        assert!(choose_fast_render(None, true, Some(false)));
+        // Flags win over both.
+        assert!(!choose_fast_render(Some(false), true, Some(true)));
+        assert!(choose_fast_render(Some(true), false, Some(false)));
+        assert_eq!(fast_render_flag(false, false), None);
+        assert_eq!(fast_render_flag(true, false), Some(true));
+        assert_eq!(fast_render_flag(false, true), Some(false));
+    }
+
+    #[test]
+    fn the_render_size_follows_flag_config_data() {
+        assert_eq!(choose_render_size(Some(96), Some(64), Some(128)), 96);
+        assert_eq!(choose_render_size(None, Some(64), Some(128)), 64);
+        assert_eq!(choose_render_size(None, None, Some(224)), 224);
+        assert_eq!(choose_render_size(None, None, None), 128);
+    }
+}
