@@ -1,17 +1,24 @@
-//! Object layouts for `vla datagen`'s refusal of look-alikes: a demo must not replay one of a
-//! task's 50 official init states (held out for evaluation), so each sampled layout is compared,
-//! object by object in the horizontal plane, with every official one.
-use anyhow::Result;
-use sim::Env;
+//! Object layouts for refusing look-alikes of the official init states: a `vla datagen` demo and
+//! a `vla select` episode must not replay one of a task's 50 official init states (held out for
+//! the reported evaluation), so each sampled layout is compared, object by object in the
+//! horizontal plane, with every official one.
+use sim::{Env, Result};
+
+/// A sampled layout whose movable objects all lie within this distance (m) of one official
+/// init state's is a look-alike (`vla datagen --official-tolerance`; why 2 mm: cmd/datagen.rs).
+pub const OFFICIAL_TOLERANCE_M: f64 = 0.002;
+
+/// Horizontal positions of the movable objects, one layout.
+pub type Layout = Vec<[f64; 2]>;
 
 /// Horizontal positions of every movable object in the current scene.
-pub(super) fn object_xy(env: &mut dyn Env) -> Result<Vec<[f64; 2]>> {
+pub fn object_xy(env: &mut dyn Env) -> Result<Layout> {
     let names = env.info().movable_objects.clone();
-    names.iter().map(|n| env.object_pose(n).map(|p| [p.pos[0], p.pos[1]]).map_err(Into::into)).collect()
+    names.iter().map(|n| env.object_pose(n).map(|p| [p.pos[0], p.pos[1]])).collect()
 }
 
 /// Object layouts of the official init states, for refusing look-alikes.
-pub(super) fn official_layouts(env: &mut dyn Env) -> Result<Vec<Vec<[f64; 2]>>> {
+pub fn official_layouts(env: &mut dyn Env) -> Result<Vec<Layout>> {
     let states = env.init_states()?;
     let mut out = Vec::with_capacity(states.len());
     for s in &states {
@@ -23,7 +30,7 @@ pub(super) fn official_layouts(env: &mut dyn Env) -> Result<Vec<Vec<[f64; 2]>>> 
 
 /// How close a layout comes to an official one: the minimum over official layouts (with the same
 /// objects) of the largest per-object xy distance; infinity when none is comparable.
-pub(super) fn distance_to_official(layout: &[[f64; 2]], official: &[Vec<[f64; 2]>]) -> f64 {
+pub fn distance_to_official(layout: &[[f64; 2]], official: &[Layout]) -> f64 {
     official
         .iter()
         .filter(|o| o.len() == layout.len())

@@ -5,6 +5,7 @@ pub mod cli;
 pub mod cmd;
 pub mod config;
 pub mod eval;
+pub mod layouts;
 pub mod logging;
 pub mod rundir;
 pub mod schedule;

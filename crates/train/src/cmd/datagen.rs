@@ -28,8 +28,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
 
-mod layouts;
-use layouts::{distance_to_official, object_xy, official_layouts};
+use crate::layouts::{distance_to_official, object_xy, official_layouts};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
@@ -99,7 +98,8 @@ fn part_dir(out: &Path, task: &Task) -> PathBuf {
     out.join(".parts").join(task.name)
 }
 
-fn attempt_seed(seed: u64, task: &Task, slot: usize, attempt: usize) -> u64 {
+/// Layout seed of attempt `attempt` at demo `slot` of `task` (`Reset::Sampled`).
+pub(crate) fn attempt_seed(seed: u64, task: &Task, slot: usize, attempt: usize) -> u64 {
     let mut h = data::hash::Fnv1a::default();
     h.u64(seed);
     h.str(&task.id());
