@@ -76,6 +76,7 @@ fn a_policy_error_is_recorded_and_the_evaluation_goes_on() {
         settle_steps: env.settle_steps,
         approach_rule: ApproachRule::default(),
         action_execution: None,
+        starts: None,
     };
     let settings = EvalSettings {
         plan,

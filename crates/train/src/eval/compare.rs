@@ -251,7 +251,8 @@ mod tests {
                 task: plan.key(j).task,
                 seed: 0,
                 episode: j.episode,
-                init: j.init,
+                init: j.start.init(),
+                layout_seed: None,
                 success: o == Outcome::Success,
                 steps: 1,
                 max_steps: 350,
@@ -279,6 +280,7 @@ mod tests {
             settle_steps: 10,
             approach_rule: Default::default(),
             action_execution: None,
+            starts: None,
         };
         summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None)
     }

@@ -7,6 +7,13 @@
 //! which init states they draw (30 of 50 each, so seeds overlap); the scripted expert also takes a
 //! per-episode noise seed derived from (seed, task, episode).
 //!
+//! `vla select` plans instead start every episode from a freshly sampled layout
+//! ([`Start::Sampled`]), never from an official init state (those stay held out for the reported
+//! evaluation): candidate layout seeds are [`layout_seed`]`(seed, task, episode, attempt)`, a
+//! hash under its own domain string, so they are the same for every checkpoint (a paired
+//! comparison) and disjoint from `vla datagen`'s demo seeds; the rollout takes the first
+//! candidate whose layout is not a look-alike of an official one (`layouts.rs`).
+//!
 //! Step limits: the paper's code allows 350 policy steps per episode for every task (our default).
 //! LIBERO's own evaluation uses per-suite limits — libero_spatial 220, libero_object 280,
 //! libero_goal 300, libero_10 520, libero_90 400 — selected with `--max-steps libero`. The 10
@@ -97,6 +104,48 @@ pub fn expert_seed(seed: u64, task_id: &str, episode: usize) -> u64 {
     h.finish()
 }
 
+/// Layouts tried per sampled episode before it fails (a look-alike of an official init state is
+/// refused and the next attempt's seed is drawn).
+pub const MAX_LAYOUT_ATTEMPTS: usize = 8;
+
+/// Sampled episodes per task and seed at most.
+pub const MAX_SAMPLED_EPISODES: usize = 1000;
+
+/// Domain of [`layout_seed`], which keeps selection layouts apart from `vla datagen`'s seeds.
+const LAYOUT_DOMAIN: &str = "vla select: sampled layout";
+
+/// `Reset::Sampled` seed of attempt `attempt` of sampled episode `episode` of `seed` on a task
+/// (FNV-1a of a domain string, seed, task id, episode and attempt).
+pub fn layout_seed(seed: u64, task_id: &str, episode: usize, attempt: usize) -> u64 {
+    let mut h = data::hash::Fnv1a::default();
+    h.str(LAYOUT_DOMAIN);
+    h.u64(seed);
+    h.str(task_id);
+    h.u64(episode as u64);
+    h.u64(attempt as u64);
+    h.finish()
+}
+
+/// Where an episode starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Start {
+    /// One of the task's official init states (`vla eval`).
+    Init(usize),
+    /// A freshly sampled layout, seeds from [`layout_seed`] (`vla select`).
+    Sampled,
+}
+
+impl Start {
+    /// The official init state, if the episode starts from one.
+    pub fn init(&self) -> Option<usize> {
+        match self {
+            Self::Init(i) => Some(*i),
+            Self::Sampled => None,
+        }
+    }
+}
+
 /// Identifies one episode across runs of the same evaluation.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct EpisodeKey {
@@ -113,8 +162,7 @@ pub struct Job {
     pub task: usize,
     pub seed: u64,
     pub episode: usize,
-    /// Official init state.
-    pub init: usize,
+    pub start: Start,
     pub max_steps: usize,
 }
 
@@ -125,6 +173,8 @@ pub struct Plan {
     pub seeds: Vec<u64>,
     pub episodes: usize,
     pub step_limit: StepLimit,
+    /// Episodes start from sampled layouts (`vla select`), not official init states.
+    pub sampled: bool,
     pub jobs: Vec<Job>,
 }
 
@@ -149,10 +199,39 @@ impl Plan {
             let max_steps = step_limit.for_suite(t.suite.as_str());
             for &seed in &seeds {
                 let perm = init_permutation(seed, LIBERO_INIT_STATES);
-                jobs.extend((0..episodes).map(|e| Job { task: ti, seed, episode: e, init: perm[e], max_steps }));
+                jobs.extend(
+                    (0..episodes).map(|e| Job { task: ti, seed, episode: e, start: Start::Init(perm[e]), max_steps }),
+                );
             }
         }
-        Ok(Self { tasks, seeds, episodes, step_limit, jobs })
+        Ok(Self { tasks, seeds, episodes, step_limit, sampled: false, jobs })
+    }
+
+    /// A plan whose episodes start from sampled layouts ([`Start::Sampled`], `vla select`).
+    pub fn sampled(tasks: Vec<&'static Task>, seeds: Vec<u64>, episodes: usize, step_limit: StepLimit) -> Result<Self> {
+        if episodes == 0 || episodes > MAX_SAMPLED_EPISODES {
+            return Err(EvalError::Plan(format!("--episodes {episodes}: must be 1..={MAX_SAMPLED_EPISODES}")));
+        }
+        let mut p = Self::new(tasks, seeds, 1, step_limit)?;
+        p.jobs.clear();
+        for (ti, t) in p.tasks.iter().enumerate() {
+            let max_steps = step_limit.for_suite(t.suite.as_str());
+            for &seed in &p.seeds {
+                p.jobs.extend((0..episodes).map(|e| Job { task: ti, seed, episode: e, start: Start::Sampled, max_steps }));
+            }
+        }
+        p.episodes = episodes;
+        p.sampled = true;
+        Ok(p)
+    }
+
+    /// How the episodes start, for reports.
+    pub fn describe_starts(&self) -> String {
+        if self.sampled {
+            format!("episode e of seed s on task t starts from a freshly sampled layout (LIBERO's placement sampler), Reset::Sampled(FNV-1a(\"{LAYOUT_DOMAIN}\", s, t, e, attempt)), the first attempt (of {MAX_LAYOUT_ATTEMPTS}) that is no look-alike of an official init state; never an official init state")
+        } else {
+            "episode e of seed s starts from official init state perm_s[e], perm_s = Fisher-Yates shuffle of 0..50 by ChaCha8(seed s)".into()
+        }
     }
 
     pub fn key(&self, j: &Job) -> EpisodeKey {
@@ -192,13 +271,13 @@ mod tests {
         let p = Plan::new(tasks, vec![0, 1, 2], 30, StepLimit::Libero).unwrap();
         assert_eq!(p.jobs.len(), 2 * 3 * 30);
         // Within one (task, seed) the init states are distinct.
-        let s0: Vec<usize> = p.jobs.iter().filter(|j| j.task == 0 && j.seed == 1).map(|j| j.init).collect();
+        let s0: Vec<usize> = p.jobs.iter().filter(|j| j.task == 0 && j.seed == 1).filter_map(|j| j.start.init()).collect();
         let mut d = s0.clone();
         d.sort_unstable();
         d.dedup();
         assert_eq!(d.len(), 30);
         // Same seed, other task: the same init states.
-        let s1: Vec<usize> = p.jobs.iter().filter(|j| j.task == 1 && j.seed == 1).map(|j| j.init).collect();
+        let s1: Vec<usize> = p.jobs.iter().filter(|j| j.task == 1 && j.seed == 1).filter_map(|j| j.start.init()).collect();
         assert_eq!(s0, s1);
         assert_eq!(p.jobs[0].max_steps, 220, "libero_spatial");
         assert_eq!(p.jobs.last().unwrap().max_steps, 280, "libero_object");
@@ -219,6 +298,48 @@ mod tests {
         assert!(StepLimit::parse("0").is_err() && StepLimit::parse("x").is_err());
         assert_eq!(parse_seeds("0, 1,2").unwrap(), vec![0, 1, 2]);
         assert!(parse_seeds("0,-1").is_err());
+    }
+
+    #[test]
+    fn sampled_plans_start_from_layout_seeds() {
+        let tasks = data::task_set::parse_task_set("core:1,4").unwrap();
+        let p = Plan::sampled(tasks.clone(), vec![0], 60, StepLimit::Fixed(20)).unwrap();
+        assert_eq!(p.jobs.len(), 2 * 60, "more episodes than official init states is fine");
+        assert!(p.sampled && p.jobs.iter().all(|j| j.start == Start::Sampled && j.start.init().is_none()));
+        assert!(p.describe_starts().contains("sampled layout"));
+        assert!(Plan::sampled(tasks.clone(), vec![0], 0, StepLimit::Fixed(20)).is_err());
+        assert!(Plan::sampled(tasks, vec![0], MAX_SAMPLED_EPISODES + 1, StepLimit::Fixed(20)).is_err());
+        // Seeds differ across every coordinate and are stable.
+        let a = layout_seed(0, "libero_goal/x", 0, 0);
+        assert_eq!(a, layout_seed(0, "libero_goal/x", 0, 0));
+        for b in [
+            layout_seed(1, "libero_goal/x", 0, 0),
+            layout_seed(0, "libero_goal/y", 0, 0),
+            layout_seed(0, "libero_goal/x", 1, 0),
+            layout_seed(0, "libero_goal/x", 0, 1),
+        ] {
+            assert_ne!(a, b);
+        }
+    }
+
+    #[test]
+    fn selection_layout_seeds_are_disjoint_from_datagens() {
+        // The bridge seeds numpy with `seed % 2^32`, so compare what it sees, per task (the same
+        // seed on another task is another scene). Datagen: its default --seed 0 and the seeds the
+        // repo's data used (up to 15), every demo slot of the FULL counts, every attempt of
+        // --max-attempts 6. Selection: seed 0, 50 episodes, every attempt.
+        for t in data::task_set::parse_task_set("core").unwrap() {
+            let datagen: std::collections::HashSet<u64> = (0..16)
+                .flat_map(|s| (0..100).flat_map(move |slot| (0..6).map(move |a| (s, slot, a))))
+                .map(|(s, slot, a)| crate::cmd::datagen::attempt_seed(s, t, slot, a) % (1 << 32))
+                .collect();
+            for e in 0..50 {
+                for a in 0..MAX_LAYOUT_ATTEMPTS {
+                    let s = layout_seed(0, &t.id(), e, a);
+                    assert!(!datagen.contains(&(s % (1 << 32))), "{} episode {e} attempt {a}", t.id());
+                }
+            }
+        }
     }
 
     #[test]

@@ -24,8 +24,11 @@ pub struct EpisodeRecord {
     pub task: String,
     pub seed: u64,
     pub episode: usize,
-    /// Official init state the episode started from.
-    pub init: usize,
+    /// Official init state the episode started from (`None`: a sampled layout, `vla select`).
+    pub init: Option<usize>,
+    /// `Reset::Sampled` seed of the layout a `vla select` episode started from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub layout_seed: Option<u64>,
     pub success: bool,
     /// Policy steps taken (settle steps excluded).
     pub steps: usize,
@@ -162,6 +165,10 @@ pub struct Manifest {
     /// executed one action per query of a K = 1 model, [`Execution::single_step`].
     #[serde(default)]
     pub action_execution: Option<Execution>,
+    /// `sampled` when the episodes start from sampled layouts (`vla select`); absent for
+    /// official init states, so older manifests still match.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub starts: Option<String>,
 }
 
 impl Manifest {
@@ -183,8 +190,11 @@ impl Manifest {
                 let (a, b) =
                     (serde_json::to_value(&old).unwrap_or_default(), serde_json::to_value(self).unwrap_or_default());
                 if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
-                    for (k, v) in b {
+                    // Keys of either side (an optional key, like `starts`, may be absent from one).
+                    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+                    for k in keys {
                         let before = a.get(k).cloned().unwrap_or_default();
+                        let v = &b.get(k).cloned().unwrap_or_default();
                         if before != *v {
                             return Err(EvalError::Mismatch {
                                 path: path.to_path_buf(),
@@ -222,7 +232,8 @@ mod tests {
             task: task.into(),
             seed: 0,
             episode,
-            init: episode,
+            init: Some(episode),
+            layout_seed: None,
             success,
             steps: 10,
             max_steps: 350,
@@ -287,12 +298,19 @@ mod tests {
             settle_steps: 10,
             approach_rule: Default::default(),
             action_execution: None,
+            starts: None,
         };
         m.write_or_check(&p).unwrap();
         m.write_or_check(&p).unwrap();
         let other = Manifest { step_limit: "220".into(), ..m.clone() };
         let e = other.write_or_check(&p).unwrap_err().to_string();
         assert!(e.contains("step_limit") && e.contains("220"), "{e}");
+        // Sampled-layout episodes (`vla select`) never mix with official ones, either way round.
+        let sampled = Manifest { starts: Some("sampled".into()), ..m.clone() };
+        assert!(sampled.write_or_check(&p).unwrap_err().to_string().contains("starts"));
+        let q = d.path().join("sampled.json");
+        sampled.write_or_check(&q).unwrap();
+        assert!(m.write_or_check(&q).unwrap_err().to_string().contains("starts"));
     }
 
     #[test]
@@ -310,6 +328,7 @@ mod tests {
             settle_steps: 10,
             approach_rule: Default::default(),
             action_execution: Some(whole),
+            starts: None,
         };
         m.write_or_check(&p).unwrap();
         assert!(std::fs::read_to_string(&p).unwrap().contains("\"action_horizon\": 8"));

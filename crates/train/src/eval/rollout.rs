@@ -1,12 +1,16 @@
-//! One closed-loop episode under the LIBERO protocol: reset to an official init state (the bridge
+//! One closed-loop episode under the LIBERO protocol: reset to an official init state, or for
+//! `vla select` to a freshly sampled layout that is no look-alike of an official one (the bridge
 //! then runs the 10 settle no-op steps), then up to `max_steps` policy steps; the episode is a
 //! success as soon as the environment reports `done` (LIBERO's `done` is its BDDL goal check,
 //! `_check_success()`, after every step) and stops there, as LIBERO's evaluation does.
 //!
 //! Every step the end-effector position and the primary object's pose feed the
 //! [`ApproachTracker`], which splits a failure into the paper's two phases (§III-D).
-use super::error::Result;
+use super::error::{EvalError, Result};
 use super::phases::{ApproachRule, ApproachTracker};
+use super::plan::{layout_seed, MAX_LAYOUT_ATTEMPTS};
+use crate::layouts::{distance_to_official, object_xy, Layout, OFFICIAL_TOLERANCE_M};
+use sim::Observation;
 use super::policy::EpisodePolicy;
 use super::stats::Outcome;
 use sim::{Env, Reset};
@@ -24,6 +28,8 @@ pub struct Rollout {
     pub env_s: f64,
     /// Forward passes, when the policy counts them (a chunk serves several steps).
     pub queries: Option<usize>,
+    /// The `Reset::Sampled` seed of a sampled-layout episode.
+    pub layout_seed: Option<u64>,
     /// Agentview frames (render size, upright) when recording: the first observation, then one
     /// every `frame_stride` steps and the last.
     pub frames: Vec<Vec<u8>>,
@@ -44,10 +50,41 @@ pub fn classify(success: bool, approach_reached: bool) -> Outcome {
     }
 }
 
+/// Where one episode starts.
+#[derive(Debug, Clone, Copy)]
+pub enum StartSpec<'a> {
+    /// An official init state.
+    Init(usize),
+    /// A sampled layout: the first seed `layout_seed(seed, task, episode, attempt)` whose layout
+    /// is farther than [`OFFICIAL_TOLERANCE_M`] from every one of `official`.
+    Sampled { seed: u64, task: &'a str, episode: usize, official: &'a [Layout] },
+}
+
+/// Resets `env` for `start`; returns the first observation and the layout seed used.
+pub fn reset_to(env: &mut dyn Env, start: &StartSpec<'_>) -> Result<(Observation, Option<u64>)> {
+    match *start {
+        StartSpec::Init(i) => Ok((env.reset(&Reset::Init(i))?, None)),
+        StartSpec::Sampled { seed, task, episode, official } => {
+            for attempt in 0..MAX_LAYOUT_ATTEMPTS {
+                let s = layout_seed(seed, task, episode, attempt);
+                let obs = env.reset(&Reset::Sampled(s))?;
+                let nearest = distance_to_official(&object_xy(env)?, official);
+                if nearest >= OFFICIAL_TOLERANCE_M {
+                    return Ok((obs, Some(s)));
+                }
+                tracing::info!("{task}: sampled layout (seed {s}) is within {nearest:.4} m of an official init state; refused");
+            }
+            Err(EvalError::Plan(format!(
+                "{task} episode {episode}: {MAX_LAYOUT_ATTEMPTS} sampled layouts in a row were look-alikes of official init states"
+            )))
+        }
+    }
+}
+
 /// Settings of one episode.
 #[derive(Debug, Clone, Copy)]
 pub struct RolloutSpec<'a> {
-    pub init: usize,
+    pub start: StartSpec<'a>,
     pub max_steps: usize,
     /// The object whose vicinity ends the approach phase (`obj_of_interest[0]`).
     pub primary: &'a str,
@@ -59,7 +96,8 @@ pub struct RolloutSpec<'a> {
 /// Runs one episode in `env` with `policy`.
 pub fn run_rollout(env: &mut dyn Env, policy: &mut dyn EpisodePolicy, spec: &RolloutSpec<'_>) -> Result<Rollout> {
     let mut r = Rollout::default();
-    let mut obs = env.reset(&Reset::Init(spec.init))?;
+    let (mut obs, layout_seed) = reset_to(env, &spec.start)?;
+    r.layout_seed = layout_seed;
     let mut tracker = ApproachTracker::new(spec.rule);
     let start = env.object_pose(spec.primary)?;
     tracker.update(0, obs.ee_pos, start.pos);

@@ -2,7 +2,8 @@
 //! (rendering is geometry-bound on llvmpipe, so parallel scenes need processes). A thread keeps
 //! its worker while consecutive episodes belong to the same task (opening a scene costs seconds,
 //! a reset a fraction of one) and prefers jobs of the task it has open. The policy runs in this
-//! process, shared by the threads.
+//! process, shared by the threads. For sampled-layout episodes (`vla select`) the thread also
+//! keeps the open task's official layouts, to refuse look-alikes of them.
 //!
 //! Failures never stop the evaluation: an episode whose simulator, worker or policy raised is
 //! recorded with its error; after anything but a rejected input the worker is dropped and a
@@ -13,7 +14,9 @@ use super::phases::ApproachRule;
 use super::plan::{EpisodeKey, Job, Plan};
 use super::policy::PolicySource;
 use super::record::{EpisodeLog, EpisodeRecord};
-use super::rollout::{run_rollout, Rollout, RolloutSpec};
+use super::plan::Start;
+use super::rollout::{run_rollout, Rollout, RolloutSpec, StartSpec};
+use crate::layouts::{official_layouts, Layout};
 use super::video::{video_name, write_gif, FRAME_STRIDE};
 use indicatif::{ProgressBar, ProgressStyle};
 use sim::{Env, EnvOptions, RemoteEnv};
@@ -86,10 +89,14 @@ struct Shared<'a> {
     bar: ProgressBar,
 }
 
+/// A worker thread's open scene: the task index, its worker, and (once a sampled episode asked
+/// for them) the task's official layouts.
+type Slot = Option<(usize, RemoteEnv, Option<Vec<Layout>>)>;
+
 fn attempt(
     sh: &Shared<'_>,
     id: usize,
-    slot: &mut Option<(usize, RemoteEnv)>,
+    slot: &mut Slot,
     job: &Job,
     film: bool,
 ) -> Result<Rollout> {
@@ -98,7 +105,7 @@ fn attempt(
         // Reuse the worker process for the next task (the interpreter start and LIBERO imports
         // cost seconds); a worker that cannot reopen is replaced by a fresh one.
         let reopened = match slot.take() {
-            Some((_, mut env)) => match env.reopen(task.suite.as_str(), task.name, &sh.opts.env) {
+            Some((_, mut env, _)) => match env.reopen(task.suite.as_str(), task.name, &sh.opts.env) {
                 Ok(()) => Some(env),
                 Err(e) => {
                     tracing::warn!("worker {id}: reopening {} failed ({e}); starting a new worker", task.id());
@@ -116,15 +123,28 @@ fn attempt(
                 RemoteEnv::spawn(&sh.opts.worker_exe, &["sim-worker"], id, task.suite.as_str(), task.name, &sh.opts.env)?
             }
         };
-        *slot = Some((job.task, env));
+        *slot = Some((job.task, env, None));
     }
-    let Some((_, env)) = slot.as_mut() else {
+    let Some((_, env, official)) = slot.as_mut() else {
         return Err(EvalError::Plan("worker environment missing".into()));
     };
+    if job.start == Start::Sampled && official.is_none() {
+        *official = Some(official_layouts(env)?);
+    }
     let primary = env.info().primary_object().unwrap_or(task.primary_object).to_string();
     let mut policy = sh.source.episode(task, job.seed, job.episode)?;
+    let id = task.id();
+    let start = match job.start {
+        Start::Init(i) => StartSpec::Init(i),
+        Start::Sampled => StartSpec::Sampled {
+            seed: job.seed,
+            task: &id,
+            episode: job.episode,
+            official: official.as_deref().unwrap_or_default(),
+        },
+    };
     let spec = RolloutSpec {
-        init: job.init,
+        start,
         max_steps: job.max_steps,
         primary: &primary,
         rule: sh.opts.rule,
@@ -134,7 +154,7 @@ fn attempt(
 }
 
 fn worker(sh: &Shared<'_>, id: usize) -> Result<()> {
-    let mut slot: Option<(usize, RemoteEnv)> = None;
+    let mut slot: Slot = None;
     while !sh.abort.load(Ordering::Relaxed) {
         let Some(job) = take_job(&sh.queue, slot.as_ref().map(|s| s.0)) else { break };
         let task = sh.plan.tasks[job.task];
@@ -146,7 +166,8 @@ fn worker(sh: &Shared<'_>, id: usize) -> Result<()> {
             task: key.task.clone(),
             seed: job.seed,
             episode: job.episode,
-            init: job.init,
+            init: job.start.init(),
+            layout_seed: None,
             success: false,
             steps: 0,
             max_steps: job.max_steps,
@@ -173,6 +194,7 @@ fn worker(sh: &Shared<'_>, id: usize) -> Result<()> {
                 rec.policy_s = r.policy_s;
                 rec.env_s = r.env_s;
                 rec.queries = r.queries;
+                rec.layout_seed = r.layout_seed;
                 if film && !r.frames.is_empty() {
                     let dir = sh.opts.out.join("videos");
                     let name = video_name(task.name, job.seed, job.episode, r.success);
@@ -272,7 +294,7 @@ mod tests {
 
     #[test]
     fn threads_prefer_their_open_task() {
-        let j = |task, episode| Job { task, seed: 0, episode, init: episode, max_steps: 10 };
+        let j = |task, episode| Job { task, seed: 0, episode, start: Start::Init(episode), max_steps: 10 };
         let q = Mutex::new(VecDeque::from(vec![j(0, 0), j(1, 0), j(1, 1)]));
         assert_eq!(take_job(&q, Some(1)).map(|j| (j.task, j.episode)), Some((1, 0)));
         assert_eq!(take_job(&q, None).map(|j| (j.task, j.episode)), Some((0, 0)));

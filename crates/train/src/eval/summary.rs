@@ -243,7 +243,7 @@ pub fn summarize(
         manifest: manifest.clone(),
         seeds: plan.seeds.clone(),
         episodes_per_seed: plan.episodes,
-        init_states: "episode e of seed s starts from official init state perm_s[e], perm_s = Fisher-Yates shuffle of 0..50 by ChaCha8(seed s)".into(),
+        init_states: plan.describe_starts(),
         grouping: grouping.source.clone(),
         planned: tasks.iter().map(|t| t.planned).sum(),
         ran: tasks.iter().map(|t| t.ran).sum(),
@@ -378,7 +378,8 @@ mod tests {
             task: plan.key(j).task,
             seed: j.seed,
             episode: j.episode,
-            init: j.init,
+            init: j.start.init(),
+                layout_seed: None,
             success: o == Some(Outcome::Success),
             steps: 100,
             max_steps: j.max_steps,
@@ -425,6 +426,7 @@ mod tests {
             settle_steps: 10,
             approach_rule: Default::default(),
             action_execution: None,
+            starts: None,
         };
         let s = summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None);
         assert_eq!((s.planned, s.ran, s.failed, s.missing), (16, 12, 2, 2));
