@@ -1,5 +1,6 @@
 //! The run directory: resolved config, tokenizer, normalization stats, `metrics.jsonl`, and
-//! checkpoints `ckpt-<step>/` with a `last` pointer. Everything is written to a temporary name and
+//! checkpoints `ckpt-<step>/` with a `last` pointer (and a `best` one once `vla select` ran;
+//! training never deletes the checkpoint `best` names). Everything is written to a temporary name and
 //! renamed, so a killed run never leaves a half-written checkpoint or loses the last good one.
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -28,39 +29,55 @@ pub fn ckpt_name(step: usize) -> String {
     format!("ckpt-{step:08}")
 }
 
+/// The pointer files of a run directory: the newest checkpoint, and the one `vla select` chose.
+pub const POINTERS: [&str; 2] = ["last", "best"];
+
+/// Writes pointer file `name` (`last` or `best`) of `run` to name `ckpt-<step>`, atomically.
+pub fn write_pointer(run: &Path, name: &str, step: usize) -> Result<()> {
+    write_atomic(&run.join(name), ckpt_name(step).as_bytes())
+}
+
+/// The checkpoint directory name a pointer file holds, if it exists.
+fn pointer_target(f: &Path) -> Option<String> {
+    std::fs::read_to_string(f).ok().map(|s| s.trim().to_string()).filter(|s| !s.is_empty())
+}
+
 /// Resolves a checkpoint argument: a checkpoint directory, a run directory (its `last`), or a
-/// `.../last` pointer file.
+/// `.../last` or `.../best` pointer file.
 pub fn resolve_checkpoint(p: &Path) -> Result<PathBuf> {
-    let read_last = |f: &Path| -> Result<PathBuf> {
+    let read_pointer = |f: &Path| -> Result<PathBuf> {
         let name = std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
         let dir = f.parent().unwrap_or(Path::new(".")).join(name.trim());
         anyhow::ensure!(dir.is_dir(), "{} points at {}, which does not exist", f.display(), dir.display());
         Ok(dir)
     };
-    if p.is_file() && p.file_name().is_some_and(|n| n == "last") {
-        return read_last(p);
+    if p.is_file() && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| POINTERS.contains(&n)) {
+        return read_pointer(p);
     }
     if p.join("last").is_file() {
-        return read_last(&p.join("last"));
+        return read_pointer(&p.join("last"));
     }
     if p.join("model.safetensors").is_file() {
         return Ok(p.to_path_buf());
     }
-    anyhow::bail!("{} is neither a checkpoint directory (with model.safetensors), a run directory with a `last` pointer, nor a `last` file", p.display())
+    anyhow::bail!("{} is neither a checkpoint directory (with model.safetensors), a run directory with a `last` pointer, nor a `last` or `best` file", p.display())
 }
 
 /// Publishes a fully written checkpoint directory: `tmp_dir` is renamed to `ckpt-<step>` and
-/// `last` is rewritten to point at it. Older checkpoints beyond `keep` are removed.
+/// `last` is rewritten to point at it. Older checkpoints beyond `keep` are removed, except the
+/// one `best` points at.
 pub fn publish_checkpoint(run: &Path, tmp_dir: &Path, step: usize, keep: usize) -> Result<PathBuf> {
     let final_dir = run.join(ckpt_name(step));
     if final_dir.exists() {
         std::fs::remove_dir_all(&final_dir).with_context(|| format!("replacing {}", final_dir.display()))?;
     }
     std::fs::rename(tmp_dir, &final_dir).with_context(|| format!("renaming {} to {}", tmp_dir.display(), final_dir.display()))?;
-    write_atomic(&run.join("last"), ckpt_name(step).as_bytes())?;
+    write_pointer(run, "last", step)?;
+    let best = pointer_target(&run.join("best"));
     let mut old: Vec<PathBuf> = std::fs::read_dir(run)?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_dir() && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ckpt-")))
+        .filter(|p| best.as_deref().is_none_or(|b| p.file_name().is_none_or(|n| n != b)))
         .collect();
     old.sort();
     while old.len() > keep {
@@ -124,6 +141,22 @@ mod tests {
         assert!(!d.path().join(ckpt_name(10)).exists());
         assert!(d.path().join(ckpt_name(20)).exists());
         assert!(resolve_checkpoint(&d.path().join("nope")).is_err());
+        // `best` resolves like `last`, and training keeps the checkpoint it names.
+        write_pointer(d.path(), "best", 20).unwrap();
+        assert!(resolve_checkpoint(&d.path().join("best")).unwrap().ends_with(ckpt_name(20)));
+        assert_eq!(std::fs::read_to_string(d.path().join("best")).unwrap(), ckpt_name(20), "same format as last");
+        for step in [40, 50] {
+            let tmp = d.path().join(".tmp-ckpt");
+            std::fs::create_dir_all(&tmp).unwrap();
+            std::fs::write(tmp.join("model.safetensors"), b"x").unwrap();
+            publish_checkpoint(d.path(), &tmp, step, 2).unwrap();
+        }
+        assert!(d.path().join(ckpt_name(20)).exists(), "best is kept");
+        assert!(!d.path().join(ckpt_name(30)).exists());
+        assert!(d.path().join(ckpt_name(40)).exists() && d.path().join(ckpt_name(50)).exists());
+        // A pointer at a missing checkpoint says so.
+        std::fs::write(d.path().join("best"), ckpt_name(30)).unwrap();
+        assert!(resolve_checkpoint(&d.path().join("best")).unwrap_err().to_string().contains("does not exist"));
     }
 
     #[test]
