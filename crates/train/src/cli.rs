@@ -26,6 +26,8 @@ enum Cmd {
     Train(crate::cmd::train::Args),
     /// Evaluate a policy closed-loop in LIBERO with the phase-wise failure analysis (resumable).
     Eval(crate::cmd::eval::Args),
+    /// Pick a run's best checkpoint by sampled-layout rollouts; writes RUN/best (resumable).
+    Select(crate::cmd::select::Args),
     /// Compare two evaluations: relative risk per phase (paper Eq. 5-6, Table 3) and Fig. 1.
     Compare(crate::cmd::compare::Args),
     /// Benchmark: loader batches/s vs training steps/s, and peak memory.
@@ -49,6 +51,7 @@ fn dispatch(cli: Cli) -> ExitCode {
         Cmd::ExpertCheck(a) => crate::cmd::expert_check::run(a),
         Cmd::Train(a) => crate::cmd::train::run(a),
         Cmd::Eval(a) => crate::cmd::eval::run(a),
+        Cmd::Select(a) => crate::cmd::select::run(a),
         Cmd::Compare(a) => crate::cmd::compare::run(a),
         Cmd::BenchLoader(a) => crate::cmd::bench_loader::run(a),
         Cmd::SimWorker => sim::serve_stdio().map_err(anyhow::Error::from),

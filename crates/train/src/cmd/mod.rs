@@ -6,5 +6,6 @@ pub mod datagen;
 pub mod eval;
 pub mod expert_check;
 pub mod inspect;
+pub mod select;
 pub mod sim_check;
 pub mod train;

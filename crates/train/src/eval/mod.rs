@@ -9,6 +9,7 @@
 //! - [`compare`]: relative risk per phase (Eq. 5) and its geometric mean (Eq. 6), Fig. 1.
 //! - [`plot`], [`video`]: PNG bar charts and GIF rollouts.
 //! - [`driver`]: one evaluation end to end on an output directory (what `vla eval` runs).
+//! - [`selection`]: checkpoint selection by sampled-layout rollouts (`vla select`): rows, best, table.
 pub mod chunking;
 pub mod compare;
 pub mod driver;
@@ -21,6 +22,7 @@ pub mod policy;
 pub mod record;
 pub mod rollout;
 pub mod runner;
+pub mod selection;
 pub mod stats;
 pub mod summary;
 pub mod video;

@@ -1,0 +1,228 @@
+//! `vla select`: checkpoint selection by rollouts (issue 14; robomimic §5, LIBERO's best of
+//! periodic evaluations). Evaluates a run's `ckpt-<step>/` checkpoints closed loop on a few
+//! episodes per task that start from freshly sampled layouts — never from the 50 official init
+//! states, which stay held out for the reported `vla eval` — and writes the best one's name to
+//! the run's `best` pointer (same format as `last`; `vla eval --checkpoint RUN/best`).
+//!
+//! `vla select --run runs/full [--last 3] [--episodes 5] [--tasks core:1,4] [--workers 2]`
+//!
+//! Every checkpoint sees the same layouts (`eval::plan::layout_seed`), a paired comparison.
+//! Each checkpoint's episodes go to `RUN/selection/ckpt-<step>/` through the evaluation driver
+//! (`episodes.jsonl`, appended as they finish; a rerun skips recorded episodes and refuses other
+//! settings); `RUN/selection.json` and `RUN/selection.md` (printed) hold the table. The best has
+//! the highest mean success over tasks, ties to the later checkpoint (`eval/selection.rs`).
+//! Render mode and size and chunk execution follow each checkpoint like `vla eval`'s do.
+use crate::cmd::eval::defaults;
+use crate::eval::groups::Grouping;
+use crate::eval::phases::ApproachRule;
+use crate::eval::plan::{Plan, StepLimit};
+use crate::eval::policy::PolicySource;
+use crate::eval::record::{EpisodeLog, Manifest};
+use crate::eval::runner::RunOptions;
+use crate::eval::selection::{pick_best, CheckpointResult, Selection, SELECTION_VERSION, TIE_RULE};
+use crate::eval::vla_policy::instruction_mode;
+use crate::eval::{evaluate, EvalSettings};
+use crate::rundir::{ckpt_name, write_atomic, write_json, write_pointer};
+use anyhow::{bail, Context, Result};
+use data::task_set::parse_task_set;
+use sim::EnvOptions;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Run directory (`train.out`) holding `ckpt-<step>/` checkpoints.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Only the N newest checkpoints (default: every one present).
+    #[arg(long)]
+    pub last: Option<usize>,
+    /// Sampled-layout episodes per task and checkpoint.
+    #[arg(long, default_value_t = 5)]
+    pub episodes: usize,
+    /// Tasks (default: the run's training tasks, `data.tasks`, else its `[eval] tasks`).
+    #[arg(long)]
+    pub tasks: Option<String>,
+    /// Seed of the layout seeds (the same layouts for every checkpoint).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Simulator worker processes (default: the checkpoint's `[eval] workers`, 2).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Policy steps per episode: a number or `libero` (default: the checkpoint's `[eval] max_steps`).
+    #[arg(long)]
+    pub max_steps: Option<String>,
+    /// Fast rendering (default: as the checkpoint's `[eval]` / training data, like `vla eval`).
+    #[arg(long, conflicts_with = "no_fast_render")]
+    pub fast_render: bool,
+    #[arg(long)]
+    pub no_fast_render: bool,
+    /// Simulator render size (default as `vla eval`: `[eval] image_size`, the data's frame size).
+    #[arg(long)]
+    pub image_size: Option<usize>,
+    /// Chunk execution, as `vla eval` (default: the checkpoint's `[eval]` keys).
+    #[arg(long, conflicts_with = "ensemble")]
+    pub action_horizon: Option<usize>,
+    #[arg(long)]
+    pub ensemble: bool,
+    #[arg(long, allow_hyphen_values = true)]
+    pub ensemble_decay: Option<f64>,
+    /// Run again the episodes an earlier run recorded as errors.
+    #[arg(long)]
+    pub retry_errors: bool,
+    /// Inference threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// `ckpt-<step>/` directories with weights, by step; the newest `last` of them when given.
+pub fn list_checkpoints(run: &Path, last: Option<usize>) -> Result<Vec<(usize, PathBuf)>> {
+    let mut out: Vec<(usize, PathBuf)> = std::fs::read_dir(run)
+        .with_context(|| format!("reading run directory {}", run.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("model.safetensors").is_file())
+        .filter_map(|p| {
+            let step = p.file_name()?.to_str()?.strip_prefix("ckpt-")?.parse::<usize>().ok()?;
+            Some((step, p))
+        })
+        .collect();
+    out.sort();
+    if let Some(n) = last {
+        out.drain(..out.len().saturating_sub(n));
+    }
+    Ok(out)
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let threads = model::configure_threads(a.threads, Some(1));
+    if a.last == Some(0) {
+        bail!("--last must be at least 1");
+    }
+    let ckpts = list_checkpoints(&a.run, a.last)?;
+    let Some((_, newest)) = ckpts.last() else {
+        bail!("{} holds no checkpoint directories (ckpt-<step>/ with model.safetensors)", a.run.display());
+    };
+    let newest_run = crate::trainer::checkpoint::read_policy_files(newest)?.run_config;
+    let tasks = match &a.tasks {
+        Some(t) => parse_task_set(t).context("--tasks")?,
+        None => parse_task_set(&newest_run.data.tasks)
+            .or_else(|_| parse_task_set(&newest_run.eval.tasks))
+            .context("the run's data.tasks / eval.tasks (give --tasks)")?,
+    };
+    let step_limit = match &a.max_steps {
+        Some(s) => StepLimit::parse(s)?,
+        None => StepLimit::Fixed(newest_run.eval.max_steps),
+    };
+    let plan = Plan::sampled(tasks.clone(), vec![a.seed], a.episodes, step_limit)?;
+    let workers = a.workers.unwrap_or(newest_run.eval.workers);
+    if workers == 0 {
+        bail!("--workers must be at least 1");
+    }
+    tracing::info!(
+        "selecting among {} checkpoints of {} on {} tasks x {} sampled-layout episodes",
+        ckpts.len(),
+        a.run.display(),
+        tasks.len(),
+        a.episodes
+    );
+    let mut rows = Vec::new();
+    for (step, dir) in &ckpts {
+        let run = crate::trainer::checkpoint::read_policy_files(dir)?.run_config;
+        let (fast_render, render_size) =
+            defaults::render_for(Some(&run), defaults::fast_render_flag(a.fast_render, a.no_fast_render), a.image_size);
+        let (source, exec) =
+            defaults::load_policy(dir, &tasks, &run.eval, a.action_horizon, a.ensemble, a.ensemble_decay)?;
+        tracing::info!("checkpoint {} ({}, {threads} inference threads)", dir.display(), exec.describe());
+        let env = EnvOptions { image_size: render_size, wrist: source.needs_wrist(), fast_render, ..Default::default() };
+        let rule = ApproachRule::default();
+        let out = a.run.join("selection").join(ckpt_name(*step));
+        let manifest = Manifest {
+            policy: "vla".into(),
+            checkpoint: Some(std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone()).display().to_string()),
+            instructions: Some(instruction_mode(&run).to_string()),
+            step_limit: step_limit.to_string(),
+            render_size,
+            fast_render,
+            settle_steps: env.settle_steps,
+            approach_rule: rule,
+            action_execution: Some(exec),
+            starts: Some(format!("sampled (seed {})", a.seed)),
+        };
+        let settings = EvalSettings {
+            plan: plan.clone(),
+            run: RunOptions {
+                worker_exe: std::env::current_exe().context("locating the vla executable")?,
+                workers,
+                env,
+                rule,
+                save_video: 0,
+                out: out.clone(),
+            },
+            manifest,
+            retry_errors: a.retry_errors,
+        };
+        let r = evaluate(&settings, &source, &Grouping::for_checkpoint(dir, &run))?;
+        let records: Vec<_> = EpisodeLog::open(&out.join("episodes.jsonl"))?.records().into_values().collect();
+        let row = CheckpointResult::from_summary(*step, &ckpt_name(*step), &r.summary, &records);
+        println!(
+            "step {step}: {} new episodes, {} already recorded; mean success {}%",
+            r.report.new_episodes,
+            r.skipped,
+            crate::eval::summary::pct(row.mean_success)
+        );
+        rows.push(row);
+    }
+    let incomplete: usize = rows.iter().map(|r| r.failed + r.missing).sum();
+    let best = pick_best(&rows);
+    let sel = Selection {
+        version: SELECTION_VERSION,
+        run: a.run.display().to_string(),
+        tasks: tasks.iter().map(|t| t.id()).collect(),
+        episodes: a.episodes,
+        seed: a.seed,
+        step_limit: step_limit.to_string(),
+        starts: plan.describe_starts(),
+        rule: TIE_RULE.into(),
+        checkpoints: rows,
+        best: if incomplete == 0 { best } else { None },
+    };
+    write_json(&a.run.join("selection.json"), &sel)?;
+    let md = sel.to_markdown();
+    write_atomic(&a.run.join("selection.md"), md.as_bytes())?;
+    println!("{md}");
+    if incomplete > 0 {
+        bail!(
+            "{incomplete} planned episodes did not run (see {}); `best` not written. Rerun with --retry-errors",
+            a.run.join("selection").display()
+        );
+    }
+    match sel.best {
+        Some(step) => {
+            write_pointer(&a.run, "best", step)?;
+            println!("wrote {} -> {} (vla eval --checkpoint {})", a.run.join("best").display(), ckpt_name(step), a.run.join("best").display());
+        }
+        None => bail!("no checkpoint finished an episode; `best` not written"),
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checkpoints_are_listed_by_step_and_cut_to_the_last_n() {
+        let d = tempfile::tempdir().unwrap();
+        for s in [300, 100, 2000] {
+            let c = d.path().join(ckpt_name(s));
+            std::fs::create_dir_all(&c).unwrap();
+            std::fs::write(c.join("model.safetensors"), b"x").unwrap();
+        }
+        std::fs::create_dir_all(d.path().join("ckpt-00000050")).unwrap(); // no weights
+        std::fs::create_dir_all(d.path().join("selection")).unwrap();
+        let steps = |l| list_checkpoints(d.path(), l).unwrap().into_iter().map(|c| c.0).collect::<Vec<_>>();
+        assert_eq!(steps(None), vec![100, 300, 2000]);
+        assert_eq!(steps(Some(2)), vec![300, 2000]);
+        assert_eq!(steps(Some(9)), vec![100, 300, 2000]);
+        assert!(list_checkpoints(&d.path().join("nope"), None).is_err());
+    }
+}
