@@ -7,5 +7,6 @@ pub mod eval;
 pub mod expert_check;
 pub mod inspect;
 pub mod plot;
+pub mod select;
 pub mod sim_check;
 pub mod train;
