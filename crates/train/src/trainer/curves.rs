@@ -70,7 +70,8 @@ pub fn parse_metrics(text: &str) -> Result<Curves, CurvesError> {
 /// Parses a checkpoint selection table into (checkpoint step, success in %) sorted by step.
 ///
 /// Expected shape: `{"checkpoints": [{"step": 4000, "success": 0.45, ...}, ...]}` (or the bare
-/// array), with `success` (or `success_rate`) a fraction in [0, 1]. Entries without a success
+/// array), with `mean_success` (what `vla select` writes; or `success` / `success_rate`) a
+/// fraction in [0, 1]. Entries without a success
 /// figure (e.g. not evaluated yet) are skipped.
 pub fn parse_selection(text: &str) -> Result<Series, CurvesError> {
     let v: Value = serde_json::from_str(text).map_err(|e| CurvesError::Selection(e.to_string()))?;
@@ -85,7 +86,7 @@ pub fn parse_selection(text: &str) -> Result<Series, CurvesError> {
     let mut out = Vec::new();
     for (i, r) in rows.iter().enumerate() {
         let step = r.get("step").and_then(Value::as_u64).ok_or_else(|| CurvesError::Selection(format!("entry {i} has no integer \"step\"")))?;
-        let Some(s) = ["success", "success_rate"].iter().find_map(|k| r.get(*k).and_then(Value::as_f64)) else { continue };
+        let Some(s) = ["mean_success", "success", "success_rate"].iter().find_map(|k| r.get(*k).and_then(Value::as_f64)) else { continue };
         if !(0.0..=1.0).contains(&s) {
             return Err(CurvesError::Selection(format!("entry {i} (step {step}): success {s} is not a fraction in [0, 1]")));
         }
@@ -131,6 +132,8 @@ mod tests {
         let s = parse_selection("{\"checkpoints\":[{\"step\":8,\"success\":0.5},{\"step\":4,\"success_rate\":0.25},{\"step\":12}]}").unwrap();
         assert_eq!(s, [(4, 25.0), (8, 50.0)]);
         assert_eq!(parse_selection("[{\"step\":1,\"success\":1.0}]").unwrap(), [(1, 100.0)]);
+        // The shape `vla select` writes (eval/selection.rs).
+        assert_eq!(parse_selection("{\"checkpoints\":[{\"step\":2,\"mean_success\":0.75}]}").unwrap(), [(2, 75.0)]);
         assert!(parse_selection("{\"checkpoints\":[{\"step\":1,\"success\":45}]}").unwrap_err().to_string().contains("fraction"));
         assert!(parse_selection("{\"rows\":[]}").is_err());
         assert!(parse_selection("{").is_err());
