@@ -103,7 +103,7 @@ fn select_picks_a_best_checkpoint_from_sampled_layouts_and_resumes() {
     assert_eq!(e["manifest"]["fast_render"], true);
     assert!(e["manifest"].get("starts").is_none(), "the reported evaluation uses official init states");
     let r: serde_json::Value =
-        serde_json::from_str(std::fs::read_to_string(out.join("episodes.jsonl")).unwrap().trim()).unwrap();
+        serde_json::from_str(std::fs::read_to_string(out.join("episodes.jsonl")).unwrap().lines().next().unwrap()).unwrap();
     assert!(r["init"].is_u64() && r.get("layout_seed").is_none(), "{r}");
     // --no-fast-render forces the other mode (and so needs another --out).
     let o = vla(&["eval", "--checkpoint", &s(&run.join("best")), "--out", &s(&out), "--no-fast-render"]);
