@@ -7,10 +7,12 @@
 //! - [`waypoint`]: the shared state machine ([`waypoint::Scripted`]) and the [`waypoint::Skill`] trait.
 //! - [`pick_place`], [`push`], [`rack`]: the skills. [`registry`]: task → skill and parameters.
 //! - [`noise`]: seeded variation, so every seed gives a different demonstration.
+//! - [`dart`]: DART noise injection (executed action = label + noise) for `vla datagen --dart`.
 //!
 //! [`expert_for`] builds the expert of a task; [`run_episode`] runs it from a reset and judges the
 //! final state.
 pub mod controller;
+pub mod dart;
 pub mod noise;
 pub mod pick_place;
 pub mod push;

@@ -69,6 +69,12 @@ pub struct Args {
     /// official init state's.
     #[arg(long, default_value_t = 0.002)]
     pub official_tolerance: f64,
+    /// DART noise injection: the simulator executes the expert's action plus Gaussian noise of
+    /// this standard deviation (action units, 1 = 5 cm per step) on the translation, the demo
+    /// records the expert's clean action, so it shows corrections from off-path states
+    /// (`sim::expert::dart`). 0 = off. Recorded per demo as the `dart_sigma` attribute.
+    #[arg(long, default_value_t = 0.0)]
+    pub dart: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -183,6 +189,7 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
             break;
         }
         let action = expert.act(env, &obs)?;
+        let executed = sim::expert::dart::perturb(action, expert.phase(), a.dart, &mut rng);
         d.states.push(env.get_state()?);
         d.agentview.push(image_of(&obs)?);
         if !a.no_wrist {
@@ -193,8 +200,8 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
         d.gripper_states.push(obs.gripper_qpos);
         d.joint_states.push(obs.joint_pos);
         d.ee_states.push(obs.ee_state());
-        d.actions.push(action.map(f64::from));
-        let out = env.step(&action)?;
+        d.actions.push(action.map(f64::from)); // the label: the expert's clean action
+        let out = env.step(&executed)?;
         d.rewards.push(u8::from(out.reward > 0.0));
         d.dones.push(0);
         obs = out.obs;
@@ -230,6 +237,9 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
         d.extra.insert("nearest_official_init_m".into(), AttrValue::Float(nearest));
     }
     d.extra.insert("expert".into(), AttrValue::Text(format!("sim::expert/{}", task.name)));
+    if a.dart > 0.0 {
+        d.extra.insert("dart_sigma".into(), AttrValue::Float(a.dart));
+    }
     Ok(Attempt::Kept(Box::new(d)))
 }
 
@@ -261,6 +271,9 @@ pub fn run(a: Args) -> Result<()> {
             DemoCount::All => bail!("--counts all has no meaning for datagen ({}): give a number", t.id()),
         })
         .collect::<Result<_>>()?;
+    if !(a.dart.is_finite() && (0.0..=1.0).contains(&a.dart)) {
+        bail!("--dart {} must be a standard deviation in action units between 0 and 1 (e.g. 0.2)", a.dart);
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let exe = std::env::current_exe().context("locating the vla executable")?;
     let opts = EnvOptions { image_size: a.image_size, wrist: !a.no_wrist, fast_render: a.fast_render, ..Default::default() };
@@ -366,7 +379,7 @@ pub fn run(a: Args) -> Result<()> {
     println!("{made} new demos in {secs:.0} s ({:.1} demos/hour) with {} workers", made as f64 * 3600.0 / secs.max(1e-9), a.workers);
     crate::rundir::write_json(&a.out.join("datagen-last-run.json"), &serde_json::json!({
         "tasks": tallies, "new_demos": made, "seconds": secs, "workers": a.workers, "seed": a.seed,
-        "image_size": a.image_size, "fast_render": a.fast_render, "wrist": !a.no_wrist,
+        "image_size": a.image_size, "fast_render": a.fast_render, "wrist": !a.no_wrist, "dart_sigma": a.dart,
     }))?;
     Ok(())
 }

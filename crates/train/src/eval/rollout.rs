@@ -113,6 +113,7 @@ pub fn run_rollout(env: &mut dyn Env, policy: &mut dyn EpisodePolicy, spec: &Rol
         r.policy_s += (t1 - t0).as_secs_f64();
         r.env_s += t1.elapsed().as_secs_f64();
         tracker.update(t, out.obs.ee_pos, pose.pos);
+        tracing::debug!(step = t, action = ?action, ee = ?out.obs.ee_pos, fingers = ?out.obs.gripper_qpos, object = ?pose.pos, "rollout step");
         r.steps = t;
         obs = out.obs;
         let last = out.done || t == spec.max_steps;

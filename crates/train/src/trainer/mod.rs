@@ -185,10 +185,13 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
         // (it is past the last checkpoint) and logs it again.
         if let Some(v) = validation.as_ref().filter(|_| validate::is_val_step(step, total, cfg.train.val_every, cfg.train.checkpoint_every)) {
             let t = Instant::now();
-            let sc = model::in_pool(|| v.score(&s.set, &s.text, &at, &s.files.model_config, &loader_opts, vla))?;
+            let (sc, pos) = model::in_pool(|| v.score(&s.set, &s.text, &at, &s.files.model_config, &loader_opts, vla))?;
             tracing::info!("step {step}: val_loss {:.4} val_action_token_accuracy {:.3} ({} frames, {:.1} s)", sc.loss, sc.accuracy, sc.samples, t.elapsed().as_secs_f64());
+            let r3 = |v: Vec<f64>| v.into_iter().map(|x| (x * 1000.0).round() / 1000.0).collect::<Vec<_>>();
             metrics.log(&serde_json::json!({
                 "step": step, "val_loss": sc.loss, "val_action_token_accuracy": sc.accuracy, "val_samples": sc.samples,
+                "val_accuracy_by_dim": r3(pos.accuracy_by_dim()), "val_bin_error_by_dim": r3(pos.bin_error_by_dim()),
+                "val_accuracy_by_step": r3(pos.accuracy_by_step()), "val_bin_error_by_step": r3(pos.bin_error_by_step()),
             }))?;
             window_t += t.elapsed(); // samples/s counts training only
         }
