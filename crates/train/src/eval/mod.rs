@@ -7,13 +7,14 @@
 //! - [`runner`]: episodes in parallel simulator worker processes, resumable via [`record`].
 //! - [`summary`], [`groups`], [`stats`]: per-task and head/tail figures (Eq. 3-4, Wilson CIs).
 //! - [`compare`]: relative risk per phase (Eq. 5) and its geometric mean (Eq. 6), Fig. 1.
-//! - [`plot`], [`video`]: PNG bar charts and GIF rollouts.
+//! - [`plot`], [`grouped`], [`video`]: PNG bar charts (one or several series per task) and GIF rollouts.
 //! - [`driver`]: one evaluation end to end on an output directory (what `vla eval` runs).
 //! - [`selection`]: checkpoint selection by sampled-layout rollouts (`vla select`): rows, best, table.
 pub mod chunking;
 pub mod compare;
 pub mod driver;
 pub mod error;
+pub mod grouped;
 pub mod groups;
 pub mod phases;
 pub mod plan;

@@ -1,5 +1,7 @@
 //! Bar charts as PNG: per-task success rates with their 95% intervals (`success.png`) and the
-//! relative degradation of Fig. 1 (`degradation.png`), head and tail tasks in two colours.
+//! relative degradation of Fig. 1 (`degradation.png`), head and tail tasks in two colours;
+//! `grouped` draws several series per task (`vla report`'s Fig. 1, 2 and 4), on the same
+//! `render_png` boilerplate.
 //!
 //! Drawn with `plotters` on its bitmap backend; text goes through `ab_glyph` with a TrueType font
 //! from the system (`VLA_FONT`, else DejaVu Sans from Debian's `fonts-dejavu-core`, which
@@ -66,20 +68,33 @@ fn plot_err(path: &Path) -> impl Fn(String) -> EvalError + '_ {
 
 /// Draws `bars` into `path` (PNG, written to a temporary name and renamed).
 pub fn bar_chart(path: &Path, title: &str, y_label: &str, bars: &[Bar], y_range: (f64, f64)) -> Result<()> {
-    let fail = plot_err(path);
     if bars.is_empty() {
-        return Err(fail("nothing to plot".into()));
+        return Err(plot_err(path)("nothing to plot".into()));
     }
-    let (w, h) = ((90 * bars.len() as u32 + 180).max(640), 480u32);
+    let size = ((90 * bars.len() as u32 + 180).max(640), 480u32);
+    render_png(path, size, |root, text| {
+        if text {
+            draw_labelled(root, title, y_label, bars, y_range)
+        } else {
+            draw_plain(root, bars, y_range)
+        }
+    })
+}
+
+/// The boilerplate every chart shares: a white `w` x `h` bitmap, `draw(area, text)` (`text`:
+/// a font is registered, so labels can be drawn), saved as PNG to a temporary name and renamed
+/// to `path`.
+pub(crate) fn render_png(
+    path: &Path,
+    (w, h): (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>, bool) -> DrawResult,
+) -> Result<()> {
+    let fail = plot_err(path);
     let mut buf = vec![0u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
-        if font_ready() {
-            draw_labelled(&root, title, y_label, bars, y_range).map_err(|e| fail(e.to_string()))?;
-        } else {
-            draw_plain(&root, bars, y_range).map_err(|e| fail(e.to_string()))?;
-        }
+        draw(&root, font_ready()).map_err(|e| fail(e.to_string()))?;
         root.present().map_err(|e| fail(e.to_string()))?;
     }
     let tmp = path.with_extension("png.tmp");
@@ -88,7 +103,7 @@ pub fn bar_chart(path: &Path, title: &str, y_label: &str, bars: &[Bar], y_range:
     std::fs::rename(&tmp, path).map_err(EvalError::io(path))
 }
 
-type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
+pub(crate) type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
 
 fn draw_labelled(
     root: &DrawingArea<BitMapBackend<'_>, Shift>,

@@ -1,7 +1,8 @@
 //! Closed-loop statistics of the paper's phase-wise failure analysis (§III-D): per-task counts
 //! n_appr / n_exec / n_succ, p_appr (Eq. 3), p_exec (Eq. 4), success rates with a Wilson 95%
-//! interval, relative risk per task (Eq. 5) and its geometric mean over the tail tasks (Eq. 6).
-//! All pure functions.
+//! interval, relative risk per task (Eq. 5) and its geometric mean over the tail tasks (Eq. 6);
+//! for `vla report`'s verdicts also 95% intervals of a risk ratio (Katz), of Eq. 6 and of a
+//! difference of two success rates (Newcombe). All pure functions.
 use serde::{Deserialize, Serialize};
 
 /// How one rollout ended, in the paper's two phases.
@@ -57,12 +58,15 @@ fn ratio(a: usize, b: usize) -> Option<f64> {
     (b > 0).then(|| a as f64 / b as f64)
 }
 
+/// The standard normal 97.5% quantile.
+const Z95: f64 = 1.959_963_984_540_054;
+
 /// Wilson score interval for a binomial proportion at 95% (z = 1.96).
 pub fn wilson_95(successes: usize, n: usize) -> (f64, f64) {
     if n == 0 {
         return (0.0, 1.0);
     }
-    let z = 1.959_963_984_540_054_f64;
+    let z = Z95;
     let (n, p) = (n as f64, successes as f64 / n as f64);
     let denom = 1.0 + z * z / n;
     let centre = (p + z * z / (2.0 * n)) / denom;
@@ -103,8 +107,9 @@ pub struct RelativeRisk {
     pub corrected: bool,
 }
 
-/// (failures, trials) of a phase.
-fn phase_counts(c: &PhaseCounts, phase: Phase) -> (usize, usize) {
+/// (failures, trials) of a phase: (n_appr, N) for the approach, (n_exec, n_exec + n_succ) for
+/// the execution.
+pub fn phase_counts(c: &PhaseCounts, phase: Phase) -> (usize, usize) {
     match phase {
         Phase::Approach => (c.n_appr, c.total()),
         Phase::Execution => (c.n_exec, c.n_exec + c.n_succ),
@@ -120,6 +125,12 @@ fn phase_counts(c: &PhaseCounts, phase: Phase) -> (usize, usize) {
 pub fn relative_risk(exposed: &PhaseCounts, reference: &PhaseCounts, phase: Phase) -> Option<RelativeRisk> {
     let (fe, ne) = phase_counts(exposed, phase);
     let (fr, nr) = phase_counts(reference, phase);
+    risk_ratio(fe, ne, fr, nr).map(|r| r.0)
+}
+
+/// `relative_risk` on raw (failures, trials) of both groups, with the variance of ln RR by
+/// Katz's method, 1/a − 1/n₁ + 1/c − 1/n₂, on the same (corrected) counts.
+pub fn risk_ratio(fe: usize, ne: usize, fr: usize, nr: usize) -> Option<(RelativeRisk, f64)> {
     if ne == 0 || nr == 0 {
         return None;
     }
@@ -129,7 +140,38 @@ pub fn relative_risk(exposed: &PhaseCounts, reference: &PhaseCounts, phase: Phas
     } else {
         (fe as f64, ne as f64, fr as f64, nr as f64)
     };
-    Some(RelativeRisk { rr: (fe / ne) / (fr / nr), corrected: zero })
+    let var_ln = 1.0 / fe - 1.0 / ne + 1.0 / fr - 1.0 / nr;
+    Some((RelativeRisk { rr: (fe / ne) / (fr / nr), corrected: zero }, var_ln.max(0.0)))
+}
+
+/// The 95% interval of a ratio whose logarithm has variance `var_ln` (normal on the log scale).
+pub fn log_normal_95(ratio: f64, var_ln: f64) -> (f64, f64) {
+    let h = Z95 * var_ln.sqrt();
+    (ratio * (-h).exp(), ratio * h.exp())
+}
+
+/// Eq. 6 with a 95% interval: the geometric mean of per-task risk ratios, each given with the
+/// variance of its logarithm (`risk_ratio`). ln GM is the mean of the ln RRs; taking the tasks
+/// as independent, Var(ln GM) = Σ Var(ln RRᵢ) / k².
+pub fn geometric_mean_95(rrs: &[(f64, f64)]) -> Option<(f64, (f64, f64))> {
+    let gm = geometric_mean(&rrs.iter().map(|r| r.0).collect::<Vec<_>>())?;
+    let k = rrs.len() as f64;
+    let var = rrs.iter().map(|r| r.1).sum::<f64>() / (k * k);
+    Some((gm, log_normal_95(gm, var)))
+}
+
+/// The 95% interval of p₁ − p₂ for two independent binomial proportions (Newcombe's hybrid
+/// score method, built from the two Wilson intervals). `None` when a group has no trials.
+pub fn difference_95(s1: usize, n1: usize, s2: usize, n2: usize) -> Option<(f64, (f64, f64))> {
+    if n1 == 0 || n2 == 0 {
+        return None;
+    }
+    let (p1, p2) = (s1 as f64 / n1 as f64, s2 as f64 / n2 as f64);
+    let ((l1, u1), (l2, u2)) = (wilson_95(s1, n1), wilson_95(s2, n2));
+    let d = p1 - p2;
+    let lo = d - ((p1 - l1).powi(2) + (u2 - p2).powi(2)).sqrt();
+    let hi = d + ((u1 - p1).powi(2) + (p2 - l2).powi(2)).sqrt();
+    Some((d, (lo, hi)))
 }
 
 /// Eq. 6: geometric mean of per-task relative risks.
@@ -229,6 +271,27 @@ mod tests {
         let c = counts(29, 48, 13);
         assert!((c.p_exec_share().unwrap() - 48.0 / 90.0).abs() < 1e-12);
         assert!((c.p_exec().unwrap() - eq4(29.0 / 90.0, 48.0 / 90.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn katz_interval_geometric_mean_interval_and_newcombe_difference() {
+        // 20/100 vs 10/100: RR 2, Var ln RR = 1/20 - 1/100 + 1/10 - 1/100 = 0.13.
+        let (rr, v) = risk_ratio(20, 100, 10, 100).unwrap();
+        assert!(!rr.corrected && (rr.rr - 2.0).abs() < 1e-12 && (v - 0.13).abs() < 1e-12);
+        let (lo, hi) = log_normal_95(rr.rr, v);
+        assert!((lo - 0.9866).abs() < 1e-3 && (hi - 4.0545).abs() < 1e-3, "{lo} {hi}");
+        // The same counts as relative_risk, corrected on a zero.
+        let (rz, _) = risk_ratio(0, 30, 3, 30).unwrap();
+        assert_eq!(Some(rz), relative_risk(&counts(0, 5, 25), &counts(3, 5, 22), Phase::Approach));
+        assert_eq!(risk_ratio(1, 0, 1, 5), None);
+        // Two identical tasks: the GM is the RR, its log-variance halves.
+        let (gm, (glo, ghi)) = geometric_mean_95(&[(2.0, 0.13), (2.0, 0.13)]).unwrap();
+        assert!((gm - 2.0).abs() < 1e-12);
+        assert!((glo - 2.0 * (-1.959_964 * 0.065f64.sqrt()).exp()).abs() < 1e-5 && ghi > 2.0);
+        // Newcombe (1998) Table II example (a): 56/70 - 48/80 = 0.2000, 95% CI 0.0524 to 0.3339.
+        let (d, (lo, hi)) = difference_95(56, 70, 48, 80).unwrap();
+        assert!((d - 0.2).abs() < 1e-12 && (lo - 0.0524).abs() < 5e-4 && (hi - 0.3339).abs() < 5e-4, "{lo} {hi}");
+        assert_eq!(difference_95(1, 0, 1, 1), None);
     }
 
     #[test]
