@@ -32,6 +32,8 @@ enum Cmd {
     Compare(crate::cmd::compare::Args),
     /// Plot a run's training curves (loss, validation loss, accuracy, lr; selection success) as PNG.
     Plot(crate::cmd::plot::Args),
+    /// The paper's Table 3, Fig. 1, 2 and 4 from named evaluations, beside the paper's values, with verdicts.
+    Report(crate::cmd::report::Args),
     /// Benchmark: loader batches/s vs training steps/s, and peak memory.
     BenchLoader(crate::cmd::bench_loader::Args),
     /// Serve one LIBERO environment over stdin/stdout (used by the worker pool; not for people).
@@ -56,6 +58,7 @@ fn dispatch(cli: Cli) -> ExitCode {
         Cmd::Select(a) => crate::cmd::select::run(a),
         Cmd::Compare(a) => crate::cmd::compare::run(a),
         Cmd::Plot(a) => crate::cmd::plot::run(a),
+        Cmd::Report(a) => crate::cmd::report::run(a),
         Cmd::BenchLoader(a) => crate::cmd::bench_loader::run(a),
         Cmd::SimWorker => sim::serve_stdio().map_err(anyhow::Error::from),
     };

@@ -1,5 +1,6 @@
 //! The training side of the project: configs, the training loop, checkpoints, closed-loop
-//! evaluation and the `vla` / `train` command-line programs.
+//! evaluation, the paper's tables and figures from evaluations (`report`) and the `vla` /
+//! `train` command-line programs.
 pub mod alloc;
 pub mod cli;
 pub mod cmd;
@@ -7,6 +8,7 @@ pub mod config;
 pub mod eval;
 pub mod layouts;
 pub mod logging;
+pub mod report;
 pub mod rundir;
 pub mod schedule;
 pub mod trainer;

@@ -7,6 +7,7 @@ pub mod eval;
 pub mod expert_check;
 pub mod inspect;
 pub mod plot;
+pub mod report;
 pub mod select;
 pub mod sim_check;
 pub mod train;
