@@ -1,0 +1,110 @@
+#!/usr/bin/env bash
+# The paper's headline experiments end to end (Table 3, Fig. 1, Fig. 2, Fig. 4; §III, §V-A):
+#   datagen (LIBERO-Core-FULL, pretraining tasks) -> pretraining -> FULL, LT and APA fine-tuning
+#   -> checkpoint selection (vla select, sampled layouts) -> evaluation under the paper's protocol
+#   (30 episodes x seeds 0,1,2 per task, official init states, 350 steps) -> vla compare -> vla report.
+#
+# Resumable step by step: a finished step leaves $STATE/done/<step>, and a rerun skips it. A step
+# cut short by a stop is run again, and its command resumes: datagen, augment, select and eval
+# continue their own output directories, and train gets --resume once the run has a `last`
+# checkpoint. Delete $STATE/done/<step> to run a step again. Every attempt of a step appends
+# one JSON line to $STATE/timings.jsonl ({"step", "status", "wall_s", "started", "finished"}),
+# which `vla report --timings` turns into the compute table of docs/results.md.
+#
+#   scripts/experiments/headline.sh            # run (or continue) everything
+#   DRY_RUN=1 scripts/experiments/headline.sh  # print each step and whether it would run or be skipped
+#
+# Environment: STATE (default runs/headline), VLA (default target/release/vla), DRY_RUN=1.
+# Takes days on a 2-core machine; never run two copies at once (or while a `vla datagen` on the
+# same --out is running: the script's datagen step would write into the same directory).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+STATE=${STATE:-runs/headline}
+VLA=${VLA:-target/release/vla}
+DRY_RUN=${DRY_RUN:-0}
+LOG=$STATE/timings.jsonl
+export RUST_LOG=${RUST_LOG:-info}
+
+# The evaluation protocol of the paper (§III-C, §V): the same for every run.
+PROTOCOL=(--tasks core --episodes 30 --seeds 0,1,2 --max-steps 350 --workers 2)
+
+if [ "$DRY_RUN" != 1 ]; then
+  [ -x "$VLA" ] || { echo "$VLA not found: build with scripts/setup.sh (cargo build --release)" >&2; exit 1; }
+  mkdir -p "$STATE/done"
+fi
+
+marker() { echo "$STATE/done/${1//:/_}"; }
+
+# step NAME CMD...: run CMD unless NAME is done; log its wall time either way it ends.
+step() {
+  local name=$1; shift
+  local m; m=$(marker "$name")
+  if [ -f "$m" ]; then
+    echo "skip  $name (done $(cat "$m"))"
+    return 0
+  fi
+  if [ "$DRY_RUN" = 1 ]; then
+    echo "run   $name: $(describe "$@")"
+    return 0
+  fi
+  echo "== $name: $(describe "$@")"
+  local t0 started status=done
+  t0=$(date +%s); started=$(date -u +%FT%TZ)
+  "$@" || status=failed
+  printf '{"step":"%s","status":"%s","wall_s":%d,"started":"%s","finished":"%s"}\n' \
+    "$name" "$status" $(( $(date +%s) - t0 )) "$started" "$(date -u +%FT%TZ)" >> "$LOG"
+  if [ "$status" != done ]; then
+    echo "step $name failed; fix the cause and rerun $0 (finished steps are skipped)" >&2
+    exit 1
+  fi
+  date -u +%FT%TZ > "$m"
+}
+
+# train_out CONFIG: its train.out.
+train_out() { sed -n 's/^out *= *"\([^"]*\)".*/\1/p' "$1" | head -n1; }
+
+# train_run CONFIG: a fresh run, or --resume when its train.out already has a checkpoint.
+train_run() {
+  local cfg=$1 out
+  out=$(train_out "$cfg")
+  [ -n "$out" ] || { echo "$cfg: no train.out" >&2; return 1; }
+  if [ -f "$out/last" ]; then
+    "$VLA" train --config "$cfg" --resume
+  else
+    "$VLA" train --config "$cfg"
+  fi
+}
+
+# describe CMD...: the command as it will run (train_run resolved to fresh or --resume).
+describe() {
+  if [ "$1" = train_run ]; then
+    local out; out=$(train_out "$2")
+    if [ -f "$out/last" ]; then echo "$VLA train --config $2 --resume"; else echo "$VLA train --config $2"; fi
+  else
+    echo "$*"
+  fi
+}
+
+step datagen:full      "$VLA" datagen --tasks core --counts full --out data/libero_core_full --workers 2 --fast-render
+step datagen:pretrain  "$VLA" datagen --tasks pretrain --counts 20 --out data/libero_pretrain --workers 2 --fast-render
+step train:pretrain    train_run configs/pretrain.toml
+step train:full        train_run configs/full.toml
+step train:lt          train_run configs/lt.toml
+step augment:apa       "$VLA" augment --config configs/apa.toml
+step train:apa         train_run configs/apa.toml
+for r in full lt apa; do
+  step "select:$r"     "$VLA" select --run "runs/$r"
+  step "eval:$r"       "$VLA" eval --checkpoint "runs/$r/best" --out "runs/$r/eval" "${PROTOCOL[@]}"
+done
+step compare:lt        "$VLA" compare --exposed runs/lt/eval --reference runs/full/eval --out "$STATE/compare_lt_vs_full"
+step compare:apa       "$VLA" compare --exposed runs/apa/eval --reference runs/lt/eval --out "$STATE/compare_apa_vs_lt"
+
+# The report reads every evaluation and the timings, so it runs every time (it takes seconds).
+REPORT=("$VLA" report --run full=runs/full/eval --run lt=runs/lt/eval --run apa=runs/apa/eval
+        --out docs/results --timings "$LOG" --fill docs/results.md)
+if [ "$DRY_RUN" = 1 ]; then
+  echo "run   report: ${REPORT[*]} (every time)"
+else
+  echo "== report: ${REPORT[*]}"
+  "${REPORT[@]}"
+fi

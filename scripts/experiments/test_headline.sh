@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# Tests headline.sh's step logic in a second, without the simulator or training: a fake `vla`
+# records its arguments and fails once on a chosen step. Checks that a failed step stops the
+# script and logs a `failed` line, that a rerun skips the finished steps and continues at the
+# failed one, that every attempt has a timings line, that DRY_RUN=1 runs nothing, and that
+# train gets --resume once its run has a `last` pointer.
+set -euo pipefail
+src=$(cd "$(dirname "$0")/../.." && pwd)
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+# A copy of the script and the configs in a scratch checkout: runs/ there is ours to change.
+mkdir -p "$tmp/repo/scripts/experiments"
+cp "$src/scripts/experiments/headline.sh" "$tmp/repo/scripts/experiments/"
+cp -r "$src/configs" "$tmp/repo/"
+here=$tmp/repo/scripts/experiments
+fail() { echo "FAIL: $*" >&2; exit 1; }
+
+cat > "$tmp/vla" <<'EOF'
+#!/usr/bin/env bash
+echo "$*" >> "$FAKE_CALLS"
+if [ -n "${FAKE_FAIL:-}" ] && [[ "$*" == *"$FAKE_FAIL"* ]]; then exit 3; fi
+exit 0
+EOF
+chmod +x "$tmp/vla"
+export VLA=$tmp/vla STATE=$tmp/state FAKE_CALLS=$tmp/calls
+
+# 1. The select of FULL fails: everything before it is done, nothing after it ran.
+if FAKE_FAIL="select --run runs/full" "$here/headline.sh" > "$tmp/out1" 2>&1; then fail "a failing step must stop the script"; fi
+grep -q 'select --run runs/full' "$tmp/calls" || fail "select was not called"
+grep -q 'eval --checkpoint runs/full/best' "$tmp/calls" && fail "eval ran after the failed select"
+[ -f "$STATE/done/train_apa" ] || fail "train:apa has no marker"
+[ -f "$STATE/done/select_full" ] && fail "the failed step has a marker"
+grep -q '"step":"select:full","status":"failed"' "$STATE/timings.jsonl" || fail "no failed line in the log"
+[ "$(wc -l < "$STATE/timings.jsonl")" -eq 8 ] || fail "expected 8 log lines, got $(wc -l < "$STATE/timings.jsonl")"
+
+# 2. DRY_RUN=1 runs nothing and reports the skips.
+: > "$tmp/calls"
+DRY_RUN=1 "$here/headline.sh" > "$tmp/out2"
+[ -s "$tmp/calls" ] && fail "DRY_RUN called vla"
+grep -q '^skip  train:apa (done ' "$tmp/out2" || fail "DRY_RUN does not show train:apa as skipped"
+grep -q '^run   select:full: ' "$tmp/out2" || fail "DRY_RUN does not show select:full to run"
+[ "$(grep -c '^skip' "$tmp/out2")" -eq 7 ] || fail "DRY_RUN: expected 7 skipped steps"
+
+# 3. The rerun continues at select:full and finishes; the report runs at the end.
+: > "$tmp/calls"
+"$here/headline.sh" > "$tmp/out3" 2>&1 || { cat "$tmp/out3"; fail "the rerun failed"; }
+head -n1 "$tmp/calls" | grep -q '^select --run runs/full' || fail "the rerun did not start at select:full: $(head -n1 "$tmp/calls")"
+grep -q '^datagen\|^train' "$tmp/calls" && fail "the rerun repeated finished steps"
+tail -n1 "$tmp/calls" | grep -q '^report --run full=runs/full/eval --run lt=runs/lt/eval --run apa=runs/apa/eval' || fail "no report at the end"
+[ "$(grep -c '"step":"select:full"' "$STATE/timings.jsonl")" -eq 2 ] || fail "select:full should have two attempts logged"
+python3 -c "import json,sys; [json.loads(l) for l in open(sys.argv[1])]" "$STATE/timings.jsonl" || fail "the log is not JSON lines"
+
+# 4. train gets --resume once the run has a `last` pointer, both in DRY_RUN and for real.
+rm "$STATE/done/train_lt"
+DRY_RUN=1 "$here/headline.sh" > "$tmp/out5"
+grep -q '^run   train:lt: .*train --config configs/lt.toml$' "$tmp/out5" || fail "train:lt should start fresh"
+mkdir -p "$tmp/repo/runs/lt" && echo ckpt-00000001 > "$tmp/repo/runs/lt/last"
+DRY_RUN=1 "$here/headline.sh" > "$tmp/out6"
+grep -q '^run   train:lt: .*train --config configs/lt.toml --resume$' "$tmp/out6" || fail "train:lt should resume"
+: > "$tmp/calls"
+"$here/headline.sh" > "$tmp/out4" 2>&1 || fail "the third run failed"
+[ "$(head -n1 "$tmp/calls")" = "train --config configs/lt.toml --resume" ] || fail "train:lt did not resume: $(head -n1 "$tmp/calls")"
+[ "$(wc -l < "$tmp/calls")" -eq 2 ] || fail "only train:lt and the report should have run: $(cat "$tmp/calls")"
+echo "headline.sh step logic: ok"
