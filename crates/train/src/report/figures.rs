@@ -51,9 +51,8 @@ pub fn overview(runs: &Runs) -> Section {
     for r in &runs.0 {
         let (s, m) = (&r.summary, &r.summary.manifest);
         o += &format!(
-            "- `{}`: {} seeds ({:?}) × {} episodes per task, {}; step limit {}; render {} px{}; {}{}\n",
+            "- `{}`: seeds {:?} × {} episodes per task, {}; step limit {}; render {} px{}; {}{}\n",
             r.name,
-            s.seeds.len(),
             s.seeds,
             s.episodes_per_seed,
             s.init_states,
@@ -105,7 +104,7 @@ pub fn fig1(runs: &Runs) -> Section {
     let mut o = runs.missing(&["full", "lt"]).unwrap_or_default();
     o += "| task | group | ours % (95% CI) | paper % (from Table 3) |\n|---|---|---|---|\n";
     let ci = |x: Option<(f64, (f64, f64))>| {
-        x.map(|(d, (lo, hi))| format!("{:.1} ({:.1}–{:.1})", 100.0 * d, 100.0 * lo, 100.0 * hi))
+        x.map(|(d, (lo, hi))| format!("{:.1} ({:.1} to {:.1})", 100.0 * d, 100.0 * lo, 100.0 * hi))
             .unwrap_or_else(|| "-".into())
     };
     let mut cats = Vec::new();

@@ -66,7 +66,7 @@ fn above_value(a: Ci, v: f64) -> Verdict {
 }
 
 fn fmt(x: Ci, unit: &str) -> String {
-    format!("{:.1}{unit} ({:.1}–{:.1})", 100.0 * x.0, 100.0 * x.1 .0, 100.0 * x.1 .1)
+    format!("{:.1}{unit} ({:.1} to {:.1})", 100.0 * x.0, 100.0 * x.1 .0, 100.0 * x.1 .1)
 }
 
 fn apa_gain(runs: &Runs, g: Option<Group>) -> Option<Ci> {
