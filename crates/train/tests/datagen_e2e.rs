@@ -1,6 +1,6 @@
 //! `vla datagen` end to end in the real simulator: a small set of two Core tasks, killed midway and
 //! resumed; the files validate and hold the wrist camera; a stored demo replayed from its stored
-//! init state succeeds again.
+//! init state succeeds again; `--dart` records clean labels from perturbed states.
 use data::format::DatasetReader;
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 use std::path::Path;
@@ -64,4 +64,38 @@ fn datagen_small_set_resumes_after_a_kill_and_replays() {
     let official = env.init_states().unwrap();
     let nearest = official.iter().map(|o| o.iter().zip(&d.init_state).skip(10).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)).fold(f64::INFINITY, f64::min);
     assert!(nearest > 1e-3);
+}
+
+/// `--dart`: the same seed gives the same layout and the same first label as a clean demo (the
+/// expert sees the same state), then the executed noise moves the arm off the clean path, so the
+/// recorded states differ; a DART demo carries its `dart_sigma`; a sigma outside [0, 1] is
+/// refused before anything runs.
+#[test]
+fn datagen_dart_records_clean_labels_from_perturbed_states() {
+    let out = tempfile::tempdir().unwrap();
+    let run = |dir: &str, dart: &str| {
+        let st = vla()
+            .args(["datagen", "--tasks", "core:8", "--counts", "1", "--workers", "1", "--fast-render", "--image-size", "64", "--seed", "5", "--dart", dart])
+            .arg("--out")
+            .arg(out.path().join(dir))
+            .output()
+            .unwrap();
+        (st.status.success(), String::from_utf8_lossy(&st.stderr).to_string())
+    };
+    let (ok, err) = run("clean", "0");
+    assert!(ok, "{err}");
+    let (ok, err) = run("dart", "0.25");
+    assert!(ok, "{err}");
+    let file = |dir: &str| DatasetReader::open(out.path().join(dir).join("put_the_cream_cheese_in_the_bowl_demo.hdf5")).unwrap();
+    let (clean, dart) = (file("clean").read_demo(0).unwrap(), file("dart").read_demo(0).unwrap());
+    assert_eq!(clean.init_state, dart.init_state, "same seed, same layout");
+    assert_eq!(clean.actions[0], dart.actions[0], "same state, same expert label");
+    let ee = |d: &data::format::Demo, t: usize| d.ee_states[t];
+    let t = 10.min(clean.len() - 1).min(dart.len() - 1);
+    let gap = (0..3).map(|i| (ee(&clean, t)[i] - ee(&dart, t)[i]).powi(2)).sum::<f64>().sqrt();
+    assert!(gap > 1e-3, "the executed noise should move the arm off the clean path (gap {gap} m at step {t})");
+    assert_eq!(dart.extra.get("dart_sigma"), Some(&data::format::AttrValue::Float(0.25)));
+    assert!(!clean.extra.contains_key("dart_sigma"));
+    let (ok, err) = run("other", "1.5");
+    assert!(!ok && err.contains("--dart 1.5"), "{err}");
 }

@@ -259,6 +259,20 @@ fn check_wrist_setting(parts: &PartDir, wrist: bool) -> Result<()> {
     Ok(())
 }
 
+/// Refuses to resume a part directory whose demos were recorded with another `--dart` setting
+/// (the merged file would mix noise levels; each demo records its `dart_sigma`).
+fn check_dart_setting(parts: &PartDir, sigma: f64) -> Result<()> {
+    let Some(&first) = parts.finished()?.first() else { return Ok(()) };
+    let had = match parts.open(first)?.demo_extra(0)?.get("dart_sigma") {
+        Some(AttrValue::Float(v)) => *v,
+        _ => 0.0,
+    };
+    if (had - sigma).abs() > 1e-12 {
+        bail!("{} holds demos recorded with --dart {had}; resume with --dart {had}, or remove the directory", parts.dir().display());
+    }
+    Ok(())
+}
+
 pub fn run(a: Args) -> Result<()> {
     anyhow::ensure!(a.workers >= 1, "--workers must be at least 1");
     let tasks = parse_task_set(&a.tasks)?;
@@ -290,6 +304,7 @@ pub fn run(a: Args) -> Result<()> {
         let parts = PartDir::create(part_dir(&a.out, task))?;
         parts.remove_stale_tmp()?;
         check_wrist_setting(&parts, !a.no_wrist)?;
+        check_dart_setting(&parts, a.dart)?;
         for slot in 0..n {
             if parts.is_finished(slot) {
                 done_already += 1;
