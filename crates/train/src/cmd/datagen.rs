@@ -243,11 +243,13 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
     Ok(Attempt::Kept(Box::new(d)))
 }
 
-/// Refuses to resume a part directory whose demos were recorded with the other wrist setting
-/// (the merged file would mix demos with and without `obs/eye_in_hand_rgb`).
-fn check_wrist_setting(parts: &PartDir, wrist: bool) -> Result<()> {
+/// Refuses to resume a part directory whose demos were recorded with another wrist setting or
+/// another `--dart` sigma (the merged file would mix demos with and without
+/// `obs/eye_in_hand_rgb`, or noise levels; each DART demo records its `dart_sigma`).
+fn check_resume_settings(parts: &PartDir, wrist: bool, sigma: f64) -> Result<()> {
     let Some(&first) = parts.finished()?.first() else { return Ok(()) };
-    let had = parts.open(first)?.wrist_size(0)?.is_some();
+    let part = parts.open(first)?;
+    let had = part.wrist_size(0)?.is_some();
     if had != wrist {
         bail!(
             "{} holds demos recorded {} the wrist camera; resume with{} --no-wrist, or remove the directory",
@@ -256,14 +258,7 @@ fn check_wrist_setting(parts: &PartDir, wrist: bool) -> Result<()> {
             if had { "out" } else { "" }
         );
     }
-    Ok(())
-}
-
-/// Refuses to resume a part directory whose demos were recorded with another `--dart` setting
-/// (the merged file would mix noise levels; each demo records its `dart_sigma`).
-fn check_dart_setting(parts: &PartDir, sigma: f64) -> Result<()> {
-    let Some(&first) = parts.finished()?.first() else { return Ok(()) };
-    let had = match parts.open(first)?.demo_extra(0)?.get("dart_sigma") {
+    let had = match part.demo_extra(0)?.get("dart_sigma") {
         Some(AttrValue::Float(v)) => *v,
         _ => 0.0,
     };
@@ -303,8 +298,7 @@ pub fn run(a: Args) -> Result<()> {
         }
         let parts = PartDir::create(part_dir(&a.out, task))?;
         parts.remove_stale_tmp()?;
-        check_wrist_setting(&parts, !a.no_wrist)?;
-        check_dart_setting(&parts, a.dart)?;
+        check_resume_settings(&parts, !a.no_wrist, a.dart)?;
         for slot in 0..n {
             if parts.is_finished(slot) {
                 done_already += 1;

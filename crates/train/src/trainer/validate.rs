@@ -2,8 +2,10 @@
 //! over a fixed set of frames of the held-out demos, so `metrics.jsonl` shows over-fitting.
 //!
 //! The frames are chosen once ([`data::holdout::validation_frames`]: every k-th frame of the
-//! held-out demos, at most `data.val_max_frames`), decoded without augmentation and scored with
-//! `Vla::loss(&batch, false)` (no dropout). Nothing here touches the training stream, the
+//! held-out demos, at most `data.val_max_frames`), decoded without augmentation and scored
+//! through the layer graph (`Vla::action_logits(&batch, false)`, no dropout: the reference the
+//! training engine is tested against), one forward pass per batch for the loss, the accuracy and
+//! the per-position breakdown. Nothing here touches the training stream, the
 //! optimizer or any random generator, so a run with validation trains exactly as one without,
 //! and resumed and same-seed runs log the same validation figures.
 //!
@@ -14,6 +16,7 @@ use super::{to_batch, EncodedInstructions};
 use anyhow::Result;
 use data::loader::{decode_validation, LoaderOptions};
 use data::training_set::TrainingSet;
+use model::ops::cross_entropy::{argmax, cross_entropy};
 use model::{ActionTokenizer, Vla, VlaConfig, ACTION_DIM};
 
 /// Scores the model on the fixed validation frames.
@@ -54,7 +57,8 @@ impl PositionScores {
         }
     }
 
-    /// Mean of `f(position)` over the positions selected by `keep`, for each group key.
+    /// Per group `key(position)`: the mean of `val(position)` over the group's positions and the
+    /// rows added.
     fn grouped(&self, groups: usize, key: impl Fn(usize) -> usize, val: impl Fn(usize) -> f64) -> Vec<f64> {
         let mut sum = vec![0.0; groups];
         let mut n = vec![0usize; groups];
@@ -117,8 +121,8 @@ impl Validation {
 
     /// Mean loss and accuracy of `vla` over the validation frames, in batches of the training
     /// batch size; decoding and the forward passes run on the caller's rayon pool.
-    /// The per-position breakdown comes from the layer graph's logits (teacher-forced when
-    /// autoregressive, like the loss).
+    /// Loss, accuracy and the per-position breakdown all come from the same logits
+    /// (teacher-forced when autoregressive).
     pub fn score(&self, set: &TrainingSet, text: &EncodedInstructions, at: &ActionTokenizer, cfg: &VlaConfig, opts: &LoaderOptions, vla: &Vla) -> Result<(ValScore, PositionScores)> {
         let mut parts = Vec::with_capacity(self.frames.len().div_ceil(self.batch_size));
         let mut pos = PositionScores::default();
@@ -126,10 +130,13 @@ impl Validation {
         for chunk in self.frames.chunks(self.batch_size) {
             let raw = decode_validation(set, chunk, opts)?;
             let batch = to_batch(&raw, text, at, cfg)?;
-            let (loss, acc) = vla.loss(&batch, false)?;
-            parts.push((f64::from(loss.to_scalar::<f32>()?), f64::from(acc.to_scalar::<f32>()?), raw.len()));
-            let pred = vla.action_logits(&batch, false)?.argmax(candle_core::D::Minus1)?.to_vec1::<u32>()?;
-            pos.add(&pred, &batch.action_tokens.flatten_all()?.to_vec1::<u32>()?, s);
+            let logits = vla.action_logits(&batch, false)?; // [B*S, 256]
+            let targets = batch.action_tokens.flatten_all()?.to_vec1::<u32>()?;
+            let loss = cross_entropy(&logits, &targets)?.to_scalar::<f32>()?;
+            let pred: Vec<u32> = logits.to_vec2::<f32>()?.iter().map(|row| argmax(row) as u32).collect();
+            let hits = pred.iter().zip(&targets).filter(|(p, t)| p == t).count();
+            parts.push((f64::from(loss), hits as f64 / targets.len().max(1) as f64, raw.len()));
+            pos.add(&pred, &targets, s);
         }
         let mean = weighted_mean(&parts).ok_or_else(|| anyhow::anyhow!("no validation frames"))?;
         Ok((mean, pos))
