@@ -56,12 +56,12 @@ pub(crate) fn attn_fwd(
         let ph = &mut p[hi * t * t..(hi + 1) * t * t];
         load_head(q, qkv, dm, 0, hi, rope);
         load_head(k, qkv, dm, 1, hi, rope);
-        matmul(ph, t, t, t, hd, View::rows(q, t, hd, hd), View::transposed(k, t, hd, hd), false, scale);
+        matmul(ph, t, View::rows(q, t, hd, hd), View::transposed(k, t, hd, hd), false, scale);
         for (i, row) in ph.chunks_exact_mut(t).enumerate() {
             softmax_row(row, if dm.causal { i + 1 } else { t }, 1.0);
         }
         let v = View::rows(&qkv[2 * d + hi * hd..], t, hd, 3 * d);
-        matmul(&mut ctx[hi * hd..], d, t, hd, t, View::rows(ph, t, t, t), v, false, 1.0);
+        matmul(&mut ctx[hi * hd..], d, View::rows(ph, t, t, t), v, false, 1.0);
     }
 }
 
@@ -101,19 +101,19 @@ pub(crate) fn attn_bwd(
         let ph = &p[hi * t * t..(hi + 1) * t * t];
         let dout = View::rows(&dctx[hi * hd..], t, hd, d);
         // dV = P^T dO
-        matmul(&mut dqkv[2 * d + hi * hd..], 3 * d, t, hd, t, View::transposed(ph, t, t, t), dout, false, 1.0);
+        matmul(&mut dqkv[2 * d + hi * hd..], 3 * d, View::transposed(ph, t, t, t), dout, false, 1.0);
         // dP = dO V^T
         let v = View::transposed(&qkv[2 * d + hi * hd..], t, hd, 3 * d);
-        matmul(&mut sc.dp[..t * t], t, t, t, hd, dout, v, false, 1.0);
+        matmul(&mut sc.dp[..t * t], t, dout, v, false, 1.0);
         for i in 0..t {
             let r = i * t..(i + 1) * t;
             softmax_bwd_row(&mut sc.ds[r.clone()], &ph[r.clone()], &sc.dp[r], scale);
         }
         // dQ = dS K, dK = dS^T Q (rotated frame)
         let ds = View::rows(&sc.ds[..t * t], t, t, t);
-        matmul(&mut sc.dq[..t * hd], hd, t, hd, t, ds, View::rows(k, t, hd, hd), false, 1.0);
+        matmul(&mut sc.dq[..t * hd], hd, ds, View::rows(k, t, hd, hd), false, 1.0);
         let dst = View::transposed(&sc.ds[..t * t], t, t, t);
-        matmul(&mut sc.dk[..t * hd], hd, t, hd, t, dst, View::rows(q, t, hd, hd), false, 1.0);
+        matmul(&mut sc.dk[..t * hd], hd, dst, View::rows(q, t, hd, hd), false, 1.0);
         for ti in 0..t {
             let (gq, gk) = (&sc.dq[ti * hd..(ti + 1) * hd], &sc.dk[ti * hd..(ti + 1) * hd]);
             let row = &mut dqkv[ti * 3 * d..(ti + 1) * 3 * d];

@@ -87,12 +87,12 @@ pub(crate) fn tail_fwd(
             let kh = &mut kr[(s.start * heads + hi * t) * hd..][..t * hd];
             rope.rotate_rows(kh, &kv[s.start * 2 * w + hi * hd..], 2 * w, t, false);
             let ph = &mut p[p_off..p_off + nq * t];
-            matmul(ph, t, nq, t, hd, View::rows(qh, nq, hd, hd), View::transposed(kh, t, hd, hd), false, scale);
+            matmul(ph, t, View::rows(qh, nq, hd, hd), View::transposed(kh, t, hd, hd), false, scale);
             for (k, row) in ph.chunks_exact_mut(t).enumerate() {
                 softmax_row(row, t - nq + k + 1, 1.0);
             }
             let v = View::rows(&kv[s.start * 2 * w + w + hi * hd..], t, hd, 2 * w);
-            matmul(&mut ctx[j * nq * w + hi * hd..], w, nq, hd, t, View::rows(ph, nq, t, t), v, false, 1.0);
+            matmul(&mut ctx[j * nq * w + hi * hd..], w, View::rows(ph, nq, t, t), v, false, 1.0);
             p_off += nq * t;
         }
     }
@@ -157,15 +157,15 @@ pub(crate) fn tail_bwd(
             let ph = &a.p[p_off..p_off + nq * t];
             let dout = View::rows(&dctx[j * nq * w + hi * hd..], nq, hd, w);
             let dv = &mut dkv[s.start * 2 * w + w + hi * hd..];
-            matmul(dv, 2 * w, t, hd, nq, View::transposed(ph, nq, t, t), dout, false, 1.0);
+            matmul(dv, 2 * w, View::transposed(ph, nq, t, t), dout, false, 1.0);
             let v = View::transposed(&a.kv[s.start * 2 * w + w + hi * hd..], t, hd, 2 * w);
-            matmul(dp, t, nq, t, hd, dout, v, false, 1.0);
+            matmul(dp, t, dout, v, false, 1.0);
             for k in 0..nq {
                 let rr = k * t..(k + 1) * t;
                 softmax_bwd_row(&mut ds[rr.clone()], &ph[rr.clone()], &dp[rr], scale);
             }
-            matmul(dqh, hd, nq, hd, t, View::rows(ds, nq, t, t), View::rows(kh, t, hd, hd), false, 1.0);
-            matmul(dkh, hd, t, hd, nq, View::transposed(ds, nq, t, t), View::rows(qh, nq, hd, hd), false, 1.0);
+            matmul(dqh, hd, View::rows(ds, nq, t, t), View::rows(kh, t, hd, hd), false, 1.0);
+            matmul(dkh, hd, View::transposed(ds, nq, t, t), View::rows(qh, nq, hd, hd), false, 1.0);
             for k in 0..nq {
                 let dst = &mut dq[(j * nq + k) * w + hi * hd..][..hd];
                 rope.rotate(dst, &dqh[k * hd..(k + 1) * hd], t - nq + k, true);
