@@ -9,20 +9,13 @@ use std::path::PathBuf;
 
 use data::tasks::{all_tasks, Suite, CORE_TASKS, PRETRAIN_TASKS};
 
+#[path = "../../../tests/support/venv.rs"]
+mod venv;
+
 fn libero_dir() -> PathBuf {
-    let venv_lib = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/lib");
-    let found = fs::read_dir(&venv_lib).ok().and_then(|dir| {
-        dir.filter_map(|e| e.ok())
-            .map(|e| e.path().join("site-packages/libero/libero"))
-            .find(|p| p.join("bddl_files").is_dir())
-    });
-    match found {
-        Some(p) => p,
-        None => panic!(
-            "LIBERO not found under {} (expected python3.*/site-packages/libero/libero/bddl_files): run scripts/setup.sh",
-            venv_lib.display()
-        ),
-    }
+    let p = venv::site_packages().join("libero/libero");
+    assert!(p.join("bddl_files").is_dir(), "LIBERO not found: {} has no bddl_files; run scripts/setup.sh", p.display());
+    p
 }
 
 /// Quoted names listed under `"<suite>": [` in libero_suite_task_map.py.
@@ -44,6 +37,7 @@ fn bddl_field<'a>(bddl: &'a str, key: &str) -> &'a str {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn registry_matches_the_installed_libero_files() {
     let libero = libero_dir();
     let map_py = fs::read_to_string(libero.join("benchmark/libero_suite_task_map.py")).unwrap();

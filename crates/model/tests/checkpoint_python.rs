@@ -3,16 +3,17 @@
 
 use candle_nn::VarMap;
 use model::{save_weights, seeded_var_builder, Vla, VlaConfig};
-use std::path::Path;
 use std::process::Command;
 
+#[path = "../../../tests/support/venv.rs"]
+mod venv;
+
 fn python() -> std::path::PathBuf {
-    let py = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
-    assert!(py.exists(), "{} is missing: run scripts/setup.sh to create the Python venv", py.display());
-    py
+    venv::python()
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn python_safetensors_reads_every_tensor_with_its_shape() {
     let cfg = VlaConfig { use_wrist: true, use_proprio: true, ..VlaConfig::tiny() };
     let vm = VarMap::new();

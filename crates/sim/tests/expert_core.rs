@@ -3,7 +3,12 @@
 use sim::expert::{expert_for, run_episode, tasks_in, TaskSet};
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 
+#[path = "../../../tests/support/venv.rs"]
+mod venv;
+
+/// 64 px, fast render; checks first that the venv is there.
 fn fast() -> EnvOptions {
+    venv::require();
     EnvOptions { image_size: 64, fast_render: true, ..Default::default() }
 }
 
@@ -20,6 +25,7 @@ const SAMPLE: [(&str, &str); 3] = [
 ];
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn sim_expert_solves_core_tasks_from_official_init_state_0() {
     for (suite, task) in SAMPLE {
         assert!(tasks_in(TaskSet::Core).contains(&(suite, task)), "{task} is not a core task");
@@ -43,6 +49,7 @@ fn sim_expert_solves_core_tasks_from_official_init_state_0() {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn sim_expert_seeds_give_different_demonstrations_and_a_seed_repeats() {
     let (suite, task) = SAMPLE[0];
     let mut env = open(suite, task);

@@ -16,7 +16,12 @@ const CORE: [(&str, &str); 10] = [
 
 const NOOP: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
 
+#[path = "../../../tests/support/venv.rs"]
+mod venv;
+
+/// 64 px, fast render; checks first that the venv is there.
 fn fast() -> EnvOptions {
+    venv::require();
     EnvOptions { image_size: 64, fast_render: true, ..Default::default() }
 }
 
@@ -41,6 +46,7 @@ fn raw_frame_flipped(img: &[u8], size: usize) -> Vec<u8> {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn libero_core_tasks_open_reset_and_step() {
     for (suite, task) in CORE {
         let mut env = LocalEnv::open(suite, task, &fast()).unwrap_or_else(|e| panic!("{suite}/{task}: {e}"));
@@ -68,6 +74,7 @@ fn libero_core_tasks_open_reset_and_step() {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn commanding_plus_x_moves_the_end_effector_in_plus_x() {
     let (suite, task) = CORE[0];
     let mut env = LocalEnv::open(suite, task, &fast()).unwrap();
@@ -82,6 +89,7 @@ fn commanding_plus_x_moves_the_end_effector_in_plus_x() {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn sampled_layouts_are_seeded_and_differ_from_official_init_states() {
     let (suite, task) = CORE[3];
     let mut env = LocalEnv::open(suite, task, &fast()).unwrap();
@@ -105,6 +113,7 @@ fn sampled_layouts_are_seeded_and_differ_from_official_init_states() {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn bad_input_gives_clear_errors() {
     let err = LocalEnv::open("libero_spatial", "no_such_task", &fast()).err().expect("unknown task accepted");
     assert!(matches!(err, SimError::Invalid(_)), "{err}");

@@ -3,6 +3,8 @@
 //! grafted frames really show it (and only it changed), the fixtures and the arm path are the
 //! source demo's, a rerun is a no-op, and the trainer reads the output with both instruction
 //! rules. Small on purpose: 64x64, fast render, one graft. Needs scripts/setup.sh.
+mod common;
+use common::venv;
 use data::apa::{approach_end, CutRule};
 use data::format::{AttrValue, DatasetReader, Image};
 use data::task_set::DemoCount;
@@ -18,7 +20,7 @@ const BOWL_TASK: &str = "pick_up_the_black_bowl_next_to_the_plate_and_place_it_o
 const CHEESE_TASK: &str = "put_the_cream_cheese_in_the_bowl";
 
 fn vla() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_vla"))
+    venv::command(env!("CARGO_BIN_EXE_vla"))
 }
 
 /// Two bowl demos (head task, Core 1) and one cream-cheese demo (tail task, Core 8), made afresh
@@ -65,6 +67,7 @@ fn dist_xy(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn step1_segments_of_expert_demos_end_at_the_object() {
     let root = dataset();
     for (suite, task, object) in
@@ -140,6 +143,7 @@ fn write_config(dir: &Path, root: &Path) -> PathBuf {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn augment_grafts_the_tail_object_into_the_head_scene() {
     let root = dataset();
     let work = tempfile::tempdir().unwrap();
@@ -244,6 +248,7 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn states_map_by_joint_name_and_fixture_poses_travel_between_real_scenes() {
     let mut head = LocalEnv::open("libero_spatial", BOWL_TASK, &opts()).unwrap();
     head.reset(&Reset::Sampled(3)).unwrap();

@@ -2,21 +2,13 @@
 //! 64 px, `vla train` fits the tiny preset for 20 steps, and `vla eval` rolls the checkpoint out
 //! for one short episode in the real simulator with KV-cached decoding, taking the render size
 //! from the training data and the prompt from the run config.
+mod common;
+use common::venv;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn vla(args: &[&str]) -> Output {
-    // $VLA_VENV, else the workspace's .venv (how the simulator itself finds it).
-    let venv = std::env::var_os("VLA_VENV")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv"))
-        .join("bin/python");
-    assert!(
-        venv.exists(),
-        "{} is missing: run scripts/setup.sh to create the project's Python environment (or set VLA_VENV)",
-        venv.display()
-    );
-    Command::new(env!("CARGO_BIN_EXE_vla")).args(args).output().expect("running vla")
+    venv::command(env!("CARGO_BIN_EXE_vla")).args(args).output().expect("running vla")
 }
 
 fn ok(o: Output) -> String {
@@ -26,6 +18,7 @@ fn ok(o: Output) -> String {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn a_tiny_trained_checkpoint_runs_closed_loop() {
     let d = tempfile::tempdir().unwrap();
     let data = d.path().join("data");

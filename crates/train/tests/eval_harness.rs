@@ -2,24 +2,16 @@
 //! and pass through the approach phase before grasping; zero actions fail in the approach phase;
 //! a rerun on the same output directory runs nothing new. Tests in this file share a lock so at
 //! most two simulator workers run at once.
+mod common;
+use common::venv;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::Mutex;
 
 static SIM: Mutex<()> = Mutex::new(());
 
 fn vla(args: &[&str], out: &Path) -> Output {
-    // $VLA_VENV, else the workspace's .venv (how the simulator itself finds it).
-    let venv = std::env::var_os("VLA_VENV")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv"))
-        .join("bin/python");
-    assert!(
-        venv.exists(),
-        "{} is missing: run scripts/setup.sh to create the project's Python environment (or set VLA_VENV)",
-        venv.display()
-    );
-    Command::new(env!("CARGO_BIN_EXE_vla"))
+    venv::command(env!("CARGO_BIN_EXE_vla"))
         .arg("eval")
         .args(args)
         .arg("--out")
@@ -41,6 +33,7 @@ fn lines(p: &Path) -> Vec<serde_json::Value> {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn experts_succeed_through_the_eval_path_and_reach_the_approach_before_grasping() {
     let _g = SIM.lock().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();
@@ -84,6 +77,7 @@ fn experts_succeed_through_the_eval_path_and_reach_the_approach_before_grasping(
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn zero_actions_fail_in_the_approach_phase_and_a_rerun_runs_nothing_new() {
     let _g = SIM.lock().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();

@@ -19,30 +19,18 @@
 //! 1 / 1,745 / 3,774 wrist pixels, end-effector 5e-8 / 3e-5 / 4e-4 m). That difference is
 //! printed here, not asserted; it is the simulator's, and evaluation frames (rendered after a
 //! step, like datagen's) do not have it.
+mod common;
+use common::venv;
 use data::format::DatasetReader;
 use model::{ActionStats, ActionTokenizer};
 use sim::{Env, EnvOptions, Observation, RemoteEnv, Reset};
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::PathBuf;
 use train::eval::vla_policy::{prepare_frame, proprio_of};
 
 const SUITE: &str = "libero_spatial";
 const TASK: &str = "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate";
 const RENDER: usize = 128;
 const NOOP: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
-
-/// `$VLA_VENV`, else the workspace's `.venv` (the convention of crates/sim and the other tests).
-fn venv() -> PathBuf {
-    let v = std::env::var_os("VLA_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv"));
-    assert!(
-        v.join("bin/python").exists(),
-        "{} is missing: run scripts/setup.sh to create the project's Python environment (or set VLA_VENV)",
-        v.display()
-    );
-    v
-}
 
 fn vla_exe() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_vla"))
@@ -92,14 +80,13 @@ fn differing_pixels(a: &[u8], b: &[u8]) -> usize {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn eval_and_training_hand_the_model_the_same_input() {
-    let venv = venv();
     let d = tempfile::tempdir().unwrap();
-    let out = Command::new(vla_exe())
+    let out = venv::command(vla_exe())
         .args(["datagen", "--tasks", "core:1", "--counts", "1", "--workers", "1", "--fast-render"])
         .args(["--image-size", &RENDER.to_string(), "--joint-noise", "0", "--seed", "7", "--out"])
         .arg(d.path())
-        .env("VLA_VENV", &venv)
         .output()
         .unwrap();
     assert!(

@@ -5,21 +5,13 @@
 //! an official init state, that a rerun skips the recorded episodes, and that `vla eval
 //! --checkpoint RUN/best` works with the render mode taken from the training data (the run
 //! config does not set `[eval] fast_render`).
+mod common;
+use common::venv;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn vla(args: &[&str]) -> Output {
-    // $VLA_VENV, else the workspace's .venv (how the simulator itself finds it).
-    let venv = std::env::var_os("VLA_VENV")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv"))
-        .join("bin/python");
-    assert!(
-        venv.exists(),
-        "{} is missing: run scripts/setup.sh to create the project's Python environment (or set VLA_VENV)",
-        venv.display()
-    );
-    Command::new(env!("CARGO_BIN_EXE_vla")).args(args).output().expect("running vla")
+    venv::command(env!("CARGO_BIN_EXE_vla")).args(args).output().expect("running vla")
 }
 
 fn ok(o: Output) -> String {
@@ -33,6 +25,7 @@ fn json(p: &Path) -> serde_json::Value {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn select_picks_a_best_checkpoint_from_sampled_layouts_and_resumes() {
     let d = tempfile::tempdir().unwrap();
     let data = d.path().join("data");

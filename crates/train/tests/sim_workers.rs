@@ -1,5 +1,7 @@
 //! Worker processes (`vla sim-worker`) running the real LIBERO: two at once, errors crossing the
 //! protocol, and a worker that dies being reported with its stderr rather than hung on.
+mod common;
+use common::venv;
 use sim::{Env, EnvOptions, RemoteEnv, Reset, SimError};
 use std::path::Path;
 
@@ -10,11 +12,14 @@ fn opts() -> EnvOptions {
     EnvOptions { image_size: 64, fast_render: true, ..Default::default() }
 }
 
+/// The `vla` binary; checks first that the venv its workers load is there.
 fn vla() -> &'static Path {
+    venv::require();
     Path::new(env!("CARGO_BIN_EXE_vla"))
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn two_workers_step_at_once() {
     let results: Vec<sim::Result<(usize, [f64; 3])>> = std::thread::scope(|s| {
         let hs: Vec<_> = (0..2)
@@ -40,6 +45,7 @@ fn two_workers_step_at_once() {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn errors_cross_the_protocol_and_the_worker_lives_on() {
     let mut env = RemoteEnv::spawn(vla(), &["sim-worker"], 0, SUITE, TASK, &opts()).expect("spawn");
     let e = env.reset(&Reset::Init(50)).unwrap_err();

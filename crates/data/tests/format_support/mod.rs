@@ -82,21 +82,13 @@ pub fn header(conv: ImageConvention) -> DatasetHeader {
     }
 }
 
-/// The venv interpreter: `$VLA_VENV/bin/python`, else `<workspace>/.venv/bin/python` (the
-/// convention crates/sim uses); panics with the setup instruction when it is missing.
+/// The workspace's one venv locator (tests/support/venv.rs).
+#[path = "../../../../tests/support/venv.rs"]
+pub mod venv;
+
+/// The venv interpreter (panics with the setup instruction when the venv is missing).
 pub fn venv_python() -> PathBuf {
-    let venv = match std::env::var_os("VLA_VENV") {
-        Some(v) => PathBuf::from(v),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv"),
-    };
-    let p = venv.join("bin/python");
-    if !p.exists() {
-        panic!(
-            "{} not found: run scripts/setup.sh to create the project's Python venv (h5py, numpy), or set VLA_VENV",
-            p.display()
-        );
-    }
-    p
+    venv::python()
 }
 
 /// Serialises the tests of one binary that spawn processes. libhdf5 opens files without

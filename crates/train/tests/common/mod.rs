@@ -1,6 +1,11 @@
 //! Shared fixtures of the trainer tests: small synthetic LIBERO-layout datasets written with the
 //! project's own writer (the trainer is under test here, not the simulator), and config files.
 #![allow(dead_code)]
+
+/// The workspace's one venv locator (tests/support/venv.rs).
+#[path = "../../../../tests/support/venv.rs"]
+pub mod venv;
+
 use data::format::{DatasetHeader, DatasetWriter, Demo, Image, ImageConvention};
 use data::tasks::Task;
 use std::path::{Path, PathBuf};
@@ -99,4 +104,16 @@ pub fn metric(run: &Path, key: &str) -> Vec<(u64, f64)> {
 
 pub fn text(o: &Output) -> String {
     format!("{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+/// Waits for an event (`happened()`: a file appears, a log line is written), checking every
+/// 10 ms; panics naming `what` if `child` exits first. No wall-clock limit: the event or the
+/// child's end decides.
+pub fn wait_for(child: &mut std::process::Child, what: &str, happened: impl Fn() -> bool) {
+    while !happened() {
+        if let Some(st) = child.try_wait().expect("polling the child") {
+            panic!("the child exited ({st}) before {what}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
 }
