@@ -1,7 +1,7 @@
 //! Interop with h5py (the venv's Python): a file h5py writes in LIBERO's official layout
 //! (opengl, upside-down frames) reads correctly and upright here; a file we write passes an
 //! h5py check of attributes, shapes, dtypes, chunking and values. Needs the project venv
-//! (scripts/setup.sh).
+//! (scripts/setup.sh), so the tests are ignored by a plain `cargo test`.
 
 mod format_support;
 
@@ -58,6 +58,7 @@ fn check_official_like(path: &std::path::Path, lenient: bool) {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn reads_h5py_official_layout_upright() {
     let _guard = spawn_guard();
     let dir = tempfile::tempdir().unwrap();
@@ -67,6 +68,7 @@ fn reads_h5py_official_layout_upright() {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn reads_f32_int64_bool_and_fixed_string_variants() {
     let _guard = spawn_guard();
     let dir = tempfile::tempdir().unwrap();
@@ -76,6 +78,7 @@ fn reads_f32_int64_bool_and_fixed_string_variants() {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn h5py_reads_our_files() {
     let _guard = spawn_guard();
     for (conv, wrist) in [(ImageConvention::OpenCv, true), (ImageConvention::OpenGl, false)] {
@@ -97,6 +100,7 @@ fn h5py_reads_our_files() {
 /// libhdf5 holds an flock on open files; a child spawned while one is open must not inherit
 /// the descriptor (else it keeps the lock after we close and h5py cannot open the file).
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn spawned_children_do_not_inherit_hdf5_locks() {
     let _guard = spawn_guard();
     let dir = tempfile::tempdir().unwrap();
@@ -113,8 +117,12 @@ fn spawned_children_do_not_inherit_hdf5_locks() {
         DatasetReader::open(&other).unwrap()
     };
     // a long-lived child started while both files are open
-    let mut child =
-        std::process::Command::new(venv_python()).args(["-c", "import time; time.sleep(60)"]).spawn().unwrap();
+    // (it blocks on its stdin until killed, however long the check below takes)
+    let mut child = std::process::Command::new(venv_python())
+        .args(["-c", "import sys; sys.stdin.read()"])
+        .stdin(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
     w.finish().unwrap();
     let out = run_python("check_ours.py", &[path.to_str().unwrap(), "2", "4", "8", "6", "0", "opencv"]);
     child.kill().unwrap();

@@ -5,10 +5,12 @@ use data::format::DatasetReader;
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 use std::path::Path;
 use std::process::Command;
-use std::time::{Duration, Instant};
+
+mod common;
+use common::{venv, wait_for};
 
 fn vla() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_vla"))
+    venv::command(env!("CARGO_BIN_EXE_vla"))
 }
 
 fn finished_parts(dir: &Path) -> usize {
@@ -16,18 +18,14 @@ fn finished_parts(dir: &Path) -> usize {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn datagen_small_set_resumes_after_a_kill_and_replays() {
     let out = tempfile::tempdir().unwrap();
     let args = ["datagen", "--tasks", "core:1,4", "--counts", "2,1", "--workers", "1", "--fast-render", "--image-size", "64", "--seed", "3"];
     // Start, wait for the first finished demo part, kill.
     let mut child = vla().args(args).arg("--out").arg(out.path()).spawn().unwrap();
     let parts = out.path().join(".parts").join("pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate");
-    let t = Instant::now();
-    while finished_parts(&parts) < 1 {
-        assert!(t.elapsed() < Duration::from_secs(300), "no demo part after 300 s");
-        assert!(child.try_wait().unwrap().is_none(), "datagen exited early");
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    wait_for(&mut child, "the first demo part was written", || finished_parts(&parts) >= 1);
     child.kill().unwrap();
     child.wait().unwrap();
     // Rerun: continues where it stopped.

@@ -2,11 +2,15 @@
 //! them: a policy that asks the simulator for an object the scene does not have, and a simulator
 //! worker killed in the middle of an episode (replaced by a fresh one). Tests share a lock so at
 //! most one simulator worker runs per test at a time.
+//!
+//! The kill waits on events, not on time: the policy of the victim episode reports that it runs
+//! and holds its first step until the test has killed the worker under it and seen it dead.
+mod common;
+use common::venv;
 use sim::{Env, Observation};
 use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::sync::{mpsc, Mutex};
+use std::time::Duration;
 use train::eval::groups::Grouping;
 use train::eval::phases::ApproachRule;
 use train::eval::plan::{Plan, StepLimit};
@@ -17,18 +21,43 @@ use train::eval::{evaluate, EvalSettings};
 
 static SIM: Mutex<()> = Mutex::new(());
 
+/// The `vla` binary (it serves the simulator workers); checks first that the venv is there.
 fn vla_exe() -> PathBuf {
-    // $VLA_VENV, else the workspace's .venv (how the simulator itself finds it).
-    let venv = std::env::var_os("VLA_VENV")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv"))
-        .join("bin/python");
-    assert!(
-        venv.exists(),
-        "{} is missing: run scripts/setup.sh to create the project's Python environment (or set VLA_VENV)",
-        venv.display()
-    );
+    venv::require();
     PathBuf::from(env!("CARGO_BIN_EXE_vla"))
+}
+
+/// One worker, 64 px fast render, `episodes` episodes of seed 0 with at most `max_steps` steps
+/// of `tasks`, written to `out`, recorded under what `vla eval --policy <policy> ...` records.
+fn settings(out: &Path, policy: &str, tasks: &str, episodes: usize, max_steps: usize) -> EvalSettings {
+    let tasks = data::task_set::parse_task_set(tasks).unwrap();
+    let plan = Plan::new(tasks, vec![0], episodes, StepLimit::Fixed(max_steps)).unwrap();
+    let env = sim::EnvOptions { image_size: 64, fast_render: true, ..Default::default() };
+    let manifest = Manifest {
+        policy: policy.into(),
+        checkpoint: None,
+        instructions: None,
+        step_limit: max_steps.to_string(),
+        render_size: 64,
+        fast_render: true,
+        settle_steps: env.settle_steps,
+        approach_rule: ApproachRule::default(),
+        action_execution: None,
+        starts: None,
+    };
+    EvalSettings {
+        plan,
+        run: RunOptions {
+            worker_exe: vla_exe(),
+            workers: 1,
+            env,
+            rule: ApproachRule::default(),
+            save_video: 0,
+            out: out.to_path_buf(),
+        },
+        manifest,
+        retry_errors: false,
+    }
 }
 
 /// Looks at the primary object through a misspelt name in episode 0, holds still otherwise.
@@ -60,37 +89,11 @@ impl PolicySource for MisspeltObject {
 }
 
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn a_policy_error_is_recorded_and_the_evaluation_goes_on() {
     let _g = SIM.lock().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();
-    let tasks = data::task_set::parse_task_set("core:4").unwrap();
-    let plan = Plan::new(tasks, vec![0], 2, StepLimit::Fixed(5)).unwrap();
-    let env = sim::EnvOptions { image_size: 64, fast_render: true, ..Default::default() };
-    let manifest = Manifest {
-        policy: "misspelt-object".into(),
-        checkpoint: None,
-        instructions: None,
-        step_limit: "5".into(),
-        render_size: 64,
-        fast_render: true,
-        settle_steps: env.settle_steps,
-        approach_rule: ApproachRule::default(),
-        action_execution: None,
-        starts: None,
-    };
-    let settings = EvalSettings {
-        plan,
-        run: RunOptions {
-            worker_exe: vla_exe(),
-            workers: 1,
-            env,
-            rule: ApproachRule::default(),
-            save_video: 0,
-            out: d.path().to_path_buf(),
-        },
-        manifest,
-        retry_errors: false,
-    };
+    let settings = settings(d.path(), "misspelt-object", "core:4", 2, 5);
     let r =
         evaluate(&settings, &MisspeltObject, &Grouping::libero_core_lt()).expect("the evaluation itself must not fail");
     let s = &r.summary;
@@ -111,8 +114,9 @@ fn a_policy_error_is_recorded_and_the_evaluation_goes_on() {
     assert!(s.to_markdown().contains("1 failed to run"));
 }
 
-/// Pids of the direct children of `parent` (from /proc).
-fn children(parent: u32) -> Vec<u32> {
+/// Pids of the direct children of this process whose command line has `sim-worker` (from /proc).
+fn sim_workers() -> Vec<u32> {
+    let me = std::process::id();
     let mut out = Vec::new();
     for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
         let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
@@ -122,66 +126,110 @@ fn children(parent: u32) -> Vec<u32> {
             .rsplit_once(')')
             .and_then(|(_, rest)| rest.split_whitespace().nth(1))
             .and_then(|p| p.parse::<u32>().ok());
-        if ppid == Some(parent) {
+        let cmdline = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+        if ppid == Some(me) && cmdline.split(|&b| b == 0).any(|a| a == b"sim-worker") {
             out.push(pid);
         }
     }
     out
 }
 
+/// Whether `pid` has died: gone, or a zombie its parent (the runner) has not reaped yet.
+fn dead(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next()) == Some("Z"),
+        Err(_) => true,
+    }
+}
+
+/// Zero actions (recorded as the `zero` policy); the first step of episode `victim` reports on
+/// `running` that the episode runs, then waits on `resume`.
+struct HoldsOneEpisode {
+    victim: usize,
+    running: Mutex<mpsc::Sender<()>>,
+    resume: Mutex<mpsc::Receiver<()>>,
+}
+
+struct Held<'a> {
+    source: &'a HoldsOneEpisode,
+    hold: bool,
+}
+
+impl EpisodePolicy for Held<'_> {
+    fn act(&mut self, _env: &mut dyn Env, _obs: &Observation) -> train::eval::Result<[f32; 7]> {
+        if std::mem::take(&mut self.hold) {
+            let _ = self.source.running.lock().unwrap_or_else(|e| e.into_inner()).send(());
+            let _ = self.source.resume.lock().unwrap_or_else(|e| e.into_inner()).recv();
+        }
+        Ok(ZERO_ACTION)
+    }
+}
+
+impl PolicySource for HoldsOneEpisode {
+    fn kind(&self) -> &str {
+        "zero"
+    }
+    fn episode(
+        &self,
+        _task: &data::tasks::Task,
+        _seed: u64,
+        episode: usize,
+    ) -> train::eval::Result<Box<dyn EpisodePolicy + '_>> {
+        Ok(Box::new(Held { source: self, hold: episode == self.victim }))
+    }
+}
+
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn a_killed_worker_is_recorded_replaced_and_counted() {
     let _g = SIM.lock().unwrap_or_else(|e| e.into_inner());
     let d = tempfile::tempdir().unwrap();
-    let mut child = Command::new(vla_exe())
-        .args([
-            "eval",
-            "--policy",
-            "zero",
-            "--tasks",
-            "core:1",
-            "--episodes",
-            "3",
-            "--seeds",
-            "0",
-            "--workers",
-            "1",
-            "--max-steps",
-            "80",
-            "--fast-render",
-            "--image-size",
-            "64",
-            "--out",
-        ])
-        .arg(d.path())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (running_tx, running) = mpsc::channel();
+    let (resume, resume_rx) = mpsc::channel();
+    let source = HoldsOneEpisode { victim: 1, running: Mutex::new(running_tx), resume: Mutex::new(resume_rx) };
+    let settings = settings(d.path(), "zero", "core:1", 3, 20);
+    let r = std::thread::scope(|s| {
+        // Owned by this closure, so a failed assertion below drops it and releases the episode.
+        let resume = resume;
+        let eval = s.spawn(|| evaluate(&settings, &source, &Grouping::libero_core_lt()));
+        // Episode 1 is at its first step: its scene is reset and the worker waits for the step.
+        while running.recv_timeout(Duration::from_millis(200)).is_err() {
+            assert!(!eval.is_finished(), "the evaluation ended before episode 1 started");
+        }
+        let workers = sim_workers();
+        assert_eq!(workers.len(), 1, "expected one sim worker, found {workers:?}");
+        let st = std::process::Command::new("kill").args(["-9", &workers[0].to_string()]).status().unwrap();
+        assert!(st.success());
+        while !dead(workers[0]) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        resume.send(()).unwrap();
+        eval.join().expect("evaluation thread").expect("the evaluation itself must not fail")
+    });
+    let s = &r.summary;
+    assert_eq!((s.planned, s.ran, s.failed, s.missing), (3, 2, 1, 0));
+    assert_eq!((r.report.errors, r.report.worker_spawns), (1, 2), "the killed worker is replaced once");
     let log = d.path().join("episodes.jsonl");
-    let t = Instant::now();
-    while std::fs::read_to_string(&log).map(|s| s.lines().count()).unwrap_or(0) < 1 {
-        assert!(t.elapsed() < Duration::from_secs(300), "no episode after 300 s");
-        assert!(child.try_wait().unwrap().is_none(), "vla eval exited early");
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    // Episode 2 is running now: kill the simulator worker under it.
-    let workers = children(child.id());
-    assert_eq!(workers.len(), 1, "expected one sim worker, found {workers:?}");
-    let st = Command::new("kill").args(["-9", &workers[0].to_string()]).status().unwrap();
-    assert!(st.success());
-    let out = child.wait_with_output().unwrap();
-    let text = format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(!out.status.success(), "an evaluation with an episode that did not run must exit non-zero: {text}");
-    assert!(text.contains("1 of 3 planned episodes did not run"), "{text}");
     let recs: Vec<serde_json::Value> =
         std::fs::read_to_string(&log).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(recs.len(), 3);
     let errs: Vec<&serde_json::Value> = recs.iter().filter(|r| !r["error"].is_null()).collect();
     assert_eq!(errs.len(), 1, "{recs:?}");
+    assert_eq!(errs[0]["episode"], 1, "{}", errs[0]);
     assert!(errs[0]["error"].as_str().unwrap().contains("sim worker"), "{}", errs[0]);
-    let s: serde_json::Value =
+    let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.path().join("eval.json")).unwrap()).unwrap();
-    assert_eq!((s["planned"].as_u64(), s["ran"].as_u64(), s["failed"].as_u64()), (Some(3), Some(2), Some(1)));
-    assert_eq!(s["last_run"]["worker_spawns"], 2);
+    assert_eq!((json["planned"].as_u64(), json["ran"].as_u64(), json["failed"].as_u64()), (Some(3), Some(2), Some(1)));
+    assert_eq!(json["last_run"]["worker_spawns"], 2);
+    // `vla eval` on the same directory (the same settings) runs nothing new, reports the episode
+    // that did not run and exits non-zero.
+    let out = venv::command(vla_exe())
+        .args(["eval", "--policy", "zero", "--tasks", "core:1", "--episodes", "3", "--seeds", "0", "--workers", "1"])
+        .args(["--max-steps", "20", "--fast-render", "--image-size", "64", "--out"])
+        .arg(d.path())
+        .output()
+        .unwrap();
+    let text = format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(!out.status.success(), "an evaluation with an episode that did not run must exit non-zero: {text}");
+    assert!(text.contains("no new episodes") && text.contains("1 of 3 planned episodes did not run"), "{text}");
 }

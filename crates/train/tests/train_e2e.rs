@@ -4,7 +4,7 @@
 //! the validation loss over held-out demos (`data.val_demos`) deterministic and resumable.
 mod common;
 use common::*;
-use std::time::{Duration, Instant};
+use std::path::{Path, PathBuf};
 
 #[test]
 fn same_config_and_seed_give_identical_losses() {
@@ -40,15 +40,12 @@ fn a_killed_run_resumes_exactly() {
     assert!(o.status.success(), "{}", text(&o));
     let cfg = config(d.path(), &root, &killed, extra);
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_train")).arg("--config").arg(&cfg).args(steps).spawn().unwrap();
-    let t = Instant::now();
-    while !killed.join("ckpt-00000080").exists() {
-        assert!(t.elapsed() < Duration::from_secs(300), "no checkpoint after 300 s");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    // Killed as soon as the first checkpoint is published (the event), with 200 steps to go.
+    wait_for(&mut child, "the first checkpoint", || killed.join("last").exists());
     child.kill().unwrap();
     child.wait().unwrap();
-    let before = losses(&killed).len();
-    assert!(before < 240, "the run finished before it was killed; make it longer");
+    let last = std::fs::read_to_string(killed.join("last")).unwrap();
+    assert_ne!(last.trim(), "ckpt-00000240", "the run finished before it was killed");
     let o = train(&cfg, &[&steps[..], &["--resume"]].concat());
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(losses(&killed), losses(&full), "resumed losses differ from the uninterrupted run");
@@ -132,6 +129,27 @@ fn use_wrist_on_data_without_wrist_fails_before_training_naming_the_file() {
     assert!(!out.exists(), "a run directory was created");
 }
 
+/// Trains `on` (the config of `common::config` plus these overrides) into `<dir>/a` and `<dir>/b`,
+/// and into `<dir>/r` stopped after the first checkpoint (step 4) and resumed with `--resume`;
+/// asserts that b and r log a's training and validation losses. Returns a. `on` must set a
+/// constant schedule after warm-up, so that the stopped run has the same schedule.
+fn train_twice_and_resumed(dir: &Path, root: &Path, on: &[&str]) -> PathBuf {
+    let (a, b, r) = (dir.join("a"), dir.join("b"), dir.join("r"));
+    for out in [&a, &b] {
+        let o = train(&config(dir, root, out, ""), on);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    let lines = |run: &Path| (losses(run), metric(run, "val_loss"));
+    assert_eq!(lines(&a), lines(&b), "same seed, different losses");
+    let rc = config(dir, root, &r, "");
+    let o = train(&rc, &[on, &["--set", "train.steps=4"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    let o = train(&rc, &[on, &["--resume"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(lines(&r), lines(&a), "resumed losses differ from the uninterrupted run");
+    a
+}
+
 #[test]
 fn wrist_chunks_and_augmentation_train_deterministically_and_resume_exactly() {
     let d = tempfile::tempdir().unwrap();
@@ -143,22 +161,10 @@ fn wrist_chunks_and_augmentation_train_deterministically_and_resume_exactly() {
         // Constant after warm-up, so a run stopped at step 4 and resumed to 8 has the same schedule.
         "--set", "optim.schedule=constant",
     ];
-    let (a, b, r) = (d.path().join("a"), d.path().join("b"), d.path().join("r"));
-    for out in [&a, &b] {
-        let o = train(&config(d.path(), &root, out, ""), &on);
-        assert!(o.status.success(), "{}", text(&o));
-    }
+    let a = train_twice_and_resumed(d.path(), &root, &on);
     assert_eq!(losses(&a).len(), 8);
-    assert_eq!(losses(&a), losses(&b), "same seed, different losses");
     let cfg = std::fs::read_to_string(a.join("config.toml")).unwrap();
     assert!(cfg.contains("augment_shift_px = 4") && cfg.contains("augment_color_jitter = 0.2"), "{cfg}");
-    // Stop after the first checkpoint, then resume to the end: the same losses as straight through.
-    let rc = config(d.path(), &root, &r, "");
-    let o = train(&rc, &[&on[..], &["--set", "train.steps=4"]].concat());
-    assert!(o.status.success(), "{}", text(&o));
-    let o = train(&rc, &[&on[..], &["--resume"]].concat());
-    assert!(o.status.success(), "{}", text(&o));
-    assert_eq!(losses(&r), losses(&a), "resumed losses differ from the uninterrupted run");
     // Another seed draws other augmentations (and another initialisation): other losses.
     let c = d.path().join("c");
     let o = train(&config(d.path(), &root, &c, ""), &[&on[..], &["--set", "train.seed=6"]].concat());
@@ -178,11 +184,8 @@ fn validation_loss_on_held_out_demos_is_deterministic_and_resumes_exactly() {
         "--set", "data.val_demos=1", "--set", "data.val_max_frames=20", "--set", "train.steps=8",
         "--set", "optim.schedule=constant",
     ];
-    let (a, b, r) = (d.path().join("a"), d.path().join("b"), d.path().join("r"));
-    for out in [&a, &b] {
-        let o = train(&config(d.path(), &root, out, ""), &on);
-        assert!(o.status.success(), "{}", text(&o));
-    }
+    let a = train_twice_and_resumed(d.path(), &root, &on);
+    let b = d.path().join("b");
     // Validation at every checkpoint (checkpoint_every = 4) and the last step, on its own lines.
     let val = metric(&a, "val_loss");
     assert_eq!(val.iter().map(|v| v.0).collect::<Vec<_>>(), [4, 8], "{val:?}");
@@ -191,7 +194,6 @@ fn validation_loss_on_held_out_demos_is_deterministic_and_resumes_exactly() {
     assert_eq!(metric(&a, "val_samples"), [(4, 15.0), (8, 15.0)]);
     assert_eq!(metric(&a, "val_action_token_accuracy").len(), 2);
     assert_eq!(losses(&a).len(), 8);
-    assert_eq!((losses(&a), val.clone()), (losses(&b), metric(&b, "val_loss")), "same seed, different losses");
     // One demo per task held out, recorded in the spec, the same in both runs.
     let spec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("dataset_spec.json")).unwrap()).unwrap();
     for (t, kept) in spec["tasks"].as_array().unwrap().iter().zip([3, 2]) {
@@ -201,14 +203,6 @@ fn validation_loss_on_held_out_demos_is_deterministic_and_resumes_exactly() {
         assert!(!t["demos"].as_array().unwrap().contains(&held[0]), "{t}");
     }
     assert_eq!(std::fs::read_to_string(a.join("dataset_spec.json")).unwrap(), std::fs::read_to_string(b.join("dataset_spec.json")).unwrap());
-    // Stopped at the first checkpoint and resumed: the same training and validation lines.
-    let rc = config(d.path(), &root, &r, "");
-    let o = train(&rc, &[&on[..], &["--set", "train.steps=4"]].concat());
-    assert!(o.status.success(), "{}", text(&o));
-    let o = train(&rc, &[&on[..], &["--resume"]].concat());
-    assert!(o.status.success(), "{}", text(&o));
-    assert_eq!(losses(&r), losses(&a), "resumed losses differ from the uninterrupted run");
-    assert_eq!(metric(&r, "val_loss"), val, "resumed validation losses differ");
     // `vla plot` draws the run (default RUN_DIR/training.png).
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_vla")).arg("plot").arg(&a).output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
