@@ -15,6 +15,7 @@
 //! with the same settings is a cache and a rerun does nothing; other settings are refused.
 mod job;
 mod plan;
+mod rounds;
 mod sheet;
 
 use crate::config::Config;
@@ -22,13 +23,11 @@ use anyhow::{bail, Context, Result};
 use data::apa::{DropReason, Verdict};
 use data::format::{merge_parts, PartDir};
 use data::json_io::{read_json, write_json_atomic};
-use indicatif::{ProgressBar, ProgressStyle};
 use job::{HeadScene, Pair, Record, Worker};
 use plan::{Plan, Settings};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
@@ -210,8 +209,6 @@ fn prepare_scenes(w: &mut Worker, plan: &Plan, out: &Path) -> Result<Scenes> {
     Ok((heads, pairs))
 }
 
-type Job = (usize, usize); // (tail index, candidate index)
-
 /// The config as `train` reads it, minus `train.init_from`: generating augmented demos does not
 /// need the checkpoint a run fine-tunes from (it may not exist yet).
 fn load_config(path: &Path, overrides: &[String]) -> Result<Config> {
@@ -227,7 +224,20 @@ fn load_config(path: &Path, overrides: &[String]) -> Result<Config> {
     Ok(Config::from_toml_str(&text, path, &[])?)
 }
 
-pub fn run(a: Args) -> Result<()> {
+/// What a run works on, resolved from the arguments before any work.
+struct Target {
+    cfg: Config,
+    /// `data.augmented`.
+    out: PathBuf,
+    settings: Settings,
+    manifest_path: PathBuf,
+    sheet_path: PathBuf,
+    /// The manifest an earlier run left, made under the same settings (others are refused).
+    previous: Option<Manifest>,
+}
+
+/// Reads the config, creates the output directory and checks an earlier run's manifest.
+fn resolve(a: &Args) -> Result<Target> {
     let cfg = load_config(&a.config, &a.set)?;
     let out = cfg
         .data
@@ -239,7 +249,7 @@ pub fn run(a: Args) -> Result<()> {
     let manifest_path = out.join("apa-manifest.json");
     let sheet_path = out.join("contact_sheet.png");
     let previous: Option<Manifest> = if manifest_path.exists() { Some(read_json(&manifest_path)?) } else { None };
-    if let Some(mut m) = previous.clone() {
+    if let Some(m) = &previous {
         if m.settings != settings {
             bail!(
                 "{} holds augmented demos made with other settings ({}); use another data.augmented directory or delete this one\nthere: {:?}\nnow:   {:?}",
@@ -249,38 +259,45 @@ pub fn run(a: Args) -> Result<()> {
                 settings
             );
         }
-        if m.complete && m.tails.iter().all(|t| t.file.as_ref().is_none_or(|f| f.exists())) {
-            if !sheet_path.exists() {
-                let files: Vec<PathBuf> = m.tails.iter().filter_map(|t| t.file.clone()).collect();
-                m.sheet_rows = sheet::write(&files, &sheet_path)?;
-                m.contact_sheet = Some(sheet_path.clone());
-                write_json_atomic(&manifest_path, &m)?;
-            }
-            println!(
-                "{} is up to date ({} files); nothing to do",
-                out.display(),
-                m.tails.iter().filter(|t| t.file.is_some()).count()
-            );
-            print_report(&m);
-            return Ok(());
-        }
     }
-    let started = Instant::now();
-    let plan = plan::build(&cfg)?;
+    Ok(Target { cfg, out, settings, manifest_path, sheet_path, previous })
+}
+
+/// A finished directory with every file in place is a cache: redraws a missing contact sheet,
+/// reports, and returns true.
+fn up_to_date(t: &Target) -> Result<bool> {
+    let Some(mut m) = t.previous.clone() else { return Ok(false) };
+    if !(m.complete && m.tails.iter().all(|t| t.file.as_ref().is_none_or(|f| f.exists()))) {
+        return Ok(false);
+    }
+    if !t.sheet_path.exists() {
+        let files: Vec<PathBuf> = m.tails.iter().filter_map(|t| t.file.clone()).collect();
+        m.sheet_rows = sheet::write(&files, &t.sheet_path)?;
+        m.contact_sheet = Some(t.sheet_path.clone());
+        write_json_atomic(&t.manifest_path, &m)?;
+    }
+    println!("{} is up to date ({} files); nothing to do", t.out.display(), m.tails.iter().filter(|t| t.file.is_some()).count());
+    print_report(&m);
+    Ok(true)
+}
+
+/// Writes the manifest of a run in progress (complete = false, the earlier run's records kept
+/// until this one ends) and returns it with its records cleared, to be filled at the end.
+fn begin_manifest(t: &Target, plan: &Plan) -> Result<Manifest> {
     for u in &plan.unsegmented {
         tracing::warn!("Step 1: {u}");
     }
     let mut manifest = Manifest {
-        settings: settings.clone(),
+        settings: t.settings.clone(),
         complete: false,
         tails: vec![],
         pool: plan.pool.clone(),
         unsegmented: plan.unsegmented.clone(),
-        records: previous.as_ref().map(|m| m.records.clone()).unwrap_or_default(),
+        records: t.previous.as_ref().map(|m| m.records.clone()).unwrap_or_default(),
         contact_sheet: None,
         sheet_rows: vec![],
     };
-    write_json_atomic(&manifest_path, &manifest)?;
+    write_json_atomic(&t.manifest_path, &manifest)?;
     manifest.records.clear();
     tracing::info!(
         "APA: {} head tasks, {} tail tasks, pool of {} head segments (mean {:.0} steps), n_aug {}",
@@ -288,137 +305,49 @@ pub fn run(a: Args) -> Result<()> {
         plan.tails.len(),
         plan.pool.len(),
         plan.pool.iter().map(|s| s.end as f64).sum::<f64>() / plan.pool.len() as f64,
-        settings.n_aug
+        t.settings.n_aug
     );
+    Ok(manifest)
+}
 
-    let exe = std::env::current_exe().context("locating the vla executable")?;
-    let mut workers: Vec<Worker> =
-        (0..cfg.apa.workers).map(|i| Worker::new(exe.clone(), i, cfg.apa.image_size, cfg.apa.fast_render)).collect();
+/// Per tail task: the attempts recorded so far, and whether its file was already merged.
+fn progress(t: &Target, plan: &Plan) -> Result<(Vec<BTreeMap<usize, Record>>, Vec<bool>)> {
     let mut records: Vec<BTreeMap<usize, Record>> = Vec::new();
-    let mut done_tails = vec![false; plan.tails.len()];
-    for (k, t) in plan.tails.iter().enumerate() {
-        done_tails[k] = tail_file(&out, t.task).exists();
-        let mut r = load_records(&out, t.task)?;
-        if done_tails[k] && r.is_empty() {
+    let mut done = vec![false; plan.tails.len()];
+    for (k, tail) in plan.tails.iter().enumerate() {
+        done[k] = tail_file(&t.out, tail.task).exists();
+        let mut r = load_records(&t.out, tail.task)?;
+        if done[k] && r.is_empty() {
             // Merged by an earlier run whose parts are gone: its attempts are in the manifest.
-            let old = previous.iter().flat_map(|m| m.records.iter()).filter(|x| x.tail_task == t.task.id());
+            let old = t.previous.iter().flat_map(|m| m.records.iter()).filter(|x| x.tail_task == tail.task.id());
             r = old.map(|x| (x.candidate, x.clone())).collect();
         }
         records.push(r);
     }
-    if done_tails.iter().all(|&d| d) {
-        tracing::info!("every tail file exists; rebuilding the manifest only");
-    }
-    let (heads, pairs) = if done_tails.iter().all(|&d| d) {
-        (HashMap::new(), HashMap::new())
-    } else {
-        prepare_scenes(&mut workers[0], &plan, &out)?
-    };
+    Ok((records, done))
+}
 
-    let limit = if settings.max_tries == 0 { plan.pool.len() } else { settings.max_tries.min(plan.pool.len()) };
-    let kept_of = |r: &BTreeMap<usize, Record>| r.values().filter(|x| x.kept()).count();
-    let total = (plan.tails.len() * settings.n_aug) as u64;
-    let initial: usize =
-        records.iter().zip(&done_tails).map(|(r, &d)| if d { settings.n_aug } else { kept_of(r) }).sum();
-    let bar = ProgressBar::new(total).with_position(initial as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} grafts kept {elapsed_precise} eta {eta} {msg}")?);
-    let dropped = Mutex::new(records.iter().flat_map(|r| r.values()).filter(|x| !x.kept()).count());
-    loop {
-        let mut jobs: Vec<Job> = Vec::new();
-        for (k, r) in records.iter().enumerate() {
-            if done_tails[k] {
-                continue;
-            }
-            let need = settings.n_aug.saturating_sub(kept_of(r));
-            jobs.extend((0..limit).filter(|c| !r.contains_key(c)).take(need).map(|c| (k, c)));
-        }
-        if jobs.is_empty() {
-            break;
-        }
-        // Group by grafted scene so a worker reuses its scene across a group.
-        let mut groups: BTreeMap<(String, usize), Vec<Job>> = BTreeMap::new();
-        for &(k, c) in &jobs {
-            let seg = &plan.pool[plan.orders[k][c]];
-            groups.entry((seg.head_task.clone(), k)).or_default().push((k, c));
-        }
-        let mut groups: Vec<((String, usize), Vec<Job>)> = groups.into_iter().collect();
-        groups.sort_by_key(|(_, g)| std::cmp::Reverse(g.len()));
-        let queue = Mutex::new(groups.into_iter().collect::<std::collections::VecDeque<_>>());
-        let results: Mutex<Vec<(usize, usize, Record)>> = Mutex::new(Vec::new());
-        let outcome: Vec<Result<()>> = std::thread::scope(|s| {
-            let hs: Vec<_> = workers
-                .iter_mut()
-                .map(|w| {
-                    let (queue, results, plan, heads, pairs, out, settings, bar, dropped) = (&queue, &results, &plan, &heads, &pairs, &out, &settings, &bar, &dropped);
-                    s.spawn(move || -> Result<()> {
-                        loop {
-                            let Some((key, group)) = queue.lock().map_err(|_| anyhow::anyhow!("queue poisoned"))?.pop_front() else { return Ok(()) };
-                            let pair = pairs.get(&key).with_context(|| format!("no grafted scene for {key:?}"))?;
-                            let head = heads.get(&key.0).with_context(|| format!("no head scene {}", key.0))?;
-                            for (k, c) in group {
-                                let tail = &plan.tails[k];
-                                let seg = &plan.pool[plan.orders[k][c]];
-                                let seed = plan::graft_seed(settings.seed, tail.task, c);
-                                let (rec, kept) = w.graft(pair, head, seg, tail, c, seed, settings.disturbance, settings)?;
-                                if let Some(kp) = kept {
-                                    PartDir::create(parts_dir(out, tail.task))?.write(c, &kp.header, &kp.demo)?;
-                                    bar.inc(1);
-                                } else {
-                                    *dropped.lock().map_err(|_| anyhow::anyhow!("poisoned"))? += 1;
-                                }
-                                write_json_atomic(&record_path(out, tail.task, c), &rec)?;
-                                tracing::info!(
-                                    "{} <- {} {}: {:?} (object moved at {:?}, robot deflected at {:?}; max {:.4} m / {:.4} m; {:.1} s)",
-                                    tail.task.name,
-                                    seg.head_task.rsplit('/').next().unwrap_or_default(),
-                                    seg.demo_name,
-                                    rec.verdict,
-                                    rec.touched_at,
-                                    rec.deflected_at,
-                                    rec.max_displacement_m,
-                                    rec.max_path_deviation_m,
-                                    rec.seconds
-                                );
-                                bar.set_message(format!("dropped {}", dropped.lock().map(|d| *d).unwrap_or(0)));
-                                results.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.push((k, c, rec));
-                            }
-                        }
-                    })
-                })
-                .collect();
-            hs.into_iter()
-                .map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked"))))
-                .collect()
-        });
-        for r in outcome {
-            r?;
-        }
-        for (k, c, rec) in results.into_inner().map_err(|_| anyhow::anyhow!("poisoned"))? {
-            records[k].insert(c, rec);
-        }
-    }
-    bar.finish();
-    drop(workers);
-
-    // Merge each tail task's kept demos (candidate order) into its file.
-    for (k, t) in plan.tails.iter().enumerate() {
-        let file = tail_file(&out, t.task);
+/// Merges each tail task's kept demos (candidate order) into its file, draws the contact sheet
+/// and writes the complete manifest.
+fn finish(t: &Target, plan: &Plan, records: &[BTreeMap<usize, Record>], done: &[bool], mut manifest: Manifest) -> Result<Manifest> {
+    for (k, tail) in plan.tails.iter().enumerate() {
+        let file = tail_file(&t.out, tail.task);
         let recs: Vec<&Record> = records[k].values().collect();
-        let mut summary = summarize(t.task, &t.instruction, &recs);
+        let mut summary = summarize(tail.task, &tail.instruction, &recs);
         manifest.records.extend(records[k].values().cloned());
-        if !done_tails[k] {
-            let parts = PartDir::create(parts_dir(&out, t.task))?;
+        if !done[k] {
+            let parts = PartDir::create(parts_dir(&t.out, tail.task))?;
             let finished = parts.finished()?;
             let kept: Vec<usize> = records[k].iter().filter(|(_, r)| r.kept()).map(|(c, _)| *c).collect();
             if finished != kept {
                 bail!("{}: demo parts {finished:?} do not match the kept attempts {kept:?}", parts.dir().display());
             }
-            if summary.kept < settings.n_aug {
+            if summary.kept < t.settings.n_aug {
                 tracing::warn!(
                     "{}: only {} of {} grafts kept after {} attempts",
-                    t.task.id(),
+                    tail.task.id(),
                     summary.kept,
-                    settings.n_aug,
+                    t.settings.n_aug,
                     summary.tried
                 );
             }
@@ -432,14 +361,40 @@ pub fn run(a: Args) -> Result<()> {
     }
     let files: Vec<PathBuf> = manifest.tails.iter().filter_map(|t| t.file.clone()).collect();
     if !files.is_empty() {
-        manifest.sheet_rows = sheet::write(&files, &sheet_path)?;
-        manifest.contact_sheet = Some(sheet_path);
+        manifest.sheet_rows = sheet::write(&files, &t.sheet_path)?;
+        manifest.contact_sheet = Some(t.sheet_path.clone());
     }
     manifest.complete = true;
-    write_json_atomic(&manifest_path, &manifest)?;
+    write_json_atomic(&t.manifest_path, &manifest)?;
     // Only now: the attempt records of the parts directories are in the manifest.
-    std::fs::remove_dir_all(out.join(".parts")).ok();
+    std::fs::remove_dir_all(t.out.join(".parts")).ok();
+    Ok(manifest)
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let t = resolve(&a)?;
+    if up_to_date(&t)? {
+        return Ok(());
+    }
+    let started = Instant::now();
+    let plan = plan::build(&t.cfg)?;
+    let manifest = begin_manifest(&t, &plan)?;
+    let exe = std::env::current_exe().context("locating the vla executable")?;
+    let apa = &t.cfg.apa;
+    let mut workers: Vec<Worker> =
+        (0..apa.workers).map(|i| Worker::new(exe.clone(), i, apa.image_size, apa.fast_render)).collect();
+    let (mut records, done) = progress(&t, &plan)?;
+    let (heads, pairs) = if done.iter().all(|&d| d) {
+        tracing::info!("every tail file exists; rebuilding the manifest only");
+        (HashMap::new(), HashMap::new())
+    } else {
+        prepare_scenes(&mut workers[0], &plan, &t.out)?
+    };
+    let rounds = rounds::Rounds { plan: &plan, heads: &heads, pairs: &pairs, out: &t.out, settings: &t.settings };
+    rounds.run(&mut workers, &mut records, &done)?;
+    drop(workers);
+    let manifest = finish(&t, &plan, &records, &done, manifest)?;
     print_report(&manifest);
-    println!("{} in {:.0} s", out.display(), started.elapsed().as_secs_f64());
+    println!("{} in {:.0} s", t.out.display(), started.elapsed().as_secs_f64());
     Ok(())
 }
