@@ -110,6 +110,159 @@ fn mean(xs: &[f64]) -> Option<f64> {
     (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
 }
 
+/// Policy and environment time over the finished episodes, for [`Timing`].
+#[derive(Default)]
+struct TimeTotals {
+    policy_s: f64,
+    env_s: f64,
+    steps: usize,
+    /// Policy time and forward passes of the episodes that count their queries.
+    query_policy_s: f64,
+    queries: usize,
+}
+
+impl TimeTotals {
+    fn add(&mut self, r: &EpisodeRecord) {
+        self.policy_s += r.policy_s;
+        self.env_s += r.env_s;
+        self.steps += r.steps;
+        if let Some(q) = r.queries {
+            self.query_policy_s += r.policy_s;
+            self.queries += q;
+        }
+    }
+
+    fn timing(&self, run: Option<&RunReport>) -> Timing {
+        let (steps, queries) = (self.steps, self.queries);
+        Timing {
+            policy_ms_per_step: (steps > 0).then(|| 1e3 * self.policy_s / steps as f64),
+            policy_ms_per_query: (queries > 0).then(|| 1e3 * self.query_policy_s / queries as f64),
+            env_ms_per_step: (steps > 0).then(|| 1e3 * self.env_s / steps as f64),
+            steps_per_s: run.filter(|r| r.wall_s > 0.0 && r.steps > 0).map(|r| r.steps as f64 / r.wall_s),
+        }
+    }
+}
+
+/// The row of task `t` before any episode is counted.
+fn empty_task(t: &data::tasks::Task, grouping: &Grouping, prompts: &dyn Fn(&str) -> Option<String>) -> TaskSummary {
+    let id = t.id();
+    let index = data::tasks::core_entry(t).map(|c| c.index);
+    TaskSummary {
+        label: index.map(|i| format!("T{i}")).unwrap_or_else(|| t.name.to_string()),
+        instruction: prompts(&id).unwrap_or_else(|| t.instruction.to_string()),
+        group: grouping.group(&id),
+        train_demos: grouping.count(&id),
+        task: id,
+        index,
+        planned: 0,
+        ran: 0,
+        failed: 0,
+        missing: 0,
+        counts: PhaseCounts::default(),
+        success_rate: None,
+        ci95: None,
+        p_appr: None,
+        p_exec: None,
+        p_exec_share: None,
+        per_seed: Vec::new(),
+        seed_mean: None,
+        seed_std: None,
+        mean_steps: None,
+        mean_approach_step: None,
+        success_without_approach: 0,
+        approach_after_grasp: 0,
+    }
+}
+
+/// Counts the planned episodes of task `ti` into `s`, seed by seed (planned, missing, failed,
+/// phase outcomes, the per-seed rates) and their time into `time`; returns the step counts and
+/// the approach steps of the finished episodes.
+fn tally_task(
+    plan: &Plan,
+    ti: usize,
+    records: &BTreeMap<EpisodeKey, EpisodeRecord>,
+    s: &mut TaskSummary,
+    time: &mut TimeTotals,
+) -> (Vec<f64>, Vec<f64>) {
+    let (mut st, mut ap) = (Vec::new(), Vec::new());
+    for &seed in &plan.seeds {
+        let mut c = PhaseCounts::default();
+        for j in plan.jobs.iter().filter(|j| j.task == ti && j.seed == seed) {
+            s.planned += 1;
+            match records.get(&plan.key(j)) {
+                None => s.missing += 1,
+                Some(r) => match (r.outcome, &r.error) {
+                    (Some(o), None) => {
+                        c.add(o);
+                        s.counts.add(o);
+                        s.ran += 1;
+                        st.push(r.steps as f64);
+                        if let Some(a) = r.approach_step {
+                            ap.push(a as f64);
+                        }
+                        s.success_without_approach += usize::from(r.success && !r.approach_reached);
+                        s.approach_after_grasp +=
+                            usize::from(matches!((r.approach_step, r.grasp_step), (Some(a), Some(g)) if a > g));
+                        time.add(r);
+                    }
+                    _ => s.failed += 1,
+                },
+            }
+        }
+        s.per_seed.push(SeedRate { seed, episodes: c.total(), success_rate: c.success_rate() });
+    }
+    (st, ap)
+}
+
+/// The task's rates from its counts: success with its Wilson interval, p_appr / p_exec, the
+/// mean ± std over seeds, mean steps and approach step.
+fn finish_rates(s: &mut TaskSummary, steps: &[f64], approach_steps: &[f64]) {
+    s.success_rate = s.counts.success_rate();
+    s.ci95 = (s.ran > 0).then(|| {
+        let (lo, hi) = wilson_95(s.counts.n_succ, s.ran);
+        [lo, hi]
+    });
+    s.p_appr = s.counts.p_appr();
+    s.p_exec = s.counts.p_exec();
+    s.p_exec_share = s.counts.p_exec_share();
+    let rates: Vec<f64> = s.per_seed.iter().filter_map(|r| r.success_rate).collect();
+    if !rates.is_empty() {
+        let (m, sd) = mean_std(&rates);
+        s.seed_mean = Some(m);
+        s.seed_std = Some(sd);
+    }
+    s.mean_steps = mean(steps);
+    s.mean_approach_step = mean(approach_steps);
+}
+
+/// Group `g` (`head`, `tail` or `overall`): the mean over its tasks of each figure, and the std
+/// over seeds of the per-seed means over its tasks.
+fn group_summary(plan: &Plan, tasks: &[TaskSummary], g: &str) -> GroupSummary {
+    let members: Vec<&TaskSummary> = tasks.iter().filter(|t| g == "overall" || t.group.as_str() == g).collect();
+    let pick = |f: &dyn Fn(&TaskSummary) -> Option<f64>| mean(&members.iter().filter_map(|t| f(t)).collect::<Vec<_>>());
+    let per_seed: Vec<f64> = plan
+        .seeds
+        .iter()
+        .filter_map(|seed| {
+            mean(
+                &members
+                    .iter()
+                    .filter_map(|t| t.per_seed.iter().find(|r| r.seed == *seed).and_then(|r| r.success_rate))
+                    .collect::<Vec<_>>(),
+            )
+        })
+        .collect();
+    GroupSummary {
+        group: g.to_string(),
+        tasks: members.len(),
+        success_rate: pick(&|t| t.success_rate),
+        seed_std: (!per_seed.is_empty()).then(|| mean_std(&per_seed).1),
+        p_appr: pick(&|t| t.p_appr),
+        p_exec: pick(&|t| t.p_exec),
+        p_exec_share: pick(&|t| t.p_exec_share),
+    }
+}
+
 /// Builds the report of `plan` from the recorded episodes.
 pub fn summarize(
     plan: &Plan,
@@ -119,125 +272,20 @@ pub fn summarize(
     prompts: &dyn Fn(&str) -> Option<String>,
     run: Option<RunReport>,
 ) -> EvalSummary {
-    let mut tasks = Vec::new();
-    let (mut p_s, mut e_s, mut steps) = (0.0, 0.0, 0usize);
-    let (mut q_s, mut queries) = (0.0, 0usize);
-    for (ti, t) in plan.tasks.iter().enumerate() {
-        let id = t.id();
-        let index = data::tasks::core_entry(t).map(|c| c.index);
-        let mut s = TaskSummary {
-            task: id.clone(),
-            index,
-            label: index.map(|i| format!("T{i}")).unwrap_or_else(|| t.name.to_string()),
-            instruction: prompts(&id).unwrap_or_else(|| t.instruction.to_string()),
-            group: grouping.group(&id),
-            train_demos: grouping.count(&id),
-            planned: 0,
-            ran: 0,
-            failed: 0,
-            missing: 0,
-            counts: PhaseCounts::default(),
-            success_rate: None,
-            ci95: None,
-            p_appr: None,
-            p_exec: None,
-            p_exec_share: None,
-            per_seed: Vec::new(),
-            seed_mean: None,
-            seed_std: None,
-            mean_steps: None,
-            mean_approach_step: None,
-            success_without_approach: 0,
-            approach_after_grasp: 0,
-        };
-        let (mut st, mut ap) = (Vec::new(), Vec::new());
-        for &seed in &plan.seeds {
-            let mut c = PhaseCounts::default();
-            for j in plan.jobs.iter().filter(|j| j.task == ti && j.seed == seed) {
-                s.planned += 1;
-                match records.get(&plan.key(j)) {
-                    None => s.missing += 1,
-                    Some(r) => match (r.outcome, &r.error) {
-                        (Some(o), None) => {
-                            c.add(o);
-                            s.counts.add(o);
-                            s.ran += 1;
-                            st.push(r.steps as f64);
-                            if let Some(a) = r.approach_step {
-                                ap.push(a as f64);
-                            }
-                            s.success_without_approach += usize::from(r.success && !r.approach_reached);
-                            s.approach_after_grasp +=
-                                usize::from(matches!((r.approach_step, r.grasp_step), (Some(a), Some(g)) if a > g));
-                            p_s += r.policy_s;
-                            e_s += r.env_s;
-                            steps += r.steps;
-                            if let Some(q) = r.queries {
-                                q_s += r.policy_s;
-                                queries += q;
-                            }
-                        }
-                        _ => s.failed += 1,
-                    },
-                }
-            }
-            s.per_seed.push(SeedRate { seed, episodes: c.total(), success_rate: c.success_rate() });
-        }
-        s.success_rate = s.counts.success_rate();
-        s.ci95 = (s.ran > 0).then(|| {
-            let (lo, hi) = wilson_95(s.counts.n_succ, s.ran);
-            [lo, hi]
-        });
-        s.p_appr = s.counts.p_appr();
-        s.p_exec = s.counts.p_exec();
-        s.p_exec_share = s.counts.p_exec_share();
-        let rates: Vec<f64> = s.per_seed.iter().filter_map(|r| r.success_rate).collect();
-        if !rates.is_empty() {
-            let (m, sd) = mean_std(&rates);
-            s.seed_mean = Some(m);
-            s.seed_std = Some(sd);
-        }
-        s.mean_steps = mean(&st);
-        s.mean_approach_step = mean(&ap);
-        tasks.push(s);
-    }
-    let groups = ["head", "tail", "overall"]
-        .into_iter()
-        .map(|g| {
-            let members: Vec<&TaskSummary> = tasks.iter().filter(|t| g == "overall" || t.group.as_str() == g).collect();
-            let pick = |f: &dyn Fn(&TaskSummary) -> Option<f64>| {
-                mean(&members.iter().filter_map(|t| f(t)).collect::<Vec<_>>())
-            };
-            // Per seed: the mean over the group's tasks, then the std of those means.
-            let per_seed: Vec<f64> = plan
-                .seeds
-                .iter()
-                .filter_map(|seed| {
-                    mean(
-                        &members
-                            .iter()
-                            .filter_map(|t| t.per_seed.iter().find(|r| r.seed == *seed).and_then(|r| r.success_rate))
-                            .collect::<Vec<_>>(),
-                    )
-                })
-                .collect();
-            GroupSummary {
-                group: g.to_string(),
-                tasks: members.len(),
-                success_rate: pick(&|t| t.success_rate),
-                seed_std: (!per_seed.is_empty()).then(|| mean_std(&per_seed).1),
-                p_appr: pick(&|t| t.p_appr),
-                p_exec: pick(&|t| t.p_exec),
-                p_exec_share: pick(&|t| t.p_exec_share),
-            }
+    let mut time = TimeTotals::default();
+    let tasks: Vec<TaskSummary> = plan
+        .tasks
+        .iter()
+        .enumerate()
+        .map(|(ti, t)| {
+            let mut s = empty_task(t, grouping, prompts);
+            let (steps, approach_steps) = tally_task(plan, ti, records, &mut s, &mut time);
+            finish_rates(&mut s, &steps, &approach_steps);
+            s
         })
         .collect();
-    let timing = Timing {
-        policy_ms_per_step: (steps > 0).then(|| 1e3 * p_s / steps as f64),
-        policy_ms_per_query: (queries > 0).then(|| 1e3 * q_s / queries as f64),
-        env_ms_per_step: (steps > 0).then(|| 1e3 * e_s / steps as f64),
-        steps_per_s: run.as_ref().filter(|r| r.wall_s > 0.0 && r.steps > 0).map(|r| r.steps as f64 / r.wall_s),
-    };
+    let groups = ["head", "tail", "overall"].into_iter().map(|g| group_summary(plan, &tasks, g)).collect();
+    let timing = time.timing(run.as_ref());
     EvalSummary {
         version: SUMMARY_VERSION,
         manifest: manifest.clone(),
