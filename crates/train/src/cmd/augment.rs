@@ -8,9 +8,9 @@
 //! demos each, every demo tagged `apa_tail_task`), the grafted BDDL files (`bddl/`), a contact
 //! sheet (`contact_sheet.png`) and `apa-manifest.json` with the settings and every attempt.
 //!
-//! Attempts run in rounds: every tail task tries as many candidate segments as it still needs,
-//! dropped grafts are replaced by the next candidates in the next round, so the result depends
-//! on the seed only, not on worker timing. Each attempt is saved as it finishes (a part file for
+//! Attempts run in rounds ([`rounds`]): every tail task tries as many candidate segments as it
+//! still needs, dropped grafts are replaced by the next candidates in the next round, so the
+//! result depends on the seed only, not on worker timing. Each attempt is saved as it finishes (a part file for
 //! a kept demo, a JSON record for every attempt), so a killed run resumes; a finished directory
 //! with the same settings is a cache and a rerun does nothing; other settings are refused.
 mod job;
