@@ -69,6 +69,7 @@ fn datagen_small_set_resumes_after_a_kill_and_replays() {
 /// recorded states differ; a DART demo carries its `dart_sigma`; a sigma outside [0, 1] is
 /// refused before anything runs.
 #[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn datagen_dart_records_clean_labels_from_perturbed_states() {
     let out = tempfile::tempdir().unwrap();
     let run = |dir: &str, dart: &str| {
