@@ -4,7 +4,14 @@ Everything the Rust side needs from LIBERO goes through one `Bridge` object per 
 control step is a single Python call that returns a tuple of numpy arrays (no dict walking from
 Rust). The same object is used by `scripts/bench_sim.py` for the plain-Python reference loop, so
 the bridge-vs-Python comparison measures the pyo3 overhead and nothing else.
+
+Frames on demand: every call that returns an observation takes `render`. With `render=False` the
+camera observables keep their sampling clocks (robosuite samples each camera once per control
+step, at a substep that depends on every earlier forced update) but their sensors render nothing,
+so the call sequence into robosuite, the physics and every later frame are exactly what they would
+have been; only pixels nobody reads are not drawn. The settle steps render only the last one.
 """
+import contextlib
 import os
 import re
 import tempfile
@@ -83,6 +90,7 @@ class Bridge:
         self.problem_name = self.env.problem_name
         self._last_obs = None
         self._ctx_configured = None
+        self._skipped = False  # frames were skipped since the last rendered observation
 
     # ---------------------------------------------------------------- rendering
     def _activate(self):
@@ -117,9 +125,44 @@ class Bridge:
         self._ctx_configured = ctx
 
     # ---------------------------------------------------------------- observation
-    def _pack(self, obs):
-        img = np.ascontiguousarray(obs["agentview_image"][::-1, ::-1])
-        wrist = np.ascontiguousarray(obs["robot0_eye_in_hand_image"][::-1, ::-1]) if self.wrist else None
+    def _camera_observables(self):
+        return [o for o in self.env.env._observables.values() if getattr(o, "modality", None) == "image"]
+
+    @contextlib.contextmanager
+    def _frames(self, render):
+        """With `render=False`, camera sensors return zeros instead of rendering for the duration."""
+        if render:
+            yield
+            return
+        stubs = []
+        for o in self._camera_observables():
+            blank = np.zeros(tuple(o._data_shape), dtype=np.uint8)
+            stub = lambda _cache, blank=blank: blank  # noqa: E731
+            # robosuite reads an observable's modality from its sensor (`@sensor` sets it); any
+            # exception inside LIBERO's reset is swallowed and the reset retried forever.
+            stub.__modality__ = o._sensor.__modality__
+            stubs.append((o, o._sensor, stub))
+            o._sensor = stub
+        self._skipped = True
+        try:
+            yield
+        finally:
+            for o, real, stub in stubs:
+                if o._sensor is stub:  # a hard reset installs fresh sensors itself; keep those
+                    o._sensor = real
+
+    def _pack(self, obs, render=True):
+        if not render:
+            img = wrist = None
+        else:
+            img = np.ascontiguousarray(obs["agentview_image"][::-1, ::-1])
+            wrist = np.ascontiguousarray(obs["robot0_eye_in_hand_image"][::-1, ::-1]) if self.wrist else None
+            if self._skipped:
+                # Every control step samples each camera exactly once, so a rendered call after
+                # skipped ones must carry a fresh frame; a blank one means that assumption broke.
+                if not img.any() or (wrist is not None and not wrist.any()):
+                    raise RuntimeError("a camera was not sampled in a rendered call after skipped frames")
+                self._skipped = False
         quat = np.asarray(obs["robot0_eef_quat"], dtype=np.float64)
         return (
             img,
@@ -132,7 +175,7 @@ class Bridge:
         )
 
     def observation(self):
-        return self._pack(self._last_obs)
+        return self._pack(self._last_obs, not self._skipped)
 
     # ---------------------------------------------------------------- reset
     def num_init_states(self):
@@ -150,22 +193,26 @@ class Bridge:
             if g is not None and hasattr(g, "current_action"):
                 g.current_action = np.zeros_like(g.current_action)
 
-    def _settle(self, steps):
+    def _settle(self, steps, render):
+        """The settle no-op steps; only the last one's frames are ever read."""
         obs = self._last_obs
-        for _ in range(int(steps)):
-            obs, _, _, _ = self.env.step(SETTLE_ACTION)
+        steps = int(steps)
+        for i in range(steps):
+            with self._frames(render and i == steps - 1):
+                obs, _, _, _ = self.env.step(SETTLE_ACTION)
         self._last_obs = obs
 
-    def reset_init(self, index, settle):
+    def reset_init(self, index, settle, render=True):
         n = self.num_init_states()
         if not (0 <= index < n):
             raise IndexError(f"init-state index {index} out of range: task {self.task.name} has {n} official init states (0..{n - 1})")
-        return self.reset_state(self._init_states[index], settle)
+        return self.reset_state(self._init_states[index], settle, render)
 
-    def reset_state(self, state, settle):
+    def reset_state(self, state, settle, render=True):
         state = np.asarray(state, dtype=np.float64)
         self._activate()
-        self.env.reset()
+        with self._frames(False):
+            self.env.reset()
         _tls.ctx = None
         self._configure_render()
         self._activate()
@@ -173,28 +220,31 @@ class Bridge:
         expected = self.env.get_sim_state().shape[0]
         if state.shape != (expected,):
             raise ValueError(f"flattened MuJoCo state has length {state.shape[0]}, this scene expects {expected}")
-        self._last_obs = self.env.set_init_state(state)
-        self._settle(settle)
-        return self._pack(self._last_obs)
+        with self._frames(render and int(settle) == 0):
+            self._last_obs = self.env.set_init_state(state)
+        self._settle(settle, render)
+        return self._pack(self._last_obs, render)
 
-    def reset_sampled(self, seed, settle):
+    def reset_sampled(self, seed, settle, render=True):
         """A fresh layout from LIBERO's own placement sampler (which draws from numpy's global RNG)."""
         np.random.seed(int(seed) % (2**32))
         self._activate()
-        self._last_obs = self.env.reset()
+        with self._frames(render and int(settle) == 0):
+            self._last_obs = self.env.reset()
         _tls.ctx = None
         self._configure_render()
         self._activate()
         self._fresh_controller_state()
-        self._settle(settle)
-        return self._pack(self._last_obs)
+        self._settle(settle, render)
+        return self._pack(self._last_obs, render)
 
     # ---------------------------------------------------------------- step
-    def step(self, action):
+    def step(self, action, render=True):
         self._activate()
-        obs, reward, done, _ = self.env.step(action)
+        with self._frames(render):
+            obs, reward, done, _ = self.env.step(action)
         self._last_obs = obs
-        return self._pack(obs) + (float(reward), bool(done))
+        return self._pack(obs, render) + (float(reward), bool(done))
 
     # ---------------------------------------------------------------- scene queries
     def check_success(self):
@@ -203,14 +253,15 @@ class Bridge:
     def get_state(self):
         return np.ascontiguousarray(self.env.get_sim_state(), dtype=np.float64)
 
-    def set_state(self, state):
+    def set_state(self, state, render=True):
         state = np.asarray(state, dtype=np.float64)
         expected = self.env.get_sim_state().shape[0]
         if state.shape != (expected,):
             raise ValueError(f"flattened MuJoCo state has length {state.shape[0]}, this scene expects {expected}")
         self._activate()
-        self._last_obs = self.env.set_init_state(state)
-        return self._pack(self._last_obs)
+        with self._frames(render):
+            self._last_obs = self.env.set_init_state(state)
+        return self._pack(self._last_obs, render)
 
     def obj_of_interest(self):
         return list(self.env.env.obj_of_interest)

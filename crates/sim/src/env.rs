@@ -2,7 +2,7 @@
 //! and APA grafting program against; [`LocalEnv`] implements it with the embedded interpreter in
 //! this process, and `RemoteEnv` (worker.rs) with a `vla sim-worker` subprocess.
 use crate::error::{Result, SimError};
-use crate::obs::{validate_action, EnvOptions, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout, SceneObject, StepOutput, TaskInfo};
+use crate::obs::{validate_action, EnvOptions, Frames, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout, SceneObject, StepOutput, TaskInfo};
 use crate::python::{ctx, with_bridge};
 use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
@@ -15,6 +15,18 @@ pub trait Env: Send {
     fn reset(&mut self, how: &Reset) -> Result<Observation>;
     /// One 20 Hz control step with a 7-D OSC_POSE delta action in [-1, 1].
     fn step(&mut self, action: &[f32]) -> Result<StepOutput>;
+    /// [`Env::reset`], drawing the cameras only with [`Frames::Render`]. The default renders.
+    fn reset_with(&mut self, how: &Reset, _frames: Frames) -> Result<Observation> {
+        self.reset(how)
+    }
+    /// [`Env::step`], drawing the cameras only with [`Frames::Render`]. The default renders.
+    fn step_with(&mut self, action: &[f32], _frames: Frames) -> Result<StepOutput> {
+        self.step(action)
+    }
+    /// [`Env::set_state`], drawing the cameras only with [`Frames::Render`]. The default renders.
+    fn set_state_with(&mut self, state: &[f64], _frames: Frames) -> Result<Observation> {
+        self.set_state(state)
+    }
     fn check_success(&mut self) -> Result<bool>;
     fn object_pose(&mut self, name: &str) -> Result<Pose>;
     /// Half-size of a region site (x, y, z).
@@ -54,12 +66,14 @@ fn image(obj: &Bound<'_, PyAny>) -> PyResult<Vec<u8>> {
     Ok(a.as_slice()?.to_vec())
 }
 
-/// Unpacks the bridge's observation tuple `(img, wrist, pos, quat, axis_angle, gripper, joints)`.
+/// Unpacks the bridge's observation tuple `(img, wrist, pos, quat, axis_angle, gripper, joints)`;
+/// `img` is `None` when the frames were skipped.
 pub(crate) fn unpack_obs(t: &Bound<'_, PyTuple>, image_size: usize) -> PyResult<Observation> {
-    let w = t.get_item(1)?;
+    let (a, w) = (t.get_item(0)?, t.get_item(1)?);
     Ok(Observation {
         image_size,
-        agentview: image(&t.get_item(0)?)?,
+        frames_skipped: a.is_none(),
+        agentview: if a.is_none() { Vec::new() } else { image(&a)? },
         wrist: if w.is_none() { None } else { Some(image(&w)?) },
         ee_pos: arr(t, 2, "ee_pos")?,
         ee_quat: arr(t, 3, "ee_quat")?,
@@ -128,7 +142,19 @@ impl Env for LocalEnv {
     }
 
     fn reset(&mut self, how: &Reset) -> Result<Observation> {
-        let settle = self.settle;
+        self.reset_with(how, Frames::Render)
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<StepOutput> {
+        self.step_with(action, Frames::Render)
+    }
+
+    fn set_state(&mut self, state: &[f64]) -> Result<Observation> {
+        self.set_state_with(state, Frames::Render)
+    }
+
+    fn reset_with(&mut self, how: &Reset, frames: Frames) -> Result<Observation> {
+        let (settle, r) = (self.settle, frames.render());
         match how {
             Reset::Init(i) => {
                 let n = self.info.num_init_states;
@@ -140,28 +166,28 @@ impl Env for LocalEnv {
                         n.saturating_sub(1)
                     )));
                 }
-                self.call_obs("reset to an official init state", |o| o.call_method1("reset_init", (*i, settle)))
+                self.call_obs("reset to an official init state", |o| o.call_method1("reset_init", (*i, settle, r)))
             }
             Reset::State(s) => {
                 if s.iter().any(|v| !v.is_finite()) {
                     return Err(SimError::Invalid("reset state contains NaN or inf".into()));
                 }
                 let s = s.clone();
-                self.call_obs("reset to an explicit state", |o| o.call_method1("reset_state", (s, settle)))
+                self.call_obs("reset to an explicit state", |o| o.call_method1("reset_state", (s, settle, r)))
             }
             Reset::Sampled(seed) => {
-                self.call_obs("reset to a sampled layout", |o| o.call_method1("reset_sampled", (*seed, settle)))
+                self.call_obs("reset to a sampled layout", |o| o.call_method1("reset_sampled", (*seed, settle, r)))
             }
         }
     }
 
-    fn step(&mut self, action: &[f32]) -> Result<StepOutput> {
+    fn step_with(&mut self, action: &[f32], frames: Frames) -> Result<StepOutput> {
         let a = validate_action(action)?;
         let size = self.info.image_size;
         self.call("step", |o| {
             let np = o.py().import("numpy")?;
             let arr = np.call_method1("array", (a.to_vec(),))?;
-            let r = o.call_method1("step", (arr,))?;
+            let r = o.call_method1("step", (arr, frames.render()))?;
             let t = r.cast::<PyTuple>()?;
             let obs = unpack_obs(t, size)?;
             Ok(StepOutput { obs, reward: t.get_item(7)?.extract()?, done: t.get_item(8)?.extract()? })
@@ -195,12 +221,12 @@ impl Env for LocalEnv {
         })
     }
 
-    fn set_state(&mut self, state: &[f64]) -> Result<Observation> {
+    fn set_state_with(&mut self, state: &[f64], frames: Frames) -> Result<Observation> {
         if state.iter().any(|v| !v.is_finite()) {
             return Err(SimError::Invalid("state contains NaN or inf".into()));
         }
         let s = state.to_vec();
-        self.call_obs("set_state", |o| o.call_method1("set_state", (s,)))
+        self.call_obs("set_state", |o| o.call_method1("set_state", (s, frames.render())))
     }
 
     fn init_states(&mut self) -> Result<Vec<Vec<f64>>> {

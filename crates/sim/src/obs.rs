@@ -36,10 +36,37 @@ pub enum Reset {
     Sampled(u64),
 }
 
+/// Whether a call's observation carries camera frames. `Skip` draws nothing but leaves the
+/// simulation, the cameras' sampling clocks and so every later frame exactly as `Render` would:
+/// use it where the pixels are not read (settle steps, a policy executing a queued chunk, state
+/// probes). Pixels that are rendered are the same either way (`tests/frames_on_demand.rs`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+pub enum Frames {
+    #[default]
+    Render,
+    Skip,
+}
+
+impl Frames {
+    pub fn when(render: bool) -> Self {
+        if render {
+            Self::Render
+        } else {
+            Self::Skip
+        }
+    }
+    pub fn render(self) -> bool {
+        self == Self::Render
+    }
+}
+
 /// One observation. Images are upright HxWx3 u8, row-major.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 pub struct Observation {
     pub image_size: usize,
+    /// The call was made with [`Frames::Skip`]: `agentview` is empty and `wrist` is `None`.
+    #[serde(default)]
+    pub frames_skipped: bool,
     #[serde(skip)]
     pub agentview: Vec<u8>,
     #[serde(skip)]

@@ -7,7 +7,7 @@
 //! the timeout kills the worker instead of hanging.
 use crate::env::{Env, LocalEnv};
 use crate::error::{Result, SimError};
-use crate::obs::{EnvOptions, Observation, Pose, Reset, SceneLayout, StepOutput, TaskInfo};
+use crate::obs::{EnvOptions, Frames, Observation, Pose, Reset, SceneLayout, StepOutput, TaskInfo};
 use serde::{Deserialize, Serialize};
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
@@ -19,13 +19,13 @@ use std::time::Duration;
 #[derive(Debug, Serialize, Deserialize)]
 enum Request {
     Open { suite: String, task: String, opts: EnvOptions },
-    Reset(Reset),
-    Step(Vec<f32>),
+    Reset(Reset, Frames),
+    Step(Vec<f32>, Frames),
     CheckSuccess,
     ObjectPose(String),
     RegionHalfSize(String),
     GetState,
-    SetState(Vec<f64>),
+    SetState(Vec<f64>, Frames),
     InitStates,
     ModelXml,
     SceneLayout,
@@ -84,9 +84,12 @@ fn obs_raw(o: &Observation) -> Vec<u8> {
 
 fn attach_raw(o: &mut Observation, raw: &[u8], wrist: bool) -> Result<()> {
     let n = o.image_size * o.image_size * 3;
-    let want = if wrist { 2 * n } else { n };
+    let want = if o.frames_skipped { 0 } else if wrist { 2 * n } else { n };
     if raw.len() != want {
         return Err(SimError::Protocol(format!("observation carries {} image bytes, expected {want}", raw.len())));
+    }
+    if o.frames_skipped {
+        return Ok(());
     }
     o.agentview = raw[..n].to_vec();
     o.wrist = wrist.then(|| raw[n..].to_vec());
@@ -146,13 +149,13 @@ fn handle(env: &mut Option<LocalEnv>, req: Request) -> Result<Response> {
     let e = env.as_mut().ok_or_else(|| SimError::Invalid("no task opened in this worker".into()))?;
     Ok(match req {
         Request::Open { .. } | Request::TaskBddl { .. } => unreachable!("handled above"),
-        Request::Reset(r) => Response::Obs(e.reset(&r)?),
-        Request::Step(a) => Response::Step(e.step(&a)?),
+        Request::Reset(r, f) => Response::Obs(e.reset_with(&r, f)?),
+        Request::Step(a, f) => Response::Step(e.step_with(&a, f)?),
         Request::CheckSuccess => Response::Bool(e.check_success()?),
         Request::ObjectPose(n) => Response::Pose(e.object_pose(&n)?),
         Request::RegionHalfSize(n) => Response::Vec3(e.region_half_size(&n)?),
         Request::GetState => Response::State(e.get_state()?),
-        Request::SetState(s) => Response::Obs(e.set_state(&s)?),
+        Request::SetState(s, f) => Response::Obs(e.set_state_with(&s, f)?),
         Request::InitStates => Response::States(e.init_states()?),
         Request::ModelXml => Response::Text(e.model_xml()?),
         Request::SceneLayout => Response::Layout(e.scene_layout()?),
@@ -310,11 +313,23 @@ impl Env for RemoteEnv {
         &self.info
     }
     fn reset(&mut self, how: &Reset) -> Result<Observation> {
-        self.obs(&Request::Reset(how.clone()))
+        self.reset_with(how, Frames::Render)
     }
     fn step(&mut self, action: &[f32]) -> Result<StepOutput> {
+        self.step_with(action, Frames::Render)
+    }
+    fn set_state(&mut self, state: &[f64]) -> Result<Observation> {
+        self.set_state_with(state, Frames::Render)
+    }
+    fn reset_with(&mut self, how: &Reset, frames: Frames) -> Result<Observation> {
+        self.obs(&Request::Reset(how.clone(), frames))
+    }
+    fn set_state_with(&mut self, state: &[f64], frames: Frames) -> Result<Observation> {
+        self.obs(&Request::SetState(state.to_vec(), frames))
+    }
+    fn step_with(&mut self, action: &[f32], frames: Frames) -> Result<StepOutput> {
         crate::obs::validate_action(action)?;
-        match self.request(&Request::Step(action.to_vec()))? {
+        match self.request(&Request::Step(action.to_vec(), frames))? {
             (Response::Step(mut s), raw) => {
                 attach_raw(&mut s.obs, &raw, self.info.wrist)?;
                 Ok(s)
@@ -345,9 +360,6 @@ impl Env for RemoteEnv {
             (Response::State(s), _) => Ok(s),
             (r, _) => Err(self.unexpected(r)),
         }
-    }
-    fn set_state(&mut self, state: &[f64]) -> Result<Observation> {
-        self.obs(&Request::SetState(state.to_vec()))
     }
     fn init_states(&mut self) -> Result<Vec<Vec<f64>>> {
         match self.request(&Request::InitStates)? {

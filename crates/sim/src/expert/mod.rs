@@ -98,8 +98,10 @@ pub struct Episode {
 
 /// Resets `env`, runs `expert` until it finishes or `max_steps` pass, holds still for
 /// [`SETTLE_STEPS`] and judges success on that final state.
+/// Cameras are drawn only with `record` (the experts never read pixels).
 pub fn run_episode(env: &mut dyn Env, expert: &mut dyn Expert, reset: &Reset, max_steps: usize, record: bool) -> Result<Episode> {
-    let mut obs = env.reset(reset)?;
+    let frames = crate::Frames::when(record);
+    let mut obs = env.reset_with(reset, frames)?;
     let init_state = env.get_state()?;
     let mut ep = Episode { init_state, ..Default::default() };
     let mut last_gripper = -1.0f32;
@@ -114,13 +116,13 @@ pub fn run_episode(env: &mut dyn Env, expert: &mut dyn Expert, reset: &Reset, ma
         }
         last_gripper = a[6];
         ep.actions.push(a);
-        obs = env.step(&a)?.obs;
+        obs = env.step_with(&a, frames)?.obs;
     }
     ep.steps = ep.actions.len();
     ep.finished = expert.finished();
     let hold = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, last_gripper];
     for _ in 0..SETTLE_STEPS {
-        env.step(&hold)?;
+        env.step_with(&hold, crate::Frames::Skip)?;
     }
     ep.success = env.check_success()?;
     ep.grasp_step = expert.grasp_started();
