@@ -2,7 +2,7 @@
 //! a `vla select` episode must not replay one of a task's 50 official init states (held out for
 //! the reported evaluation), so each sampled layout is compared, object by object in the
 //! horizontal plane, with every official one.
-use sim::{Env, Result};
+use sim::{Env, Frames, Result};
 
 /// A sampled layout whose movable objects all lie within this distance (m) of one official
 /// init state's is a look-alike (`vla datagen --official-tolerance`; why 2 mm: cmd/datagen.rs).
@@ -22,7 +22,7 @@ pub fn official_layouts(env: &mut dyn Env) -> Result<Vec<Layout>> {
     let states = env.init_states()?;
     let mut out = Vec::with_capacity(states.len());
     for s in &states {
-        env.set_state(s)?;
+        env.set_state_with(s, Frames::Skip)?;
         out.push(object_xy(env)?);
     }
     Ok(out)

@@ -10,6 +10,11 @@
 //! recorded one was. The simulator is deterministic under the same call sequence, so the frames
 //! must agree exactly.
 //!
+//! The same replay then runs the way `vla eval` draws frames on demand (`sim::Frames::Skip` for
+//! the observations a chunk-executing policy does not read): the frames it does draw must equal
+//! the recorded ones, so evaluation frames and datagen frames of the same state are identical
+//! whichever calls skip their cameras.
+//!
 //! Why not simply `Reset::State(states[t])`: robosuite renders after `sim.step()` without a
 //! final `forward()`, so a frame recorded during a rollout shows the kinematics one physics
 //! substep (2 ms) before the stored state, while a frame rendered after setting that state shows
@@ -21,7 +26,7 @@
 //! step, like datagen's) do not have it.
 use data::format::DatasetReader;
 use model::{ActionStats, ActionTokenizer};
-use sim::{Env, EnvOptions, Observation, RemoteEnv, Reset};
+use sim::{Env, EnvOptions, Frames, Observation, RemoteEnv, Reset};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use train::eval::vla_policy::{prepare_frame, proprio_of};
@@ -169,6 +174,33 @@ fn eval_and_training_hand_the_model_the_same_input() {
     );
     // -1 is open at the start: the opening is near its maximum (2 x 0.04 m).
     assert!(width(0) > 0.07, "the gripper is not open at the start: {}", width(0));
+
+    // Frames on demand (issue 15): the evaluation draws the cameras only for the observations the
+    // policy reads. The same replay with the prefix skipped and one frame drawn per 8 steps (a
+    // chunk of 8 executed open loop) must give exactly the recorded pixels at every drawn frame.
+    env.reset_with(&Reset::Sampled(seed), Frames::Skip).unwrap();
+    let s = env.get_state().unwrap();
+    env.set_state_with(&s, Frames::Skip).unwrap();
+    for _ in 0..4 {
+        assert!(env.step_with(&NOOP, Frames::Skip).unwrap().obs.frames_skipped);
+    }
+    let mut obs = env.step(&NOOP).unwrap().obs;
+    let mut drawn = 0;
+    for (t, a) in actions.iter().enumerate() {
+        if t % 8 == 0 {
+            let (raw, wrist_raw) = (r.frame(0, t).unwrap(), r.wrist_frame(0, t).unwrap().unwrap());
+            assert_eq!(
+                (differing_pixels(&obs.agentview, &raw.data), differing_pixels(obs.wrist.as_ref().unwrap(), &wrist_raw.data)),
+                (0, 0),
+                "frame {t}: drawn on demand after skipped frames, it differs from the recorded one (agentview, wrist pixels)"
+            );
+            drawn += 1;
+        } else {
+            assert!(obs.frames_skipped && obs.agentview.is_empty(), "frame {t} should have been skipped");
+        }
+        obs = env.step_with(a, Frames::when((t + 1) % 8 == 0)).unwrap().obs;
+    }
+    assert!(drawn >= 3, "only {drawn} frames drawn on demand");
 
     // Rendering a set state: deterministic, and how far it is from the recorded frame.
     for t in [0, states.len() / 2, states.len() - 1] {

@@ -22,7 +22,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use sim::{Env, EnvOptions, RemoteEnv, Reset};
+use sim::{Env, EnvOptions, Frames, RemoteEnv, Reset};
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -154,7 +154,9 @@ fn image_of(obs: &sim::Observation) -> Result<Image> {
 
 fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64, a: &Args) -> Result<Attempt> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    env.reset(&Reset::Sampled(seed))?;
+    // Frames nobody stores are not drawn (`Frames::Skip` leaves the simulation and every later
+    // frame as they were): the reset, the perturbed state, 4 of the 5 no-op steps, the final hold.
+    env.reset_with(&Reset::Sampled(seed), Frames::Skip)?;
     let layout = object_xy(env)?;
     let nearest = distance_to_official(&layout, official);
     if nearest < a.official_tolerance {
@@ -170,11 +172,11 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
         let n: f64 = rng.sample(rand_distr::StandardNormal);
         state[1 + j] += a.joint_noise * n;
     }
-    env.set_state(&state)?;
-    let mut obs = env.step(&NOOP)?.obs;
+    env.set_state_with(&state, Frames::Skip)?;
     for _ in 0..4 {
-        obs = env.step(&NOOP)?.obs;
+        env.step_with(&NOOP, Frames::Skip)?;
     }
+    let mut obs = env.step(&NOOP)?.obs;
     let mut expert = sim::expert::expert_for(task.suite.as_str(), task.name, seed)?;
     let mut d = Demo { init_state: env.get_state()?, model_file: env.model_xml()?, ..Default::default() };
     let mut wrist = Vec::new();
@@ -201,7 +203,7 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
     }
     // Judge the final state, not a momentary one: settle, then ask the BDDL goal.
     for _ in 0..10 {
-        env.step(&NOOP)?;
+        env.step_with(&NOOP, Frames::Skip)?;
     }
     if !expert.finished() || !env.check_success()? || d.actions.is_empty() {
         let names = env.info().obj_of_interest.clone();

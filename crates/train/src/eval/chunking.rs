@@ -167,6 +167,12 @@ impl Executor {
         self.queries
     }
 
+    /// Whether the next [`Executor::next`] runs the policy (so reads the observation): every
+    /// step with ensembling, else when the queue of H actions is empty.
+    pub fn will_query(&self) -> bool {
+        self.exec.ensemble_decay.is_some() || self.queue.is_empty()
+    }
+
     /// The action for the next step. `query` runs the policy on the current observation and
     /// returns its chunk; it is called only on the steps that need a new chunk.
     pub fn next(&mut self, query: impl FnOnce() -> Result<Vec<Action>>) -> Result<Action> {
@@ -220,7 +226,11 @@ mod tests {
         let mut e = Executor::new(exec);
         let mut queried = Vec::new();
         let mut out = Vec::new();
+        let mut announced = Vec::new();
         for t in 0..steps {
+            if e.will_query() {
+                announced.push(t);
+            }
             out.push(
                 e.next(|| {
                     queried.push(t);
@@ -230,6 +240,7 @@ mod tests {
             );
         }
         assert_eq!(e.queries(), queried.len());
+        assert_eq!(announced, queried, "will_query announces exactly the steps that query");
         (out, queried)
     }
 

@@ -21,6 +21,12 @@ pub trait EpisodePolicy: Send {
     fn grasp_step(&self) -> Option<usize> {
         None
     }
+    /// Whether the next `act` reads the camera frames of its observation. When it does not, the
+    /// environment call before it skips drawing them (`sim::Frames::Skip`: same simulation, same
+    /// later pixels). The default is yes.
+    fn needs_frames(&self) -> bool {
+        true
+    }
 }
 
 /// Builds episode policies; shared by all worker threads.
@@ -49,6 +55,9 @@ impl EpisodePolicy for ZeroPolicy {
     fn act(&mut self, _env: &mut dyn Env, _obs: &Observation) -> Result<[f32; 7]> {
         Ok(ZERO_ACTION)
     }
+    fn needs_frames(&self) -> bool {
+        false
+    }
 }
 
 pub struct ZeroSource;
@@ -73,6 +82,10 @@ impl EpisodePolicy for ExpertPolicy {
     }
     fn grasp_step(&self) -> Option<usize> {
         self.inner.grasp_started()
+    }
+    /// The experts steer by live object poses and proprioception, never by pixels.
+    fn needs_frames(&self) -> bool {
+        false
     }
 }
 

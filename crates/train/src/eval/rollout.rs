@@ -13,7 +13,7 @@ use crate::layouts::{distance_to_official, object_xy, Layout, OFFICIAL_TOLERANCE
 use sim::Observation;
 use super::policy::EpisodePolicy;
 use super::stats::Outcome;
-use sim::{Env, Reset};
+use sim::{Env, Frames, Reset};
 use std::time::Instant;
 
 /// What one episode did.
@@ -61,13 +61,13 @@ pub enum StartSpec<'a> {
 }
 
 /// Resets `env` for `start`; returns the first observation and the layout seed used.
-pub fn reset_to(env: &mut dyn Env, start: &StartSpec<'_>) -> Result<(Observation, Option<u64>)> {
+pub fn reset_to(env: &mut dyn Env, start: &StartSpec<'_>, frames: Frames) -> Result<(Observation, Option<u64>)> {
     match *start {
-        StartSpec::Init(i) => Ok((env.reset(&Reset::Init(i))?, None)),
+        StartSpec::Init(i) => Ok((env.reset_with(&Reset::Init(i), frames)?, None)),
         StartSpec::Sampled { seed, task, episode, official } => {
             for attempt in 0..MAX_LAYOUT_ATTEMPTS {
                 let s = layout_seed(seed, task, episode, attempt);
-                let obs = env.reset(&Reset::Sampled(s))?;
+                let obs = env.reset_with(&Reset::Sampled(s), frames)?;
                 let nearest = distance_to_official(&object_xy(env)?, official);
                 if nearest >= OFFICIAL_TOLERANCE_M {
                     return Ok((obs, Some(s)));
@@ -93,10 +93,13 @@ pub struct RolloutSpec<'a> {
     pub frame_stride: usize,
 }
 
-/// Runs one episode in `env` with `policy`.
+/// Runs one episode in `env` with `policy`. Cameras are drawn only for the observations the
+/// policy reads (`EpisodePolicy::needs_frames`), or every step when filming.
 pub fn run_rollout(env: &mut dyn Env, policy: &mut dyn EpisodePolicy, spec: &RolloutSpec<'_>) -> Result<Rollout> {
     let mut r = Rollout::default();
-    let (mut obs, layout_seed) = reset_to(env, &spec.start)?;
+    let film = spec.frame_stride > 0;
+    let frames = |p: &dyn EpisodePolicy| Frames::when(film || p.needs_frames());
+    let (mut obs, layout_seed) = reset_to(env, &spec.start, frames(policy))?;
     r.layout_seed = layout_seed;
     let mut tracker = ApproachTracker::new(spec.rule);
     let start = env.object_pose(spec.primary)?;
@@ -108,7 +111,7 @@ pub fn run_rollout(env: &mut dyn Env, policy: &mut dyn EpisodePolicy, spec: &Rol
         let t0 = Instant::now();
         let action = policy.act(env, &obs)?;
         let t1 = Instant::now();
-        let out = env.step(&action)?;
+        let out = env.step_with(&action, frames(policy))?;
         let pose = env.object_pose(spec.primary)?;
         r.policy_s += (t1 - t0).as_secs_f64();
         r.env_s += t1.elapsed().as_secs_f64();

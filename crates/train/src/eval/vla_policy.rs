@@ -195,6 +195,10 @@ impl EpisodePolicy for VlaEpisode<'_> {
     fn queries(&self) -> Option<usize> {
         Some(self.exec.queries())
     }
+    /// Only the steps that query the model read pixels (with a chunk executed open loop, one in H).
+    fn needs_frames(&self) -> bool {
+        self.exec.will_query()
+    }
 }
 
 impl PolicySource for VlaSource {
