@@ -16,6 +16,7 @@ import os
 import re
 import tempfile
 import threading
+import zlib
 
 import numpy as np
 
@@ -209,7 +210,17 @@ class Bridge:
         return self.reset_state(self._init_states[index], settle, render)
 
     def reset_state(self, state, settle, render=True):
+        """Reset to a flattened MuJoCo state (an official init state, or any recorded one).
+
+        `env.reset()` re-places the fixtures (cabinet, stove, rack: bodies without a free joint,
+        so outside the flattened state) from numpy's global RNG, and `set_init_state` does not
+        restore them: without a seed, the same init state shows fixtures up to 1.7 cm apart
+        depending on what the process drew before (measured on T8: ~3,000 of 16,384 pixels
+        differ). Seeding numpy from the state's bytes makes the scene a function of the state
+        alone, so an episode looks the same whichever worker runs it and after whichever others.
+        """
         state = np.asarray(state, dtype=np.float64)
+        np.random.seed(zlib.crc32(np.ascontiguousarray(state).tobytes()))
         self._activate()
         with self._frames(False):
             self.env.reset()

@@ -5,8 +5,8 @@
 //! is checked), and with frames skipped on the reset, on a set state and on most steps (the
 //! pattern of a policy executing chunks of 4, plus datagen's skipped prefix).
 //!
-//! Why a sampled layout: a sampled reset seeds numpy, which also places the fixtures; after an
-//! official init state they come from the RNG's history, so its frames differ between resets.
+//! Why a sampled layout: a sampled reset seeds numpy, which also places the fixtures (a reset to
+//! a state seeds it from the state, see `sim_bridge::an_official_init_state_looks_the_same_after_any_history`).
 //! Why pixels only with fast render: in the default mode (hard reset) main's bridge already draws
 //! frames that differ between two identical fresh processes (measured 2026-12-15: ~15 of 32,768
 //! pixels, and mostly black or striped frames after a hard reset), so there is no bit-exact

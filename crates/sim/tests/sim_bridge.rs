@@ -137,3 +137,21 @@ fn bad_input_gives_clear_errors() {
     // The environment still works after all that.
     env.step(&NOOP).unwrap();
 }
+
+/// An official init state gives the same scene whatever the process did before: the fixtures
+/// (T8's cabinet, stove and rack have no free joint, so they are outside the flattened state) are
+/// re-placed from numpy's RNG on every reset, which the bridge seeds from the state. Without it
+/// the same init state showed fixtures up to 1.7 cm apart after a sampled reset in between.
+#[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
+fn an_official_init_state_looks_the_same_after_any_history() {
+    let (suite, task) = CORE[7];
+    let mut env = LocalEnv::open(suite, task, &fast()).unwrap();
+    let first = env.reset(&Reset::Init(3)).unwrap();
+    env.reset(&Reset::Sampled(11)).unwrap();
+    env.reset(&Reset::Init(4)).unwrap();
+    let again = env.reset(&Reset::Init(3)).unwrap();
+    let differing = first.agentview.chunks(3).zip(again.agentview.chunks(3)).filter(|(a, b)| a != b).count();
+    assert_eq!(differing, 0, "{task}: init state 3 rendered {differing} different pixels after other resets");
+    assert_eq!(first.ee_pos, again.ee_pos);
+}

@@ -90,20 +90,8 @@ pub struct Args {
     /// Inference threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Execute the first H of the K actions the policy predicts per query, then query again
-    /// (1..=K; default the checkpoint's `[eval] action_horizon`, else K = model.chunk). Not with
-    /// --ensemble.
-    #[arg(long, conflicts_with = "ensemble")]
-    pub action_horizon: Option<usize>,
-    /// ACT temporal ensembling: query every step and execute the weighted mean of every stored
-    /// prediction for that step (weights exp(-m i), i = 0 the oldest; gripper snapped to ±1).
-    /// Default: the checkpoint's `[eval] ensemble`.
-    #[arg(long)]
-    pub ensemble: bool,
-    /// m of the ensembling weights exp(-m i) (default the checkpoint's `[eval] ensemble_decay`,
-    /// 0.01, ACT's); needs --ensemble or `[eval] ensemble = true`.
-    #[arg(long, allow_hyphen_values = true)]
-    pub ensemble_decay: Option<f64>,
+    #[command(flatten)]
+    pub execution: defaults::ExecutionArgs,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -123,8 +111,8 @@ pub fn run(a: Args) -> Result<()> {
             if a.checkpoint.is_some() {
                 tracing::warn!("--checkpoint is ignored with --policy {:?}", a.policy);
             }
-            if a.action_horizon.is_some() || a.ensemble || a.ensemble_decay.is_some() {
-                tracing::warn!("--action-horizon / --ensemble are ignored with --policy {:?}", a.policy);
+            if a.execution.any() {
+                tracing::warn!("--action-horizon / --ensemble / --sticky-gripper are ignored with --policy {:?}", a.policy);
             }
             (None, None)
         }
@@ -155,7 +143,7 @@ pub fn run(a: Args) -> Result<()> {
         PolicyKind::Vla => {
             let dir = ckpt.as_deref().context("checkpoint missing")?;
             let (s, exec) =
-                defaults::load_policy(dir, &tasks, &section, a.action_horizon, a.ensemble, a.ensemble_decay)?;
+                defaults::load_policy(dir, &tasks, &section, &a.execution)?;
             tracing::info!(
                 "policy {} ({} instructions, {}x{} input, {}, {threads} inference threads)",
                 dir.display(),

@@ -60,12 +60,8 @@ pub struct Args {
     #[arg(long)]
     pub image_size: Option<usize>,
     /// Chunk execution, as `vla eval` (default: the checkpoint's `[eval]` keys).
-    #[arg(long, conflicts_with = "ensemble")]
-    pub action_horizon: Option<usize>,
-    #[arg(long)]
-    pub ensemble: bool,
-    #[arg(long, allow_hyphen_values = true)]
-    pub ensemble_decay: Option<f64>,
+    #[command(flatten)]
+    pub execution: defaults::ExecutionArgs,
     /// Run again the episodes an earlier run recorded as errors.
     #[arg(long)]
     pub retry_errors: bool,
@@ -130,7 +126,7 @@ pub fn run(a: Args) -> Result<()> {
         let (fast_render, render_size) =
             defaults::render_for(Some(&run), defaults::fast_render_flag(a.fast_render, a.no_fast_render), a.image_size);
         let (source, exec) =
-            defaults::load_policy(dir, &tasks, &run.eval, a.action_horizon, a.ensemble, a.ensemble_decay)?;
+            defaults::load_policy(dir, &tasks, &run.eval, &a.execution)?;
         tracing::info!("checkpoint {} ({}, {threads} inference threads)", dir.display(), exec.describe());
         let env = EnvOptions { image_size: render_size, wrist: source.needs_wrist(), fast_render, ..Default::default() };
         let rule = ApproachRule::default();

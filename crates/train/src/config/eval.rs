@@ -2,7 +2,7 @@
 //! `vla eval --checkpoint DIR --out OUT` with no other flag reproduces it: which episodes
 //! (tasks, episodes, seeds, step limit, workers), how frames are rendered (render mode and size,
 //! matching the training data) and how predicted action chunks are executed (horizon H, or ACT's
-//! temporal ensembling; `eval/chunking.rs`). A command-line flag always wins over the key.
+//! temporal ensembling, and the sticky gripper; `eval/chunking.rs`). A command-line flag always wins over the key.
 use serde::{Deserialize, Serialize};
 
 /// ACT's ensembling decay (`eval::chunking::DEFAULT_ENSEMBLE_DECAY`).
@@ -30,6 +30,9 @@ pub struct EvalSection {
     pub ensemble: bool,
     /// m of the ensembling weights exp(-m i); used with `ensemble`.
     pub ensemble_decay: f64,
+    /// Hold the gripper command for this many steps after it switches (0 = off; SimplerEnv's
+    /// sticky gripper, `eval/chunking.rs`).
+    pub sticky_gripper: usize,
 }
 
 impl Default for EvalSection {
@@ -45,6 +48,7 @@ impl Default for EvalSection {
             action_horizon: None,
             ensemble: false,
             ensemble_decay: default_decay(),
+            sticky_gripper: 0,
         }
     }
 }

@@ -14,6 +14,12 @@
 //!   the continuous (de-tokenised) actions; the gripper dimension is then snapped to ±1 by sign
 //!   (`> 0` closes, else open, as `ActionTokenizer` binarises it).
 //!
+//! Either way, `--sticky-gripper N` (SimplerEnv's "sticky gripper" for RT-1 and Octo) can hold a
+//! gripper command for N steps once the executed command switches, whatever the policy says in
+//! between. Why (docs/measured.md, T8): a chunk that ends in "close" is re-queried from a state
+//! where it again says "open for a few steps, then close", so the fingers start closing in the
+//! chunk's last slots, reopen in the next chunk's first ones and never close around the object.
+//!
 //! [`Executor`] holds the per-episode state (the queue, or the ensemble buffer); one is built per
 //! episode, so nothing carries over between episodes. Everything here is pure and unit-tested.
 use super::error::{EvalError, Result};
@@ -36,6 +42,9 @@ pub struct Execution {
     pub action_horizon: Option<usize>,
     /// m of the ensembling weights `exp(-m * i)` (`None` without ensembling).
     pub ensemble_decay: Option<f64>,
+    /// N: once the executed gripper command switches, hold the new one for N steps (`None` off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sticky_gripper: Option<usize>,
 }
 
 impl Execution {
@@ -55,7 +64,7 @@ impl Execution {
             if !m.is_finite() {
                 return Err(EvalError::Plan(format!("--ensemble-decay must be a finite number, got {m}")));
             }
-            return Ok(Self { chunk, action_horizon: None, ensemble_decay: Some(m) });
+            return Ok(Self { chunk, action_horizon: None, ensemble_decay: Some(m), sticky_gripper: None });
         }
         if decay.is_some() {
             return Err(EvalError::Plan("--ensemble-decay only applies with --ensemble".into()));
@@ -66,20 +75,30 @@ impl Execution {
                 "--action-horizon {h} is out of range: the checkpoint predicts {chunk} action(s) per query, so it must be 1..={chunk}"
             )));
         }
-        Ok(Self { chunk, action_horizon: Some(h), ensemble_decay: None })
+        Ok(Self { chunk, action_horizon: Some(h), ensemble_decay: None, sticky_gripper: None })
     }
 
     /// What an evaluation without chunks did (K = 1, one action per query).
     pub fn single_step() -> Self {
-        Self { chunk: 1, action_horizon: Some(1), ensemble_decay: None }
+        Self { chunk: 1, action_horizon: Some(1), ensemble_decay: None, sticky_gripper: None }
     }
 
-    /// `chunk 8, horizon 8` / `chunk 8, temporal ensemble m = 0.01`.
+    /// With the gripper held for `n` steps after a switch; `0` turns holding off.
+    pub fn with_sticky_gripper(mut self, n: usize) -> Self {
+        self.sticky_gripper = (n > 0).then_some(n);
+        self
+    }
+
+    /// `chunk 8, horizon 8` / `chunk 8, temporal ensemble m = 0.01`, then `, sticky gripper N`.
     pub fn describe(&self) -> String {
-        match (self.action_horizon, self.ensemble_decay) {
+        let base = match (self.action_horizon, self.ensemble_decay) {
             (_, Some(m)) => format!("chunk {}, temporal ensemble m = {m}", self.chunk),
             (Some(h), None) => format!("chunk {}, horizon {h}", self.chunk),
             (None, None) => format!("chunk {}", self.chunk),
+        };
+        match self.sticky_gripper {
+            Some(n) => format!("{base}, sticky gripper {n}"),
+            None => base,
         }
     }
 }
@@ -146,20 +165,57 @@ impl EnsembleBuffer {
     }
 }
 
+/// The sticky-gripper rule as a state machine: the executed gripper command of the previous
+/// step, and the command being held with the steps it is still held for.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StickyGripper {
+    last: Option<f32>,
+    held: f32,
+    left: usize,
+}
+
+impl StickyGripper {
+    /// The gripper command to execute when the policy asks for `wanted`, holding every switch
+    /// for `n` steps (the switching step included). The first command of an episode is no
+    /// switch.
+    pub fn apply(&mut self, n: usize, wanted: f32) -> f32 {
+        let out = if self.left > 0 {
+            self.left -= 1;
+            self.held
+        } else {
+            if self.last.is_some_and(|g| g != wanted) {
+                self.held = wanted;
+                self.left = n.saturating_sub(1);
+            }
+            wanted
+        };
+        self.last = Some(out);
+        out
+    }
+}
+
 /// Per-episode execution state: which step comes next, the queued actions or the ensemble
-/// buffer, and how many times the policy was queried.
+/// buffer, the sticky gripper, and how many times the policy was queried.
 #[derive(Debug, Clone)]
 pub struct Executor {
     exec: Execution,
     step: usize,
     queue: VecDeque<Action>,
     buffer: EnsembleBuffer,
+    sticky: StickyGripper,
     queries: usize,
 }
 
 impl Executor {
     pub fn new(exec: Execution) -> Self {
-        Self { exec, step: 0, queue: VecDeque::new(), buffer: EnsembleBuffer::default(), queries: 0 }
+        Self {
+            exec,
+            step: 0,
+            queue: VecDeque::new(),
+            buffer: EnsembleBuffer::default(),
+            sticky: StickyGripper::default(),
+            queries: 0,
+        }
     }
 
     /// Forward passes so far.
@@ -177,7 +233,7 @@ impl Executor {
     /// returns its chunk; it is called only on the steps that need a new chunk.
     pub fn next(&mut self, query: impl FnOnce() -> Result<Vec<Action>>) -> Result<Action> {
         let t = self.step;
-        let action = match self.exec.ensemble_decay {
+        let mut action = match self.exec.ensemble_decay {
             Some(m) => {
                 let chunk = self.checked(query()?)?;
                 self.buffer.push(t, chunk);
@@ -195,6 +251,9 @@ impl Executor {
                 self.queue.pop_front().ok_or_else(|| EvalError::Policy("the policy returned an empty chunk".into()))?
             }
         };
+        if let Some(n) = self.exec.sticky_gripper {
+            action[GRIPPER_DIM] = self.sticky.apply(n, action[GRIPPER_DIM]);
+        }
         self.step += 1;
         Ok(action)
     }
@@ -261,6 +320,45 @@ mod tests {
         assert_eq!((ens.action_horizon, ens.ensemble_decay), (None, Some(DEFAULT_ENSEMBLE_DECAY)));
         assert_eq!(Execution::resolve(1, None, false, None).unwrap(), Execution::single_step());
         assert_eq!(ens.describe(), "chunk 8, temporal ensemble m = 0.01");
+    }
+
+    #[test]
+    fn a_sticky_gripper_holds_each_switch_for_n_steps() {
+        // The pattern of the T8 failure: "open, open, close, close" chunk after chunk.
+        let wanted = [-1.0, -1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0, -1.0, -1.0];
+        let mut g = StickyGripper::default();
+        let out: Vec<f32> = wanted.iter().map(|&w| g.apply(3, w)).collect();
+        // The switch at step 2 holds close through step 4 (3 steps); step 5 follows the policy's
+        // open again, a switch held through step 7, so the closes asked at 6 and 7 are ignored.
+        assert_eq!(out, [-1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0, -1.0, -1.0]);
+        // The first command is no switch; n = 1 is no holding at all.
+        let mut g = StickyGripper::default();
+        assert_eq!(g.apply(5, 1.0), 1.0);
+        assert_eq!(g.apply(5, 1.0), 1.0);
+        let mut g = StickyGripper::default();
+        let one: Vec<f32> = wanted.iter().map(|&w| g.apply(1, w)).collect();
+        assert_eq!(one, wanted);
+    }
+
+    #[test]
+    fn the_executor_applies_the_sticky_gripper_after_the_horizon() {
+        let exec = Execution::resolve(4, None, false, None).unwrap().with_sticky_gripper(6);
+        assert_eq!(exec.describe(), "chunk 4, horizon 4, sticky gripper 6");
+        assert_eq!(Execution::resolve(4, None, false, None).unwrap().with_sticky_gripper(0).sticky_gripper, None);
+        let mut e = Executor::new(exec);
+        // Every chunk says "open, open, close, close".
+        let grips: Vec<f32> = (0..12)
+            .map(|_| {
+                e.next(|| Ok([-1.0, -1.0, 1.0, 1.0].iter().map(|&g| [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, g]).collect()))
+                    .unwrap()[GRIPPER_DIM]
+            })
+            .collect();
+        assert_eq!(grips, [-1.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0, -1.0]);
+        // Recorded only when set, so older eval_config.json files read and compare as before.
+        let plain = serde_json::to_string(&Execution::resolve(4, None, false, None).unwrap()).unwrap();
+        assert!(!plain.contains("sticky"), "{plain}");
+        let back: Execution = serde_json::from_str(&serde_json::to_string(&exec).unwrap()).unwrap();
+        assert_eq!(back, exec);
     }
 
     #[test]

@@ -7,8 +7,9 @@
 //!   `fast_render = true` (the frames then look like the training frames), else LIBERO's default.
 //! - **Render size**: `--image-size`, else `[eval] image_size`, else the training data's frame
 //!   size (frames are then resized to the model input exactly as in training), else 128.
-//! - **Chunk execution**: `--action-horizon` / `--ensemble` / `--ensemble-decay`, else the
-//!   `[eval]` keys of the same names (`EvalSection::execution_choice`).
+//! - **Chunk execution**: `--action-horizon` / `--ensemble` / `--ensemble-decay` /
+//!   `--sticky-gripper` ([`ExecutionArgs`], the same flags on both programs), else the `[eval]`
+//!   keys of the same names (`EvalSection::execution_choice`).
 use crate::config::{Config, EvalSection};
 use crate::eval::chunking::Execution;
 use crate::eval::vla_policy::VlaSource;
@@ -82,19 +83,50 @@ pub fn render_for(run: Option<&Config>, fast_flag: Option<bool>, size_flag: Opti
     (fast, choose_render_size(size_flag, section.image_size, data_size))
 }
 
+/// How predicted action chunks are executed (`eval/chunking.rs`); unset flags take the
+/// checkpoint's `[eval]` keys.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ExecutionArgs {
+    /// Execute the first H of the K actions the policy predicts per query, then query again
+    /// (1..=K; default the checkpoint's `[eval] action_horizon`, else K = model.chunk). Not with
+    /// --ensemble.
+    #[arg(long, conflicts_with = "ensemble")]
+    pub action_horizon: Option<usize>,
+    /// ACT temporal ensembling: query every step and execute the weighted mean of every stored
+    /// prediction for that step (weights exp(-m i), i = 0 the oldest; gripper snapped to ±1).
+    /// Default: the checkpoint's `[eval] ensemble`.
+    #[arg(long)]
+    pub ensemble: bool,
+    /// m of the ensembling weights exp(-m i) (default the checkpoint's `[eval] ensemble_decay`,
+    /// 0.01, ACT's); needs --ensemble or `[eval] ensemble = true`.
+    #[arg(long, allow_hyphen_values = true)]
+    pub ensemble_decay: Option<f64>,
+    /// Once the executed gripper command switches, hold it for N steps whatever the policy asks
+    /// (SimplerEnv's sticky gripper; 0 = off; default the checkpoint's `[eval] sticky_gripper`).
+    #[arg(long, value_name = "N")]
+    pub sticky_gripper: Option<usize>,
+}
+
+impl ExecutionArgs {
+    /// Whether any of these flags was given.
+    pub fn any(&self) -> bool {
+        self.action_horizon.is_some() || self.ensemble || self.ensemble_decay.is_some() || self.sticky_gripper.is_some()
+    }
+}
+
 /// Loads the policy of checkpoint `dir` for `tasks` with the chunk execution the flags and the
 /// checkpoint's `[eval]` keys ask for.
 pub fn load_policy(
     dir: &Path,
     tasks: &[&'static Task],
     section: &EvalSection,
-    horizon: Option<usize>,
-    ensemble: bool,
-    decay: Option<f64>,
+    flags: &ExecutionArgs,
 ) -> Result<(VlaSource, Execution)> {
     let s = VlaSource::load(dir, tasks)?;
-    let (h, e, m) = section.execution_choice(horizon, ensemble, decay);
-    let exec = Execution::resolve(s.config().chunk, h, e, m).with_context(|| format!("checkpoint {}", dir.display()))?;
+    let (h, e, m) = section.execution_choice(flags.action_horizon, flags.ensemble, flags.ensemble_decay);
+    let exec = Execution::resolve(s.config().chunk, h, e, m)
+        .with_context(|| format!("checkpoint {}", dir.display()))?
+        .with_sticky_gripper(flags.sticky_gripper.unwrap_or(section.sticky_gripper));
     Ok((s.with_execution(exec)?, exec))
 }
 
