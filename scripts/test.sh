@@ -11,5 +11,13 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export RUST_BACKTRACE=1
+# Format and lint first (fails fast, before the long tests): rustfmt.toml's style, clippy's
+# default lints as errors.
+if cargo fmt --version >/dev/null 2>&1 && cargo clippy --version >/dev/null 2>&1; then
+  cargo fmt --all --check
+  cargo clippy --workspace --all-targets --release -- -D warnings
+else
+  echo "[test] WARNING: rustfmt or clippy is not installed (rustup component add rustfmt clippy): format and lint NOT checked" >&2
+fi
 cargo test --release --workspace "$@" -- --include-ignored
 bash scripts/experiments/test_headline.sh

@@ -48,7 +48,13 @@ pub fn site_packages() -> PathBuf {
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(&lib)
         .unwrap_or_else(|e| panic!("{}: {e}", lib.display()))
         .filter_map(|e| e.ok().map(|e| e.path().join("site-packages")))
-        .filter(|p| p.is_dir() && p.parent().and_then(|d| d.file_name()).and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("python3")))
+        .filter(|p| {
+            p.is_dir()
+                && p.parent()
+                    .and_then(|d| d.file_name())
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("python3"))
+        })
         .collect();
     dirs.sort();
     dirs.pop().unwrap_or_else(|| panic!("{} has no python3.*/site-packages: rerun scripts/setup.sh", lib.display()))

@@ -29,36 +29,20 @@ pub const HEAD_FRACTION: f64 = 0.3;
 /// sorted descending. With the defaults and n = 10 this gives 46, 28, 19, 15, 11, 9, 8, 7,
 /// 6, 5 (truncating instead of rounding would not).
 pub fn pareto_counts(n_tasks: usize, alpha: f64, min: usize, max: usize) -> Result<Vec<usize>> {
-    let bad = |name, value: String, reason: &str| DataError::InvalidParameter {
-        name,
-        value,
-        reason: reason.into(),
-    };
+    let bad = |name, value: String, reason: &str| DataError::InvalidParameter { name, value, reason: reason.into() };
     if n_tasks == 0 {
         return Err(bad("n_tasks", "0".into(), "need at least one task"));
     }
     if !(alpha.is_finite() && alpha > 0.0) {
-        return Err(bad(
-            "alpha",
-            alpha.to_string(),
-            "the Pareto shape must be positive and finite",
-        ));
+        return Err(bad("alpha", alpha.to_string(), "the Pareto shape must be positive and finite"));
     }
     if min == 0 || min > max {
-        return Err(bad(
-            "min",
-            min.to_string(),
-            &format!("need 1 <= min <= max (max = {max})"),
-        ));
+        return Err(bad("min", min.to_string(), &format!("need 1 <= min <= max (max = {max})")));
     }
     let ratio = (min as f64 / max as f64).powf(alpha);
     let mut counts: Vec<usize> = (0..n_tasks)
         .map(|k| {
-            let u = if n_tasks == 1 {
-                0.0
-            } else {
-                k as f64 / (n_tasks - 1) as f64
-            };
+            let u = if n_tasks == 1 { 0.0 } else { k as f64 / (n_tasks - 1) as f64 };
             let x = min as f64 / (1.0 - u * (1.0 - ratio)).powf(1.0 / alpha);
             x.round() as usize
         })
@@ -163,11 +147,7 @@ pub fn select_demos(available: &[AvailableDemos], counts: &[DemoCount], seed: u6
         let kept: Vec<String> = match *count {
             DemoCount::All => av.demos.clone(),
             DemoCount::Exactly(k) if k > n => {
-                return Err(DataError::NotEnoughDemos {
-                    task: av.task.clone(),
-                    requested: k,
-                    available: n,
-                })
+                return Err(DataError::NotEnoughDemos { task: av.task.clone(), requested: k, available: n })
             }
             DemoCount::Exactly(k) => {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -294,10 +274,7 @@ mod tests {
     }
 
     fn avail(task: &str, n: usize) -> AvailableDemos {
-        AvailableDemos {
-            task: task.into(),
-            demos: (0..n).map(|i| format!("demo_{i}")).collect(),
-        }
+        AvailableDemos { task: task.into(), demos: (0..n).map(|i| format!("demo_{i}")).collect() }
     }
 
     #[test]
@@ -308,23 +285,10 @@ mod tests {
         assert_eq!(spec.demo_counts(), [46, 5, 8]);
         assert_eq!(spec.total_demos(), 59);
         for sel in &spec.tasks {
-            let pos: Vec<usize> = sel
-                .demos
-                .iter()
-                .map(|d| av[0].demos.iter().position(|x| x == d).unwrap())
-                .collect();
-            assert!(
-                pos.windows(2).all(|w| w[0] < w[1]),
-                "not in file order / duplicated: {pos:?}"
-            );
+            let pos: Vec<usize> = sel.demos.iter().map(|d| av[0].demos.iter().position(|x| x == d).unwrap()).collect();
+            assert!(pos.windows(2).all(|w| w[0] < w[1]), "not in file order / duplicated: {pos:?}");
         }
-        assert_eq!(
-            spec.head_tail(),
-            HeadTail {
-                head: vec![0],
-                tail: vec![1, 2]
-            }
-        );
+        assert_eq!(spec.head_tail(), HeadTail { head: vec![0], tail: vec![1, 2] });
         assert_eq!(select_demos(&av, &counts, 7).unwrap(), spec);
         let other = select_demos(&av, &counts, 8).unwrap();
         assert_ne!(other.tasks[1].demos, spec.tasks[1].demos);
@@ -337,17 +301,11 @@ mod tests {
     fn selection_errors_name_task_and_numbers() {
         let av = vec![avail("libero_goal/put_the_wine_bottle_on_the_rack", 4)];
         let msg = select_demos(&av, &[DemoCount::Exactly(5)], 0).unwrap_err().to_string();
-        assert!(
-            msg.contains("put_the_wine_bottle_on_the_rack") && msg.contains('5') && msg.contains('4'),
-            "{msg}"
-        );
+        assert!(msg.contains("put_the_wine_bottle_on_the_rack") && msg.contains('5') && msg.contains('4'), "{msg}");
         assert!(select_demos(&av, &[], 0).is_err());
         let dup = vec![avail("t", 2), avail("t", 2)];
         assert!(select_demos(&dup, &[DemoCount::All, DemoCount::All], 0).is_err());
-        let dup_demo = vec![AvailableDemos {
-            task: "t".into(),
-            demos: vec!["d".into(), "d".into()],
-        }];
+        let dup_demo = vec![AvailableDemos { task: "t".into(), demos: vec!["d".into(), "d".into()] }];
         assert!(select_demos(&dup_demo, &[DemoCount::All], 0).is_err());
     }
 
@@ -362,9 +320,6 @@ mod tests {
         broken.tasks[0].demos.pop();
         broken.save(&path).unwrap();
         let msg = DatasetSpec::load(&path).unwrap_err().to_string();
-        assert!(
-            msg.contains("dataset_spec.json") && msg.contains("keeps 2 demos"),
-            "{msg}"
-        );
+        assert!(msg.contains("dataset_spec.json") && msg.contains("keeps 2 demos"), "{msg}");
     }
 }

@@ -53,15 +53,10 @@ pub fn resample_probabilities(demo_counts: &[usize], q: f64) -> Result<Vec<f64>>
             reason: "the re-sampling exponent must lie in [0, 1]".into(),
         });
     }
-    let w: Vec<f64> = demo_counts
-        .iter()
-        .map(|&n| if n == 0 { 0.0 } else { (n as f64).powf(q) })
-        .collect();
+    let w: Vec<f64> = demo_counts.iter().map(|&n| if n == 0 { 0.0 } else { (n as f64).powf(q) }).collect();
     let total: f64 = w.iter().sum();
     if total <= 0.0 {
-        return Err(DataError::Stream {
-            reason: "no task has any demonstration".into(),
-        });
+        return Err(DataError::Stream { reason: "no task has any demonstration".into() });
     }
     Ok(w.into_iter().map(|x| x / total).collect())
 }
@@ -87,24 +82,15 @@ fn validate(entries: &[DemoEntry], sampling: Sampling) -> Result<usize> {
     let mut total = 0usize;
     for (i, e) in entries.iter().enumerate() {
         if e.task >= MAX_TASKS {
-            return Err(bad(format!(
-                "entry {i} has task index {} (at most {MAX_TASKS} tasks)",
-                e.task
-            )));
+            return Err(bad(format!("entry {i} has task index {} (at most {MAX_TASKS} tasks)", e.task)));
         }
         if e.len == 0 {
-            return Err(bad(format!(
-                "entry {i} (file {}, demo {}) has no frames",
-                e.file, e.demo
-            )));
+            return Err(bad(format!("entry {i} (file {}, demo {}) has no frames", e.file, e.demo)));
         }
         total += e.len;
     }
     if u32::try_from(total).is_err() || u32::try_from(entries.len()).is_err() {
-        return Err(bad(format!(
-            "{total} frames in {} entries exceed the u32 index space",
-            entries.len()
-        )));
+        return Err(bad(format!("{total} frames in {} entries exceed the u32 index space", entries.len())));
     }
     if let Sampling::Resampled { q } = sampling {
         resample_probabilities(&demos_per_task(entries), q)?;
@@ -130,10 +116,7 @@ pub(crate) struct EpochPlan {
 #[derive(Debug, Clone)]
 enum Plan {
     Natural,
-    Resampled {
-        pick_task: WeightedIndex<f64>,
-        by_task: Vec<Vec<u32>>,
-    },
+    Resampled { pick_task: WeightedIndex<f64>, by_task: Vec<Vec<u32>> },
 }
 
 impl EpochPlan {
@@ -195,14 +178,7 @@ mod tests {
         for (task, &n) in counts.iter().enumerate() {
             for demo in 0..n {
                 let len = 20 + 13 * task + (demo * 7) % 11;
-                out.push(DemoEntry {
-                    task,
-                    instruction: task,
-                    len,
-                    file: task,
-                    demo,
-                    augmented: false,
-                });
+                out.push(DemoEntry { task, instruction: task, len, file: task, demo, augmented: false });
             }
         }
         out
@@ -212,10 +188,7 @@ mod tests {
     fn probabilities_follow_eq_2() {
         let p = resample_probabilities(&[4, 1], 0.5).unwrap();
         assert!((p[0] - 2.0 / 3.0).abs() < 1e-12 && (p[1] - 1.0 / 3.0).abs() < 1e-12);
-        assert_eq!(
-            resample_probabilities(&[46, 5], 1.0).unwrap(),
-            [46.0 / 51.0, 5.0 / 51.0]
-        );
+        assert_eq!(resample_probabilities(&[46, 5], 1.0).unwrap(), [46.0 / 51.0, 5.0 / 51.0]);
         assert_eq!(resample_probabilities(&[46, 0, 5], 0.0).unwrap(), [0.5, 0.0, 0.5]);
         for q in [-0.1, 1.5, f64::NAN] {
             assert!(resample_probabilities(&[1, 2], q).is_err(), "q = {q}");
@@ -232,10 +205,7 @@ mod tests {
             for &(e, f) in &order {
                 seen[e as usize][f as usize] += 1;
             }
-            assert!(
-                seen.iter().flatten().all(|&c| c == 1),
-                "epoch {epoch}: a frame missed or repeated"
-            );
+            assert!(seen.iter().flatten().all(|&c| c == 1), "epoch {epoch}: a frame missed or repeated");
         }
         // Epochs are shuffled differently, and not left in index order.
         let e0 = epoch_order(&entries, Sampling::Natural, 3, 0).unwrap();
@@ -252,21 +222,12 @@ mod tests {
     fn bad_entries_and_q_are_rejected() {
         assert!(epoch_order(&[], Sampling::Natural, 0, 0).is_err());
         let mut entries = entries(&[2]);
-        let msg = epoch_order(&entries, Sampling::Resampled { q: 1.2 }, 0, 0)
-            .unwrap_err()
-            .to_string();
+        let msg = epoch_order(&entries, Sampling::Resampled { q: 1.2 }, 0, 0).unwrap_err().to_string();
         assert!(msg.contains("[0, 1]"), "{msg}");
         entries[1].len = 0;
         let msg = epoch_order(&entries, Sampling::Natural, 0, 0).unwrap_err().to_string();
         assert!(msg.contains("entry 1") && msg.contains("no frames"), "{msg}");
-        let huge = [DemoEntry {
-            task: MAX_TASKS,
-            instruction: 0,
-            len: 1,
-            file: 0,
-            demo: 0,
-            augmented: false,
-        }];
+        let huge = [DemoEntry { task: MAX_TASKS, instruction: 0, len: 1, file: 0, demo: 0, augmented: false }];
         assert!(epoch_order(&huge, Sampling::Natural, 0, 0).is_err());
     }
 }

@@ -34,19 +34,11 @@ pub enum DataError {
 
     /// A task has fewer demonstrations than the construction asks for.
     #[error("task '{task}': {requested} demonstrations requested but only {available} available")]
-    NotEnoughDemos {
-        task: String,
-        requested: usize,
-        available: usize,
-    },
+    NotEnoughDemos { task: String, requested: usize, available: usize },
 
     /// A numeric parameter outside its valid range.
     #[error("invalid {name} = {value}: {reason}")]
-    InvalidParameter {
-        name: &'static str,
-        value: String,
-        reason: String,
-    },
+    InvalidParameter { name: &'static str, value: String, reason: String },
 
     /// Bad demo entries handed to a sampling stream.
     #[error("sampling stream: {reason}")]

@@ -106,7 +106,10 @@ mod tests {
         let av: Vec<AvailableDemos> = counts
             .iter()
             .enumerate()
-            .map(|(i, &n)| AvailableDemos { task: format!("s/t{i}"), demos: (0..n).map(|j| format!("demo_{j}")).collect() })
+            .map(|(i, &n)| AvailableDemos {
+                task: format!("s/t{i}"),
+                demos: (0..n).map(|j| format!("demo_{j}")).collect(),
+            })
             .collect();
         select_demos(&av, &vec![DemoCount::All; counts.len()], 3).unwrap()
     }
@@ -126,7 +129,8 @@ mod tests {
         }
         // Same seed, same demos; the seed matters; a task's draw ignores the other tasks.
         assert_eq!(hold_out(s.clone(), 2, 3).unwrap(), h);
-        let seeds: Vec<_> = (0..8).map(|seed| hold_out(s.clone(), 2, seed).unwrap().tasks[0].val_demos.clone()).collect();
+        let seeds: Vec<_> =
+            (0..8).map(|seed| hold_out(s.clone(), 2, seed).unwrap().tasks[0].val_demos.clone()).collect();
         assert!(seeds.iter().any(|v| *v != seeds[0]), "the seed changes nothing: {seeds:?}");
         let mut alone = s.clone();
         alone.tasks.remove(0);
@@ -137,7 +141,13 @@ mod tests {
     #[test]
     fn too_few_demos_names_the_task_and_the_numbers() {
         let msg = hold_out(spec(&[10, 3]), 3, 0).unwrap_err().to_string();
-        assert!(msg.contains("data.val_demos") && msg.contains("s/t1") && msg.contains("keeps 3") && msg.contains("at least 4"), "{msg}");
+        assert!(
+            msg.contains("data.val_demos")
+                && msg.contains("s/t1")
+                && msg.contains("keeps 3")
+                && msg.contains("at least 4"),
+            "{msg}"
+        );
         assert!(hold_out(spec(&[10, 3]), 2, 0).is_ok());
     }
 

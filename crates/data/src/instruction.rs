@@ -28,10 +28,7 @@ pub struct ParsedInstruction {
 impl ParsedInstruction {
     /// "approach the \[target\] then \[vp1\] and \[vp2\]".
     pub fn formatted(&self) -> String {
-        format!(
-            "approach the {} then {} and {}",
-            self.target_object, self.verb_phrase_1, self.verb_phrase_2
-        )
+        format!("approach the {} then {} and {}", self.target_object, self.verb_phrase_1, self.verb_phrase_2)
     }
 }
 
@@ -52,11 +49,7 @@ fn split_object<'a>(phrase: &'a str, fail: &dyn Fn(String) -> DataError) -> Resu
     if words.first() != Some(&"the") {
         return Err(fail(format!("expected 'the <object>' but found '{phrase}'")));
     }
-    let end = words
-        .iter()
-        .skip(1)
-        .position(|w| PREPOSITIONS.contains(w))
-        .map_or(words.len(), |p| p + 1);
+    let end = words.iter().skip(1).position(|w| PREPOSITIONS.contains(w)).map_or(words.len(), |p| p + 1);
     let object = words[1..end].join(" ");
     if object.is_empty() {
         return Err(fail("no object name after 'the'".into()));
@@ -71,16 +64,11 @@ fn split_object<'a>(phrase: &'a str, fail: &dyn Fn(String) -> DataError) -> Resu
 fn check_location(location: &str, fail: &dyn Fn(String) -> DataError) -> Result<()> {
     let words: Vec<&str> = location.split(' ').collect();
     if location.is_empty() || !PREPOSITIONS.contains(&words[0]) || words.len() < 2 {
-        return Err(fail(format!(
-            "expected a destination like 'on the plate' but found '{location}'"
-        )));
+        return Err(fail(format!("expected a destination like 'on the plate' but found '{location}'")));
     }
     for pair in words.windows(2) {
         if pair[0] == "and" && pair[1] != "the" {
-            return Err(fail(format!(
-                "'{location}' holds a second step ('and {} ...')",
-                pair[1]
-            )));
+            return Err(fail(format!("'{location}' holds a second step ('and {} ...')", pair[1])));
         }
     }
     Ok(())
@@ -89,10 +77,7 @@ fn check_location(location: &str, fail: &dyn Fn(String) -> DataError) -> Result<
 /// Parse an instruction of the grammar in the module docs.
 pub fn parse_instruction(instr: &str) -> Result<ParsedInstruction> {
     let text = normalize(instr);
-    let fail = |reason: String| DataError::Instruction {
-        instruction: instr.to_string(),
-        reason,
-    };
+    let fail = |reason: String| DataError::Instruction { instruction: instr.to_string(), reason };
     let parsed = |t: String, v1: String, v2: String| ParsedInstruction {
         target_object: t,
         verb_phrase_1: v1,
@@ -100,9 +85,7 @@ pub fn parse_instruction(instr: &str) -> Result<ParsedInstruction> {
     };
 
     if let Some(rest) = text.strip_prefix("pick up ").or_else(|| text.strip_prefix("pick ")) {
-        let split = [" and place it ", " and put it "]
-            .iter()
-            .find_map(|sep| rest.find(sep).map(|i| (i, *sep)));
+        let split = [" and place it ", " and put it "].iter().find_map(|sep| rest.find(sep).map(|i| (i, *sep)));
         let Some((at, sep)) = split else {
             return Err(fail("a pick instruction needs '... and place it <destination>'".into()));
         };
@@ -117,11 +100,7 @@ pub fn parse_instruction(instr: &str) -> Result<ParsedInstruction> {
         if let Some(rest) = text.strip_prefix(verb) {
             let (object, location) = split_object(rest, &fail)?;
             check_location(&location, &fail)?;
-            return Ok(parsed(
-                object.clone(),
-                format!("{vp1_verb} the {object}"),
-                format!("{vp2_verb} {location}"),
-            ));
+            return Ok(parsed(object.clone(), format!("{vp1_verb} the {object}"), format!("{vp2_verb} {location}")));
         }
     }
     let verb = text.split(' ').next().unwrap_or_default();
@@ -167,15 +146,8 @@ pub fn object_category(name: &str) -> &str {
 /// `akita_black_bowl_1` → "black bowl", `alphabet_soup_1` → "alphabet soup".
 /// Region / site names (`wooden_cabinet_1_top_side`) are refused: they are not objects.
 pub fn natural_object_name(name: &str) -> Result<String> {
-    let fail = |reason: &str| DataError::ObjectName {
-        name: name.to_string(),
-        reason: reason.into(),
-    };
-    if name.is_empty()
-        || !name
-            .bytes()
-            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_')
-    {
+    let fail = |reason: &str| DataError::ObjectName { name: name.to_string(), reason: reason.into() };
+    if name.is_empty() || !name.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_') {
         return Err(fail("expected lower-case letters, digits and underscores"));
     }
     let category = object_category(name);
@@ -186,9 +158,7 @@ pub fn natural_object_name(name: &str) -> Result<String> {
     if parts.iter().skip(1).any(|p| p.bytes().all(|b| b.is_ascii_digit()))
         && !NATURAL_NAMES.iter().any(|(c, _)| *c == category)
     {
-        return Err(fail(
-            "looks like a region or site name (<object>_<n>_<part>), not an object",
-        ));
+        return Err(fail("looks like a region or site name (<object>_<n>_<part>), not an object"));
     }
     Ok(NATURAL_NAMES
         .iter()
@@ -203,31 +173,15 @@ mod tests {
     #[test]
     fn all_ten_core_instructions() {
         let expected = [
-            (
-                "black bowl",
-                "pick up the black bowl next to the plate",
-                "place it on the plate",
-            ),
-            (
-                "black bowl",
-                "pick up the black bowl next to the cookie box",
-                "place it on the plate",
-            ),
-            (
-                "black bowl",
-                "pick up the black bowl on the cookie box",
-                "place it on the plate",
-            ),
+            ("black bowl", "pick up the black bowl next to the plate", "place it on the plate"),
+            ("black bowl", "pick up the black bowl next to the cookie box", "place it on the plate"),
+            ("black bowl", "pick up the black bowl on the cookie box", "place it on the plate"),
             ("ketchup", "pick up the ketchup", "place it in the basket"),
             ("alphabet soup", "pick up the alphabet soup", "place it in the basket"),
             ("plate", "push the plate", "move it to the front of the stove"),
             ("bowl", "pick up the bowl", "place it on top of the cabinet"),
             ("cream cheese", "pick up the cream cheese", "place it in the bowl"),
-            (
-                "wine bottle",
-                "pick up the wine bottle",
-                "place it on top of the cabinet",
-            ),
+            ("wine bottle", "pick up the wine bottle", "place it on top of the cabinet"),
             ("wine bottle", "pick up the wine bottle", "place it on the rack"),
         ];
         let formatted = [
@@ -245,14 +199,7 @@ mod tests {
         for (i, core) in crate::tasks::CORE_TASKS.iter().enumerate() {
             let p = parse_instruction(core.task.instruction).unwrap();
             let (t, v1, v2) = expected[i];
-            assert_eq!(
-                (
-                    p.target_object.as_str(),
-                    p.verb_phrase_1.as_str(),
-                    p.verb_phrase_2.as_str()
-                ),
-                (t, v1, v2)
-            );
+            assert_eq!((p.target_object.as_str(), p.verb_phrase_1.as_str(), p.verb_phrase_2.as_str()), (t, v1, v2));
             assert_eq!(format_original(core.task.instruction).unwrap(), formatted[i]);
             // The parsed target names the task's primary object (same head noun).
             let natural = natural_object_name(core.task.primary_object).unwrap();
@@ -270,19 +217,11 @@ mod tests {
     fn general_libero_instructions() {
         for task in crate::tasks::PRETRAIN_TASKS.iter() {
             let p = parse_instruction(task.instruction).unwrap();
-            assert_eq!(
-                p.target_object,
-                natural_object_name(task.primary_object).unwrap(),
-                "{}",
-                task.name
-            );
+            assert_eq!(p.target_object, natural_object_name(task.primary_object).unwrap(), "{}", task.name);
         }
         let p = parse_instruction("pick up the black bowl between the plate and the ramekin and place it on the plate")
             .unwrap();
-        assert_eq!(
-            p.verb_phrase_1,
-            "pick up the black bowl between the plate and the ramekin"
-        );
+        assert_eq!(p.verb_phrase_1, "pick up the black bowl between the plate and the ramekin");
         let p = parse_instruction("pick up the alphabet soup and put it in the basket").unwrap();
         assert_eq!(p.verb_phrase_2, "put it in the basket");
         let p = parse_instruction("Pick the akita black bowl on the cookies box and place it on the plate").unwrap();
@@ -313,13 +252,7 @@ mod tests {
         }
         assert_eq!(object_category("ketchup_1"), "ketchup");
         assert_eq!(object_category("ketchup"), "ketchup");
-        for bad in [
-            "",
-            "Ketchup_1",
-            "wine__bottle",
-            "wooden_cabinet_1_top_side",
-            "main table",
-        ] {
+        for bad in ["", "Ketchup_1", "wine__bottle", "wooden_cabinet_1_top_side", "main table"] {
             assert!(natural_object_name(bad).is_err(), "{bad}");
         }
     }
@@ -329,18 +262,9 @@ mod tests {
         for (instr, needle) in [
             ("open the middle drawer of the cabinet", "unsupported verb 'open'"),
             ("turn on the stove", "unsupported verb 'turn'"),
-            (
-                "put both the alphabet soup and the tomato sauce in the basket",
-                "expected 'the <object>'",
-            ),
-            (
-                "put the black bowl in the bottom drawer of the cabinet and close it",
-                "second step",
-            ),
-            (
-                "put the white mug on the left plate and put the yellow and white mug on the right plate",
-                "second step",
-            ),
+            ("put both the alphabet soup and the tomato sauce in the basket", "expected 'the <object>'"),
+            ("put the black bowl in the bottom drawer of the cabinet and close it", "second step"),
+            ("put the white mug on the left plate and put the yellow and white mug on the right plate", "second step"),
             ("pick up the ketchup", "and place it"),
             ("put the bowl", "destination"),
             ("pick up the and place it on the plate", "no object name"),

@@ -13,18 +13,10 @@ use crate::error::{DataError, Result};
 
 /// Serialize `value` as pretty JSON to `path` atomically (temporary file + rename).
 pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
-    let io_err = |source| DataError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let text = serde_json::to_string_pretty(value).map_err(|source| DataError::Json {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let file_name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let io_err = |source| DataError::Io { path: path.to_path_buf(), source };
+    let text =
+        serde_json::to_string_pretty(value).map_err(|source| DataError::Json { path: path.to_path_buf(), source })?;
+    let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = path.with_file_name(format!(".{file_name}.tmp{}", std::process::id()));
     {
         let mut f = fs::File::create(&tmp).map_err(io_err)?;
@@ -37,14 +29,8 @@ pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
 
 /// Read and deserialize a JSON file written by [`write_json_atomic`].
 pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = fs::read_to_string(path).map_err(|source| DataError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    serde_json::from_str(&text).map_err(|source| DataError::Json {
-        path: path.to_path_buf(),
-        source,
-    })
+    let text = fs::read_to_string(path).map_err(|source| DataError::Io { path: path.to_path_buf(), source })?;
+    serde_json::from_str(&text).map_err(|source| DataError::Json { path: path.to_path_buf(), source })
 }
 
 #[cfg(test)]

@@ -105,7 +105,7 @@ pub fn resize(img: &Image, size: usize) -> Vec<u8> {
         return img.data.clone();
     }
     let mut out = vec![0u8; size * size * 3];
-    if img.h % size == 0 && img.w % size == 0 {
+    if img.h.is_multiple_of(size) && img.w.is_multiple_of(size) {
         // Row slices and a per-row accumulator: no index arithmetic in the inner loops (this
         // runs once per sampled frame, next to the inflate).
         let (fy, fx) = (img.h / size, img.w / size);
@@ -157,7 +157,12 @@ fn decode_frame(set: &TrainingSet, it: &Item<'_>, o: &LoaderOptions, camera: Cam
         Camera::Agentview => reader.frame(d.demo, it.frame).map_err(err)?,
         Camera::Wrist => reader.wrist_frame(d.demo, it.frame).map_err(err)?.ok_or_else(|| DataError::MissingWrist {
             path: path.clone(),
-            dataset: format!("{}/{}/{}", names::DATA, reader.demo_names().get(d.demo).copied().unwrap_or("?"), names::EYE_IN_HAND),
+            dataset: format!(
+                "{}/{}/{}",
+                names::DATA,
+                reader.demo_names().get(d.demo).copied().unwrap_or("?"),
+                names::EYE_IN_HAND
+            ),
         })?,
     };
     let mut out = resize(&img, o.image_size);
@@ -168,11 +173,19 @@ fn decode_frame(set: &TrainingSet, it: &Item<'_>, o: &LoaderOptions, camera: Cam
 }
 
 /// Decodes one batch of samples (frames on the current rayon pool).
-pub fn decode_batch(set: &TrainingSet, samples: &[Sample], o: &LoaderOptions, state_after: StreamState) -> Result<RawBatch> {
+pub fn decode_batch(
+    set: &TrainingSet,
+    samples: &[Sample],
+    o: &LoaderOptions,
+    state_after: StreamState,
+) -> Result<RawBatch> {
     let items = samples
         .iter()
         .map(|s| {
-            let demo = set.demos.get(s.entry).ok_or_else(|| DataError::Stream { reason: format!("sample entry {} out of range", s.entry) })?;
+            let demo = set
+                .demos
+                .get(s.entry)
+                .ok_or_else(|| DataError::Stream { reason: format!("sample entry {} out of range", s.entry) })?;
             Ok(Item { demo, frame: s.frame, epoch: s.epoch, position: s.position })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -186,7 +199,10 @@ pub fn decode_validation(set: &TrainingSet, frames: &[(usize, usize)], o: &Loade
     let items = frames
         .iter()
         .map(|&(v, frame)| {
-            let demo = set.val.get(v).ok_or_else(|| DataError::Stream { reason: format!("validation demo {v} out of range") })?;
+            let demo = set
+                .val
+                .get(v)
+                .ok_or_else(|| DataError::Stream { reason: format!("validation demo {v} out of range") })?;
             if frame >= demo.actions.len() {
                 return Err(DataError::Stream { reason: format!("validation demo {v} has no frame {frame}") });
             }
@@ -197,7 +213,12 @@ pub fn decode_validation(set: &TrainingSet, frames: &[(usize, usize)], o: &Loade
     decode_items(set, &items, &plain, StreamState { epoch: 0, position: 0, fingerprint: 0 })
 }
 
-fn decode_items(set: &TrainingSet, items: &[Item<'_>], o: &LoaderOptions, state_after: StreamState) -> Result<RawBatch> {
+fn decode_items(
+    set: &TrainingSet,
+    items: &[Item<'_>],
+    o: &LoaderOptions,
+    state_after: StreamState,
+) -> Result<RawBatch> {
     let cameras: &[Camera] = if o.wrist { &[Camera::Agentview, Camera::Wrist] } else { &[Camera::Agentview] };
     let jobs: Vec<(&Item<'_>, Camera)> = items.iter().flat_map(|s| cameras.iter().map(move |&c| (s, c))).collect();
     let frames: Vec<Result<Vec<u8>>> = jobs.par_iter().map(|(s, c)| decode_frame(set, s, o, *c)).collect();

@@ -59,10 +59,7 @@ pub struct NormStatsBuilder {
 impl NormStatsBuilder {
     /// A builder for `dims`-dimensional actions (normally [`ACTION_DIM`]).
     pub fn new(dims: usize) -> Self {
-        NormStatsBuilder {
-            columns: vec![Vec::new(); dims],
-            demos: 0,
-        }
+        NormStatsBuilder { columns: vec![Vec::new(); dims], demos: 0 }
     }
 
     pub fn dims(&self) -> usize {
@@ -78,10 +75,7 @@ impl NormStatsBuilder {
     pub fn push_demo(&mut self, source: &str, actions: ArrayView2<'_, f32>) -> Result<()> {
         let (t, d) = actions.dim();
         if d != self.dims() {
-            return Err(self.err(
-                source,
-                format!("actions have shape [{t}, {d}], expected [T, {}]", self.dims()),
-            ));
+            return Err(self.err(source, format!("actions have shape [{t}, {d}], expected [T, {}]", self.dims())));
         }
         if let Some(((row, col), v)) = actions.indexed_iter().find(|(_, v)| !v.is_finite()) {
             return Err(self.err(source, format!("frame {row} dimension {col} is {v}")));
@@ -97,10 +91,7 @@ impl NormStatsBuilder {
     pub fn push_flat(&mut self, source: &str, actions: &[f32]) -> Result<()> {
         let d = self.dims().max(1);
         if !actions.len().is_multiple_of(d) {
-            return Err(self.err(
-                source,
-                format!("{} values are not a whole number of {d}-D actions", actions.len()),
-            ));
+            return Err(self.err(source, format!("{} values are not a whole number of {d}-D actions", actions.len())));
         }
         let view =
             ArrayView2::from_shape((actions.len() / d, d), actions).map_err(|e| self.err(source, e.to_string()))?;
@@ -108,10 +99,7 @@ impl NormStatsBuilder {
     }
 
     fn err(&self, source: &str, reason: String) -> DataError {
-        DataError::Stats {
-            source_name: source.to_string(),
-            reason,
-        }
+        DataError::Stats { source_name: source.to_string(), reason }
     }
 
     /// Compute the statistics; errors if no frame was pushed.
@@ -186,18 +174,11 @@ impl NormStats {
     /// finite and q01 <= q99.
     pub fn load(path: &Path) -> Result<NormStats> {
         let stats: NormStats = read_json(path)?;
-        let fail = |reason: String| DataError::Stats {
-            source_name: path.display().to_string(),
-            reason,
-        };
+        let fail = |reason: String| DataError::Stats { source_name: path.display().to_string(), reason };
         let d = stats.dims();
-        for (field, v) in [
-            ("q99", &stats.q99),
-            ("mean", &stats.mean),
-            ("std", &stats.std),
-            ("min", &stats.min),
-            ("max", &stats.max),
-        ] {
+        for (field, v) in
+            [("q99", &stats.q99), ("mean", &stats.mean), ("std", &stats.std), ("min", &stats.min), ("max", &stats.max)]
+        {
             if v.len() != d {
                 return Err(fail(format!("field {field} has {} entries but q01 has {d}", v.len())));
             }
@@ -207,10 +188,7 @@ impl NormStats {
             return Err(fail("non-finite value".into()));
         }
         if let Some(i) = (0..d).find(|&i| stats.q01[i] > stats.q99[i]) {
-            return Err(fail(format!(
-                "dimension {i}: q01 {} > q99 {}",
-                stats.q01[i], stats.q99[i]
-            )));
+            return Err(fail(format!("dimension {i}: q01 {} > q99 {}", stats.q01[i], stats.q99[i])));
         }
         Ok(stats)
     }
@@ -239,9 +217,7 @@ mod tests {
         // mean 50, population std sqrt((101² − 1) / 12) = sqrt(850).
         // Dimension 1: constant 2 except one −1 → min −1, max 2.
         let mut b = NormStatsBuilder::new(2);
-        let first: Vec<f32> = (0..=60)
-            .flat_map(|i| [i as f32, if i == 7 { -1.0 } else { 2.0 }])
-            .collect();
+        let first: Vec<f32> = (0..=60).flat_map(|i| [i as f32, if i == 7 { -1.0 } else { 2.0 }]).collect();
         b.push_flat("demo_0", &first).unwrap();
         let second = ndarray::Array2::from_shape_fn((40, 2), |(r, c)| if c == 0 { (61 + r) as f32 } else { 2.0 });
         b.push_demo("demo_1", second.view()).unwrap();
@@ -261,10 +237,7 @@ mod tests {
     #[test]
     fn bad_input_names_the_demo() {
         let mut b = NormStatsBuilder::new(ACTION_DIM);
-        let msg = b
-            .push_demo("f.hdf5:demo_2", array![[0.0f32, 1.0]].view())
-            .unwrap_err()
-            .to_string();
+        let msg = b.push_demo("f.hdf5:demo_2", array![[0.0f32, 1.0]].view()).unwrap_err().to_string();
         assert!(msg.contains("f.hdf5:demo_2") && msg.contains("[1, 2]"), "{msg}");
         let mut bad = vec![0.0f32; 14];
         bad[9] = f32::NAN;
@@ -278,9 +251,8 @@ mod tests {
     #[test]
     fn normalize_round_trip_and_json() {
         let mut b = NormStatsBuilder::new(3);
-        let data: Vec<f32> = (0..=100)
-            .flat_map(|i| [i as f32, -(i as f32) / 10.0, if i % 2 == 0 { -1.0 } else { 1.0 }])
-            .collect();
+        let data: Vec<f32> =
+            (0..=100).flat_map(|i| [i as f32, -(i as f32) / 10.0, if i % 2 == 0 { -1.0 } else { 1.0 }]).collect();
         b.push_flat("d", &data).unwrap();
         let s = b.finish().unwrap();
         let mask = default_mask(3);

@@ -83,30 +83,17 @@ impl SampleStream {
     /// A stream starting at epoch 0, position 0.
     pub fn new(entries: Vec<DemoEntry>, sampling: Sampling, seed: u64) -> Result<Self> {
         let fingerprint = fingerprint(&entries, sampling, seed);
-        SampleStream::resume(
-            entries,
-            sampling,
-            seed,
-            StreamState {
-                epoch: 0,
-                position: 0,
-                fingerprint,
-            },
-        )
+        SampleStream::resume(entries, sampling, seed, StreamState { epoch: 0, position: 0, fingerprint })
     }
 
     /// The APA stream: natural order over originals (flag unset) plus augmented demos
     /// (flag set); entries are the originals followed by the augmented ones.
     pub fn apa(originals: Vec<DemoEntry>, augmented: Vec<DemoEntry>, seed: u64) -> Result<Self> {
         if let Some(i) = originals.iter().position(|e| e.augmented) {
-            return Err(DataError::Stream {
-                reason: format!("original entry {i} has the augmented flag set"),
-            });
+            return Err(DataError::Stream { reason: format!("original entry {i} has the augmented flag set") });
         }
         if let Some(i) = augmented.iter().position(|e| !e.augmented) {
-            return Err(DataError::Stream {
-                reason: format!("augmented entry {i} has the augmented flag unset"),
-            });
+            return Err(DataError::Stream { reason: format!("augmented entry {i} has the augmented flag unset") });
         }
         let mut entries = originals;
         entries.extend(augmented);
@@ -118,18 +105,12 @@ impl SampleStream {
     pub fn resume(entries: Vec<DemoEntry>, sampling: Sampling, seed: u64, state: StreamState) -> Result<Self> {
         let current = fingerprint(&entries, sampling, seed);
         if state.fingerprint != current {
-            return Err(DataError::ResumeMismatch {
-                saved: state.fingerprint,
-                current,
-            });
+            return Err(DataError::ResumeMismatch { saved: state.fingerprint, current });
         }
         let plan = EpochPlan::new(&entries, sampling)?;
         if state.position > plan.total {
             return Err(DataError::Stream {
-                reason: format!(
-                    "saved position {} exceeds the epoch length {}",
-                    state.position, plan.total
-                ),
+                reason: format!("saved position {} exceeds the epoch length {}", state.position, plan.total),
             });
         }
         let order = plan.draw(&entries, seed, state.epoch);
@@ -147,11 +128,7 @@ impl SampleStream {
 
     /// The state to save; [`SampleStream::resume`] with it yields the same next samples.
     pub fn state(&self) -> StreamState {
-        StreamState {
-            epoch: self.epoch,
-            position: self.position,
-            fingerprint: self.fingerprint,
-        }
+        StreamState { epoch: self.epoch, position: self.position, fingerprint: self.fingerprint }
     }
 
     /// Draw the next sample, moving to the next epoch when the current one is exhausted.
@@ -162,12 +139,8 @@ impl SampleStream {
             self.order = self.plan.draw(&self.entries, self.seed, self.epoch);
         }
         let (entry, frame) = self.order[self.position];
-        let sample = Sample {
-            entry: entry as usize,
-            frame: frame as usize,
-            epoch: self.epoch,
-            position: self.position,
-        };
+        let sample =
+            Sample { entry: entry as usize, frame: frame as usize, epoch: self.epoch, position: self.position };
         self.position += 1;
         sample
     }
@@ -223,14 +196,7 @@ mod tests {
             for d in 0..n {
                 // Lengths differ across tasks and demos, so frame-weighted sampling would show.
                 let len = 20 + 13 * task + (d * 7) % 11;
-                out.push(DemoEntry {
-                    task,
-                    instruction: task,
-                    len,
-                    file: task,
-                    demo: d,
-                    augmented: false,
-                });
+                out.push(DemoEntry { task, instruction: task, len, file: task, demo: d, augmented: false });
             }
         }
         out
@@ -246,10 +212,7 @@ mod tests {
             let expected = epoch_order(&entries, Sampling::Natural, 3, epoch).unwrap();
             for (position, &(e, f)) in expected.iter().enumerate() {
                 let s = stream.next_sample();
-                assert_eq!(
-                    (s.entry, s.frame, s.epoch, s.position),
-                    (e as usize, f as usize, epoch, position)
-                );
+                assert_eq!((s.entry, s.frame, s.epoch, s.position), (e as usize, f as usize, epoch, position));
             }
             assert_eq!(stream.remaining_in_epoch(), 0);
         }
@@ -285,10 +248,7 @@ mod tests {
         // Within task 0 the demos are drawn uniformly (expected p_0 n / 46 each).
         let expected = p[0] * n as f64 / 46.0;
         for &h in &demo_hits[..46] {
-            assert!(
-                (h as f64 - expected).abs() < 5.0 * expected.sqrt(),
-                "demo hits {h} vs {expected:.0}"
-            );
+            assert!((h as f64 - expected).abs() < 5.0 * expected.sqrt(), "demo hits {h} vs {expected:.0}");
         }
     }
 

@@ -28,10 +28,7 @@ pub enum DemoCount {
 
 /// Parse a task-set string (see the module docs) into registry tasks.
 pub fn parse_task_set(spec: &str) -> Result<Vec<&'static Task>> {
-    let err = |reason: String| DataError::TaskSet {
-        spec: spec.to_string(),
-        reason,
-    };
+    let err = |reason: String| DataError::TaskSet { spec: spec.to_string(), reason };
     let s = spec.trim();
     let tasks: Vec<&'static Task> = match s {
         "" => return Err(err("empty task set".into())),
@@ -68,11 +65,7 @@ pub fn parse_task_set(spec: &str) -> Result<Vec<&'static Task>> {
 
 /// `1,4` or `2-5` or a mix (`1,3-5`) of positive integers.
 fn parse_index_list(list: &str) -> std::result::Result<Vec<usize>, String> {
-    let num = |t: &str| {
-        t.trim()
-            .parse::<usize>()
-            .map_err(|_| format!("'{}' is not a task index", t.trim()))
-    };
+    let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("'{}' is not a task index", t.trim()));
     let mut out = Vec::new();
     for item in list.split(',') {
         match item.split_once('-') {
@@ -91,20 +84,14 @@ fn parse_index_list(list: &str) -> std::result::Result<Vec<usize>, String> {
 
 /// Parse a count preset or list (see the module docs) for the given tasks, in order.
 pub fn parse_counts(spec: &str, tasks: &[&Task]) -> Result<Vec<DemoCount>> {
-    let err = |reason: String| DataError::Counts {
-        spec: spec.to_string(),
-        reason,
-    };
+    let err = |reason: String| DataError::Counts { spec: spec.to_string(), reason };
     let paper = |pick: fn(&crate::tasks::CoreTask) -> usize| -> Result<Vec<DemoCount>> {
         tasks
             .iter()
             .map(|t| {
-                core_entry(t).map(|c| DemoCount::Exactly(pick(c))).ok_or_else(|| {
-                    err(format!(
-                        "task {} is not a LIBERO-Core task, so it has no paper count",
-                        t.id()
-                    ))
-                })
+                core_entry(t)
+                    .map(|c| DemoCount::Exactly(pick(c)))
+                    .ok_or_else(|| err(format!("task {} is not a LIBERO-Core task, so it has no paper count", t.id())))
             })
             .collect()
     };
@@ -129,9 +116,7 @@ pub fn parse_counts(spec: &str, tasks: &[&Task]) -> Result<Vec<DemoCount>> {
                     ))
                 })?;
                 if n == 0 {
-                    return Err(err(
-                        "a count of 0 would drop the task; remove it from the task set instead".into(),
-                    ));
+                    return Err(err("a count of 0 would drop the task; remove it from the task set instead".into()));
                 }
                 numbers.push(DemoCount::Exactly(n));
             }
@@ -193,14 +178,8 @@ mod tests {
     fn count_presets() {
         let core = parse_task_set("core").unwrap();
         let exact = |v: &[usize]| v.iter().map(|&n| DemoCount::Exactly(n)).collect::<Vec<_>>();
-        assert_eq!(
-            parse_counts("lt", &core).unwrap(),
-            exact(&[46, 28, 19, 15, 11, 9, 8, 7, 6, 5])
-        );
-        assert_eq!(
-            parse_counts("pareto", &core).unwrap(),
-            parse_counts("lt", &core).unwrap()
-        );
+        assert_eq!(parse_counts("lt", &core).unwrap(), exact(&[46, 28, 19, 15, 11, 9, 8, 7, 6, 5]));
+        assert_eq!(parse_counts("pareto", &core).unwrap(), parse_counts("lt", &core).unwrap());
         assert_eq!(parse_counts("full", &core).unwrap()[1], DemoCount::Exactly(47));
         assert_eq!(parse_counts("lt-shuffled", &core).unwrap()[3], DemoCount::Exactly(42));
         let two = parse_task_set("core:1,4").unwrap();
@@ -211,17 +190,8 @@ mod tests {
         assert_eq!(parse_counts("all", &pre).unwrap(), vec![DemoCount::All; 15]);
         let msg = parse_counts("lt", &pre).unwrap_err().to_string();
         assert!(msg.contains("not a LIBERO-Core task"), "{msg}");
-        assert!(parse_counts("5,5,3", &two)
-            .unwrap_err()
-            .to_string()
-            .contains("3 counts given for 2 tasks"));
-        assert!(parse_counts("0,1", &two)
-            .unwrap_err()
-            .to_string()
-            .contains("count of 0"));
-        assert!(parse_counts("most", &two)
-            .unwrap_err()
-            .to_string()
-            .contains("neither a preset"));
+        assert!(parse_counts("5,5,3", &two).unwrap_err().to_string().contains("3 counts given for 2 tasks"));
+        assert!(parse_counts("0,1", &two).unwrap_err().to_string().contains("count of 0"));
+        assert!(parse_counts("most", &two).unwrap_err().to_string().contains("neither a preset"));
     }
 }

@@ -34,9 +34,7 @@ impl Suite {
 
     /// Parse a suite name as written by [`Suite::as_str`].
     pub fn parse(s: &str) -> Option<Suite> {
-        [Suite::LiberoSpatial, Suite::LiberoObject, Suite::LiberoGoal]
-            .into_iter()
-            .find(|suite| suite.as_str() == s)
+        [Suite::LiberoSpatial, Suite::LiberoObject, Suite::LiberoGoal].into_iter().find(|suite| suite.as_str() == s)
     }
 }
 
@@ -99,25 +97,11 @@ const fn task(
     primary_object: &'static str,
     target: &'static str,
 ) -> Task {
-    Task {
-        suite,
-        suite_index,
-        name,
-        instruction,
-        bddl_language,
-        primary_object,
-        target,
-    }
+    Task { suite, suite_index, name, instruction, bddl_language, primary_object, target }
 }
 
 const fn core(index: usize, task: Task, full: usize, lt: usize, lt_shuffled: usize) -> CoreTask {
-    CoreTask {
-        index,
-        task,
-        full,
-        lt,
-        lt_shuffled,
-    }
+    CoreTask { index, task, full, lt, lt_shuffled }
 }
 
 use Suite::{LiberoGoal as G, LiberoObject as O, LiberoSpatial as S};
@@ -232,20 +216,12 @@ pub fn all_tasks() -> impl Iterator<Item = &'static Task> {
 
 /// The Core task with the given 1-based Table 1 index.
 pub fn core_by_index(index: usize) -> Result<&'static CoreTask> {
-    index
-        .checked_sub(1)
-        .and_then(|i| CORE_TASKS.get(i))
-        .ok_or(DataError::CoreIndex {
-            index,
-            n: CORE_TASKS.len(),
-        })
+    index.checked_sub(1).and_then(|i| CORE_TASKS.get(i)).ok_or(DataError::CoreIndex { index, n: CORE_TASKS.len() })
 }
 
 /// The Core entry of a task, if it is one of the ten.
 pub fn core_entry(task: &Task) -> Option<&'static CoreTask> {
-    CORE_TASKS
-        .iter()
-        .find(|c| c.task.suite == task.suite && c.task.name == task.name)
+    CORE_TASKS.iter().find(|c| c.task.suite == task.suite && c.task.name == task.name)
 }
 
 /// Look a task up by `suite/name` or by bare name (which must then be unique).
@@ -279,10 +255,8 @@ mod tests {
         let lt: Vec<usize> = CORE_TASKS.iter().map(|c| c.lt).collect();
         assert_eq!(full, [46, 47, 45, 42, 47, 39, 47, 39, 45, 38]);
         assert_eq!(lt, [46, 28, 19, 15, 11, 9, 8, 7, 6, 5]);
-        let mut shuffled: Vec<(usize, &str)> = CORE_TASKS
-            .iter()
-            .map(|c| (c.lt_shuffled, c.task.primary_object))
-            .collect();
+        let mut shuffled: Vec<(usize, &str)> =
+            CORE_TASKS.iter().map(|c| (c.lt_shuffled, c.task.primary_object)).collect();
         shuffled.sort_by_key(|s| std::cmp::Reverse(s.0));
         let counts: Vec<usize> = shuffled.iter().map(|s| s.0).collect();
         assert_eq!(counts, [42, 29, 21, 15, 12, 10, 8, 7, 6, 5]);
@@ -305,17 +279,8 @@ mod tests {
             assert!(t.primary_object.ends_with("_1"), "{}", t.primary_object);
         }
         assert_eq!(ids.len(), 25);
-        assert_eq!(
-            PRETRAIN_TASKS
-                .iter()
-                .filter(|t| t.suite == Suite::LiberoSpatial)
-                .count(),
-            7
-        );
-        assert_eq!(
-            PRETRAIN_TASKS.iter().filter(|t| t.suite == Suite::LiberoObject).count(),
-            8
-        );
+        assert_eq!(PRETRAIN_TASKS.iter().filter(|t| t.suite == Suite::LiberoSpatial).count(), 7);
+        assert_eq!(PRETRAIN_TASKS.iter().filter(|t| t.suite == Suite::LiberoObject).count(), 8);
     }
 
     #[test]
@@ -327,18 +292,9 @@ mod tests {
         assert_eq!((t.suite, t.suite_index), (Suite::LiberoObject, 4));
         assert_eq!(core_entry(t).unwrap().index, 4);
         assert!(core_entry(&PRETRAIN_TASKS[0]).is_none());
-        assert!(matches!(
-            find_task("libero_goal/open_the_microwave"),
-            Err(DataError::UnknownTask { .. })
-        ));
-        assert!(matches!(
-            find_task("libero_90/put_the_wine_bottle_on_the_rack"),
-            Err(DataError::UnknownTask { .. })
-        ));
-        assert!(matches!(
-            core_by_index(0),
-            Err(DataError::CoreIndex { index: 0, n: 10 })
-        ));
+        assert!(matches!(find_task("libero_goal/open_the_microwave"), Err(DataError::UnknownTask { .. })));
+        assert!(matches!(find_task("libero_90/put_the_wine_bottle_on_the_rack"), Err(DataError::UnknownTask { .. })));
+        assert!(matches!(core_by_index(0), Err(DataError::CoreIndex { index: 0, n: 10 })));
         assert!(matches!(core_by_index(11), Err(DataError::CoreIndex { index: 11, .. })));
         assert_eq!(Suite::parse("libero_spatial"), Some(Suite::LiberoSpatial));
     }

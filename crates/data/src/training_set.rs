@@ -91,7 +91,10 @@ fn intern(list: &mut Vec<String>, s: String) -> usize {
     })
 }
 
-fn load_demo(reader: &DatasetReader, path: &Path, i: usize) -> Result<(Vec<[f32; 7]>, Vec<[f32; PROPRIO_DIM]>)> {
+/// One demo's actions and proprio rows.
+type DemoSeries = (Vec<[f32; 7]>, Vec<[f32; PROPRIO_DIM]>);
+
+fn load_demo(reader: &DatasetReader, path: &Path, i: usize) -> Result<DemoSeries> {
     let actions = reader.actions(i).map_err(|e| io(path, e))?;
     let p = reader.proprio(i).map_err(|e| io(path, e))?;
     let proprio = p
@@ -124,7 +127,8 @@ impl TrainingSet {
         let mut image_size = None;
         for (ti, (task, sel)) in s.tasks.iter().zip(&spec.tasks).enumerate() {
             let (path, reader) = &files[ti];
-            let text = if s.format_instructions { format_original(task.instruction)? } else { task.instruction.to_string() };
+            let text =
+                if s.format_instructions { format_original(task.instruction)? } else { task.instruction.to_string() };
             let instr = intern(&mut instructions, text);
             let names = reader.demo_names();
             for (list, out) in [(&sel.demos, &mut demos), (&sel.val_demos, &mut val)] {
@@ -135,7 +139,15 @@ impl TrainingSet {
                     if *image_size.get_or_insert(size) != size {
                         return Err(io(path, format!("{name}: frames are {size:?}, other files {:?}", image_size)));
                     }
-                    out.push(DemoData { file: ti, demo: i, task: ti, augmented: false, instruction: instr, actions, proprio });
+                    out.push(DemoData {
+                        file: ti,
+                        demo: i,
+                        task: ti,
+                        augmented: false,
+                        instruction: instr,
+                        actions,
+                        proprio,
+                    });
                 }
             }
         }
@@ -153,14 +165,27 @@ impl TrainingSet {
                     let extra = reader.demo_extra(i).map_err(|e| io(&path, e))?;
                     let tail = match extra.get("apa_tail_task") {
                         Some(crate::format::AttrValue::Text(t)) => t.clone(),
-                        _ => return Err(io(&path, format!("demo {i} has no apa_tail_task attribute (not written by `vla augment`)"))),
+                        _ => {
+                            return Err(io(
+                                &path,
+                                format!("demo {i} has no apa_tail_task attribute (not written by `vla augment`)"),
+                            ))
+                        }
                     };
                     let Some(ti) = s.tasks.iter().position(|t| t.id() == tail) else { continue };
                     let short = reader.header().language_instruction().unwrap_or_default().to_string();
                     let text = if s.format_instructions { short } else { s.tasks[ti].instruction.to_string() };
                     let instr = intern(&mut instructions, text);
                     let (actions, proprio) = load_demo(&reader, &path, i)?;
-                    demos.push(DemoData { file: fi, demo: i, task: ti, augmented: true, instruction: instr, actions, proprio });
+                    demos.push(DemoData {
+                        file: fi,
+                        demo: i,
+                        task: ti,
+                        augmented: true,
+                        instruction: instr,
+                        actions,
+                        proprio,
+                    });
                 }
                 files.push((path, reader));
             }
@@ -202,7 +227,8 @@ impl TrainingSet {
         for d in self.demos.iter().chain(&self.val) {
             let (path, reader) = &self.files[d.file];
             if reader.wrist_size(d.demo).map_err(|e| io(path, e))?.is_none() {
-                let name = reader.demo_names().get(d.demo).map_or_else(|| format!("demo {}", d.demo), |n| n.to_string());
+                let name =
+                    reader.demo_names().get(d.demo).map_or_else(|| format!("demo {}", d.demo), |n| n.to_string());
                 return Err(DataError::MissingWrist {
                     path: path.clone(),
                     dataset: format!("{}/{name}/{}", crate::format::names::DATA, crate::format::names::EYE_IN_HAND),

@@ -31,10 +31,7 @@ fn lt_dataset_with_apa_from_cli_strings() {
     let spec = DatasetSpec::load(&path).unwrap();
 
     // Instruction table: formatted originals, then "approach the X" for tail tasks.
-    let parsed: Vec<_> = tasks
-        .iter()
-        .map(|t| parse_instruction(t.instruction).unwrap())
-        .collect();
+    let parsed: Vec<_> = tasks.iter().map(|t| parse_instruction(t.instruction).unwrap()).collect();
     let mut instructions: Vec<String> = parsed.iter().map(|p| p.formatted()).collect();
     let tail = spec.head_tail().tail;
     let augmented_id = |k: usize| tasks.len() + k;
@@ -50,27 +47,15 @@ fn lt_dataset_with_apa_from_cli_strings() {
         for id in &sel.demos {
             let demo: usize = id.trim_start_matches("demo_").parse().unwrap();
             let len = 60 + (demo * 7 + task) % 50;
-            let actions: Vec<f32> = (0..len * ACTION_DIM)
-                .map(|i| ((i * 31 + demo) % 200) as f32 / 100.0 - 1.0)
-                .collect();
+            let actions: Vec<f32> =
+                (0..len * ACTION_DIM).map(|i| ((i * 31 + demo) % 200) as f32 / 100.0 - 1.0).collect();
             stats.push_flat(&format!("{}:{id}", sel.task), &actions).unwrap();
-            originals.push(DemoEntry {
-                task,
-                instruction: task,
-                len,
-                file: task,
-                demo,
-                augmented: false,
-            });
+            originals.push(DemoEntry { task, instruction: task, len, file: task, demo, augmented: false });
         }
     }
     let stats = stats.finish().unwrap();
     assert_eq!(stats.demos, 154);
-    assert!(stats
-        .q01
-        .iter()
-        .zip(&stats.q99)
-        .all(|(lo, hi)| -1.0 <= *lo && lo < hi && *hi <= 1.0));
+    assert!(stats.q01.iter().zip(&stats.q99).all(|(lo, hi)| -1.0 <= *lo && lo < hi && *hi <= 1.0));
 
     let augmented: Vec<DemoEntry> = tail
         .iter()
@@ -87,10 +72,7 @@ fn lt_dataset_with_apa_from_cli_strings() {
         })
         .collect();
     let mut stream = SampleStream::apa(originals, augmented, 1).unwrap();
-    assert_eq!(
-        demos_per_task(stream.entries()),
-        [46, 28, 19, 21, 17, 15, 14, 13, 12, 11]
-    );
+    assert_eq!(demos_per_task(stream.entries()), [46, 28, 19, 21, 17, 15, 14, 13, 12, 11]);
     let epoch = stream.next_batch(stream.epoch_len());
     assert!(epoch.iter().all(|s| s.epoch == 0));
     let approach = epoch
@@ -106,8 +88,5 @@ fn lt_dataset_with_apa_from_cli_strings() {
     let originals: Vec<DemoEntry> = stream.entries().iter().filter(|e| !e.augmented).copied().collect();
     let resampled = SampleStream::new(originals, Sampling::Resampled { q: 0.25 }, 1).unwrap();
     let p = resampled.task_probabilities().unwrap();
-    assert!(
-        p.windows(2).all(|w| w[0] >= w[1]),
-        "tail tasks must not get more weight than head ones: {p:?}"
-    );
+    assert!(p.windows(2).all(|w| w[0] >= w[1]), "tail tasks must not get more weight than head ones: {p:?}");
 }

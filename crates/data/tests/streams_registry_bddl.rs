@@ -21,10 +21,7 @@ fn libero_dir() -> PathBuf {
 /// Quoted names listed under `"<suite>": [` in libero_suite_task_map.py.
 fn suite_task_names(map_py: &str, suite: &str) -> Vec<String> {
     let key = format!("\"{suite}\": [");
-    let start = map_py
-        .find(&key)
-        .unwrap_or_else(|| panic!("{suite} missing from the task map"))
-        + key.len();
+    let start = map_py.find(&key).unwrap_or_else(|| panic!("{suite} missing from the task map")) + key.len();
     let body = &map_py[start..start + map_py[start..].find(']').expect("unterminated list")];
     body.split('"').skip(1).step_by(2).map(str::to_string).collect()
 }
@@ -48,23 +45,15 @@ fn registry_matches_the_installed_libero_files() {
         assert_eq!(objects, [task.primary_object, task.target], "{}", task.id());
         assert_eq!(bddl_field(&bddl, "(:language"), task.bddl_language, "{}", task.id());
         let names = suite_task_names(&map_py, task.suite.as_str());
-        assert_eq!(
-            names.get(task.suite_index).map(String::as_str),
-            Some(task.name),
-            "{}",
-            task.id()
-        );
+        assert_eq!(names.get(task.suite_index).map(String::as_str), Some(task.name), "{}", task.id());
     }
     for suite in [Suite::LiberoSpatial, Suite::LiberoObject] {
         let mut others: Vec<String> = suite_task_names(&map_py, suite.as_str())
             .into_iter()
             .filter(|n| !CORE_TASKS.iter().any(|c| c.task.suite == suite && c.task.name == n))
             .collect();
-        let mut ours: Vec<String> = PRETRAIN_TASKS
-            .iter()
-            .filter(|t| t.suite == suite)
-            .map(|t| t.name.to_string())
-            .collect();
+        let mut ours: Vec<String> =
+            PRETRAIN_TASKS.iter().filter(|t| t.suite == suite).map(|t| t.name.to_string()).collect();
         others.sort();
         ours.sort();
         assert_eq!(ours, others, "pretraining set of {suite}");

@@ -10,14 +10,7 @@ fn entries() -> Vec<DemoEntry> {
     for (task, &n) in counts.iter().enumerate() {
         for demo in 0..n {
             let len = 30 + (demo * 17 + task * 5) % 40;
-            out.push(DemoEntry {
-                task,
-                instruction: task,
-                len,
-                file: task,
-                demo,
-                augmented: false,
-            });
+            out.push(DemoEntry { task, instruction: task, len, file: task, demo, augmented: false });
         }
     }
     out
@@ -53,21 +46,13 @@ fn build(sampling: Sampling, seed: u64, state: Option<StreamState>) -> SampleStr
 }
 
 fn pairs(stream: &mut SampleStream, n: usize) -> Vec<(usize, usize, u64, usize)> {
-    stream
-        .next_batch(n)
-        .into_iter()
-        .map(|s| (s.entry, s.frame, s.epoch, s.position))
-        .collect()
+    stream.next_batch(n).into_iter().map(|s| (s.entry, s.frame, s.epoch, s.position)).collect()
 }
 
 #[test]
 fn resume_after_kill_gives_the_same_order() {
     let dir = tempfile::tempdir().unwrap();
-    for sampling in [
-        Sampling::Natural,
-        Sampling::Resampled { q: 0.25 },
-        Sampling::Resampled { q: 1.0 },
-    ] {
+    for sampling in [Sampling::Natural, Sampling::Resampled { q: 0.25 }, Sampling::Resampled { q: 1.0 }] {
         let mut reference = build(sampling, 42, None);
         let epoch_len = reference.epoch_len();
         let expected = pairs(&mut reference, 2 * epoch_len + 500);
@@ -125,17 +110,12 @@ fn state_from_a_different_stream_is_refused() {
     let mut run = SampleStream::new(entries(), Sampling::Resampled { q: 0.5 }, 1).unwrap();
     run.next_batch(10);
     let state = run.state();
-    let msg = SampleStream::resume(entries(), Sampling::Resampled { q: 0.75 }, 1, state)
-        .unwrap_err()
-        .to_string();
+    let msg = SampleStream::resume(entries(), Sampling::Resampled { q: 0.75 }, 1, state).unwrap_err().to_string();
     assert!(msg.contains("fingerprint"), "{msg}");
     assert!(SampleStream::resume(entries(), Sampling::Resampled { q: 0.5 }, 2, state).is_err());
     let mut fewer = entries();
     fewer.pop();
     assert!(SampleStream::resume(fewer, Sampling::Resampled { q: 0.5 }, 1, state).is_err());
-    let beyond = StreamState {
-        position: run.epoch_len() + 1,
-        ..state
-    };
+    let beyond = StreamState { position: run.epoch_len() + 1, ..state };
     assert!(SampleStream::resume(entries(), Sampling::Resampled { q: 0.5 }, 1, beyond).is_err());
 }

@@ -103,7 +103,11 @@ pub(crate) fn action_rows(cfg: &VlaConfig, actions: &Tensor, b: usize) -> Result
 
 /// LM input ids [B, W] (row-major) for `[text | BOA | slot inputs | pad]` of every sample (see
 /// `SequenceLayout::input_ids`), padded to the longest; returns the ids and W.
-pub(crate) fn lm_input_ids(layout: &SequenceLayout, text: &[Vec<u32>], actions: Option<&[Vec<u32>]>) -> (Vec<u32>, usize) {
+pub(crate) fn lm_input_ids(
+    layout: &SequenceLayout,
+    text: &[Vec<u32>],
+    actions: Option<&[Vec<u32>]>,
+) -> (Vec<u32>, usize) {
     let rows: Vec<Vec<u32>> =
         text.iter().enumerate().map(|(i, t)| layout.input_ids(t, actions.map(|a| &a[i][..])).collect()).collect();
     let width = rows.iter().map(Vec::len).max().unwrap_or(0);

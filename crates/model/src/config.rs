@@ -256,7 +256,8 @@ impl VlaConfig {
         let vision = per_image * self.num_cameras() as u64;
         let proprio = if self.use_proprio { 2 * PROPRIO_DIM as u64 * d } else { 0 };
         let t = self.layout().seq_len(text_len) as u64;
-        let lm = self.layers as u64 * block(t, d, self.mlp_hidden as u64) + 2 * self.action_tokens() as u64 * d * N_BINS as u64;
+        let lm = self.layers as u64 * block(t, d, self.mlp_hidden as u64)
+            + 2 * self.action_tokens() as u64 * d * N_BINS as u64;
         vision + proprio + lm
     }
 

@@ -45,11 +45,11 @@ pub use action_tokens::{ActionStats, ActionTokenizer, ACTION_DIMS, GRIPPER_DIM, 
 pub use batch::Batch;
 pub use checkpoint::{count_params, load_model, load_weights, save_weights, tensor_shapes};
 pub use config::{VlaConfig, VlaConfigOverrides};
-pub use sequence::{SequenceLayout, ACTION_DIM, PROPRIO_DIM};
 pub use error::{ModelError, Result};
 pub use image::hwc_u8_to_tensor;
 pub use init::seeded_var_builder;
 pub use optim::{AdamW, AdamWConfig};
+pub use sequence::{SequenceLayout, ACTION_DIM, PROPRIO_DIM};
 pub use text::{EncodedText, TextTokenizer};
 pub use threads::{configure_threads, in_pool};
 pub use vla::Vla;

@@ -6,12 +6,12 @@
 
 use crate::batch::{action_rows, check_inputs, lm_input_ids, text_rows, Batch};
 use crate::config::VlaConfig;
-use crate::sequence::{ACTION_DIM, N_BINS, PROPRIO_DIM};
 use crate::image::patchify;
 use crate::layers::{linear, INIT_STD};
 use crate::lm::Lm;
 use crate::ops::cross_entropy::{accuracy, argmax, cross_entropy};
 use crate::ops::with_f32;
+use crate::sequence::{ACTION_DIM, N_BINS, PROPRIO_DIM};
 use crate::threads::in_pool;
 use crate::vision::{Projector, VisionEncoder};
 use candle_core::{Device, Module, ModuleT, Result, Tensor};
@@ -157,8 +157,11 @@ impl Vla {
             let b = check_inputs(&self.cfg, images, wrist, proprio)?;
             let text = text_rows(&self.cfg, text_ids, text_len, b)?;
             let prefix = self.prefix(images, wrist, proprio, false)?;
-            let (tokens, logits) =
-                if self.cfg.parallel_decoding { self.decode_parallel(&prefix, &text)? } else { self.decode_steps(&prefix, &text)? };
+            let (tokens, logits) = if self.cfg.parallel_decoding {
+                self.decode_parallel(&prefix, &text)?
+            } else {
+                self.decode_steps(&prefix, &text)?
+            };
             let chunks = tokens
                 .iter()
                 .map(|row| {
@@ -184,7 +187,8 @@ impl Vla {
         let h = self.action_rows_of(&h, text)?; // [B*S, D]
         let logits = self.action_head.forward(&self.lm.final_norm(&h)?)?; // [B*S, 256]
         let flat = with_f32(&logits, "predict", |l| Ok(l.to_vec()))?;
-        let tokens = flat.chunks_exact(s * N_BINS).map(|r| r.chunks_exact(N_BINS).map(|l| argmax(l) as u32).collect()).collect();
+        let tokens =
+            flat.chunks_exact(s * N_BINS).map(|r| r.chunks_exact(N_BINS).map(|l| argmax(l) as u32).collect()).collect();
         Ok((tokens, Tensor::from_vec(flat, (b, s, N_BINS), &Device::Cpu)?))
     }
 
@@ -197,7 +201,8 @@ impl Vla {
         let t0 = x.dim(1)?;
         let mut cache = self.lm.new_cache(b, t0 + s - 1);
         let h = self.lm.forward_t(&x, false, Some(&mut cache))?; // [B, T0, D]
-        let rows: Vec<u32> = text.iter().enumerate().map(|(i, t)| (i * t0 + layout.first_action_row(t.len())) as u32).collect();
+        let rows: Vec<u32> =
+            text.iter().enumerate().map(|(i, t)| (i * t0 + layout.first_action_row(t.len())) as u32).collect();
         let mut h = h.reshape((b * t0, self.cfg.width))?.index_select(&Tensor::new(rows, &Device::Cpu)?, 0)?; // [B, D]
         let mut out = vec![Vec::with_capacity(s); b];
         let mut flat = vec![0f32; b * s * N_BINS];

@@ -2,7 +2,10 @@
 //! and APA grafting program against; [`LocalEnv`] implements it with the embedded interpreter in
 //! this process, and `RemoteEnv` (worker.rs) with a `vla sim-worker` subprocess.
 use crate::error::{Result, SimError};
-use crate::obs::{validate_action, EnvOptions, Frames, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout, SceneObject, StepOutput, TaskInfo};
+use crate::obs::{
+    validate_action, EnvOptions, Frames, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout, SceneObject,
+    StepOutput, TaskInfo,
+};
 use crate::python::{ctx, with_bridge};
 use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
@@ -102,7 +105,11 @@ impl LocalEnv {
         with_bridge(|py, _| ctx(py, f(self.obj.bind(py)), &format!("{what} ({}/{})", self.info.suite, self.info.name)))
     }
 
-    fn call_obs(&self, what: &str, f: impl for<'py> FnOnce(&Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>>) -> Result<Observation> {
+    fn call_obs(
+        &self,
+        what: &str,
+        f: impl for<'py> FnOnce(&Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>>,
+    ) -> Result<Observation> {
         let size = self.info.image_size;
         self.call(what, |o| {
             let r = f(o)?;
@@ -200,7 +207,8 @@ impl Env for LocalEnv {
 
     fn object_pose(&mut self, name: &str) -> Result<Pose> {
         self.call("object_pose", |o| {
-            let (p, q): (PyReadonlyArray1<f64>, PyReadonlyArray1<f64>) = o.call_method1("object_pose", (name,))?.extract()?;
+            let (p, q): (PyReadonlyArray1<f64>, PyReadonlyArray1<f64>) =
+                o.call_method1("object_pose", (name,))?.extract()?;
             let (p, q) = (p.as_slice()?, q.as_slice()?);
             Ok(Pose { pos: [p[0], p[1], p[2]], quat_wxyz: [q[0], q[1], q[2], q[3]] })
         })
@@ -254,14 +262,17 @@ impl Env for LocalEnv {
                 Ok(JointSlot { name, kind, qpos_addr, nq, dof_addr, nv, body })
             })
             .collect::<Result<Vec<_>>>()?;
-        let obj = |v: Vec<Obj>| v.into_iter().map(|(name, root_body, joints)| SceneObject { name, root_body, joints }).collect();
+        let obj = |v: Vec<Obj>| {
+            v.into_iter().map(|(name, root_body, joints)| SceneObject { name, root_body, joints }).collect()
+        };
         Ok(SceneLayout { joints, objects: obj(objects), fixtures: obj(fixtures), nq, nv })
     }
 
     fn body_poses(&mut self, bodies: &[String]) -> Result<Vec<Pose>> {
         let names = bodies.to_vec();
         self.call("body_poses", |o| {
-            let v: Vec<(PyReadonlyArray1<f64>, PyReadonlyArray1<f64>)> = o.call_method1("body_poses", (names,))?.extract()?;
+            let v: Vec<(PyReadonlyArray1<f64>, PyReadonlyArray1<f64>)> =
+                o.call_method1("body_poses", (names,))?.extract()?;
             v.iter()
                 .map(|(p, q)| {
                     let (p, q) = (p.as_slice()?, q.as_slice()?);
@@ -280,7 +291,8 @@ impl Env for LocalEnv {
             }
         }
         let names: Vec<String> = poses.iter().map(|(n, _)| n.clone()).collect();
-        let rows: Vec<Vec<f64>> = poses.iter().map(|(_, p)| p.pos.iter().chain(p.quat_wxyz.iter()).copied().collect()).collect();
+        let rows: Vec<Vec<f64>> =
+            poses.iter().map(|(_, p)| p.pos.iter().chain(p.quat_wxyz.iter()).copied().collect()).collect();
         self.call("set_body_poses", |o| o.call_method1("set_body_poses", (names, rows)).map(|_| ()))
     }
 }
@@ -302,5 +314,11 @@ pub fn list_tasks(suite: &str) -> Result<Vec<(String, String)>> {
 
 /// The BDDL text of a benchmark task, read without opening its scene (in this process).
 pub fn task_bddl(suite: &str, task: &str) -> Result<String> {
-    with_bridge(|py, m| ctx(py, m.call_method1("task_bddl", (suite, task)).and_then(|v| v.extract()), &format!("reading the BDDL of {suite}/{task}")))
+    with_bridge(|py, m| {
+        ctx(
+            py,
+            m.call_method1("task_bddl", (suite, task)).and_then(|v| v.extract()),
+            &format!("reading the BDDL of {suite}/{task}"),
+        )
+    })
 }

@@ -5,7 +5,9 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum SimError {
     /// The project's venv or one of its packages is missing.
-    #[error("{0}\nRun scripts/setup.sh to create the project's Python environment (or set VLA_VENV to an existing venv).")]
+    #[error(
+        "{0}\nRun scripts/setup.sh to create the project's Python environment (or set VLA_VENV to an existing venv)."
+    )]
     Setup(String),
     /// An exception raised by LIBERO / robosuite / MuJoCo, with its Python traceback.
     #[error("python error in {context}: {message}")]

@@ -21,9 +21,8 @@ pub fn find_site_packages() -> Result<PathBuf> {
     let mut roots: Vec<PathBuf> = Vec::new();
     if let Ok(v) = std::env::var(VENV_ENV) {
         let p = PathBuf::from(v);
-        return site_packages_in(&p).ok_or_else(|| {
-            SimError::Setup(format!("{VENV_ENV}={} has no lib/python3.*/site-packages", p.display()))
-        });
+        return site_packages_in(&p)
+            .ok_or_else(|| SimError::Setup(format!("{VENV_ENV}={} has no lib/python3.*/site-packages", p.display())));
     }
     if let Ok(exe) = std::env::current_exe() {
         roots.extend(exe.ancestors().skip(1).map(|a| a.join(".venv")));
@@ -31,10 +30,9 @@ pub fn find_site_packages() -> Result<PathBuf> {
     if let Ok(cwd) = std::env::current_dir() {
         roots.extend(cwd.ancestors().map(|a| a.join(".venv")));
     }
-    roots
-        .iter()
-        .find_map(|r| site_packages_in(r))
-        .ok_or_else(|| SimError::Setup("no project venv (.venv) found next to the executable or the working directory".into()))
+    roots.iter().find_map(|r| site_packages_in(r)).ok_or_else(|| {
+        SimError::Setup("no project venv (.venv) found next to the executable or the working directory".into())
+    })
 }
 
 fn site_packages_in(venv: &Path) -> Option<PathBuf> {

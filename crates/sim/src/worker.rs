@@ -18,7 +18,11 @@ use std::time::Duration;
 
 #[derive(Debug, Serialize, Deserialize)]
 enum Request {
-    Open { suite: String, task: String, opts: EnvOptions },
+    Open {
+        suite: String,
+        task: String,
+        opts: EnvOptions,
+    },
     Reset(Reset, Frames),
     Step(Vec<f32>, Frames),
     CheckSuccess,
@@ -32,7 +36,10 @@ enum Request {
     BodyPoses(Vec<String>),
     SetBodyPoses(Vec<(String, Pose)>),
     /// A benchmark task's BDDL text; needs no opened scene.
-    TaskBddl { suite: String, task: String },
+    TaskBddl {
+        suite: String,
+        task: String,
+    },
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -84,7 +91,13 @@ fn obs_raw(o: &Observation) -> Vec<u8> {
 
 fn attach_raw(o: &mut Observation, raw: &[u8], wrist: bool) -> Result<()> {
     let n = o.image_size * o.image_size * 3;
-    let want = if o.frames_skipped { 0 } else if wrist { 2 * n } else { n };
+    let want = if o.frames_skipped {
+        0
+    } else if wrist {
+        2 * n
+    } else {
+        n
+    };
     if raw.len() != want {
         return Err(SimError::Protocol(format!("observation carries {} image bytes, expected {want}", raw.len())));
     }
@@ -121,10 +134,8 @@ pub fn serve_stdio() -> Result<()> {
             Err(e) => return Err(e.into()),
         };
         let req: Request = serde_json::from_slice(&header).map_err(|e| SimError::Protocol(e.to_string()))?;
-        let resp = handle(&mut env, req).unwrap_or_else(|e| Response::Error {
-            invalid: matches!(e, SimError::Invalid(_)),
-            message: e.to_string(),
-        });
+        let resp = handle(&mut env, req)
+            .unwrap_or_else(|e| Response::Error { invalid: matches!(e, SimError::Invalid(_)), message: e.to_string() });
         let raw = match &resp {
             Response::Obs(o) => obs_raw(o),
             Response::Step(s) => obs_raw(&s.obs),
@@ -189,8 +200,12 @@ impl RemoteEnv {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .map_err(|e| SimError::Worker { worker: id, message: format!("cannot start {}: {e}", program.display()) })?;
-        let (Some(stdin), Some(stdout), Some(stderr)) = (child.stdin.take(), child.stdout.take(), child.stderr.take()) else {
+            .map_err(|e| SimError::Worker {
+                worker: id,
+                message: format!("cannot start {}: {e}", program.display()),
+            })?;
+        let (Some(stdin), Some(stdout), Some(stderr)) = (child.stdin.take(), child.stdout.take(), child.stderr.take())
+        else {
             return Err(SimError::Worker { worker: id, message: "worker pipes missing".into() });
         };
         let tail = Arc::new(Mutex::new(Vec::new()));
@@ -287,7 +302,9 @@ impl RemoteEnv {
         let (h, raw) = match self.frames.recv_timeout(self.timeout) {
             Ok(Ok(f)) => f,
             Ok(Err(_)) | Err(RecvTimeoutError::Disconnected) => return Err(self.died("worker exited")),
-            Err(RecvTimeoutError::Timeout) => return Err(self.died(&format!("no answer within {:?}, killed", self.timeout))),
+            Err(RecvTimeoutError::Timeout) => {
+                return Err(self.died(&format!("no answer within {:?}, killed", self.timeout)))
+            }
         };
         let resp: Response = serde_json::from_slice(&h).map_err(|e| SimError::Protocol(e.to_string()))?;
         match resp {

@@ -60,7 +60,8 @@ fn sim_expert_seeds_give_different_demonstrations_and_a_seed_repeats() {
     let (a1, a2, a1_again) = (rollout(1), rollout(2), rollout(1));
     assert_eq!(a1.len(), 40);
     assert_ne!(a1, a2, "seeds 1 and 2 gave the same 40 actions");
-    let max_diff = a1.iter().zip(&a2).flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs())).fold(0.0f32, f32::max);
+    let max_diff =
+        a1.iter().zip(&a2).flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs())).fold(0.0f32, f32::max);
     assert!(max_diff > 0.01, "seeds differ only by {max_diff}");
     assert_eq!(a1, a1_again, "the same seed from the same init state gave a different rollout");
 }

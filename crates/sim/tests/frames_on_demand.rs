@@ -57,7 +57,7 @@ fn check_mode(fast_render: bool) {
     let opts = EnvOptions { image_size: 128, wrist: true, fast_render, ..Default::default() };
     let mut env = LocalEnv::open(SUITE, TASK, &opts).unwrap();
     let all = |_: usize| true;
-    let sparse = |t: usize| t >= 2 && (t - 2) % 4 == 0 || t == STEPS + 1;
+    let sparse = |t: usize| t >= 2 && (t - 2).is_multiple_of(4) || t == STEPS + 1;
     let (a, sa) = run(&mut env, &all);
     let (b, sb) = run(&mut env, &sparse);
     let (c, sc) = run(&mut env, &all);
@@ -70,7 +70,10 @@ fn check_mode(fast_render: bool) {
     let mut compared = 0;
     for (t, (x, y)) in a.iter().zip(&b).enumerate() {
         let (x, z) = (x.as_ref().unwrap(), c[t].as_ref().unwrap());
-        assert!(x.agentview == z.agentview && x.wrist == z.wrist, "{mode}, call {t}: the baseline frames differ between runs");
+        assert!(
+            x.agentview == z.agentview && x.wrist == z.wrist,
+            "{mode}, call {t}: the baseline frames differ between runs"
+        );
         if let Some(y) = y {
             assert!(x.agentview == y.agentview, "{mode}, call {t}: agentview pixels differ after skipped frames");
             assert!(x.wrist == y.wrist, "{mode}, call {t}: wrist pixels differ after skipped frames");
@@ -79,7 +82,10 @@ fn check_mode(fast_render: bool) {
         }
     }
     assert!(compared >= 4, "{mode}: only {compared} rendered calls compared");
-    assert!(a[2].as_ref().unwrap().agentview != a[STEPS + 1].as_ref().unwrap().agentview, "{mode}: the arm did not move in view");
+    assert!(
+        a[2].as_ref().unwrap().agentview != a[STEPS + 1].as_ref().unwrap().agentview,
+        "{mode}: the arm did not move in view"
+    );
 }
 
 /// One test for both modes: scenes in one process share numpy's global RNG, which resets draw

@@ -4,7 +4,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "vla", version, about = "Tiny VLA policies on long-tail LIBERO data (paper: Beyond the Majority, APA)")]
+#[command(
+    name = "vla",
+    version,
+    about = "Tiny VLA policies on long-tail LIBERO data (paper: Beyond the Majority, APA)"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,

@@ -262,7 +262,8 @@ pub struct Config {
 pub fn apply_override(doc: &mut toml::Table, arg: &str) -> Result<(), ConfigError> {
     let err = |m: &str| ConfigError::Override { arg: arg.to_string(), message: m.to_string() };
     let (key, value) = arg.split_once('=').ok_or_else(|| err("expected section.key=value"))?;
-    let (section, field) = key.trim().split_once('.').ok_or_else(|| err("the key must be section.key, e.g. train.steps"))?;
+    let (section, field) =
+        key.trim().split_once('.').ok_or_else(|| err("the key must be section.key, e.g. train.steps"))?;
     let value = value.trim();
     let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
         Ok(mut t) => t.remove("v").ok_or_else(|| err("empty value"))?,
@@ -294,7 +295,9 @@ impl Config {
 
     /// Checks values serde cannot: ranges, mutually dependent keys, existing paths.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |field: &str, message: String| Err(ConfigError::Invalid { path: path.into(), field: field.into(), message });
+        let bad = |field: &str, message: String| {
+            Err(ConfigError::Invalid { path: path.into(), field: field.into(), message })
+        };
         let model = match self.model.resolve() {
             Ok(m) => m,
             Err(e) => return bad("model", e.to_string()),
@@ -333,12 +336,18 @@ impl Config {
         if self.data.augment_shift_px > model.image_size / 4 {
             return bad(
                 "data.augment_shift_px",
-                format!("{} px is more than a quarter of the {} px model input", self.data.augment_shift_px, model.image_size),
+                format!(
+                    "{} px is more than a quarter of the {} px model input",
+                    self.data.augment_shift_px, model.image_size
+                ),
             );
         }
         let j = self.data.augment_color_jitter;
         if !(j.is_finite() && (0.0..1.0).contains(&j)) {
-            return bad("data.augment_color_jitter", format!("{j} is outside [0, 1) (factors are drawn from [1 - j, 1 + j])"));
+            return bad(
+                "data.augment_color_jitter",
+                format!("{j} is outside [0, 1) (factors are drawn from [1 - j, 1 + j])"),
+            );
         }
         if self.train.val_every == Some(0) || (self.data.val_demos > 0 && self.data.val_max_frames == 0) {
             return bad("train.val_every/data.val_max_frames", "must be at least 1".into());
@@ -367,7 +376,14 @@ impl Config {
             }
         }
         if !self.data.root.is_dir() {
-            return bad("data.root", format!("dataset directory {} does not exist (run `vla datagen --out {}` first)", self.data.root.display(), self.data.root.display()));
+            return bad(
+                "data.root",
+                format!(
+                    "dataset directory {} does not exist (run `vla datagen --out {}` first)",
+                    self.data.root.display(),
+                    self.data.root.display()
+                ),
+            );
         }
         if let Some(i) = &self.train.init_from {
             if !i.exists() {
@@ -381,11 +397,18 @@ impl Config {
         if !(8..=1024).contains(&a.image_size) {
             return bad("apa.image_size", format!("{} is outside 8..=1024", a.image_size));
         }
-        if !(a.disturbance_m.is_finite() && a.disturbance_m > 0.0 && a.qpos_min_drop.is_finite() && a.qpos_min_drop > 0.0) {
+        if !(a.disturbance_m.is_finite()
+            && a.disturbance_m > 0.0
+            && a.qpos_min_drop.is_finite()
+            && a.qpos_min_drop > 0.0)
+        {
             return bad("apa.disturbance_m/qpos_min_drop", "must be positive distances in metres".into());
         }
         if !(a.path_deviation_m.is_finite() && a.path_deviation_m >= 0.0) {
-            return bad("apa.path_deviation_m", format!("{} must be a distance in metres (0 = off)", a.path_deviation_m));
+            return bad(
+                "apa.path_deviation_m",
+                format!("{} must be a distance in metres (0 = off)", a.path_deviation_m),
+            );
         }
         if let Err((field, message)) = self.eval.check() {
             return bad(field, message);
@@ -407,7 +430,11 @@ mod tests {
 
     #[test]
     fn defaults_and_overrides() {
-        let c = parse("[data]\nroot = \"ROOT\"\n", &["train.steps=7", "data.stream=resample", "data.q=0.25", "train.out=runs/x"]).unwrap();
+        let c = parse(
+            "[data]\nroot = \"ROOT\"\n",
+            &["train.steps=7", "data.stream=resample", "data.q=0.25", "train.out=runs/x"],
+        )
+        .unwrap();
         assert_eq!(c.train.steps, Some(7));
         assert_eq!(c.data.stream, StreamKind::Resample);
         assert_eq!(c.data.q, 0.25);
@@ -467,7 +494,9 @@ mod tests {
         assert!(e.contains("augment_color_jitter"), "{e}");
         let e = parse("[data]\nroot = \"ROOT\"\n", &["data.augment_shift_px=40"]).unwrap_err().to_string();
         assert!(e.contains("augment_shift_px") && e.contains("40"), "{e}");
-        let e = parse("[data]\nroot = \"ROOT\"\ntasks = \"core:1,4\"\ncounts = \"4,2\"\nval_demos = 2\n", &[]).unwrap_err().to_string();
+        let e = parse("[data]\nroot = \"ROOT\"\ntasks = \"core:1,4\"\ncounts = \"4,2\"\nval_demos = 2\n", &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("data.val_demos") && e.contains("keeps 2 demos") && e.contains("at least 3"), "{e}");
         assert!(parse("[data]\nroot = \"ROOT\"\ntasks = \"core:1,4\"\ncounts = \"4,3\"\nval_demos = 2\n", &[]).is_ok());
         let e = parse("[data]\nroot = \"ROOT\"\n", &["train.val_every=0"]).unwrap_err().to_string();

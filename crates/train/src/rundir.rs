@@ -71,7 +71,8 @@ pub fn publish_checkpoint(run: &Path, tmp_dir: &Path, step: usize, keep: usize) 
     if final_dir.exists() {
         std::fs::remove_dir_all(&final_dir).with_context(|| format!("replacing {}", final_dir.display()))?;
     }
-    std::fs::rename(tmp_dir, &final_dir).with_context(|| format!("renaming {} to {}", tmp_dir.display(), final_dir.display()))?;
+    std::fs::rename(tmp_dir, &final_dir)
+        .with_context(|| format!("renaming {} to {}", tmp_dir.display(), final_dir.display()))?;
     write_pointer(run, "last", step)?;
     let best = pointer_target(&run.join("best"));
     let mut old: Vec<PathBuf> = std::fs::read_dir(run)?
@@ -102,14 +103,23 @@ impl Metrics {
             let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
             let kept: String = text
                 .lines()
-                .filter(|l| serde_json::from_str::<serde_json::Value>(l).ok().and_then(|v| v.get("step").and_then(|s| s.as_u64())).is_some_and(|s| s as usize <= limit))
+                .filter(|l| {
+                    serde_json::from_str::<serde_json::Value>(l)
+                        .ok()
+                        .and_then(|v| v.get("step").and_then(|s| s.as_u64()))
+                        .is_some_and(|s| s as usize <= limit)
+                })
                 .map(|l| format!("{l}\n"))
                 .collect();
             write_atomic(path, kept.as_bytes())?;
         } else if truncate_after_step.is_none() && path.exists() {
             std::fs::remove_file(path).ok();
         }
-        let file = std::fs::OpenOptions::new().create(true).append(true).open(path).with_context(|| format!("opening {}", path.display()))?;
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .with_context(|| format!("opening {}", path.display()))?;
         Ok(Self { file })
     }
 

@@ -23,7 +23,8 @@ mod tests {
 
     #[test]
     fn warmup_then_cosine() {
-        let o = OptimSection { lr: 1.0, min_lr: 0.1, warmup_steps: 10, schedule: Schedule::Cosine, ..Default::default() };
+        let o =
+            OptimSection { lr: 1.0, min_lr: 0.1, warmup_steps: 10, schedule: Schedule::Cosine, ..Default::default() };
         assert!((lr_at(&o, 0, 110) - 0.1).abs() < 1e-12);
         assert!((lr_at(&o, 9, 110) - 1.0).abs() < 1e-12);
         assert!((lr_at(&o, 10, 110) - 1.0).abs() < 1e-12);

@@ -14,14 +14,29 @@ fn vla() -> Command {
 }
 
 fn finished_parts(dir: &Path) -> usize {
-    std::fs::read_dir(dir).map(|d| d.filter_map(|e| e.ok()).filter(|e| e.path().extension().is_some_and(|x| x == "hdf5")).count()).unwrap_or(0)
+    std::fs::read_dir(dir)
+        .map(|d| d.filter_map(|e| e.ok()).filter(|e| e.path().extension().is_some_and(|x| x == "hdf5")).count())
+        .unwrap_or(0)
 }
 
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn datagen_small_set_resumes_after_a_kill_and_replays() {
     let out = tempfile::tempdir().unwrap();
-    let args = ["datagen", "--tasks", "core:1,4", "--counts", "2,1", "--workers", "1", "--fast-render", "--image-size", "64", "--seed", "3"];
+    let args = [
+        "datagen",
+        "--tasks",
+        "core:1,4",
+        "--counts",
+        "2,1",
+        "--workers",
+        "1",
+        "--fast-render",
+        "--image-size",
+        "64",
+        "--seed",
+        "3",
+    ];
     // Start, wait for the first finished demo part, kill.
     let mut child = vla().args(args).arg("--out").arg(out.path()).spawn().unwrap();
     let parts = out.path().join(".parts").join("pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate");
@@ -48,7 +63,9 @@ fn datagen_small_set_resumes_after_a_kill_and_replays() {
     // Replay demo 0 from its init state, without the settle steps (the state is already settled).
     let d = r.read_demo(0).unwrap();
     let opts = EnvOptions { image_size: 64, fast_render: true, settle_steps: 0, ..Default::default() };
-    let mut env = LocalEnv::open("libero_spatial", "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate", &opts).unwrap();
+    let mut env =
+        LocalEnv::open("libero_spatial", "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate", &opts)
+            .unwrap();
     env.reset(&Reset::State(d.init_state.clone())).unwrap();
     for a in &d.actions {
         let a: Vec<f32> = a.iter().map(|&v| v as f32).collect();
@@ -60,7 +77,10 @@ fn datagen_small_set_resumes_after_a_kill_and_replays() {
     assert!(env.check_success().unwrap(), "replayed demo did not succeed");
     // The layout is not one of the official init states.
     let official = env.init_states().unwrap();
-    let nearest = official.iter().map(|o| o.iter().zip(&d.init_state).skip(10).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)).fold(f64::INFINITY, f64::min);
+    let nearest = official
+        .iter()
+        .map(|o| o.iter().zip(&d.init_state).skip(10).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max))
+        .fold(f64::INFINITY, f64::min);
     assert!(nearest > 1e-3);
 }
 
@@ -74,7 +94,22 @@ fn datagen_dart_records_clean_labels_from_perturbed_states() {
     let out = tempfile::tempdir().unwrap();
     let run = |dir: &str, dart: &str| {
         let st = vla()
-            .args(["datagen", "--tasks", "core:8", "--counts", "1", "--workers", "1", "--fast-render", "--image-size", "64", "--seed", "5", "--dart", dart])
+            .args([
+                "datagen",
+                "--tasks",
+                "core:8",
+                "--counts",
+                "1",
+                "--workers",
+                "1",
+                "--fast-render",
+                "--image-size",
+                "64",
+                "--seed",
+                "5",
+                "--dart",
+                dart,
+            ])
             .arg("--out")
             .arg(out.path().join(dir))
             .output()
@@ -85,7 +120,9 @@ fn datagen_dart_records_clean_labels_from_perturbed_states() {
     assert!(ok, "{err}");
     let (ok, err) = run("dart", "0.25");
     assert!(ok, "{err}");
-    let file = |dir: &str| DatasetReader::open(out.path().join(dir).join("put_the_cream_cheese_in_the_bowl_demo.hdf5")).unwrap();
+    let file = |dir: &str| {
+        DatasetReader::open(out.path().join(dir).join("put_the_cream_cheese_in_the_bowl_demo.hdf5")).unwrap()
+    };
     let (clean, dart) = (file("clean").read_demo(0).unwrap(), file("dart").read_demo(0).unwrap());
     assert_eq!(clean.init_state, dart.init_state, "same seed, same layout");
     assert_eq!(clean.actions[0], dart.actions[0], "same state, same expert label");

@@ -32,8 +32,18 @@ fn select_picks_a_best_checkpoint_from_sampled_layouts_and_resumes() {
     let run = d.path().join("run");
     let s = |p: &Path| p.display().to_string();
     ok(vla(&[
-        "datagen", "--tasks", "core:1", "--counts", "2", "--image-size", "64", "--fast-render", "--workers", "1",
-        "--out", &s(&data),
+        "datagen",
+        "--tasks",
+        "core:1",
+        "--counts",
+        "2",
+        "--image-size",
+        "64",
+        "--fast-render",
+        "--workers",
+        "1",
+        "--out",
+        &s(&data),
     ]));
     let cfg = d.path().join("tiny.toml");
     std::fs::write(
@@ -46,7 +56,8 @@ fn select_picks_a_best_checkpoint_from_sampled_layouts_and_resumes() {
     )
     .unwrap();
     ok(vla(&["train", "--config", &s(&cfg)]));
-    let select = ["select", "--run", &s(&run), "--episodes", "1", "--tasks", "core:1", "--max-steps", "20", "--workers", "1"];
+    let select =
+        ["select", "--run", &s(&run), "--episodes", "1", "--tasks", "core:1", "--max-steps", "20", "--workers", "1"];
     let text = ok(vla(&select));
     assert!(text.contains("| step |") && text.contains("**best**"), "{text}");
 
@@ -96,7 +107,8 @@ fn select_picks_a_best_checkpoint_from_sampled_layouts_and_resumes() {
     assert_eq!(e["manifest"]["fast_render"], true);
     assert!(e["manifest"].get("starts").is_none(), "the reported evaluation uses official init states");
     let r: serde_json::Value =
-        serde_json::from_str(std::fs::read_to_string(out.join("episodes.jsonl")).unwrap().lines().next().unwrap()).unwrap();
+        serde_json::from_str(std::fs::read_to_string(out.join("episodes.jsonl")).unwrap().lines().next().unwrap())
+            .unwrap();
     assert!(r["init"].is_u64() && r.get("layout_seed").is_none(), "{r}");
     // --no-fast-render forces the other mode (and so needs another --out).
     let o = vla(&["eval", "--checkpoint", &s(&run.join("best")), "--out", &s(&out), "--no-fast-render"]);

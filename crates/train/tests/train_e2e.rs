@@ -20,7 +20,16 @@ fn same_config_and_seed_give_identical_losses() {
     assert_eq!(la.len(), 16);
     assert_eq!(la, lb);
     assert!(la.iter().all(|(_, l)| l.is_finite()));
-    for f in ["config.toml", "tokenizer.json", "norm_stats.json", "dataset_spec.json", "last", "ckpt-00000016/model.safetensors", "ckpt-00000016/optimizer.safetensors", "ckpt-00000016/state.json"] {
+    for f in [
+        "config.toml",
+        "tokenizer.json",
+        "norm_stats.json",
+        "dataset_spec.json",
+        "last",
+        "ckpt-00000016/model.safetensors",
+        "ckpt-00000016/optimizer.safetensors",
+        "ckpt-00000016/state.json",
+    ] {
         assert!(a.join(f).exists(), "{f} missing");
     }
     // An existing run is never overwritten without --resume.
@@ -39,7 +48,8 @@ fn a_killed_run_resumes_exactly() {
     let o = train(&config(d.path(), &root, &full, extra), &steps);
     assert!(o.status.success(), "{}", text(&o));
     let cfg = config(d.path(), &root, &killed, extra);
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_train")).arg("--config").arg(&cfg).args(steps).spawn().unwrap();
+    let mut child =
+        std::process::Command::new(env!("CARGO_BIN_EXE_train")).arg("--config").arg(&cfg).args(steps).spawn().unwrap();
     // Killed as soon as the first checkpoint is published (the event), with 200 steps to go.
     wait_for(&mut child, "the first checkpoint", || killed.join("last").exists());
     child.kill().unwrap();
@@ -65,16 +75,37 @@ fn fine_tuning_from_a_checkpoint_with_new_instructions() {
     let cfg = config(d.path(), &root, &ft, "");
     let text_cfg = std::fs::read_to_string(&cfg).unwrap().replace("seed = 5\n", &format!("seed = 5\n{extra}"));
     std::fs::write(&cfg, text_cfg).unwrap();
-    let o = train(&cfg, &["--set", "data.tasks=core:1", "--set", "data.counts=4", "--set", "data.format_instructions=true", "--set", "optim.schedule=constant", "--set", "optim.lr=1e-4"]);
+    let o = train(
+        &cfg,
+        &[
+            "--set",
+            "data.tasks=core:1",
+            "--set",
+            "data.counts=4",
+            "--set",
+            "data.format_instructions=true",
+            "--set",
+            "optim.schedule=constant",
+            "--set",
+            "optim.lr=1e-4",
+        ],
+    );
     assert!(o.status.success(), "{}", text(&o));
     let out = text(&o);
     assert!(!out.contains("[UNK]"), "fine-tuning instructions hit unknown words: {out}");
-    let st: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(ft.join("ckpt-00000016/state.json")).unwrap()).unwrap();
+    let st: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ft.join("ckpt-00000016/state.json")).unwrap()).unwrap();
     assert_eq!(st["optimizer_t"], 16, "fine-tuning must start with a fresh optimizer");
-    assert_eq!(std::fs::read_to_string(ft.join("tokenizer.json")).unwrap(), std::fs::read_to_string(pre.join("tokenizer.json")).unwrap());
+    assert_eq!(
+        std::fs::read_to_string(ft.join("tokenizer.json")).unwrap(),
+        std::fs::read_to_string(pre.join("tokenizer.json")).unwrap()
+    );
     // Starting from pretrained weights: the first fine-tuning loss is below a fresh model's.
     let fresh = d.path().join("fresh");
-    let o = train(&config(d.path(), &root, &fresh, ""), &["--set", "data.tasks=core:1", "--set", "data.counts=4", "--set", "data.format_instructions=true"]);
+    let o = train(
+        &config(d.path(), &root, &fresh, ""),
+        &["--set", "data.tasks=core:1", "--set", "data.counts=4", "--set", "data.format_instructions=true"],
+    );
     assert!(o.status.success(), "{}", text(&o));
     assert!(losses(&ft)[0].1 < losses(&fresh)[0].1, "{:?} vs {:?}", losses(&ft)[0], losses(&fresh)[0]);
 }
@@ -108,7 +139,23 @@ fn a_diverging_loss_stops_the_run_and_keeps_the_last_checkpoint() {
     let root = d.path().join("data");
     dataset(&root);
     let out = d.path().join("nan");
-    let o = train(&config(d.path(), &root, &out, ""), &["--set", "optim.lr=1e30", "--set", "optim.min_lr=0", "--set", "optim.grad_clip=0", "--set", "optim.warmup_steps=0", "--set", "optim.schedule=constant", "--set", "train.checkpoint_every=1"]);
+    let o = train(
+        &config(d.path(), &root, &out, ""),
+        &[
+            "--set",
+            "optim.lr=1e30",
+            "--set",
+            "optim.min_lr=0",
+            "--set",
+            "optim.grad_clip=0",
+            "--set",
+            "optim.warmup_steps=0",
+            "--set",
+            "optim.schedule=constant",
+            "--set",
+            "train.checkpoint_every=1",
+        ],
+    );
     let t = text(&o);
     assert!(!o.status.success(), "a diverging run succeeded: {t}");
     assert!(t.contains("loss became"), "{t}");
@@ -156,10 +203,21 @@ fn wrist_chunks_and_augmentation_train_deterministically_and_resume_exactly() {
     let root = d.path().join("data");
     dataset_with_wrist(&root);
     let on = [
-        "--set", "model.use_wrist=true", "--set", "model.use_proprio=true", "--set", "model.chunk=4",
-        "--set", "data.augment_shift_px=4", "--set", "data.augment_color_jitter=0.2", "--set", "train.steps=8",
+        "--set",
+        "model.use_wrist=true",
+        "--set",
+        "model.use_proprio=true",
+        "--set",
+        "model.chunk=4",
+        "--set",
+        "data.augment_shift_px=4",
+        "--set",
+        "data.augment_color_jitter=0.2",
+        "--set",
+        "train.steps=8",
         // Constant after warm-up, so a run stopped at step 4 and resumed to 8 has the same schedule.
-        "--set", "optim.schedule=constant",
+        "--set",
+        "optim.schedule=constant",
     ];
     let a = train_twice_and_resumed(d.path(), &root, &on);
     assert_eq!(losses(&a).len(), 8);
@@ -180,9 +238,20 @@ fn validation_loss_on_held_out_demos_is_deterministic_and_resumes_exactly() {
     // Wrist, chunks and training augmentation on: validation frames must be decoded the same
     // way without augmentation, and must not disturb the training stream.
     let on = [
-        "--set", "model.use_wrist=true", "--set", "model.chunk=4", "--set", "data.augment_shift_px=4",
-        "--set", "data.val_demos=1", "--set", "data.val_max_frames=20", "--set", "train.steps=8",
-        "--set", "optim.schedule=constant",
+        "--set",
+        "model.use_wrist=true",
+        "--set",
+        "model.chunk=4",
+        "--set",
+        "data.augment_shift_px=4",
+        "--set",
+        "data.val_demos=1",
+        "--set",
+        "data.val_max_frames=20",
+        "--set",
+        "train.steps=8",
+        "--set",
+        "optim.schedule=constant",
     ];
     let a = train_twice_and_resumed(d.path(), &root, &on);
     let b = d.path().join("b");
@@ -195,14 +264,18 @@ fn validation_loss_on_held_out_demos_is_deterministic_and_resumes_exactly() {
     assert_eq!(metric(&a, "val_action_token_accuracy").len(), 2);
     assert_eq!(losses(&a).len(), 8);
     // One demo per task held out, recorded in the spec, the same in both runs.
-    let spec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("dataset_spec.json")).unwrap()).unwrap();
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("dataset_spec.json")).unwrap()).unwrap();
     for (t, kept) in spec["tasks"].as_array().unwrap().iter().zip([3, 2]) {
         assert_eq!(t["demos"].as_array().unwrap().len(), kept, "{t}");
         let held = t["val_demos"].as_array().unwrap();
         assert_eq!(held.len(), 1, "{t}");
         assert!(!t["demos"].as_array().unwrap().contains(&held[0]), "{t}");
     }
-    assert_eq!(std::fs::read_to_string(a.join("dataset_spec.json")).unwrap(), std::fs::read_to_string(b.join("dataset_spec.json")).unwrap());
+    assert_eq!(
+        std::fs::read_to_string(a.join("dataset_spec.json")).unwrap(),
+        std::fs::read_to_string(b.join("dataset_spec.json")).unwrap()
+    );
     // `vla plot` draws the run (default RUN_DIR/training.png).
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_vla")).arg("plot").arg(&a).output().unwrap();
     assert!(o.status.success(), "{}", text(&o));

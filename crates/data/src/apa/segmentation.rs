@@ -76,8 +76,8 @@ mod tests {
     fn demo(close_at: usize, len: usize) -> (Vec<[f32; 7]>, Vec<[f32; 2]>) {
         let mut a = vec![[0.1, 0.0, -0.2, 0.0, 0.0, 0.0, -1.0]; len];
         let mut g = vec![[0.04, -0.04]; len];
-        for t in close_at..len {
-            a[t][6] = 1.0;
+        for step in &mut a[close_at..] {
+            step[6] = 1.0;
         }
         // The fingers react during the first closing step and keep closing.
         for (k, t) in (close_at + 1..len).enumerate() {
@@ -95,8 +95,8 @@ mod tests {
         assert_eq!(approach_end("d", &a, &g, q).unwrap(), 37);
         // Only the first closing counts (a re-grasp later does not move the cut).
         let mut a2 = a.clone();
-        for t in 45..50 {
-            a2[t][6] = -1.0;
+        for step in &mut a2[45..50] {
+            step[6] = -1.0;
         }
         assert_eq!(approach_end("d", &a2, &g, CutRule::GripperAction).unwrap(), 37);
         // A contact squeeze (a few millimetres in single steps, then steady) is not a closing.
@@ -104,8 +104,8 @@ mod tests {
         for (t, w) in [(10, 0.0396), (11, 0.0394), (12, 0.0389), (13, 0.0386), (14, 0.0385)] {
             g2[t] = [w, -w];
         }
-        for t in 15..=37 {
-            g2[t] = [0.0385, -0.0385];
+        for step in &mut g2[15..=37] {
+            *step = [0.0385, -0.0385];
         }
         assert_eq!(
             approach_end("d", &a, &g2, CutRule::GripperQpos { min_drop: 1e-3 }).unwrap(),

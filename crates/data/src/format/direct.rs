@@ -113,7 +113,8 @@ fn chunk_at(ds: &Dataset, t: usize) -> Option<(u32, u64, usize)> {
     let id = ds.id();
     // SAFETY: `coord` has one entry per dimension of the (4-D, checked by the caller) dataset
     // and the three out-pointers are valid for the call; the HDF5 lock is held around it.
-    let rc = hdf5::sync::sync(|| unsafe { H5Dget_chunk_info_by_coord(id, coord.as_ptr(), &mut mask, &mut addr, &mut size) });
+    let rc =
+        hdf5::sync::sync(|| unsafe { H5Dget_chunk_info_by_coord(id, coord.as_ptr(), &mut mask, &mut addr, &mut size) });
     (rc >= 0).then_some((mask, addr, size as usize))
 }
 
@@ -123,7 +124,10 @@ pub(crate) fn inflate(packed: &[u8], len: usize) -> std::result::Result<Vec<u8>,
     let mut z = flate2::Decompress::new(true);
     match z.decompress_vec(packed, &mut out, flate2::FlushDecompress::Finish) {
         Ok(flate2::Status::StreamEnd) if out.len() == len => Ok(out),
-        Ok(_) => Err(format!("compressed chunk does not inflate to {len} bytes (got {} of a truncated or longer stream)", out.len())),
+        Ok(_) => Err(format!(
+            "compressed chunk does not inflate to {len} bytes (got {} of a truncated or longer stream)",
+            out.len()
+        )),
         Err(e) => Err(format!("corrupt compressed chunk: {e}")),
     }
 }

@@ -126,9 +126,22 @@ impl DatasetReader {
                 let s = hw(&c.shape);
                 (c.ds, s)
             });
-            demos.push(DemoEntry { name, group, len, image: hw(&av.shape), agentview: av.ds, wrist, direct: OnceLock::new(), wrist_direct: OnceLock::new() });
+            demos.push(DemoEntry {
+                name,
+                group,
+                len,
+                image: hw(&av.shape),
+                agentview: av.ds,
+                wrist,
+                direct: OnceLock::new(),
+                wrist_direct: OnceLock::new(),
+            });
         }
-        let raw = if file.userblock() == 0 { Some(std::fs::File::open(&path).map_err(|e| FormatError::io(&path, e))?) } else { None };
+        let raw = if file.userblock() == 0 {
+            Some(std::fs::File::open(&path).map_err(|e| FormatError::io(&path, e))?)
+        } else {
+            None
+        };
         Ok(Self { path, _file: file, raw, header, demos })
     }
 
@@ -230,7 +243,11 @@ impl DatasetReader {
                 let arr = ds
                     .read_slice::<u8, _, Ix3>((t, .., .., ..))
                     .map_err(|err| FormatError::hdf5(&self.path, &obj, err))?;
-                if arr.is_standard_layout() { arr.into_raw_vec_and_offset().0 } else { arr.iter().copied().collect() }
+                if arr.is_standard_layout() {
+                    arr.into_raw_vec_and_offset().0
+                } else {
+                    arr.iter().copied().collect()
+                }
             }
         };
         let mut img = Image { h: size.0, w: size.1, data };
@@ -242,7 +259,10 @@ impl DatasetReader {
     /// `None` when they are read through HDF5.
     fn direct_index<'a>(&'a self, e: &'a DemoEntry) -> Option<(&'a FrameIndex, &'a std::fs::File)> {
         let raw = self.raw.as_ref()?;
-        e.direct.get_or_init(|| FrameIndex::build(&e.agentview, e.len, e.image.0 * e.image.1 * 3)).as_ref().map(|i| (i, raw))
+        e.direct
+            .get_or_init(|| FrameIndex::build(&e.agentview, e.len, e.image.0 * e.image.1 * 3))
+            .as_ref()
+            .map(|i| (i, raw))
     }
 
     /// The same for demo `e`'s eye-in-hand frames (`None` also when it has none).
@@ -270,7 +290,9 @@ impl DatasetReader {
     pub fn wrist_frame(&self, i: usize, t: usize) -> Result<Option<Image>> {
         let e = self.entry(i)?;
         match &e.wrist {
-            Some((ds, size)) => self.read_frame(i, t, ds, *size, names::EYE_IN_HAND, self.wrist_direct_index(e)).map(Some),
+            Some((ds, size)) => {
+                self.read_frame(i, t, ds, *size, names::EYE_IN_HAND, self.wrist_direct_index(e)).map(Some)
+            }
             None => Ok(None),
         }
     }

@@ -13,10 +13,10 @@ use super::kernels::{add_assign, add_rows, col_sums_acc, cross_entropy_rows, dro
 use super::params::{LinearP, ParamLayout};
 use super::tail::{tail_bwd, tail_fwd, TailActs};
 use crate::config::VlaConfig;
-use crate::sequence::{N_BINS, PROPRIO_DIM};
 use crate::ops::rmsnorm::norm_rows;
 use crate::ops::rope::RopeTable;
 use crate::ops::silu::{silu_bwd_slice, silu_slice};
+use crate::sequence::{N_BINS, PROPRIO_DIM};
 use std::ops::Range;
 
 /// The batch in the engine's form (validated by the caller).

@@ -101,7 +101,13 @@ pub struct Episode {
 /// Resets `env`, runs `expert` until it finishes or `max_steps` pass, holds still for
 /// [`SETTLE_STEPS`] and judges success on that final state.
 /// Cameras are drawn only with `record` (the experts never read pixels).
-pub fn run_episode(env: &mut dyn Env, expert: &mut dyn Expert, reset: &Reset, max_steps: usize, record: bool) -> Result<Episode> {
+pub fn run_episode(
+    env: &mut dyn Env,
+    expert: &mut dyn Expert,
+    reset: &Reset,
+    max_steps: usize,
+    record: bool,
+) -> Result<Episode> {
     let frames = crate::Frames::when(record);
     let mut obs = env.reset_with(reset, frames)?;
     let init_state = env.get_state()?;

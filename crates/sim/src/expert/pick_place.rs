@@ -127,7 +127,8 @@ impl PickPlaceSkill {
     pub fn new(p: PickPlace, jitter: &mut Jitter) -> Self {
         let n = p.noise;
         let grasp_offset = add(p.grasp_offset, [jitter.sym(n.grasp_xy), jitter.sym(n.grasp_xy), jitter.sym(n.grasp_z)]);
-        let release_offset = add(p.release_offset, [jitter.sym(n.release_xy), jitter.sym(n.release_xy), jitter.sym(n.release_z)]);
+        let release_offset =
+            add(p.release_offset, [jitter.sym(n.release_xy), jitter.sym(n.release_xy), jitter.sym(n.release_z)]);
         let grasp_rot = grasp_orientation(p.grasp_yaw + jitter.sym(0.03), 0.0);
         let place_rot = match p.place_orientation {
             Some((yaw, pitch)) => grasp_orientation(yaw + jitter.sym(0.02), pitch),
@@ -190,7 +191,8 @@ impl Skill for PickPlaceSkill {
                 // Travel high over the grasp point (never lower than where we are or approach_z).
                 let obj = env.object_pose(&self.p.object)?.pos;
                 let g = add(obj, self.grasp_offset);
-                let z = (g[2] + self.p.hover + j.range(0.0, n.height)).max(self.p.approach_z).max(ee[2].min(self.carry_z));
+                let z =
+                    (g[2] + self.p.hover + j.range(0.0, n.height)).max(self.p.approach_z).max(ee[2].min(self.carry_z));
                 self.stage = Stage::Hover;
                 Waypoint::to("approach", [g[0], g[1], z], self.grasp_rot, OPEN).speed(fast).tol(0.02, 0.1).wobble(0.05)
             }
@@ -198,7 +200,9 @@ impl Skill for PickPlaceSkill {
                 let obj = env.object_pose(&self.p.object)?.pos;
                 let g = add(obj, self.grasp_offset);
                 self.stage = Stage::Descend;
-                Waypoint::to("hover", [g[0], g[1], g[2] + self.p.hover], self.grasp_rot, OPEN).speed(fast).tol(0.01, 0.05)
+                Waypoint::to("hover", [g[0], g[1], g[2] + self.p.hover], self.grasp_rot, OPEN)
+                    .speed(fast)
+                    .tol(0.01, 0.05)
             }
             Stage::Descend => {
                 self.stage = Stage::Close;
@@ -216,7 +220,9 @@ impl Skill for PickPlaceSkill {
             }
             Stage::Lift => {
                 self.stage = if self.p.place_orientation.is_some() { Stage::Orient } else { Stage::Carry };
-                Waypoint::to("lift", [ee[0], ee[1], self.carry_z], self.grasp_rot, CLOSE).speed(0.8 * fast).tol(0.02, 0.1)
+                Waypoint::to("lift", [ee[0], ee[1], self.carry_z], self.grasp_rot, CLOSE)
+                    .speed(0.8 * fast)
+                    .tol(0.02, 0.1)
             }
             Stage::Orient => {
                 // Turn the hand (and the object in it) to the placing orientation at carry height.
@@ -259,10 +265,7 @@ impl Skill for PickPlaceSkill {
                 let w = Waypoint::to("lower", reach, self.place_rot, CLOSE);
                 // Follow a moving target; a clamped goal stays put (only fixtures are out of reach).
                 let w = if reach == goal { w.follow(&self.p.target, off) } else { w };
-                w.speed(0.5 * fast)
-                    .tol(0.006, 0.06)
-                    .steps(0, 120)
-                    .integral()
+                w.speed(0.5 * fast).tol(0.006, 0.06).steps(0, 120).integral()
             }
             Stage::Open => {
                 self.release_at = ee;
@@ -284,11 +287,18 @@ impl Skill for PickPlaceSkill {
                 if self.p.retreat == [0.0; 3] {
                     return self.next(env, obs, j);
                 }
-                Waypoint::to("retreat", add(self.release_at, self.p.retreat), self.place_rot, OPEN).speed(0.5 * fast).tol(0.01, 0.1).steps(0, 60).integral()
+                Waypoint::to("retreat", add(self.release_at, self.p.retreat), self.place_rot, OPEN)
+                    .speed(0.5 * fast)
+                    .tol(0.01, 0.1)
+                    .steps(0, 60)
+                    .integral()
             }
             Stage::Rise => {
                 self.stage = Stage::Done;
-                Waypoint::to("rise", [ee[0], ee[1], ee[2] + self.p.rise], self.place_rot, OPEN).speed(0.6 * fast).tol(0.015, 0.2).steps(0, 40)
+                Waypoint::to("rise", [ee[0], ee[1], ee[2] + self.p.rise], self.place_rot, OPEN)
+                    .speed(0.6 * fast)
+                    .tol(0.015, 0.2)
+                    .steps(0, 40)
             }
             Stage::Done => return Ok(None),
         };

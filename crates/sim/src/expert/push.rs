@@ -115,7 +115,10 @@ impl Skill for PushSkill {
             Stage::Approach => {
                 self.stage = Stage::Descend;
                 let z = plate[2] + 0.10 + j.range(0.0, 0.03);
-                Waypoint::to("approach", [plate[0], plate[1], z], self.rot, CLOSE).speed(j.speed(1.0, 0.3)).tol(0.01, 0.05).wobble(0.05)
+                Waypoint::to("approach", [plate[0], plate[1], z], self.rot, CLOSE)
+                    .speed(j.speed(1.0, 0.3))
+                    .tol(0.01, 0.05)
+                    .wobble(0.05)
             }
             Stage::Descend => {
                 self.stage = Stage::Leg1;
@@ -128,7 +131,9 @@ impl Skill for PushSkill {
             Stage::Leg1 => {
                 self.stage = Stage::Lift;
                 let keep_x = match &self.p.avoid {
-                    Some((name, clearance)) => plate[0].max(env.object_pose(name)?.pos[0] + clearance + j.range(0.0, 0.005)),
+                    Some((name, clearance)) => {
+                        plate[0].max(env.object_pose(name)?.pos[0] + clearance + j.range(0.0, 0.005))
+                    }
                     None => plate[0],
                 };
                 let goal_y = region[1] + self.leg1_y;
@@ -143,7 +148,10 @@ impl Skill for PushSkill {
             }
             Stage::Lift => {
                 self.stage = Stage::Recentre;
-                Waypoint::to("lift", [ee[0], ee[1], ee[2] + self.p.lift], self.rot, CLOSE).speed(0.6).tol(0.01, 0.1).steps(0, 20)
+                Waypoint::to("lift", [ee[0], ee[1], ee[2] + self.p.lift], self.rot, CLOSE)
+                    .speed(0.6)
+                    .tol(0.01, 0.1)
+                    .steps(0, 20)
             }
             Stage::Recentre => {
                 self.stage = Stage::Descend2;
@@ -176,7 +184,10 @@ impl Skill for PushSkill {
             }
             Stage::Rise => {
                 self.stage = Stage::Done;
-                Waypoint::to("rise", [ee[0], ee[1], ee[2] + 0.08], self.rot, CLOSE).speed(0.6).tol(0.015, 0.2).steps(0, 30)
+                Waypoint::to("rise", [ee[0], ee[1], ee[2] + 0.08], self.rot, CLOSE)
+                    .speed(0.6)
+                    .tol(0.015, 0.2)
+                    .steps(0, 30)
             }
             Stage::Done => return Ok(None),
         };

@@ -60,7 +60,14 @@ impl RackPlace {
         p.max_ee_x = Some(self.max_ee_x);
         p.retreat = [self.retreat_x, 0.0, 0.0];
         p.rise = 0.08;
-        p.noise = PickNoise { grasp_xy: 0.002, grasp_z: 0.005, release_xy: 0.003, release_z: 0.003, height: 0.02, speed_spread: 0.3 };
+        p.noise = PickNoise {
+            grasp_xy: 0.002,
+            grasp_z: 0.005,
+            release_xy: 0.003,
+            release_z: 0.003,
+            height: 0.02,
+            speed_spread: 0.3,
+        };
         p
     }
 }

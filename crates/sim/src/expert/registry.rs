@@ -55,7 +55,14 @@ fn bowl(target: &str, rim: Rim, carry_z: f64, release_dz: f64) -> PickPlace {
     p.hover = 0.08;
     p.carry_z = carry_z;
     p.release_offset = [0.0, 0.0, release_dz];
-    p.noise = PickNoise { grasp_xy: 0.003, grasp_z: 0.003, release_xy: 0.005, release_z: 0.005, height: 0.02, speed_spread: 0.3 };
+    p.noise = PickNoise {
+        grasp_xy: 0.003,
+        grasp_z: 0.003,
+        release_xy: 0.005,
+        release_z: 0.005,
+        height: 0.02,
+        speed_spread: 0.3,
+    };
     p
 }
 
@@ -76,7 +83,14 @@ fn basket(object: &str, grasp_dz: f64, release_h: f64) -> Recipe {
     p.release_offset = [0.0, 0.0, release_h];
     p.clear_after_release = true;
     p.rise = 0.10;
-    p.noise = PickNoise { grasp_xy: 0.003, grasp_z: 0.002, release_xy: 0.01, release_z: 0.01, height: 0.02, speed_spread: 0.3 };
+    p.noise = PickNoise {
+        grasp_xy: 0.003,
+        grasp_z: 0.002,
+        release_xy: 0.01,
+        release_z: 0.01,
+        height: 0.02,
+        speed_spread: 0.3,
+    };
     Recipe::PickPlace(p)
 }
 
@@ -111,7 +125,14 @@ fn core_goal_cheese_in_bowl() -> Recipe {
     p.hover = 0.08;
     p.carry_z = 1.06;
     p.release_offset = [0.0, 0.0, 0.07];
-    p.noise = PickNoise { grasp_xy: 0.002, grasp_z: 0.001, release_xy: 0.005, release_z: 0.005, height: 0.02, speed_spread: 0.3 };
+    p.noise = PickNoise {
+        grasp_xy: 0.002,
+        grasp_z: 0.001,
+        release_xy: 0.005,
+        release_z: 0.005,
+        height: 0.02,
+        speed_spread: 0.3,
+    };
     Recipe::PickPlace(p)
 }
 fn core_goal_wine_on_cabinet() -> Recipe {
@@ -120,7 +141,14 @@ fn core_goal_wine_on_cabinet() -> Recipe {
     p.hover = 0.08;
     p.carry_z = 1.35;
     p.release_offset = [0.0, 0.0, 0.02];
-    p.noise = PickNoise { grasp_xy: 0.002, grasp_z: 0.005, release_xy: 0.005, release_z: 0.004, height: 0.02, speed_spread: 0.3 };
+    p.noise = PickNoise {
+        grasp_xy: 0.002,
+        grasp_z: 0.005,
+        release_xy: 0.005,
+        release_z: 0.004,
+        height: 0.02,
+        speed_spread: 0.3,
+    };
     Recipe::PickPlace(p)
 }
 fn core_goal_wine_on_rack() -> Recipe {
@@ -179,9 +207,24 @@ use TaskSet::{Core, Pretrain};
 
 /// Every supported task, core first.
 pub static ENTRIES: &[Entry] = &[
-    e("libero_spatial", "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate", Core, core_spatial_next_to_plate),
-    e("libero_spatial", "pick_up_the_black_bowl_next_to_the_cookie_box_and_place_it_on_the_plate", Core, core_spatial_next_to_cookie_box),
-    e("libero_spatial", "pick_up_the_black_bowl_on_the_cookie_box_and_place_it_on_the_plate", Core, core_spatial_on_cookie_box),
+    e(
+        "libero_spatial",
+        "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate",
+        Core,
+        core_spatial_next_to_plate,
+    ),
+    e(
+        "libero_spatial",
+        "pick_up_the_black_bowl_next_to_the_cookie_box_and_place_it_on_the_plate",
+        Core,
+        core_spatial_next_to_cookie_box,
+    ),
+    e(
+        "libero_spatial",
+        "pick_up_the_black_bowl_on_the_cookie_box_and_place_it_on_the_plate",
+        Core,
+        core_spatial_on_cookie_box,
+    ),
     e("libero_object", "pick_up_the_ketchup_and_place_it_in_the_basket", Core, core_object_ketchup),
     e("libero_object", "pick_up_the_alphabet_soup_and_place_it_in_the_basket", Core, core_object_alphabet_soup),
     e("libero_goal", "push_the_plate_to_the_front_of_the_stove", Core, core_goal_push_plate),
@@ -189,12 +232,37 @@ pub static ENTRIES: &[Entry] = &[
     e("libero_goal", "put_the_cream_cheese_in_the_bowl", Core, core_goal_cheese_in_bowl),
     e("libero_goal", "put_the_wine_bottle_on_top_of_the_cabinet", Core, core_goal_wine_on_cabinet),
     e("libero_goal", "put_the_wine_bottle_on_the_rack", Core, core_goal_wine_on_rack),
-    e("libero_spatial", "pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate", Pretrain, spatial_between_plate_and_ramekin),
-    e("libero_spatial", "pick_up_the_black_bowl_next_to_the_ramekin_and_place_it_on_the_plate", Pretrain, spatial_next_to_ramekin),
-    e("libero_spatial", "pick_up_the_black_bowl_from_table_center_and_place_it_on_the_plate", Pretrain, spatial_table_center),
-    e("libero_spatial", "pick_up_the_black_bowl_on_the_ramekin_and_place_it_on_the_plate", Pretrain, spatial_on_ramekin),
+    e(
+        "libero_spatial",
+        "pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate",
+        Pretrain,
+        spatial_between_plate_and_ramekin,
+    ),
+    e(
+        "libero_spatial",
+        "pick_up_the_black_bowl_next_to_the_ramekin_and_place_it_on_the_plate",
+        Pretrain,
+        spatial_next_to_ramekin,
+    ),
+    e(
+        "libero_spatial",
+        "pick_up_the_black_bowl_from_table_center_and_place_it_on_the_plate",
+        Pretrain,
+        spatial_table_center,
+    ),
+    e(
+        "libero_spatial",
+        "pick_up_the_black_bowl_on_the_ramekin_and_place_it_on_the_plate",
+        Pretrain,
+        spatial_on_ramekin,
+    ),
     e("libero_spatial", "pick_up_the_black_bowl_on_the_stove_and_place_it_on_the_plate", Pretrain, spatial_on_stove),
-    e("libero_spatial", "pick_up_the_black_bowl_on_the_wooden_cabinet_and_place_it_on_the_plate", Pretrain, spatial_on_cabinet),
+    e(
+        "libero_spatial",
+        "pick_up_the_black_bowl_on_the_wooden_cabinet_and_place_it_on_the_plate",
+        Pretrain,
+        spatial_on_cabinet,
+    ),
     e("libero_object", "pick_up_the_cream_cheese_and_place_it_in_the_basket", Pretrain, object_cream_cheese),
     e("libero_object", "pick_up_the_salad_dressing_and_place_it_in_the_basket", Pretrain, object_salad_dressing),
     e("libero_object", "pick_up_the_bbq_sauce_and_place_it_in_the_basket", Pretrain, object_bbq_sauce),

@@ -5,7 +5,9 @@
 //! step onto a moving object) and asks for the next one when it is reached, when an object
 //! condition holds, or when the phase runs out of steps. Skills keep their own stage, so they can
 //! branch (e.g. re-grasp after a failed lift).
-use super::controller::{add, compose, dist, quat_from_xyzw, rotation_action, rotation_error, translation_action, translation_action_split};
+use super::controller::{
+    add, compose, dist, quat_from_xyzw, rotation_action, rotation_error, translation_action, translation_action_split,
+};
 use super::noise::Jitter;
 use super::Expert;
 use crate::env::Env;
@@ -240,7 +242,12 @@ impl<S: Skill> Scripted<S> {
             }
         }
         if w.stall && self.stalled() {
-            tracing::debug!(phase = w.name, step = self.step, err = dist(obs.ee_pos, w.pos), "hand stalled; next phase");
+            tracing::debug!(
+                phase = w.name,
+                step = self.step,
+                err = dist(obs.ee_pos, w.pos),
+                "hand stalled; next phase"
+            );
             return Ok(true);
         }
         let rot_err = rotation_error(&quat_from_xyzw(obs.ee_quat), &w.rot).norm();

@@ -276,7 +276,11 @@ fn up_to_date(t: &Target) -> Result<bool> {
         m.contact_sheet = Some(t.sheet_path.clone());
         write_json_atomic(&t.manifest_path, &m)?;
     }
-    println!("{} is up to date ({} files); nothing to do", t.out.display(), m.tails.iter().filter(|t| t.file.is_some()).count());
+    println!(
+        "{} is up to date ({} files); nothing to do",
+        t.out.display(),
+        m.tails.iter().filter(|t| t.file.is_some()).count()
+    );
     print_report(&m);
     Ok(true)
 }
@@ -310,8 +314,11 @@ fn begin_manifest(t: &Target, plan: &Plan) -> Result<Manifest> {
     Ok(manifest)
 }
 
+/// Attempts recorded per tail task, and whether each task's file is merged.
+type Progress = (Vec<BTreeMap<usize, Record>>, Vec<bool>);
+
 /// Per tail task: the attempts recorded so far, and whether its file was already merged.
-fn progress(t: &Target, plan: &Plan) -> Result<(Vec<BTreeMap<usize, Record>>, Vec<bool>)> {
+fn progress(t: &Target, plan: &Plan) -> Result<Progress> {
     let mut records: Vec<BTreeMap<usize, Record>> = Vec::new();
     let mut done = vec![false; plan.tails.len()];
     for (k, tail) in plan.tails.iter().enumerate() {
@@ -329,7 +336,13 @@ fn progress(t: &Target, plan: &Plan) -> Result<(Vec<BTreeMap<usize, Record>>, Ve
 
 /// Merges each tail task's kept demos (candidate order) into its file, draws the contact sheet
 /// and writes the complete manifest.
-fn finish(t: &Target, plan: &Plan, records: &[BTreeMap<usize, Record>], done: &[bool], mut manifest: Manifest) -> Result<Manifest> {
+fn finish(
+    t: &Target,
+    plan: &Plan,
+    records: &[BTreeMap<usize, Record>],
+    done: &[bool],
+    mut manifest: Manifest,
+) -> Result<Manifest> {
     for (k, tail) in plan.tails.iter().enumerate() {
         let file = tail_file(&t.out, tail.task);
         let recs: Vec<&Record> = records[k].values().collect();

@@ -23,16 +23,28 @@ pub struct Args {
 fn peak_rss_mib() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<f64>().ok()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse::<f64>().ok())
+        })
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let cfg = crate::config::Config::load(&a.config, &a.set).with_context(|| format!("loading {}", a.config.display()))?;
+    let cfg =
+        crate::config::Config::load(&a.config, &a.set).with_context(|| format!("loading {}", a.config.display()))?;
     model::configure_threads(None, Some(1));
     let t = Instant::now();
     let s = crate::trainer::setup::prepare(&cfg, None)?;
-    println!("setup {:.1} s: {} demos, {} frames; peak RSS so far {:.0} MiB", t.elapsed().as_secs_f64(), s.set.demos.len(), s.set.total_frames(), peak_rss_mib());
+    println!(
+        "setup {:.1} s: {} demos, {} frames; peak RSS so far {:.0} MiB",
+        t.elapsed().as_secs_f64(),
+        s.set.demos.len(),
+        s.set.total_frames(),
+        peak_rss_mib()
+    );
     let opts = crate::trainer::setup::loader_options(&cfg, &s.files.model_config);
     let loader = data::loader::Loader::start(s.set.clone(), s.stream.clone(), opts)?;
     let _ = loader.next_batch()?;
@@ -44,8 +56,20 @@ pub fn run(a: Args) -> Result<()> {
     drop(loader);
     let loader = data::loader::Loader::start(s.set.clone(), s.stream, opts)?;
     let at = model::ActionTokenizer::new(s.files.action_stats.clone())?;
-    let vars: Vec<(String, candle_core::Var)> = s.varmap.data().lock().map_err(|_| anyhow::anyhow!("poisoned"))?.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-    let p = crate::trainer::optim::AdamWParams { beta1: cfg.optim.beta1, beta2: cfg.optim.beta2, eps: cfg.optim.eps, weight_decay: cfg.optim.weight_decay };
+    let vars: Vec<(String, candle_core::Var)> = s
+        .varmap
+        .data()
+        .lock()
+        .map_err(|_| anyhow::anyhow!("poisoned"))?
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    let p = crate::trainer::optim::AdamWParams {
+        beta1: cfg.optim.beta1,
+        beta2: cfg.optim.beta2,
+        eps: cfg.optim.eps,
+        weight_decay: cfg.optim.weight_decay,
+    };
     let mut opt = crate::trainer::optim::AdamW::new(vars, p)?;
     let mut step = || -> Result<()> {
         let raw = loader.next_batch()?;
@@ -63,7 +87,11 @@ pub fn run(a: Args) -> Result<()> {
     }
     let train_sps = a.steps as f64 / t.elapsed().as_secs_f64();
     println!("machine load: {}", std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim());
-    println!("loader alone: {loader_bps:.1} batches/s ({:.0} samples/s) at batch {}", loader_bps * cfg.train.batch_size as f64, cfg.train.batch_size);
+    println!(
+        "loader alone: {loader_bps:.1} batches/s ({:.0} samples/s) at batch {}",
+        loader_bps * cfg.train.batch_size as f64,
+        cfg.train.batch_size
+    );
     println!("training: {train_sps:.2} steps/s ({:.0} samples/s)", train_sps * cfg.train.batch_size as f64);
     println!("peak RSS: {:.0} MiB", peak_rss_mib());
     println!("loader/training ratio: {:.1}", loader_bps / train_sps);

@@ -126,19 +126,23 @@ fn header_for(env: &dyn Env) -> DatasetHeader {
     }
 }
 
+/// The task a worker has open, its simulator, and the task's official layouts (object xy per init state).
+type OpenScene = (String, RemoteEnv, Vec<Vec<[f64; 2]>>);
+
 struct Worker {
     exe: PathBuf,
     id: usize,
     opts: EnvOptions,
-    env: Option<(String, RemoteEnv, Vec<Vec<[f64; 2]>>)>,
+    env: Option<OpenScene>,
 }
 
 impl Worker {
     fn env_for(&mut self, task: &Task) -> Result<(&mut RemoteEnv, &[Vec<[f64; 2]>])> {
         if self.env.as_ref().map(|(n, _, _)| n.as_str()) != Some(task.name) {
             self.env = None;
-            let mut env = RemoteEnv::spawn(&self.exe, &["sim-worker"], self.id, task.suite.as_str(), task.name, &self.opts)
-                .with_context(|| format!("opening {} in worker {}", task.id(), self.id))?;
+            let mut env =
+                RemoteEnv::spawn(&self.exe, &["sim-worker"], self.id, task.suite.as_str(), task.name, &self.opts)
+                    .with_context(|| format!("opening {} in worker {}", task.id(), self.id))?;
             let official = official_layouts(&mut env)?;
             self.env = Some((task.name.to_string(), env, official));
         }
@@ -195,7 +199,10 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
         d.states.push(env.get_state()?);
         d.agentview.push(image_of(&obs)?);
         if !a.no_wrist {
-            let w = obs.wrist.as_ref().context("the simulator sent no wrist frame although the wrist camera was asked for")?;
+            let w = obs
+                .wrist
+                .as_ref()
+                .context("the simulator sent no wrist frame although the wrist camera was asked for")?;
             wrist.push(Image::new(obs.image_size, obs.image_size, w.clone()).map_err(|e| anyhow::anyhow!(e))?);
         }
         d.robot_states.push(obs.robot_state());
@@ -214,10 +221,8 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
     }
     if !expert.finished() || !env.check_success()? || d.actions.is_empty() {
         let names = env.info().obj_of_interest.clone();
-        let objects: Vec<String> = names
-            .iter()
-            .filter_map(|o| env.object_pose(o).ok().map(|p| format!("{o} {:.3?}", p.pos)))
-            .collect();
+        let objects: Vec<String> =
+            names.iter().filter_map(|o| env.object_pose(o).ok().map(|p| format!("{o} {:.3?}", p.pos))).collect();
         tracing::warn!(
             "{}: rollout (seed {seed}) failed after {} steps (expert finished: {}); final {}",
             task.id(),
@@ -265,7 +270,10 @@ fn check_resume_settings(parts: &PartDir, wrist: bool, sigma: f64) -> Result<()>
         _ => 0.0,
     };
     if (had - sigma).abs() > 1e-12 {
-        bail!("{} holds demos recorded with --dart {had}; resume with --dart {had}, or remove the directory", parts.dir().display());
+        bail!(
+            "{} holds demos recorded with --dart {had}; resume with --dart {had}, or remove the directory",
+            parts.dir().display()
+        );
     }
     Ok(())
 }
@@ -287,7 +295,8 @@ pub fn run(a: Args) -> Result<()> {
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let exe = std::env::current_exe().context("locating the vla executable")?;
-    let opts = EnvOptions { image_size: a.image_size, wrist: !a.no_wrist, fast_render: a.fast_render, ..Default::default() };
+    let opts =
+        EnvOptions { image_size: a.image_size, wrist: !a.no_wrist, fast_render: a.fast_render, ..Default::default() };
 
     let mut jobs = VecDeque::new();
     let mut done_already = 0usize;
@@ -310,7 +319,11 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     let total: usize = counts.iter().sum();
-    tracing::info!("datagen: {} tasks, {total} demos ({done_already} already done), {} workers", tasks.len(), a.workers);
+    tracing::info!(
+        "datagen: {} tasks, {total} demos ({done_already} already done), {} workers",
+        tasks.len(),
+        a.workers
+    );
     let bar = ProgressBar::new(total as u64).with_position(done_already as u64);
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} demos {elapsed_precise} eta {eta} {msg}")?);
     let started = Instant::now();
@@ -320,7 +333,8 @@ pub fn run(a: Args) -> Result<()> {
     let results: Vec<Result<()>> = std::thread::scope(|s| {
         let hs: Vec<_> = (0..a.workers)
             .map(|id| {
-                let (exe, opts, queue, tally, bar, a, new_demos, tasks) = (&exe, &opts, &queue, &tally, &bar, &a, &new_demos, &tasks);
+                let (exe, opts, queue, tally, bar, a, new_demos, tasks) =
+                    (&exe, &opts, &queue, &tally, &bar, &a, &new_demos, &tasks);
                 s.spawn(move || -> Result<()> {
                     let mut w = Worker { exe: exe.clone(), id, opts: opts.clone(), env: None };
                     loop {
@@ -350,7 +364,12 @@ pub fn run(a: Args) -> Result<()> {
                             }
                         }
                         if !kept {
-                            bail!("{}: no successful expert rollout for demo {} in {} attempts", job.task.id(), job.slot, a.max_attempts);
+                            bail!(
+                                "{}: no successful expert rollout for demo {} in {} attempts",
+                                job.task.id(),
+                                job.slot,
+                                a.max_attempts
+                            );
                         }
                         *new_demos.lock().map_err(|_| anyhow::anyhow!("poisoned"))? += 1;
                         bar.inc(1);
@@ -385,12 +404,22 @@ pub fn run(a: Args) -> Result<()> {
     let tallies = tally.into_inner().map_err(|_| anyhow::anyhow!("poisoned"))?;
     println!("{:<75} {:>5} {:>8} {:>7} {:>7} {:>8}", "task", "demos", "attempts", "failed", "refused", "frames");
     for t in &tallies {
-        println!("{:<75} {:>5} {:>8} {:>7} {:>7} {:>8}", t.task, t.demos, t.attempts, t.failed_rollouts, t.refused_official_layouts, t.frames);
+        println!(
+            "{:<75} {:>5} {:>8} {:>7} {:>7} {:>8}",
+            t.task, t.demos, t.attempts, t.failed_rollouts, t.refused_official_layouts, t.frames
+        );
     }
-    println!("{made} new demos in {secs:.0} s ({:.1} demos/hour) with {} workers", made as f64 * 3600.0 / secs.max(1e-9), a.workers);
-    crate::rundir::write_json(&a.out.join("datagen-last-run.json"), &serde_json::json!({
-        "tasks": tallies, "new_demos": made, "seconds": secs, "workers": a.workers, "seed": a.seed,
-        "image_size": a.image_size, "fast_render": a.fast_render, "wrist": !a.no_wrist, "dart_sigma": a.dart,
-    }))?;
+    println!(
+        "{made} new demos in {secs:.0} s ({:.1} demos/hour) with {} workers",
+        made as f64 * 3600.0 / secs.max(1e-9),
+        a.workers
+    );
+    crate::rundir::write_json(
+        &a.out.join("datagen-last-run.json"),
+        &serde_json::json!({
+            "tasks": tallies, "new_demos": made, "seconds": secs, "workers": a.workers, "seed": a.seed,
+            "image_size": a.image_size, "fast_render": a.fast_render, "wrist": !a.no_wrist, "dart_sigma": a.dart,
+        }),
+    )?;
     Ok(())
 }

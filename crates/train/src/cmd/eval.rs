@@ -99,10 +99,9 @@ pub fn run(a: Args) -> Result<()> {
     // The policy, and the defaults its run recorded.
     let (ckpt, vla_run): (Option<PathBuf>, Option<Config>) = match a.policy {
         PolicyKind::Vla => {
-            let c = a
-                .checkpoint
-                .as_ref()
-                .context("--policy vla needs --checkpoint (a run directory, .../last, .../best or a checkpoint directory)")?;
+            let c = a.checkpoint.as_ref().context(
+                "--policy vla needs --checkpoint (a run directory, .../last, .../best or a checkpoint directory)",
+            )?;
             let dir = crate::rundir::resolve_checkpoint(c)?;
             let run = crate::trainer::checkpoint::read_policy_files(&dir)?.run_config;
             (Some(dir), Some(run))
@@ -112,7 +111,10 @@ pub fn run(a: Args) -> Result<()> {
                 tracing::warn!("--checkpoint is ignored with --policy {:?}", a.policy);
             }
             if a.execution.any() {
-                tracing::warn!("--action-horizon / --ensemble / --sticky-gripper are ignored with --policy {:?}", a.policy);
+                tracing::warn!(
+                    "--action-horizon / --ensemble / --sticky-gripper are ignored with --policy {:?}",
+                    a.policy
+                );
             }
             (None, None)
         }
@@ -142,8 +144,7 @@ pub fn run(a: Args) -> Result<()> {
     let source: Box<dyn PolicySource> = match a.policy {
         PolicyKind::Vla => {
             let dir = ckpt.as_deref().context("checkpoint missing")?;
-            let (s, exec) =
-                defaults::load_policy(dir, &tasks, &section, &a.execution)?;
+            let (s, exec) = defaults::load_policy(dir, &tasks, &section, &a.execution)?;
             tracing::info!(
                 "policy {} ({} instructions, {}x{} input, {}, {threads} inference threads)",
                 dir.display(),

@@ -93,7 +93,9 @@ fn parse_tasks(spec: &str) -> Result<Vec<(String, String)>> {
                         let hits: Vec<_> = supported_tasks().into_iter().filter(|(_, t)| *t == item).collect();
                         match hits.as_slice() {
                             [(s, t)] => out.push((s.to_string(), t.to_string())),
-                            [] => bail!("--tasks: no supported task named {item:?} (give suite/task, or core, pretrain, all)"),
+                            [] => bail!(
+                                "--tasks: no supported task named {item:?} (give suite/task, or core, pretrain, all)"
+                            ),
                             _ => bail!("--tasks: {item:?} is ambiguous; give it as suite/task"),
                         }
                     }
@@ -144,7 +146,15 @@ fn run_one(env: &mut dyn Env, suite: &str, task: &str, job: &Job, a: &Args) -> (
     (r, seed)
 }
 
-fn worker(id: usize, tasks: &[(String, String)], queue: &Mutex<VecDeque<Job>>, a: &Args, opts: &EnvOptions, bar: &ProgressBar, results: &Mutex<Vec<EpisodeResult>>) -> Result<()> {
+fn worker(
+    id: usize,
+    tasks: &[(String, String)],
+    queue: &Mutex<VecDeque<Job>>,
+    a: &Args,
+    opts: &EnvOptions,
+    bar: &ProgressBar,
+    results: &Mutex<Vec<EpisodeResult>>,
+) -> Result<()> {
     let exe = std::env::current_exe().context("locating the vla executable")?;
     let mut env: Option<(usize, Box<dyn Env>)> = None;
     while let Some(job) = take_job(queue, env.as_ref().map(|e| e.0)) {
@@ -154,7 +164,10 @@ fn worker(id: usize, tasks: &[(String, String)], queue: &Mutex<VecDeque<Job>>, a
             let e: Box<dyn Env> = if a.workers == 0 {
                 Box::new(LocalEnv::open(suite, task, opts).with_context(|| format!("opening {suite}/{task}"))?)
             } else {
-                Box::new(RemoteEnv::spawn(&exe, &["sim-worker"], id, suite, task, opts).with_context(|| format!("worker {id}: opening {suite}/{task}"))?)
+                Box::new(
+                    RemoteEnv::spawn(&exe, &["sim-worker"], id, suite, task, opts)
+                        .with_context(|| format!("worker {id}: opening {suite}/{task}"))?,
+                )
             };
             env = Some((job.task, e));
         }
@@ -196,8 +209,11 @@ fn worker(id: usize, tasks: &[(String, String)], queue: &Mutex<VecDeque<Job>>, a
         }
         if a.verbose {
             let phases: Vec<String> = res.phases.iter().map(|(n, s)| format!("{n}@{s}")).collect();
-            let at: Vec<String> =
-                res.final_positions.iter().map(|(n, p)| format!("{n} ({:.3}, {:.3}, {:.3})", p[0], p[1], p[2])).collect();
+            let at: Vec<String> = res
+                .final_positions
+                .iter()
+                .map(|(n, p)| format!("{n} ({:.3}, {:.3}, {:.3})", p[0], p[1], p[2]))
+                .collect();
             let line = format!(
                 "{} init {:2}: {} in {} steps ({:.1} s){} [{}] final: {}",
                 task,
@@ -251,7 +267,9 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--episodes must be at least 1");
     }
     let opts = EnvOptions { image_size: a.image_size, fast_render: a.fast_render, ..Default::default() };
-    let jobs: VecDeque<Job> = (0..tasks.len()).flat_map(|task| (a.first_init..a.first_init + a.episodes).map(move |init| Job { task, init })).collect();
+    let jobs: VecDeque<Job> = (0..tasks.len())
+        .flat_map(|task| (a.first_init..a.first_init + a.episodes).map(move |init| Job { task, init }))
+        .collect();
     let total = jobs.len();
     let queue = Mutex::new(jobs);
     let results = Mutex::new(Vec::new());
@@ -277,7 +295,8 @@ pub fn run(a: Args) -> Result<()> {
         o?;
     }
     let mut results = results.into_inner().map_err(|_| anyhow::anyhow!("results lock poisoned"))?;
-    results.sort_by(|x, y| (x.suite.as_str(), x.task.as_str(), x.init).cmp(&(y.suite.as_str(), y.task.as_str(), y.init)));
+    results
+        .sort_by(|x, y| (x.suite.as_str(), x.task.as_str(), x.init).cmp(&(y.suite.as_str(), y.task.as_str(), y.init)));
     if let Some(p) = &a.out {
         write_json(p, &results)?;
     }
@@ -347,7 +366,10 @@ mod tests {
         assert_eq!(t[0], ("libero_goal".to_string(), "put_the_wine_bottle_on_the_rack".to_string()));
         assert_eq!(t[1].0, "libero_goal");
         assert!(parse_tasks("no_such_task").is_err());
-        assert_eq!(parse_tasks("core:6").unwrap(), [("libero_goal".to_string(), "push_the_plate_to_the_front_of_the_stove".to_string())]);
+        assert_eq!(
+            parse_tasks("core:6").unwrap(),
+            [("libero_goal".to_string(), "push_the_plate_to_the_front_of_the_stove".to_string())]
+        );
         assert!(parse_tasks("core:11").is_err());
         assert!(parse_tasks(" , ").is_err());
     }
@@ -366,7 +388,11 @@ mod tests {
 
     #[test]
     fn workers_prefer_their_open_task() {
-        let q = Mutex::new(VecDeque::from(vec![Job { task: 0, init: 0 }, Job { task: 1, init: 0 }, Job { task: 1, init: 1 }]));
+        let q = Mutex::new(VecDeque::from(vec![
+            Job { task: 0, init: 0 },
+            Job { task: 1, init: 0 },
+            Job { task: 1, init: 1 },
+        ]));
         assert_eq!(take_job(&q, Some(1)).map(|j| (j.task, j.init)), Some((1, 0)));
         assert_eq!(take_job(&q, None).map(|j| (j.task, j.init)), Some((0, 0)));
         assert_eq!(take_job(&q, Some(0)).map(|j| (j.task, j.init)), Some((1, 1)));

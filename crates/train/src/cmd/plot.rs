@@ -19,7 +19,8 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let metrics = a.run_dir.join("metrics.jsonl");
-    let text = std::fs::read_to_string(&metrics).with_context(|| format!("reading {} (is {} a run directory?)", metrics.display(), a.run_dir.display()))?;
+    let text = std::fs::read_to_string(&metrics)
+        .with_context(|| format!("reading {} (is {} a run directory?)", metrics.display(), a.run_dir.display()))?;
     let curves = parse_metrics(&text).with_context(|| metrics.display().to_string())?;
     let sel_path = a.run_dir.join("selection.json");
     let selection = if sel_path.is_file() {

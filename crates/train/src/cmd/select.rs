@@ -125,10 +125,10 @@ pub fn run(a: Args) -> Result<()> {
         let run = crate::trainer::checkpoint::read_policy_files(dir)?.run_config;
         let (fast_render, render_size) =
             defaults::render_for(Some(&run), defaults::fast_render_flag(a.fast_render, a.no_fast_render), a.image_size);
-        let (source, exec) =
-            defaults::load_policy(dir, &tasks, &run.eval, &a.execution)?;
+        let (source, exec) = defaults::load_policy(dir, &tasks, &run.eval, &a.execution)?;
         tracing::info!("checkpoint {} ({}, {threads} inference threads)", dir.display(), exec.describe());
-        let env = EnvOptions { image_size: render_size, wrist: source.needs_wrist(), fast_render, ..Default::default() };
+        let env =
+            EnvOptions { image_size: render_size, wrist: source.needs_wrist(), fast_render, ..Default::default() };
         let rule = ApproachRule::default();
         let out = a.run.join("selection").join(ckpt_name(*step));
         let manifest = Manifest {
@@ -194,7 +194,12 @@ pub fn run(a: Args) -> Result<()> {
     match sel.best {
         Some(step) => {
             write_pointer(&a.run, "best", step)?;
-            println!("wrote {} -> {} (vla eval --checkpoint {})", a.run.join("best").display(), ckpt_name(step), a.run.join("best").display());
+            println!(
+                "wrote {} -> {} (vla eval --checkpoint {})",
+                a.run.join("best").display(),
+                ckpt_name(step),
+                a.run.join("best").display()
+            );
         }
         None => bail!("no checkpoint finished an episode; `best` not written"),
     }

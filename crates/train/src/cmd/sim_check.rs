@@ -73,10 +73,12 @@ fn image_stats(img: &[u8]) -> (u8, u8, f64) {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let opts = EnvOptions { image_size: a.image_size, wrist: a.wrist, fast_render: a.fast_render, ..Default::default() };
+    let opts =
+        EnvOptions { image_size: a.image_size, wrist: a.wrist, fast_render: a.fast_render, ..Default::default() };
     let outcomes: Vec<Outcome> = if a.workers == 0 {
         let t = Instant::now();
-        let mut env = LocalEnv::open(&a.suite, &a.task, &opts).with_context(|| format!("opening {}/{}", a.suite, a.task))?;
+        let mut env =
+            LocalEnv::open(&a.suite, &a.task, &opts).with_context(|| format!("opening {}/{}", a.suite, a.task))?;
         println!("opened {}/{} in {:.1} s: \"{}\"", a.suite, a.task, t.elapsed().as_secs_f64(), env.info().language);
         println!("objects of interest: {:?}", env.info().obj_of_interest);
         vec![run_loop(&mut env, &a)?]
@@ -93,7 +95,9 @@ pub fn run(a: Args) -> Result<()> {
                     })
                 })
                 .collect();
-            hs.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked")))).collect()
+            hs.into_iter()
+                .map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked"))))
+                .collect()
         });
         let outs = results.into_iter().collect::<Result<Vec<_>>>()?;
         println!("{} workers finished in {:.1} s", a.workers, t.elapsed().as_secs_f64());

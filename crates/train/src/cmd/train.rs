@@ -16,7 +16,8 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let cfg = crate::config::Config::load(&a.config, &a.set).with_context(|| format!("loading {}", a.config.display()))?;
+    let cfg =
+        crate::config::Config::load(&a.config, &a.set).with_context(|| format!("loading {}", a.config.display()))?;
     let s = crate::trainer::run(&cfg, a.resume)?;
     println!(
         "trained {}: {} steps, last loss {:.4}, {:.0} samples/s; checkpoint {}",

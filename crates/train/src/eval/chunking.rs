@@ -420,8 +420,9 @@ mod tests {
 
     #[test]
     fn k1_is_the_single_step_policy_under_both_modes() {
-        let a =
-            |t: usize| -> Action { [0.1 * t as f32, -0.3, 0.7, 0.01, 0.0, 0.2, if t % 2 == 0 { 1.0 } else { -1.0 }] };
+        let a = |t: usize| -> Action {
+            [0.1 * t as f32, -0.3, 0.7, 0.01, 0.0, 0.2, if t.is_multiple_of(2) { 1.0 } else { -1.0 }]
+        };
         for exec in [Execution::single_step(), Execution::resolve(1, None, true, None).unwrap()] {
             let mut e = Executor::new(exec);
             for t in 0..5 {

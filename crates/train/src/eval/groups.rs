@@ -88,7 +88,10 @@ impl Grouping {
         for (id, (_, g)) in self.tasks.iter_mut() {
             *g = lt.group(id);
         }
-        self.source = format!("the LIBERO-Core-LT counts (T1-T3 head, as in the paper, for every Core run); demos from {}", self.source);
+        self.source = format!(
+            "the LIBERO-Core-LT counts (T1-T3 head, as in the paper, for every Core run); demos from {}",
+            self.source
+        );
         self
     }
 
@@ -162,7 +165,8 @@ mod tests {
         }
         assert!(g.source.contains("LIBERO-Core-LT"), "{}", g.source);
         // Non-Core runs keep their own split.
-        let own = Grouping::from_counts(&[("a/x".to_string(), 9), ("a/y".to_string(), 1)], "test").with_core_lt_groups();
+        let own =
+            Grouping::from_counts(&[("a/x".to_string(), 9), ("a/y".to_string(), 1)], "test").with_core_lt_groups();
         assert_eq!(own.group("a/x"), Group::Head);
     }
 

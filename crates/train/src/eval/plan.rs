@@ -199,9 +199,13 @@ impl Plan {
             let max_steps = step_limit.for_suite(t.suite.as_str());
             for &seed in &seeds {
                 let perm = init_permutation(seed, LIBERO_INIT_STATES);
-                jobs.extend(
-                    (0..episodes).map(|e| Job { task: ti, seed, episode: e, start: Start::Init(perm[e]), max_steps }),
-                );
+                jobs.extend((0..episodes).map(|e| Job {
+                    task: ti,
+                    seed,
+                    episode: e,
+                    start: Start::Init(perm[e]),
+                    max_steps,
+                }));
             }
         }
         Ok(Self { tasks, seeds, episodes, step_limit, sampled: false, jobs })
@@ -217,7 +221,13 @@ impl Plan {
         for (ti, t) in p.tasks.iter().enumerate() {
             let max_steps = step_limit.for_suite(t.suite.as_str());
             for &seed in &p.seeds {
-                p.jobs.extend((0..episodes).map(|e| Job { task: ti, seed, episode: e, start: Start::Sampled, max_steps }));
+                p.jobs.extend((0..episodes).map(|e| Job {
+                    task: ti,
+                    seed,
+                    episode: e,
+                    start: Start::Sampled,
+                    max_steps,
+                }));
             }
         }
         p.episodes = episodes;
@@ -271,13 +281,15 @@ mod tests {
         let p = Plan::new(tasks, vec![0, 1, 2], 30, StepLimit::Libero).unwrap();
         assert_eq!(p.jobs.len(), 2 * 3 * 30);
         // Within one (task, seed) the init states are distinct.
-        let s0: Vec<usize> = p.jobs.iter().filter(|j| j.task == 0 && j.seed == 1).filter_map(|j| j.start.init()).collect();
+        let s0: Vec<usize> =
+            p.jobs.iter().filter(|j| j.task == 0 && j.seed == 1).filter_map(|j| j.start.init()).collect();
         let mut d = s0.clone();
         d.sort_unstable();
         d.dedup();
         assert_eq!(d.len(), 30);
         // Same seed, other task: the same init states.
-        let s1: Vec<usize> = p.jobs.iter().filter(|j| j.task == 1 && j.seed == 1).filter_map(|j| j.start.init()).collect();
+        let s1: Vec<usize> =
+            p.jobs.iter().filter(|j| j.task == 1 && j.seed == 1).filter_map(|j| j.start.init()).collect();
         assert_eq!(s0, s1);
         assert_eq!(p.jobs[0].max_steps, 220, "libero_spatial");
         assert_eq!(p.jobs.last().unwrap().max_steps, 280, "libero_object");

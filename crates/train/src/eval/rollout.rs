@@ -9,10 +9,10 @@
 use super::error::{EvalError, Result};
 use super::phases::{ApproachRule, ApproachTracker};
 use super::plan::{layout_seed, MAX_LAYOUT_ATTEMPTS};
-use crate::layouts::{distance_to_official, object_xy, Layout, OFFICIAL_TOLERANCE_M};
-use sim::Observation;
 use super::policy::EpisodePolicy;
 use super::stats::Outcome;
+use crate::layouts::{distance_to_official, object_xy, Layout, OFFICIAL_TOLERANCE_M};
+use sim::Observation;
 use sim::{Env, Frames, Reset};
 use std::time::Instant;
 
@@ -72,7 +72,9 @@ pub fn reset_to(env: &mut dyn Env, start: &StartSpec<'_>, frames: Frames) -> Res
                 if nearest >= OFFICIAL_TOLERANCE_M {
                     return Ok((obs, Some(s)));
                 }
-                tracing::info!("{task}: sampled layout (seed {s}) is within {nearest:.4} m of an official init state; refused");
+                tracing::info!(
+                    "{task}: sampled layout (seed {s}) is within {nearest:.4} m of an official init state; refused"
+                );
             }
             Err(EvalError::Plan(format!(
                 "{task} episode {episode}: {MAX_LAYOUT_ATTEMPTS} sampled layouts in a row were look-alikes of official init states"

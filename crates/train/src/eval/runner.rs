@@ -11,13 +11,13 @@
 //! soon as the episode ends, so a killed run resumes where it stopped.
 use super::error::{EvalError, Result};
 use super::phases::ApproachRule;
+use super::plan::Start;
 use super::plan::{EpisodeKey, Job, Plan};
 use super::policy::PolicySource;
 use super::record::{EpisodeLog, EpisodeRecord};
-use super::plan::Start;
 use super::rollout::{run_rollout, Rollout, RolloutSpec, StartSpec};
-use crate::layouts::{official_layouts, Layout};
 use super::video::{video_name, write_gif, FRAME_STRIDE};
+use crate::layouts::{official_layouts, Layout};
 use indicatif::{ProgressBar, ProgressStyle};
 use sim::{Env, EnvOptions, RemoteEnv};
 use std::collections::{HashSet, VecDeque};
@@ -93,13 +93,7 @@ struct Shared<'a> {
 /// for them) the task's official layouts.
 type Slot = Option<(usize, RemoteEnv, Option<Vec<Layout>>)>;
 
-fn attempt(
-    sh: &Shared<'_>,
-    id: usize,
-    slot: &mut Slot,
-    job: &Job,
-    film: bool,
-) -> Result<Rollout> {
+fn attempt(sh: &Shared<'_>, id: usize, slot: &mut Slot, job: &Job, film: bool) -> Result<Rollout> {
     let task = sh.plan.tasks[job.task];
     if slot.as_ref().map(|s| s.0) != Some(job.task) {
         // Reuse the worker process for the next task (the interpreter start and LIBERO imports
@@ -120,7 +114,14 @@ fn attempt(
                 if let Ok(mut r) = sh.report.lock() {
                     r.worker_spawns += 1;
                 }
-                RemoteEnv::spawn(&sh.opts.worker_exe, &["sim-worker"], id, task.suite.as_str(), task.name, &sh.opts.env)?
+                RemoteEnv::spawn(
+                    &sh.opts.worker_exe,
+                    &["sim-worker"],
+                    id,
+                    task.suite.as_str(),
+                    task.name,
+                    &sh.opts.env,
+                )?
             }
         };
         *slot = Some((job.task, env, None));

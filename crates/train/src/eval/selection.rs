@@ -128,7 +128,10 @@ impl Selection {
             "# Checkpoint selection: {}\n\n{} sampled-layout episodes per task (seed {}, never an official init state), step limit {}.\n\n",
             self.run, self.episodes, self.seed, self.step_limit
         );
-        o += &format!("| step | {} | mean success % | |\n", labels.iter().map(|l| l.1.as_str()).collect::<Vec<_>>().join(" | "));
+        o += &format!(
+            "| step | {} | mean success % | |\n",
+            labels.iter().map(|l| l.1.as_str()).collect::<Vec<_>>().join(" | ")
+        );
         o += &format!("|---:|{}---:|---|\n", "---:|".repeat(labels.len()));
         for r in &self.checkpoints {
             let by: BTreeMap<&str, &TaskResult> = r.tasks.iter().map(|t| (t.task.as_str(), t)).collect();

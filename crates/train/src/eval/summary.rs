@@ -427,7 +427,7 @@ mod tests {
             seed: j.seed,
             episode: j.episode,
             init: j.start.init(),
-                layout_seed: None,
+            layout_seed: None,
             success: o == Some(Outcome::Success),
             steps: 100,
             max_steps: j.max_steps,

@@ -209,6 +209,9 @@ pub fn fig2(runs: &Runs) -> Section {
     Section { name: "fig2_demos", title: "Fig. 2: demos per task, FULL vs LT", body: o, chart }
 }
 
+/// One row of Fig. 4: label, LT and APA counts, the paper's LT and APA %, and a note.
+type Fig4Row = (String, Option<PhaseCounts>, Option<PhaseCounts>, Option<f64>, Option<f64>, String);
+
 pub fn fig4(runs: &Runs) -> Section {
     let mut o = runs.missing(&["lt", "apa"]).unwrap_or_default();
     let (lt, apa) = (runs.get("lt").map(|r| &r.summary), runs.get("apa").map(|r| &r.summary));
@@ -222,7 +225,7 @@ pub fn fig4(runs: &Runs) -> Section {
         |s: Option<&EvalSummary>, id: &str| s.and_then(|s| s.tasks.iter().find(|t| t.task == id).map(|t| t.counts));
     let ids: Vec<(String, String)> =
         lt.or(apa).map(|s| s.tasks.iter().map(|t| (t.task.clone(), t.label.clone())).collect()).unwrap_or_default();
-    let mut rows: Vec<(String, Option<PhaseCounts>, Option<PhaseCounts>, Option<f64>, Option<f64>, String)> = ids
+    let mut rows: Vec<Fig4Row> = ids
         .iter()
         .map(|(id, label)| {
             (

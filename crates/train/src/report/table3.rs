@@ -62,8 +62,11 @@ pub fn rr_ci(r: &CompareRow, phase: Phase) -> Option<(f64, bool, f64, (f64, f64)
     Some((rr.rr, rr.corrected, var, log_normal_95(rr.rr, var)))
 }
 
+/// A value with its 95% interval.
+type WithCi = (f64, (f64, f64));
+
 /// Eq. 6 over the comparison's tail tasks with its 95% interval, and the tasks it covers.
-pub fn gm_ci(c: &Comparison, phase: Phase) -> (Option<(f64, (f64, f64))>, usize) {
+pub fn gm_ci(c: &Comparison, phase: Phase) -> (Option<WithCi>, usize) {
     let v: Vec<(f64, f64)> =
         c.rows.iter().filter(|r| r.group == Group::Tail).filter_map(|r| rr_ci(r, phase)).map(|x| (x.0, x.2)).collect();
     (geometric_mean_95(&v), v.len())

@@ -32,7 +32,11 @@ pub struct Curves {
 impl Curves {
     /// The largest step of any series (0 when empty).
     pub fn last_step(&self) -> u64 {
-        [&self.loss, &self.val_loss, &self.accuracy, &self.val_accuracy, &self.lr].iter().flat_map(|s| s.iter().map(|p| p.0)).max().unwrap_or(0)
+        [&self.loss, &self.val_loss, &self.accuracy, &self.val_accuracy, &self.lr]
+            .iter()
+            .flat_map(|s| s.iter().map(|p| p.0))
+            .max()
+            .unwrap_or(0)
     }
 }
 
@@ -85,10 +89,19 @@ pub fn parse_selection(text: &str) -> Result<Series, CurvesError> {
     };
     let mut out = Vec::new();
     for (i, r) in rows.iter().enumerate() {
-        let step = r.get("step").and_then(Value::as_u64).ok_or_else(|| CurvesError::Selection(format!("entry {i} has no integer \"step\"")))?;
-        let Some(s) = ["mean_success", "success", "success_rate"].iter().find_map(|k| r.get(*k).and_then(Value::as_f64)) else { continue };
+        let step = r
+            .get("step")
+            .and_then(Value::as_u64)
+            .ok_or_else(|| CurvesError::Selection(format!("entry {i} has no integer \"step\"")))?;
+        let Some(s) =
+            ["mean_success", "success", "success_rate"].iter().find_map(|k| r.get(*k).and_then(Value::as_f64))
+        else {
+            continue;
+        };
         if !(0.0..=1.0).contains(&s) {
-            return Err(CurvesError::Selection(format!("entry {i} (step {step}): success {s} is not a fraction in [0, 1]")));
+            return Err(CurvesError::Selection(format!(
+                "entry {i} (step {step}): success {s} is not a fraction in [0, 1]"
+            )));
         }
         out.push((step, 100.0 * s));
     }
@@ -129,12 +142,18 @@ mod tests {
 
     #[test]
     fn selection_tables_give_success_per_step_in_percent() {
-        let s = parse_selection("{\"checkpoints\":[{\"step\":8,\"success\":0.5},{\"step\":4,\"success_rate\":0.25},{\"step\":12}]}").unwrap();
+        let s = parse_selection(
+            "{\"checkpoints\":[{\"step\":8,\"success\":0.5},{\"step\":4,\"success_rate\":0.25},{\"step\":12}]}",
+        )
+        .unwrap();
         assert_eq!(s, [(4, 25.0), (8, 50.0)]);
         assert_eq!(parse_selection("[{\"step\":1,\"success\":1.0}]").unwrap(), [(1, 100.0)]);
         // The shape `vla select` writes (eval/selection.rs).
         assert_eq!(parse_selection("{\"checkpoints\":[{\"step\":2,\"mean_success\":0.75}]}").unwrap(), [(2, 75.0)]);
-        assert!(parse_selection("{\"checkpoints\":[{\"step\":1,\"success\":45}]}").unwrap_err().to_string().contains("fraction"));
+        assert!(parse_selection("{\"checkpoints\":[{\"step\":1,\"success\":45}]}")
+            .unwrap_err()
+            .to_string()
+            .contains("fraction"));
         assert!(parse_selection("{\"rows\":[]}").is_err());
         assert!(parse_selection("{").is_err());
     }

@@ -42,7 +42,12 @@ pub struct EncodedInstructions {
 /// RawBatch → model Batch: agentview (and, with `use_wrist`, wrist) frames as f32 tensors, the
 /// text ids right-padded to the batch's longest instruction, proprio with `use_proprio`, and the
 /// action chunks as tokens u32 [B, K*7] (column k*7 + j = dim j of the chunk's k-th action).
-pub fn to_batch(raw: &RawBatch, text: &EncodedInstructions, at: &ActionTokenizer, cfg: &model::VlaConfig) -> Result<Batch> {
+pub fn to_batch(
+    raw: &RawBatch,
+    text: &EncodedInstructions,
+    at: &ActionTokenizer,
+    cfg: &model::VlaConfig,
+) -> Result<Batch> {
     let n = raw.len();
     let s = raw.image_size;
     let dev = &candle_core::Device::Cpu;
@@ -78,7 +83,14 @@ pub fn to_batch(raw: &RawBatch, text: &EncodedInstructions, at: &ActionTokenizer
     Ok(Batch { images, wrist, proprio, text_ids, text_len: lens, action_tokens })
 }
 
-fn save_checkpoint(run: &Path, step: usize, varmap: &candle_nn::VarMap, opt: &AdamW, state: &TrainState, files: &PolicyFiles) -> Result<PathBuf> {
+fn save_checkpoint(
+    run: &Path,
+    step: usize,
+    varmap: &candle_nn::VarMap,
+    opt: &AdamW,
+    state: &TrainState,
+    files: &PolicyFiles,
+) -> Result<PathBuf> {
     let tmp = run.join(format!(".{}.tmp", ckpt_name(step)));
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).ok();
@@ -109,8 +121,19 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
     let s = setup::prepare(cfg, prev.as_deref())?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let mut opt = AdamW::new(
-        s.varmap.data().lock().map_err(|_| anyhow::anyhow!("var map poisoned"))?.iter().map(|(k, v)| (k.clone(), v.clone())).collect(),
-        AdamWParams { beta1: cfg.optim.beta1, beta2: cfg.optim.beta2, eps: cfg.optim.eps, weight_decay: cfg.optim.weight_decay },
+        s.varmap
+            .data()
+            .lock()
+            .map_err(|_| anyhow::anyhow!("var map poisoned"))?
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect(),
+        AdamWParams {
+            beta1: cfg.optim.beta1,
+            beta2: cfg.optim.beta2,
+            eps: cfg.optim.eps,
+            weight_decay: cfg.optim.weight_decay,
+        },
     )?;
     let mut step = 0usize;
     if let Some(ck) = &prev {
@@ -172,7 +195,7 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
         last_stream = Some(raw.state_after);
         window_n += raw.len();
         bar.inc(1);
-        if step % cfg.train.log_every == 0 || step == total {
+        if step.is_multiple_of(cfg.train.log_every) || step == total {
             sps = window_n as f64 / window_t.elapsed().as_secs_f64().max(1e-9);
             (window_t, window_n) = (Instant::now(), 0);
             bar.set_message(format!("loss {loss:.4} acc {acc:.3} {sps:.0} samples/s"));
@@ -183,10 +206,19 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
         }
         // Logged before the checkpoint, so a run killed in between drops the line on resume
         // (it is past the last checkpoint) and logs it again.
-        if let Some(v) = validation.as_ref().filter(|_| validate::is_val_step(step, total, cfg.train.val_every, cfg.train.checkpoint_every)) {
+        if let Some(v) = validation
+            .as_ref()
+            .filter(|_| validate::is_val_step(step, total, cfg.train.val_every, cfg.train.checkpoint_every))
+        {
             let t = Instant::now();
             let (sc, pos) = model::in_pool(|| v.score(&s.set, &s.text, &at, &s.files.model_config, &loader_opts, vla))?;
-            tracing::info!("step {step}: val_loss {:.4} val_action_token_accuracy {:.3} ({} frames, {:.1} s)", sc.loss, sc.accuracy, sc.samples, t.elapsed().as_secs_f64());
+            tracing::info!(
+                "step {step}: val_loss {:.4} val_action_token_accuracy {:.3} ({} frames, {:.1} s)",
+                sc.loss,
+                sc.accuracy,
+                sc.samples,
+                t.elapsed().as_secs_f64()
+            );
             let r3 = |v: Vec<f64>| v.into_iter().map(|x| (x * 1000.0).round() / 1000.0).collect::<Vec<_>>();
             metrics.log(&serde_json::json!({
                 "step": step, "val_loss": sc.loss, "val_action_token_accuracy": sc.accuracy, "val_samples": sc.samples,
@@ -195,14 +227,19 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
             }))?;
             window_t += t.elapsed(); // samples/s counts training only
         }
-        if step % cfg.train.checkpoint_every == 0 || step == total {
-            let state = TrainState { step, total_steps: total, optimizer_t: opt.t, stream: raw.state_after, last_loss: loss };
+        if step.is_multiple_of(cfg.train.checkpoint_every) || step == total {
+            let state =
+                TrainState { step, total_steps: total, optimizer_t: opt.t, stream: raw.state_after, last_loss: loss };
             last_ckpt = save_checkpoint(&out, step, &s.varmap, &opt, &state, &s.files)?;
         }
     }
     bar.finish();
     let _ = last_stream;
-    tracing::info!("trained {} to step {step} ({threads} threads); last checkpoint {}", out.display(), last_ckpt.display());
+    tracing::info!(
+        "trained {} to step {step} ({threads} threads); last checkpoint {}",
+        out.display(),
+        last_ckpt.display()
+    );
     Ok(RunSummary { out, steps: step, last_loss, last_checkpoint: last_ckpt, samples_per_s: sps })
 }
 
@@ -213,8 +250,13 @@ mod tests {
 
     fn raw(chunk: usize, wrist: bool) -> RawBatch {
         let s = 8;
-        let actions: Vec<Vec<[f32; 7]>> =
-            (0..2).map(|b| (0..chunk).map(|k| std::array::from_fn(|j| (b as f32 - 0.5) * 0.4 + k as f32 * 0.1 - j as f32 * 0.05)).collect()).collect();
+        let actions: Vec<Vec<[f32; 7]>> = (0..2)
+            .map(|b| {
+                (0..chunk)
+                    .map(|k| std::array::from_fn(|j| (b as f32 - 0.5) * 0.4 + k as f32 * 0.1 - j as f32 * 0.05))
+                    .collect()
+            })
+            .collect();
         RawBatch {
             image_size: s,
             images: (0..2 * s * s * 3).map(|i| (i % 200) as u8).collect(),
@@ -231,7 +273,13 @@ mod tests {
     fn to_batch_lays_out_chunks_and_passes_the_wrist_frames() {
         let text = EncodedInstructions { ids: vec![vec![3, 4, 0]], lens: vec![2] };
         let at = ActionTokenizer::new(model::ActionStats { q01: [-1.0; 7], q99: [1.0; 7] }).unwrap();
-        let cfg = model::VlaConfig { image_size: 8, chunk: 3, use_wrist: true, use_proprio: true, ..model::VlaConfig::tiny() };
+        let cfg = model::VlaConfig {
+            image_size: 8,
+            chunk: 3,
+            use_wrist: true,
+            use_proprio: true,
+            ..model::VlaConfig::tiny()
+        };
         let r = raw(3, true);
         let b = to_batch(&r, &text, &at, &cfg).unwrap();
         assert_eq!(b.action_tokens.dims(), &[2, 3 * model::ACTION_DIM]);
@@ -245,7 +293,10 @@ mod tests {
         assert_eq!(w.dims(), b.images.dims());
         let frames: Vec<&[u8]> = r.wrist.as_ref().unwrap().chunks_exact(8 * 8 * 3).collect();
         let want = model::hwc_u8_to_tensor(&frames, 8, 8).unwrap();
-        assert_eq!(w.flatten_all().unwrap().to_vec1::<f32>().unwrap(), want.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+        assert_eq!(
+            w.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            want.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        );
         assert_eq!(b.proprio.as_ref().map(|p| p.dims().to_vec()), Some(vec![2, model::PROPRIO_DIM]));
         // Without use_wrist the frames are not passed; K = 1 gives [B, 7] as before chunks.
         let one = model::VlaConfig { chunk: 1, use_wrist: false, ..cfg.clone() };

@@ -62,13 +62,20 @@ impl AdamW {
 
     /// Restores moments written by [`AdamW::save`]; every variable must be present with its shape.
     pub fn load(&mut self, path: &Path, t: u64) -> Result<()> {
-        let map = candle_core::safetensors::load(path, &candle_core::Device::Cpu).with_context(|| format!("reading {}", path.display()))?;
+        let map = candle_core::safetensors::load(path, &candle_core::Device::Cpu)
+            .with_context(|| format!("reading {}", path.display()))?;
         let mut loaded = Vec::with_capacity(self.names.len());
         for (name, var) in self.names.iter().zip(self.inner.vars()) {
             let mut pair = Vec::with_capacity(2);
             for key in [format!("m.{name}"), format!("v.{name}")] {
                 let t = map.get(&key).with_context(|| format!("{}: missing optimizer tensor {key}", path.display()))?;
-                anyhow::ensure!(t.dims() == var.dims(), "{}: {key} has shape {:?}, the model's {name} has {:?}", path.display(), t.dims(), var.dims());
+                anyhow::ensure!(
+                    t.dims() == var.dims(),
+                    "{}: {key} has shape {:?}, the model's {name} has {:?}",
+                    path.display(),
+                    t.dims(),
+                    var.dims()
+                );
                 pair.push(t.to_dtype(candle_core::DType::F32)?.flatten_all()?.to_vec1::<f32>()?);
             }
             loaded.push(pair);

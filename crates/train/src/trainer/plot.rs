@@ -76,7 +76,12 @@ pub fn training_plot(path: &Path, title: &str, c: &Curves, selection: Option<&Se
             ],
             y_range: Some((0.0, 1.0)),
         },
-        Panel { title: "learning rate", y_label: "lr", lines: vec![Line { label: "lr", points: &c.lr, colour: TRAIN, dots: false }], y_range: None },
+        Panel {
+            title: "learning rate",
+            y_label: "lr",
+            lines: vec![Line { label: "lr", points: &c.lr, colour: TRAIN, dots: false }],
+            y_range: None,
+        },
     ];
     if let Some(s) = selection {
         panels.push(Panel {
@@ -104,7 +109,8 @@ pub fn training_plot(path: &Path, title: &str, c: &Curves, selection: Option<&Se
         root.present().map_err(|e| fail(e.to_string()))?;
     }
     let tmp = path.with_extension("png.tmp");
-    image::save_buffer_with_format(&tmp, &buf, w, h, image::ExtendedColorType::Rgb8, image::ImageFormat::Png).map_err(|e| fail(e.to_string()))?;
+    image::save_buffer_with_format(&tmp, &buf, w, h, image::ExtendedColorType::Rgb8, image::ImageFormat::Png)
+        .map_err(|e| fail(e.to_string()))?;
     std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string()))
 }
 
@@ -124,7 +130,13 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel<'_>, x_max
             .light_line_style(RGBColor(238, 238, 238))
             .x_desc("step")
             .y_desc(p.y_label)
-            .y_label_formatter(&|v: &f64| if v.abs() < 1e-2 && *v != 0.0 { format!("{v:.1e}") } else { format!("{v:.3}") })
+            .y_label_formatter(&|v: &f64| {
+                if v.abs() < 1e-2 && *v != 0.0 {
+                    format!("{v:.1e}")
+                } else {
+                    format!("{v:.3}")
+                }
+            })
             .label_style(("sans-serif", 13))
             .axis_desc_style(("sans-serif", 14))
             .draw()?;
@@ -164,9 +176,18 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let mut text = String::new();
         for s in 1..=20u64 {
-            text += &format!("{{\"step\":{s},\"loss\":{},\"action_token_accuracy\":{},\"lr\":{}}}\n", 5.0 / s as f64, 0.04 * s as f64, 1e-4 * s as f64);
+            text += &format!(
+                "{{\"step\":{s},\"loss\":{},\"action_token_accuracy\":{},\"lr\":{}}}\n",
+                5.0 / s as f64,
+                0.04 * s as f64,
+                1e-4 * s as f64
+            );
             if s % 5 == 0 {
-                text += &format!("{{\"step\":{s},\"val_loss\":{},\"val_action_token_accuracy\":{}}}\n", 6.0 / s as f64, 0.03 * s as f64);
+                text += &format!(
+                    "{{\"step\":{s},\"val_loss\":{},\"val_action_token_accuracy\":{}}}\n",
+                    6.0 / s as f64,
+                    0.03 * s as f64
+                );
             }
         }
         text += "{\"step\":21,\"lo"; // cut short

@@ -125,7 +125,9 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
     }
 
     // Model config, tokenizer and the checkpoint whose weights we start from.
-    let (model_config, tokenizer, weights): (VlaConfig, TextTokenizer, Option<std::path::PathBuf>) = if let Some(ck) = resume_from {
+    let (model_config, tokenizer, weights): (VlaConfig, TextTokenizer, Option<std::path::PathBuf>) = if let Some(ck) =
+        resume_from
+    {
         let f = read_policy_files(ck)?;
         if !same_experiment(&f.run_config, cfg) {
             bail!("--resume: the config differs from the one {} was trained with (only train.steps / train.epochs and [eval] may change)", ck.display());
@@ -141,14 +143,19 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
         tracing::info!("fine-tuning from {} (weights only; fresh optimizer)", ck.display());
         (f.model_config, f.tokenizer, Some(ck))
     } else {
-        let tok = TextTokenizer::train_with_max_len(&tokenizer_corpus(&set.instructions), cfg.model.resolve()?.max_text_len)?;
+        let tok =
+            TextTokenizer::train_with_max_len(&tokenizer_corpus(&set.instructions), cfg.model.resolve()?.max_text_len)?;
         (cfg.model.resolve()?, tok, None)
     };
     if model_config.use_wrist {
         set.require_wrist()?;
     }
     if tokenizer.vocab_size() > model_config.text_vocab_size {
-        bail!("the tokenizer has {} words but model.text_vocab_size is {}", tokenizer.vocab_size(), model_config.text_vocab_size);
+        bail!(
+            "the tokenizer has {} words but model.text_vocab_size is {}",
+            tokenizer.vocab_size(),
+            model_config.text_vocab_size
+        );
     }
     let mut text = EncodedInstructions { ids: Vec::new(), lens: Vec::new() };
     for s in &set.instructions {
@@ -186,7 +193,12 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
     if let Some(ck) = &weights {
         model::load_weights(&varmap, &ck.join("model.safetensors"))?;
     }
-    tracing::info!("model: {} parameters; {} steps of batch {}", model::count_params(&varmap), total_steps, cfg.train.batch_size);
+    tracing::info!(
+        "model: {} parameters; {} steps of batch {}",
+        model::count_params(&varmap),
+        total_steps,
+        cfg.train.batch_size
+    );
     let action_stats = action_stats(&norm_stats)?;
     let files = PolicyFiles { model_config, tokenizer, action_stats, run_config: cfg.clone() };
     Ok(Setup { set: Arc::new(set), stream, text, files, norm_stats, varmap, model, total_steps })

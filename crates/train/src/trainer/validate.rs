@@ -66,7 +66,10 @@ impl PositionScores {
             sum[key(i)] += val(i);
             n[key(i)] += 1;
         }
-        sum.iter().zip(&n).map(|(s, &n)| if n == 0 || self.rows == 0 { 0.0 } else { s / (n * self.rows) as f64 }).collect()
+        sum.iter()
+            .zip(&n)
+            .map(|(s, &n)| if n == 0 || self.rows == 0 { 0.0 } else { s / (n * self.rows) as f64 })
+            .collect()
     }
 
     /// Accuracy per action dimension (7 values).
@@ -94,7 +97,7 @@ impl PositionScores {
 /// step. Pure function.
 pub fn is_val_step(step: usize, total: usize, val_every: Option<usize>, checkpoint_every: usize) -> bool {
     let every = val_every.unwrap_or(checkpoint_every).max(1);
-    step % every == 0 || step == total
+    step.is_multiple_of(every) || step == total
 }
 
 /// Sample-weighted mean of per-batch (mean loss, mean accuracy, samples). Every sample has the
@@ -123,7 +126,15 @@ impl Validation {
     /// batch size; decoding and the forward passes run on the caller's rayon pool.
     /// Loss, accuracy and the per-position breakdown all come from the same logits
     /// (teacher-forced when autoregressive).
-    pub fn score(&self, set: &TrainingSet, text: &EncodedInstructions, at: &ActionTokenizer, cfg: &VlaConfig, opts: &LoaderOptions, vla: &Vla) -> Result<(ValScore, PositionScores)> {
+    pub fn score(
+        &self,
+        set: &TrainingSet,
+        text: &EncodedInstructions,
+        at: &ActionTokenizer,
+        cfg: &VlaConfig,
+        opts: &LoaderOptions,
+        vla: &Vla,
+    ) -> Result<(ValScore, PositionScores)> {
         let mut parts = Vec::with_capacity(self.frames.len().div_ceil(self.batch_size));
         let mut pos = PositionScores::default();
         let s = cfg.action_tokens();

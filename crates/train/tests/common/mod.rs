@@ -34,7 +34,15 @@ pub fn write_task_opts(root: &Path, task: &Task, demos: usize, len: usize, seed:
         let mut demo = Demo { init_state: vec![0.0; 4], model_file: "<mujoco/>".into(), ..Default::default() };
         for t in 0..len {
             let phase = (t as f64 / len as f64 + d as f64 * 0.1 + seed as f64 * 0.01) * std::f64::consts::TAU;
-            let a = [phase.sin() * 0.5, phase.cos() * 0.5, 0.2 * (2.0 * phase).sin(), 0.0, 0.0, 0.05, if t * 2 < len { -1.0 } else { 1.0 }];
+            let a = [
+                phase.sin() * 0.5,
+                phase.cos() * 0.5,
+                0.2 * (2.0 * phase).sin(),
+                0.0,
+                0.0,
+                0.05,
+                if t * 2 < len { -1.0 } else { 1.0 },
+            ];
             let mut img = vec![0u8; 64 * 64 * 3];
             for (i, px) in img.iter_mut().enumerate() {
                 *px = ((i / 3 % 64) as f64 * 2.0 + 100.0 * (1.0 + phase.sin())) as u8;
@@ -51,7 +59,7 @@ pub fn write_task_opts(root: &Path, task: &Task, demos: usize, len: usize, seed:
             demo.agentview.push(Image::new(64, 64, img).unwrap());
             demo.gripper_states.push([0.04, -0.04]);
             demo.joint_states.push([0.0; 7]);
-            demo.ee_states.push([0.1 * phase.sin(), 0.0, 1.0, 3.14, 0.0, 0.0]);
+            demo.ee_states.push([0.1 * phase.sin(), 0.0, 1.0, std::f64::consts::PI, 0.0, 0.0]);
         }
         w.add_demo(&demo).unwrap();
     }
@@ -82,7 +90,13 @@ pub fn config(dir: &Path, root: &Path, out: &Path, extra: &str) -> PathBuf {
 }
 
 pub fn train(config: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_train")).arg("--config").arg(config).args(args).env("RAYON_NUM_THREADS", "2").output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_train"))
+        .arg("--config")
+        .arg(config)
+        .args(args)
+        .env("RAYON_NUM_THREADS", "2")
+        .output()
+        .unwrap()
 }
 
 /// (step, loss) of every training line of `metrics.jsonl`.

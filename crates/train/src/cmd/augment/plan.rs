@@ -137,7 +137,11 @@ pub fn build(cfg: &Config) -> Result<Plan> {
     }
     let head_counts: Vec<DemoCount> = split.head.iter().map(|&i| counts[i]).collect();
     // Without the demos held out for validation (each task's draw ignores the other tasks).
-    let spec = data::holdout::hold_out(select_demos(&available, &head_counts, cfg.data.subset_seed)?, cfg.data.val_demos, cfg.data.subset_seed)?;
+    let spec = data::holdout::hold_out(
+        select_demos(&available, &head_counts, cfg.data.subset_seed)?,
+        cfg.data.val_demos,
+        cfg.data.subset_seed,
+    )?;
     let mut head_demos: Vec<(usize, usize, String)> = Vec::new(); // (head index, demo index, name)
     for (hi, sel) in spec.tasks.iter().enumerate() {
         let names = files[hi].1.demo_names().iter().map(|d| d.to_string()).collect::<Vec<_>>();

@@ -40,10 +40,11 @@ impl Rounds<'_> {
         let (plan, settings) = (self.plan, self.settings);
         let limit = if settings.max_tries == 0 { plan.pool.len() } else { settings.max_tries.min(plan.pool.len()) };
         let total = (plan.tails.len() * settings.n_aug) as u64;
-        let initial: usize =
-            records.iter().zip(done).map(|(r, &d)| if d { settings.n_aug } else { kept_of(r) }).sum();
+        let initial: usize = records.iter().zip(done).map(|(r, &d)| if d { settings.n_aug } else { kept_of(r) }).sum();
         let bar = ProgressBar::new(total).with_position(initial as u64);
-        bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} grafts kept {elapsed_precise} eta {eta} {msg}")?);
+        bar.set_style(ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} grafts kept {elapsed_precise} eta {eta} {msg}",
+        )?);
         let dropped = Mutex::new(records.iter().flat_map(|r| r.values()).filter(|x| !x.kept()).count());
         loop {
             let mut jobs: Vec<Job> = Vec::new();
