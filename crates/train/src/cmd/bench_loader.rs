@@ -73,7 +73,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut opt = crate::trainer::optim::AdamW::new(vars, p)?;
     let mut step = || -> Result<()> {
         let raw = loader.next_batch()?;
-        let b = crate::trainer::to_batch(&raw, &s.text, &at, &s.files.model_config)?;
+        let b = crate::trainer::to_batch(&raw, &s.text, &at, &s.files.model_config, s.files.proprio_stats.as_ref())?;
         model::in_pool(|| -> Result<()> {
             let (loss, _) = s.model.loss(&b, true)?;
             let g = loss.backward()?;

@@ -22,7 +22,7 @@ use crate::trainer::checkpoint::read_policy_files;
 use candle_core::{Device, Tensor};
 use data::format::Image;
 use data::tasks::Task;
-use model::{ActionTokenizer, Vla, VlaConfig};
+use model::{ActionTokenizer, ProprioStats, Vla, VlaConfig};
 use sim::{Env, Observation};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -40,6 +40,8 @@ pub struct VlaSource {
     _varmap: candle_nn::VarMap,
     cfg: VlaConfig,
     actions: ActionTokenizer,
+    /// The checkpoint's `proprio_stats.json` (None: trained on raw proprio, fed raw).
+    proprio_stats: Option<ProprioStats>,
     prompts: HashMap<String, Prompt>,
     run_config: Config,
     dir: PathBuf,
@@ -106,6 +108,7 @@ impl VlaSource {
             execution,
             cfg: files.model_config,
             actions,
+            proprio_stats: files.proprio_stats,
             prompts,
             run_config: files.run_config,
             dir: dir.to_path_buf(),
@@ -123,6 +126,15 @@ impl VlaSource {
         }
         self.execution = execution;
         Ok(self)
+    }
+
+    /// The proprio token's input for `obs`: [`proprio_of`], standardised as in training when the
+    /// checkpoint has statistics (`trainer::to_batch` applies the same `ProprioStats`).
+    pub fn proprio_input(&self, obs: &Observation) -> [f32; model::PROPRIO_DIM] {
+        match &self.proprio_stats {
+            Some(s) => s.normalized(proprio_of(obs)),
+            None => proprio_of(obs),
+        }
     }
 
     pub fn execution(&self) -> Execution {
@@ -168,7 +180,7 @@ impl VlaSource {
             None
         };
         let proprio = if self.cfg.use_proprio {
-            Some(Tensor::from_vec(proprio_of(obs).to_vec(), (1, model::PROPRIO_DIM), &Device::Cpu)?)
+            Some(Tensor::from_vec(self.proprio_input(obs).to_vec(), (1, model::PROPRIO_DIM), &Device::Cpu)?)
         } else {
             None
         };
@@ -238,6 +250,11 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(proprio_of(&obs), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
+        // A checkpoint without proprio_stats.json is fed raw proprio; one with it, standardised.
+        let mut s = tiny_source(1);
+        assert_eq!(s.proprio_input(&obs), proprio_of(&obs));
+        s.proprio_stats = Some(model::ProprioStats { mean: [1.0; 8], std: [0.5; 8] });
+        assert_eq!(s.proprio_input(&obs), [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]);
     }
 
     /// The VLA source over a freshly initialised tiny model predicting `chunk` actions, with the
@@ -259,6 +276,7 @@ mod tests {
             execution: Execution::resolve(chunk, None, false, None).unwrap(),
             cfg,
             actions: ActionTokenizer::new(stats).unwrap(),
+            proprio_stats: None,
             prompts: HashMap::from([(task.id(), prompt)]),
             run_config: Config::default(),
             dir: PathBuf::new(),

@@ -7,7 +7,7 @@ use crate::config::Config;
 use crate::rundir::{write_atomic, write_json};
 use anyhow::{Context, Result};
 use data::stream::StreamState;
-use model::{ActionStats, TextTokenizer, VlaConfig};
+use model::{ActionStats, ProprioStats, TextTokenizer, VlaConfig};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -27,6 +27,9 @@ pub struct PolicyFiles {
     pub tokenizer: TextTokenizer,
     pub action_stats: ActionStats,
     pub run_config: Config,
+    /// `proprio_stats.json`: what the proprio inputs are standardised with; absent in
+    /// checkpoints trained before it existed (they were fed raw proprio, and still are).
+    pub proprio_stats: Option<ProprioStats>,
 }
 
 pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
@@ -40,7 +43,23 @@ pub fn write_policy_files(dir: &Path, f: &PolicyFiles) -> Result<()> {
     write_atomic(&dir.join("tokenizer.json"), f.tokenizer.to_json()?.as_bytes())?;
     write_json(&dir.join("action_stats.json"), &f.action_stats)?;
     write_atomic(&dir.join("run_config.toml"), toml::to_string_pretty(&f.run_config)?.as_bytes())?;
+    if let Some(p) = &f.proprio_stats {
+        write_json(&dir.join(PROPRIO_STATS), p)?;
+    }
     Ok(())
+}
+
+/// The checkpoint file of the proprio statistics.
+pub const PROPRIO_STATS: &str = "proprio_stats.json";
+
+/// `dir`'s proprio statistics, `None` when the checkpoint has none (trained on raw proprio).
+pub fn read_proprio_stats(dir: &Path) -> Result<Option<ProprioStats>> {
+    let p = dir.join(PROPRIO_STATS);
+    if p.exists() {
+        Ok(Some(read_json(&p)?))
+    } else {
+        Ok(None)
+    }
 }
 
 /// Reads the inference-time files of a checkpoint directory.
@@ -55,5 +74,6 @@ pub fn read_policy_files(dir: &Path) -> Result<PolicyFiles> {
         tokenizer: TextTokenizer::from_json(&tok).with_context(|| format!("parsing {}", tok_path.display()))?,
         action_stats: read_json(&dir.join("action_stats.json"))?,
         run_config,
+        proprio_stats: read_proprio_stats(dir)?,
     })
 }

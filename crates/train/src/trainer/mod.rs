@@ -40,13 +40,15 @@ pub struct EncodedInstructions {
 }
 
 /// RawBatch → model Batch: agentview (and, with `use_wrist`, wrist) frames as f32 tensors, the
-/// text ids right-padded to the batch's longest instruction, proprio with `use_proprio`, and the
-/// action chunks as tokens u32 [B, K*7] (column k*7 + j = dim j of the chunk's k-th action).
+/// text ids right-padded to the batch's longest instruction, proprio with `use_proprio`
+/// (standardised by `proprio` when the run has statistics, as `vla eval` does), and the action
+/// chunks as tokens u32 [B, K*7] (column k*7 + j = dim j of the chunk's k-th action).
 pub fn to_batch(
     raw: &RawBatch,
     text: &EncodedInstructions,
     at: &ActionTokenizer,
     cfg: &model::VlaConfig,
+    proprio: Option<&model::ProprioStats>,
 ) -> Result<Batch> {
     let n = raw.len();
     let s = raw.image_size;
@@ -75,7 +77,10 @@ pub fn to_batch(
     let tokens: Vec<u32> = raw.actions.iter().flatten().flat_map(|a| at.encode(a)).collect();
     let action_tokens = candle_core::Tensor::from_vec(tokens, (n, k * model::ACTION_DIM), dev)?;
     let proprio = if cfg.use_proprio {
-        let flat: Vec<f32> = raw.proprio.iter().flatten().copied().collect();
+        let flat: Vec<f32> = match proprio {
+            Some(st) => raw.proprio.iter().flat_map(|p| st.normalized(*p)).collect(),
+            None => raw.proprio.iter().flatten().copied().collect(),
+        };
         Some(candle_core::Tensor::from_vec(flat, (n, model::PROPRIO_DIM), dev)?)
     } else {
         None
@@ -166,7 +171,7 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
     let mut last_stream = None;
     while step < total {
         let raw = loader.next_batch()?;
-        let batch = to_batch(&raw, &s.text, &at, &s.files.model_config)?;
+        let batch = to_batch(&raw, &s.text, &at, &s.files.model_config, s.files.proprio_stats.as_ref())?;
         let lr = lr_at(&cfg.optim, step, total);
         let vla: &Vla = &s.model;
         let (loss, acc, gnorm) = model::in_pool(|| -> Result<(f64, f64, f64)> {
@@ -211,7 +216,7 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
             .filter(|_| validate::is_val_step(step, total, cfg.train.val_every, cfg.train.checkpoint_every))
         {
             let t = Instant::now();
-            let (sc, pos) = model::in_pool(|| v.score(&s.set, &s.text, &at, &s.files.model_config, &loader_opts, vla))?;
+            let (sc, pos) = model::in_pool(|| v.score(&s.set, &s.text, &at, &s.files, &loader_opts, vla))?;
             tracing::info!(
                 "step {step}: val_loss {:.4} val_action_token_accuracy {:.3} ({} frames, {:.1} s)",
                 sc.loss,
@@ -281,7 +286,7 @@ mod tests {
             ..model::VlaConfig::tiny()
         };
         let r = raw(3, true);
-        let b = to_batch(&r, &text, &at, &cfg).unwrap();
+        let b = to_batch(&r, &text, &at, &cfg, None).unwrap();
         assert_eq!(b.action_tokens.dims(), &[2, 3 * model::ACTION_DIM]);
         let tokens = b.action_tokens.to_vec2::<u32>().unwrap();
         for (row, chunk) in tokens.iter().zip(&r.actions) {
@@ -298,13 +303,22 @@ mod tests {
             want.flatten_all().unwrap().to_vec1::<f32>().unwrap()
         );
         assert_eq!(b.proprio.as_ref().map(|p| p.dims().to_vec()), Some(vec![2, model::PROPRIO_DIM]));
+        // With statistics the proprio rows are standardised, row by row, exactly as
+        // `ProprioStats::normalized` (what `vla eval` applies to an observation).
+        let st = model::ProprioStats { mean: [0.5; model::PROPRIO_DIM], std: [2.0; model::PROPRIO_DIM] };
+        let bn = to_batch(&r, &text, &at, &cfg, Some(&st)).unwrap();
+        let got = bn.proprio.as_ref().unwrap().to_vec2::<f32>().unwrap();
+        for (row, p) in got.iter().zip(&r.proprio) {
+            assert_eq!(row[..], st.normalized(*p)[..]);
+        }
+        assert_ne!(got, b.proprio.as_ref().unwrap().to_vec2::<f32>().unwrap());
         // Without use_wrist the frames are not passed; K = 1 gives [B, 7] as before chunks.
         let one = model::VlaConfig { chunk: 1, use_wrist: false, ..cfg.clone() };
-        let b1 = to_batch(&raw(1, true), &text, &at, &one).unwrap();
+        let b1 = to_batch(&raw(1, true), &text, &at, &one, None).unwrap();
         assert!(b1.wrist.is_none());
         assert_eq!(b1.action_tokens.dims(), &[2, 7]);
         // Mismatches are errors, not silent shape bugs.
-        assert!(to_batch(&raw(2, true), &text, &at, &cfg).unwrap_err().to_string().contains("model.chunk"));
-        assert!(to_batch(&raw(3, false), &text, &at, &cfg).unwrap_err().to_string().contains("wrist"));
+        assert!(to_batch(&raw(2, true), &text, &at, &cfg, None).unwrap_err().to_string().contains("model.chunk"));
+        assert!(to_batch(&raw(3, false), &text, &at, &cfg, None).unwrap_err().to_string().contains("wrist"));
     }
 }

@@ -14,7 +14,7 @@ use data::stats::{NormStats, NormStatsBuilder};
 use data::stream::{SampleStream, Sampling};
 use data::task_set::{parse_counts, parse_task_set};
 use data::training_set::{SetSpec, TrainingSet};
-use model::{ActionStats, TextTokenizer, Vla, VlaConfig};
+use model::{ActionStats, ProprioStats, TextTokenizer, Vla, VlaConfig};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -200,6 +200,29 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
         cfg.train.batch_size
     );
     let action_stats = action_stats(&norm_stats)?;
-    let files = PolicyFiles { model_config, tokenizer, action_stats, run_config: cfg.clone() };
+    let proprio_stats = proprio_stats(&set, &model_config, resume_from)?;
+    let files = PolicyFiles { model_config, tokenizer, action_stats, run_config: cfg.clone(), proprio_stats };
     Ok(Setup { set: Arc::new(set), stream, text, files, norm_stats, varmap, model, total_steps })
+}
+
+/// The proprio statistics of the training demos (with `use_proprio`), so the proprio token sees
+/// standardised inputs (`model::proprio`). A run resumed from a checkpoint written before the
+/// statistics existed keeps feeding raw proprio, as it was trained.
+fn proprio_stats(set: &TrainingSet, model: &VlaConfig, resume_from: Option<&Path>) -> Result<Option<ProprioStats>> {
+    if !model.use_proprio {
+        return Ok(None);
+    }
+    if let Some(ck) = resume_from {
+        let prev = super::checkpoint::read_proprio_stats(ck)?;
+        if prev.is_none() {
+            tracing::warn!(
+                "{} was trained on raw proprio (no {}); resuming without standardising it",
+                ck.display(),
+                super::checkpoint::PROPRIO_STATS
+            );
+        }
+        return Ok(prev);
+    }
+    let rows: Vec<[f32; model::PROPRIO_DIM]> = set.demos.iter().flat_map(|d| d.proprio.iter().copied()).collect();
+    Ok(Some(ProprioStats::from_rows(&rows).context("proprio statistics of the training demos")?))
 }

@@ -12,12 +12,13 @@
 //! Besides the means, the score breaks the greedy predictions down by action dimension and by
 //! chunk step ([`PositionScores`]): accuracy, and the mean distance to the target in bins — a
 //! near miss of one bin costs as much accuracy as a wild guess, but not as much control.
+use super::checkpoint::PolicyFiles;
 use super::{to_batch, EncodedInstructions};
 use anyhow::Result;
 use data::loader::{decode_validation, LoaderOptions};
 use data::training_set::TrainingSet;
 use model::ops::cross_entropy::{argmax, cross_entropy};
-use model::{ActionTokenizer, Vla, VlaConfig, ACTION_DIM};
+use model::{ActionTokenizer, Vla, ACTION_DIM};
 
 /// Scores the model on the fixed validation frames.
 pub struct Validation {
@@ -131,16 +132,17 @@ impl Validation {
         set: &TrainingSet,
         text: &EncodedInstructions,
         at: &ActionTokenizer,
-        cfg: &VlaConfig,
+        files: &PolicyFiles,
         opts: &LoaderOptions,
         vla: &Vla,
     ) -> Result<(ValScore, PositionScores)> {
         let mut parts = Vec::with_capacity(self.frames.len().div_ceil(self.batch_size));
         let mut pos = PositionScores::default();
+        let cfg = &files.model_config;
         let s = cfg.action_tokens();
         for chunk in self.frames.chunks(self.batch_size) {
             let raw = decode_validation(set, chunk, opts)?;
-            let batch = to_batch(&raw, text, at, cfg)?;
+            let batch = to_batch(&raw, text, at, cfg, files.proprio_stats.as_ref())?;
             let logits = vla.action_logits(&batch, false)?; // [B*S, 256]
             let targets = batch.action_tokens.flatten_all()?.to_vec1::<u32>()?;
             let loss = cross_entropy(&logits, &targets)?.to_scalar::<f32>()?;
