@@ -51,9 +51,8 @@ impl ProprioStats {
 
     /// `(x - mean) / std` per dimension in place (a constant dimension is only centred).
     pub fn normalize(&self, p: &mut [f32; PROPRIO_DIM]) {
-        for d in 0..PROPRIO_DIM {
-            let s = if self.std[d] < MIN_STD { 1.0 } else { self.std[d] };
-            p[d] = (p[d] - self.mean[d]) / s;
+        for ((v, &m), &s) in p.iter_mut().zip(&self.mean).zip(&self.std) {
+            *v = (*v - m) / if s < MIN_STD { 1.0 } else { s };
         }
     }
 
