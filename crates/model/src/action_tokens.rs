@@ -142,10 +142,47 @@ impl ActionTokenizer {
     }
 }
 
+/// The median bin of one token's logits: the first bin where the softmax CDF reaches 1/2.
+///
+/// Why next to argmax: a chunk slot whose timing is uncertain (still descending, or already
+/// stopped) has a spread-out mass over the descent speeds and a sharp peak at "zero"; argmax
+/// takes the peak even when most of the mass says "keep moving", so the arm stops early. The
+/// median is the L1-optimal point (what OpenVLA-OFT's L1 head regresses to).
+pub fn median_bin(logits: &[f32]) -> u32 {
+    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let e: Vec<f64> = logits.iter().map(|&l| f64::from(l - max).exp()).collect();
+    let total: f64 = e.iter().sum();
+    let mut acc = 0.0;
+    for (i, v) in e.iter().enumerate() {
+        acc += v;
+        if acc >= 0.5 * total {
+            return i as u32;
+        }
+    }
+    logits.len().saturating_sub(1) as u32
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn the_median_bin_follows_the_mass_not_the_peak() {
+        // 40% on one sharp bin (3), 60% spread over bins 5..=9: argmax is 3, the median 5.
+        let mut p = [1e-9f64; 16];
+        p[3] = 0.4;
+        for b in p.iter_mut().take(10).skip(5) {
+            *b = 0.12;
+        }
+        let logits: Vec<f32> = p.iter().map(|v| v.ln() as f32).collect();
+        let argmax = logits.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap().0;
+        assert_eq!(argmax, 3);
+        assert_eq!(median_bin(&logits), 5, "CDF 0.40 at bin 3, 0.52 at bin 5");
+        // One dominant bin is its own median; a uniform row's median is its middle.
+        assert_eq!(median_bin(&[0.0, 9.0, 0.0, 0.0]), 1);
+        assert_eq!(median_bin(&[0.0; 10]), 4);
+    }
 
     fn stats() -> ActionStats {
         ActionStats { q01: [-0.9, -0.5, -1.0, -0.1, -0.2, -0.3, -1.0], q99: [0.9, 0.7, 0.5, 0.1, 0.25, 0.3, 1.0] }

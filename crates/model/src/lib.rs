@@ -42,7 +42,7 @@ pub mod threads;
 pub mod vision;
 pub mod vla;
 
-pub use action_tokens::{ActionStats, ActionTokenizer, ACTION_DIMS, GRIPPER_DIM, N_BINS};
+pub use action_tokens::{median_bin, ActionStats, ActionTokenizer, ACTION_DIMS, GRIPPER_DIM, N_BINS};
 pub use batch::Batch;
 pub use checkpoint::{count_params, load_model, load_weights, save_weights, tensor_shapes};
 pub use config::{VlaConfig, VlaConfigOverrides};

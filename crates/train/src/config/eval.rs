@@ -33,6 +33,8 @@ pub struct EvalSection {
     /// Hold the gripper command for this many steps after it switches (0 = off; SimplerEnv's
     /// sticky gripper, `eval/chunking.rs`).
     pub sticky_gripper: usize,
+    /// Decode action tokens as their median bin instead of the argmax (`model::median_bin`).
+    pub median_decoding: bool,
 }
 
 impl Default for EvalSection {
@@ -49,6 +51,7 @@ impl Default for EvalSection {
             ensemble: false,
             ensemble_decay: default_decay(),
             sticky_gripper: 0,
+            median_decoding: false,
         }
     }
 }

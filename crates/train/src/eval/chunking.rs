@@ -45,6 +45,9 @@ pub struct Execution {
     /// N: once the executed gripper command switches, hold the new one for N steps (`None` off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sticky_gripper: Option<usize>,
+    /// Each action token is its logits' median bin instead of the argmax (`model::median_bin`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub median_decoding: bool,
 }
 
 impl Execution {
@@ -64,7 +67,13 @@ impl Execution {
             if !m.is_finite() {
                 return Err(EvalError::Plan(format!("--ensemble-decay must be a finite number, got {m}")));
             }
-            return Ok(Self { chunk, action_horizon: None, ensemble_decay: Some(m), sticky_gripper: None });
+            return Ok(Self {
+                chunk,
+                action_horizon: None,
+                ensemble_decay: Some(m),
+                sticky_gripper: None,
+                median_decoding: false,
+            });
         }
         if decay.is_some() {
             return Err(EvalError::Plan("--ensemble-decay only applies with --ensemble".into()));
@@ -75,17 +84,23 @@ impl Execution {
                 "--action-horizon {h} is out of range: the checkpoint predicts {chunk} action(s) per query, so it must be 1..={chunk}"
             )));
         }
-        Ok(Self { chunk, action_horizon: Some(h), ensemble_decay: None, sticky_gripper: None })
+        Ok(Self { chunk, action_horizon: Some(h), ensemble_decay: None, sticky_gripper: None, median_decoding: false })
     }
 
     /// What an evaluation without chunks did (K = 1, one action per query).
     pub fn single_step() -> Self {
-        Self { chunk: 1, action_horizon: Some(1), ensemble_decay: None, sticky_gripper: None }
+        Self { chunk: 1, action_horizon: Some(1), ensemble_decay: None, sticky_gripper: None, median_decoding: false }
     }
 
     /// With the gripper held for `n` steps after a switch; `0` turns holding off.
     pub fn with_sticky_gripper(mut self, n: usize) -> Self {
         self.sticky_gripper = (n > 0).then_some(n);
+        self
+    }
+
+    /// With tokens decoded as their median bin (`true`) or their argmax.
+    pub fn with_median_decoding(mut self, on: bool) -> Self {
+        self.median_decoding = on;
         self
     }
 
@@ -96,9 +111,14 @@ impl Execution {
             (Some(h), None) => format!("chunk {}, horizon {h}", self.chunk),
             (None, None) => format!("chunk {}", self.chunk),
         };
-        match self.sticky_gripper {
+        let base = match self.sticky_gripper {
             Some(n) => format!("{base}, sticky gripper {n}"),
             None => base,
+        };
+        if self.median_decoding {
+            format!("{base}, median decoding")
+        } else {
+            base
         }
     }
 }

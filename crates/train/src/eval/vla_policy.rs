@@ -186,10 +186,25 @@ impl VlaSource {
         };
         let w = prompt.len.max(1);
         let text = Tensor::from_vec(prompt.ids[..w].to_vec(), (1, w), &Device::Cpu)?;
-        let tokens = self.model.predict(&images, wrist.as_ref(), proprio.as_ref(), &text, &[prompt.len])?;
-        let chunk = tokens.first().ok_or_else(|| EvalError::Policy("the model returned no action".into()))?;
+        let chunk = if self.execution.median_decoding {
+            let (_, logits) =
+                self.model.predict_with_logits(&images, wrist.as_ref(), proprio.as_ref(), &text, &[prompt.len])?;
+            median_chunk(&logits.flatten_to(logits.rank().saturating_sub(2))?.to_vec2::<f32>()?)?
+        } else {
+            let tokens = self.model.predict(&images, wrist.as_ref(), proprio.as_ref(), &text, &[prompt.len])?;
+            tokens.into_iter().next().ok_or_else(|| EvalError::Policy("the model returned no action".into()))?
+        };
         Ok(chunk.iter().map(|t| self.actions.decode(t)).collect())
     }
+}
+
+/// The chunk of one observation from its action-token logits `[S, 256]` (S = K x 7, row k*7 + j
+/// = dim j of action k), each token its median bin.
+fn median_chunk(rows: &[Vec<f32>]) -> Result<Vec<[u32; model::ACTION_DIM]>> {
+    if rows.is_empty() || !rows.len().is_multiple_of(model::ACTION_DIM) {
+        return Err(EvalError::Policy(format!("{} action-token rows are not whole actions", rows.len())));
+    }
+    Ok(rows.chunks_exact(model::ACTION_DIM).map(|a| std::array::from_fn(|d| model::median_bin(&a[d]))).collect())
 }
 
 /// One episode: the shared model plus this episode's own chunk queue / ensemble buffer.
@@ -255,6 +270,15 @@ mod tests {
         assert_eq!(s.proprio_input(&obs), proprio_of(&obs));
         s.proprio_stats = Some(model::ProprioStats { mean: [1.0; 8], std: [0.5; 8] });
         assert_eq!(s.proprio_input(&obs), [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]);
+    }
+
+    #[test]
+    fn median_chunks_are_whole_actions_of_median_bins() {
+        let row = |peak: usize| (0..256).map(|b| if b == peak { 9.0 } else { 0.0 }).collect::<Vec<f32>>();
+        let rows: Vec<Vec<f32>> = (0..14).map(row).collect();
+        let c = median_chunk(&rows).unwrap();
+        assert_eq!(c, vec![[0, 1, 2, 3, 4, 5, 6], [7, 8, 9, 10, 11, 12, 13]]);
+        assert!(median_chunk(&rows[..5]).is_err());
     }
 
     /// The VLA source over a freshly initialised tiny model predicting `chunk` actions, with the

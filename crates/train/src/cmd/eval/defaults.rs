@@ -105,12 +105,20 @@ pub struct ExecutionArgs {
     /// (SimplerEnv's sticky gripper; 0 = off; default the checkpoint's `[eval] sticky_gripper`).
     #[arg(long, value_name = "N")]
     pub sticky_gripper: Option<usize>,
+    /// Decode each action token as its logits' median bin instead of the argmax (default the
+    /// checkpoint's `[eval] median_decoding`).
+    #[arg(long)]
+    pub median_decoding: bool,
 }
 
 impl ExecutionArgs {
     /// Whether any of these flags was given.
     pub fn any(&self) -> bool {
-        self.action_horizon.is_some() || self.ensemble || self.ensemble_decay.is_some() || self.sticky_gripper.is_some()
+        self.action_horizon.is_some()
+            || self.ensemble
+            || self.ensemble_decay.is_some()
+            || self.sticky_gripper.is_some()
+            || self.median_decoding
     }
 }
 
@@ -126,7 +134,8 @@ pub fn load_policy(
     let (h, e, m) = section.execution_choice(flags.action_horizon, flags.ensemble, flags.ensemble_decay);
     let exec = Execution::resolve(s.config().chunk, h, e, m)
         .with_context(|| format!("checkpoint {}", dir.display()))?
-        .with_sticky_gripper(flags.sticky_gripper.unwrap_or(section.sticky_gripper));
+        .with_sticky_gripper(flags.sticky_gripper.unwrap_or(section.sticky_gripper))
+        .with_median_decoding(flags.median_decoding || section.median_decoding);
     Ok((s.with_execution(exec)?, exec))
 }
 
