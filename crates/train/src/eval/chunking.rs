@@ -186,11 +186,10 @@ impl EnsembleBuffer {
 }
 
 /// The sticky-gripper rule as a state machine: the executed gripper command of the previous
-/// step, and the command being held with the steps it is still held for.
+/// step (while a switch is held, that is the held command) and the steps it is still held for.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StickyGripper {
     last: Option<f32>,
-    held: f32,
     left: usize,
 }
 
@@ -199,15 +198,16 @@ impl StickyGripper {
     /// for `n` steps (the switching step included). The first command of an episode is no
     /// switch.
     pub fn apply(&mut self, n: usize, wanted: f32) -> f32 {
-        let out = if self.left > 0 {
-            self.left -= 1;
-            self.held
-        } else {
-            if self.last.is_some_and(|g| g != wanted) {
-                self.held = wanted;
-                self.left = n.saturating_sub(1);
+        let out = match self.last {
+            Some(held) if self.left > 0 => {
+                self.left -= 1;
+                held
             }
-            wanted
+            Some(prev) if prev != wanted => {
+                self.left = n.saturating_sub(1);
+                wanted
+            }
+            _ => wanted,
         };
         self.last = Some(out);
         out
