@@ -4,7 +4,8 @@
 #   2. a small long-tail LIBERO-Core dataset from the scripted experts (vla datagen);
 #   3. APA: graft head-task approach segments onto the tail objects (vla augment);
 #   4. train the tiny policy on the APA stream (train --config configs/quickstart.toml);
-#   5. closed-loop evaluation of a few episodes per task, printing the success / phase table.
+#   5. closed-loop evaluation of a few episodes per task, printing the success / phase table;
+#   6. the same for the shipped reference policy models/core-full, and both tables one after the other.
 # Everything lands in data/quickstart and runs/quickstart (git-ignored). Rerunning continues
 # where a killed run stopped (datagen, augment and eval are resumable).
 set -euo pipefail
@@ -36,8 +37,22 @@ else
   target/release/train --config $CFG "${AUG[@]}"
 fi
 
-if $VLA eval --help >/dev/null 2>&1; then
-  echo "== 5. closed-loop evaluation"
-  $VLA eval --checkpoint runs/quickstart/last --tasks core --episodes 2 --seeds 0 --max-steps 200 --workers 2 --fast-render --out runs/quickstart/eval
+echo "== 5. closed-loop evaluation of the policy just trained"
+$VLA eval --checkpoint runs/quickstart/last --tasks core --episodes 2 --seeds 0 --max-steps 200 --workers 2 --fast-render --out runs/quickstart/eval
+
+# The shipped reference policy (models/core-full, trained on LIBERO-Core-FULL; its README says
+# how): a few official init states per task, with the protocol the checkpoint records.
+REF=models/core-full
+if [ -f $REF/model.safetensors ]; then
+  echo "== 6. closed-loop evaluation of the shipped reference policy ($REF)"
+  $VLA eval --checkpoint $REF --tasks core --episodes 3 --seeds 0 --workers 2 --out runs/quickstart/eval-core-full
+fi
+
+echo
+echo "== results: the 400-step quickstart policy (runs/quickstart/eval/eval.md)"
+sed -n '1,/^episodes:/p' runs/quickstart/eval/eval.md
+if [ -f runs/quickstart/eval-core-full/eval.md ]; then
+  echo "== results: the shipped reference policy $REF (runs/quickstart/eval-core-full/eval.md)"
+  sed -n '1,/^episodes:/p' runs/quickstart/eval-core-full/eval.md
 fi
 echo "quickstart done: checkpoint runs/quickstart/last"

@@ -34,6 +34,8 @@ enum Cmd {
     Select(crate::cmd::select::Args),
     /// Compare two evaluations: relative risk per phase (paper Eq. 5-6, Table 3) and Fig. 1.
     Compare(crate::cmd::compare::Args),
+    /// Package a checkpoint as a shippable policy directory (models/...): weights, configs, stats, provenance.
+    Export(crate::cmd::export::Args),
     /// Plot a run's training curves (loss, validation loss, accuracy, lr; selection success) as PNG.
     Plot(crate::cmd::plot::Args),
     /// The paper's Table 3, Fig. 1, 2 and 4 from named evaluations, beside the paper's values, with verdicts.
@@ -61,6 +63,7 @@ fn dispatch(cli: Cli) -> ExitCode {
         Cmd::Eval(a) => crate::cmd::eval::run(a),
         Cmd::Select(a) => crate::cmd::select::run(a),
         Cmd::Compare(a) => crate::cmd::compare::run(a),
+        Cmd::Export(a) => crate::cmd::export::run(a),
         Cmd::Plot(a) => crate::cmd::plot::run(a),
         Cmd::Report(a) => crate::cmd::report::run(a),
         Cmd::BenchLoader(a) => crate::cmd::bench_loader::run(a),

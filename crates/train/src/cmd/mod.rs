@@ -5,6 +5,7 @@ pub mod compare;
 pub mod datagen;
 pub mod eval;
 pub mod expert_check;
+pub mod export;
 pub mod inspect;
 pub mod plot;
 pub mod report;

@@ -1,0 +1,112 @@
+//! `vla export` end to end on a tiny trained run: the export holds the inference files and no
+//! optimizer state, its run config records the render protocol resolved from the training data,
+//! it is itself a checkpoint `vla export` (and so `vla eval`) accepts, an existing export is
+//! replaced only with `--force`, and weights holding a NaN are refused without touching it.
+mod common;
+use common::*;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn export(args: &[&str], extra: &[&Path]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_vla"));
+    c.arg("export").args(args);
+    for p in extra {
+        c.arg(p);
+    }
+    c.output().unwrap()
+}
+
+fn export_to(ck: &Path, out: &Path, more: &[&str]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_vla"));
+    c.arg("export").arg("--checkpoint").arg(ck).arg("--out").arg(out).args(more);
+    c.output().unwrap()
+}
+
+#[test]
+fn a_trained_run_exports_to_a_self_contained_policy_directory() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset(&root);
+    let run = d.path().join("run");
+    let o = train(&config(d.path(), &root, &run, "[eval]\nfast_render = true\n"), &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let notes = d.path().join("notes.md");
+    std::fs::write(&notes, "# A tiny test policy\n\nTrained by the export test.\n").unwrap();
+    let out = d.path().join("models").join("tiny");
+    let o = export_to(&run, &out, &["--notes", notes.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+
+    for f in [
+        "model.safetensors",
+        "model_config.json",
+        "tokenizer.json",
+        "action_stats.json",
+        "run_config.toml",
+        "state.json",
+        "dataset_spec.json",
+        "provenance.json",
+        "README.md",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing from the export");
+    }
+    assert!(!out.join("optimizer.safetensors").exists(), "the optimizer state is not shipped");
+    let weights = std::fs::read(out.join("model.safetensors")).unwrap();
+    assert_eq!(weights, std::fs::read(run.join("ckpt-00000016/model.safetensors")).unwrap());
+
+    // The render protocol is resolved into the shipped config: fast render from [eval], and the
+    // training frames' size (64 px) read from the data, which a user's machine will not have.
+    let cfg: toml::Value = toml::from_str(&std::fs::read_to_string(out.join("run_config.toml")).unwrap()).unwrap();
+    assert_eq!(cfg["eval"]["fast_render"].as_bool(), Some(true));
+    assert_eq!(cfg["eval"]["image_size"].as_integer(), Some(64));
+    let prov: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("provenance.json")).unwrap()).unwrap();
+    assert_eq!(prov["step"].as_u64(), Some(16));
+    assert_eq!(prov["weights_sha256"].as_str().map(str::len), Some(64));
+    assert_eq!(prov["training"]["last_step"].as_u64(), Some(16));
+    let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
+    assert!(readme.starts_with("# A tiny test policy"), "{readme}");
+    assert!(readme.contains("| step | 16 |") && readme.contains("sha256"), "{readme}");
+
+    // The export is a checkpoint directory in its own right: it exports again, unchanged.
+    let again = d.path().join("models").join("again");
+    let o = export_to(&out, &again, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(std::fs::read(again.join("model.safetensors")).unwrap(), weights);
+
+    // An existing export is replaced only with --force.
+    let o = export_to(&run, &out, &[]);
+    assert!(!o.status.success() && text(&o).contains("--force"), "{}", text(&o));
+    let o = export_to(&run, &out, &["--force"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(out.join("model.safetensors").is_file());
+}
+
+#[test]
+fn weights_with_a_nan_are_refused_and_the_existing_export_survives() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset(&root);
+    let run = d.path().join("run");
+    let o = train(&config(d.path(), &root, &run, ""), &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = d.path().join("export");
+    let o = export_to(&run, &out, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let good = std::fs::read(out.join("model.safetensors")).unwrap();
+
+    // Poison one value of the run's last checkpoint: the first f32 after the safetensors header.
+    let ck = run.join("ckpt-00000016/model.safetensors");
+    let mut bytes = std::fs::read(&ck).unwrap();
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let at = 8 + header_len;
+    bytes[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&ck, bytes).unwrap();
+    let o = export_to(&run, &out, &["--force"]);
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("NaN") && text(&o).contains("model.safetensors"), "{}", text(&o));
+    assert_eq!(std::fs::read(out.join("model.safetensors")).unwrap(), good, "the old export was touched");
+
+    // A directory that is no checkpoint gets a message naming it.
+    let o = export(&["--out", out.to_str().unwrap(), "--checkpoint"], &[&root]);
+    assert!(!o.status.success() && text(&o).contains(root.to_str().unwrap()), "{}", text(&o));
+}
