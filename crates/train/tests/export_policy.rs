@@ -7,15 +7,6 @@ use common::*;
 use std::path::Path;
 use std::process::{Command, Output};
 
-fn export(args: &[&str], extra: &[&Path]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vla"));
-    c.arg("export").args(args);
-    for p in extra {
-        c.arg(p);
-    }
-    c.output().unwrap()
-}
-
 fn export_to(ck: &Path, out: &Path, more: &[&str]) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_vla"));
     c.arg("export").arg("--checkpoint").arg(ck).arg("--out").arg(out).args(more);
@@ -107,6 +98,6 @@ fn weights_with_a_nan_are_refused_and_the_existing_export_survives() {
     assert_eq!(std::fs::read(out.join("model.safetensors")).unwrap(), good, "the old export was touched");
 
     // A directory that is no checkpoint gets a message naming it.
-    let o = export(&["--out", out.to_str().unwrap(), "--checkpoint"], &[&root]);
+    let o = export_to(&root, &out, &[]);
     assert!(!o.status.success() && text(&o).contains(root.to_str().unwrap()), "{}", text(&o));
 }

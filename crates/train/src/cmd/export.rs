@@ -15,7 +15,8 @@
 //! only with `--force`, and only after the new one is complete.
 use crate::cmd::eval::defaults::render_for;
 use crate::rundir::{resolve_checkpoint, write_atomic, write_json};
-use crate::trainer::checkpoint::{read_policy_files, write_policy_files};
+use crate::trainer::checkpoint::{read_json, read_policy_files, write_policy_files, TrainState};
+use crate::trainer::curves::{parse_metrics, Curves};
 use anyhow::{bail, Context, Result};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
@@ -148,42 +149,38 @@ pub struct TrainingFacts {
     pub last_loss: Option<f64>,
 }
 
-/// Reads the training cost from a run's metrics lines (tolerates lines of other kinds).
-pub fn training_facts_from(text: &str) -> TrainingFacts {
+/// The training cost from a run's curves (`trainer::curves::parse_metrics`).
+pub fn training_facts_from(c: &Curves) -> TrainingFacts {
     let mut wall = 0.0;
-    let mut seg_last: Option<f64> = None;
-    let mut sps = Vec::new();
-    let mut f = TrainingFacts::default();
-    for line in text.lines() {
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
-        if let Some(e) = v.get("elapsed_s").and_then(|x| x.as_f64()) {
-            if seg_last.is_some_and(|l| e < l) {
-                wall += seg_last.unwrap_or(0.0); // the clock restarted: a resumed invocation
-            }
-            seg_last = Some(e);
+    let mut prev: Option<f64> = None;
+    for &(_, e) in &c.elapsed {
+        if let Some(p) = prev.filter(|&p| e < p) {
+            wall += p; // the clock restarted: a resumed invocation
         }
-        if let Some(s) = v.get("samples_per_s").and_then(|x| x.as_f64()) {
-            sps.push(s);
-        }
-        if let (Some(step), Some(loss)) =
-            (v.get("step").and_then(|x| x.as_u64()), v.get("loss").and_then(|x| x.as_f64()))
-        {
-            f.last_step = Some(step as usize);
-            f.last_loss = Some(loss);
-        }
+        prev = Some(e);
     }
-    if let Some(l) = seg_last {
-        f.wall_s = Some(wall + l);
+    let mut sps: Vec<f64> = c.samples_per_s.iter().map(|p| p.1).collect();
+    sps.sort_by(|a, b| a.total_cmp(b));
+    TrainingFacts {
+        wall_s: prev.map(|l| wall + l),
+        median_samples_per_s: sps.get(sps.len() / 2).copied(),
+        last_step: c.loss.last().map(|p| p.0 as usize),
+        last_loss: c.loss.last().map(|p| p.1),
     }
-    if !sps.is_empty() {
-        sps.sort_by(|a, b| a.total_cmp(b));
-        f.median_samples_per_s = Some(sps[sps.len() / 2]);
-    }
-    f
 }
 
+/// `training_facts_from` of the run's `metrics.jsonl`; empty (with a warning) when it is missing or unreadable.
 fn training_facts(metrics: &Path) -> TrainingFacts {
-    std::fs::read_to_string(metrics).map(|t| training_facts_from(&t)).unwrap_or_default()
+    let parsed = std::fs::read_to_string(metrics)
+        .map_err(anyhow::Error::from)
+        .and_then(|t| parse_metrics(&t).map_err(anyhow::Error::from));
+    match parsed {
+        Ok(c) => training_facts_from(&c),
+        Err(e) => {
+            tracing::warn!("{}: {e}; the export records no training cost", metrics.display());
+            TrainingFacts::default()
+        }
+    }
 }
 
 /// Loads the weights into the model the config describes (names, shapes, dtypes) and checks every value is finite.
@@ -199,9 +196,7 @@ fn check_weights(cfg: &model::VlaConfig, path: &Path) -> Result<usize> {
 }
 
 fn read_step(ck: &Path) -> Option<usize> {
-    let t = std::fs::read_to_string(ck.join("state.json")).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&t).ok()?;
-    v.get("step")?.as_u64().map(|s| s as usize)
+    read_json::<TrainState>(&ck.join("state.json")).ok().map(|s| s.step)
 }
 
 fn git_commit() -> String {
@@ -310,7 +305,7 @@ mod tests {
             "not json",
         ]
         .join("\n");
-        let f = training_facts_from(&text);
+        let f = training_facts_from(&parse_metrics(&text).unwrap());
         assert_eq!(f.wall_s, Some(55.0));
         assert_eq!(f.median_samples_per_s, Some(90.0));
         assert_eq!(f.last_step, Some(150));
@@ -326,6 +321,6 @@ mod tests {
 
     #[test]
     fn training_facts_of_an_empty_log_are_empty() {
-        assert_eq!(training_facts_from(""), TrainingFacts::default());
+        assert_eq!(training_facts_from(&Curves::default()), TrainingFacts::default());
     }
 }

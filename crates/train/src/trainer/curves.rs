@@ -1,4 +1,4 @@
-//! Training curves read back from a run directory, for `vla plot`: the per-step series of
+//! Training curves read back from a run directory, for `vla plot` and `vla export`: the per-step series of
 //! `metrics.jsonl` (loss, action-token accuracy, learning rate, and the validation lines the
 //! trainer writes with `data.val_demos`) and, when a checkpoint selection has been run, success
 //! per checkpoint step from `selection.json`.
@@ -27,6 +27,10 @@ pub struct Curves {
     pub accuracy: Series,
     pub val_accuracy: Series,
     pub lr: Series,
+    /// Seconds since the invocation started (`elapsed_s`; restarts when a run is resumed).
+    pub elapsed: Series,
+    /// Training throughput of the logging window (`samples_per_s`).
+    pub samples_per_s: Series,
 }
 
 impl Curves {
@@ -62,6 +66,8 @@ pub fn parse_metrics(text: &str) -> Result<Curves, CurvesError> {
             ("action_token_accuracy", &mut c.accuracy),
             ("val_action_token_accuracy", &mut c.val_accuracy),
             ("lr", &mut c.lr),
+            ("elapsed_s", &mut c.elapsed),
+            ("samples_per_s", &mut c.samples_per_s),
         ] {
             if let Some(x) = v.get(key).and_then(Value::as_f64).filter(|x| x.is_finite()) {
                 series.push((step, x));
