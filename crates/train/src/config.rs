@@ -164,6 +164,10 @@ pub struct TrainSection {
     pub seed: u64,
     pub log_every: usize,
     pub checkpoint_every: usize,
+    /// Checkpoints kept in the run directory (the newest ones, plus the one `best` names); older
+    /// ones are removed as new ones are written. `vla select --last N` needs N of them. May change
+    /// on `--resume`.
+    pub keep_checkpoints: usize,
     /// Fine-tune from this checkpoint (weights only; fresh optimizer), e.g. "runs/pretrain/last".
     pub init_from: Option<PathBuf>,
     /// Validation loss every this many steps and at the last step (with `data.val_demos`);
@@ -181,6 +185,7 @@ impl Default for TrainSection {
             seed: 0,
             log_every: 10,
             checkpoint_every: 500,
+            keep_checkpoints: 3,
             init_from: None,
             val_every: None,
         }
@@ -329,6 +334,9 @@ impl Config {
         }
         if self.train.log_every == 0 || self.train.checkpoint_every == 0 {
             return bad("train.log_every/checkpoint_every", "must be at least 1".into());
+        }
+        if self.train.keep_checkpoints == 0 {
+            return bad("train.keep_checkpoints", "must be at least 1 (the checkpoint a resume starts from)".into());
         }
         if self.data.loader_threads == 0 || self.data.prefetch == 0 {
             return bad("data.loader_threads/prefetch", "must be at least 1".into());
@@ -501,6 +509,8 @@ mod tests {
         assert!(parse("[data]\nroot = \"ROOT\"\ntasks = \"core:1,4\"\ncounts = \"4,3\"\nval_demos = 2\n", &[]).is_ok());
         let e = parse("[data]\nroot = \"ROOT\"\n", &["train.val_every=0"]).unwrap_err().to_string();
         assert!(e.contains("val_every"), "{e}");
+        let e = parse("[data]\nroot = \"ROOT\"\n", &["train.keep_checkpoints=0"]).unwrap_err().to_string();
+        assert!(e.contains("keep_checkpoints"), "{e}");
         let e = parse("[data]\nroot = \"ROOT\"\n", &["nodot=1"]).unwrap_err().to_string();
         assert!(e.contains("section.key"), "{e}");
     }

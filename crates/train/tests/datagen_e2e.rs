@@ -1,6 +1,7 @@
 //! `vla datagen` end to end in the real simulator: a small set of two Core tasks, killed midway and
 //! resumed; the files validate and hold the wrist camera; a stored demo replayed from its stored
-//! init state succeeds again; `--dart` records clean labels from perturbed states.
+//! init state succeeds again; `--dart` records clean labels from perturbed states; a task whose
+//! expert keeps failing is given up without losing the others.
 use data::format::DatasetReader;
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 use std::path::Path;
@@ -134,4 +135,54 @@ fn datagen_dart_records_clean_labels_from_perturbed_states() {
     assert!(!clean.extra.contains_key("dart_sigma"));
     let (ok, err) = run("other", "1.5");
     assert!(!ok && err.contains("--dart 1.5"), "{err}");
+}
+
+/// A task whose expert cannot finish within the step limit (push the plate, 240+ steps, against
+/// `--max-steps 180`) is given up after `--max-attempts` without stopping the others: the cream
+/// cheese task (under 160 steps) is still recorded and merged, the command fails naming the given-up
+/// task and its kept part directory, and `datagen-last-run.json` says where it gave up.
+#[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
+fn datagen_gives_up_on_a_failing_task_and_still_merges_the_others() {
+    let out = tempfile::tempdir().unwrap();
+    let st = vla()
+        .args([
+            "datagen",
+            "--tasks",
+            "core:6,8",
+            "--counts",
+            "2,1",
+            "--workers",
+            "1",
+            "--fast-render",
+            "--image-size",
+            "64",
+            "--seed",
+            "5",
+            "--max-steps",
+            "180",
+            "--max-attempts",
+            "2",
+        ])
+        .arg("--out")
+        .arg(out.path())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(!st.status.success(), "{err}");
+    let given_up = err.lines().find(|l| l.contains("were given up")).unwrap_or_else(|| panic!("no error line: {err}"));
+    assert!(
+        given_up.contains("push_the_plate_to_the_front_of_the_stove (demo 0") && given_up.contains(".parts"),
+        "{err}"
+    );
+    assert!(!given_up.contains("cream_cheese"), "{err}");
+    let cheese = DatasetReader::open(out.path().join("put_the_cream_cheese_in_the_bowl_demo.hdf5")).unwrap();
+    assert_eq!(cheese.num_demos(), 1);
+    assert!(!out.path().join("push_the_plate_to_the_front_of_the_stove_demo.hdf5").exists());
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("datagen-last-run.json")).unwrap()).unwrap();
+    let push = &report["tasks"][0];
+    assert_eq!(push["gave_up_at_demo"], 0, "{report}");
+    assert_eq!(push["attempts"], 2, "the task's second demo is not tried: {report}");
+    assert!(report["tasks"][1].get("gave_up_at_demo").is_none(), "{report}");
 }

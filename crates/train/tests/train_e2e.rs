@@ -1,4 +1,5 @@
-//! The trainer end to end through the `train` binary: determinism, exact resume after a kill,
+//! The trainer end to end through the `train` binary: determinism, exact resume after a kill
+//! (with `train.keep_checkpoints` changed on resume),
 //! fine-tuning from a checkpoint with new instructions, bad configs, a NaN stop, the wrist camera
 //! refused on data without it, wrist + chunks + augmentation deterministic and resumable, and
 //! the validation loss over held-out demos (`data.val_demos`) deterministic and resumable.
@@ -56,9 +57,22 @@ fn a_killed_run_resumes_exactly() {
     child.wait().unwrap();
     let last = std::fs::read_to_string(killed.join("last")).unwrap();
     assert_ne!(last.trim(), "ckpt-00000240", "the run finished before it was killed");
-    let o = train(&cfg, &[&steps[..], &["--resume"]].concat());
+    // train.keep_checkpoints may change on resume; it does not change the losses.
+    let o = train(&cfg, &[&steps[..], &["--resume", "--set", "train.keep_checkpoints=2"]].concat());
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(losses(&killed), losses(&full), "resumed losses differ from the uninterrupted run");
+    assert_eq!(checkpoints(&full), ["ckpt-00000160", "ckpt-00000200", "ckpt-00000240"], "default keep_checkpoints = 3");
+    assert_eq!(checkpoints(&killed), ["ckpt-00000200", "ckpt-00000240"]);
+}
+
+fn checkpoints(run: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(run)
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.starts_with("ckpt-"))
+        .collect();
+    v.sort();
+    v
 }
 
 #[test]

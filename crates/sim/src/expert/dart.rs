@@ -11,7 +11,8 @@
 //!
 //! The noise is Gaussian on the three translation components only, scaled by phase: full in free
 //! space (approach, hover, lift, carry, ...), a quarter where the hand closes in on a grasp or a
-//! placement (descend, lower), none while the gripper opens or closes. Rotation and the gripper
+//! placement (descend, lower) or pushes an object along the table (push-x, push-y), none while
+//! the gripper opens or closes. Rotation and the gripper
 //! are never perturbed. Pure functions over a caller-owned random source.
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -20,7 +21,9 @@ use rand_distr::StandardNormal;
 pub fn phase_scale(phase: &str) -> f64 {
     match phase {
         "close" | "open" | "done" => 0.0,
-        "descend" | "lower" => 0.25,
+        // In contact the noise moves the object too, and the expert's next waypoint follows it:
+        // at full noise T6 left the plate 10-20 cm short in 10+ rollouts in a row (session 7).
+        "descend" | "lower" | "push-x" | "push-y" => 0.25,
         _ => 1.0,
     }
 }
@@ -54,6 +57,14 @@ mod tests {
         assert_eq!(perturb(a, "approach", 0.0, &mut rng), a);
         assert_eq!(perturb(a, "close", 0.5, &mut rng), a);
         assert_eq!(perturb(a, "open", 0.5, &mut rng), a);
+    }
+
+    #[test]
+    fn contact_phases_get_a_quarter_of_the_noise() {
+        for p in ["descend", "lower", "push-x", "push-y"] {
+            assert_eq!(phase_scale(p), 0.25, "{p}");
+        }
+        assert_eq!(phase_scale("approach"), 1.0);
     }
 
     #[test]

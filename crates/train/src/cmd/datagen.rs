@@ -14,6 +14,9 @@
 //! and does nothing. A resumed run refuses part files recorded with the other wrist setting.
 //! Each finished demo is its own part file (atomic rename), so a killed run continues where it
 //! stopped; parts are merged into the task file when all its demos exist.
+//! A task whose expert fails `--max-attempts` times in a row on one demo is given up (its
+//! remaining demos are not tried, its finished parts are kept); the other tasks still run and are
+//! merged, and the command then fails naming the task.
 use anyhow::{bail, Context, Result};
 use data::format::{merge_parts, AttrValue, DatasetHeader, Demo, Image, ImageConvention, PartDir};
 use data::task_set::{parse_counts, parse_task_set, DemoCount};
@@ -91,6 +94,9 @@ struct TaskTally {
     failed_rollouts: usize,
     refused_official_layouts: usize,
     frames: usize,
+    /// The demo slot whose every attempt failed (the task was given up there).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    gave_up_at_demo: Option<usize>,
 }
 
 const NOOP: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
@@ -364,12 +370,19 @@ pub fn run(a: Args) -> Result<()> {
                             }
                         }
                         if !kept {
-                            bail!(
-                                "{}: no successful expert rollout for demo {} in {} attempts",
+                            tracing::warn!(
+                                "{}: no successful expert rollout for demo {} in {} attempts; giving up on this task",
                                 job.task.id(),
                                 job.slot,
                                 a.max_attempts
                             );
+                            tally.lock().map_err(|_| anyhow::anyhow!("tally poisoned"))?[ti].gave_up_at_demo =
+                                Some(job.slot);
+                            queue
+                                .lock()
+                                .map_err(|_| anyhow::anyhow!("queue poisoned"))?
+                                .retain(|j| j.task.name != job.task.name);
+                            continue;
                         }
                         *new_demos.lock().map_err(|_| anyhow::anyhow!("poisoned"))? += 1;
                         bar.inc(1);
@@ -384,10 +397,11 @@ pub fn run(a: Args) -> Result<()> {
     for r in results {
         r?;
     }
+    let tallies = tally.into_inner().map_err(|_| anyhow::anyhow!("poisoned"))?;
     // Merge every complete task into its file.
-    for (task, &n) in tasks.iter().zip(&counts) {
+    for ((task, &n), t) in tasks.iter().zip(&counts).zip(&tallies) {
         let file = task_file(&a.out, task);
-        if file.exists() {
+        if file.exists() || t.gave_up_at_demo.is_some() {
             continue;
         }
         let parts = PartDir::create(part_dir(&a.out, task))?;
@@ -401,7 +415,6 @@ pub fn run(a: Args) -> Result<()> {
     let _ = std::fs::remove_dir(a.out.join(".parts"));
     let secs = started.elapsed().as_secs_f64();
     let made = *new_demos.lock().map_err(|_| anyhow::anyhow!("poisoned"))?;
-    let tallies = tally.into_inner().map_err(|_| anyhow::anyhow!("poisoned"))?;
     println!("{:<75} {:>5} {:>8} {:>7} {:>7} {:>8}", "task", "demos", "attempts", "failed", "refused", "frames");
     for t in &tallies {
         println!(
@@ -421,5 +434,26 @@ pub fn run(a: Args) -> Result<()> {
             "image_size": a.image_size, "fast_render": a.fast_render, "wrist": !a.no_wrist, "dart_sigma": a.dart,
         }),
     )?;
+    let given_up: Vec<String> = tasks
+        .iter()
+        .zip(&tallies)
+        .filter_map(|(task, t)| {
+            t.gave_up_at_demo.map(|slot| {
+                format!(
+                    "{} (demo {slot}; its finished demos are kept in {})",
+                    task.id(),
+                    part_dir(&a.out, task).display()
+                )
+            })
+        })
+        .collect();
+    if !given_up.is_empty() {
+        bail!(
+            "no successful expert rollout in {} attempts, so these tasks were given up (every other task is merged): {}. \
+             Rerun with a larger --max-attempts to continue them, or delete a task's part directory to record it anew with other settings (e.g. a lower --dart)",
+            a.max_attempts,
+            given_up.join("; ")
+        );
+    }
     Ok(())
 }

@@ -95,6 +95,7 @@ fn save_checkpoint(
     opt: &AdamW,
     state: &TrainState,
     files: &PolicyFiles,
+    keep: usize,
 ) -> Result<PathBuf> {
     let tmp = run.join(format!(".{}.tmp", ckpt_name(step)));
     if tmp.exists() {
@@ -105,7 +106,7 @@ fn save_checkpoint(
     opt.save(&tmp.join("optimizer.safetensors"))?;
     crate::rundir::write_json(&tmp.join("state.json"), state)?;
     write_policy_files(&tmp, files)?;
-    publish_checkpoint(run, &tmp, step, 3)
+    publish_checkpoint(run, &tmp, step, keep)
 }
 
 /// Runs (or resumes) the experiment described by `cfg`.
@@ -235,7 +236,7 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
         if step.is_multiple_of(cfg.train.checkpoint_every) || step == total {
             let state =
                 TrainState { step, total_steps: total, optimizer_t: opt.t, stream: raw.state_after, last_loss: loss };
-            last_ckpt = save_checkpoint(&out, step, &s.varmap, &opt, &state, &s.files)?;
+            last_ckpt = save_checkpoint(&out, step, &s.varmap, &opt, &state, &s.files, cfg.train.keep_checkpoints)?;
         }
     }
     bar.finish();

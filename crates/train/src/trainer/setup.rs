@@ -77,6 +77,7 @@ fn same_experiment(a: &Config, b: &Config) -> bool {
         let mut c = c.clone();
         c.train.steps = None;
         c.train.epochs = None;
+        c.train.keep_checkpoints = 0;
         c.eval = Default::default();
         c
     };
@@ -130,7 +131,7 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
     {
         let f = read_policy_files(ck)?;
         if !same_experiment(&f.run_config, cfg) {
-            bail!("--resume: the config differs from the one {} was trained with (only train.steps / train.epochs and [eval] may change)", ck.display());
+            bail!("--resume: the config differs from the one {} was trained with (only train.steps / train.epochs / train.keep_checkpoints and [eval] may change)", ck.display());
         }
         (f.model_config, f.tokenizer, Some(ck.to_path_buf()))
     } else if let Some(init) = &cfg.train.init_from {
