@@ -5,7 +5,7 @@
 
 use crate::config::VlaConfig;
 use crate::error::{ModelError, Result};
-use crate::vla::Vla;
+use crate::graph::Vla;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use safetensors::SafeTensors;

@@ -1,5 +1,5 @@
 //! The sequence contract: the one definition of the LM token layout and of the action and
-//! proprio widths, used by the layer graph (`vla.rs`, `batch.rs`), the training engine
+//! proprio widths, used by the layer graph (`graph/vla.rs`, `batch.rs`), the training engine
 //! (`engine/pass.rs`, `engine/tail.rs`), decoding and, through the crate root, the trainer and
 //! the evaluation.
 //!

@@ -31,10 +31,10 @@ mod tail;
 
 use crate::batch::{action_rows, check_inputs, text_rows, Batch};
 use crate::config::VlaConfig;
+use crate::graph::Vla;
 use crate::image::patchify_vec;
 use crate::ops::rope::RopeTable;
 use crate::ops::slice_f32;
-use crate::vla::Vla;
 use candle_core::{bail, CpuStorage, CustomOp1, DType, Device, Layout, Result, Shape, Tensor};
 use params::ParamLayout;
 use pass::{run, EngineBatch, Model, Outcome, Train, Workspace};

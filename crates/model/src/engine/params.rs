@@ -4,9 +4,9 @@
 //! the order this collector visits them; its backward returns one gradient of the same layout, and
 //! Candle's `cat` / `reshape` backward hands each variable its slice. The offsets below index both.
 
-use crate::block::Block;
-use crate::layers::RmsNorm;
-use crate::vla::Vla;
+use crate::graph::block::Block;
+use crate::graph::layers::RmsNorm;
+use crate::graph::Vla;
 use candle_core::{bail, Result, Tensor};
 
 /// A linear layer: weight `[out, inp]` (Candle's layout, `y = x W^T + b`) and optional bias.

@@ -1,7 +1,7 @@
 //! Forward (and, for training, backward) of the whole VLA over one micro-batch on one thread:
 //! ViT over the patches, projector, proprio token, token embeddings, the causal LM and the
 //! cross-entropy of the S = chunk x 7 action tokens (paper §III-A's miniVLA policy with action
-//! chunks; the same maths as `vla.rs`, the token layout of `sequence.rs`).
+//! chunks; the same maths as `graph/vla.rs`, the token layout of `sequence.rs`).
 //!
 //! Sequences are packed without padding: sample i's LM rows are its own
 //! `prefix + len_i + S` tokens, and attention runs within each sample. This equals the padded

@@ -1,9 +1,9 @@
 //! Pre-norm transformer block (Llama/Qwen layout): `x + attn(norm(x))`, then `h + mlp(norm(h))`,
 //! with optional dropout on both residual branches when training.
 
-use crate::attention::Attention;
-use crate::kv_cache::KvCache;
-use crate::layers::{BlockConfig, Mlp, RmsNorm};
+use super::attention::Attention;
+use super::kv_cache::KvCache;
+use super::layers::{BlockConfig, Mlp, RmsNorm};
 use crate::ops::rope::RopeTable;
 use candle_core::{Module, ModuleT, Result, Tensor};
 use candle_nn::VarBuilder;

@@ -1,11 +1,11 @@
 //! The small Llama/Qwen-style decoder: token embedding (text vocab, then the 256 action bins,
 //! then BOA), causal pre-norm blocks with RoPE and SwiGLU, final RMSNorm. Image / proprio tokens
-//! enter as embeddings (`inputs_embeds`); the action head lives in `vla.rs`.
+//! enter as embeddings (`inputs_embeds`); the action head lives in `graph/vla.rs`.
 
-use crate::block::Block;
+use super::block::Block;
+use super::kv_cache::KvCache;
+use super::layers::{BlockConfig, RmsNorm, INIT_STD};
 use crate::config::VlaConfig;
-use crate::kv_cache::KvCache;
-use crate::layers::{BlockConfig, RmsNorm, INIT_STD};
 use crate::ops::rope::RopeTable;
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Embedding, Init, VarBuilder};

@@ -4,9 +4,9 @@
 //! (same block as the LM, no RoPE), and a two-layer SiLU MLP projector maps them to the LM width
 //! (the Prismatic/miniVLA "MLP projector" design).
 
-use crate::block::Block;
+use super::block::Block;
+use super::layers::{linear, BlockConfig, RmsNorm, INIT_STD};
 use crate::config::VlaConfig;
-use crate::layers::{linear, BlockConfig, RmsNorm, INIT_STD};
 use crate::ops::silu::silu;
 use candle_core::{Module, ModuleT, Result, Tensor};
 use candle_nn::{Init, Linear, VarBuilder};

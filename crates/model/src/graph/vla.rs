@@ -1,19 +1,19 @@
 //! `Vla`, the whole policy (paper §III-A / miniVLA): ViT + projector (+ proprio token) -> prefix
-//! embeddings, then a causal LM over `[prefix | text | BOA | action slots]` (`sequence.rs`) and a
+//! embeddings, then a causal LM over `[prefix | text | BOA | action slots]` (`crate::sequence`) and a
 //! 256-way action head. Training is cross-entropy on the chunk's K x 7 action tokens only.
 //! Inference is one forward pass with parallel decoding (OFT-style query slots), or greedy
 //! KV-cached decoding of the tokens one by one when autoregressive.
 
+use super::layers::{linear, INIT_STD};
+use super::lm::Lm;
+use super::vision::{Projector, VisionEncoder};
 use crate::batch::{action_rows, check_inputs, lm_input_ids, text_rows, Batch};
 use crate::config::VlaConfig;
 use crate::image::patchify;
-use crate::layers::{linear, INIT_STD};
-use crate::lm::Lm;
 use crate::ops::cross_entropy::{accuracy, argmax, cross_entropy};
 use crate::ops::with_f32;
 use crate::sequence::{ACTION_DIM, N_BINS, PROPRIO_DIM};
 use crate::threads::in_pool;
-use crate::vision::{Projector, VisionEncoder};
 use candle_core::{Device, Module, ModuleT, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 

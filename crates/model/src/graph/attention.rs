@@ -2,8 +2,8 @@
 //! ViT, which uses learned position embeddings). One fused `qkv_proj` [3D, D] feeds either the
 //! fused attention kernel or the composed reference path (`BlockConfig::fused_attention`).
 
-use crate::kv_cache::KvCache;
-use crate::layers::{linear, BlockConfig, INIT_STD};
+use super::kv_cache::KvCache;
+use super::layers::{linear, BlockConfig, INIT_STD};
 use crate::ops::attention::{composed_attention, fused_attention};
 use crate::ops::rope::RopeTable;
 use crate::ops::with_f32;
