@@ -5,6 +5,7 @@
 //! rules. Small on purpose: 64x64, fast render, one graft. Needs scripts/setup.sh.
 mod common;
 use common::venv;
+use data::analysis::phases::ApproachRule;
 use data::apa::{approach_end, CutRule};
 use data::format::{AttrValue, DatasetReader, Image};
 use data::task_set::DemoCount;
@@ -14,7 +15,6 @@ use sim::{Env, EnvOptions, LocalEnv, Reset};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
-use train::eval::phases::ApproachRule;
 
 const BOWL_TASK: &str = "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate";
 const CHEESE_TASK: &str = "put_the_cream_cheese_in_the_bowl";

@@ -7,12 +7,12 @@
 //! and holds its first step until the test has killed the worker under it and seen it dead.
 mod common;
 use common::venv;
+use data::analysis::groups::Grouping;
+use data::analysis::phases::ApproachRule;
 use sim::{Env, Observation};
 use std::path::{Path, PathBuf};
 use std::sync::{mpsc, Mutex};
 use std::time::Duration;
-use train::eval::groups::Grouping;
-use train::eval::phases::ApproachRule;
 use train::eval::plan::{Plan, StepLimit};
 use train::eval::policy::{EpisodePolicy, PolicySource, ZERO_ACTION};
 use train::eval::record::Manifest;

@@ -16,7 +16,7 @@
 //!   still ends near the object; drop otherwise.
 //!
 //! Every kept segment must end with the end effector near the object (the approach rule of the
-//! evaluation, `train::eval::phases::ApproachRule`, passed in as `near`).
+//! evaluation, `crate::analysis::phases::ApproachRule`, passed in as `near`).
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

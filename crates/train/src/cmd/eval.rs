@@ -18,8 +18,7 @@
 //! every step and executes ACT's temporal ensemble (`eval/chunking.rs`). The two are mutually
 //! exclusive, and the choice is part of `eval_config.json`.
 use crate::config::{Config, EvalSection};
-use crate::eval::groups::Grouping;
-use crate::eval::phases::ApproachRule;
+use crate::eval::groups;
 use crate::eval::plan::{parse_seeds, Plan, StepLimit};
 use crate::eval::policy::{ExpertSource, PolicySource, ZeroSource};
 use crate::eval::record::Manifest;
@@ -27,6 +26,8 @@ use crate::eval::runner::RunOptions;
 use crate::eval::vla_policy::instruction_mode;
 use crate::eval::{evaluate, EvalSettings};
 use anyhow::{bail, Context, Result};
+use data::analysis::groups::Grouping;
+use data::analysis::phases::ApproachRule;
 use data::task_set::parse_task_set;
 use sim::EnvOptions;
 use std::path::{Path, PathBuf};
@@ -160,7 +161,7 @@ pub fn run(a: Args) -> Result<()> {
         PolicyKind::Zero => Box::new(ZeroSource),
     };
     let grouping = match (&ckpt, &vla_run) {
-        (Some(dir), Some(run)) => Grouping::for_checkpoint(dir, run),
+        (Some(dir), Some(run)) => groups::for_checkpoint(dir, run),
         _ => Grouping::libero_core_lt(),
     };
     let env = EnvOptions { image_size: render_size, wrist: source.needs_wrist(), fast_render, ..Default::default() };

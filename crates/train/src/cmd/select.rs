@@ -13,8 +13,7 @@
 //! the highest mean success over tasks, ties to the later checkpoint (`eval/selection.rs`).
 //! Render mode and size and chunk execution follow each checkpoint like `vla eval`'s do.
 use crate::cmd::eval::defaults;
-use crate::eval::groups::Grouping;
-use crate::eval::phases::ApproachRule;
+use crate::eval::groups;
 use crate::eval::plan::{Plan, StepLimit};
 use crate::eval::policy::PolicySource;
 use crate::eval::record::{EpisodeLog, Manifest};
@@ -24,6 +23,7 @@ use crate::eval::vla_policy::instruction_mode;
 use crate::eval::{evaluate, EvalSettings};
 use crate::rundir::{ckpt_name, write_atomic, write_json, write_pointer};
 use anyhow::{bail, Context, Result};
+use data::analysis::phases::ApproachRule;
 use data::task_set::parse_task_set;
 use sim::EnvOptions;
 use std::path::{Path, PathBuf};
@@ -156,7 +156,7 @@ pub fn run(a: Args) -> Result<()> {
             manifest,
             retry_errors: a.retry_errors,
         };
-        let r = evaluate(&settings, &source, &Grouping::for_checkpoint(dir, &run))?;
+        let r = evaluate(&settings, &source, &groups::for_checkpoint(dir, &run))?;
         let records: Vec<_> = EpisodeLog::open(&out.join("episodes.jsonl"))?.records().into_values().collect();
         let row = CheckpointResult::from_summary(*step, &ckpt_name(*step), &r.summary, &records);
         println!(

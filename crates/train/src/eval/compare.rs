@@ -6,15 +6,15 @@
 //! (succ_ref − succ_exp) / succ_ref (Fig. 1).
 //!
 //! Zeros: a phase with no failures in either group would make Eq. 5 zero or infinite. Then that
-//! task's RR uses the Haldane–Anscombe correction of `stats::relative_risk` (+0.5 failures and
-//! +0.5 non-failures in both groups) and is marked `*`. A phase a group never reached (no
+//! task's RR uses the Haldane–Anscombe correction of `data::analysis::stats::relative_risk` (+0.5
+//! failures and +0.5 non-failures in both groups) and is marked `*`. A phase a group never reached (no
 //! execution trials because every rollout failed the approach) has no p at all: that task's RR
 //! is undefined (`-`) and Eq. 6 is taken over the tail tasks where it is defined, with the count
 //! reported. A degradation with a zero reference success rate is undefined and left out (`-`).
 //! Head and tail follow the exposed evaluation's groups (its training counts).
-use super::groups::Group;
-use super::stats::{geometric_mean, relative_risk, Phase, PhaseCounts, RelativeRisk};
 use super::summary::{pct, prob, EvalSummary, TaskSummary};
+use data::analysis::groups::Group;
+use data::analysis::stats::{geometric_mean, relative_risk, Phase, PhaseCounts, RelativeRisk};
 use serde::{Deserialize, Serialize};
 
 /// One evaluation's figures for a task.
@@ -225,11 +225,11 @@ impl Comparison {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::groups::Grouping;
     use crate::eval::plan::{Plan, StepLimit};
     use crate::eval::record::{EpisodeRecord, Manifest};
-    use crate::eval::stats::Outcome;
     use crate::eval::summary::summarize;
+    use data::analysis::groups::Grouping;
+    use data::analysis::stats::Outcome;
     use std::collections::BTreeMap;
 
     /// An evaluation of Core tasks 1, 4, 5 with given (n_appr, n_exec, n_succ) per task.

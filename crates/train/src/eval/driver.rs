@@ -2,13 +2,13 @@
 //! episodes already recorded, run the rest, and write the report — `eval.json` (everything, read
 //! by `vla compare`), `eval.md` (the table) and `success.png` (the bar chart).
 use super::error::{EvalError, Result};
-use super::groups::Grouping;
 use super::plan::Plan;
 use super::plot::{bar_chart, Bar};
 use super::policy::PolicySource;
 use super::record::{EpisodeLog, Manifest};
 use super::runner::{run_jobs, RunOptions, RunReport};
 use super::summary::{summarize, EvalSummary};
+use data::analysis::groups::Grouping;
 use std::path::Path;
 
 #[derive(Debug, Clone)]

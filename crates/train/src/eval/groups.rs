@@ -1,181 +1,67 @@
-//! Head and tail tasks of an evaluation (paper §III-B: the top 30% of tasks by training demo count
-//! form the head, the rest the tail).
+//! Head and tail tasks of an evaluated checkpoint: where its training demo counts come from. The
+//! grouping itself (top 30%, Core tasks by the LIBERO-Core-LT counts, paper §III-B) is
+//! `data::analysis::groups`.
 //!
-//! LIBERO-Core tasks are always grouped by the LIBERO-Core-LT counts: T1-T3 head, T4-T10 tail,
-//! for every run, as the paper's tables do (a FULL run's own counts would make T2, T5, T7 the
-//! head, and FULL vs LT would then compare different task groups). The training demo counts in
-//! the report still come from what the evaluated policy trained on: the run's
-//! `dataset_spec.json` (next to its checkpoints) when present, else the counts of the
-//! checkpoint's `run_config.toml` (`data.tasks` / `data.counts`). Runs on other tasks (e.g.
-//! pretraining) are grouped by their own counts. Scripted experts and the zero policy did not
-//! train and take the LIBERO-Core-LT counts. Evaluated tasks the policy never trained on are
-//! `other`.
+//! The counts are what the evaluated policy trained on: the run's `dataset_spec.json` (next to
+//! its checkpoints) when present, else the counts of the checkpoint's `run_config.toml`
+//! (`data.tasks` / `data.counts`), else, with a warning, the LIBERO-Core-LT counts. Scripted
+//! experts and the zero policy did not train and take the LIBERO-Core-LT counts
+//! (`Grouping::libero_core_lt`).
 use crate::config::Config;
-use data::construct::{split_head_tail, DatasetSpec, HEAD_FRACTION};
-use data::task_set::{parse_counts, parse_task_set, DemoCount};
-use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use data::analysis::groups::Grouping;
+use data::construct::DatasetSpec;
 use std::path::Path;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Group {
-    Head,
-    Tail,
-    Other,
+/// The grouping of a checkpoint: its own training counts, Core tasks regrouped by LIBERO-Core-LT.
+pub fn for_checkpoint(ckpt: &Path, run: &Config) -> Grouping {
+    own_counts(ckpt, run).with_core_lt_groups()
 }
 
-impl Group {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Head => "head",
-            Self::Tail => "tail",
-            Self::Other => "other",
-        }
-    }
-}
-
-/// Training demo count and group of every task the policy trained on.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Grouping {
-    /// Where the counts came from (for the report).
-    pub source: String,
-    /// Task id → (training demos, group).
-    pub tasks: BTreeMap<String, (usize, Group)>,
-}
-
-impl Grouping {
-    /// Head = top 30% of `counts` (ties by list order), like the dataset construction.
-    pub fn from_counts(counts: &[(String, usize)], source: impl Into<String>) -> Self {
-        let n: Vec<usize> = counts.iter().map(|c| c.1).collect();
-        let ht = split_head_tail(&n, HEAD_FRACTION);
-        let tasks = counts
-            .iter()
-            .enumerate()
-            .map(|(i, (id, c))| (id.clone(), (*c, if ht.head.contains(&i) { Group::Head } else { Group::Tail })))
-            .collect();
-        Self { source: source.into(), tasks }
-    }
-
-    /// LIBERO-Core-LT (paper Table 1): tasks 1-3 head, 4-10 tail.
-    pub fn libero_core_lt() -> Self {
-        let counts: Vec<(String, usize)> = data::tasks::CORE_TASKS.iter().map(|c| (c.task.id(), c.lt)).collect();
-        Self::from_counts(&counts, "LIBERO-Core-LT counts (paper Table 1)")
-    }
-
-    /// A run's saved selection, with the head flags it was built with.
-    pub fn from_spec(spec: &DatasetSpec, source: impl Into<String>) -> Self {
-        let tasks = spec
-            .tasks
-            .iter()
-            .map(|t| (t.task.clone(), (t.demos.len(), if t.head { Group::Head } else { Group::Tail })))
-            .collect();
-        Self { source: source.into(), tasks }
-    }
-
-    /// The grouping of a checkpoint (see the module docs).
-    pub fn for_checkpoint(ckpt: &Path, run: &Config) -> Self {
-        Self::own_counts(ckpt, run).with_core_lt_groups()
-    }
-
-    /// Core tasks regrouped by the LIBERO-Core-LT counts (T1-T3 head), their demo counts kept;
-    /// unchanged when any trained task is not a Core task.
-    pub fn with_core_lt_groups(mut self) -> Self {
-        let lt = Self::libero_core_lt();
-        if self.tasks.is_empty() || !self.tasks.keys().all(|id| lt.tasks.contains_key(id)) {
-            return self;
-        }
-        for (id, (_, g)) in self.tasks.iter_mut() {
-            *g = lt.group(id);
-        }
-        self.source = format!(
-            "the LIBERO-Core-LT counts (T1-T3 head, as in the paper, for every Core run); demos from {}",
-            self.source
-        );
-        self
-    }
-
-    /// The grouping by the run's own training counts.
-    fn own_counts(ckpt: &Path, run: &Config) -> Self {
-        if let Some(run_dir) = ckpt.parent() {
-            let p = run_dir.join("dataset_spec.json");
-            if p.is_file() {
-                match DatasetSpec::load(&p) {
-                    Ok(spec) => return Self::from_spec(&spec, p.display().to_string()),
-                    Err(e) => tracing::warn!("{}: {e}; taking the counts from the run config", p.display()),
-                }
+/// The grouping by the run's own training counts.
+fn own_counts(ckpt: &Path, run: &Config) -> Grouping {
+    if let Some(run_dir) = ckpt.parent() {
+        let p = run_dir.join("dataset_spec.json");
+        if p.is_file() {
+            match DatasetSpec::load(&p) {
+                Ok(spec) => return Grouping::from_spec(&spec, p.display().to_string()),
+                Err(e) => tracing::warn!("{}: {e}; taking the counts from the run config", p.display()),
             }
         }
-        let from_config = || -> Option<Self> {
-            let tasks = parse_task_set(&run.data.tasks).ok()?;
-            let counts = parse_counts(&run.data.counts, &tasks).ok()?;
-            let mut list = Vec::new();
-            for (t, c) in tasks.iter().zip(counts) {
-                match c {
-                    DemoCount::Exactly(n) => list.push((t.id(), n)),
-                    DemoCount::All => return None,
-                }
-            }
-            Some(Self::from_counts(
-                &list,
-                format!("run config data.tasks = {:?}, data.counts = {:?}", run.data.tasks, run.data.counts),
-            ))
-        };
-        from_config().unwrap_or_else(|| {
-            tracing::warn!("the checkpoint's training counts are unknown (no dataset_spec.json, data.counts = {:?}); head/tail follow the LIBERO-Core-LT counts", run.data.counts);
-            Self::libero_core_lt()
-        })
     }
-
-    pub fn group(&self, task_id: &str) -> Group {
-        self.tasks.get(task_id).map(|t| t.1).unwrap_or(Group::Other)
-    }
-
-    pub fn count(&self, task_id: &str) -> Option<usize> {
-        self.tasks.get(task_id).map(|t| t.0)
-    }
+    Grouping::from_task_set(&run.data.tasks, &run.data.counts).unwrap_or_else(|| {
+        tracing::warn!("the checkpoint's training counts are unknown (no dataset_spec.json, data.counts = {:?}); head/tail follow the LIBERO-Core-LT counts", run.data.counts);
+        Grouping::libero_core_lt()
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use data::analysis::groups::Group;
 
-    #[test]
-    fn lt_head_is_tasks_1_to_3() {
-        let g = Grouping::libero_core_lt();
-        for c in &data::tasks::CORE_TASKS {
-            let want = if c.index <= 3 { Group::Head } else { Group::Tail };
-            assert_eq!(g.group(&c.task.id()), want, "task {}", c.index);
-            assert_eq!(g.count(&c.task.id()), Some(c.lt));
-        }
-        assert_eq!(g.group("libero_object/pick_up_the_milk_and_place_it_in_the_basket"), Group::Other);
+    /// The grouping of a checkpoint with no run directory, trained on `tasks` x `counts`.
+    fn grouping_of(tasks: &str, counts: &str) -> Grouping {
+        let mut c = Config::default();
+        c.data.tasks = tasks.into();
+        c.data.counts = counts.into();
+        for_checkpoint(Path::new("/nonexistent/ckpt-1"), &c)
     }
 
     #[test]
     fn core_runs_are_grouped_by_the_lt_counts_whatever_they_trained_on() {
         // FULL counts would make T2, T5, T7 (47 demos each) the head; the report keeps T1-T3.
-        let mut c = Config::default();
-        c.data.tasks = "core".into();
-        c.data.counts = "full".into();
-        let g = Grouping::for_checkpoint(Path::new("/nonexistent/ckpt-1"), &c);
+        let g = grouping_of("core", "full");
         for core in &data::tasks::CORE_TASKS {
             let want = if core.index <= 3 { Group::Head } else { Group::Tail };
             assert_eq!(g.group(&core.task.id()), want, "task {}", core.index);
             assert_eq!(g.count(&core.task.id()), Some(core.full));
         }
         assert!(g.source.contains("LIBERO-Core-LT"), "{}", g.source);
-        // Non-Core runs keep their own split.
-        let own =
-            Grouping::from_counts(&[("a/x".to_string(), 9), ("a/y".to_string(), 1)], "test").with_core_lt_groups();
-        assert_eq!(own.group("a/x"), Group::Head);
     }
 
     #[test]
     fn counts_from_a_run_config() {
-        let mut c = Config::default();
-        c.data.tasks = "core:4,5,6".into();
-        c.data.counts = "3,9,1".into();
-        let g = Grouping::for_checkpoint(Path::new("/nonexistent/ckpt-1"), &c);
+        let g = grouping_of("core:4,5,6", "3,9,1");
         let t = |i: usize| data::tasks::CORE_TASKS[i - 1].task.id();
         // Core tasks: grouped by the LT counts (all three are tail), counts from the config.
         assert_eq!(g.group(&t(5)), Group::Tail);
@@ -183,5 +69,10 @@ mod tests {
         assert_eq!(g.count(&t(5)), Some(9));
         assert_eq!(g.count(&t(6)), Some(1));
         assert_eq!(g.group(&t(1)), Group::Other);
+    }
+
+    #[test]
+    fn unknown_counts_fall_back_to_the_lt_counts() {
+        assert_eq!(grouping_of("core", "all").tasks, Grouping::libero_core_lt().tasks);
     }
 }

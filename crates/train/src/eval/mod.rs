@@ -3,9 +3,11 @@
 //! - [`plan`]: which episodes run (official init states by a seeded permutation, step limits).
 //! - [`policy`], [`vla_policy`]: what acts — the trained VLA, the scripted experts, zero actions.
 //! - [`chunking`]: how the VLA's predicted action chunks are executed (horizon H, or ACT ensembling).
-//! - [`rollout`]: one episode under the LIBERO protocol, with the [`phases`] approach tracker.
+//! - [`rollout`]: one episode under the LIBERO protocol, with the approach tracker of
+//!   `data::analysis::phases`.
 //! - [`runner`]: episodes in parallel simulator worker processes, resumable via [`record`].
-//! - [`summary`], [`groups`], [`stats`]: per-task and head/tail figures (Eq. 3-4, Wilson CIs).
+//! - [`summary`]: per-task and head/tail figures (Eq. 3-4, Wilson CIs) by the pure statistics of
+//!   `data::analysis::stats`; [`groups`]: where an evaluated checkpoint's head/tail counts come from.
 //! - [`compare`]: relative risk per phase (Eq. 5) and its geometric mean (Eq. 6), Fig. 1.
 //! - [`plot`], [`grouped`], [`video`]: PNG bar charts (one or several series per task) and GIF rollouts.
 //! - [`driver`]: one evaluation end to end on an output directory (what `vla eval` runs).
@@ -16,7 +18,6 @@ pub mod driver;
 pub mod error;
 pub mod grouped;
 pub mod groups;
-pub mod phases;
 pub mod plan;
 pub mod plot;
 pub mod policy;
@@ -24,7 +25,6 @@ pub mod record;
 pub mod rollout;
 pub mod runner;
 pub mod selection;
-pub mod stats;
 pub mod summary;
 pub mod video;
 pub mod vla_policy;

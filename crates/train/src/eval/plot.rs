@@ -7,7 +7,7 @@
 //! from the system (`VLA_FONT`, else DejaVu Sans from Debian's `fonts-dejavu-core`, which
 //! scripts/setup.sh installs). Without a font the bars are still drawn, without any text.
 use super::error::{EvalError, Result};
-use super::groups::Group;
+use data::analysis::groups::Group;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};

@@ -10,7 +10,7 @@
 use super::chunking::Execution;
 use super::error::{EvalError, Result};
 use super::plan::EpisodeKey;
-use super::stats::Outcome;
+use data::analysis::stats::Outcome;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -33,7 +33,7 @@ pub struct EpisodeRecord {
     /// Policy steps taken (settle steps excluded).
     pub steps: usize,
     pub max_steps: usize,
-    /// The approach rule (`phases.rs`) fired at some step.
+    /// The approach rule (`data::analysis::phases`) fired at some step.
     pub approach_reached: bool,
     /// Step after which it fired (0 = already at the start).
     pub approach_step: Option<usize>,
@@ -159,7 +159,7 @@ pub struct Manifest {
     pub render_size: usize,
     pub fast_render: bool,
     pub settle_steps: usize,
-    pub approach_rule: super::phases::ApproachRule,
+    pub approach_rule: data::analysis::phases::ApproachRule,
     /// How the VLA's action chunks are executed (K, and H or the ensembling decay); `None` for
     /// the scripted policies. Manifests written before chunks existed lack it: for a VLA they
     /// executed one action per query of a K = 1 model, [`Execution::single_step`].

@@ -7,11 +7,11 @@
 //! Every step the end-effector position and the primary object's pose feed the
 //! [`ApproachTracker`], which splits a failure into the paper's two phases (§III-D).
 use super::error::{EvalError, Result};
-use super::phases::{ApproachRule, ApproachTracker};
 use super::plan::{layout_seed, MAX_LAYOUT_ATTEMPTS};
 use super::policy::EpisodePolicy;
-use super::stats::Outcome;
 use crate::layouts::{distance_to_official, object_xy, Layout, OFFICIAL_TOLERANCE_M};
+use data::analysis::phases::{ApproachRule, ApproachTracker};
+use data::analysis::stats::Outcome;
 use sim::Observation;
 use sim::{Env, Frames, Reset};
 use std::time::Instant;

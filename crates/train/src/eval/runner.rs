@@ -10,7 +10,6 @@
 //! fresh one is spawned for the next episode. Every record is appended to `episodes.jsonl` as
 //! soon as the episode ends, so a killed run resumes where it stopped.
 use super::error::{EvalError, Result};
-use super::phases::ApproachRule;
 use super::plan::Start;
 use super::plan::{EpisodeKey, Job, Plan};
 use super::policy::PolicySource;
@@ -18,6 +17,7 @@ use super::record::{EpisodeLog, EpisodeRecord};
 use super::rollout::{run_rollout, Rollout, RolloutSpec, StartSpec};
 use super::video::{video_name, write_gif, FRAME_STRIDE};
 use crate::layouts::{official_layouts, Layout};
+use data::analysis::phases::ApproachRule;
 use indicatif::{ProgressBar, ProgressStyle};
 use sim::{Env, EnvOptions, RemoteEnv};
 use std::collections::{HashSet, VecDeque};

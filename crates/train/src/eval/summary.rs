@@ -5,11 +5,11 @@
 //! with a ± over seeds of the per-seed group means. Results are never silently partial: the
 //! report counts planned, ran (finished, with an outcome), failed (an error stopped the episode)
 //! and missing (no record at all) episodes.
-use super::groups::{Group, Grouping};
 use super::plan::{EpisodeKey, Plan};
 use super::record::{EpisodeRecord, Manifest};
 use super::runner::RunReport;
-use super::stats::{mean_std, wilson_95, PhaseCounts};
+use data::analysis::groups::{Group, Grouping};
+use data::analysis::stats::{mean_std, wilson_95, PhaseCounts};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -419,7 +419,7 @@ impl EvalSummary {
 mod tests {
     use super::*;
     use crate::eval::plan::StepLimit;
-    use crate::eval::stats::Outcome;
+    use data::analysis::stats::Outcome;
 
     fn rec(plan: &Plan, j: &crate::eval::plan::Job, o: Option<Outcome>) -> EpisodeRecord {
         EpisodeRecord {

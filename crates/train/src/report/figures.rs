@@ -7,9 +7,9 @@ use super::paper;
 use super::{pooled, rate_ci, Runs, Section};
 use crate::eval::compare::compare;
 use crate::eval::grouped::{Grouped, Series};
-use crate::eval::groups::Group;
-use crate::eval::stats::{difference_95, log_normal_95, risk_ratio, wilson_95, PhaseCounts};
 use crate::eval::summary::EvalSummary;
+use data::analysis::groups::Group;
+use data::analysis::stats::{difference_95, log_normal_95, risk_ratio, wilson_95, PhaseCounts};
 
 /// (label, group) rows: head, tail, all.
 pub const GROUPS: [(&str, Option<Group>); 3] =

@@ -20,10 +20,10 @@ pub mod timings;
 pub mod verdict;
 
 use crate::eval::grouped::Grouped;
-use crate::eval::groups::Group;
-use crate::eval::stats::{wilson_95, PhaseCounts};
 use crate::eval::summary::EvalSummary;
 use crate::eval::EvalError;
+use data::analysis::groups::Group;
+use data::analysis::stats::{wilson_95, PhaseCounts};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 

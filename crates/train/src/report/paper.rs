@@ -5,7 +5,7 @@
 //! - Table 3 (`tab:fullvslt`, §III-D): per-task p_appr, p_exec and success (%) with the table's
 //!   `±` values, FULL and LT. The head rows print `-` for p_appr and p_exec (`None` here). The
 //!   printed p_exec column is n_exec / N (p_appr + p_exec = 1 − success in every tail row; see
-//!   `eval::stats` tests), not Eq. 4's conditional form.
+//!   `data::analysis::stats` tests), not Eq. 4's conditional form.
 //! - §III-D text: RR_appr = 400.89 %, RR_exec = 164.34 % (Eq. 6 over T4–T10).
 //! - Table 1 (`tab:appendix_tasks`): the FULL / LT demo counts are `data::tasks::CORE_TASKS`,
 //!   which the dataset construction already uses; Fig. 2 plots exactly these.
@@ -115,7 +115,7 @@ pub fn group_degradation_pct(range: std::ops::Range<usize>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::stats::geometric_mean;
+    use data::analysis::stats::geometric_mean;
 
     #[test]
     fn transcription_reproduces_the_papers_own_summaries() {

@@ -2,15 +2,15 @@
 //! p_appr (Eq. 3), p_exec both as Eq. 4's n_exec / (n_exec + n_succ) and as the n_exec / N the
 //! paper prints, and the success rate ± over seeds, each beside the paper's value; then the
 //! relative risk of each phase per tail task (Eq. 5) with Katz 95% intervals and its geometric
-//! mean over the tail (Eq. 6) with the interval of `stats::geometric_mean_95`, beside the
-//! paper's 400.89 % and 164.34 %. The RRs are `eval::compare`'s, and the section ends with the
-//! `vla compare` table itself.
+//! mean over the tail (Eq. 6) with the interval of `data::analysis::stats::geometric_mean_95`,
+//! beside the paper's 400.89 % and 164.34 %. The RRs are `eval::compare`'s, and the section ends
+//! with the `vla compare` table itself.
 use super::paper::{self, Table3Cell, TABLE3_FULL, TABLE3_LT};
 use super::{Runs, Section};
 use crate::eval::compare::{compare, CompareRow, Comparison};
-use crate::eval::groups::Group;
-use crate::eval::stats::{geometric_mean_95, log_normal_95, phase_counts, risk_ratio, Phase};
 use crate::eval::summary::{pct, prob, EvalSummary, TaskSummary};
+use data::analysis::groups::Group;
+use data::analysis::stats::{geometric_mean_95, log_normal_95, phase_counts, risk_ratio, Phase};
 
 /// A Table 3 row: what identifies the task in the evaluations and in the paper.
 struct Row {

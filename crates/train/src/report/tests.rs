@@ -3,11 +3,11 @@
 //! verdicts must follow the intervals, and missing runs must stay missing.
 use super::*;
 use crate::eval::compare::compare;
-use crate::eval::groups::Grouping;
 use crate::eval::plan::{Plan, StepLimit};
 use crate::eval::record::{EpisodeRecord, Manifest};
-use crate::eval::stats::{Outcome, Phase};
 use crate::eval::summary::summarize;
+use data::analysis::groups::Grouping;
+use data::analysis::stats::{Outcome, Phase};
 use std::collections::BTreeMap;
 
 /// Paper Table 3 as (n_appr, n_exec, n_succ) of 90 rollouts (p × 90, rounded; the head rows

@@ -18,8 +18,8 @@ use super::figures::degradation;
 use super::table3::gm_ci;
 use super::{pooled, Runs, Section};
 use crate::eval::compare::compare;
-use crate::eval::groups::Group;
-use crate::eval::stats::{difference_95, Phase};
+use data::analysis::groups::Group;
+use data::analysis::stats::{difference_95, Phase};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Verdict {

@@ -3,8 +3,8 @@
 //! rollout under both disturbance rules, and turn it into an augmented demo when the configured
 //! rule keeps it.
 use super::plan::Segment;
-use crate::eval::phases::ApproachRule;
 use anyhow::{Context, Result};
+use data::analysis::phases::ApproachRule;
 use data::apa::{earliest, first_deviation, first_disturbance, judge, DisturbanceRule, Verdict};
 use data::format::{AttrValue, DatasetHeader, DatasetReader, Demo, Image, ImageConvention};
 use serde::{Deserialize, Serialize};
