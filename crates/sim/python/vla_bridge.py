@@ -305,6 +305,28 @@ class Bridge:
         sid = e.sim.model.site_name2id(name)
         return np.array(e.sim.model.site_size[sid])
 
+    def object_extent(self, name):
+        """Axis-aligned box around an object's collision geoms at its current pose, as offsets
+        (lo, hi) from the object's origin along the world axes, in metres. Geoms are those of the
+        object's body subtree; one with no collision geom falls back to every geom."""
+        e = self.env.env
+        if name not in e.obj_body_id:
+            raise KeyError(f"no object or fixture named {name!r}; known: {', '.join(e.obj_body_id)}")
+        m, d = e.sim.model, e.sim.data
+        ids = self.segmentation_ids(name)
+        coll = [g for g in ids if m.geom_contype[g] or m.geom_conaffinity[g]] or ids
+        if not coll:
+            raise KeyError(f"object {name!r} has no geoms")
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        aabb = m._model.geom_aabb if hasattr(m, "_model") else m.geom_aabb
+        for g in coll:
+            rot = np.array(d.geom_xmat[g]).reshape(3, 3)
+            centre = np.array(d.geom_xpos[g]) + rot @ aabb[g][:3]
+            half = np.abs(rot) @ aabb[g][3:]
+            lo, hi = np.minimum(lo, centre - half), np.maximum(hi, centre + half)
+        origin = np.array(d.body_xpos[e.obj_body_id[name]])
+        return lo - origin, hi - origin
+
     def model_xml(self):
         return self.env.env.sim.model.get_xml()
 

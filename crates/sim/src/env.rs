@@ -3,8 +3,8 @@
 //! this process, and `RemoteEnv` (worker.rs) with a `vla sim-worker` subprocess.
 use crate::error::{Result, SimError};
 use crate::obs::{
-    validate_action, EnvOptions, Frames, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout, SceneObject,
-    StepOutput, TaskInfo,
+    validate_action, EnvOptions, Extent, Frames, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout,
+    SceneObject, StepOutput, TaskInfo,
 };
 use crate::python::{ctx, with_bridge};
 use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
@@ -34,6 +34,8 @@ pub trait Env: Send {
     fn object_pose(&mut self, name: &str) -> Result<Pose>;
     /// Half-size of a region site (x, y, z).
     fn region_half_size(&mut self, name: &str) -> Result<[f64; 3]>;
+    /// The box around an object's collision geoms at its current pose, relative to its origin.
+    fn object_extent(&mut self, name: &str) -> Result<Extent>;
     /// The flattened MuJoCo state `[time, qpos, qvel]`.
     fn get_state(&mut self) -> Result<Vec<f64>>;
     fn set_state(&mut self, state: &[f64]) -> Result<Observation>;
@@ -219,6 +221,15 @@ impl Env for LocalEnv {
             let a: PyReadonlyArray1<f64> = o.call_method1("region_half_size", (name,))?.extract()?;
             let s = a.as_slice()?;
             Ok([s[0], *s.get(1).unwrap_or(&0.0), *s.get(2).unwrap_or(&0.0)])
+        })
+    }
+
+    fn object_extent(&mut self, name: &str) -> Result<Extent> {
+        self.call("object_extent", |o| {
+            let (lo, hi): (PyReadonlyArray1<f64>, PyReadonlyArray1<f64>) =
+                o.call_method1("object_extent", (name,))?.extract()?;
+            let (lo, hi) = (lo.as_slice()?, hi.as_slice()?);
+            Ok(Extent { lo: [lo[0], lo[1], lo[2]], hi: [hi[0], hi[1], hi[2]] })
         })
     }
 

@@ -17,6 +17,7 @@ pub mod worker;
 pub use env::{list_tasks, Env, LocalEnv};
 pub use error::{Result, SimError};
 pub use obs::{
-    EnvOptions, Frames, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout, SceneObject, StepOutput, TaskInfo,
+    EnvOptions, Extent, Frames, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout, SceneObject, StepOutput,
+    TaskInfo,
 };
 pub use worker::{serve_stdio, RemoteEnv};

@@ -108,6 +108,15 @@ pub struct Pose {
     pub quat_wxyz: [f64; 4],
 }
 
+/// An axis-aligned box around an object's collision geoms, as offsets from its origin along the
+/// world axes (m), measured at the object's pose when asked ([`crate::Env::object_extent`]). The
+/// approach-phase rule (`data::analysis::phases::ObjectBox`) measures distances to it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Extent {
+    pub lo: [f64; 3],
+    pub hi: [f64; 3],
+}
+
 /// MuJoCo joint types, as `mjtJoint` numbers them.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 pub enum JointKind {

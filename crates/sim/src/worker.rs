@@ -7,7 +7,7 @@
 //! the timeout kills the worker instead of hanging.
 use crate::env::{Env, LocalEnv};
 use crate::error::{Result, SimError};
-use crate::obs::{EnvOptions, Frames, Observation, Pose, Reset, SceneLayout, StepOutput, TaskInfo};
+use crate::obs::{EnvOptions, Extent, Frames, Observation, Pose, Reset, SceneLayout, StepOutput, TaskInfo};
 use serde::{Deserialize, Serialize};
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
@@ -28,6 +28,7 @@ enum Request {
     CheckSuccess,
     ObjectPose(String),
     RegionHalfSize(String),
+    ObjectExtent(String),
     GetState,
     SetState(Vec<f64>, Frames),
     InitStates,
@@ -50,6 +51,7 @@ enum Response {
     Bool(bool),
     Pose(Pose),
     Vec3([f64; 3]),
+    Extent(Extent),
     State(Vec<f64>),
     States(Vec<Vec<f64>>),
     Text(String),
@@ -165,6 +167,7 @@ fn handle(env: &mut Option<LocalEnv>, req: Request) -> Result<Response> {
         Request::CheckSuccess => Response::Bool(e.check_success()?),
         Request::ObjectPose(n) => Response::Pose(e.object_pose(&n)?),
         Request::RegionHalfSize(n) => Response::Vec3(e.region_half_size(&n)?),
+        Request::ObjectExtent(n) => Response::Extent(e.object_extent(&n)?),
         Request::GetState => Response::State(e.get_state()?),
         Request::SetState(s, f) => Response::Obs(e.set_state_with(&s, f)?),
         Request::InitStates => Response::States(e.init_states()?),
@@ -369,6 +372,12 @@ impl Env for RemoteEnv {
     fn region_half_size(&mut self, name: &str) -> Result<[f64; 3]> {
         match self.request(&Request::RegionHalfSize(name.into()))? {
             (Response::Vec3(v), _) => Ok(v),
+            (r, _) => Err(self.unexpected(r)),
+        }
+    }
+    fn object_extent(&mut self, name: &str) -> Result<Extent> {
+        match self.request(&Request::ObjectExtent(name.into()))? {
+            (Response::Extent(x), _) => Ok(x),
             (r, _) => Err(self.unexpected(r)),
         }
     }

@@ -47,7 +47,7 @@ fn raw_frame_flipped(img: &[u8], size: usize) -> Vec<u8> {
 
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
-fn libero_core_tasks_open_reset_and_step() {
+fn libero_core_tasks_open_reset_step_and_measure_the_primary_object() {
     for (suite, task) in CORE {
         let mut env = LocalEnv::open(suite, task, &fast()).unwrap_or_else(|e| panic!("{suite}/{task}: {e}"));
         assert_eq!(env.info().num_init_states, 50, "{task}");
@@ -70,6 +70,20 @@ fn libero_core_tasks_open_reset_and_step() {
         assert!(ftop > fbottom, "{task}: flip check inconsistent");
         assert!(!env.check_success().unwrap(), "{task}: success after no-ops");
         assert_eq!(env.get_state().unwrap().len(), env.init_states().unwrap()[0].len());
+        // The primary object's collision box (the approach rule's vicinity): around its origin
+        // horizontally, 1-20 cm tall, and the objects' known sizes.
+        let obj = env.info().primary_object().unwrap_or_default().to_string();
+        let x = env.object_extent(&obj).unwrap();
+        let size: Vec<f64> = (0..3).map(|i| x.hi[i] - x.lo[i]).collect();
+        assert!((0..2).all(|i| x.lo[i] < 0.0 && x.hi[i] > 0.0), "{task}: {obj} box {x:?}");
+        assert!(size.iter().all(|s| (0.01..0.2).contains(s)), "{task}: {obj} box {x:?}");
+        match obj.as_str() {
+            "cream_cheese_1" => assert!(size[2] < 0.03, "{x:?}"),
+            "wine_bottle_1" => assert!(size[2] > 0.12 && size[0] < 0.06, "{x:?}"),
+            "akita_black_bowl_1" => assert!(size[0] > 0.09 && size[2] < 0.07, "{x:?}"),
+            _ => {}
+        }
+        assert!(env.object_extent("no_such_object").is_err());
     }
 }
 

@@ -15,6 +15,7 @@ use sim::{Env, EnvOptions, LocalEnv, Reset};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
+use train::eval::rollout::object_box;
 
 const BOWL_TASK: &str = "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate";
 const CHEESE_TASK: &str = "put_the_cream_cheese_in_the_bowl";
@@ -93,8 +94,9 @@ fn step1_segments_of_expert_demos_end_at_the_object() {
                 "{task} demo {i}: approach {end} of {} steps ends {dxy:.3} m beside, {dz:+.3} m above {object}",
                 actions.len()
             );
+            let bx = object_box(env.object_extent(object).unwrap());
             assert!(
-                ApproachRule::default().near(obs.ee_pos, obj),
+                ApproachRule::default().near(obs.ee_pos, obj, &bx),
                 "{task} demo {i}: the cut at {end} is {dxy:.3} m / {dz:+.3} m from {object}"
             );
             assert!(dxy < 0.07 && (-0.05..0.2).contains(&dz));
@@ -207,8 +209,9 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
     let bowl = head.object_pose("akita_black_bowl_1").unwrap().pos;
     assert!(dist_xy(cheese, bowl) < 1e-6, "cheese at {cheese:?}, the source's bowl at {bowl:?}");
     let last = graft.ee_states[n - 1];
+    let bx = object_box(env.object_extent("cream_cheese_1").unwrap());
     assert!(
-        ApproachRule::default().near([last[0], last[1], last[2]], cheese),
+        ApproachRule::default().near([last[0], last[1], last[2]], cheese, &bx),
         "the grafted demo does not end near the cheese"
     );
 

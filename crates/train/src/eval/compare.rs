@@ -258,6 +258,8 @@ mod tests {
                 max_steps: 350,
                 approach_reached: o != Outcome::ApproachFailed,
                 approach_step: (o != Outcome::ApproachFailed).then_some(1),
+                approach_closest_m: None,
+                object_moved_step: None,
                 grasp_step: None,
                 outcome: Some(o),
                 error: None,

@@ -25,6 +25,7 @@ pub mod record;
 pub mod rollout;
 pub mod runner;
 pub mod selection;
+pub mod sensitivity;
 pub mod summary;
 pub mod video;
 pub mod vla_policy;

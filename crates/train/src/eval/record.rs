@@ -37,6 +37,14 @@ pub struct EpisodeRecord {
     pub approach_reached: bool,
     /// Step after which it fired (0 = already at the start).
     pub approach_step: Option<usize>,
+    /// The gripper's smallest distance (m, 0.1 mm) to the primary object's collision box while
+    /// the object stood still; with `object_moved_step`, the approach outcome under any margin
+    /// (`data::analysis::phases::reached_with_margin`). Absent in records before 2026-12-18.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub approach_closest_m: Option<f64>,
+    /// The step the primary object first stood more than the rule's displacement from its start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object_moved_step: Option<usize>,
     /// Scripted experts only: the step the gripper was first commanded to close.
     pub grasp_step: Option<usize>,
     /// Phase outcome; `None` when the episode failed to run.
@@ -239,6 +247,8 @@ mod tests {
             max_steps: 350,
             approach_reached: success,
             approach_step: success.then_some(3),
+            approach_closest_m: None,
+            object_moved_step: None,
             grasp_step: None,
             outcome: Some(if success { Outcome::Success } else { Outcome::ApproachFailed }),
             error: None,

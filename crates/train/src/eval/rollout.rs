@@ -10,7 +10,7 @@ use super::error::{EvalError, Result};
 use super::plan::{layout_seed, MAX_LAYOUT_ATTEMPTS};
 use super::policy::EpisodePolicy;
 use crate::layouts::{distance_to_official, object_xy, Layout, OFFICIAL_TOLERANCE_M};
-use data::analysis::phases::{ApproachRule, ApproachTracker};
+use data::analysis::phases::{ApproachRule, ApproachTracker, ObjectBox};
 use data::analysis::stats::Outcome;
 use sim::Observation;
 use sim::{Env, Frames, Reset};
@@ -22,6 +22,11 @@ pub struct Rollout {
     pub success: bool,
     pub steps: usize,
     pub approach_step: Option<usize>,
+    /// The gripper's smallest distance (m) to the primary object's box while it stood still
+    /// (`ApproachTracker::closest`), and the step it first moved: the approach outcome under any
+    /// other margin.
+    pub approach_closest_m: Option<f64>,
+    pub object_moved_step: Option<usize>,
     pub grasp_step: Option<usize>,
     /// Time inside the policy, every step (forward passes plus the steps served from a chunk).
     pub policy_s: f64,
@@ -103,7 +108,8 @@ pub fn run_rollout(env: &mut dyn Env, policy: &mut dyn EpisodePolicy, spec: &Rol
     let frames = |p: &dyn EpisodePolicy| Frames::when(film || p.needs_frames());
     let (mut obs, layout_seed) = reset_to(env, &spec.start, frames(policy))?;
     r.layout_seed = layout_seed;
-    let mut tracker = ApproachTracker::new(spec.rule);
+    let bx = object_box(env.object_extent(spec.primary)?);
+    let mut tracker = ApproachTracker::new(spec.rule, bx);
     let start = env.object_pose(spec.primary)?;
     tracker.update(0, obs.ee_pos, start.pos);
     if spec.frame_stride > 0 {
@@ -131,9 +137,16 @@ pub fn run_rollout(env: &mut dyn Env, policy: &mut dyn EpisodePolicy, spec: &Rol
         }
     }
     r.approach_step = tracker.reached_at();
+    r.approach_closest_m = Some(tracker.closest()).filter(|d| d.is_finite());
+    r.object_moved_step = tracker.moved_at();
     r.grasp_step = policy.grasp_step();
     r.queries = policy.queries();
     Ok(r)
+}
+
+/// The simulator's box around an object, as the approach rule takes it.
+pub fn object_box(e: sim::Extent) -> ObjectBox {
+    ObjectBox { lo: e.lo, hi: e.hi }
 }
 
 #[cfg(test)]

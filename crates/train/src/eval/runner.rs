@@ -174,6 +174,8 @@ fn worker(sh: &Shared<'_>, id: usize) -> Result<()> {
             max_steps: job.max_steps,
             approach_reached: false,
             approach_step: None,
+            approach_closest_m: None,
+            object_moved_step: None,
             grasp_step: None,
             outcome: None,
             error: None,
@@ -190,6 +192,8 @@ fn worker(sh: &Shared<'_>, id: usize) -> Result<()> {
                 rec.steps = r.steps;
                 rec.approach_reached = r.approach_step.is_some();
                 rec.approach_step = r.approach_step;
+                rec.approach_closest_m = r.approach_closest_m.map(|d| (d * 1e4).round() / 1e4);
+                rec.object_moved_step = r.object_moved_step;
                 rec.grasp_step = r.grasp_step;
                 rec.outcome = Some(r.outcome());
                 rec.policy_s = r.policy_s;

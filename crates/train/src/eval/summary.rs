@@ -8,6 +8,7 @@
 use super::plan::{EpisodeKey, Plan};
 use super::record::{EpisodeRecord, Manifest};
 use super::runner::RunReport;
+use super::sensitivity::{self, MarginSplit};
 use data::analysis::groups::{Group, Grouping};
 use data::analysis::stats::{mean_std, wilson_95, PhaseCounts};
 use serde::{Deserialize, Serialize};
@@ -104,6 +105,10 @@ pub struct EvalSummary {
     pub timing: Timing,
     /// What the last `vla eval` invocation itself ran.
     pub last_run: Option<RunReport>,
+    /// p_appr / p_exec per group at other approach margins (`eval::sensitivity`); empty for
+    /// records written before the distance was recorded.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub approach_sensitivity: Vec<MarginSplit>,
 }
 
 fn mean(xs: &[f64]) -> Option<f64> {
@@ -285,6 +290,8 @@ pub fn summarize(
         })
         .collect();
     let groups = ["head", "tail", "overall"].into_iter().map(|g| group_summary(plan, &tasks, g)).collect();
+    let task_groups: Vec<&str> = tasks.iter().map(|t| t.group.as_str()).collect();
+    let approach_sensitivity = sensitivity::sensitivity(plan, records, &task_groups);
     let timing = time.timing(run.as_ref());
     EvalSummary {
         version: SUMMARY_VERSION,
@@ -301,6 +308,7 @@ pub fn summarize(
         groups,
         timing,
         last_run: run,
+        approach_sensitivity,
     }
 }
 
@@ -411,6 +419,7 @@ impl EvalSummary {
             f(self.timing.env_ms_per_step, "ms"),
             f(self.timing.steps_per_s, "steps/s")
         );
+        o += &sensitivity::to_markdown(&self.approach_sensitivity, &m.approach_rule.to_string());
         o
     }
 }
@@ -433,6 +442,8 @@ mod tests {
             max_steps: j.max_steps,
             approach_reached: o.is_some_and(|o| o != Outcome::ApproachFailed),
             approach_step: o.filter(|o| *o != Outcome::ApproachFailed).map(|_| 40),
+            approach_closest_m: None,
+            object_moved_step: None,
             grasp_step: None,
             outcome: o,
             error: o.is_none().then(|| "worker died".to_string()),

@@ -340,6 +340,9 @@ mod tests {
         fn region_half_size(&mut self, _: &str) -> sim::Result<[f64; 3]> {
             Err(sim::SimError::Invalid("no env".into()))
         }
+        fn object_extent(&mut self, _: &str) -> sim::Result<sim::Extent> {
+            Err(sim::SimError::Invalid("no env".into()))
+        }
         fn get_state(&mut self) -> sim::Result<Vec<f64>> {
             Err(sim::SimError::Invalid("no env".into()))
         }

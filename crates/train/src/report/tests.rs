@@ -63,6 +63,8 @@ pub(crate) fn eval(counts: &[(usize, usize, usize); 10]) -> EvalSummary {
             max_steps: 350,
             approach_reached: o != Outcome::ApproachFailed,
             approach_step: (o != Outcome::ApproachFailed).then_some(30),
+            approach_closest_m: None,
+            object_moved_step: None,
             grasp_step: None,
             outcome: Some(o),
             error: None,

@@ -3,6 +3,7 @@
 //! rollout under both disturbance rules, and turn it into an augmented demo when the configured
 //! rule keeps it.
 use super::plan::Segment;
+use crate::eval::rollout::object_box;
 use anyhow::{Context, Result};
 use data::analysis::phases::ApproachRule;
 use data::apa::{earliest, first_deviation, first_disturbance, judge, DisturbanceRule, Verdict};
@@ -205,6 +206,8 @@ impl Worker {
             rec.tail_start = start.tail_pose.pos;
             rec.head_start = start.head_pose.pos;
             rec.placement_tries = start.placement_tries;
+            // The tail object's box, measured where it was placed, before the replay moves it.
+            let bx = object_box(env.object_extent(&pair.tail_instance)?);
             let r = replay(env, start.obs.clone(), &actions, &pair.tail_instance)?;
             let ee = r.ee_pos();
             let dist = |a: [f64; 3], b: [f64; 3]| {
@@ -216,7 +219,7 @@ impl Worker {
             rec.disturbed_at = earliest(rec.touched_at, rec.deflected_at);
             rec.max_displacement_m = r.object_pos.iter().map(|&p| dist(p, r.object_pos[0])).fold(0.0, f64::max);
             rec.max_path_deviation_m = ee.iter().zip(&src_ee).map(|(&a, &b)| dist(a, b)).fold(0.0, f64::max);
-            let near = |e: [f64; 3], o: [f64; 3]| ApproachRule::default().near(e, o);
+            let near = |e: [f64; 3], o: [f64; 3]| ApproachRule::default().near(e, o, &bx);
             rec.verdict_drop_rule = judge(&ee, &r.object_pos, rec.disturbed_at, DisturbanceRule::Drop, near);
             rec.verdict_cut_rule = judge(&ee, &r.object_pos, rec.disturbed_at, DisturbanceRule::Cut, near);
             rec.verdict = if rule == DisturbanceRule::Drop { rec.verdict_drop_rule } else { rec.verdict_cut_rule };
