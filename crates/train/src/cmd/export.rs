@@ -98,9 +98,10 @@ pub fn run(a: Args) -> Result<()> {
             }
         }
     }
+    let step = read_step(&ck);
     let prov = Provenance {
         source: ck.display().to_string(),
-        step: read_step(&ck),
+        step,
         commit: git_commit(),
         exported_at: chrono_now(),
         parameters: params,
@@ -108,7 +109,7 @@ pub fn run(a: Args) -> Result<()> {
         weights_bytes: std::fs::metadata(&weights).map(|m| m.len()).unwrap_or(0),
         fast_render: fast,
         image_size: size,
-        training: training_facts(&run_dir.join("metrics.jsonl")),
+        training: training_facts(&run_dir.join("metrics.jsonl"), step),
     };
     write_json(&tmp.join("provenance.json"), &prov)?;
     write_atomic(&tmp.join("README.md"), readme(notes.as_deref(), &prov).as_bytes())?;
@@ -149,33 +150,37 @@ pub struct TrainingFacts {
     pub last_loss: Option<f64>,
 }
 
-/// The training cost from a run's curves (`trainer::curves::parse_metrics`).
-pub fn training_facts_from(c: &Curves) -> TrainingFacts {
+/// The training cost from a run's curves (`trainer::curves::parse_metrics`) up to the exported
+/// checkpoint's step `up_to` (all of it when unknown): a run trained on past the selected
+/// checkpoint did not spend that time on it.
+pub fn training_facts_from(c: &Curves, up_to: Option<usize>) -> TrainingFacts {
+    let keep = |p: &&(u64, f64)| up_to.is_none_or(|s| p.0 <= s as u64);
     let mut wall = 0.0;
     let mut prev: Option<f64> = None;
-    for &(_, e) in &c.elapsed {
+    for &(_, e) in c.elapsed.iter().filter(keep) {
         if let Some(p) = prev.filter(|&p| e < p) {
             wall += p; // the clock restarted: a resumed invocation
         }
         prev = Some(e);
     }
-    let mut sps: Vec<f64> = c.samples_per_s.iter().map(|p| p.1).collect();
+    let mut sps: Vec<f64> = c.samples_per_s.iter().filter(keep).map(|p| p.1).collect();
     sps.sort_by(|a, b| a.total_cmp(b));
+    let last = c.loss.iter().filter(keep).last();
     TrainingFacts {
         wall_s: prev.map(|l| wall + l),
         median_samples_per_s: sps.get(sps.len() / 2).copied(),
-        last_step: c.loss.last().map(|p| p.0 as usize),
-        last_loss: c.loss.last().map(|p| p.1),
+        last_step: last.map(|p| p.0 as usize),
+        last_loss: last.map(|p| p.1),
     }
 }
 
 /// `training_facts_from` of the run's `metrics.jsonl`; empty (with a warning) when it is missing or unreadable.
-fn training_facts(metrics: &Path) -> TrainingFacts {
+fn training_facts(metrics: &Path, up_to: Option<usize>) -> TrainingFacts {
     let parsed = std::fs::read_to_string(metrics)
         .map_err(anyhow::Error::from)
         .and_then(|t| parse_metrics(&t).map_err(anyhow::Error::from));
     match parsed {
-        Ok(c) => training_facts_from(&c),
+        Ok(c) => training_facts_from(&c, up_to),
         Err(e) => {
             tracing::warn!("{}: {e}; the export records no training cost", metrics.display());
             TrainingFacts::default()
@@ -305,11 +310,14 @@ mod tests {
             "not json",
         ]
         .join("\n");
-        let f = training_facts_from(&parse_metrics(&text).unwrap());
+        let f = training_facts_from(&parse_metrics(&text).unwrap(), None);
         assert_eq!(f.wall_s, Some(55.0));
         assert_eq!(f.median_samples_per_s, Some(90.0));
         assert_eq!(f.last_step, Some(150));
         assert_eq!(f.last_loss, Some(2.0));
+        // A checkpoint at step 100 of that run: only what led to it.
+        let f = training_facts_from(&parse_metrics(&text).unwrap(), Some(100));
+        assert_eq!((f.wall_s, f.last_step, f.last_loss), (Some(40.0), Some(100), Some(2.5)));
     }
 
     #[test]
@@ -321,6 +329,6 @@ mod tests {
 
     #[test]
     fn training_facts_of_an_empty_log_are_empty() {
-        assert_eq!(training_facts_from(&Curves::default()), TrainingFacts::default());
+        assert_eq!(training_facts_from(&Curves::default(), None), TrainingFacts::default());
     }
 }
