@@ -165,7 +165,7 @@ pub fn training_facts_from(c: &Curves, up_to: Option<usize>) -> TrainingFacts {
     }
     let mut sps: Vec<f64> = c.samples_per_s.iter().filter(keep).map(|p| p.1).collect();
     sps.sort_by(|a, b| a.total_cmp(b));
-    let last = c.loss.iter().filter(keep).last();
+    let last = c.loss.iter().rfind(|p| keep(p));
     TrainingFacts {
         wall_s: prev.map(|l| wall + l),
         median_samples_per_s: sps.get(sps.len() / 2).copied(),
