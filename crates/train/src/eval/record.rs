@@ -231,6 +231,39 @@ impl Manifest {
     }
 }
 
+/// A finished (or, with `o = None`, failed) episode record of job `j`, for tests.
+#[cfg(test)]
+pub(crate) fn test_record(
+    plan: &super::plan::Plan,
+    j: &super::plan::Job,
+    o: Option<data::analysis::stats::Outcome>,
+) -> EpisodeRecord {
+    use data::analysis::stats::Outcome;
+    EpisodeRecord {
+        task: plan.key(j).task,
+        seed: j.seed,
+        episode: j.episode,
+        init: j.start.init(),
+        layout_seed: None,
+        success: o == Some(Outcome::Success),
+        steps: 100,
+        max_steps: j.max_steps,
+        approach_reached: o.is_some_and(|o| o != Outcome::ApproachFailed),
+        approach_step: o.filter(|o| *o != Outcome::ApproachFailed).map(|_| 40),
+        approach_closest_m: None,
+        object_moved_step: None,
+        grasp_step: None,
+        outcome: o,
+        error: o.is_none().then(|| "worker died".to_string()),
+        worker: 0,
+        wall_s: 5.0,
+        policy_s: 1.0,
+        env_s: 4.0,
+        queries: Some(25),
+        video: None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

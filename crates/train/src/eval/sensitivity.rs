@@ -10,6 +10,7 @@
 use super::plan::{EpisodeKey, Plan};
 use super::record::EpisodeRecord;
 use super::rollout::classify;
+use super::summary::{mean, prob};
 use data::analysis::phases::{reached_with_margin, SENSITIVITY_MARGINS};
 use data::analysis::stats::PhaseCounts;
 use serde::{Deserialize, Serialize};
@@ -67,15 +68,14 @@ pub fn sensitivity(plan: &Plan, records: &BTreeMap<EpisodeKey, EpisodeRecord>, g
             if members.is_empty() {
                 continue;
             }
-            let mean = |f: &dyn Fn(&PhaseCounts) -> Option<f64>| {
-                let v: Vec<f64> = members.iter().filter_map(|(c, _)| c.as_ref().and_then(f)).collect();
-                (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+            let group_mean = |f: &dyn Fn(&PhaseCounts) -> Option<f64>| {
+                mean(&members.iter().filter_map(|(c, _)| c.as_ref().and_then(f)).collect::<Vec<_>>())
             };
             out.push(MarginSplit {
                 margin,
                 group: g.to_string(),
-                p_appr: mean(&|c| c.p_appr()),
-                p_exec: mean(&|c| c.p_exec()),
+                p_appr: group_mean(&|c| c.p_appr()),
+                p_exec: group_mean(&|c| c.p_exec()),
                 success_without_approach: members.iter().map(|(_, m)| m).sum(),
             });
         }
@@ -88,7 +88,6 @@ pub fn to_markdown(rows: &[MarginSplit], rule: &str) -> String {
     if rows.is_empty() {
         return String::new();
     }
-    let p = |x: Option<f64>| x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into());
     let mut o = format!(
         "\napproach-phase split by margin (this report's rule: {rule}; the paper gives no threshold):\n\n\
          | margin | group | p_appr | p_exec (Eq. 4) | successes the margin misses |\n|---|---|---|---|---|\n"
@@ -98,8 +97,8 @@ pub fn to_markdown(rows: &[MarginSplit], rule: &str) -> String {
             "| {:.0} cm | {} | {} | {} | {} |\n",
             r.margin * 100.0,
             r.group,
-            p(r.p_appr),
-            p(r.p_exec),
+            prob(r.p_appr),
+            prob(r.p_exec),
             r.success_without_approach
         );
     }
@@ -110,32 +109,12 @@ pub fn to_markdown(rows: &[MarginSplit], rule: &str) -> String {
 mod tests {
     use super::*;
     use crate::eval::plan::{Plan, StepLimit};
+    use crate::eval::record::test_record;
 
     fn record(plan: &Plan, j: &crate::eval::plan::Job, success: bool, closest: Option<f64>) -> EpisodeRecord {
-        let reached = closest.is_some_and(|d| d <= 0.05);
-        EpisodeRecord {
-            task: plan.key(j).task,
-            seed: j.seed,
-            episode: j.episode,
-            init: j.start.init(),
-            layout_seed: None,
-            success,
-            steps: 100,
-            max_steps: j.max_steps,
-            approach_reached: reached,
-            approach_step: reached.then_some(10),
-            approach_closest_m: closest,
-            object_moved_step: None,
-            grasp_step: None,
-            outcome: Some(classify(success, reached)),
-            error: None,
-            worker: 0,
-            wall_s: 1.0,
-            policy_s: 0.1,
-            env_s: 0.5,
-            queries: None,
-            video: None,
-        }
+        let mut r = test_record(plan, j, Some(classify(success, closest.is_some_and(|d| d <= 0.05))));
+        r.approach_closest_m = closest;
+        r
     }
 
     #[test]

@@ -111,7 +111,8 @@ pub struct EvalSummary {
     pub approach_sensitivity: Vec<MarginSplit>,
 }
 
-fn mean(xs: &[f64]) -> Option<f64> {
+/// Mean of `xs`; `None` when empty.
+pub(super) fn mean(xs: &[f64]) -> Option<f64> {
     (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
 }
 
@@ -428,33 +429,8 @@ impl EvalSummary {
 mod tests {
     use super::*;
     use crate::eval::plan::StepLimit;
+    use crate::eval::record::test_record as rec;
     use data::analysis::stats::Outcome;
-
-    fn rec(plan: &Plan, j: &crate::eval::plan::Job, o: Option<Outcome>) -> EpisodeRecord {
-        EpisodeRecord {
-            task: plan.key(j).task,
-            seed: j.seed,
-            episode: j.episode,
-            init: j.start.init(),
-            layout_seed: None,
-            success: o == Some(Outcome::Success),
-            steps: 100,
-            max_steps: j.max_steps,
-            approach_reached: o.is_some_and(|o| o != Outcome::ApproachFailed),
-            approach_step: o.filter(|o| *o != Outcome::ApproachFailed).map(|_| 40),
-            approach_closest_m: None,
-            object_moved_step: None,
-            grasp_step: None,
-            outcome: o,
-            error: o.is_none().then(|| "worker died".to_string()),
-            worker: 0,
-            wall_s: 5.0,
-            policy_s: 1.0,
-            env_s: 4.0,
-            queries: Some(25),
-            video: None,
-        }
-    }
 
     #[test]
     fn counts_rates_groups_and_missing_episodes() {
