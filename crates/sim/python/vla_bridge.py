@@ -16,12 +16,13 @@ import os
 import re
 import tempfile
 import threading
+import weakref
 import zlib
 
 import numpy as np
 
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
-_tls = threading.local()  # the GL context last made current on this OS thread
+_tls = threading.local()  # a weak reference to the GL context last made current on this OS thread
 SETTLE_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
 
 
@@ -100,9 +101,31 @@ class Bridge:
         env = self.env.env
         sim = getattr(env, "sim", None)
         ctx = getattr(sim, "_render_context_offscreen", None) if sim is not None else None
-        if ctx is not None and getattr(_tls, "ctx", None) is not ctx:
+        last = getattr(_tls, "ctx", None)
+        if ctx is not None and (last is None or last() is not ctx):
             ctx.gl_ctx.make_current()
-            _tls.ctx = ctx
+            _tls.ctx = weakref.ref(ctx)  # weak: never what keeps a dropped context alive
+
+    def _release_render_context(self):
+        """Free this scene's GL resources now, with their own GL context current.
+
+        robosuite frees a render context in `MjRenderContext.__del__`, whenever the garbage
+        collector gets to it (it sits in a reference cycle with its sim): `mjr_freeContext`
+        then deletes framebuffers and textures by id in whichever GL context is current by
+        then, i.e. the next scene's, whose objects carry the same ids. That is robosuite's
+        "black screen of death" after a hard reset (frames black or striped), and, with
+        several scenes opened one after another in one process, frames drawn into a deleted
+        framebuffer. Called before a hard reset and on close; robosuite's own `__del__` later
+        finds nothing left to free."""
+        sim = getattr(self.env.env, "sim", None) if self.env is not None else None
+        ctx = getattr(sim, "_render_context_offscreen", None) if sim is not None else None
+        if ctx is None or getattr(ctx, "_vla_released", False):
+            return
+        ctx.gl_ctx.make_current()
+        ctx.con.free()
+        ctx.gl_ctx.free()  # unbinds it first
+        ctx._vla_released = True
+        _tls.ctx = None  # no context is current on this thread now
 
     def _configure_render(self):
         """Fast render: reflections off, a small offscreen buffer without multisampling.
@@ -194,6 +217,12 @@ class Bridge:
             if g is not None and hasattr(g, "current_action"):
                 g.current_action = np.zeros_like(g.current_action)
 
+    def _before_reset(self):
+        """A hard reset (the default render mode) replaces the sim and its render context."""
+        e = self.env.env
+        if getattr(e, "hard_reset", False) and not getattr(e, "deterministic_reset", False):
+            self._release_render_context()
+
     def _settle(self, steps, render):
         """The settle no-op steps; only the last one's frames are ever read."""
         obs = self._last_obs
@@ -222,6 +251,7 @@ class Bridge:
         state = np.asarray(state, dtype=np.float64)
         np.random.seed(zlib.crc32(np.ascontiguousarray(state).tobytes()))
         self._activate()
+        self._before_reset()
         with self._frames(False):
             self.env.reset()
         _tls.ctx = None
@@ -240,6 +270,7 @@ class Bridge:
         """A fresh layout from LIBERO's own placement sampler (which draws from numpy's global RNG)."""
         np.random.seed(int(seed) % (2**32))
         self._activate()
+        self._before_reset()
         with self._frames(render and int(settle) == 0):
             self._last_obs = self.env.reset()
         _tls.ctx = None
@@ -389,6 +420,7 @@ class Bridge:
 
     def close(self):
         if self.env is not None:
+            self._release_render_context()
             self.env.close()
             self.env = None
 

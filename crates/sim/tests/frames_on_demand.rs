@@ -7,10 +7,10 @@
 //!
 //! Why a sampled layout: a sampled reset seeds numpy, which also places the fixtures (a reset to
 //! a state seeds it from the state, see `sim_bridge::an_official_init_state_looks_the_same_after_any_history`).
-//! Why pixels only with fast render: in the default mode (hard reset) main's bridge already draws
-//! frames that differ between two identical fresh processes (measured 2026-12-15: ~15 of 32,768
-//! pixels, and mostly black or striped frames after a hard reset), so there is no bit-exact
-//! baseline to compare with; the default-mode test checks the simulation and the frame shapes.
+//! Both modes compare pixels. Until 2026-12-18 the default mode (hard reset) drew mostly black or
+//! striped frames after a hard reset, differing between identical processes: robosuite freed the
+//! replaced render context whenever the garbage collector got to it, deleting GL objects by id in
+//! the new scene's context (the bridge now frees it first, `Bridge._release_render_context`).
 use sim::{Env, EnvOptions, Frames, LocalEnv, Observation, Reset};
 
 #[path = "../../../tests/support/venv.rs"]
@@ -52,7 +52,6 @@ fn run(env: &mut LocalEnv, render: &dyn Fn(usize) -> bool) -> (Vec<Option<Observ
 }
 
 fn check_mode(fast_render: bool) {
-    let pixels = fast_render;
     venv::require();
     let opts = EnvOptions { image_size: 128, wrist: true, fast_render, ..Default::default() };
     let mut env = LocalEnv::open(SUITE, TASK, &opts).unwrap();
@@ -64,9 +63,6 @@ fn check_mode(fast_render: bool) {
     let mode = if fast_render { "fast render" } else { "default render" };
     assert_eq!(sa, sc, "{mode}: the render-everything baseline is not deterministic across resets");
     assert_eq!(sa, sb, "{mode}: skipping frames changed the simulation");
-    if !pixels {
-        return;
-    }
     let mut compared = 0;
     for (t, (x, y)) in a.iter().zip(&b).enumerate() {
         let (x, z) = (x.as_ref().unwrap(), c[t].as_ref().unwrap());

@@ -169,3 +169,30 @@ fn an_official_init_state_looks_the_same_after_any_history() {
     assert_eq!(differing, 0, "{task}: init state 3 rendered {differing} different pixels after other resets");
     assert_eq!(first.ee_pos, again.ee_pos);
 }
+
+/// The default render mode (a hard reset rebuilds the sim and its render context on every reset)
+/// with scenes opened one after another in one process: every frame is a real, upright picture,
+/// and an init state draws the same pixels on its second reset. robosuite used to free a replaced
+/// render context whenever the garbage collector got to it, deleting GL objects by id in the next
+/// scene's context: frames came out black (mean ~1 of 255) after a hard reset, and a scene opened
+/// after another could draw into a deleted framebuffer (CI, stop 22: T2 upside down).
+#[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
+fn default_render_frames_stay_real_across_hard_resets_and_scenes() {
+    venv::require();
+    let opts = EnvOptions { image_size: 64, fast_render: false, ..Default::default() };
+    for (suite, task) in [CORE[0], CORE[1], CORE[0]] {
+        let mut env = LocalEnv::open(suite, task, &opts).unwrap_or_else(|e| panic!("{task}: {e}"));
+        let first = env.reset(&Reset::Init(0)).unwrap().agentview;
+        env.reset(&Reset::Sampled(5)).unwrap();
+        let again = env.reset(&Reset::Init(0)).unwrap().agentview;
+        for img in [&first, &again] {
+            let mean = row_mean(img, 64, 0..64);
+            let (top, bottom) = (row_mean(img, 64, 0..8), row_mean(img, 64, 56..64));
+            assert!(mean > 50.0, "{task}: frame nearly black after a hard reset (mean {mean:.1})");
+            assert!(bottom > top, "{task}: frame looks upside down (top {top:.1}, bottom {bottom:.1})");
+        }
+        let differing = first.chunks(3).zip(again.chunks(3)).filter(|(a, b)| a != b).count();
+        assert_eq!(differing, 0, "{task}: init state 0 drew {differing} different pixels on its second hard reset");
+    }
+}
