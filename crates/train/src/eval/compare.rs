@@ -11,7 +11,9 @@
 //! execution trials because every rollout failed the approach) has no p at all: that task's RR
 //! is undefined (`-`) and Eq. 6 is taken over the tail tasks where it is defined, with the count
 //! reported. A degradation with a zero reference success rate is undefined and left out (`-`).
-//! Head and tail follow the exposed evaluation's groups (its training counts).
+//! Head and tail follow the exposed evaluation's groups (its training counts). Eq. 6 is also
+//! recomputed at the other approach margins both evaluations recorded (`eval::sensitivity`).
+use super::sensitivity::{margin_rr, margin_rr_markdown, MarginRr};
 use super::summary::{pct, prob, EvalSummary, TaskSummary};
 use data::analysis::groups::Group;
 use data::analysis::stats::{geometric_mean, relative_risk, Phase, PhaseCounts, RelativeRisk};
@@ -77,6 +79,12 @@ pub struct Comparison {
     pub only_in_reference: Vec<String>,
     /// Protocol settings that differ between the two evaluations (should be empty).
     pub protocol_differences: Vec<String>,
+    /// Eq. 6 at each approach margin (empty for evaluations without the distances).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub by_margin: Vec<MarginRr>,
+    /// The exposed evaluation's approach rule, which the main table uses.
+    #[serde(default)]
+    pub approach_rule: String,
 }
 
 /// The protocol settings of two evaluations that differ, as `field: a vs b`.
@@ -139,6 +147,15 @@ pub fn compare(exposed: &EvalSummary, reference: &EvalSummary, exposed_name: &st
     };
     let (rr_appr, rr_appr_tasks, corrected_appr) = gm(&|r| r.rr_appr);
     let (rr_exec, rr_exec_tasks, corrected_exec) = gm(&|r| r.rr_exec);
+    let tail_margins: Vec<_> = exposed
+        .tasks
+        .iter()
+        .filter(|e| e.group == Group::Tail)
+        .filter_map(|e| {
+            let r = reference.tasks.iter().find(|r| r.task == e.task)?;
+            Some((e.counts_by_margin.as_slice(), r.counts_by_margin.as_slice()))
+        })
+        .collect();
     Comparison {
         exposed: exposed_name.to_string(),
         reference: reference_name.to_string(),
@@ -153,6 +170,8 @@ pub fn compare(exposed: &EvalSummary, reference: &EvalSummary, exposed_name: &st
         only_in_exposed,
         only_in_reference,
         protocol_differences: protocol_differences(exposed, reference),
+        by_margin: margin_rr(&tail_margins),
+        approach_rule: exposed.manifest.approach_rule.to_string(),
     }
 }
 
@@ -212,6 +231,7 @@ impl Comparison {
             "\n`*` a zero failure count in a group: Haldane–Anscombe correction, +0.5 failures and +0.5 non-failures in both groups ({} tail tasks for RR_appr, {} for RR_exec). RR `-`: a group never reached that phase (no trials), so the task is left out of Eq. 6. RR > 100% means the exposed policy fails that phase more often. Degradation = (succ_ref − succ_exp) / succ_ref; `-` where the reference never succeeded.\n",
             self.corrected_appr, self.corrected_exec
         );
+        o += &margin_rr_markdown(&self.by_margin, &self.approach_rule);
         if !self.only_in_exposed.is_empty() || !self.only_in_reference.is_empty() {
             o += &format!(
                 "tasks in one evaluation only (left out): {}\n",
@@ -258,7 +278,8 @@ mod tests {
                 max_steps: 350,
                 approach_reached: o != Outcome::ApproachFailed,
                 approach_step: (o != Outcome::ApproachFailed).then_some(1),
-                approach_closest_m: None,
+                // A distance the default margin agrees with, so the margin table has rows.
+                approach_closest_m: Some(if o == Outcome::ApproachFailed { 0.2 } else { 0.0 }),
                 object_moved_step: None,
                 grasp_step: None,
                 outcome: Some(o),
@@ -308,6 +329,10 @@ mod tests {
         assert!((t4.degradation.unwrap() - 1.0 / 3.0).abs() < 1e-12);
         let md = c.to_markdown();
         assert!(md.contains("| tail | T5 |") && md.contains('*'), "{md}");
+        // Every margin sees the same split here, so Eq. 6 per margin equals the main one.
+        assert_eq!(c.by_margin.len(), 3);
+        assert!(c.by_margin.iter().all(|m| (m.rr_appr.unwrap() - c.rr_appr.unwrap()).abs() < 1e-12));
+        assert!(md.contains("Eq. 6 by approach margin") && md.contains("| 10 cm |"), "{md}");
         assert!(md.contains("| head | T1 |"), "{md}");
         let mut other = reference.clone();
         other.manifest.step_limit = "220".into();

@@ -8,7 +8,7 @@
 use super::plan::{EpisodeKey, Plan};
 use super::record::{EpisodeRecord, Manifest};
 use super::runner::RunReport;
-use super::sensitivity::{self, MarginSplit};
+use super::sensitivity::{self, MarginCounts, MarginSplit};
 use data::analysis::groups::{Group, Grouping};
 use data::analysis::stats::{mean_std, wilson_95, PhaseCounts};
 use serde::{Deserialize, Serialize};
@@ -57,6 +57,10 @@ pub struct TaskSummary {
     pub success_without_approach: usize,
     /// Scripted experts: episodes whose approach step came after the grasp began.
     pub approach_after_grasp: usize,
+    /// The phase counts at other approach margins (`eval::sensitivity`), for `vla compare`;
+    /// empty for records written before the distance was recorded.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub counts_by_margin: Vec<MarginCounts>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -177,6 +181,7 @@ fn empty_task(t: &data::tasks::Task, grouping: &Grouping, prompts: &dyn Fn(&str)
         mean_approach_step: None,
         success_without_approach: 0,
         approach_after_grasp: 0,
+        counts_by_margin: Vec::new(),
     }
 }
 
@@ -279,7 +284,7 @@ pub fn summarize(
     run: Option<RunReport>,
 ) -> EvalSummary {
     let mut time = TimeTotals::default();
-    let tasks: Vec<TaskSummary> = plan
+    let mut tasks: Vec<TaskSummary> = plan
         .tasks
         .iter()
         .enumerate()
@@ -290,6 +295,9 @@ pub fn summarize(
             s
         })
         .collect();
+    for (t, m) in tasks.iter_mut().zip(sensitivity::per_task(plan, records)) {
+        t.counts_by_margin = m;
+    }
     let groups = ["head", "tail", "overall"].into_iter().map(|g| group_summary(plan, &tasks, g)).collect();
     let task_groups: Vec<&str> = tasks.iter().map(|t| t.group.as_str()).collect();
     let approach_sensitivity = sensitivity::sensitivity(plan, records, &task_groups);
