@@ -19,6 +19,17 @@ const NOOP: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
 #[path = "../../../tests/support/venv.rs"]
 mod venv;
 
+/// The tests of this file share one embedded interpreter, and with it numpy's global RNG, which
+/// every reset draws from (LIBERO places fixtures and sampled layouts with it; the bridge seeds it
+/// from the state first). Side by side, one test's reset could draw between another's seed and its
+/// draws and move that test's fixtures (seen: 580 of 4,096 pixels of an init state differing),
+/// so each test holds this lock. Eval and datagen workers are one scene per process: unaffected.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// 64 px, fast render; checks first that the venv is there.
 fn fast() -> EnvOptions {
     venv::require();
@@ -48,6 +59,7 @@ fn raw_frame_flipped(img: &[u8], size: usize) -> Vec<u8> {
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn libero_core_tasks_open_reset_step_and_measure_the_primary_object() {
+    let _serial = serial();
     for (suite, task) in CORE {
         let mut env = LocalEnv::open(suite, task, &fast()).unwrap_or_else(|e| panic!("{suite}/{task}: {e}"));
         assert_eq!(env.info().num_init_states, 50, "{task}");
@@ -90,6 +102,7 @@ fn libero_core_tasks_open_reset_step_and_measure_the_primary_object() {
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn commanding_plus_x_moves_the_end_effector_in_plus_x() {
+    let _serial = serial();
     let (suite, task) = CORE[0];
     let mut env = LocalEnv::open(suite, task, &fast()).unwrap();
     let start = env.reset(&Reset::Init(0)).unwrap().ee_pos;
@@ -105,6 +118,7 @@ fn commanding_plus_x_moves_the_end_effector_in_plus_x() {
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn sampled_layouts_are_seeded_and_differ_from_official_init_states() {
+    let _serial = serial();
     let (suite, task) = CORE[3];
     let mut env = LocalEnv::open(suite, task, &fast()).unwrap();
     let dist = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
@@ -129,6 +143,7 @@ fn sampled_layouts_are_seeded_and_differ_from_official_init_states() {
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn bad_input_gives_clear_errors() {
+    let _serial = serial();
     let err = LocalEnv::open("libero_spatial", "no_such_task", &fast()).err().expect("unknown task accepted");
     assert!(matches!(err, SimError::Invalid(_)), "{err}");
     assert!(err.to_string().contains("no_such_task"), "{err}");
@@ -159,6 +174,7 @@ fn bad_input_gives_clear_errors() {
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn an_official_init_state_looks_the_same_after_any_history() {
+    let _serial = serial();
     let (suite, task) = CORE[7];
     let mut env = LocalEnv::open(suite, task, &fast()).unwrap();
     let first = env.reset(&Reset::Init(3)).unwrap();
@@ -179,6 +195,7 @@ fn an_official_init_state_looks_the_same_after_any_history() {
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn default_render_frames_stay_real_across_hard_resets_and_scenes() {
+    let _serial = serial();
     venv::require();
     let opts = EnvOptions { image_size: 64, fast_render: false, ..Default::default() };
     for (suite, task) in [CORE[0], CORE[1], CORE[0]] {
