@@ -246,7 +246,7 @@ impl Comparison {
 mod tests {
     use super::*;
     use crate::eval::plan::{Plan, StepLimit};
-    use crate::eval::record::{EpisodeRecord, Manifest};
+    use crate::eval::record::{test_record, Manifest};
     use crate::eval::summary::summarize;
     use data::analysis::groups::Grouping;
     use data::analysis::stats::Outcome;
@@ -267,30 +267,9 @@ mod tests {
             } else {
                 Outcome::Success
             };
-            let r = EpisodeRecord {
-                task: plan.key(j).task,
-                seed: 0,
-                episode: j.episode,
-                init: j.start.init(),
-                layout_seed: None,
-                success: o == Outcome::Success,
-                steps: 1,
-                max_steps: 350,
-                approach_reached: o != Outcome::ApproachFailed,
-                approach_step: (o != Outcome::ApproachFailed).then_some(1),
-                // A distance the default margin agrees with, so the margin table has rows.
-                approach_closest_m: Some(if o == Outcome::ApproachFailed { 0.2 } else { 0.0 }),
-                object_moved_step: None,
-                grasp_step: None,
-                outcome: Some(o),
-                error: None,
-                worker: 0,
-                wall_s: 0.0,
-                policy_s: 0.0,
-                env_s: 0.0,
-                queries: None,
-                video: None,
-            };
+            let mut r = test_record(&plan, j, Some(o));
+            // A distance the default margin agrees with, so the margin table has rows.
+            r.approach_closest_m = Some(if o == Outcome::ApproachFailed { 0.2 } else { 0.0 });
             recs.insert(r.key(), r);
         }
         let m = Manifest {
