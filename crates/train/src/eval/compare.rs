@@ -111,6 +111,7 @@ pub fn protocol_differences(a: &EvalSummary, b: &EvalSummary) -> Vec<String> {
 /// Matches the tasks of two evaluations and computes Eq. 5, Eq. 6 and the degradation.
 pub fn compare(exposed: &EvalSummary, reference: &EvalSummary, exposed_name: &str, reference_name: &str) -> Comparison {
     let mut rows = Vec::new();
+    let mut tail_margins = Vec::new();
     let mut only_in_exposed = Vec::new();
     for e in &exposed.tasks {
         let Some(r) = reference.tasks.iter().find(|r| r.task == e.task) else {
@@ -121,6 +122,9 @@ pub fn compare(exposed: &EvalSummary, reference: &EvalSummary, exposed_name: &st
             (Some(rs), Some(es)) if rs > 0.0 => Some((rs - es) / rs),
             _ => None,
         };
+        if e.group == Group::Tail {
+            tail_margins.push((e.counts_by_margin.as_slice(), r.counts_by_margin.as_slice()));
+        }
         rows.push(CompareRow {
             task: e.task.clone(),
             label: e.label.clone(),
@@ -147,15 +151,6 @@ pub fn compare(exposed: &EvalSummary, reference: &EvalSummary, exposed_name: &st
     };
     let (rr_appr, rr_appr_tasks, corrected_appr) = gm(&|r| r.rr_appr);
     let (rr_exec, rr_exec_tasks, corrected_exec) = gm(&|r| r.rr_exec);
-    let tail_margins: Vec<_> = exposed
-        .tasks
-        .iter()
-        .filter(|e| e.group == Group::Tail)
-        .filter_map(|e| {
-            let r = reference.tasks.iter().find(|r| r.task == e.task)?;
-            Some((e.counts_by_margin.as_slice(), r.counts_by_margin.as_slice()))
-        })
-        .collect();
     Comparison {
         exposed: exposed_name.to_string(),
         reference: reference_name.to_string(),

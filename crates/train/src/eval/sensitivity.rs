@@ -12,7 +12,7 @@
 use super::plan::{EpisodeKey, Plan};
 use super::record::EpisodeRecord;
 use super::rollout::classify;
-use super::summary::{mean, prob};
+use super::summary::{mean, pct, prob};
 use data::analysis::phases::{reached_with_margin, SENSITIVITY_MARGINS};
 use data::analysis::stats::{geometric_mean, relative_risk, Phase, PhaseCounts};
 use serde::{Deserialize, Serialize};
@@ -63,14 +63,22 @@ pub struct MarginCounts {
     pub counts: PhaseCounts,
 }
 
-/// Per task (in plan order) its counts at every margin of `SENSITIVITY_MARGINS`; empty for a
-/// task none of whose records carries the distance.
-pub fn per_task(plan: &Plan, records: &BTreeMap<EpisodeKey, EpisodeRecord>) -> Vec<Vec<MarginCounts>> {
-    let mut out = vec![Vec::new(); plan.tasks.len()];
-    for margin in SENSITIVITY_MARGINS {
-        for (ti, (c, _)) in counts_at(plan, records, margin).into_iter().enumerate() {
-            if let Some(counts) = c {
-                out[ti].push(MarginCounts { margin, counts });
+/// [`counts_at`] at every margin of `SENSITIVITY_MARGINS`: counted once per report, read by
+/// [`per_task`] and [`sensitivity`].
+pub type ByMargin = Vec<(f64, Vec<(Option<PhaseCounts>, usize)>)>;
+
+pub fn by_margin(plan: &Plan, records: &BTreeMap<EpisodeKey, EpisodeRecord>) -> ByMargin {
+    SENSITIVITY_MARGINS.iter().map(|&m| (m, counts_at(plan, records, m))).collect()
+}
+
+/// Per task (in plan order) its counts at every margin; empty for a task none of whose records
+/// carries the distance.
+pub fn per_task(by: &ByMargin) -> Vec<Vec<MarginCounts>> {
+    let mut out = vec![Vec::new(); by.first().map_or(0, |(_, tasks)| tasks.len())];
+    for (margin, tasks) in by {
+        for (ti, (c, _)) in tasks.iter().enumerate() {
+            if let Some(counts) = *c {
+                out[ti].push(MarginCounts { margin: *margin, counts });
             }
         }
     }
@@ -116,7 +124,6 @@ pub fn margin_rr_markdown(rows: &[MarginRr], rule: &str) -> String {
     if rows.is_empty() {
         return String::new();
     }
-    let g = |x: Option<f64>| x.map(|v| format!("{:.1}", 100.0 * v)).unwrap_or_else(|| "-".into());
     let mut o = format!(
         "\nEq. 6 by approach margin (the reports' rule: {rule}; the paper gives no threshold, and its \
          central finding rests on where the approach phase ends):\n\n\
@@ -126,8 +133,8 @@ pub fn margin_rr_markdown(rows: &[MarginRr], rule: &str) -> String {
         o += &format!(
             "| {:.0} cm | {} | {} | {} / {} |\n",
             r.margin * 100.0,
-            g(r.rr_appr),
-            g(r.rr_exec),
+            pct(r.rr_appr),
+            pct(r.rr_exec),
             r.rr_appr_tasks,
             r.rr_exec_tasks
         );
@@ -137,10 +144,9 @@ pub fn margin_rr_markdown(rows: &[MarginRr], rule: &str) -> String {
 
 /// Every margin × group, or nothing when no record carries the distance (records written before
 /// it existed). `groups[ti]` is task `ti`'s group name.
-pub fn sensitivity(plan: &Plan, records: &BTreeMap<EpisodeKey, EpisodeRecord>, groups: &[&str]) -> Vec<MarginSplit> {
+pub fn sensitivity(by: &ByMargin, groups: &[&str]) -> Vec<MarginSplit> {
     let mut out = Vec::new();
-    for margin in SENSITIVITY_MARGINS {
-        let per_task = counts_at(plan, records, margin);
+    for &(margin, ref per_task) in by {
         if per_task.iter().all(|(c, _)| c.is_none()) {
             return Vec::new();
         }
@@ -218,7 +224,7 @@ mod tests {
         assert_eq!(c3[1].0, Some(PhaseCounts { n_appr: 0, n_exec: 0, n_succ: 1 }), "old records are left out");
         let c10 = counts_at(&plan, &recs, 0.10);
         assert_eq!(c10[0].0, Some(PhaseCounts { n_appr: 1, n_exec: 3, n_succ: 0 }));
-        let rows = sensitivity(&plan, &recs, &["head", "tail"]);
+        let rows = sensitivity(&by_margin(&plan, &recs), &["head", "tail"]);
         assert_eq!(rows.len(), 9);
         let head5 = rows.iter().find(|r| r.group == "head" && r.margin == 0.05).unwrap();
         assert_eq!(head5.p_appr, Some(0.5));
@@ -257,7 +263,7 @@ mod tests {
             .iter()
             .map(|j| (plan.key(j), record(&plan, j, false, (j.task == 0).then_some([0.02, 0.08][j.episode]))))
             .collect();
-        let v = per_task(&plan, &recs);
+        let v = per_task(&by_margin(&plan, &recs));
         assert_eq!(v[0].len(), 3);
         assert_eq!(v[0][0].counts, PhaseCounts { n_appr: 1, n_exec: 1, n_succ: 0 });
         assert_eq!(v[0][2].counts, PhaseCounts { n_appr: 0, n_exec: 2, n_succ: 0 });
@@ -269,7 +275,7 @@ mod tests {
         let tasks = data::task_set::parse_task_set("core:1").unwrap();
         let plan = Plan::new(tasks, vec![0], 2, StepLimit::Fixed(300)).unwrap();
         let recs: BTreeMap<_, _> = plan.jobs.iter().map(|j| (plan.key(j), record(&plan, j, false, None))).collect();
-        assert!(sensitivity(&plan, &recs, &["head"]).is_empty());
+        assert!(sensitivity(&by_margin(&plan, &recs), &["head"]).is_empty());
         assert_eq!(to_markdown(&[], "x"), "");
     }
 }

@@ -295,12 +295,13 @@ pub fn summarize(
             s
         })
         .collect();
-    for (t, m) in tasks.iter_mut().zip(sensitivity::per_task(plan, records)) {
+    let by_margin = sensitivity::by_margin(plan, records);
+    for (t, m) in tasks.iter_mut().zip(sensitivity::per_task(&by_margin)) {
         t.counts_by_margin = m;
     }
     let groups = ["head", "tail", "overall"].into_iter().map(|g| group_summary(plan, &tasks, g)).collect();
     let task_groups: Vec<&str> = tasks.iter().map(|t| t.group.as_str()).collect();
-    let approach_sensitivity = sensitivity::sensitivity(plan, records, &task_groups);
+    let approach_sensitivity = sensitivity::sensitivity(&by_margin, &task_groups);
     let timing = time.timing(run.as_ref());
     EvalSummary {
         version: SUMMARY_VERSION,
