@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # The paper's headline experiments end to end (Table 3, Fig. 1, Fig. 2, Fig. 4; §III, §V-A):
-#   datagen (LIBERO-Core-FULL, pretraining tasks) -> pretraining -> FULL, LT and APA fine-tuning
-#   -> checkpoint selection (vla select, sampled layouts) -> evaluation under the paper's protocol
-#   (30 episodes x seeds 0,1,2 per task, official init states, 350 steps) -> vla compare -> vla report.
+#   datagen (LIBERO-Core-FULL, DART-recorded) -> FULL, LT and APA training with one recipe (the
+#   reference policy's, from scratch, 10 epochs each: configs/lt.toml) -> checkpoint selection
+#   (vla select over the last 6 checkpoints, 4 sampled-layout episodes per task) -> evaluation on
+#   every official init state once (50 episodes per task, seed 0, 350 steps) -> vla compare -> vla report.
+# The paper's protocol is 30 episodes x seeds 0, 1, 2 per task; its seeds permute the same 50 init
+# states, so 90 of its episodes cover at most 50 layouts. EPISODES=30 SEEDS=0,1,2 runs it as printed.
 #
 # Resumable step by step: a finished step leaves $STATE/done/<step>, and a rerun skips it. A step
 # cut short by a stop is run again, and its command resumes: datagen, augment, select and eval
@@ -14,7 +17,8 @@
 #   scripts/experiments/headline.sh            # run (or continue) everything
 #   DRY_RUN=1 scripts/experiments/headline.sh  # print each step and whether it would run or be skipped
 #
-# Environment: STATE (default runs/headline), VLA (default target/release/vla), DRY_RUN=1.
+# Environment: STATE (default runs/headline), VLA (default target/release/vla), DRY_RUN=1,
+# EPISODES / SEEDS (the evaluation, default 50 / 0).
 # Takes days on a 2-core machine; never run two copies at once (or while a `vla datagen` on the
 # same --out is running: the script's datagen step would write into the same directory).
 set -euo pipefail
@@ -25,8 +29,8 @@ DRY_RUN=${DRY_RUN:-0}
 LOG=$STATE/timings.jsonl
 export RUST_LOG=${RUST_LOG:-info}
 
-# The evaluation protocol of the paper (§III-C, §V): the same for every run.
-PROTOCOL=(--tasks core --episodes 30 --seeds 0,1,2 --max-steps 350 --workers 2)
+# The evaluation protocol (§III-C, §V): the same for every run.
+PROTOCOL=(--tasks core --episodes "${EPISODES:-50}" --seeds "${SEEDS:-0}" --max-steps 350 --workers 2)
 
 if [ "$DRY_RUN" != 1 ]; then
   [ -x "$VLA" ] || { echo "$VLA not found: build with scripts/setup.sh (cargo build --release)" >&2; exit 1; }
@@ -85,15 +89,13 @@ describe() {
   fi
 }
 
-step datagen:full      "$VLA" datagen --tasks core --counts full --out data/libero_core_full --workers 2 --fast-render
-step datagen:pretrain  "$VLA" datagen --tasks pretrain --counts 20 --out data/libero_pretrain --workers 2 --fast-render
-step train:pretrain    train_run configs/pretrain.toml
+step datagen:full      "$VLA" datagen --tasks core --counts full --workers 2 --fast-render --seed 11 --dart 0.25 --out data/libero_core_full_dart
 step train:full        train_run configs/full.toml
 step train:lt          train_run configs/lt.toml
 step augment:apa       "$VLA" augment --config configs/apa.toml
 step train:apa         train_run configs/apa.toml
 for r in full lt apa; do
-  step "select:$r"     "$VLA" select --run "runs/$r"
+  step "select:$r"     "$VLA" select --run "runs/$r" --last 6 --episodes 4 --workers 2
   step "eval:$r"       "$VLA" eval --checkpoint "runs/$r/best" --out "runs/$r/eval" "${PROTOCOL[@]}"
 done
 step compare:lt        "$VLA" compare --exposed runs/lt/eval --reference runs/full/eval --out "$STATE/compare_lt_vs_full"

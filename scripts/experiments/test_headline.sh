@@ -31,7 +31,7 @@ grep -q 'eval --checkpoint runs/full/best' "$tmp/calls" && fail "eval ran after 
 [ -f "$STATE/done/train_apa" ] || fail "train:apa has no marker"
 [ -f "$STATE/done/select_full" ] && fail "the failed step has a marker"
 grep -q '"step":"select:full","status":"failed"' "$STATE/timings.jsonl" || fail "no failed line in the log"
-[ "$(wc -l < "$STATE/timings.jsonl")" -eq 8 ] || fail "expected 8 log lines, got $(wc -l < "$STATE/timings.jsonl")"
+[ "$(wc -l < "$STATE/timings.jsonl")" -eq 6 ] || fail "expected 6 log lines, got $(wc -l < "$STATE/timings.jsonl")"
 
 # 2. DRY_RUN=1 runs nothing and reports the skips.
 : > "$tmp/calls"
@@ -39,7 +39,7 @@ DRY_RUN=1 "$here/headline.sh" > "$tmp/out2"
 [ -s "$tmp/calls" ] && fail "DRY_RUN called vla"
 grep -q '^skip  train:apa (done ' "$tmp/out2" || fail "DRY_RUN does not show train:apa as skipped"
 grep -q '^run   select:full: ' "$tmp/out2" || fail "DRY_RUN does not show select:full to run"
-[ "$(grep -c '^skip' "$tmp/out2")" -eq 7 ] || fail "DRY_RUN: expected 7 skipped steps"
+[ "$(grep -c '^skip' "$tmp/out2")" -eq 5 ] || fail "DRY_RUN: expected 5 skipped steps"
 
 # 3. The rerun continues at select:full and finishes; the report runs at the end.
 : > "$tmp/calls"

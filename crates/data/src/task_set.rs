@@ -1,9 +1,11 @@
 //! CLI parsing of task sets and demo-count presets (paper §III-B and appendix).
 //!
 //! Task sets: `core` (the ten LIBERO-Core tasks in Table 1 order), `pretrain` (the other
-//! libero_spatial / libero_object tasks), `all` (both), `core:1,4` or `core:2-5` (Core tasks
-//! by 1-based Table 1 index, in the order given), or a comma-separated list of task names,
-//! each `suite/name` or a bare (unique) name.
+//! libero_spatial / libero_object tasks), `all` (both: every task with a scripted expert), a
+//! suite name (`libero_spatial`, `libero_object`, `libero_goal`, `libero_10`, `libero_90`: the
+//! whole suite in LIBERO's order), `core:1,4` or `core:2-5` (Core tasks by 1-based Table 1 index,
+//! in the order given), or a comma-separated list of task names, each `suite/name` or a bare
+//! (unique) name.
 //!
 //! Counts: `all` (keep every available demo), `full` / `lt` / `lt-shuffled` (the paper's
 //! per-task counts, Core tasks only), `pareto` (the truncated Pareto rule of
@@ -14,7 +16,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::construct::{pareto_counts, PARETO_ALPHA, PARETO_MAX, PARETO_MIN};
 use crate::error::{DataError, Result};
-use crate::tasks::{all_tasks, core_by_index, core_entry, find_task, Task, CORE_TASKS, PRETRAIN_TASKS};
+use crate::tasks::{
+    all_tasks, core_by_index, core_entry, find_task, suite_tasks, Suite, Task, CORE_TASKS, PRETRAIN_TASKS,
+};
 
 /// How many demonstrations of one task to keep.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -35,6 +39,7 @@ pub fn parse_task_set(spec: &str) -> Result<Vec<&'static Task>> {
         "core" => CORE_TASKS.iter().map(|c| &c.task).collect(),
         "pretrain" => PRETRAIN_TASKS.iter().collect(),
         "all" => all_tasks().collect(),
+        _ if Suite::parse(s).is_some() => Suite::parse(s).map(suite_tasks).unwrap_or_default(),
         _ => {
             if let Some(list) = s.strip_prefix("core:") {
                 let mut out = Vec::new();
@@ -155,6 +160,11 @@ mod tests {
         let explicit =
             parse_task_set("libero_goal/put_the_wine_bottle_on_the_rack, put_the_cream_cheese_in_the_bowl").unwrap();
         assert_eq!(explicit[1].primary_object, "cream_cheese_1");
+        let goal = parse_task_set("libero_goal").unwrap();
+        assert_eq!(goal.len(), 10);
+        assert_eq!(goal[9].name, "put_the_wine_bottle_on_the_rack", "LIBERO's order: task id 9 last");
+        assert_eq!(parse_task_set("libero_90").unwrap().len(), 90);
+        assert_eq!(parse_task_set("libero_10").unwrap()[2].suite_index, 2);
     }
 
     #[test]

@@ -1,6 +1,9 @@
 //! Task registry: the ten LIBERO-Core tasks of the paper's Table 1 (§III-B) with their
 //! FULL / LT / LT-Shuffled demo counts (Table 1 and the appendix table), and the other
-//! libero_spatial / libero_object tasks used as a pretraining set.
+//! libero_spatial / libero_object tasks used as a pretraining set; the other libero_goal tasks
+//! and the libero_10 and libero_90 suites are registered too (`tasks/`, generated from LIBERO's
+//! files), so official files of every LIBERO suite can be read, trained on and evaluated; only
+//! the Core and pretraining tasks have scripted experts.
 //!
 //! Names, primary objects and targets come from LIBERO's own files: `name` is the BDDL
 //! file stem (`bddl_files/<suite>/<name>.bddl`), `suite_index` the task's position in
@@ -20,7 +23,15 @@ pub enum Suite {
     LiberoSpatial,
     LiberoObject,
     LiberoGoal,
+    #[serde(rename = "libero_10")]
+    Libero10,
+    #[serde(rename = "libero_90")]
+    Libero90,
 }
+
+/// Every suite, in LIBERO's order.
+pub const SUITES: [Suite; 5] =
+    [Suite::LiberoSpatial, Suite::LiberoObject, Suite::LiberoGoal, Suite::Libero10, Suite::Libero90];
 
 impl Suite {
     /// LIBERO's suite name, also the `bddl_files/` sub-directory.
@@ -29,12 +40,14 @@ impl Suite {
             Suite::LiberoSpatial => "libero_spatial",
             Suite::LiberoObject => "libero_object",
             Suite::LiberoGoal => "libero_goal",
+            Suite::Libero10 => "libero_10",
+            Suite::Libero90 => "libero_90",
         }
     }
 
     /// Parse a suite name as written by [`Suite::as_str`].
     pub fn parse(s: &str) -> Option<Suite> {
-        [Suite::LiberoSpatial, Suite::LiberoObject, Suite::LiberoGoal].into_iter().find(|suite| suite.as_str() == s)
+        SUITES.into_iter().find(|suite| suite.as_str() == s)
     }
 }
 
@@ -87,6 +100,11 @@ pub struct CoreTask {
     /// LIBERO-Core-LT-Shuffled count (appendix table).
     pub lt_shuffled: usize,
 }
+
+mod libero_90;
+mod libero_goal_10;
+pub use libero_90::LIBERO_90_TASKS;
+pub use libero_goal_10::{GOAL_OTHER_TASKS, LIBERO_10_TASKS};
 
 const fn task(
     suite: Suite,
@@ -209,9 +227,22 @@ pub static PRETRAIN_TASKS: [Task; 15] = [
         "Pick the orange juice and place it in the basket", "orange_juice_1", "basket_1"),
 ];
 
-/// Every registered task: the ten Core tasks, then the pretraining set.
+/// The tasks with scripted experts: the ten Core tasks, then the pretraining set (the task set
+/// `all`, and the words every run's tokenizer knows).
 pub fn all_tasks() -> impl Iterator<Item = &'static Task> {
     CORE_TASKS.iter().map(|c| &c.task).chain(PRETRAIN_TASKS.iter())
+}
+
+/// Every registered task: [`all_tasks`], then the other libero_goal tasks, libero_10, libero_90.
+pub fn every_task() -> impl Iterator<Item = &'static Task> {
+    all_tasks().chain(GOAL_OTHER_TASKS.iter()).chain(LIBERO_10_TASKS.iter()).chain(LIBERO_90_TASKS.iter())
+}
+
+/// One suite's tasks in LIBERO's order (its task ids 0, 1, ...).
+pub fn suite_tasks(suite: Suite) -> Vec<&'static Task> {
+    let mut out: Vec<&'static Task> = every_task().filter(|t| t.suite == suite).collect();
+    out.sort_by_key(|t| t.suite_index);
+    out
 }
 
 /// The Core task with the given 1-based Table 1 index.
@@ -230,9 +261,9 @@ pub fn find_task(name: &str) -> Result<&'static Task> {
     let matches: Vec<&'static Task> = match name.split_once('/') {
         Some((suite, stem)) => {
             let suite = Suite::parse(suite).ok_or_else(|| DataError::UnknownTask { name: name.to_string() })?;
-            all_tasks().filter(|t| t.suite == suite && t.name == stem).collect()
+            every_task().filter(|t| t.suite == suite && t.name == stem).collect()
         }
-        None => all_tasks().filter(|t| t.name == name).collect(),
+        None => every_task().filter(|t| t.name == name).collect(),
     };
     match matches.as_slice() {
         [one] => Ok(one),
@@ -294,8 +325,31 @@ mod tests {
         assert!(core_entry(&PRETRAIN_TASKS[0]).is_none());
         assert!(matches!(find_task("libero_goal/open_the_microwave"), Err(DataError::UnknownTask { .. })));
         assert!(matches!(find_task("libero_90/put_the_wine_bottle_on_the_rack"), Err(DataError::UnknownTask { .. })));
+        let t = find_task("libero_goal/turn_on_the_stove").unwrap();
+        assert_eq!((t.suite_index, t.primary_object, t.target), (7, "flat_stove_1", ""));
+        let t = find_task("KITCHEN_SCENE3_turn_on_the_stove_and_put_the_moka_pot_on_it").unwrap();
+        assert_eq!((t.suite, t.instruction), (Suite::Libero10, "turn on the stove and put the moka pot on it"));
+        let t = find_task("libero_90/KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet").unwrap();
+        assert_eq!((t.suite_index, t.instruction), (0, "close the top drawer of the cabinet"));
+        assert!(core_entry(t).is_none());
         assert!(matches!(core_by_index(0), Err(DataError::CoreIndex { index: 0, n: 10 })));
         assert!(matches!(core_by_index(11), Err(DataError::CoreIndex { index: 11, .. })));
         assert_eq!(Suite::parse("libero_spatial"), Some(Suite::LiberoSpatial));
+        assert_eq!(Suite::parse("libero_10"), Some(Suite::Libero10));
+        assert_eq!(serde_json::to_string(&Suite::Libero90).unwrap(), "\"libero_90\"");
+    }
+
+    #[test]
+    fn every_suite_is_complete_and_in_libero_order() {
+        for (suite, n) in SUITES.into_iter().zip([10, 10, 10, 10, 90]) {
+            let tasks = suite_tasks(suite);
+            let ids: Vec<usize> = tasks.iter().map(|t| t.suite_index).collect();
+            assert_eq!(ids, (0..n).collect::<Vec<_>>(), "{suite}");
+        }
+        let ids: Vec<String> = every_task().map(|t| t.id()).collect();
+        let mut unique = ids.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), ids.len(), "a task is registered twice");
     }
 }

@@ -158,7 +158,9 @@ pub struct TrainSection {
     pub out: PathBuf,
     /// Train for this many epochs of the stream...
     pub epochs: Option<usize>,
-    /// ...or this many optimizer steps (takes precedence when both are set).
+    /// ...or this many optimizer steps (takes precedence when both are set, e.g. by an override).
+    /// Neither has a default: until 2026-12-18 `steps` defaulted to 1,000, which silently
+    /// overrode every config's `epochs`.
     pub steps: Option<usize>,
     pub batch_size: usize,
     pub seed: u64,
@@ -180,7 +182,7 @@ impl Default for TrainSection {
         Self {
             out: PathBuf::from("runs/default"),
             epochs: None,
-            steps: Some(1000),
+            steps: None,
             batch_size: 32,
             seed: 0,
             log_every: 10,
@@ -432,8 +434,27 @@ mod tests {
     fn parse(text: &str, overrides: &[&str]) -> Result<Config, ConfigError> {
         let dir = tempfile::tempdir().unwrap();
         let text = text.replace("ROOT", &dir.path().display().to_string());
-        let ov: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        let mut ov: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        // Neither length has a default; the tests that are not about it train 1,000 steps.
+        if !text.contains("steps")
+            && !text.contains("epochs")
+            && !ov.iter().any(|o| o.starts_with("train.steps") || o.starts_with("train.epochs"))
+        {
+            ov.push("train.steps=1000".into());
+        }
         Config::from_toml_str(&text, Path::new("test.toml"), &ov)
+    }
+
+    #[test]
+    fn epochs_alone_set_the_length_and_neither_is_an_error() {
+        let c = parse("[data]\nroot = \"ROOT\"\n[train]\nepochs = 10\n", &[]).unwrap();
+        assert_eq!((c.train.epochs, c.train.steps), (Some(10), None));
+        let c = parse("[data]\nroot = \"ROOT\"\n[train]\nepochs = 10\n", &["train.steps=7"]).unwrap();
+        assert_eq!((c.train.epochs, c.train.steps), (Some(10), Some(7)));
+        let dir = tempfile::tempdir().unwrap();
+        let text = format!("[data]\nroot = \"{}\"\n", dir.path().display());
+        let e = Config::from_toml_str(&text, Path::new("test.toml"), &[]).unwrap_err().to_string();
+        assert!(e.contains("train.steps or train.epochs"), "{e}");
     }
 
     #[test]
