@@ -287,6 +287,10 @@ fn check_resume_settings(parts: &PartDir, wrist: bool, sigma: f64) -> Result<()>
 pub fn run(a: Args) -> Result<()> {
     anyhow::ensure!(a.workers >= 1, "--workers must be at least 1");
     let tasks = parse_task_set(&a.tasks)?;
+    for t in &tasks {
+        // Before any worker starts: registered tasks without a scripted expert (libero_10, ...).
+        sim::expert::expert_for(t.suite.as_str(), t.name, 0).with_context(|| format!("--tasks {}", a.tasks))?;
+    }
     let counts = parse_counts(&a.counts, &tasks)?;
     let counts: Vec<usize> = counts
         .iter()
