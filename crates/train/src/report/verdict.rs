@@ -1,8 +1,11 @@
 //! A verdict per headline finding of the paper (§I Fig. 1, §III-D, §V-A Fig. 4): confirmed,
 //! refuted, or inconclusive at our sample size, decided by 95% intervals only:
 //!
-//! 1. LT degrades the tail more than the head (Fig. 1): the head and tail degradation intervals
-//!    (Katz, pooled episodes) do not overlap, tail above → confirmed; tail below → refuted.
+//! 1. LT degrades the tail, and more than the head (Fig. 1): the tail's degradation interval
+//!    (Katz, pooled episodes) lies above 0 and above the head's → confirmed; the tail's lies below
+//!    the head's, or entirely at or below 0 → refuted. A tail that merely beats a head which
+//!    *improved* under LT is not the paper's finding: it stays inconclusive while the tail's own
+//!    interval holds 0.
 //! 2. LT raises the tail's approach-phase failure risk (RR_appr 400.89 % > 100 %): Eq. 6's
 //!    interval above 100 % → confirmed, below → refuted.
 //! 3. The approach phase carries more of the extra risk than execution (400.89 % vs 164.34 %):
@@ -61,6 +64,16 @@ fn above(a: Ci, b: Ci) -> Verdict {
     }
 }
 
+/// Finding 1: the tail degrades (interval above 0) and more than the head (above its interval).
+fn tail_degrades_more(tail: Ci, head: Ci) -> Verdict {
+    match (above_value(tail, 0.0), above(tail, head)) {
+        (Verdict::Confirmed, Verdict::Confirmed) => Verdict::Confirmed,
+        (_, Verdict::Refuted) => Verdict::Refuted,
+        _ if tail.1 .1 <= 0.0 => Verdict::Refuted,
+        _ => Verdict::Inconclusive,
+    }
+}
+
 fn above_value(a: Ci, v: f64) -> Verdict {
     above(a, (v, (v, v)))
 }
@@ -83,7 +96,7 @@ pub fn findings(runs: &Runs) -> Vec<Finding> {
     };
     let mut v = Vec::new();
     let fl = runs.get("full").zip(runs.get("lt"));
-    let claim = "LT degrades the tail more than the head (Fig. 1)";
+    let claim = "LT degrades the tail, and more than the head (Fig. 1)";
     let paper = format!(
         "head {:.1} %, tail {:.1} % (from Table 3)",
         paper_deg(super::paper::HEAD),
@@ -98,7 +111,7 @@ pub fn findings(runs: &Runs) -> Vec<Finding> {
                 claim,
                 paper,
                 ours: format!("head {}, tail {}", fmt(h, " %"), fmt(t, " %")),
-                verdict: above(t, h),
+                verdict: tail_degrades_more(t, h),
             },
             None => not_run(claim, paper, "`full` and `lt` with successes under FULL"),
         },
@@ -160,4 +173,22 @@ pub fn section(runs: &Runs) -> Section {
     }
     o += "\nRules: a finding is confirmed when our 95% interval(s) lie entirely on the paper's side, refuted when entirely on the other side, and inconclusive otherwise; two estimates are compared by non-overlap of their intervals (conservative). Intervals: Katz (degradation, per-task RR), Eq. 6 on the log scale (geometric means), Newcombe hybrid score (APA − LT); group figures pool the episodes of their tasks.\n";
     Section { name: "verdicts", title: "Verdict per finding", body: o, chart: None }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tail_must_degrade_itself_not_only_beat_an_improved_head() {
+        // Measured 2026-12-18 (LT vs the reference FULL policy): head -16.5 % (-27.3 to -6.7),
+        // tail 6.7 % (-1.8 to 14.4): the tail's interval holds 0.
+        assert_eq!(tail_degrades_more((0.067, (-0.018, 0.144)), (-0.165, (-0.273, -0.067))), Verdict::Inconclusive);
+        // The paper's shape: tail 65.6 %, head 26.6 %, tight intervals.
+        assert_eq!(tail_degrades_more((0.656, (0.6, 0.7)), (0.266, (0.2, 0.3))), Verdict::Confirmed);
+        // Tail degraded but not more than the head, or not at all.
+        assert_eq!(tail_degrades_more((0.1, (0.05, 0.15)), (0.5, (0.4, 0.6))), Verdict::Refuted);
+        assert_eq!(tail_degrades_more((-0.1, (-0.2, -0.01)), (-0.1, (-0.2, 0.0))), Verdict::Refuted);
+        assert_eq!(tail_degrades_more((0.3, (0.1, 0.5)), (0.2, (0.0, 0.4))), Verdict::Inconclusive);
+    }
 }
