@@ -4,7 +4,8 @@
 //! carrying images so they do not go through JSON. Anything Python or MuJoCo prints goes to the
 //! worker's stderr (fd 1 is moved aside before the interpreter starts). The parent keeps the tail
 //! of each worker's stderr so a crash is reported with it, and a request that gets no answer within
-//! the timeout kills the worker instead of hanging.
+//! the timeout (or before a job's deadline, [`RemoteEnv::set_deadline`]) kills the worker instead
+//! of hanging; a killed worker says so ([`RemoteEnv::is_dead`]) so a pool can replace it.
 use crate::env::{Env, LocalEnv};
 use crate::error::{Result, SimError};
 use crate::obs::{EnvOptions, Extent, Frames, Observation, Pose, Reset, SceneLayout, StepOutput, TaskInfo};
@@ -14,7 +15,7 @@ use std::path::Path;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 #[derive(Debug, Serialize, Deserialize)]
 enum Request {
@@ -189,6 +190,10 @@ pub struct RemoteEnv {
     frames: Receiver<std::io::Result<(Vec<u8>, Vec<u8>)>>,
     stderr_tail: Arc<Mutex<Vec<u8>>>,
     timeout: Duration,
+    /// No answer is awaited past this instant (a job's time limit, set by the pool).
+    deadline: Option<Instant>,
+    /// The process was killed or found gone; every further request fails.
+    dead: bool,
     info: TaskInfo,
 }
 
@@ -197,6 +202,13 @@ const STDERR_TAIL: usize = 16 * 1024;
 impl RemoteEnv {
     /// Starts `program args...` (e.g. `vla sim-worker`) and opens a task in it.
     pub fn spawn(program: &Path, args: &[&str], id: usize, suite: &str, task: &str, opts: &EnvOptions) -> Result<Self> {
+        let mut me = Self::launch(program, args, id)?;
+        me.reopen(suite, task, opts)?;
+        Ok(me)
+    }
+
+    /// Starts `program args...` without opening a task (`reopen` opens one).
+    pub(crate) fn launch<S: AsRef<std::ffi::OsStr>>(program: &Path, args: &[S], id: usize) -> Result<Self> {
         let mut child = Command::new(program)
             .args(args)
             .stdin(Stdio::piped())
@@ -238,21 +250,17 @@ impl RemoteEnv {
                 }
             }
         });
-        let mut me = Self {
+        Ok(Self {
             id,
             child,
             stdin: Some(BufWriter::new(stdin)),
             frames: rx,
             stderr_tail: tail,
             timeout: Duration::from_secs(600),
+            deadline: None,
+            dead: false,
             info: TaskInfo::default(),
-        };
-        let req = Request::Open { suite: suite.into(), task: task.into(), opts: opts.clone() };
-        match me.request(&req)? {
-            (Response::Opened(info), _) => me.info = info,
-            (other, _) => return Err(me.unexpected(other)),
-        }
-        Ok(me)
+        })
     }
 
     /// Opens another task (or an edited scene, `opts.bddl_override`) in the same worker process,
@@ -281,7 +289,19 @@ impl RemoteEnv {
         self.timeout = t;
     }
 
+    /// No answer is awaited past `deadline` (`None`: only the timeout applies); a request still
+    /// unanswered then kills the worker like a timeout.
+    pub fn set_deadline(&mut self, deadline: Option<Instant>) {
+        self.deadline = deadline;
+    }
+
+    /// Whether the process was killed (timeout, deadline) or found dead; it answers nothing more.
+    pub fn is_dead(&self) -> bool {
+        self.dead
+    }
+
     fn died(&mut self, what: &str) -> SimError {
+        self.dead = true;
         let _ = self.child.kill();
         let status = self.child.wait().map(|s| s.to_string()).unwrap_or_else(|e| e.to_string());
         std::thread::sleep(Duration::from_millis(50));
@@ -302,9 +322,14 @@ impl RemoteEnv {
         if !sent {
             return Err(self.died("worker exited"));
         }
-        let (h, raw) = match self.frames.recv_timeout(self.timeout) {
+        let left = self.deadline.map(|d| d.saturating_duration_since(Instant::now()));
+        let wait = left.map_or(self.timeout, |l| l.min(self.timeout));
+        let (h, raw) = match self.frames.recv_timeout(wait) {
             Ok(Ok(f)) => f,
             Ok(Err(_)) | Err(RecvTimeoutError::Disconnected) => return Err(self.died("worker exited")),
+            Err(RecvTimeoutError::Timeout) if wait < self.timeout => {
+                return Err(self.died("the job's time limit ran out while waiting for an answer, killed"))
+            }
             Err(RecvTimeoutError::Timeout) => {
                 return Err(self.died(&format!("no answer within {:?}, killed", self.timeout)))
             }
