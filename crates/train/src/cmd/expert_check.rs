@@ -2,16 +2,16 @@
 //! parallel simulator workers and prints a per-task success table. Exits non-zero when a task is
 //! below `--min-rate`, so it doubles as the acceptance check of the demonstration source.
 //!
-//! Each worker thread owns one `vla sim-worker` process and keeps it while consecutive episodes
-//! belong to the same task (opening a scene costs seconds; resetting it a fraction of one).
+//! The episodes run in a [`sim::Pool`] of `vla sim-worker` processes (a worker keeps its task
+//! while it has episodes of it; opening a scene costs seconds, resetting it a fraction of one),
+//! or with `--workers 0` one at a time in this process.
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use sim::expert::{expert_for, run_episode, supported_tasks, tasks_in, TaskSet};
-use sim::{Env, EnvOptions, LocalEnv, RemoteEnv, Reset};
-use std::collections::VecDeque;
+use sim::pool::Spawn;
+use sim::{Env, EnvOptions, Finished, InProcess, Pool, Processes, Reset, Scene, Seat};
 use std::path::PathBuf;
-use std::sync::Mutex;
 use std::time::Instant;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -120,17 +120,6 @@ fn episode_seed(base: u64, suite: &str, task: &str, init: usize) -> u64 {
     h ^ base.wrapping_mul(1_000_003) ^ (init as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
 }
 
-/// Takes the next job, preferring one of the task this worker has open.
-fn take_job(queue: &Mutex<VecDeque<Job>>, current: Option<usize>) -> Option<Job> {
-    let mut q = queue.lock().ok()?;
-    if let Some(t) = current {
-        if let Some(i) = q.iter().position(|j| j.task == t) {
-            return q.remove(i);
-        }
-    }
-    q.pop_front()
-}
-
 type Outcome = (sim::expert::Episode, Vec<(String, [f64; 3])>);
 
 fn run_one(env: &mut dyn Env, suite: &str, task: &str, job: &Job, a: &Args) -> (sim::Result<Outcome>, u64) {
@@ -146,99 +135,120 @@ fn run_one(env: &mut dyn Env, suite: &str, task: &str, job: &Job, a: &Args) -> (
     (r, seed)
 }
 
-fn worker(
-    id: usize,
+/// One episode in `seat`'s worker. An episode the simulator failed counts as a failure (its
+/// worker is replaced); a rejected input or a worker that cannot start ends the run.
+fn episode<S: Spawn>(
+    seat: &mut Seat<'_, S, ()>,
     tasks: &[(String, String)],
-    queue: &Mutex<VecDeque<Job>>,
+    job: &Job,
+    a: &Args,
+) -> Result<EpisodeResult>
+where
+    S::Worker: Env,
+{
+    let (suite, task) = &tasks[job.task];
+    let id = seat.worker_id();
+    let e = seat.env().with_context(|| {
+        if a.workers == 0 {
+            format!("opening {suite}/{task}")
+        } else {
+            format!("worker {id}: opening {suite}/{task}")
+        }
+    })?;
+    let t = Instant::now();
+    let (r, seed) = run_one(e, suite, task, job, a);
+    let mut res = EpisodeResult {
+        suite: suite.clone(),
+        task: task.clone(),
+        init: job.init,
+        seed,
+        success: false,
+        finished: false,
+        steps: 0,
+        grasp_step: None,
+        wall_s: t.elapsed().as_secs_f64(),
+        error: None,
+        phases: Vec::new(),
+        final_positions: Vec::new(),
+    };
+    match r {
+        Ok((ep, at)) => {
+            res.final_positions = at;
+            res.success = ep.success;
+            res.finished = ep.finished;
+            res.steps = ep.steps;
+            res.grasp_step = ep.grasp_step;
+            res.phases = ep.phases.iter().map(|(n, s)| (n.to_string(), *s)).collect();
+        }
+        Err(err) => {
+            // A crashed or hung worker is replaced; the episode counts as a failure.
+            tracing::warn!(worker = id, task = %task, init = job.init, "episode failed: {err}");
+            if let sim::SimError::Invalid(_) = err {
+                return Err(err.into());
+            }
+            res.error = Some(err.to_string());
+            seat.discard();
+        }
+    }
+    Ok(res)
+}
+
+/// The `--verbose` line of an episode.
+fn episode_line(res: &EpisodeResult) -> String {
+    let phases: Vec<String> = res.phases.iter().map(|(n, s)| format!("{n}@{s}")).collect();
+    let at: Vec<String> =
+        res.final_positions.iter().map(|(n, p)| format!("{n} ({:.3}, {:.3}, {:.3})", p[0], p[1], p[2])).collect();
+    format!(
+        "{} init {:2}: {} in {} steps ({:.1} s){} [{}] final: {}",
+        res.task,
+        res.init,
+        if res.success { "success" } else { "FAIL" },
+        res.steps,
+        res.wall_s,
+        res.error.as_ref().map(|e| format!(" error: {e}")).unwrap_or_default(),
+        phases.join(" "),
+        at.join(", ")
+    )
+}
+
+/// Runs every job in `pool`, reporting each episode on `bar` as it ends; results in job order.
+fn check<S: Spawn>(
+    pool: &Pool<S>,
+    tasks: &[(String, String)],
+    jobs: Vec<Job>,
     a: &Args,
     opts: &EnvOptions,
     bar: &ProgressBar,
-    results: &Mutex<Vec<EpisodeResult>>,
-) -> Result<()> {
-    let exe = std::env::current_exe().context("locating the vla executable")?;
-    let mut env: Option<(usize, Box<dyn Env>)> = None;
-    while let Some(job) = take_job(queue, env.as_ref().map(|e| e.0)) {
-        let (suite, task) = &tasks[job.task];
-        if env.as_ref().map(|e| e.0) != Some(job.task) {
-            drop(env.take()); // close the previous scene before opening the next
-            let e: Box<dyn Env> = if a.workers == 0 {
-                Box::new(LocalEnv::open(suite, task, opts).with_context(|| format!("opening {suite}/{task}"))?)
-            } else {
-                Box::new(
-                    RemoteEnv::spawn(&exe, &["sim-worker"], id, suite, task, opts)
-                        .with_context(|| format!("worker {id}: opening {suite}/{task}"))?,
-                )
-            };
-            env = Some((job.task, e));
-        }
-        let Some((_, e)) = env.as_mut() else { continue };
-        let t = Instant::now();
-        let (r, seed) = run_one(e.as_mut(), suite, task, &job, a);
-        let mut res = EpisodeResult {
-            suite: suite.clone(),
-            task: task.clone(),
-            init: job.init,
-            seed,
-            success: false,
-            finished: false,
-            steps: 0,
-            grasp_step: None,
-            wall_s: t.elapsed().as_secs_f64(),
-            error: None,
-            phases: Vec::new(),
-            final_positions: Vec::new(),
-        };
-        match r {
-            Ok((ep, at)) => {
-                res.final_positions = at;
-                res.success = ep.success;
-                res.finished = ep.finished;
-                res.steps = ep.steps;
-                res.grasp_step = ep.grasp_step;
-                res.phases = ep.phases.iter().map(|(n, s)| (n.to_string(), *s)).collect();
-            }
-            Err(err) => {
-                // A crashed or hung worker is replaced; the episode counts as a failure.
-                tracing::warn!(worker = id, task = %task, init = job.init, "episode failed: {err}");
-                if let sim::SimError::Invalid(_) = err {
-                    return Err(err.into());
+) -> Result<Vec<EpisodeResult>>
+where
+    S::Worker: Env,
+{
+    let jobs: Vec<(Scene, Job)> = jobs
+        .into_iter()
+        .map(|j| {
+            let (suite, task) = &tasks[j.task];
+            (Scene::new(suite.as_str(), task.as_str(), opts.clone()), j)
+        })
+        .collect();
+    let mut ok = 0;
+    pool.run(
+        jobs,
+        |seat: &mut Seat<'_, S, ()>, job: Job| episode(seat, tasks, &job, a),
+        |f: Finished<'_, EpisodeResult>| -> Result<()> {
+            if a.verbose {
+                let line = episode_line(f.result);
+                if bar.is_hidden() {
+                    println!("{line}"); // println on a hidden bar (no terminal) would drop the line
+                } else {
+                    bar.println(line);
                 }
-                res.error = Some(err.to_string());
-                env = None;
             }
-        }
-        if a.verbose {
-            let phases: Vec<String> = res.phases.iter().map(|(n, s)| format!("{n}@{s}")).collect();
-            let at: Vec<String> = res
-                .final_positions
-                .iter()
-                .map(|(n, p)| format!("{n} ({:.3}, {:.3}, {:.3})", p[0], p[1], p[2]))
-                .collect();
-            let line = format!(
-                "{} init {:2}: {} in {} steps ({:.1} s){} [{}] final: {}",
-                task,
-                job.init,
-                if res.success { "success" } else { "FAIL" },
-                res.steps,
-                res.wall_s,
-                res.error.as_ref().map(|e| format!(" error: {e}")).unwrap_or_default(),
-                phases.join(" "),
-                at.join(", ")
-            );
-            if bar.is_hidden() {
-                println!("{line}"); // println on a hidden bar (no terminal) would drop the line
-            } else {
-                bar.println(line);
-            }
-        }
-        bar.inc(1);
-        if let Ok(mut r) = results.lock() {
-            r.push(res);
-            let ok = r.iter().filter(|x| x.success).count();
-            bar.set_message(format!("{ok}/{} succeeded", r.len()));
-        }
-    }
-    Ok(())
+            bar.inc(1);
+            ok += usize::from(f.result.success);
+            bar.set_message(format!("{ok}/{} succeeded", f.done));
+            Ok(())
+        },
+    )
 }
 
 #[derive(Debug, Default)]
@@ -267,13 +277,10 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--episodes must be at least 1");
     }
     let opts = EnvOptions { image_size: a.image_size, fast_render: a.fast_render, ..Default::default() };
-    let jobs: VecDeque<Job> = (0..tasks.len())
+    let jobs: Vec<Job> = (0..tasks.len())
         .flat_map(|task| (a.first_init..a.first_init + a.episodes).map(move |init| Job { task, init }))
         .collect();
-    let total = jobs.len();
-    let queue = Mutex::new(jobs);
-    let results = Mutex::new(Vec::new());
-    let bar = ProgressBar::new(total as u64);
+    let bar = ProgressBar::new(jobs.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} episodes, eta {eta} — {msg}")
             .map_err(|e| anyhow::anyhow!("progress bar template: {e}"))?
@@ -281,20 +288,14 @@ pub fn run(a: Args) -> Result<()> {
     );
     let t0 = Instant::now();
     let threads = a.workers.max(1);
-    let outcomes: Vec<Result<()>> = std::thread::scope(|s| {
-        let hs: Vec<_> = (0..threads)
-            .map(|id| {
-                let (tasks, queue, a, opts, bar, results) = (&tasks, &queue, &a, &opts, &bar, &results);
-                s.spawn(move || worker(id, tasks, queue, a, opts, bar, results))
-            })
-            .collect();
-        hs.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked")))).collect()
-    });
+    let results = if a.workers == 0 {
+        check(&Pool::new(InProcess, 1), &tasks, jobs, &a, &opts, &bar)
+    } else {
+        let exe = std::env::current_exe().context("locating the vla executable")?;
+        check(&Pool::new(Processes::vla(exe), a.workers), &tasks, jobs, &a, &opts, &bar)
+    };
     bar.finish_and_clear();
-    for o in outcomes {
-        o?;
-    }
-    let mut results = results.into_inner().map_err(|_| anyhow::anyhow!("results lock poisoned"))?;
+    let mut results = results?;
     results
         .sort_by(|x, y| (x.suite.as_str(), x.task.as_str(), x.init).cmp(&(y.suite.as_str(), y.task.as_str(), y.init)));
     if let Some(p) = &a.out {
@@ -384,18 +385,5 @@ mod tests {
         }
         assert_eq!(episode_seed(0, "libero_goal", "a", 3), episode_seed(0, "libero_goal", "a", 3));
         assert_ne!(episode_seed(0, "libero_goal", "a", 3), episode_seed(1, "libero_goal", "a", 3));
-    }
-
-    #[test]
-    fn workers_prefer_their_open_task() {
-        let q = Mutex::new(VecDeque::from(vec![
-            Job { task: 0, init: 0 },
-            Job { task: 1, init: 0 },
-            Job { task: 1, init: 1 },
-        ]));
-        assert_eq!(take_job(&q, Some(1)).map(|j| (j.task, j.init)), Some((1, 0)));
-        assert_eq!(take_job(&q, None).map(|j| (j.task, j.init)), Some((0, 0)));
-        assert_eq!(take_job(&q, Some(0)).map(|j| (j.task, j.init)), Some((1, 1)));
-        assert!(take_job(&q, Some(0)).is_none());
     }
 }
