@@ -14,6 +14,8 @@
 //! and does nothing. A resumed run refuses part files recorded with the other wrist setting.
 //! Each finished demo is its own part file (atomic rename), so a killed run continues where it
 //! stopped; parts are merged into the task file when all its demos exist.
+//! The demos run in a [`sim::Pool`] of `vla sim-worker` processes, each worker keeping its task
+//! (and the task's official layouts) while it has demos of it.
 //! A task whose expert fails `--max-attempts` times in a row on one demo is given up (its
 //! remaining demos are not tried, its finished parts are kept); the other tasks still run and are
 //! merged, and the command then fails naming the task.
@@ -25,13 +27,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use sim::{Env, EnvOptions, Frames, RemoteEnv, Reset};
-use std::collections::VecDeque;
+use sim::{Env, EnvOptions, Finished, Frames, Pool, Processes, Reset, Scene, Seat};
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use crate::layouts::{distance_to_official, object_xy, official_layouts};
+use crate::layouts::{distance_to_official, object_xy, official_layouts, Layout};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
@@ -129,31 +131,6 @@ fn header_for(env: &dyn Env) -> DatasetHeader {
         bddl_file_content: info.bddl_content.clone(),
         env_args: serde_json::from_str(&info.env_args_json).unwrap_or(serde_json::Value::Null),
         image_convention: ImageConvention::OpenCv,
-    }
-}
-
-/// The task a worker has open, its simulator, and the task's official layouts (object xy per init state).
-type OpenScene = (String, RemoteEnv, Vec<Vec<[f64; 2]>>);
-
-struct Worker {
-    exe: PathBuf,
-    id: usize,
-    opts: EnvOptions,
-    env: Option<OpenScene>,
-}
-
-impl Worker {
-    fn env_for(&mut self, task: &Task) -> Result<(&mut RemoteEnv, &[Vec<[f64; 2]>])> {
-        if self.env.as_ref().map(|(n, _, _)| n.as_str()) != Some(task.name) {
-            self.env = None;
-            let mut env =
-                RemoteEnv::spawn(&self.exe, &["sim-worker"], self.id, task.suite.as_str(), task.name, &self.opts)
-                    .with_context(|| format!("opening {} in worker {}", task.id(), self.id))?;
-            let official = official_layouts(&mut env)?;
-            self.env = Some((task.name.to_string(), env, official));
-        }
-        let (_, env, official) = self.env.as_mut().context("worker environment missing")?;
-        Ok((env, official))
     }
 }
 
@@ -256,6 +233,57 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
     Ok(Attempt::Kept(Box::new(d)))
 }
 
+/// Demo `job.slot` of its task: up to `--max-attempts` rollouts, the first kept one written as
+/// its part file. Returns the task when a demo was made; a task whose every attempt failed is
+/// given up (its jobs not started yet are skipped).
+fn demo(
+    seat: &mut Seat<'_, Processes, Vec<Layout>>,
+    job: &Job,
+    tasks: &[&'static Task],
+    tally: &Mutex<Vec<TaskTally>>,
+    given_up: &Mutex<HashSet<&str>>,
+    a: &Args,
+) -> Result<Option<&'static Task>> {
+    if given_up.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.contains(job.task.name) {
+        return Ok(None);
+    }
+    let ti = tasks.iter().position(|t| t.name == job.task.name).unwrap_or(0);
+    let id = seat.worker_id();
+    for attempt in 0..a.max_attempts {
+        let seed = attempt_seed(a.seed, job.task, job.slot, attempt);
+        let (env, official) =
+            seat.env_and_cache().with_context(|| format!("opening {} in worker {id}", job.task.id()))?;
+        if official.is_none() {
+            *official = Some(official_layouts(env)?);
+        }
+        let official = official.as_deref().unwrap_or_default();
+        let header = header_for(&*env);
+        let r = rollout(env, official, job.task, seed, a)?;
+        let mut t = tally.lock().map_err(|_| anyhow::anyhow!("tally poisoned"))?;
+        t[ti].attempts += 1;
+        match r {
+            Attempt::Kept(d) => {
+                t[ti].demos += 1;
+                t[ti].frames += d.len();
+                drop(t);
+                PartDir::create(part_dir(&a.out, job.task))?.write(job.slot, &header, &d)?;
+                return Ok(Some(job.task));
+            }
+            Attempt::Failed => t[ti].failed_rollouts += 1,
+            Attempt::RefusedOfficialLayout => t[ti].refused_official_layouts += 1,
+        }
+    }
+    tracing::warn!(
+        "{}: no successful expert rollout for demo {} in {} attempts; giving up on this task",
+        job.task.id(),
+        job.slot,
+        a.max_attempts
+    );
+    tally.lock().map_err(|_| anyhow::anyhow!("tally poisoned"))?[ti].gave_up_at_demo = Some(job.slot);
+    given_up.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.insert(job.task.name);
+    Ok(None)
+}
+
 /// Refuses to resume a part directory whose demos were recorded with another wrist setting or
 /// another `--dart` sigma (the merged file would mix demos with and without
 /// `obs/eye_in_hand_rgb`, or noise levels; each DART demo records its `dart_sigma`).
@@ -304,7 +332,7 @@ pub fn run(a: Args) -> Result<()> {
     let opts =
         EnvOptions { image_size: a.image_size, wrist: !a.no_wrist, fast_render: a.fast_render, ..Default::default() };
 
-    let mut jobs = VecDeque::new();
+    let mut jobs = Vec::new();
     let mut done_already = 0usize;
     let mut tallies: Vec<TaskTally> = Vec::new();
     for (task, &n) in tasks.iter().zip(&counts) {
@@ -320,7 +348,7 @@ pub fn run(a: Args) -> Result<()> {
             if parts.is_finished(slot) {
                 done_already += 1;
             } else {
-                jobs.push_back(Job { task, slot });
+                jobs.push(Job { task, slot });
             }
         }
     }
@@ -333,70 +361,26 @@ pub fn run(a: Args) -> Result<()> {
     let bar = ProgressBar::new(total as u64).with_position(done_already as u64);
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} demos {elapsed_precise} eta {eta} {msg}")?);
     let started = Instant::now();
-    let queue = Mutex::new(jobs);
+    let pool = Pool::new(Processes::vla(exe), a.workers);
+    let jobs: Vec<(Scene, Job)> =
+        jobs.into_iter().map(|j| (Scene::new(j.task.suite.as_str(), j.task.name, opts.clone()), j)).collect();
     let tally = Mutex::new(tallies);
-    let new_demos = Mutex::new(0usize);
-    let results: Vec<Result<()>> = std::thread::scope(|s| {
-        let hs: Vec<_> = (0..a.workers)
-            .map(|id| {
-                let (exe, opts, queue, tally, bar, a, new_demos, tasks) =
-                    (&exe, &opts, &queue, &tally, &bar, &a, &new_demos, &tasks);
-                s.spawn(move || -> Result<()> {
-                    let mut w = Worker { exe: exe.clone(), id, opts: opts.clone(), env: None };
-                    loop {
-                        let Some(job) = queue.lock().map_err(|_| anyhow::anyhow!("queue poisoned"))?.pop_front() else {
-                            return Ok(());
-                        };
-                        let ti = tasks.iter().position(|t| t.name == job.task.name).unwrap_or(0);
-                        let mut kept = false;
-                        for attempt in 0..a.max_attempts {
-                            let seed = attempt_seed(a.seed, job.task, job.slot, attempt);
-                            let (env, official) = w.env_for(job.task)?;
-                            let header = header_for(&*env);
-                            let r = rollout(env, official, job.task, seed, a)?;
-                            let mut t = tally.lock().map_err(|_| anyhow::anyhow!("tally poisoned"))?;
-                            t[ti].attempts += 1;
-                            match r {
-                                Attempt::Kept(d) => {
-                                    t[ti].demos += 1;
-                                    t[ti].frames += d.len();
-                                    drop(t);
-                                    PartDir::create(part_dir(&a.out, job.task))?.write(job.slot, &header, &d)?;
-                                    kept = true;
-                                    break;
-                                }
-                                Attempt::Failed => t[ti].failed_rollouts += 1,
-                                Attempt::RefusedOfficialLayout => t[ti].refused_official_layouts += 1,
-                            }
-                        }
-                        if !kept {
-                            tracing::warn!(
-                                "{}: no successful expert rollout for demo {} in {} attempts; giving up on this task",
-                                job.task.id(),
-                                job.slot,
-                                a.max_attempts
-                            );
-                            tally.lock().map_err(|_| anyhow::anyhow!("tally poisoned"))?[ti].gave_up_at_demo =
-                                Some(job.slot);
-                            queue
-                                .lock()
-                                .map_err(|_| anyhow::anyhow!("queue poisoned"))?
-                                .retain(|j| j.task.name != job.task.name);
-                            continue;
-                        }
-                        *new_demos.lock().map_err(|_| anyhow::anyhow!("poisoned"))? += 1;
-                        bar.inc(1);
-                        bar.set_message(job.task.name.chars().take(40).collect::<String>());
-                    }
-                })
-            })
-            .collect();
-        hs.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked")))).collect()
-    });
+    let given_up: Mutex<HashSet<&str>> = Mutex::new(HashSet::new());
+    let mut new_demos = 0usize;
+    let ran = pool.run(
+        jobs,
+        |seat: &mut Seat<'_, Processes, Vec<Layout>>, job: Job| demo(seat, &job, &tasks, &tally, &given_up, &a),
+        |f: Finished<'_, Option<&Task>>| -> Result<()> {
+            if let Some(task) = f.result {
+                new_demos += 1;
+                bar.inc(1);
+                bar.set_message(task.name.chars().take(40).collect::<String>());
+            }
+            Ok(())
+        },
+    );
     bar.finish();
-    for r in results {
-        r?;
-    }
+    ran?;
     let tallies = tally.into_inner().map_err(|_| anyhow::anyhow!("poisoned"))?;
     // Merge every complete task into its file.
     for ((task, &n), t) in tasks.iter().zip(&counts).zip(&tallies) {
@@ -414,7 +398,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let _ = std::fs::remove_dir(a.out.join(".parts"));
     let secs = started.elapsed().as_secs_f64();
-    let made = *new_demos.lock().map_err(|_| anyhow::anyhow!("poisoned"))?;
+    let made = new_demos;
     println!("{:<75} {:>5} {:>8} {:>7} {:>7} {:>8}", "task", "demos", "attempts", "failed", "refused", "frames");
     for t in &tallies {
         println!(
