@@ -1,8 +1,9 @@
 //! `vla sim-check`: a smoke run of the LIBERO bridge — open a task, reset to an official init
 //! state, step, and print image statistics, the end-effector path, success and steps/s. With
-//! `--workers N` the same loop runs in N worker processes at once (total steps/s).
+//! `--workers N` the same loop runs in N worker processes at once (a [`sim::Pool`] of N workers
+//! given N jobs; total steps/s).
 use anyhow::{Context, Result};
-use sim::{Env, EnvOptions, LocalEnv, RemoteEnv, Reset};
+use sim::{Env, EnvOptions, LocalEnv, Pool, Processes, Reset, Scene, Seat};
 use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
@@ -85,21 +86,14 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         let exe = std::env::current_exe().context("locating the vla executable")?;
         let t = Instant::now();
-        let results: Vec<Result<Outcome>> = std::thread::scope(|s| {
-            let hs: Vec<_> = (0..a.workers)
-                .map(|i| {
-                    let (exe, a, opts) = (&exe, &a, &opts);
-                    s.spawn(move || -> Result<Outcome> {
-                        let mut env = RemoteEnv::spawn(exe, &["sim-worker"], i, &a.suite, &a.task, opts)?;
-                        run_loop(&mut env, a)
-                    })
-                })
-                .collect();
-            hs.into_iter()
-                .map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked"))))
-                .collect()
-        });
-        let outs = results.into_iter().collect::<Result<Vec<_>>>()?;
+        let pool = Pool::new(Processes::vla(exe), a.workers);
+        let jobs: Vec<(Scene, ())> =
+            (0..a.workers).map(|_| (Scene::new(&a.suite, &a.task, opts.clone()), ())).collect();
+        let outs = pool.run(
+            jobs,
+            |seat: &mut Seat<'_, Processes, ()>, ()| -> Result<Outcome> { run_loop(seat.env()?, &a) },
+            |_| Ok(()),
+        )?;
         println!("{} workers finished in {:.1} s", a.workers, t.elapsed().as_secs_f64());
         outs
     };
