@@ -39,9 +39,10 @@ pub fn parse_task_set(spec: &str) -> Result<Vec<&'static Task>> {
         "core" => CORE_TASKS.iter().map(|c| &c.task).collect(),
         "pretrain" => PRETRAIN_TASKS.iter().collect(),
         "all" => all_tasks().collect(),
-        _ if Suite::parse(s).is_some() => Suite::parse(s).map(suite_tasks).unwrap_or_default(),
         _ => {
-            if let Some(list) = s.strip_prefix("core:") {
+            if let Some(suite) = Suite::parse(s) {
+                suite_tasks(suite)
+            } else if let Some(list) = s.strip_prefix("core:") {
                 let mut out = Vec::new();
                 for index in parse_index_list(list).map_err(err)? {
                     out.push(&core_by_index(index).map_err(|e| err(e.to_string()))?.task);

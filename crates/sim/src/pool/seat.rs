@@ -45,11 +45,13 @@ impl<S: Spawn, X> Seat<'_, S, X> {
 
     /// [`Seat::env`] and the cache of the open scene (`None` until the caller fills it).
     pub fn env_and_cache(&mut self) -> Result<(&mut S::Worker, &mut Option<X>)> {
-        let deadline = self.deadline;
         let open = match self.open.take() {
-            Some(o) if o.scene == self.scene_id => self.open.insert(o),
-            Some(mut o) => {
+            Some(mut o) if o.scene == self.scene_id => {
                 o.worker.set_deadline(self.deadline);
+                self.open.insert(o)
+            }
+            Some(mut o) => {
+                o.worker.set_deadline(self.deadline); // bounds the reopen too
                 match o.worker.reopen(self.scene) {
                     Ok(worker) => self.open.insert(Open { scene: self.scene_id, worker, cache: None }),
                     Err(e) => {
@@ -62,9 +64,8 @@ impl<S: Spawn, X> Seat<'_, S, X> {
                     }
                 }
             }
-            None => self.spawn()?,
+            None => self.spawn()?, // the spawner sets the deadline
         };
-        open.worker.set_deadline(deadline);
         Ok((&mut open.worker, &mut open.cache))
     }
 
