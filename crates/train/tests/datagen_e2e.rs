@@ -133,8 +133,42 @@ fn datagen_dart_records_clean_labels_from_perturbed_states() {
     assert!(gap > 1e-3, "the executed noise should move the arm off the clean path (gap {gap} m at step {t})");
     assert_eq!(dart.extra.get("dart_sigma"), Some(&data::format::AttrValue::Float(0.25)));
     assert!(!clean.extra.contains_key("dart_sigma"));
+    executed_actions_re_derive_and_replay_the_recorded_path(&dart);
     let (ok, err) = run("other", "1.5");
     assert!(!ok && err.contains("--dart 1.5"), "{err}");
+}
+
+/// What `vla augment` relies on (`datagen::dart_replay`): the executed actions of a DART demo
+/// re-derive from its stored seed; replayed from its stored start they follow the recorded path
+/// while its clean labels leave it; a tampered label is refused naming the step.
+fn executed_actions_re_derive_and_replay_the_recorded_path(dart: &data::format::Demo) {
+    use train::cmd::datagen::dart_replay::{executed_actions, RolloutSeed};
+    let task = &data::tasks::core_by_index(8).unwrap().task;
+    let rs = RolloutSeed::of(&dart.extra).expect("a datagen DART demo names its seed");
+    let opts = EnvOptions { image_size: 64, fast_render: true, ..Default::default() };
+    let mut env = LocalEnv::open(task.suite.as_str(), task.name, &opts).unwrap();
+    let n = 40.min(dart.len());
+    let labels: Vec<[f32; 7]> = dart.actions[..n].iter().map(|a| a.map(|v| v as f32)).collect();
+    let executed = executed_actions(&mut env, task, rs, &labels, "demo_0").unwrap();
+    assert_eq!(executed.len(), n);
+    assert!(executed.iter().zip(&labels).any(|(e, l)| e != l), "DART noise was executed");
+    let mut deviation = |actions: &[[f32; 7]]| {
+        env.set_state(&dart.init_state).unwrap();
+        let mut worst = 0.0f64;
+        for (t, a) in actions.iter().enumerate().take(n - 1) {
+            let ee = env.step(a).unwrap().obs.ee_pos;
+            let rec = dart.ee_states[t + 1];
+            worst = worst.max((0..3).map(|i| (ee[i] - rec[i]).powi(2)).sum::<f64>().sqrt());
+        }
+        worst
+    };
+    let (with_executed, with_labels) = (deviation(&executed), deviation(&labels));
+    assert!(with_executed < 1e-3, "executed actions leave the recorded path by {with_executed} m");
+    assert!(with_labels > 3.0 * with_executed.max(1e-3), "labels {with_labels} m vs executed {with_executed} m");
+    let mut tampered = labels.clone();
+    tampered[5][0] += 0.1;
+    let err = executed_actions(&mut env, task, rs, &tampered, "demo_0").unwrap_err().to_string();
+    assert!(err.contains("demo_0") && err.contains("step 5"), "{err}");
 }
 
 /// A task whose expert cannot finish within the step limit (push the plate, 240+ steps, against

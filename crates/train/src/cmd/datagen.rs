@@ -35,6 +35,11 @@ use std::time::Instant;
 
 use crate::layouts::{distance_to_official, object_xy, official_layouts, Layout};
 
+pub mod dart_replay;
+
+/// `--joint-noise`'s default: what a demo recorded before the `joint_noise` attribute was used.
+pub const DEFAULT_JOINT_NOISE: f64 = 0.02;
+
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
     /// Task set: core, pretrain, all, core:1,4, or suite/name lists.
@@ -68,7 +73,7 @@ pub struct Args {
     #[arg(long, default_value_t = 6)]
     pub max_attempts: usize,
     /// Standard deviation (rad) of the seeded perturbation of the 7 arm joints at the start.
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, default_value_t = DEFAULT_JOINT_NOISE)]
     pub joint_noise: f64,
     /// Refuse a sampled layout whose movable objects are all within this distance (m) of one
     /// official init state's.
@@ -145,6 +150,27 @@ fn image_of(obs: &sim::Observation) -> Result<Image> {
     Image::new(obs.image_size, obs.image_size, obs.agentview.clone()).map_err(|e| anyhow::anyhow!(e))
 }
 
+/// The start every expert rollout shares after its sampled reset: the seeded perturbation of the
+/// arm joints (qpos[0..7] follow the time entry), then 5 no-op steps to let the scene settle; the
+/// last one's observation (drawn with `frames`) is the demo's first. `dart_replay` repeats it.
+pub(crate) fn perturb_and_settle(
+    env: &mut dyn Env,
+    joint_noise: f64,
+    rng: &mut ChaCha8Rng,
+    frames: Frames,
+) -> Result<sim::Observation> {
+    let mut state = env.get_state()?;
+    for j in 0..7 {
+        let n: f64 = rng.sample(rand_distr::StandardNormal);
+        state[1 + j] += joint_noise * n;
+    }
+    env.set_state_with(&state, Frames::Skip)?;
+    for _ in 0..4 {
+        env.step_with(&NOOP, Frames::Skip)?;
+    }
+    Ok(env.step_with(&NOOP, frames)?.obs)
+}
+
 fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64, a: &Args) -> Result<Attempt> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // Frames nobody stores are not drawn (`Frames::Skip` leaves the simulation and every later
@@ -159,17 +185,7 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
         );
         return Ok(Attempt::RefusedOfficialLayout);
     }
-    // Perturb the arm joints (qpos[0..7] follow the time entry) and let the scene settle.
-    let mut state = env.get_state()?;
-    for j in 0..7 {
-        let n: f64 = rng.sample(rand_distr::StandardNormal);
-        state[1 + j] += a.joint_noise * n;
-    }
-    env.set_state_with(&state, Frames::Skip)?;
-    for _ in 0..4 {
-        env.step_with(&NOOP, Frames::Skip)?;
-    }
-    let mut obs = env.step(&NOOP)?.obs;
+    let mut obs = perturb_and_settle(env, a.joint_noise, &mut rng, Frames::Render)?;
     let mut expert = sim::expert::expert_for(task.suite.as_str(), task.name, seed)?;
     let mut d = Demo { init_state: env.get_state()?, model_file: env.model_xml()?, ..Default::default() };
     let mut wrist = Vec::new();
@@ -230,6 +246,7 @@ fn rollout(env: &mut dyn Env, official: &[Vec<[f64; 2]>], task: &Task, seed: u64
     if a.dart > 0.0 {
         d.extra.insert("dart_sigma".into(), AttrValue::Float(a.dart));
     }
+    d.extra.insert("joint_noise".into(), AttrValue::Float(a.joint_noise));
     Ok(Attempt::Kept(Box::new(d)))
 }
 

@@ -3,6 +3,7 @@
 //! rollout under both disturbance rules, and turn it into an augmented demo when the configured
 //! rule keeps it.
 use super::plan::Segment;
+use crate::cmd::datagen::dart_replay::{executed_actions, RolloutSeed};
 use crate::eval::rollout::object_box;
 use anyhow::{Context, Result};
 use data::analysis::phases::ApproachRule;
@@ -79,6 +80,10 @@ pub struct Worker {
     pub fast_render: bool,
     env: Option<(PathBuf, RemoteEnv, SceneLayout)>,
     readers: HashMap<PathBuf, DatasetReader>,
+    /// A second simulator process with a head task's own scene, for re-deriving DART demos'
+    /// executed actions (`datagen::dart_replay`), and what it re-derived, per (file, demo).
+    head_env: Option<(String, RemoteEnv)>,
+    executed: HashMap<(PathBuf, usize), Vec<[f32; 7]>>,
 }
 
 /// Settle steps of a grafted scene's sampled reset (LIBERO's evaluation uses 10).
@@ -86,7 +91,16 @@ const SETTLE: usize = 10;
 
 impl Worker {
     pub fn new(exe: PathBuf, id: usize, image_size: usize, fast_render: bool) -> Self {
-        Self { exe, id, image_size, fast_render, env: None, readers: HashMap::new() }
+        Self {
+            exe,
+            id,
+            image_size,
+            fast_render,
+            env: None,
+            readers: HashMap::new(),
+            head_env: None,
+            executed: HashMap::new(),
+        }
     }
 
     fn opts(&self, bddl: Option<&Path>, wrist: bool) -> EnvOptions {
@@ -134,6 +148,61 @@ impl Worker {
         }
         let (_, env, _) = self.env.as_mut().context("worker environment missing")?;
         Ok(env.task_bddl(task.suite.as_str(), task.name)?)
+    }
+
+    /// The actions that reproduce the head segment's recorded path: the stored ones, or for a
+    /// DART demo the executed ones, re-derived once per demo in the head task's own scene.
+    fn replay_actions(
+        &mut self,
+        head_task: &'static data::tasks::Task,
+        seg: &Segment,
+        labels: &[[f32; 7]],
+    ) -> Result<Vec<[f32; 7]>> {
+        let extra = self.reader(&seg.file)?.demo_extra(seg.demo).with_context(|| seg.file.display().to_string())?;
+        let Some(rs) = RolloutSeed::of(&extra) else { return Ok(labels.to_vec()) };
+        let key = (seg.file.clone(), seg.demo);
+        if let Some(done) = self.executed.get(&key) {
+            if done.len() >= labels.len() {
+                return Ok(done[..labels.len()].to_vec());
+            }
+        }
+        let opts = EnvOptions {
+            image_size: self.image_size,
+            wrist: seg.wrist,
+            fast_render: self.fast_render,
+            ..EnvOptions::default() // 10 settle steps, as `vla datagen` opens a task
+        };
+        let id = head_task.id();
+        if self.head_env.as_ref().is_none_or(|(k, _)| *k != id) {
+            let env = match self.head_env.take() {
+                Some((_, mut e)) => {
+                    e.reopen(head_task.suite.as_str(), head_task.name, &opts)
+                        .with_context(|| format!("opening {id} in worker {} (DART replay)", self.id))?;
+                    e
+                }
+                None => RemoteEnv::spawn(
+                    &self.exe,
+                    &["sim-worker"],
+                    self.id,
+                    head_task.suite.as_str(),
+                    head_task.name,
+                    &opts,
+                )
+                .with_context(|| format!("opening {id} in worker {} (DART replay)", self.id))?,
+            };
+            self.head_env = Some((id, env));
+        }
+        let (_, env) = self.head_env.as_mut().context("DART replay environment missing")?;
+        let what = format!("{} {}", seg.file.display(), seg.demo_name);
+        let t0 = Instant::now();
+        let executed = executed_actions(env, head_task, rs, labels, &what)?;
+        tracing::debug!(
+            "{what}: {} executed actions re-derived in {:.1} s",
+            executed.len(),
+            t0.elapsed().as_secs_f64()
+        );
+        self.executed.insert(key, executed.clone());
+        Ok(executed)
     }
 
     fn reader(&mut self, path: &Path) -> Result<&DatasetReader> {
@@ -193,6 +262,8 @@ impl Worker {
             head_start: [0.0; 3],
             seconds: 0.0,
         };
+        // The labels stay the demo's actions; the replay executes what reproduces the source path.
+        let executed = self.replay_actions(pair.head_task, seg, &actions)?;
         let kept = {
             let (env, layout) = self.open(pair.head_task, Some(&pair.bddl_path), seg.wrist)?;
             let layout = layout.clone();
@@ -208,7 +279,7 @@ impl Worker {
             rec.placement_tries = start.placement_tries;
             // The tail object's box, measured where it was placed, before the replay moves it.
             let bx = object_box(env.object_extent(&pair.tail_instance)?);
-            let r = replay(env, start.obs.clone(), &actions, &pair.tail_instance)?;
+            let r = replay(env, start.obs.clone(), &executed, &pair.tail_instance)?;
             let ee = r.ee_pos();
             let dist = |a: [f64; 3], b: [f64; 3]| {
                 ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()

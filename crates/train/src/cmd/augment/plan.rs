@@ -75,7 +75,8 @@ impl Settings {
     pub fn of(cfg: &Config) -> Self {
         let a = &cfg.apa;
         Self {
-            format: 1,
+            // 2: DART head demos are replayed by their executed actions (`datagen::dart_replay`).
+            format: 2,
             data_root: cfg.data.root.clone(),
             tasks: cfg.data.tasks.clone(),
             counts: cfg.data.counts.clone(),
