@@ -5,28 +5,35 @@
 //! replays a segment there, re-rendering every frame ([`job`]); Step 3 gives the augmented demos
 //! "approach the [target]" as their file's instruction (the trainer formats the originals). The
 //! output, `data.augmented`, holds one LIBERO-layout file per tail task (`<task>_apa.hdf5`, n_aug
-//! demos each, every demo tagged `apa_tail_task`), the grafted BDDL files (`bddl/`), a contact
-//! sheet (`contact_sheet.png`) and `apa-manifest.json` with the settings and every attempt.
+//! demos each, every demo tagged `apa_tail_task`), the grafted BDDL files (`bddl/`), the executed
+//! actions of DART head demos (`executed/`), a contact sheet (`contact_sheet.png`) and
+//! `apa-manifest.json` with the settings and every attempt ([`manifest`]).
 //!
-//! Attempts run in rounds ([`rounds`]): every tail task tries as many candidate segments as it
-//! still needs, dropped grafts are replaced by the next candidates in the next round, so the
-//! result depends on the seed only, not on worker timing. Each attempt is saved as it finishes (a part file for
-//! a kept demo, a JSON record for every attempt), so a killed run resumes; a finished directory
-//! with the same settings is a cache and a rerun does nothing; other settings are refused.
+//! The simulator work runs in one [`sim::Pool`] of `vla sim-worker` processes: first a pass in
+//! the head tasks' own scenes ([`scenes`]: their BDDL and layout, the tail BDDLs, the DART demos'
+//! executed actions, [`executed`]), then the attempts in rounds ([`rounds`]): every tail task
+//! tries as many candidate segments as it still needs, dropped grafts are replaced by the next
+//! candidates in the next round, so the result depends on the seed only, not on worker timing.
+//! Each attempt is saved as it finishes (a part file for a kept demo, a JSON record for every
+//! attempt), so a killed run resumes; a finished directory with the same settings is a cache and
+//! a rerun does nothing; other settings are refused.
+mod executed;
 mod job;
+mod manifest;
 mod plan;
 mod rounds;
+mod scenes;
 mod sheet;
 
 use crate::config::Config;
 use anyhow::{bail, Context, Result};
-use data::apa::{DropReason, Verdict};
-use data::format::{merge_parts, PartDir};
+use data::format::PartDir;
 use data::json_io::{read_json, write_json_atomic};
-use job::{HeadScene, Pair, Record, Worker};
+use job::{Record, Sources};
+use manifest::{print_report, Manifest};
 use plan::{Plan, Settings};
-use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, HashMap};
+use sim::{Pool, Processes};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -38,40 +45,6 @@ pub struct Args {
     /// Override a config value, e.g. --set apa.n_aug=3 (repeatable).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub set: Vec<String>,
-}
-
-/// Per tail task, as reported.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-pub struct TailSummary {
-    pub task: String,
-    pub file: Option<PathBuf>,
-    pub instruction: String,
-    pub kept: usize,
-    pub tried: usize,
-    /// How many attempts each rule would keep.
-    pub kept_by_drop_rule: usize,
-    pub kept_by_cut_rule: usize,
-    /// Attempts whose object moved / whose robot was deflected / either (before the end).
-    pub touched: usize,
-    pub deflected: usize,
-    pub disturbed: usize,
-    pub cut: usize,
-    pub dropped_not_near: usize,
-    pub dropped_disturbed: usize,
-    pub dropped_cut_to_nothing: usize,
-    pub frames: usize,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Manifest {
-    pub settings: Settings,
-    pub complete: bool,
-    pub tails: Vec<TailSummary>,
-    pub pool: Vec<plan::Segment>,
-    pub unsegmented: Vec<String>,
-    pub records: Vec<Record>,
-    pub contact_sheet: Option<PathBuf>,
-    pub sheet_rows: Vec<sheet::Row>,
 }
 
 /// The augmented file of a tail task.
@@ -106,107 +79,6 @@ fn load_records(out: &Path, task: &data::tasks::Task) -> Result<BTreeMap<usize, 
         }
     }
     Ok(recs)
-}
-
-fn summarize(task: &data::tasks::Task, instruction: &str, recs: &[&Record]) -> TailSummary {
-    let mut s =
-        TailSummary { task: task.id(), instruction: instruction.to_string(), tried: recs.len(), ..Default::default() };
-    for r in recs {
-        s.kept_by_drop_rule += usize::from(r.verdict_drop_rule.kept_len().is_some());
-        s.kept_by_cut_rule += usize::from(r.verdict_cut_rule.kept_len().is_some());
-        s.touched += usize::from(r.touched_at.is_some());
-        s.deflected += usize::from(r.deflected_at.is_some());
-        s.disturbed += usize::from(r.disturbed_at.is_some());
-        match r.verdict {
-            Verdict::Keep { len, cut } => {
-                s.kept += 1;
-                s.cut += usize::from(cut);
-                s.frames += len;
-            }
-            Verdict::Drop(DropReason::NotNear { .. }) => s.dropped_not_near += 1,
-            Verdict::Drop(DropReason::Disturbed { .. }) => s.dropped_disturbed += 1,
-            Verdict::Drop(DropReason::CutToNothing { .. }) => s.dropped_cut_to_nothing += 1,
-        }
-    }
-    s
-}
-
-fn print_report(m: &Manifest) {
-    println!(
-        "{:<55} {:>4} {:>5} {:>9} {:>8} {:>5} {:>7} {:>4} {:>4} {:>8} {:>7}",
-        "tail task", "kept", "tried", "drop-rule", "cut-rule", "moved", "deflect", "cut", "far", "cut-to-0", "frames"
-    );
-    for t in &m.tails {
-        println!(
-            "{:<55} {:>4} {:>5} {:>9} {:>8} {:>5} {:>7} {:>4} {:>4} {:>8} {:>7}",
-            t.task.rsplit('/').next().unwrap_or(&t.task),
-            t.kept,
-            t.tried,
-            t.kept_by_drop_rule,
-            t.kept_by_cut_rule,
-            t.touched,
-            t.deflected,
-            t.cut,
-            t.dropped_not_near,
-            t.dropped_cut_to_nothing,
-            t.frames
-        );
-    }
-    let (kept, tried): (usize, usize) = m.tails.iter().fold((0, 0), |a, t| (a.0 + t.kept, a.1 + t.tried));
-    let (kd, kc): (usize, usize) =
-        m.tails.iter().fold((0, 0), |a, t| (a.0 + t.kept_by_drop_rule, a.1 + t.kept_by_cut_rule));
-    println!("{kept} augmented demos from {tried} grafts; of these grafts the drop rule keeps {kd}, the cut rule {kc} (configured: {:?})", m.settings.disturbance);
-    if let Some(s) = &m.contact_sheet {
-        println!("contact sheet: {}", s.display());
-    }
-}
-
-/// Head scenes and the grafted scene of every (head task, tail task) pair, using worker 0.
-/// Head scenes by head task id, and grafted scenes by (head task id, tail index).
-type Scenes = (HashMap<String, HeadScene>, HashMap<(String, usize), Pair>);
-
-fn prepare_scenes(w: &mut Worker, plan: &Plan, out: &Path) -> Result<Scenes> {
-    let mut heads = HashMap::new();
-    for h in &plan.heads {
-        if !plan.pool.iter().any(|s| s.head_task == h.id()) {
-            continue;
-        }
-        let (env, layout) = w.open(h, None, false)?;
-        use sim::Env;
-        heads.insert(h.id(), HeadScene { info: env.info().clone(), layout: layout.clone() });
-    }
-    let bddl_dir = out.join("bddl");
-    std::fs::create_dir_all(&bddl_dir).with_context(|| format!("creating {}", bddl_dir.display()))?;
-    let mut pairs = HashMap::new();
-    for (k, tail) in plan.tails.iter().enumerate() {
-        let tail_bddl = w.task_bddl(tail.task)?;
-        let yaw = sim::graft::init_region_yaw(&tail_bddl, tail.task.primary_object)
-            .with_context(|| format!("BDDL of {}", tail.task.id()))?;
-        for h in &plan.heads {
-            let Some(scene) = heads.get(&h.id()) else { continue };
-            let g = sim::graft::graft_bddl(
-                &scene.info.bddl_content,
-                h.primary_object,
-                &tail.category,
-                yaw,
-                &tail.instruction,
-            )
-            .with_context(|| format!("grafting {} into {}", tail.task.primary_object, h.id()))?;
-            let path = bddl_dir.join(format!("{}+{}.bddl", h.name, tail.task.name));
-            crate::rundir::write_atomic(&path, g.text.as_bytes())?;
-            let path = std::fs::canonicalize(&path).unwrap_or(path);
-            tracing::info!(
-                "{}: {} as {} (yaw range {:?}, applied {})",
-                path.display(),
-                tail.category,
-                g.tail_instance,
-                yaw,
-                g.yaw_applied
-            );
-            pairs.insert((h.id(), k), Pair { head_task: h, bddl_path: path, tail_instance: g.tail_instance });
-        }
-    }
-    Ok((heads, pairs))
 }
 
 /// The config as `train` reads it, minus `train.init_from`: generating augmented demos does not
@@ -285,35 +157,6 @@ fn up_to_date(t: &Target) -> Result<bool> {
     Ok(true)
 }
 
-/// Writes the manifest of a run in progress (complete = false, the earlier run's records kept
-/// until this one ends) and returns it with its records cleared, to be filled at the end.
-fn begin_manifest(t: &Target, plan: &Plan) -> Result<Manifest> {
-    for u in &plan.unsegmented {
-        tracing::warn!("Step 1: {u}");
-    }
-    let mut manifest = Manifest {
-        settings: t.settings.clone(),
-        complete: false,
-        tails: vec![],
-        pool: plan.pool.clone(),
-        unsegmented: plan.unsegmented.clone(),
-        records: t.previous.as_ref().map(|m| m.records.clone()).unwrap_or_default(),
-        contact_sheet: None,
-        sheet_rows: vec![],
-    };
-    write_json_atomic(&t.manifest_path, &manifest)?;
-    manifest.records.clear();
-    tracing::info!(
-        "APA: {} head tasks, {} tail tasks, pool of {} head segments (mean {:.0} steps), n_aug {}",
-        plan.heads.len(),
-        plan.tails.len(),
-        plan.pool.len(),
-        plan.pool.iter().map(|s| s.end as f64).sum::<f64>() / plan.pool.len() as f64,
-        t.settings.n_aug
-    );
-    Ok(manifest)
-}
-
 /// Attempts recorded per tail task, and whether each task's file is merged.
 type Progress = (Vec<BTreeMap<usize, Record>>, Vec<bool>);
 
@@ -334,54 +177,19 @@ fn progress(t: &Target, plan: &Plan) -> Result<Progress> {
     Ok((records, done))
 }
 
-/// Merges each tail task's kept demos (candidate order) into its file, draws the contact sheet
-/// and writes the complete manifest.
-fn finish(
-    t: &Target,
-    plan: &Plan,
-    records: &[BTreeMap<usize, Record>],
-    done: &[bool],
-    mut manifest: Manifest,
-) -> Result<Manifest> {
-    for (k, tail) in plan.tails.iter().enumerate() {
-        let file = tail_file(&t.out, tail.task);
-        let recs: Vec<&Record> = records[k].values().collect();
-        let mut summary = summarize(tail.task, &tail.instruction, &recs);
-        manifest.records.extend(records[k].values().cloned());
-        if !done[k] {
-            let parts = PartDir::create(parts_dir(&t.out, tail.task))?;
-            let finished = parts.finished()?;
-            let kept: Vec<usize> = records[k].iter().filter(|(_, r)| r.kept()).map(|(c, _)| *c).collect();
-            if finished != kept {
-                bail!("{}: demo parts {finished:?} do not match the kept attempts {kept:?}", parts.dir().display());
-            }
-            if summary.kept < t.settings.n_aug {
-                tracing::warn!(
-                    "{}: only {} of {} grafts kept after {} attempts",
-                    tail.task.id(),
-                    summary.kept,
-                    t.settings.n_aug,
-                    summary.tried
-                );
-            }
-            if !kept.is_empty() {
-                let header = parts.open(kept[0])?.header().clone();
-                merge_parts(parts.dir(), &header, &file)?;
-            }
-        }
-        summary.file = file.exists().then_some(file);
-        manifest.tails.push(summary);
-    }
-    let files: Vec<PathBuf> = manifest.tails.iter().filter_map(|t| t.file.clone()).collect();
-    if !files.is_empty() {
-        manifest.sheet_rows = sheet::write(&files, &t.sheet_path)?;
-        manifest.contact_sheet = Some(t.sheet_path.clone());
-    }
-    manifest.complete = true;
-    write_json_atomic(&t.manifest_path, &manifest)?;
-    // Only now: the attempt records of the parts directories are in the manifest.
-    std::fs::remove_dir_all(t.out.join(".parts")).ok();
-    Ok(manifest)
+/// Step 2 in the simulator for the tail tasks not `done`: the pass in the head scenes, the
+/// grafted BDDLs, the attempt rounds (adding every attempt to `records`).
+fn simulate(t: &Target, plan: &Plan, records: &mut [BTreeMap<usize, Record>], done: &[bool]) -> Result<()> {
+    let exe = std::env::current_exe().context("locating the vla executable")?;
+    let pool = Pool::new(Processes::vla(exe), t.cfg.apa.workers);
+    let sources = Sources::open(&plan.pool)?;
+    let prepared = scenes::prepare(&pool, plan, &sources, &t.out, &t.settings)?;
+    let pairs = scenes::write_grafts(plan, &prepared, &t.out)?;
+    let heads = &prepared.heads;
+    let rounds = rounds::Rounds { plan, heads, pairs: &pairs, sources: &sources, out: &t.out, settings: &t.settings };
+    rounds.run(&pool, records, done)?;
+    tracing::info!("{} simulator workers started", pool.spawns());
+    Ok(())
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -391,22 +199,14 @@ pub fn run(a: Args) -> Result<()> {
     }
     let started = Instant::now();
     let plan = plan::build(&t.cfg)?;
-    let manifest = begin_manifest(&t, &plan)?;
-    let exe = std::env::current_exe().context("locating the vla executable")?;
-    let apa = &t.cfg.apa;
-    let mut workers: Vec<Worker> =
-        (0..apa.workers).map(|i| Worker::new(exe.clone(), i, apa.image_size, apa.fast_render)).collect();
+    let manifest = manifest::begin(&t, &plan)?;
     let (mut records, done) = progress(&t, &plan)?;
-    let (heads, pairs) = if done.iter().all(|&d| d) {
+    if done.iter().all(|&d| d) {
         tracing::info!("every tail file exists; rebuilding the manifest only");
-        (HashMap::new(), HashMap::new())
     } else {
-        prepare_scenes(&mut workers[0], &plan, &t.out)?
-    };
-    let rounds = rounds::Rounds { plan: &plan, heads: &heads, pairs: &pairs, out: &t.out, settings: &t.settings };
-    rounds.run(&mut workers, &mut records, &done)?;
-    drop(workers);
-    let manifest = finish(&t, &plan, &records, &done, manifest)?;
+        simulate(&t, &plan, &mut records, &done)?;
+    }
+    let manifest = manifest::finish(&t, &plan, &records, &done, manifest)?;
     print_report(&manifest);
     println!("{} in {:.0} s", t.out.display(), started.elapsed().as_secs_f64());
     Ok(())

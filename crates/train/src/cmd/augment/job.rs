@@ -1,17 +1,17 @@
-//! One graft attempt in a worker process (paper §IV Step 2): open (or reuse) the grafted scene of a
-//! (head task, tail task) pair, start it from the head demo, replay the head segment, judge the
-//! rollout under both disturbance rules, and turn it into an augmented demo when the configured
-//! rule keeps it.
-use super::plan::Segment;
-use crate::cmd::datagen::dart_replay::{executed_actions, RolloutSeed};
+//! One graft attempt (paper §IV Step 2), in a worker whose grafted scene of a (head task, tail
+//! task) pair is open: start it from the head demo, replay the head segment, judge the rollout
+//! under both disturbance rules, and turn it into an augmented demo when the configured rule keeps
+//! it. The rounds ([`super::rounds`]) give it a worker and write what it returns.
+use super::executed;
+use super::plan::{Segment, Settings, TailTask};
 use crate::eval::rollout::object_box;
 use anyhow::{Context, Result};
 use data::analysis::phases::ApproachRule;
-use data::apa::{earliest, first_deviation, first_disturbance, judge, DisturbanceRule, Verdict};
+use data::apa::{earliest, first_deviation, first_disturbance, judge, DisturbanceRule, DropReason, Verdict};
 use data::format::{AttrValue, DatasetHeader, DatasetReader, Demo, Image, ImageConvention};
 use serde::{Deserialize, Serialize};
-use sim::graft::{replay, start_graft, GraftSource};
-use sim::{Env, EnvOptions, RemoteEnv, SceneLayout, TaskInfo};
+use sim::graft::{replay, start_graft, GraftSource, GraftStart, Replay};
+use sim::{Env, SceneLayout, TaskInfo};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -72,241 +72,170 @@ pub struct Kept {
     pub demo: Demo,
 }
 
-/// A worker: one `vla sim-worker` process, reopened per pair.
-pub struct Worker {
-    pub exe: PathBuf,
-    pub id: usize,
-    pub image_size: usize,
-    pub fast_render: bool,
-    env: Option<(PathBuf, RemoteEnv, SceneLayout)>,
-    readers: HashMap<PathBuf, DatasetReader>,
-    /// A second simulator process with a head task's own scene, for re-deriving DART demos'
-    /// executed actions (`datagen::dart_replay`), and what it re-derived, per (file, demo).
-    head_env: Option<(String, RemoteEnv)>,
-    executed: HashMap<(PathBuf, usize), Vec<[f32; 7]>>,
+/// The head demo files of the pool, opened once and shared by every job (the reader is
+/// `Send + Sync`).
+#[derive(Default)]
+pub struct Sources(HashMap<PathBuf, DatasetReader>);
+
+impl Sources {
+    pub fn open<'a>(segments: impl IntoIterator<Item = &'a Segment>) -> Result<Self> {
+        let mut files = HashMap::new();
+        for seg in segments {
+            if !files.contains_key(&seg.file) {
+                let r = DatasetReader::open(&seg.file).with_context(|| format!("opening {}", seg.file.display()))?;
+                files.insert(seg.file.clone(), r);
+            }
+        }
+        Ok(Self(files))
+    }
+
+    pub fn get(&self, file: &Path) -> Result<&DatasetReader> {
+        self.0.get(file).with_context(|| format!("{} is not a head demo file of the pool", file.display()))
+    }
+}
+
+/// What an attempt takes from its head demo: the segment's start, its labels, the actions that
+/// reproduce its recorded path, and that path.
+pub struct Source {
+    pub init_state: Vec<f64>,
+    pub model_xml: String,
+    /// The demo's actions over the segment: the labels the augmented demo records.
+    pub labels: Vec<[f32; 7]>,
+    /// What the replay executes: the labels, or a DART demo's executed actions ([`executed`]).
+    pub replay: Vec<[f32; 7]>,
+    /// The end effector's recorded positions, observations 0..=end.
+    pub ee: Vec<[f64; 3]>,
+}
+
+impl Source {
+    /// Reads segment `seg` of its file; a DART demo's executed actions come from the output
+    /// directory `out`, where the preparation pass left them.
+    pub fn read(r: &DatasetReader, seg: &Segment, task: &data::tasks::Task, out: &Path) -> Result<Self> {
+        let ctx = || format!("{} {}", seg.file.display(), seg.demo_name);
+        let mut labels = r.actions(seg.demo).with_context(ctx)?;
+        labels.truncate(seg.end);
+        let p = r.proprio(seg.demo).with_context(ctx)?;
+        let ee = p.ee_states.iter().take(seg.end + 1).map(|e| [e[0], e[1], e[2]].map(f64::from)).collect();
+        let replay = match executed::needed(r, seg)? {
+            None => labels.clone(),
+            Some(rs) => executed::load(out, task, seg, rs)?.with_context(|| {
+                format!(
+                    "{}: the executed actions of this DART demo are missing from {} (the preparation pass writes them)",
+                    ctx(),
+                    executed::path(out, task, seg).display()
+                )
+            })?,
+        };
+        Ok(Self {
+            init_state: r.init_state(seg.demo).with_context(ctx)?,
+            model_xml: r.model_file(seg.demo).with_context(ctx)?,
+            labels,
+            replay,
+            ee,
+        })
+    }
+}
+
+/// One graft attempt: tail task `tail` tries candidate `candidate` (segment `seg`) in `pair`'s
+/// grafted scene.
+pub struct Attempt<'a> {
+    pub pair: &'a Pair,
+    pub head: &'a HeadScene,
+    pub seg: &'a Segment,
+    pub tail: &'a TailTask,
+    pub candidate: usize,
+    /// Of the grafted scene's sampled reset (`plan::graft_seed`).
+    pub seed: u64,
+    pub settings: &'a Settings,
+    pub source: &'a Source,
 }
 
 /// Settle steps of a grafted scene's sampled reset (LIBERO's evaluation uses 10).
 const SETTLE: usize = 10;
 
-impl Worker {
-    pub fn new(exe: PathBuf, id: usize, image_size: usize, fast_render: bool) -> Self {
-        Self {
-            exe,
-            id,
-            image_size,
-            fast_render,
-            env: None,
-            readers: HashMap::new(),
-            head_env: None,
-            executed: HashMap::new(),
-        }
-    }
+/// Runs attempt `a` in `env`, the pair's grafted scene (`layout` its [`Env::scene_layout`]).
+/// Errors end the run (nothing is recorded, so a rerun retries the attempt).
+pub fn graft(env: &mut dyn Env, layout: &SceneLayout, a: &Attempt<'_>) -> Result<(Record, Option<Kept>)> {
+    let t0 = Instant::now();
+    let (pair, src) = (a.pair, a.source);
+    let mut rec = blank_record(a);
+    let source = GraftSource {
+        head_layout: &a.head.layout,
+        head_object: pair.head_task.primary_object,
+        init_state: &src.init_state,
+        model_xml: &src.model_xml,
+    };
+    let start = start_graft(env, layout, &source, &pair.tail_instance, a.seed, SETTLE)?;
+    rec.tail_start = start.tail_pose.pos;
+    rec.head_start = start.head_pose.pos;
+    rec.placement_tries = start.placement_tries;
+    // The tail object's box, measured where it was placed, before the replay moves it.
+    let bx = object_box(env.object_extent(&pair.tail_instance)?);
+    let r = replay(env, start.obs.clone(), &src.replay, &pair.tail_instance)?;
+    let near = |e: [f64; 3], o: [f64; 3]| ApproachRule::default().near(e, o, &bx);
+    judge_replay(&mut rec, &r, &src.ee, a.settings, near);
+    let kept = match rec.verdict.kept_len() {
+        None => None,
+        Some(len) => Some(keep(env, &r, &start, len, &rec, a)?),
+    };
+    rec.seconds = t0.elapsed().as_secs_f64();
+    Ok((rec, kept))
+}
 
-    fn opts(&self, bddl: Option<&Path>, wrist: bool) -> EnvOptions {
-        EnvOptions {
-            image_size: self.image_size,
-            wrist,
-            fast_render: self.fast_render,
-            // `start_graft` settles the grafted scene itself (it checks the placement first).
-            settle_steps: 0,
-            bddl_override: bddl.map(|p| p.display().to_string()),
-        }
+/// The record of attempt `a` before anything ran.
+fn blank_record(a: &Attempt<'_>) -> Record {
+    let nothing = Verdict::Drop(DropReason::NotNear { len: 0 });
+    Record {
+        tail_task: a.tail.task.id(),
+        candidate: a.candidate,
+        head_task: a.seg.head_task.clone(),
+        head_file: a.seg.file.clone(),
+        head_demo: a.seg.demo_name.clone(),
+        segment_len: a.seg.end,
+        seed: a.seed,
+        touched_at: None,
+        deflected_at: None,
+        disturbed_at: None,
+        max_displacement_m: 0.0,
+        max_path_deviation_m: 0.0,
+        placement_tries: 0,
+        verdict_drop_rule: nothing,
+        verdict_cut_rule: nothing,
+        verdict: nothing,
+        tail_start: [0.0; 3],
+        head_start: [0.0; 3],
+        seconds: 0.0,
     }
+}
 
-    /// Opens `suite/task` (optionally an edited scene) in this worker's process.
-    pub fn open(
-        &mut self,
-        task: &data::tasks::Task,
-        bddl: Option<&Path>,
-        wrist: bool,
-    ) -> Result<(&mut RemoteEnv, &SceneLayout)> {
-        let key = bddl.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(task.id()));
-        let reuse = self.env.as_ref().is_some_and(|(k, e, _)| *k == key && e.info().wrist == wrist);
-        if !reuse {
-            let opts = self.opts(bddl, wrist);
-            let mut env = match self.env.take() {
-                Some((_, mut e, _)) => {
-                    e.reopen(task.suite.as_str(), task.name, &opts)
-                        .with_context(|| format!("opening {} in worker {}", key.display(), self.id))?;
-                    e
-                }
-                None => RemoteEnv::spawn(&self.exe, &["sim-worker"], self.id, task.suite.as_str(), task.name, &opts)
-                    .with_context(|| format!("opening {} in worker {}", key.display(), self.id))?,
-            };
-            let layout = env.scene_layout()?;
-            self.env = Some((key, env, layout));
-        }
-        let (_, env, layout) = self.env.as_mut().context("worker environment missing")?;
-        Ok((env, layout))
-    }
+/// The disturbance signals of replay `r` against the source path `src_ee`, and the verdicts of
+/// both rules (`near`: the end effector is at the tail object).
+fn judge_replay(
+    rec: &mut Record,
+    r: &Replay,
+    src_ee: &[[f64; 3]],
+    s: &Settings,
+    near: impl Fn([f64; 3], [f64; 3]) -> bool,
+) {
+    let ee = r.ee_pos();
+    let dist =
+        |a: [f64; 3], b: [f64; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+    rec.touched_at = first_disturbance(&r.object_pos, s.disturbance_m);
+    rec.deflected_at = if s.path_deviation_m > 0.0 { first_deviation(&ee, src_ee, s.path_deviation_m) } else { None };
+    rec.disturbed_at = earliest(rec.touched_at, rec.deflected_at);
+    rec.max_displacement_m = r.object_pos.iter().map(|&p| dist(p, r.object_pos[0])).fold(0.0, f64::max);
+    rec.max_path_deviation_m = ee.iter().zip(src_ee).map(|(&a, &b)| dist(a, b)).fold(0.0, f64::max);
+    rec.verdict_drop_rule = judge(&ee, &r.object_pos, rec.disturbed_at, DisturbanceRule::Drop, &near);
+    rec.verdict_cut_rule = judge(&ee, &r.object_pos, rec.disturbed_at, DisturbanceRule::Cut, &near);
+    rec.verdict = if s.disturbance == DisturbanceRule::Drop { rec.verdict_drop_rule } else { rec.verdict_cut_rule };
+}
 
-    /// The BDDL text of a task, read by the worker's interpreter (opens a scene if none is open).
-    pub fn task_bddl(&mut self, task: &data::tasks::Task) -> Result<String> {
-        if self.env.is_none() {
-            self.open(task, None, false)?;
-        }
-        let (_, env, _) = self.env.as_mut().context("worker environment missing")?;
-        Ok(env.task_bddl(task.suite.as_str(), task.name)?)
-    }
-
-    /// The actions that reproduce the head segment's recorded path: the stored ones, or for a
-    /// DART demo the executed ones, re-derived once per demo in the head task's own scene.
-    fn replay_actions(
-        &mut self,
-        head_task: &'static data::tasks::Task,
-        seg: &Segment,
-        labels: &[[f32; 7]],
-    ) -> Result<Vec<[f32; 7]>> {
-        let extra = self.reader(&seg.file)?.demo_extra(seg.demo).with_context(|| seg.file.display().to_string())?;
-        let Some(rs) = RolloutSeed::of(&extra) else { return Ok(labels.to_vec()) };
-        let key = (seg.file.clone(), seg.demo);
-        if let Some(done) = self.executed.get(&key) {
-            if done.len() >= labels.len() {
-                return Ok(done[..labels.len()].to_vec());
-            }
-        }
-        let opts = EnvOptions {
-            image_size: self.image_size,
-            wrist: seg.wrist,
-            fast_render: self.fast_render,
-            ..EnvOptions::default() // 10 settle steps, as `vla datagen` opens a task
-        };
-        let id = head_task.id();
-        if self.head_env.as_ref().is_none_or(|(k, _)| *k != id) {
-            let env = match self.head_env.take() {
-                Some((_, mut e)) => {
-                    e.reopen(head_task.suite.as_str(), head_task.name, &opts)
-                        .with_context(|| format!("opening {id} in worker {} (DART replay)", self.id))?;
-                    e
-                }
-                None => RemoteEnv::spawn(
-                    &self.exe,
-                    &["sim-worker"],
-                    self.id,
-                    head_task.suite.as_str(),
-                    head_task.name,
-                    &opts,
-                )
-                .with_context(|| format!("opening {id} in worker {} (DART replay)", self.id))?,
-            };
-            self.head_env = Some((id, env));
-        }
-        let (_, env) = self.head_env.as_mut().context("DART replay environment missing")?;
-        let what = format!("{} {}", seg.file.display(), seg.demo_name);
-        let t0 = Instant::now();
-        let executed = executed_actions(env, head_task, rs, labels, &what)?;
-        tracing::debug!(
-            "{what}: {} executed actions re-derived in {:.1} s",
-            executed.len(),
-            t0.elapsed().as_secs_f64()
-        );
-        self.executed.insert(key, executed.clone());
-        Ok(executed)
-    }
-
-    fn reader(&mut self, path: &Path) -> Result<&DatasetReader> {
-        if !self.readers.contains_key(path) {
-            let r = DatasetReader::open(path).with_context(|| format!("opening {}", path.display()))?;
-            self.readers.insert(path.to_path_buf(), r);
-        }
-        self.readers.get(path).context("reader cache")
-    }
-
-    /// One graft attempt. Errors end the run (nothing is recorded, so a rerun retries the attempt).
-    #[allow(clippy::too_many_arguments)]
-    pub fn graft(
-        &mut self,
-        pair: &Pair,
-        head: &HeadScene,
-        seg: &Segment,
-        tail: &super::plan::TailTask,
-        candidate: usize,
-        seed: u64,
-        rule: DisturbanceRule,
-        s: &super::plan::Settings,
-    ) -> Result<(Record, Option<Kept>)> {
-        let t0 = Instant::now();
-        let (init_state, model_xml, actions, src_ee) = {
-            let r = self.reader(&seg.file)?;
-            let ctx = || format!("{} {}", seg.file.display(), seg.demo_name);
-            let actions = r.actions(seg.demo).with_context(ctx)?;
-            let p = r.proprio(seg.demo).with_context(ctx)?;
-            let src_ee: Vec<[f64; 3]> =
-                p.ee_states.iter().take(seg.end + 1).map(|e| [e[0], e[1], e[2]].map(f64::from)).collect();
-            (
-                r.init_state(seg.demo).with_context(ctx)?,
-                r.model_file(seg.demo).with_context(ctx)?,
-                actions[..seg.end].to_vec(),
-                src_ee,
-            )
-        };
-        let mut rec = Record {
-            tail_task: tail.task.id(),
-            candidate,
-            head_task: seg.head_task.clone(),
-            head_file: seg.file.clone(),
-            head_demo: seg.demo_name.clone(),
-            segment_len: seg.end,
-            seed,
-            touched_at: None,
-            deflected_at: None,
-            disturbed_at: None,
-            max_displacement_m: 0.0,
-            max_path_deviation_m: 0.0,
-            placement_tries: 0,
-            verdict_drop_rule: Verdict::Drop(data::apa::DropReason::NotNear { len: 0 }),
-            verdict_cut_rule: Verdict::Drop(data::apa::DropReason::NotNear { len: 0 }),
-            verdict: Verdict::Drop(data::apa::DropReason::NotNear { len: 0 }),
-            tail_start: [0.0; 3],
-            head_start: [0.0; 3],
-            seconds: 0.0,
-        };
-        // The labels stay the demo's actions; the replay executes what reproduces the source path.
-        let executed = self.replay_actions(pair.head_task, seg, &actions)?;
-        let kept = {
-            let (env, layout) = self.open(pair.head_task, Some(&pair.bddl_path), seg.wrist)?;
-            let layout = layout.clone();
-            let src = GraftSource {
-                head_layout: &head.layout,
-                head_object: pair.head_task.primary_object,
-                init_state: &init_state,
-                model_xml: &model_xml,
-            };
-            let start = start_graft(env, &layout, &src, &pair.tail_instance, seed, SETTLE)?;
-            rec.tail_start = start.tail_pose.pos;
-            rec.head_start = start.head_pose.pos;
-            rec.placement_tries = start.placement_tries;
-            // The tail object's box, measured where it was placed, before the replay moves it.
-            let bx = object_box(env.object_extent(&pair.tail_instance)?);
-            let r = replay(env, start.obs.clone(), &executed, &pair.tail_instance)?;
-            let ee = r.ee_pos();
-            let dist = |a: [f64; 3], b: [f64; 3]| {
-                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-            };
-            rec.touched_at = first_disturbance(&r.object_pos, s.disturbance_m);
-            rec.deflected_at =
-                if s.path_deviation_m > 0.0 { first_deviation(&ee, &src_ee, s.path_deviation_m) } else { None };
-            rec.disturbed_at = earliest(rec.touched_at, rec.deflected_at);
-            rec.max_displacement_m = r.object_pos.iter().map(|&p| dist(p, r.object_pos[0])).fold(0.0, f64::max);
-            rec.max_path_deviation_m = ee.iter().zip(&src_ee).map(|(&a, &b)| dist(a, b)).fold(0.0, f64::max);
-            let near = |e: [f64; 3], o: [f64; 3]| ApproachRule::default().near(e, o, &bx);
-            rec.verdict_drop_rule = judge(&ee, &r.object_pos, rec.disturbed_at, DisturbanceRule::Drop, near);
-            rec.verdict_cut_rule = judge(&ee, &r.object_pos, rec.disturbed_at, DisturbanceRule::Cut, near);
-            rec.verdict = if rule == DisturbanceRule::Drop { rec.verdict_drop_rule } else { rec.verdict_cut_rule };
-            match rec.verdict.kept_len() {
-                None => None,
-                Some(len) => {
-                    let info = env.info().clone();
-                    let model_file = env.model_xml()?;
-                    let demo = demo_of(&r, &actions, len, start.state.clone(), model_file, &rec, &pair.tail_instance)?;
-                    Some(Kept { header: header_of(&info, &tail.instruction), demo })
-                }
-            }
-        };
-        rec.seconds = t0.elapsed().as_secs_f64();
-        Ok((rec, kept))
-    }
+/// The kept first `len` steps of replay `r` as an augmented demo with its file's header.
+fn keep(env: &mut dyn Env, r: &Replay, start: &GraftStart, len: usize, rec: &Record, a: &Attempt<'_>) -> Result<Kept> {
+    let header = header_of(env.info(), &a.tail.instruction);
+    let model_file = env.model_xml()?;
+    let demo = demo_of(r, &a.source.labels, len, start.state.clone(), model_file, rec, &a.pair.tail_instance)?;
+    Ok(Kept { header, demo })
 }
 
 fn header_of(info: &TaskInfo, instruction: &str) -> DatasetHeader {
