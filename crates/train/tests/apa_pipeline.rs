@@ -2,7 +2,8 @@
 //! Step 1 segments end at the object; `vla augment` grafts a tail object into a head scene, the
 //! grafted frames really show it (and only it changed), the fixtures and the arm path are the
 //! source demo's, a rerun is a no-op, and the trainer reads the output with both instruction
-//! rules. Small on purpose: 64x64, fast render, one graft. Needs scripts/setup.sh.
+//! rules; a DART head demo's graft replays its executed actions on the recorded path. Small on
+//! purpose: 64x64, fast render, one graft per run. Needs scripts/setup.sh.
 mod common;
 use common::venv;
 use data::analysis::phases::ApproachRule;
@@ -133,8 +134,12 @@ fn text(r: &DatasetReader, key: &str) -> String {
 }
 
 fn write_config(dir: &Path, root: &Path) -> PathBuf {
+    write_config_counts(dir, root, "2,1")
+}
+
+fn write_config_counts(dir: &Path, root: &Path, counts: &str) -> PathBuf {
     let cfg = format!(
-        "[data]\nroot = \"{}\"\ntasks = \"core:1,8\"\ncounts = \"2,1\"\naugmented = \"{}\"\nformat_instructions = true\n\
+        "[data]\nroot = \"{}\"\ntasks = \"core:1,8\"\ncounts = \"{counts}\"\naugmented = \"{}\"\nformat_instructions = true\n\
          [train]\nsteps = 1\n[apa]\nn_aug = 1\nimage_size = 64\nfast_render = true\nworkers = 1\n",
         root.display(),
         dir.join("aug").display()
@@ -248,6 +253,56 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
         assert_eq!(set.instructions[cheese_aug.instruction], want);
         assert_eq!(cheese_aug.actions.len(), n);
     }
+}
+
+/// A DART head demo (`vla datagen --dart`) records clean labels while the simulator executed
+/// label + noise. `vla augment` re-derives the executed actions once in the head task's own
+/// scene (kept under `executed/`), so the graft replays the recorded path: no deflection before
+/// the grafted object is touched, ~0 deviation (the labels leave the path at step 1). The
+/// augmented demo still records the clean labels. One bowl demo (head), no tail demo needed.
+#[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
+fn augment_replays_a_dart_head_demo_on_its_recorded_path() {
+    let work = tempfile::tempdir().unwrap();
+    let root = work.path().join("dart");
+    let st = vla()
+        .args(["datagen", "--tasks", "core:1", "--counts", "1", "--workers", "1", "--fast-render"])
+        .args(["--image-size", "64", "--seed", "5", "--dart", "0.25", "--out"])
+        .arg(&root)
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "datagen --dart failed:\n{}", String::from_utf8_lossy(&st.stderr));
+    let cfg = write_config_counts(work.path(), &root, "1,1");
+    let st = vla().args(["augment", "--config"]).arg(&cfg).output().unwrap();
+    let stdout = String::from_utf8_lossy(&st.stdout).to_string();
+    assert!(st.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&st.stderr));
+    println!("{stdout}");
+    let out = work.path().join("aug");
+    assert!(out.join("executed").join(BOWL_TASK).join("demo_0.json").exists(), "executed actions kept");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("apa-manifest.json")).unwrap()).unwrap();
+    let rec = &m["records"][0];
+    println!("record: {rec}");
+    let (touched, deflected) = (rec["touched_at"].as_u64(), rec["deflected_at"].as_u64());
+    assert!(
+        deflected.is_none() || touched.is_some_and(|t| t <= deflected.unwrap_or(0)),
+        "the arm left the source path (at {deflected:?}) before the object was touched (at {touched:?})"
+    );
+    if touched.is_none() {
+        assert!(rec["max_path_deviation_m"].as_f64().unwrap() < 1e-4, "{rec}");
+    }
+    // The kept demo: on the source path until its end (the cut before any touch), clean labels.
+    let r = DatasetReader::open(out.join(format!("{CHEESE_TASK}_apa.hdf5"))).unwrap();
+    let graft = r.read_demo(0).unwrap();
+    let src = DatasetReader::open(root.join(format!("{BOWL_TASK}_demo.hdf5"))).unwrap().read_demo(0).unwrap();
+    let n = graft.len();
+    assert!(n >= 10, "graft of {n} steps");
+    assert_eq!(graft.actions[..], src.actions[..n], "the augmented demo records the clean labels");
+    let dev = (0..n)
+        .map(|t| (0..3).map(|i| (graft.ee_states[t][i] - src.ee_states[t][i]).powi(2)).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    println!("{n} steps kept, max end-effector deviation from the source path {dev:.2e} m");
+    assert!(dev < 1e-4, "the grafted replay leaves the DART demo's path by {dev} m");
 }
 
 #[test]
