@@ -14,7 +14,6 @@ use sim::graft::{replay, start_graft, GraftSource, GraftStart, Replay};
 use sim::{Env, SceneLayout, TaskInfo};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// What was learned about a head task's own scene (once per run).
 #[derive(Debug, Clone)]
@@ -153,10 +152,9 @@ pub struct Attempt<'a> {
 /// Settle steps of a grafted scene's sampled reset (LIBERO's evaluation uses 10).
 const SETTLE: usize = 10;
 
-/// Runs attempt `a` in `env`, the pair's grafted scene (`layout` its [`Env::scene_layout`]).
-/// Errors end the run (nothing is recorded, so a rerun retries the attempt).
+/// Runs attempt `a` in `env`, the pair's grafted scene (`layout` its [`Env::scene_layout`]); the
+/// caller times it (`Record::seconds`). Errors end the run (nothing is recorded, so a rerun retries the attempt).
 pub fn graft(env: &mut dyn Env, layout: &SceneLayout, a: &Attempt<'_>) -> Result<(Record, Option<Kept>)> {
-    let t0 = Instant::now();
     let (pair, src) = (a.pair, a.source);
     let mut rec = blank_record(a);
     let source = GraftSource {
@@ -178,7 +176,6 @@ pub fn graft(env: &mut dyn Env, layout: &SceneLayout, a: &Attempt<'_>) -> Result
         None => None,
         Some(len) => Some(keep(env, &r, &start, len, &rec, a)?),
     };
-    rec.seconds = t0.elapsed().as_secs_f64();
     Ok((rec, kept))
 }
 

@@ -15,6 +15,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use sim::{Env, Finished, Pool, Processes, SceneLayout};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
+use std::time::Instant;
 
 /// Tail task `tail` tries its candidate `candidate`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -118,6 +119,7 @@ impl Rounds<'_> {
     /// Runs attempt `j` in its seat's grafted scene and writes its part file (when kept), then
     /// its record.
     fn attempt(&self, seat: &mut Seat<'_>, j: Job) -> Result<(Job, Record)> {
+        let t0 = Instant::now();
         let (plan, s) = (self.plan, self.settings);
         let (pair, seg) = self.pair(j)?;
         let tail = &plan.tails[j.tail];
@@ -139,7 +141,8 @@ impl Rounds<'_> {
             *layout = Some(env.scene_layout()?);
         }
         let layout = layout.as_ref().context("grafted scene layout")?;
-        let (rec, kept) = job::graft(env, layout, &a)?;
+        let (mut rec, kept) = job::graft(env, layout, &a)?;
+        rec.seconds = t0.elapsed().as_secs_f64(); // with reading the source and opening the scene
         if let Some(kp) = kept {
             PartDir::create(parts_dir(self.out, tail.task))?.write(j.candidate, &kp.header, &kp.demo)?;
         }
