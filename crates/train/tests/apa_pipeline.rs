@@ -259,7 +259,8 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
 /// label + noise. `vla augment` re-derives the executed actions once in the head task's own
 /// scene (kept under `executed/`), so the graft replays the recorded path: no deflection before
 /// the grafted object is touched, ~0 deviation (the labels leave the path at step 1). The
-/// augmented demo still records the clean labels. One bowl demo (head), no tail demo needed.
+/// augmented demo still records the clean labels, and a resumed run reuses the executed actions.
+/// One bowl demo (head), no tail demo needed.
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn augment_replays_a_dart_head_demo_on_its_recorded_path() {
@@ -303,6 +304,21 @@ fn augment_replays_a_dart_head_demo_on_its_recorded_path() {
         .fold(0.0, f64::max);
     println!("{n} steps kept, max end-effector deviation from the source path {dev:.2e} m");
     assert!(dev < 1e-4, "the grafted replay leaves the DART demo's path by {dev} m");
+
+    // A run that stops before the merge resumes without re-deriving: the attempt is redone from
+    // the stored executed actions, with the same outcome.
+    let executed = out.join("executed").join(BOWL_TASK).join("demo_0.json");
+    let mtime = std::fs::metadata(&executed).unwrap().modified().unwrap();
+    std::fs::remove_file(out.join(format!("{CHEESE_TASK}_apa.hdf5"))).unwrap();
+    let st = vla().args(["augment", "--config"]).arg(&cfg).output().unwrap();
+    let stderr = String::from_utf8_lossy(&st.stderr).to_string();
+    assert!(st.status.success() && stderr.contains("0 DART head segments"), "{stderr}");
+    assert_eq!(std::fs::metadata(&executed).unwrap().modified().unwrap(), mtime);
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("apa-manifest.json")).unwrap()).unwrap();
+    for key in ["touched_at", "deflected_at", "max_path_deviation_m", "verdict"] {
+        assert_eq!(m["records"][0][key], rec[key], "{key} after the resume");
+    }
 }
 
 #[test]
