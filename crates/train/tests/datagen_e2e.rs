@@ -140,7 +140,7 @@ fn datagen_dart_records_clean_labels_from_perturbed_states() {
 
 /// What `vla augment` relies on (`datagen::dart_replay`): the executed actions of a DART demo
 /// re-derive from its stored seed; replayed from its stored start they follow the recorded path
-/// while its clean labels leave it; a tampered label is refused naming the step.
+/// while its clean labels leave it; a tampered label is reported at its step.
 fn executed_actions_re_derive_and_replay_the_recorded_path(dart: &data::format::Demo) {
     use train::cmd::datagen::dart_replay::{executed_actions, RolloutSeed};
     let task = &data::tasks::core_by_index(8).unwrap().task;
@@ -149,7 +149,7 @@ fn executed_actions_re_derive_and_replay_the_recorded_path(dart: &data::format::
     let mut env = LocalEnv::open(task.suite.as_str(), task.name, &opts).unwrap();
     let n = 40.min(dart.len());
     let labels: Vec<[f32; 7]> = dart.actions[..n].iter().map(|a| a.map(|v| v as f32)).collect();
-    let executed = executed_actions(&mut env, task, rs, &labels, "demo_0").unwrap();
+    let executed = executed_actions(&mut env, task, rs, &labels, "demo_0").unwrap().expect("re-derives");
     assert_eq!(executed.len(), n);
     assert!(executed.iter().zip(&labels).any(|(e, l)| e != l), "DART noise was executed");
     let mut deviation = |actions: &[[f32; 7]]| {
@@ -167,8 +167,10 @@ fn executed_actions_re_derive_and_replay_the_recorded_path(dart: &data::format::
     assert!(with_labels > 3.0 * with_executed.max(1e-3), "labels {with_labels} m vs executed {with_executed} m");
     let mut tampered = labels.clone();
     tampered[5][0] += 0.1;
-    let err = executed_actions(&mut env, task, rs, &tampered, "demo_0").unwrap_err().to_string();
-    assert!(err.contains("demo_0") && err.contains("step 5"), "{err}");
+    let miss = executed_actions(&mut env, task, rs, &tampered, "demo_0").unwrap().unwrap_err();
+    assert_eq!(miss.step, 5, "{miss:?}");
+    assert!((miss.diff - 0.1).abs() < 1e-3, "{miss:?}");
+    eprintln!("replayed path off the recorded one by {with_executed:.2e} m (executed) vs {with_labels:.2e} m (labels)");
 }
 
 /// A task whose expert cannot finish within the step limit (push the plate, 240+ steps, against

@@ -36,6 +36,9 @@ pub enum DropReason {
     NotNear { len: usize },
     /// Cutting before the disturbance leaves no steps.
     CutToNothing { at: usize },
+    /// The head demo's executed actions could not be recovered (a DART demo whose seeded rollout
+    /// re-derives another action at `step`), so its path cannot be replayed and it is not tried.
+    NotReplayable { step: usize },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

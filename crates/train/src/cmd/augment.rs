@@ -59,6 +59,9 @@ pub struct TailSummary {
     pub dropped_not_near: usize,
     pub dropped_disturbed: usize,
     pub dropped_cut_to_nothing: usize,
+    /// Head demos whose executed actions did not re-derive (absent in older manifests).
+    #[serde(default)]
+    pub dropped_not_replayable: usize,
     pub frames: usize,
 }
 
@@ -126,6 +129,7 @@ fn summarize(task: &data::tasks::Task, instruction: &str, recs: &[&Record]) -> T
             Verdict::Drop(DropReason::NotNear { .. }) => s.dropped_not_near += 1,
             Verdict::Drop(DropReason::Disturbed { .. }) => s.dropped_disturbed += 1,
             Verdict::Drop(DropReason::CutToNothing { .. }) => s.dropped_cut_to_nothing += 1,
+            Verdict::Drop(DropReason::NotReplayable { .. }) => s.dropped_not_replayable += 1,
         }
     }
     s
@@ -133,12 +137,23 @@ fn summarize(task: &data::tasks::Task, instruction: &str, recs: &[&Record]) -> T
 
 fn print_report(m: &Manifest) {
     println!(
-        "{:<55} {:>4} {:>5} {:>9} {:>8} {:>5} {:>7} {:>4} {:>4} {:>8} {:>7}",
-        "tail task", "kept", "tried", "drop-rule", "cut-rule", "moved", "deflect", "cut", "far", "cut-to-0", "frames"
+        "{:<55} {:>4} {:>5} {:>9} {:>8} {:>5} {:>7} {:>4} {:>4} {:>8} {:>7} {:>7}",
+        "tail task",
+        "kept",
+        "tried",
+        "drop-rule",
+        "cut-rule",
+        "moved",
+        "deflect",
+        "cut",
+        "far",
+        "cut-to-0",
+        "no-path",
+        "frames"
     );
     for t in &m.tails {
         println!(
-            "{:<55} {:>4} {:>5} {:>9} {:>8} {:>5} {:>7} {:>4} {:>4} {:>8} {:>7}",
+            "{:<55} {:>4} {:>5} {:>9} {:>8} {:>5} {:>7} {:>4} {:>4} {:>8} {:>7} {:>7}",
             t.task.rsplit('/').next().unwrap_or(&t.task),
             t.kept,
             t.tried,
@@ -149,6 +164,7 @@ fn print_report(m: &Manifest) {
             t.cut,
             t.dropped_not_near,
             t.dropped_cut_to_nothing,
+            t.dropped_not_replayable,
             t.frames
         );
     }

@@ -3,7 +3,7 @@
 //! rollout under both disturbance rules, and turn it into an augmented demo when the configured
 //! rule keeps it.
 use super::plan::Segment;
-use crate::cmd::datagen::dart_replay::{executed_actions, RolloutSeed};
+use crate::cmd::datagen::dart_replay::{executed_actions, Mismatch, RolloutSeed};
 use crate::eval::rollout::object_box;
 use anyhow::{Context, Result};
 use data::analysis::phases::ApproachRule;
@@ -83,7 +83,8 @@ pub struct Worker {
     /// A second simulator process with a head task's own scene, for re-deriving DART demos'
     /// executed actions (`datagen::dart_replay`), and what it re-derived, per (file, demo).
     head_env: Option<(String, RemoteEnv)>,
-    executed: HashMap<(PathBuf, usize), Vec<[f32; 7]>>,
+    /// `Err`: the demo did not re-derive, so it is not replayed.
+    executed: HashMap<(PathBuf, usize), std::result::Result<Vec<[f32; 7]>, Mismatch>>,
 }
 
 /// Settle steps of a grafted scene's sampled reset (LIBERO's evaluation uses 10).
@@ -151,20 +152,21 @@ impl Worker {
     }
 
     /// The actions that reproduce the head segment's recorded path: the stored ones, or for a
-    /// DART demo the executed ones, re-derived once per demo in the head task's own scene.
+    /// DART demo the executed ones, re-derived once per demo in the head task's own scene
+    /// (`Err` with where it parted when the demo does not re-derive).
     fn replay_actions(
         &mut self,
         head_task: &'static data::tasks::Task,
         seg: &Segment,
         labels: &[[f32; 7]],
-    ) -> Result<Vec<[f32; 7]>> {
+    ) -> Result<std::result::Result<Vec<[f32; 7]>, Mismatch>> {
         let extra = self.reader(&seg.file)?.demo_extra(seg.demo).with_context(|| seg.file.display().to_string())?;
-        let Some(rs) = RolloutSeed::of(&extra) else { return Ok(labels.to_vec()) };
+        let Some(rs) = RolloutSeed::of(&extra) else { return Ok(Ok(labels.to_vec())) };
         let key = (seg.file.clone(), seg.demo);
-        if let Some(done) = self.executed.get(&key) {
-            if done.len() >= labels.len() {
-                return Ok(done[..labels.len()].to_vec());
-            }
+        match self.executed.get(&key) {
+            Some(Ok(done)) if done.len() >= labels.len() => return Ok(Ok(done[..labels.len()].to_vec())),
+            Some(Err(m)) if m.step < labels.len() => return Ok(Err(*m)),
+            _ => {}
         }
         let opts = EnvOptions {
             image_size: self.image_size,
@@ -195,14 +197,23 @@ impl Worker {
         let (_, env) = self.head_env.as_mut().context("DART replay environment missing")?;
         let what = format!("{} {}", seg.file.display(), seg.demo_name);
         let t0 = Instant::now();
-        let executed = executed_actions(env, head_task, rs, labels, &what)?;
-        tracing::debug!(
-            "{what}: {} executed actions re-derived in {:.1} s",
-            executed.len(),
-            t0.elapsed().as_secs_f64()
-        );
-        self.executed.insert(key, executed.clone());
-        Ok(executed)
+        let got = executed_actions(env, head_task, rs, labels, &what)?;
+        match &got {
+            Ok(ex) => {
+                tracing::debug!(
+                    "{what}: {} executed actions re-derived in {:.1} s",
+                    ex.len(),
+                    t0.elapsed().as_secs_f64()
+                )
+            }
+            Err(m) => tracing::warn!(
+                "{what}: its DART rollout does not re-derive (step {}, label differs by {:.1e}); not replayed",
+                m.step,
+                m.diff
+            ),
+        }
+        self.executed.insert(key, got.clone());
+        Ok(got)
     }
 
     fn reader(&mut self, path: &Path) -> Result<&DatasetReader> {
@@ -263,7 +274,15 @@ impl Worker {
             seconds: 0.0,
         };
         // The labels stay the demo's actions; the replay executes what reproduces the source path.
-        let executed = self.replay_actions(pair.head_task, seg, &actions)?;
+        let executed = match self.replay_actions(pair.head_task, seg, &actions)? {
+            Ok(ex) => ex,
+            Err(m) => {
+                let v = Verdict::Drop(data::apa::DropReason::NotReplayable { step: m.step });
+                (rec.verdict_drop_rule, rec.verdict_cut_rule, rec.verdict) = (v, v, v);
+                rec.seconds = t0.elapsed().as_secs_f64();
+                return Ok((rec, None));
+            }
+        };
         let kept = {
             let (env, layout) = self.open(pair.head_task, Some(&pair.bddl_path), seg.wrist)?;
             let layout = layout.clone();
