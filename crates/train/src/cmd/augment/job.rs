@@ -3,7 +3,7 @@
 //! rollout under both disturbance rules, and turn it into an augmented demo when the configured
 //! rule keeps it.
 use super::plan::Segment;
-use crate::cmd::datagen::dart_replay::{executed_actions, Mismatch, RolloutSeed};
+use crate::cmd::datagen::dart_replay::{executed_actions, Rederived, RolloutSeed};
 use crate::eval::rollout::object_box;
 use anyhow::{Context, Result};
 use data::analysis::phases::ApproachRule;
@@ -84,7 +84,7 @@ pub struct Worker {
     /// executed actions (`datagen::dart_replay`), and what it re-derived, per (file, demo).
     head_env: Option<(String, RemoteEnv)>,
     /// `Err`: the demo did not re-derive, so it is not replayed.
-    executed: HashMap<(PathBuf, usize), std::result::Result<Vec<[f32; 7]>, Mismatch>>,
+    executed: HashMap<(PathBuf, usize), Rederived>,
 }
 
 /// Settle steps of a grafted scene's sampled reset (LIBERO's evaluation uses 10).
@@ -159,7 +159,7 @@ impl Worker {
         head_task: &'static data::tasks::Task,
         seg: &Segment,
         labels: &[[f32; 7]],
-    ) -> Result<std::result::Result<Vec<[f32; 7]>, Mismatch>> {
+    ) -> Result<Rederived> {
         let extra = self.reader(&seg.file)?.demo_extra(seg.demo).with_context(|| seg.file.display().to_string())?;
         let Some(rs) = RolloutSeed::of(&extra) else { return Ok(Ok(labels.to_vec())) };
         let key = (seg.file.clone(), seg.demo);

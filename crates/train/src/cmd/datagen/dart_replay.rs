@@ -65,6 +65,9 @@ pub struct Mismatch {
     pub diff: f64,
 }
 
+/// What a re-derivation gives: the executed actions, or where it parted from the stored labels.
+pub type Rederived = std::result::Result<Vec<[f32; 7]>, Mismatch>;
+
 /// The first `labels.len()` executed actions of the demo whose stored labels are `labels`,
 /// re-derived in `env` (the head task's own scene, opened as `vla datagen` opens it: 10 settle
 /// steps), or where the re-derivation parted from the stored labels. Errors are the simulator's.
@@ -79,7 +82,7 @@ pub fn executed_actions(
     rs: RolloutSeed,
     labels: &[[f32; 7]],
     what: &str,
-) -> Result<std::result::Result<Vec<[f32; 7]>, Mismatch>> {
+) -> Result<Rederived> {
     let mut rng = ChaCha8Rng::seed_from_u64(rs.seed);
     env.reset_with(&Reset::Sampled(rs.seed), Frames::Skip)
         .with_context(|| format!("{what}: resetting to its sampled layout (seed {})", rs.seed))?;
