@@ -72,10 +72,12 @@ pub type Rederived = std::result::Result<Vec<[f32; 7]>, Mismatch>;
 /// re-derived in `env` (the head task's own scene, opened as `vla datagen` opens it: 10 settle
 /// steps), or where the re-derivation parted from the stored labels. Errors are the simulator's.
 ///
-/// Measured on `data/libero_core_full_dart`: T1 and T2 demos re-derive bit for bit, 21 of T3's 45
-/// (the bowl resting on the cookie box) give another first action (differences 1e-4 to 6e-2): the
-/// settle steps of a contact-rich reset depend on the solver's warm start, which a fresh process
-/// does not share with the datagen worker that had run other rollouts before.
+/// Measured on `data/libero_core_full_dart` (session 11): the T1 and T2 demos `vla augment` tried
+/// re-derived and replayed with a path deviation of 0.0000 m before the first touch; of T3's 45
+/// (the bowl resting on the cookie box) 21 gave another first action in one fresh process
+/// (differences 1e-4 to 6e-2) and a different subset in another (5 of the 26 that augment tried):
+/// the first action depends on the process's history, so the settling of that contact-rich reset
+/// is not a function of the seed alone.
 pub fn executed_actions(
     env: &mut dyn Env,
     task: &Task,
