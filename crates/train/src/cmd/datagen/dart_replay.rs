@@ -75,7 +75,8 @@ pub type Rederived = std::result::Result<Vec<[f32; 7]>, Mismatch>;
 /// Measured on `data/libero_core_full_dart` (session 11): the T1 and T2 demos `vla augment` tried
 /// re-derived and replayed with a path deviation of 0.0000 m before the first touch; of T3's 45
 /// (the bowl resting on the cookie box) 21 gave another first action in one fresh process
-/// (differences 1e-4 to 6e-2) and a different subset in another (5 of the 26 that augment tried):
+/// (differences 1e-4 to 6e-2), and a different subset in another (3 of the 5 that failed in `vla
+/// augment` had re-derived in that process):
 /// the first action depends on the process's history, so the settling of that contact-rich reset
 /// is not a function of the seed alone.
 pub fn executed_actions(
