@@ -4,6 +4,7 @@
 //! it. The rounds ([`super::rounds`]) give it a worker and write what it returns.
 use super::executed;
 use super::plan::{Segment, Settings, TailTask};
+use crate::cmd::datagen::dart_replay::Rederived;
 use crate::eval::rollout::object_box;
 use anyhow::{Context, Result};
 use data::analysis::phases::ApproachRule;
@@ -100,8 +101,9 @@ pub struct Source {
     pub model_xml: String,
     /// The demo's actions over the segment: the labels the augmented demo records.
     pub labels: Vec<[f32; 7]>,
-    /// What the replay executes: the labels, or a DART demo's executed actions ([`executed`]).
-    pub replay: Vec<[f32; 7]>,
+    /// What the replay executes: the labels, or a DART demo's executed actions ([`executed`]);
+    /// `Err` for a DART demo whose executed actions did not re-derive (it is not replayed).
+    pub replay: Rederived,
     /// The end effector's recorded positions, observations 0..=end.
     pub ee: Vec<[f64; 3]>,
 }
@@ -116,7 +118,7 @@ impl Source {
         let p = r.proprio(seg.demo).with_context(ctx)?;
         let ee = p.ee_states.iter().take(seg.end + 1).map(|e| [e[0], e[1], e[2]].map(f64::from)).collect();
         let replay = match executed::needed(r, seg)? {
-            None => labels.clone(),
+            None => Ok(labels.clone()),
             Some(rs) => executed::load(out, task, seg, rs)?.with_context(|| {
                 format!(
                     "{}: the executed actions of this DART demo are missing from {} (the preparation pass writes them)",
@@ -157,6 +159,14 @@ const SETTLE: usize = 10;
 pub fn graft(env: &mut dyn Env, layout: &SceneLayout, a: &Attempt<'_>) -> Result<(Record, Option<Kept>)> {
     let (pair, src) = (a.pair, a.source);
     let mut rec = blank_record(a);
+    let actions = match &src.replay {
+        Ok(actions) => actions,
+        Err(m) => {
+            let v = Verdict::Drop(DropReason::NotReplayable { step: m.step });
+            (rec.verdict_drop_rule, rec.verdict_cut_rule, rec.verdict) = (v, v, v);
+            return Ok((rec, None));
+        }
+    };
     let source = GraftSource {
         head_layout: &a.head.layout,
         head_object: pair.head_task.primary_object,
@@ -169,7 +179,7 @@ pub fn graft(env: &mut dyn Env, layout: &SceneLayout, a: &Attempt<'_>) -> Result
     rec.placement_tries = start.placement_tries;
     // The tail object's box, measured where it was placed, before the replay moves it.
     let bx = object_box(env.object_extent(&pair.tail_instance)?);
-    let r = replay(env, start.obs.clone(), &src.replay, &pair.tail_instance)?;
+    let r = replay(env, start.obs.clone(), actions, &pair.tail_instance)?;
     let near = |e: [f64; 3], o: [f64; 3]| ApproachRule::default().near(e, o, &bx);
     judge_replay(&mut rec, &r, &src.ee, a.settings, near);
     let kept = match rec.verdict.kept_len() {
