@@ -149,33 +149,36 @@ fn dropout_gradient_matches_finite_differences() {
     assert_ne!(l0.to_scalar::<f32>().unwrap(), eval(8).to_scalar::<f32>().unwrap(), "masks change with the seed");
     let no_drop = loss(&vla, &bt, false, Some(7)).unwrap().0.to_scalar::<f32>().unwrap();
     assert_ne!(l0.to_scalar::<f32>().unwrap(), no_drop);
-    // Directional derivative along a random direction v over all parameters: (L(p + e v) - L(p - e v)) / 2e.
+    // Directional derivative along the backprop gradient itself, d = g / |g|: the central
+    // difference (L(p + e d) - L(p - e d)) / 2e must equal |g|. The earlier check along an
+    // unnormalised random direction (entries in [-0.5, 0.5], e = 1e-3) took a step of norm ~0.1
+    // for a derivative of ~0.06, small beside |g| ~ 6.6: it passed here and missed by 6% on
+    // CI's machine. Along the gradient the derivative is the largest there is.
     let gs = l0.backward().unwrap();
     let vars = vm.all_vars();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    let dirs: Vec<Tensor> = vars
+    let grads: Vec<Tensor> = vars.iter().map(|v| gs.get(v.as_tensor()).unwrap().copy().unwrap()).collect();
+    let norm = grads
         .iter()
-        .map(|v| {
-            let n = v.elem_count();
-            Tensor::from_vec((0..n).map(|_| rng.random::<f32>() - 0.5).collect::<Vec<_>>(), v.shape(), &Device::Cpu)
-                .unwrap()
-        })
-        .collect();
-    let mut analytic = 0f64;
-    for (v, dir) in vars.iter().zip(&dirs) {
-        let g = gs.get(v.as_tensor()).unwrap();
-        analytic += (g * dir).unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() as f64;
-    }
+        .map(|g| g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() as f64)
+        .sum::<f64>()
+        .sqrt();
+    assert!(norm > 1e-3, "gradient norm {norm}");
     let originals: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().copy().unwrap()).collect();
-    let eps = 1e-3;
-    let at = |sign: f64| {
-        for ((v, o), dir) in vars.iter().zip(&originals).zip(&dirs) {
-            v.set(&(o + (dir * (sign * eps)).unwrap()).unwrap()).unwrap();
+    let at = |step: f64| {
+        for ((v, o), g) in vars.iter().zip(&originals).zip(&grads) {
+            v.set(&(o + (g * (step / norm)).unwrap()).unwrap()).unwrap();
         }
         eval(7).to_scalar::<f32>().unwrap() as f64
     };
-    let fd = (at(1.0) - at(-1.0)) / (2.0 * eps);
-    assert!((fd - analytic).abs() <= 2e-2 * analytic.abs().max(1e-2), "finite difference {fd} vs backprop {analytic}");
+    // The error of a central difference shrinks as e^2 (measured here: 7.6e-2, 9.4e-3, 8.7e-4 of
+    // |g| at e = 3e-2, 1e-2, 3e-3), which a wrong gradient would not do.
+    let rel = |eps: f64| ((at(eps) - at(-eps)) / (2.0 * eps) - norm).abs() / norm;
+    let (coarse, fine) = (rel(1e-2), rel(3e-3));
+    assert!(fine <= 5e-3, "finite difference off by {fine:.2e} of backprop |g| = {norm} at e = 3e-3");
+    assert!(
+        fine < coarse / 3.0,
+        "finite-difference error did not shrink with e: {coarse:.2e} at 1e-2, {fine:.2e} at 3e-3"
+    );
 }
 
 #[test]
