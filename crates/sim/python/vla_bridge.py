@@ -85,6 +85,7 @@ class Bridge:
             "camera_widths": self.image_size, "camera_names": cams, "control_freq": 20,
             "controller": "OSC_POSE"}}
         self.env = OffScreenRenderEnv(**kwargs)
+        self._fixture_poses = self._fixture_default_poses() if self.fast_render else []
         # The benchmark's instruction (from the task name, as in the paper's Table 1 and LIBERO's
         # evaluation); the BDDL file's own `:language` line sometimes words it differently.
         self.language = self.task.language
@@ -217,11 +218,41 @@ class Bridge:
             if g is not None and hasattr(g, "current_action"):
                 g.current_action = np.zeros_like(g.current_action)
 
+    def _fixture_default_poses(self):
+        """Each fixture's root-body pose as the scene's XML gives it (what a freshly compiled
+        model, i.e. a hard reset, starts from). The resets move only these bodies (measured:
+        cabinet, stove and rack on T8, cabinet and stove on T3); reading the XML takes ~1 ms,
+        where recompiling the scene took ~18 s."""
+        e = self.env.env
+        live = e.sim.model._model
+        poses = []
+        for name, fixture in e.fixtures_dict.items():
+            el = e.model.worldbody.find(f".//body[@name='{fixture.root_body}']")
+            if el is None:
+                raise RuntimeError(f"{self.task.name}: fixture {name}'s body {fixture.root_body} is not in the scene's XML")
+            pos = np.array([float(v) for v in el.get("pos", "0 0 0").split()])
+            quat = np.array([float(v) for v in el.get("quat", "1 0 0 0").split()])
+            poses.append((live.body(fixture.root_body).id, pos, quat))
+        return poses
+
     def _before_reset(self):
-        """A hard reset (the default render mode) replaces the sim and its render context."""
+        """A hard reset (the default render mode) replaces the sim and its render context.
+
+        A soft reset (fast render) keeps the model, and with it the fixture poses (cabinet,
+        stove, rack) the previous reset placed. LIBERO's `_reset_internal` samples the objects
+        that stand on regions (its `SiteSequentialCompositeSampler`) from site positions computed
+        *before* it re-places the fixtures, so a sampled layout depended on the reset before it:
+        measured on T3, the same seed put an object up to 1.1 cm apart after another seed, and
+        APA could not re-run 21 of 45 DART demos. Restoring the fixtures' XML poses first gives
+        the soft reset what a hard reset starts from: the same layout per seed after any history,
+        identical to the default render mode's (checked on T3 and T8, seeds 5, 9, 31)."""
         e = self.env.env
         if getattr(e, "hard_reset", False) and not getattr(e, "deterministic_reset", False):
             self._release_render_context()
+        else:
+            live = e.sim.model._model
+            for body, pos, quat in self._fixture_poses:
+                live.body_pos[body], live.body_quat[body] = pos, quat
 
     def _settle(self, steps, render):
         """The settle no-op steps; only the last one's frames are ever read."""

@@ -186,6 +186,35 @@ fn an_official_init_state_looks_the_same_after_any_history() {
     assert_eq!(first.ee_pos, again.ee_pos);
 }
 
+/// A sampled layout is a function of its seed alone, after any history and in both render modes.
+/// LIBERO places the objects that stand on regions from site positions computed before it
+/// re-places the fixtures; a soft reset (fast render) kept the previous reset's fixtures, so on
+/// T3 the same seed put an object up to 1.1 cm apart depending on the reset before it (and APA
+/// could not re-run 21 of 45 DART demos). The bridge restores the fixtures' XML poses first.
+#[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
+fn a_sampled_layout_is_the_same_after_any_history_and_in_both_render_modes() {
+    let _serial = serial();
+    let (suite, task) = CORE[2];
+    let mut fast = LocalEnv::open(suite, task, &fast()).unwrap();
+    fast.reset(&Reset::Sampled(5)).unwrap();
+    let first = fast.get_state().unwrap();
+    for other in [Reset::Sampled(9), Reset::Init(3), Reset::Sampled(123)] {
+        fast.reset(&other).unwrap();
+        fast.reset(&Reset::Sampled(5)).unwrap();
+        let again = fast.get_state().unwrap();
+        let moved = first.iter().zip(&again).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert_eq!(moved, 0.0, "{task}: seed 5's layout moved by {moved:.3e} after {other:?}");
+    }
+    drop(fast);
+    let opts = EnvOptions { image_size: 64, fast_render: false, ..Default::default() };
+    let mut default = LocalEnv::open(suite, task, &opts).unwrap();
+    default.reset(&Reset::Sampled(5)).unwrap();
+    let hard = default.get_state().unwrap();
+    let apart = first.iter().zip(&hard).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert_eq!(apart, 0.0, "{task}: seed 5's layout differs by {apart:.3e} between the render modes");
+}
+
 /// The default render mode (a hard reset rebuilds the sim and its render context on every reset)
 /// with scenes opened one after another in one process: every frame is a real, upright picture,
 /// and an init state draws the same pixels on its second reset. robosuite used to free a replaced

@@ -77,8 +77,12 @@ pub type Rederived = std::result::Result<Vec<[f32; 7]>, Mismatch>;
 /// (the bowl resting on the cookie box) 21 gave another first action in one fresh process
 /// (differences 1e-4 to 6e-2), and a different subset in another (3 of the 5 that failed in `vla
 /// augment` had re-derived in that process):
-/// the first action depends on the process's history, so the settling of that contact-rich reset
-/// is not a function of the seed alone.
+/// the layout depended on the process's history. Cause (found session 12): LIBERO samples the
+/// objects on regions from site positions computed before it re-places the fixtures, and a soft
+/// reset kept the previous reset's fixtures (an object up to 1.1 cm apart for the same seed). The
+/// bridge now restores the fixtures' XML poses before every soft reset, so a sampled layout is a
+/// function of its seed (`sim_bridge::a_sampled_layout_is_the_same_after_any_history...`); data
+/// generated before that fix keeps failing here and is dropped as `NotReplayable`.
 pub fn executed_actions(
     env: &mut dyn Env,
     task: &Task,
