@@ -192,18 +192,18 @@ mod tests {
     use super::*;
     use candle_core::Device;
 
-    /// The composed-tensor AdamW this replaces, for one step on one variable.
-    #[allow(clippy::too_many_arguments)]
-    fn reference(
-        theta: &[f32],
-        g: &[f32],
-        m: &[f32],
-        v: &[f32],
+    /// Step `t` of the reference at learning rate `lr`; `decay`: the variable is a matrix.
+    #[derive(Clone, Copy)]
+    struct RefStep {
         t: i32,
         lr: f64,
         c: AdamWConfig,
-        rank2: bool,
-    ) -> Vec<f32> {
+        decay: bool,
+    }
+
+    /// The composed-tensor AdamW this replaces, for one step on one variable.
+    fn reference(theta: &[f32], g: &[f32], m: &[f32], v: &[f32], s: RefStep) -> Vec<f32> {
+        let RefStep { t, lr, c, decay: rank2 } = s;
         let (b1, b2) = (c.beta1, c.beta2);
         theta
             .iter()
@@ -242,8 +242,8 @@ mod tests {
             let scale = 0.5;
             let gws: Vec<f32> = gw.iter().map(|x| x * scale).collect();
             let gbs: Vec<f32> = gb.iter().map(|x| x * scale).collect();
-            tw = reference(&tw, &gws, &mw, &vw, step, 0.01, cfg, true);
-            tb = reference(&tb, &gbs, &mb, &vb, step, 0.01, cfg, false);
+            tw = reference(&tw, &gws, &mw, &vw, RefStep { t: step, lr: 0.01, c: cfg, decay: true });
+            tb = reference(&tb, &gbs, &mb, &vb, RefStep { t: step, lr: 0.01, c: cfg, decay: false });
             for (mm, vv, gg) in [(&mut mw, &mut vw, &gws), (&mut mb, &mut vb, &gbs)] {
                 for i in 0..gg.len() {
                     mm[i] = 0.9 * mm[i] + 0.1 * gg[i];

@@ -19,39 +19,58 @@ struct FusedAttention {
     rope: Option<Arc<RopeTable>>,
 }
 
-/// `dst[m x n] (row stride dst_rs) = beta * lhs[m x k] * rhs[k x n]`, single-threaded.
+/// A source operand of [`mm`]: element (i, j) at `ptr + i * rs + j * cs`.
+#[derive(Clone, Copy)]
+struct Src {
+    ptr: *const f32,
+    rs: usize,
+    cs: usize,
+}
+
+impl Src {
+    /// Row-major rows `stride` floats apart.
+    fn rows(ptr: *const f32, stride: usize) -> Self {
+        Self { ptr, rs: stride, cs: 1 }
+    }
+
+    /// The transpose of row-major rows `stride` floats apart.
+    fn transposed(ptr: *const f32, stride: usize) -> Self {
+        Self { ptr, rs: 1, cs: stride }
+    }
+}
+
+/// The destination of [`mm`]: row-major rows `rs` floats apart.
+#[derive(Clone, Copy)]
+struct Dst {
+    ptr: *mut f32,
+    rs: usize,
+}
+
+impl Dst {
+    fn rows(ptr: *mut f32, rs: usize) -> Self {
+        Self { ptr, rs }
+    }
+}
+
+/// `dst[m x n] = beta * lhs[m x k] * rhs[k x n]`, single-threaded.
 ///
 /// # Safety
 /// All pointers must be valid for the given shapes and strides; `dst` must not alias the inputs.
-#[allow(clippy::too_many_arguments)]
-unsafe fn mm(
-    m: usize,
-    n: usize,
-    k: usize,
-    dst: *mut f32,
-    dst_rs: usize,
-    lhs: *const f32,
-    lhs_rs: usize,
-    lhs_cs: usize,
-    rhs: *const f32,
-    rhs_rs: usize,
-    rhs_cs: usize,
-    beta: f32,
-) {
+unsafe fn mm(m: usize, n: usize, k: usize, dst: Dst, lhs: Src, rhs: Src, beta: f32) {
     gemm::gemm(
         m,
         n,
         k,
-        dst,
+        dst.ptr,
         1,
-        dst_rs as isize,
+        dst.rs as isize,
         false,
-        lhs,
-        lhs_cs as isize,
-        lhs_rs as isize,
-        rhs,
-        rhs_cs as isize,
-        rhs_rs as isize,
+        lhs.ptr,
+        lhs.cs as isize,
+        lhs.rs as isize,
+        rhs.ptr,
+        rhs.cs as isize,
+        rhs.rs as isize,
         0.0,
         beta,
         false,
@@ -132,7 +151,17 @@ impl FusedAttention {
         }
         let scale = 1.0 / (hd as f32).sqrt();
         // SAFETY: q, k are [t, hd], p is [t, t], all owned by this task.
-        unsafe { mm(t, t, hd, sc.p.as_mut_ptr(), t, sc.q.as_ptr(), hd, 1, sc.k.as_ptr(), 1, hd, scale) };
+        unsafe {
+            mm(
+                t,
+                t,
+                hd,
+                Dst::rows(sc.p.as_mut_ptr(), t),
+                Src::rows(sc.q.as_ptr(), hd),
+                Src::transposed(sc.k.as_ptr(), hd),
+                scale,
+            )
+        };
         for (i, row) in sc.p.chunks_exact_mut(t).enumerate() {
             softmax_row(row, if self.causal { i + 1 } else { t }, 1.0);
         }
@@ -159,7 +188,7 @@ impl CustomOp1 for FusedAttention {
                 unsafe {
                     let v = qkv.as_ptr().add(bi * t * 3 * d + 2 * d + hi * hd);
                     let o = optr.get().add(bi * t * d + hi * hd);
-                    mm(t, hd, t, o, d, sc.p.as_ptr(), t, 1, v, 3 * d, 1, 1.0);
+                    mm(t, hd, t, Dst::rows(o, d), Src::rows(sc.p.as_ptr(), t), Src::rows(v, 3 * d), 1.0);
                 }
             },
         );
@@ -186,9 +215,25 @@ impl CustomOp1 for FusedAttention {
                             let dov = dout.as_ptr().add(bi * t * d + hi * hd);
                             let dv = gptr.get().add(bi * t * 3 * d + 2 * d + hi * hd);
                             // dV = P^T dO
-                            mm(t, hd, t, dv, 3 * d, sc.p.as_ptr(), 1, t, dov, d, 1, 1.0);
+                            mm(
+                                t,
+                                hd,
+                                t,
+                                Dst::rows(dv, 3 * d),
+                                Src::transposed(sc.p.as_ptr(), t),
+                                Src::rows(dov, d),
+                                1.0,
+                            );
                             // dP = dO V^T
-                            mm(t, t, hd, sc.dp.as_mut_ptr(), t, dov, d, 1, v, 1, 3 * d, 1.0);
+                            mm(
+                                t,
+                                t,
+                                hd,
+                                Dst::rows(sc.dp.as_mut_ptr(), t),
+                                Src::rows(dov, d),
+                                Src::transposed(v, 3 * d),
+                                1.0,
+                            );
                         }
                         for i in 0..t {
                             let r = i * t..(i + 1) * t;
@@ -197,8 +242,24 @@ impl CustomOp1 for FusedAttention {
                         // SAFETY: scratch buffers of this task only.
                         unsafe {
                             // dQ = dS K, dK = dS^T Q (rotated frame)
-                            mm(t, hd, t, sc.dq.as_mut_ptr(), hd, sc.ds.as_ptr(), t, 1, sc.k.as_ptr(), hd, 1, 1.0);
-                            mm(t, hd, t, sc.dk.as_mut_ptr(), hd, sc.ds.as_ptr(), 1, t, sc.q.as_ptr(), hd, 1, 1.0);
+                            mm(
+                                t,
+                                hd,
+                                t,
+                                Dst::rows(sc.dq.as_mut_ptr(), hd),
+                                Src::rows(sc.ds.as_ptr(), t),
+                                Src::rows(sc.k.as_ptr(), hd),
+                                1.0,
+                            );
+                            mm(
+                                t,
+                                hd,
+                                t,
+                                Dst::rows(sc.dk.as_mut_ptr(), hd),
+                                Src::transposed(sc.ds.as_ptr(), t),
+                                Src::rows(sc.q.as_ptr(), hd),
+                                1.0,
+                            );
                         }
                         if let Some(r) = &self.rope {
                             // Back from the rotated frame; q/k scratch is free to reuse now.

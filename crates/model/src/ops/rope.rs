@@ -53,7 +53,7 @@ impl RopeTable {
     /// row r of `dst` at `r * head_dim` (contiguous).
     pub fn rotate_rows(&self, dst: &mut [f32], src: &[f32], src_stride: usize, rows: usize, inverse: bool) {
         assert!(rows <= self.max_pos, "rope: {rows} positions exceed the table ({})", self.max_pos);
-        rotate_rows_kernel(dst, src, src_stride, rows, self.head_dim, &self.cos, &self.sin, inverse);
+        rotate_rows_kernel(dst, src, src_stride, rows, self, inverse);
     }
 }
 
@@ -76,16 +76,9 @@ fn rotate_one(dst: &mut [f32], src: &[f32], c: &[f32], s: &[f32], inverse: bool)
 }
 
 simd_kernel! {
-    fn rotate_rows_kernel(
-        dst: &mut [f32],
-        src: &[f32],
-        src_stride: usize,
-        rows: usize,
-        hd: usize,
-        cos: &[f32],
-        sin: &[f32],
-        inverse: bool,
-    ) {
+    /// `RopeTable::rotate_rows` (the table gives the head size and the angles).
+    fn rotate_rows_kernel(dst: &mut [f32], src: &[f32], src_stride: usize, rows: usize, table: &RopeTable, inverse: bool) {
+        let (hd, cos, sin) = (table.head_dim, &table.cos[..], &table.sin[..]);
         let half = hd / 2;
         for r in 0..rows {
             let c = &cos[r * half..][..half];
