@@ -74,19 +74,26 @@ pub(crate) struct AttnScratch {
     dk: Vec<f32>,
 }
 
-/// Backward: from `dctx` [t, d] and the saved `qr`, `kr`, `p`, writes every element of `dqkv` [t, 3d].
-#[allow(clippy::too_many_arguments)]
+/// What `attn_fwd` read and kept for the backward: the fused projection `qkv` [t, 3d], the
+/// rotated `qr`, `kr` [h, t, hd] and the probabilities `p` [h, t, t].
+#[derive(Clone, Copy)]
+pub(crate) struct AttnSaved<'a> {
+    pub qkv: &'a [f32],
+    pub qr: &'a [f32],
+    pub kr: &'a [f32],
+    pub p: &'a [f32],
+}
+
+/// Backward: from `dctx` [t, d] and the saved activations, writes every element of `dqkv` [t, 3d].
 pub(crate) fn attn_bwd(
-    qkv: &[f32],
-    qr: &[f32],
-    kr: &[f32],
-    p: &[f32],
+    saved: AttnSaved,
     dctx: &[f32],
     dqkv: &mut [f32],
     sc: &mut AttnScratch,
     dm: AttnDims,
     rope: Option<&RopeTable>,
 ) {
+    let AttnSaved { qkv, qr, kr, p } = saved;
     let (t, d, hd) = (dm.t, dm.d, dm.hd());
     let scale = 1.0 / (hd as f32).sqrt();
     for buf in [&mut sc.dp, &mut sc.ds] {

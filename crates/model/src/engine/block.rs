@@ -4,7 +4,7 @@
 //! keeps what the backward needs in `BlockActs`, and the backward accumulates the parameter
 //! gradients into the flat gradient vector at the offsets of `BlockP`.
 
-use super::attention::{attn_bwd, attn_fwd, AttnDims, AttnScratch};
+use super::attention::{attn_bwd, attn_fwd, AttnDims, AttnSaved, AttnScratch};
 use super::gemm::{linear_dw, linear_dx, linear_fwd};
 use super::kernels::{add_assign, dropout_mask, mul_assign, rms_bwd_acc};
 use super::mlp::{mlp_bwd, mlp_fwd, MlpActs};
@@ -19,6 +19,22 @@ pub(crate) struct Seq {
     pub start: usize,
     pub len: usize,
     pub p_off: usize,
+}
+
+/// A block's parameters: its offsets `bp` into the flat parameter vector `params`.
+#[derive(Clone, Copy)]
+pub(crate) struct Weights<'a> {
+    pub bp: &'a BlockP,
+    pub params: &'a [f32],
+}
+
+/// A full block's call: its weights, the sequences its attention runs within, and RoPE (the
+/// LM's blocks; `None` in the ViT).
+#[derive(Clone, Copy)]
+pub(crate) struct BlockCall<'a> {
+    pub wt: Weights<'a>,
+    pub seqs: &'a [Seq],
+    pub rope: Option<&'a RopeTable>,
 }
 
 /// Per-block dropout: probability and the seed of this block's masks.
@@ -79,17 +95,9 @@ fn probs_len(seqs: &[Seq], heads: usize) -> usize {
 }
 
 /// `out` [R, w] = block(x [R, w]); attention runs within each of `seqs`.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn block_fwd(
-    bp: &BlockP,
-    params: &[f32],
-    x: &[f32],
-    out: &mut [f32],
-    a: &mut BlockActs,
-    seqs: &[Seq],
-    rope: Option<&RopeTable>,
-    dropout: Option<Dropout>,
-) {
+pub(crate) fn block_fwd(c: BlockCall, x: &[f32], out: &mut [f32], a: &mut BlockActs, dropout: Option<Dropout>) {
+    let BlockCall { wt, seqs, rope } = c;
+    let Weights { bp, params } = wt;
     let w = bp.width;
     let r = x.len() / w;
     let xn1 = buf(&mut a.xn1, r * w);
@@ -119,29 +127,27 @@ pub(crate) fn block_fwd(
         mul_assign(h, m);
     }
     add_assign(h, x);
-    mlp_fwd(bp, params, h, out, &mut a.mlp, dropout);
+    mlp_fwd(wt, h, out, &mut a.mlp, dropout);
 }
 
 /// Backward of `block_fwd`: `g` holds dL/d(out) on entry and dL/d(x) on return; the parameter
 /// gradients are added into `grads`.
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn block_bwd(
-    bp: &BlockP,
-    params: &[f32],
+    c: BlockCall,
     grads: &mut [f32],
     x: &[f32],
     g: &mut [f32],
     a: &BlockActs,
     sc: &mut BlockScratch,
-    seqs: &[Seq],
-    rope: Option<&RopeTable>,
     dropout: bool,
 ) {
+    let BlockCall { wt, seqs, rope } = c;
+    let Weights { bp, params } = wt;
     let w = bp.width;
     let r = x.len() / w;
     let rw = r * w;
     // MLP branch: g becomes dL/dh.
-    mlp_bwd(bp, params, grads, &a.h[..rw], g, &a.mlp, dropout, &mut sc.rows);
+    mlp_bwd(wt, grads, &a.h[..rw], g, &a.mlp, dropout, &mut sc.rows);
     // Attention branch: h = x + mask1 * o(attn(qkv(norm1(x)))).
     let tw = buf(&mut sc.rows.tw, rw);
     let da: &[f32] = if dropout {
@@ -159,17 +165,13 @@ pub(crate) fn block_bwd(
         let dm = AttnDims { t: s.len, d: w, heads: bp.heads, causal: bp.causal };
         let rows = s.start * w..(s.start + s.len) * w;
         let wide = s.start * 3 * w..(s.start + s.len) * 3 * w;
-        attn_bwd(
-            &a.qkv[wide.clone()],
-            &a.qr[rows.clone()],
-            &a.kr[rows.clone()],
-            &a.p[s.p_off..s.p_off + bp.heads * s.len * s.len],
-            &dctx[rows],
-            &mut dqkv[wide],
-            &mut sc.attn,
-            dm,
-            rope,
-        );
+        let saved = AttnSaved {
+            qkv: &a.qkv[wide.clone()],
+            qr: &a.qr[rows.clone()],
+            kr: &a.kr[rows.clone()],
+            p: &a.p[s.p_off..s.p_off + bp.heads * s.len * s.len],
+        };
+        attn_bwd(saved, &dctx[rows], &mut dqkv[wide], &mut sc.attn, dm, rope);
     }
     let dxn1 = buf(&mut sc.rows.tw, rw);
     linear_dx(dxn1, dqkv, weight(params, bp.qkv), r, 3 * w, w, false);

@@ -3,10 +3,9 @@
 //! and the last block's tail (`tail`, only the action rows), which differ only in their
 //! attention sublayer.
 
-use super::block::{buf, weight, weight_grad, Dropout, RowScratch};
+use super::block::{buf, weight, weight_grad, Dropout, RowScratch, Weights};
 use super::gemm::{linear_dw, linear_dx, linear_fwd};
 use super::kernels::{add_assign, dropout_mask, mul_assign, rms_bwd_acc};
-use super::params::BlockP;
 use crate::ops::rmsnorm::norm_rows;
 use crate::ops::silu::{swiglu_bwd_rows, swiglu_rows};
 
@@ -23,14 +22,8 @@ pub(crate) struct MlpActs {
 }
 
 /// `out` [r, w] = h + dropout(down(swiglu(gu(norm2(h))))) for `h` [r, w].
-pub(crate) fn mlp_fwd(
-    bp: &BlockP,
-    params: &[f32],
-    h: &[f32],
-    out: &mut [f32],
-    a: &mut MlpActs,
-    dropout: Option<Dropout>,
-) {
+pub(crate) fn mlp_fwd(wt: Weights, h: &[f32], out: &mut [f32], a: &mut MlpActs, dropout: Option<Dropout>) {
+    let Weights { bp, params } = wt;
     let (w, f) = (bp.width, bp.hidden);
     let r = h.len() / w;
     let xn2 = buf(&mut a.xn2, r * w);
@@ -50,10 +43,8 @@ pub(crate) fn mlp_fwd(
 
 /// Backward of `mlp_fwd` for `h` [r, w]: `g` holds dL/d(out) on entry and dL/d(h) on return; the
 /// parameter gradients are added into `grads`.
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn mlp_bwd(
-    bp: &BlockP,
-    params: &[f32],
+    wt: Weights,
     grads: &mut [f32],
     h: &[f32],
     g: &mut [f32],
@@ -61,6 +52,7 @@ pub(crate) fn mlp_bwd(
     dropout: bool,
     sc: &mut RowScratch,
 ) {
+    let Weights { bp, params } = wt;
     let (w, f) = (bp.width, bp.hidden);
     let r = h.len() / w;
     let (rw, rf) = (r * w, r * f);

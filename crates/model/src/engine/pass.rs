@@ -7,11 +7,11 @@
 //! `prefix + len_i + S` tokens, and attention runs within each sample. This equals the padded
 //! Candle forward because padding only ever comes after a sample's real tokens (see `batch.rs`).
 
-use super::block::{block_bwd, block_fwd, buf, BlockActs, BlockScratch, Dropout, Seq};
+use super::block::{block_bwd, block_fwd, buf, BlockActs, BlockCall, BlockScratch, Dropout, Seq, Weights};
 use super::gemm::{linear_dw, linear_dx, linear_fwd};
 use super::kernels::{add_assign, add_rows, col_sums_acc, cross_entropy_rows, dropout_mask, mul_assign, rms_bwd_acc};
 use super::params::{LinearP, ParamLayout};
-use super::tail::{tail_bwd, tail_fwd, TailActs};
+use super::tail::{tail_bwd, tail_fwd, TailActs, TailCall};
 use crate::config::VlaConfig;
 use crate::ops::rmsnorm::norm_rows;
 use crate::ops::rope::RopeTable;
@@ -127,7 +127,8 @@ pub(crate) fn run(
     for (l, bp) in lay.vblocks.iter().enumerate() {
         let (lo, hi) = ws.vx.split_at_mut(l + 1);
         let out = buf(&mut hi[0], rv * vw);
-        block_fwd(bp, params, &lo[l][..rv * vw], out, &mut ws.vacts[l], &vseqs, None, seed(l as u64));
+        let c = BlockCall { wt: Weights { bp, params }, seqs: &vseqs, rope: None };
+        block_fwd(c, &lo[l][..rv * vw], out, &mut ws.vacts[l], seed(l as u64));
     }
     let vlast = &ws.vx[lay.vblocks.len()][..rv * vw];
     let feats = buf(&mut ws.feats, rv * vw);
@@ -182,23 +183,15 @@ pub(crate) fn run(
     for (l, bp) in lay.lblocks[..nl - 1].iter().enumerate() {
         let (lo, hi) = ws.lx.split_at_mut(l + 1);
         let out = buf(&mut hi[0], r * d);
-        block_fwd(bp, params, &lo[l][..r * d], out, &mut ws.lacts[l], &seqs, Some(m.rope), seed(100 + l as u64));
+        let c = BlockCall { wt: Weights { bp, params }, seqs: &seqs, rope: Some(m.rope) };
+        block_fwd(c, &lo[l][..r * d], out, &mut ws.lacts[l], seed(100 + l as u64));
     }
     // The last block only at the action rows (the last S of each sequence): see `tail.rs`.
     let n7 = n * n_act;
     let hsel = buf(&mut ws.hsel, n7 * d);
     let tail_seed = seed(100 + nl as u64 - 1);
-    tail_fwd(
-        &lay.lblocks[nl - 1],
-        params,
-        &ws.lx[nl - 1][..r * d],
-        hsel,
-        &mut ws.tail,
-        &seqs,
-        n_act,
-        m.rope,
-        tail_seed,
-    );
+    let tail = TailCall { wt: Weights { bp: &lay.lblocks[nl - 1], params }, seqs: &seqs, nq: n_act, rope: m.rope };
+    tail_fwd(tail, &ws.lx[nl - 1][..r * d], hsel, &mut ws.tail, tail_seed);
 
     // ---- Action rows -> final norm -> head -> cross-entropy.
     let lnorm = &params[lay.lnorm..lay.lnorm + d];
@@ -225,10 +218,11 @@ pub(crate) fn run(
     let g = buf(&mut ws.g, r * d);
     let tail_x = &ws.lx[nl - 1][..r * d];
     let drop = dropout.is_some();
-    tail_bwd(&lay.lblocks[nl - 1], params, grads, tail_x, gsel, g, &mut ws.tail, &seqs, n_act, m.rope, drop);
+    tail_bwd(tail, grads, tail_x, gsel, g, &mut ws.tail, drop);
     for (l, bp) in lay.lblocks[..nl - 1].iter().enumerate().rev() {
         let x = &ws.lx[l][..r * d];
-        block_bwd(bp, params, grads, x, g, &ws.lacts[l], &mut ws.scratch, &seqs, Some(m.rope), dropout.is_some());
+        let c = BlockCall { wt: Weights { bp, params }, seqs: &seqs, rope: Some(m.rope) };
+        block_bwd(c, grads, x, g, &ws.lacts[l], &mut ws.scratch, dropout.is_some());
     }
     if dropout.is_some() {
         mul_assign(g, &ws.mask0[..r * d]);
@@ -270,7 +264,8 @@ pub(crate) fn run(
     rms_bwd_acc(gv, &mut grads[lay.vnorm..lay.vnorm + vw], vlast, dfeats, vnorm, cfg.norm_eps);
     for (l, bp) in lay.vblocks.iter().enumerate().rev() {
         let x = &ws.vx[l][..rv * vw];
-        block_bwd(bp, params, grads, x, gv, &ws.vacts[l], &mut ws.scratch, &vseqs, None, dropout.is_some());
+        let c = BlockCall { wt: Weights { bp, params }, seqs: &vseqs, rope: None };
+        block_bwd(c, grads, x, gv, &ws.vacts[l], &mut ws.scratch, dropout.is_some());
     }
     for (img, rows) in gv.chunks_exact(np * vw).enumerate() {
         add_assign(&mut grads[lay.pos..lay.pos + np * vw], rows);

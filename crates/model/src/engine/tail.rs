@@ -6,14 +6,23 @@
 //! picking the rows, at ~1/5 of its cost for single-step ~90-token sequences and about 1/3 for
 //! the 8-action chunks of `libero128` (56 of ~200 rows).
 
-use super::block::{buf, weight, weight_grad, Dropout, RowScratch, Seq};
+use super::block::{buf, weight, weight_grad, Dropout, RowScratch, Seq, Weights};
 use super::gemm::{linear_dw, linear_dx, linear_fwd, matmul, View};
 use super::kernels::{add_assign, dropout_mask, mul_assign, rms_bwd_acc};
 use super::mlp::{mlp_bwd, mlp_fwd, MlpActs};
-use super::params::BlockP;
 use crate::ops::rmsnorm::norm_rows;
 use crate::ops::rope::RopeTable;
 use crate::ops::softmax::{softmax_bwd_row, softmax_row};
+
+/// The tail's call: the last block's weights, the packed sequences, the `nq` action rows at the
+/// end of each, and RoPE.
+#[derive(Clone, Copy)]
+pub(crate) struct TailCall<'a> {
+    pub wt: Weights<'a>,
+    pub seqs: &'a [Seq],
+    pub nq: usize,
+    pub rope: &'a RopeTable,
+}
 
 /// What the tail forward keeps for its backward.
 #[derive(Default)]
@@ -44,18 +53,9 @@ fn tail_rows(seqs: &[Seq], nq: usize) -> impl Iterator<Item = (usize, usize)> + 
 }
 
 /// `out` [n * nq, w] = rows `len - nq..len` of every sequence of `block(x)`; `x` is [R, w].
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn tail_fwd(
-    bp: &BlockP,
-    params: &[f32],
-    x: &[f32],
-    out: &mut [f32],
-    a: &mut TailActs,
-    seqs: &[Seq],
-    nq: usize,
-    rope: &RopeTable,
-    dropout: Option<Dropout>,
-) {
+pub(crate) fn tail_fwd(c: TailCall, x: &[f32], out: &mut [f32], a: &mut TailActs, dropout: Option<Dropout>) {
+    let TailCall { wt, seqs, nq, rope } = c;
+    let Weights { bp, params } = wt;
     let (w, heads) = (bp.width, bp.heads);
     let hd = w / heads;
     let r = x.len() / w;
@@ -106,32 +106,29 @@ pub(crate) fn tail_fwd(
     for (j, row) in tail_rows(seqs, nq) {
         add_assign(&mut h[j * nq * w..(j + 1) * nq * w], &x[row * w..(row + nq) * w]);
     }
-    mlp_fwd(bp, params, h, out, &mut a.mlp, dropout);
+    mlp_fwd(wt, h, out, &mut a.mlp, dropout);
 }
 
 /// Backward of `tail_fwd`: from `g` = dL/d(out) [n * nq, w], writes dL/dx [R, w] into `gx` and
 /// adds the parameter gradients into `grads`. `g` is used as scratch.
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn tail_bwd(
-    bp: &BlockP,
-    params: &[f32],
+    c: TailCall,
     grads: &mut [f32],
     x: &[f32],
     g: &mut [f32],
     gx: &mut [f32],
     a: &mut TailActs,
-    seqs: &[Seq],
-    nq: usize,
-    rope: &RopeTable,
     dropout: bool,
 ) {
+    let TailCall { wt, seqs, nq, rope } = c;
+    let Weights { bp, params } = wt;
     let (w, heads) = (bp.width, bp.heads);
     let hd = w / heads;
     let r = x.len() / w;
     let rq = seqs.len() * nq;
     let rqw = rq * w;
     // MLP branch on the tail rows.
-    mlp_bwd(bp, params, grads, &a.h[..rqw], g, &a.mlp, dropout, &mut a.rows);
+    mlp_bwd(wt, grads, &a.h[..rqw], g, &a.mlp, dropout, &mut a.rows);
     // g = dL/dh now: the residual into x's tail rows, and the attention branch.
     gx.fill(0.0);
     for (j, row) in tail_rows(seqs, nq) {
