@@ -18,17 +18,20 @@
 //! every step and executes ACT's temporal ensemble (`eval/chunking.rs`). The two are mutually
 //! exclusive, and the choice is part of `eval_config.json`.
 use crate::config::{Config, EvalSection};
+use crate::eval::chunking::Execution;
 use crate::eval::groups;
 use crate::eval::plan::{parse_seeds, Plan, StepLimit};
 use crate::eval::policy::{ExpertSource, PolicySource, ZeroSource};
 use crate::eval::record::Manifest;
 use crate::eval::runner::RunOptions;
+use crate::eval::summary::EvalSummary;
 use crate::eval::vla_policy::instruction_mode;
-use crate::eval::{evaluate, EvalSettings};
+use crate::eval::{evaluate, EvalSettings, Evaluated};
 use anyhow::{bail, Context, Result};
 use data::analysis::groups::Grouping;
 use data::analysis::phases::ApproachRule;
 use data::task_set::parse_task_set;
+use data::tasks::Task;
 use sim::EnvOptions;
 use std::path::{Path, PathBuf};
 
@@ -97,55 +100,91 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let threads = model::configure_threads(a.threads, Some(1));
-    // The policy, and the defaults its run recorded.
-    let (ckpt, vla_run): (Option<PathBuf>, Option<Config>) = match a.policy {
-        PolicyKind::Vla => {
-            let c = a.checkpoint.as_ref().context(
-                "--policy vla needs --checkpoint (a run directory, .../last, .../best or a checkpoint directory)",
-            )?;
-            let dir = crate::rundir::resolve_checkpoint(c)?;
-            let run = crate::trainer::checkpoint::read_policy_files(&dir)?.run_config;
-            (Some(dir), Some(run))
-        }
-        _ => {
-            if a.checkpoint.is_some() {
-                tracing::warn!("--checkpoint is ignored with --policy {:?}", a.policy);
-            }
-            if a.execution.any() {
-                tracing::warn!(
-                    "--action-horizon / --ensemble / --sticky-gripper are ignored with --policy {:?}",
-                    a.policy
-                );
-            }
-            (None, None)
-        }
+    let ckpt = checkpoint(&a)?;
+    let protocol = Protocol::resolve(&a, ckpt.as_ref())?;
+    let (source, execution) = policy_source(&a, ckpt.as_ref(), &protocol, threads)?;
+    let grouping = match &ckpt {
+        Some(c) => groups::for_checkpoint(&c.dir, &c.run),
+        None => Grouping::libero_core_lt(),
     };
-    let section = vla_run.as_ref().map(|r| r.eval.clone()).unwrap_or_else(EvalSection::default);
-    let tasks = parse_task_set(a.tasks.as_deref().unwrap_or(&section.tasks)).context("--tasks")?;
-    let seeds = match &a.seeds {
-        Some(s) => parse_seeds(s)?,
-        None => section.seeds.clone(),
-    };
-    let step_limit = match &a.max_steps {
-        Some(s) => StepLimit::parse(s)?,
-        None => StepLimit::Fixed(section.max_steps),
-    };
-    let plan = Plan::new(tasks.clone(), seeds, a.episodes.unwrap_or(section.episodes), step_limit)?;
-    let workers = a.workers.unwrap_or(section.workers);
-    if workers == 0 {
-        bail!("--workers must be at least 1");
-    }
-    let (fast_render, render_size) = defaults::render_for(
-        vla_run.as_ref(),
-        defaults::fast_render_flag(a.fast_render, a.no_fast_render),
-        a.image_size,
-    );
+    let settings = settings(&a, ckpt.as_ref(), protocol, source.as_ref(), execution)?;
+    let r = evaluate(&settings, source.as_ref(), &grouping)?;
+    print_report(&r, &a.out);
+    refuse_incomplete(&r.summary, &a.out)
+}
 
-    let mut execution = None;
-    let source: Box<dyn PolicySource> = match a.policy {
+/// The checkpoint of `--policy vla` and the run config it recorded.
+struct Checkpoint {
+    dir: PathBuf,
+    run: Config,
+}
+
+/// The checkpoint `--policy vla` evaluates (`None` for the scripted policies, which warn about
+/// the flags they ignore).
+fn checkpoint(a: &Args) -> Result<Option<Checkpoint>> {
+    if a.policy == PolicyKind::Vla {
+        let c = a.checkpoint.as_ref().context(
+            "--policy vla needs --checkpoint (a run directory, .../last, .../best or a checkpoint directory)",
+        )?;
+        let dir = crate::rundir::resolve_checkpoint(c)?;
+        let run = crate::trainer::checkpoint::read_policy_files(&dir)?.run_config;
+        return Ok(Some(Checkpoint { dir, run }));
+    }
+    if a.checkpoint.is_some() {
+        tracing::warn!("--checkpoint is ignored with --policy {:?}", a.policy);
+    }
+    if a.execution.any() {
+        tracing::warn!("--action-horizon / --ensemble / --sticky-gripper are ignored with --policy {:?}", a.policy);
+    }
+    Ok(None)
+}
+
+/// The evaluation protocol: each flag, else the checkpoint's `[eval]` section, else its default.
+struct Protocol {
+    section: EvalSection,
+    tasks: Vec<&'static Task>,
+    step_limit: StepLimit,
+    plan: Plan,
+    workers: usize,
+    fast_render: bool,
+    render_size: usize,
+}
+
+impl Protocol {
+    fn resolve(a: &Args, ckpt: Option<&Checkpoint>) -> Result<Self> {
+        let run = ckpt.map(|c| &c.run);
+        let section = run.map(|r| r.eval.clone()).unwrap_or_default();
+        let tasks = parse_task_set(a.tasks.as_deref().unwrap_or(&section.tasks)).context("--tasks")?;
+        let seeds = match &a.seeds {
+            Some(s) => parse_seeds(s)?,
+            None => section.seeds.clone(),
+        };
+        let step_limit = match &a.max_steps {
+            Some(s) => StepLimit::parse(s)?,
+            None => StepLimit::Fixed(section.max_steps),
+        };
+        let plan = Plan::new(tasks.clone(), seeds, a.episodes.unwrap_or(section.episodes), step_limit)?;
+        let workers = a.workers.unwrap_or(section.workers);
+        if workers == 0 {
+            bail!("--workers must be at least 1");
+        }
+        let (fast_render, render_size) =
+            defaults::render_for(run, defaults::fast_render_flag(a.fast_render, a.no_fast_render), a.image_size);
+        Ok(Self { section, tasks, step_limit, plan, workers, fast_render, render_size })
+    }
+}
+
+/// The policy to evaluate, with the chunk execution of a VLA checkpoint.
+fn policy_source(
+    a: &Args,
+    ckpt: Option<&Checkpoint>,
+    p: &Protocol,
+    threads: usize,
+) -> Result<(Box<dyn PolicySource>, Option<Execution>)> {
+    Ok(match a.policy {
         PolicyKind::Vla => {
-            let dir = ckpt.as_deref().context("checkpoint missing")?;
-            let (s, exec) = defaults::load_policy(dir, &tasks, &section, &a.execution)?;
+            let dir = &ckpt.context("checkpoint missing")?.dir;
+            let (s, exec) = defaults::load_policy(dir, &p.tasks, &p.section, &a.execution)?;
             tracing::info!(
                 "policy {} ({} instructions, {}x{} input, {}, {threads} inference threads)",
                 dir.display(),
@@ -154,35 +193,46 @@ pub fn run(a: Args) -> Result<()> {
                 s.config().image_size,
                 exec.describe()
             );
-            execution = Some(exec);
-            Box::new(s)
+            (Box::new(s), Some(exec))
         }
-        PolicyKind::Expert => Box::new(ExpertSource::check(&tasks)?),
-        PolicyKind::Zero => Box::new(ZeroSource),
+        PolicyKind::Expert => (Box::new(ExpertSource::check(&p.tasks)?), None),
+        PolicyKind::Zero => (Box::new(ZeroSource), None),
+    })
+}
+
+/// What `evaluate` runs: the plan, the workers and their scenes, and the manifest that a resumed
+/// run must match (`eval_config.json`).
+fn settings(
+    a: &Args,
+    ckpt: Option<&Checkpoint>,
+    p: Protocol,
+    source: &dyn PolicySource,
+    execution: Option<Execution>,
+) -> Result<EvalSettings> {
+    let env = EnvOptions {
+        image_size: p.render_size,
+        wrist: source.needs_wrist(),
+        fast_render: p.fast_render,
+        ..Default::default()
     };
-    let grouping = match (&ckpt, &vla_run) {
-        (Some(dir), Some(run)) => groups::for_checkpoint(dir, run),
-        _ => Grouping::libero_core_lt(),
-    };
-    let env = EnvOptions { image_size: render_size, wrist: source.needs_wrist(), fast_render, ..Default::default() };
     let rule = ApproachRule::default();
     let manifest = Manifest {
         policy: source.kind().to_string(),
-        checkpoint: ckpt.as_ref().map(|d| std::fs::canonicalize(d).unwrap_or_else(|_| d.clone()).display().to_string()),
-        instructions: vla_run.as_ref().map(|r| instruction_mode(r).to_string()),
-        step_limit: step_limit.to_string(),
-        render_size,
-        fast_render,
+        checkpoint: ckpt.map(|c| std::fs::canonicalize(&c.dir).unwrap_or_else(|_| c.dir.clone()).display().to_string()),
+        instructions: ckpt.map(|c| instruction_mode(&c.run).to_string()),
+        step_limit: p.step_limit.to_string(),
+        render_size: p.render_size,
+        fast_render: p.fast_render,
         settle_steps: env.settle_steps,
         approach_rule: rule,
         action_execution: execution,
         starts: None,
     };
-    let settings = EvalSettings {
-        plan,
+    Ok(EvalSettings {
+        plan: p.plan,
         run: RunOptions {
             worker_exe: std::env::current_exe().context("locating the vla executable")?,
-            workers,
+            workers: p.workers,
             env,
             rule,
             save_video: a.save_video,
@@ -190,10 +240,12 @@ pub fn run(a: Args) -> Result<()> {
         },
         manifest,
         retry_errors: a.retry_errors,
-    };
-    let r = evaluate(&settings, source.as_ref(), &grouping)?;
-    let s = &r.summary;
-    println!("{}", s.to_markdown());
+    })
+}
+
+/// Prints the table, this run's timing and the files written.
+fn print_report(r: &Evaluated, out: &Path) {
+    println!("{}", r.summary.to_markdown());
     let rep = &r.report;
     if rep.new_episodes > 0 {
         println!(
@@ -214,16 +266,20 @@ pub fn run(a: Args) -> Result<()> {
             rep.worker_spawns
         );
     } else {
-        println!("this run: no new episodes ({} already recorded in {})", r.skipped, a.out.display());
+        println!("this run: no new episodes ({} already recorded in {})", r.skipped, out.display());
     }
     println!(
         "wrote {}",
         [Path::new("eval.json"), Path::new("eval.md"), Path::new("success.png")]
             .iter()
-            .map(|f| a.out.join(f).display().to_string())
+            .map(|f| out.join(f).display().to_string())
             .collect::<Vec<_>>()
             .join(", ")
     );
+}
+
+/// Fails when a planned episode did not run: the figures leave it out.
+fn refuse_incomplete(s: &EvalSummary, out: &Path) -> Result<()> {
     if s.failed + s.missing > 0 {
         bail!(
             "{} of {} planned episodes did not run ({} errors, {} missing); the figures above leave them out. See {}; rerun with --retry-errors to try them again",
@@ -231,7 +287,7 @@ pub fn run(a: Args) -> Result<()> {
             s.planned,
             s.failed,
             s.missing,
-            a.out.join("episodes.jsonl").display()
+            out.join("episodes.jsonl").display()
         );
     }
     Ok(())
