@@ -25,6 +25,7 @@ use crate::rundir::{ckpt_name, write_atomic, write_json, write_pointer};
 use anyhow::{bail, Context, Result};
 use data::analysis::phases::ApproachRule;
 use data::task_set::parse_task_set;
+use data::tasks::Task;
 use sim::EnvOptions;
 use std::path::{Path, PathBuf};
 
@@ -90,115 +91,155 @@ pub fn list_checkpoints(run: &Path, last: Option<usize>) -> Result<Vec<(usize, P
 
 pub fn run(a: Args) -> Result<()> {
     let threads = model::configure_threads(a.threads, Some(1));
-    if a.last == Some(0) {
-        bail!("--last must be at least 1");
-    }
-    let ckpts = list_checkpoints(&a.run, a.last)?;
-    let Some((_, newest)) = ckpts.last() else {
-        bail!("{} holds no checkpoint directories (ckpt-<step>/ with model.safetensors)", a.run.display());
-    };
-    let newest_run = crate::trainer::checkpoint::read_policy_files(newest)?.run_config;
-    let tasks = match &a.tasks {
-        Some(t) => parse_task_set(t).context("--tasks")?,
-        None => parse_task_set(&newest_run.data.tasks)
-            .or_else(|_| parse_task_set(&newest_run.eval.tasks))
-            .context("the run's data.tasks / eval.tasks (give --tasks)")?,
-    };
-    let step_limit = match &a.max_steps {
-        Some(s) => StepLimit::parse(s)?,
-        None => StepLimit::Fixed(newest_run.eval.max_steps),
-    };
-    let plan = Plan::sampled(tasks.clone(), vec![a.seed], a.episodes, step_limit)?;
-    let workers = a.workers.unwrap_or(newest_run.eval.workers);
-    if workers == 0 {
-        bail!("--workers must be at least 1");
-    }
+    let p = Protocol::resolve(&a)?;
     tracing::info!(
         "selecting among {} checkpoints of {} on {} tasks x {} sampled-layout episodes",
-        ckpts.len(),
+        p.ckpts.len(),
         a.run.display(),
-        tasks.len(),
+        p.tasks.len(),
         a.episodes
     );
     let mut rows = Vec::new();
-    for (step, dir) in &ckpts {
-        let run = crate::trainer::checkpoint::read_policy_files(dir)?.run_config;
-        let (fast_render, render_size) =
-            defaults::render_for(Some(&run), defaults::fast_render_flag(a.fast_render, a.no_fast_render), a.image_size);
-        let (source, exec) = defaults::load_policy(dir, &tasks, &run.eval, &a.execution)?;
-        tracing::info!("checkpoint {} ({}, {threads} inference threads)", dir.display(), exec.describe());
-        let env =
-            EnvOptions { image_size: render_size, wrist: source.needs_wrist(), fast_render, ..Default::default() };
-        let rule = ApproachRule::default();
-        let out = a.run.join("selection").join(ckpt_name(*step));
-        let manifest = Manifest {
-            policy: "vla".into(),
-            checkpoint: Some(std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone()).display().to_string()),
-            instructions: Some(instruction_mode(&run).to_string()),
-            step_limit: step_limit.to_string(),
-            render_size,
-            fast_render,
-            settle_steps: env.settle_steps,
-            approach_rule: rule,
-            action_execution: Some(exec),
-            starts: Some(format!("sampled (seed {})", a.seed)),
-        };
-        let settings = EvalSettings {
-            plan: plan.clone(),
-            run: RunOptions {
-                worker_exe: std::env::current_exe().context("locating the vla executable")?,
-                workers,
-                env,
-                rule,
-                save_video: 0,
-                out: out.clone(),
-            },
-            manifest,
-            retry_errors: a.retry_errors,
-        };
-        let r = evaluate(&settings, &source, &groups::for_checkpoint(dir, &run))?;
-        let records: Vec<_> = EpisodeLog::open(&out.join("episodes.jsonl"))?.records().into_values().collect();
-        let row = CheckpointResult::from_summary(*step, &ckpt_name(*step), &r.summary, &records);
-        println!(
-            "step {step}: {} new episodes, {} already recorded; mean success {}%",
-            r.report.new_episodes,
-            r.skipped,
-            crate::eval::summary::pct(row.mean_success)
-        );
-        rows.push(row);
+    for (step, dir) in &p.ckpts {
+        rows.push(evaluate_checkpoint(&a, &p, *step, dir, threads)?);
     }
-    let incomplete: usize = rows.iter().map(|r| r.failed + r.missing).sum();
-    let best = pick_best(&rows);
+    let sel = write_selection(&a, &p, rows)?;
+    write_best(&a.run, &sel)
+}
+
+/// The checkpoints to compare and what every one of them is evaluated on: each flag, else the
+/// newest checkpoint's run config.
+struct Protocol {
+    ckpts: Vec<(usize, PathBuf)>,
+    tasks: Vec<&'static Task>,
+    step_limit: StepLimit,
+    plan: Plan,
+    workers: usize,
+}
+
+impl Protocol {
+    fn resolve(a: &Args) -> Result<Self> {
+        if a.last == Some(0) {
+            bail!("--last must be at least 1");
+        }
+        let ckpts = list_checkpoints(&a.run, a.last)?;
+        let Some((_, newest)) = ckpts.last() else {
+            bail!("{} holds no checkpoint directories (ckpt-<step>/ with model.safetensors)", a.run.display());
+        };
+        let newest_run = crate::trainer::checkpoint::read_policy_files(newest)?.run_config;
+        let tasks = match &a.tasks {
+            Some(t) => parse_task_set(t).context("--tasks")?,
+            None => parse_task_set(&newest_run.data.tasks)
+                .or_else(|_| parse_task_set(&newest_run.eval.tasks))
+                .context("the run's data.tasks / eval.tasks (give --tasks)")?,
+        };
+        let step_limit = match &a.max_steps {
+            Some(s) => StepLimit::parse(s)?,
+            None => StepLimit::Fixed(newest_run.eval.max_steps),
+        };
+        let plan = Plan::sampled(tasks.clone(), vec![a.seed], a.episodes, step_limit)?;
+        let workers = a.workers.unwrap_or(newest_run.eval.workers);
+        if workers == 0 {
+            bail!("--workers must be at least 1");
+        }
+        Ok(Self { ckpts, tasks, step_limit, plan, workers })
+    }
+}
+
+/// Evaluates checkpoint `dir` (step `step`) on the sampled layouts into
+/// `RUN/selection/ckpt-<step>/`, with its own render mode, size and chunk execution.
+fn evaluate_checkpoint(a: &Args, p: &Protocol, step: usize, dir: &Path, threads: usize) -> Result<CheckpointResult> {
+    let run = crate::trainer::checkpoint::read_policy_files(dir)?.run_config;
+    let (fast_render, render_size) =
+        defaults::render_for(Some(&run), defaults::fast_render_flag(a.fast_render, a.no_fast_render), a.image_size);
+    let (source, exec) = defaults::load_policy(dir, &p.tasks, &run.eval, &a.execution)?;
+    tracing::info!("checkpoint {} ({}, {threads} inference threads)", dir.display(), exec.describe());
+    let env = EnvOptions { image_size: render_size, wrist: source.needs_wrist(), fast_render, ..Default::default() };
+    let rule = ApproachRule::default();
+    let out = a.run.join("selection").join(ckpt_name(step));
+    let manifest = Manifest {
+        policy: "vla".into(),
+        checkpoint: Some(std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf()).display().to_string()),
+        instructions: Some(instruction_mode(&run).to_string()),
+        step_limit: p.step_limit.to_string(),
+        render_size,
+        fast_render,
+        settle_steps: env.settle_steps,
+        approach_rule: rule,
+        action_execution: Some(exec),
+        starts: Some(format!("sampled (seed {})", a.seed)),
+    };
+    let settings = EvalSettings {
+        plan: p.plan.clone(),
+        run: RunOptions {
+            worker_exe: std::env::current_exe().context("locating the vla executable")?,
+            workers: p.workers,
+            env,
+            rule,
+            save_video: 0,
+            out: out.clone(),
+        },
+        manifest,
+        retry_errors: a.retry_errors,
+    };
+    let r = evaluate(&settings, &source, &groups::for_checkpoint(dir, &run))?;
+    let records: Vec<_> = EpisodeLog::open(&out.join("episodes.jsonl"))?.records().into_values().collect();
+    let row = CheckpointResult::from_summary(step, &ckpt_name(step), &r.summary, &records);
+    println!(
+        "step {step}: {} new episodes, {} already recorded; mean success {}%",
+        r.report.new_episodes,
+        r.skipped,
+        crate::eval::summary::pct(row.mean_success)
+    );
+    Ok(row)
+}
+
+/// `RUN/selection.json` and `RUN/selection.md` (printed); the best is left out while an
+/// episode is missing.
+fn write_selection(a: &Args, p: &Protocol, rows: Vec<CheckpointResult>) -> Result<Selection> {
+    let best = if incomplete(&rows) == 0 { pick_best(&rows) } else { None };
     let sel = Selection {
         version: SELECTION_VERSION,
         run: a.run.display().to_string(),
-        tasks: tasks.iter().map(|t| t.id()).collect(),
+        tasks: p.tasks.iter().map(|t| t.id()).collect(),
         episodes: a.episodes,
         seed: a.seed,
-        step_limit: step_limit.to_string(),
-        starts: plan.describe_starts(),
+        step_limit: p.step_limit.to_string(),
+        starts: p.plan.describe_starts(),
         rule: TIE_RULE.into(),
         checkpoints: rows,
-        best: if incomplete == 0 { best } else { None },
+        best,
     };
     write_json(&a.run.join("selection.json"), &sel)?;
     let md = sel.to_markdown();
     write_atomic(&a.run.join("selection.md"), md.as_bytes())?;
     println!("{md}");
+    Ok(sel)
+}
+
+/// Planned episodes of `rows` that did not run.
+fn incomplete(rows: &[CheckpointResult]) -> usize {
+    rows.iter().map(|r| r.failed + r.missing).sum()
+}
+
+/// Points `RUN/best` at the selected checkpoint; fails when episodes are missing or no
+/// checkpoint finished one.
+fn write_best(run: &Path, sel: &Selection) -> Result<()> {
+    let incomplete = incomplete(&sel.checkpoints);
     if incomplete > 0 {
         bail!(
             "{incomplete} planned episodes did not run (see {}); `best` not written. Rerun with --retry-errors",
-            a.run.join("selection").display()
+            run.join("selection").display()
         );
     }
     match sel.best {
         Some(step) => {
-            write_pointer(&a.run, "best", step)?;
+            write_pointer(run, "best", step)?;
             println!(
                 "wrote {} -> {} (vla eval --checkpoint {})",
-                a.run.join("best").display(),
+                run.join("best").display(),
                 ckpt_name(step),
-                a.run.join("best").display()
+                run.join("best").display()
             );
         }
         None => bail!("no checkpoint finished an episode; `best` not written"),
