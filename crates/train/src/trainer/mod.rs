@@ -4,24 +4,27 @@
 //! `metrics.jsonl` and writing atomic checkpoints. With `data.val_demos`, a validation loss over
 //! held-out demos is logged on its own lines ([`validate`]). A NaN / inf loss stops the run with a
 //! clear message and leaves the last good checkpoint in place.
+//!
+//! [`run`] reads as the run's stages: the checkpoint to resume, the setup (everything that can
+//! fail before the run directory exists), the optimiser, the run's files; the per-step work
+//! (update, metrics, validation, checkpoints) is in `steps.rs`.
 pub mod checkpoint;
 pub mod curves;
 pub mod optim;
 pub mod plot;
 pub mod setup;
+mod steps;
 pub mod validate;
 
 use crate::config::Config;
-use crate::rundir::{ckpt_name, publish_checkpoint, resolve_checkpoint, write_atomic, Metrics};
-use crate::schedule::lr_at;
+use crate::rundir::{resolve_checkpoint, write_atomic, Metrics};
 use anyhow::{bail, Context, Result};
-use checkpoint::{write_policy_files, PolicyFiles, TrainState};
-use data::loader::{Loader, RawBatch};
-use indicatif::{ProgressBar, ProgressStyle};
-use model::{ActionTokenizer, Batch, Vla};
+use checkpoint::{write_policy_files, TrainState};
+use data::loader::RawBatch;
+use model::{ActionTokenizer, Batch};
 use optim::{AdamW, AdamWParams};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use steps::Trainer;
 
 /// What a finished run reports.
 #[derive(Debug, Clone)]
@@ -88,46 +91,43 @@ pub fn to_batch(
     Ok(Batch { images, wrist, proprio, text_ids, text_len: lens, action_tokens })
 }
 
-fn save_checkpoint(
-    run: &Path,
-    step: usize,
-    varmap: &candle_nn::VarMap,
-    opt: &AdamW,
-    state: &TrainState,
-    files: &PolicyFiles,
-    keep: usize,
-) -> Result<PathBuf> {
-    let tmp = run.join(format!(".{}.tmp", ckpt_name(step)));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).ok();
-    }
-    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    model::save_weights(varmap, &tmp.join("model.safetensors"))?;
-    opt.save(&tmp.join("optimizer.safetensors"))?;
-    crate::rundir::write_json(&tmp.join("state.json"), state)?;
-    write_policy_files(&tmp, files)?;
-    publish_checkpoint(run, &tmp, step, keep)
-}
-
 /// Runs (or resumes) the experiment described by `cfg`.
 pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
     let threads = model::configure_threads(None, Some(1));
     let out = cfg.train.out.clone();
-    let prev = if resume {
-        let ck = resolve_checkpoint(&out).with_context(|| format!("--resume: no checkpoint in {}", out.display()))?;
-        Some(ck)
-    } else {
-        if out.join("last").exists() {
-            bail!("{} already holds a run (it has a `last` checkpoint); pass --resume to continue it, or choose another train.out", out.display());
-        }
-        None
-    };
+    let prev = previous_checkpoint(&out, resume)?;
     // Everything that can be wrong with the config or the data fails here, before the run
     // directory exists.
     let s = setup::prepare(cfg, prev.as_deref())?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let (opt, step) = optimizer(cfg, &s.varmap, prev.as_deref())?;
+    write_run_files(cfg, &s, &out)?;
+    let metrics = Metrics::open(&out.join("metrics.jsonl"), prev.as_ref().map(|_| step))?;
+    let mut t = Trainer::start(cfg, s, opt, metrics, step, prev.unwrap_or_default())?;
+    while t.step < t.total {
+        t.train_step()?;
+    }
+    Ok(t.finish(threads))
+}
+
+/// The checkpoint `--resume` continues from; without `--resume`, refuses a directory that
+/// already holds a run.
+fn previous_checkpoint(out: &Path, resume: bool) -> Result<Option<PathBuf>> {
+    if resume {
+        let ck = resolve_checkpoint(out).with_context(|| format!("--resume: no checkpoint in {}", out.display()))?;
+        return Ok(Some(ck));
+    }
+    if out.join("last").exists() {
+        bail!("{} already holds a run (it has a `last` checkpoint); pass --resume to continue it, or choose another train.out", out.display());
+    }
+    Ok(None)
+}
+
+/// AdamW over every variable, with its moments and step count restored from `prev`; returns
+/// the optimiser and the step the run starts at.
+fn optimizer(cfg: &Config, varmap: &candle_nn::VarMap, prev: Option<&Path>) -> Result<(AdamW, usize)> {
     let mut opt = AdamW::new(
-        s.varmap
+        varmap
             .data()
             .lock()
             .map_err(|_| anyhow::anyhow!("var map poisoned"))?
@@ -142,111 +142,23 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
         },
     )?;
     let mut step = 0usize;
-    if let Some(ck) = &prev {
+    if let Some(ck) = prev {
         let st: TrainState = checkpoint::read_json(&ck.join("state.json"))?;
         opt.load(&ck.join("optimizer.safetensors"), st.optimizer_t)?;
         step = st.step;
-        tracing::info!("resuming {} at step {step}", out.display());
+        tracing::info!("resuming {} at step {step}", cfg.train.out.display());
     }
+    Ok((opt, step))
+}
+
+/// The run's own files: its config, the policy files, the dataset spec and the normalisation
+/// statistics.
+fn write_run_files(cfg: &Config, s: &setup::Setup, out: &Path) -> Result<()> {
     write_atomic(&out.join("config.toml"), toml::to_string_pretty(cfg)?.as_bytes())?;
-    write_policy_files(&out, &s.files)?;
+    write_policy_files(out, &s.files)?;
     s.set.spec.save(&out.join("dataset_spec.json"))?;
     s.norm_stats.save(&out.join("norm_stats.json"))?;
-    let mut metrics = Metrics::open(&out.join("metrics.jsonl"), prev.as_ref().map(|_| step))?;
-
-    let total = s.total_steps;
-    let loader_opts = setup::loader_options(cfg, &s.files.model_config);
-    let validation = validate::Validation::new(&s.set, cfg.data.val_max_frames, cfg.train.batch_size);
-    if let Some(v) = &validation {
-        tracing::info!("validation loss over {} frames of the held-out demos", v.frames());
-    }
-    let loader = Loader::start(s.set.clone(), s.stream, loader_opts)?;
-    let at = ActionTokenizer::new(s.files.action_stats.clone())?;
-    let bar = ProgressBar::new(total as u64).with_position(step as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} steps {elapsed_precise} eta {eta} {msg}")?);
-    let started = Instant::now();
-    let (mut window_t, mut window_n) = (Instant::now(), 0usize);
-    let mut last_loss = f64::NAN;
-    let mut sps = 0.0;
-    let mut last_ckpt = prev.clone().unwrap_or_default();
-    let mut last_stream = None;
-    while step < total {
-        let raw = loader.next_batch()?;
-        let batch = to_batch(&raw, &s.text, &at, &s.files.model_config, s.files.proprio_stats.as_ref())?;
-        let lr = lr_at(&cfg.optim, step, total);
-        let vla: &Vla = &s.model;
-        let (loss, acc, gnorm) = model::in_pool(|| -> Result<(f64, f64, f64)> {
-            let (loss, acc) = vla.loss(&batch, true)?;
-            let lv = f64::from(loss.to_scalar::<f32>()?);
-            if !lv.is_finite() {
-                return Ok((lv, 0.0, 0.0));
-            }
-            let grads = loss.backward()?;
-            let gnorm = opt.grad_norm(&grads)?;
-            let clip = cfg.optim.grad_clip;
-            let scale = if clip > 0.0 && gnorm > clip { clip / (gnorm + 1e-6) } else { 1.0 };
-            opt.step(&grads, lr, scale)?;
-            Ok((lv, f64::from(acc.to_scalar::<f32>()?), gnorm))
-        })?;
-        if !loss.is_finite() {
-            bar.abandon();
-            bail!(
-                "loss became {loss} at step {} (lr {lr:.3e}); the run stopped without saving. The last good checkpoint is {} — lower optim.lr or check the data",
-                step + 1,
-                if last_ckpt.as_os_str().is_empty() { "none (no checkpoint written yet)".to_string() } else { last_ckpt.display().to_string() }
-            );
-        }
-        step += 1;
-        last_loss = loss;
-        last_stream = Some(raw.state_after);
-        window_n += raw.len();
-        bar.inc(1);
-        if step.is_multiple_of(cfg.train.log_every) || step == total {
-            sps = window_n as f64 / window_t.elapsed().as_secs_f64().max(1e-9);
-            (window_t, window_n) = (Instant::now(), 0);
-            bar.set_message(format!("loss {loss:.4} acc {acc:.3} {sps:.0} samples/s"));
-            metrics.log(&serde_json::json!({
-                "step": step, "loss": loss, "action_token_accuracy": acc, "lr": lr, "grad_norm": gnorm,
-                "samples_per_s": sps, "epoch": raw.state_after.epoch, "elapsed_s": started.elapsed().as_secs_f64(),
-            }))?;
-        }
-        // Logged before the checkpoint, so a run killed in between drops the line on resume
-        // (it is past the last checkpoint) and logs it again.
-        if let Some(v) = validation
-            .as_ref()
-            .filter(|_| validate::is_val_step(step, total, cfg.train.val_every, cfg.train.checkpoint_every))
-        {
-            let t = Instant::now();
-            let (sc, pos) = model::in_pool(|| v.score(&s.set, &s.text, &at, &s.files, &loader_opts, vla))?;
-            tracing::info!(
-                "step {step}: val_loss {:.4} val_action_token_accuracy {:.3} ({} frames, {:.1} s)",
-                sc.loss,
-                sc.accuracy,
-                sc.samples,
-                t.elapsed().as_secs_f64()
-            );
-            let r3 = |v: Vec<f64>| v.into_iter().map(|x| (x * 1000.0).round() / 1000.0).collect::<Vec<_>>();
-            metrics.log(&serde_json::json!({
-                "step": step, "val_loss": sc.loss, "val_action_token_accuracy": sc.accuracy, "val_samples": sc.samples,
-                "val_accuracy_by_dim": r3(pos.accuracy_by_dim()), "val_bin_error_by_dim": r3(pos.bin_error_by_dim()),
-                "val_accuracy_by_step": r3(pos.accuracy_by_step()), "val_bin_error_by_step": r3(pos.bin_error_by_step()),
-            }))?;
-            window_t += t.elapsed(); // samples/s counts training only
-        }
-        if step.is_multiple_of(cfg.train.checkpoint_every) || step == total {
-            let state =
-                TrainState { step, total_steps: total, optimizer_t: opt.t, stream: raw.state_after, last_loss: loss };
-            last_ckpt = save_checkpoint(&out, step, &s.varmap, &opt, &state, &s.files, cfg.train.keep_checkpoints)?;
-        }
-    }
-    bar.finish();
-    let _ = last_stream;
-    tracing::info!(
-        "trained {} to step {step} ({threads} threads); last checkpoint {}",
-        out.display(),
-        last_ckpt.display()
-    );
-    Ok(RunSummary { out, steps: step, last_loss, last_checkpoint: last_ckpt, samples_per_s: sps })
+    Ok(())
 }
 
 #[cfg(test)]
