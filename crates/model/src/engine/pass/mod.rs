@@ -10,8 +10,8 @@
 //! [`run`] is the pass's sequence of stages; the stages are in `forward.rs` (vision, projector,
 //! LM, head) and `backward.rs` (the same in reverse), which communicate through the
 //! [`Workspace`] buffers: every stage reads what the one before it wrote there. The order of the
-//! floating-point operations is the contract (the gradients are checked bit for bit against
-//! earlier runs by the determinism tests), so a stage is only ever moved, never reordered.
+//! floating-point operations is part of the contract (runs are reproducible bit for bit, and a
+//! reordered sum changes the bits), so a stage is only ever moved, never reordered.
 
 mod backward;
 mod forward;
