@@ -1,9 +1,9 @@
-//! The one venv locator of every test in the workspace (crates/*/tests include this file with
-//! `#[path]`, so it needs no crate of its own): `$VLA_VENV` when set, else `.venv` at the
-//! workspace root, the venv `scripts/setup.sh` creates. The simulator finds the same venv
-//! (crates/sim/src/python.rs: `$VLA_VENV`, else a `.venv` above the executable or the working
-//! directory, which for a test is its crate directory), and [`command`] hands it to the
-//! programs a test starts explicitly.
+//! The one venv locator of every test in the workspace (crates/*/tests and the root package's
+//! tests/*.rs include this file with `#[path]`, so it needs no crate of its own): `$VLA_VENV`
+//! when set, else `.venv` at the workspace root, the venv `scripts/setup.sh` creates. The
+//! simulator finds the same venv (crates/sim/src/python.rs: `$VLA_VENV`, else a `.venv` above
+//! the executable or the working directory, which for a test is its crate directory), and
+//! [`command`] hands it to the programs a test starts explicitly.
 //!
 //! Tests that need it are `#[ignore = "needs scripts/setup.sh (LIBERO venv)"]`: a plain
 //! `cargo test` skips them, `scripts/test.sh` runs them (`-- --include-ignored`). They call
@@ -17,8 +17,19 @@ use std::process::Command;
 pub fn location() -> PathBuf {
     match std::env::var_os("VLA_VENV") {
         Some(v) => PathBuf::from(v),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv"),
+        None => workspace_root().join(".venv"),
     }
+}
+
+/// The workspace root: the directory above the including crate that holds this file (a crate
+/// under crates/, or the root package `e2e` itself).
+pub fn workspace_root() -> PathBuf {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    manifest
+        .ancestors()
+        .find(|d| d.join("tests/support/venv.rs").is_file())
+        .unwrap_or_else(|| panic!("no tests/support/venv.rs above {}", manifest.display()))
+        .to_path_buf()
 }
 
 /// The venv, if it has an interpreter.
