@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # All tests: sets the machine up first (scripts/setup.sh), then runs the whole workspace's tests
-# in the release profile (a debug Candle step is ~50x slower), including the ones a plain
-# `cargo test` skips because they need the venv (`#[ignore = "needs scripts/setup.sh (LIBERO
-# venv)"]`: they drive the real LIBERO, h5py or safetensors through the project's venv, found by
-# tests/support/venv.rs: $VLA_VENV, else .venv). Then the step logic of the experiment scripts
+# (every crate's, and the root package's tests/: the programs end to end) in the release profile
+# (a debug Candle step is ~50x slower), including the ones a plain `cargo test` skips because
+# they need the venv (`#[ignore = "needs scripts/setup.sh (LIBERO venv)"]`: they drive the real
+# LIBERO, h5py or safetensors through the project's venv, found by tests/support/venv.rs:
+# $VLA_VENV, else .venv). Then the step logic of the experiment scripts
 # (a fake `vla`, no simulator). Arguments go to cargo (e.g. `-p train`).
 #
 # Without the venv, `cargo test --release --workspace` alone runs every other test.
