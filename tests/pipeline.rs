@@ -3,8 +3,10 @@
 //! (the tiny preset for 20 steps, a config with the quickstart's sections) → `vla eval` of the
 //! checkpoint (one episode, every setting from the checkpoint's `[eval]` section and its
 //! training data, KV-cached decoding) → the same with `--ensemble`, and the scripted experts
-//! through the same harness → `vla compare` of the policy against each. Every step's files are
-//! checked, and the figures it prints against the files it wrote.
+//! through the same harness → `vla compare` of the policy against the experts, and of its
+//! ensembled evaluation against its plain one. Every step's files are checked, and the figures
+//! it prints against the files it wrote. About 45 s on 2 cores (datagen is half of it); each
+//! step's time goes to stderr (`--nocapture`).
 //!
 //! (This was crates/train/tests/eval_checkpoint.rs, datagen → train → eval; it moved here and
 //! grew the inspect, compare and printed-figure steps rather than being duplicated.)
@@ -148,7 +150,6 @@ fn datagen_inspect_train_eval_compare_on_a_tiny_set() {
     assert!(out.contains(&format!("1 file(s): 1 valid, 0 invalid; 2 demos, {frames} frames")), "{out}");
     let line = out.lines().find(|l| l.starts_with("ok ")).unwrap_or_else(|| panic!("{out}"));
     assert!(line.contains(&format!("\"{FILE_LANGUAGE}\"")) && line.contains("64x64 (+wrist 64x64)"), "{out}");
-
     took("inspect", &mut clock);
 
     // 3. Training: a config with the quickstart's sections, written next to the data.
