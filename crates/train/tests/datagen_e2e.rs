@@ -222,3 +222,50 @@ fn datagen_gives_up_on_a_failing_task_and_still_merges_the_others() {
     assert_eq!(push["attempts"], 2, "the task's second demo is not tried: {report}");
     assert!(report["tasks"][1].get("gave_up_at_demo").is_none(), "{report}");
 }
+
+/// T3's DART demos (the bowl on the cookie box) re-derive in another process after another
+/// history. Before the bridge restored the fixtures' poses on a soft reset, a sampled layout
+/// depended on the reset before it, and `vla augment` could not re-run 21 of 45 such demos in one
+/// process (another subset in another). Here datagen makes three demos one after another in one
+/// worker; this process, after resets of its own, rebuilds each demo's first state from its seed
+/// (it must equal the stored one to 1e-9) and re-derives its first labels.
+#[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
+fn t3_dart_demos_re_derive_after_another_history() {
+    use rand::SeedableRng;
+    use train::cmd::datagen::dart_replay::{executed_actions, RolloutSeed};
+    use train::cmd::datagen::perturb_and_settle;
+    let out = tempfile::tempdir().unwrap();
+    let st = vla()
+        .args(["datagen", "--tasks", "core:3", "--counts", "3", "--workers", "1", "--fast-render"])
+        .args(["--image-size", "64", "--no-wrist", "--seed", "11", "--dart", "0.25", "--out"])
+        .arg(out.path())
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let task = &data::tasks::core_by_index(3).unwrap().task;
+    let reader = DatasetReader::open(out.path().join(format!("{}_demo.hdf5", task.name))).unwrap();
+    let opts = EnvOptions { image_size: 64, fast_render: true, ..Default::default() };
+    let mut env = LocalEnv::open(task.suite.as_str(), task.name, &opts).unwrap();
+    for (i, history) in [(2usize, 77u64), (0, 5), (1, 123)] {
+        let demo = reader.read_demo(i).unwrap();
+        let rs = RolloutSeed::of(&demo.extra).expect("a datagen DART demo names its seed");
+        env.reset(&Reset::Sampled(history)).unwrap();
+        env.reset(&Reset::Sampled(rs.seed)).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(rs.seed);
+        perturb_and_settle(&mut env, rs.joint_noise, &mut rng, sim::Frames::Skip).unwrap();
+        let start = env.get_state().unwrap();
+        let apart = start.iter().zip(&demo.init_state).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        // Measured: 2.3e-3 apart with the old bridge, 2.4e-15 with the fix (the solver's rounding).
+        assert!(
+            apart < 1e-9,
+            "demo_{i} (seed {}): first state {apart:.3e} apart after a reset to seed {history}",
+            rs.seed
+        );
+        let n = 30.min(demo.len());
+        let labels: Vec<[f32; 7]> = demo.actions[..n].iter().map(|a| a.map(|v| v as f32)).collect();
+        let what = format!("demo_{i}");
+        let got = executed_actions(&mut env, task, rs, &labels, &what).unwrap();
+        assert!(got.is_ok(), "{what} (seed {}) did not re-derive after a reset to seed {history}: {got:?}", rs.seed);
+    }
+}

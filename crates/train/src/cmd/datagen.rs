@@ -35,7 +35,7 @@ mod finish;
 mod jobs;
 mod rollout;
 
-pub(crate) use rollout::perturb_and_settle;
+pub use rollout::perturb_and_settle;
 
 /// `--joint-noise`'s default: what a demo recorded before the `joint_noise` attribute was used.
 pub const DEFAULT_JOINT_NOISE: f64 = 0.02;

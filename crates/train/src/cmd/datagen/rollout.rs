@@ -45,7 +45,7 @@ fn image_of(obs: &sim::Observation) -> Result<Image> {
 /// The start every expert rollout shares after its sampled reset: the seeded perturbation of the
 /// arm joints (qpos[0..7] follow the time entry), then 5 no-op steps to let the scene settle; the
 /// last one's observation (drawn with `frames`) is the demo's first. `dart_replay` repeats it.
-pub(crate) fn perturb_and_settle(
+pub fn perturb_and_settle(
     env: &mut dyn Env,
     joint_noise: f64,
     rng: &mut ChaCha8Rng,
