@@ -339,8 +339,15 @@ class Bridge:
     def object_extent(self, name):
         """Axis-aligned box around an object's collision geoms at its current pose, as offsets
         (lo, hi) from the object's origin along the world axes, in metres. Geoms are those of the
-        object's body subtree; one with no collision geom falls back to every geom."""
+        object's body subtree; one with no collision geom falls back to every geom. A region site
+        (e.g. a drawer's `wooden_cabinet_1_middle_region`, the primary "object" of a drawer task)
+        gives its box, centred on the site."""
         e = self.env.env
+        if name not in e.obj_body_id and name in e.object_sites_dict:
+            sid = e.sim.model.site_name2id(name)
+            rot = np.array(e.sim.data.site_xmat[sid]).reshape(3, 3)
+            half = np.abs(rot) @ np.array(e.sim.model.site_size[sid], dtype=np.float64)
+            return -half, half
         if name not in e.obj_body_id:
             raise KeyError(f"no object or fixture named {name!r}; known: {', '.join(e.obj_body_id)}")
         m, d = e.sim.model, e.sim.data

@@ -11,9 +11,8 @@
 //!
 //! The noise is Gaussian on the three translation components only, scaled by phase: full in free
 //! space (approach, hover, lift, carry, ...), a quarter where the hand closes in on a grasp or a
-//! placement (descend, lower) or pushes an object along the table (push-x, push-y), none while
-//! the gripper opens or closes. Rotation and the gripper
-//! are never perturbed. Pure functions over a caller-owned random source.
+//! placement (descend, lower, insert) or pushes, pulls or turns something (push-x, push-y, pull,
+//! turn), none while the gripper opens or closes. Rotation and the gripper are never perturbed. Pure functions over a caller-owned random source.
 use rand::Rng;
 use rand_distr::StandardNormal;
 
@@ -23,7 +22,8 @@ pub fn phase_scale(phase: &str) -> f64 {
         "close" | "open" | "done" => 0.0,
         // In contact the noise moves the object too, and the expert's next waypoint follows it:
         // at full noise T6 left the plate 10-20 cm short in 10+ rollouts in a row (session 7).
-        "descend" | "lower" | "push-x" | "push-y" => 0.25,
+        // Likewise while the fingers close in on a drawer handle, pull it or turn the stove knob.
+        "descend" | "lower" | "push-x" | "push-y" | "insert" | "pull" | "turn" => 0.25,
         _ => 1.0,
     }
 }

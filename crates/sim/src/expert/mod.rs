@@ -5,12 +5,13 @@
 //!
 //! - [`controller`]: pose-servo helpers (delta action from a target pose, clipped to [-1, 1]).
 //! - [`waypoint`]: the shared state machine ([`waypoint::Scripted`]) and the [`waypoint::Skill`] trait.
-//! - [`pick_place`], [`push`], [`rack`]: the skills. [`registry`]: task → skill and parameters.
+//! - [`pick_place`], [`push`], [`rack`], [`articulated`] (drawers, the stove knob): the skills. [`registry`]: task → skill and parameters.
 //! - [`noise`]: seeded variation, so every seed gives a different demonstration.
 //! - [`dart`]: DART noise injection (executed action = label + noise) for `vla datagen --dart`.
 //!
 //! [`expert_for`] builds the expert of a task; [`run_episode`] runs it from a reset and judges the
 //! final state.
+pub mod articulated;
 pub mod controller;
 pub mod dart;
 pub mod noise;
@@ -49,16 +50,22 @@ pub fn expert_for(suite: &str, task: &str, seed: u64) -> Result<Box<dyn Expert>>
         SimError::Invalid(format!("no scripted expert for {suite}/{task}; supported tasks:\n{}", list.join("\n")))
     })?;
     let mut jitter = noise::Jitter::new(seed);
-    Ok(match (entry.recipe)() {
-        registry::Recipe::PickPlace(p) => {
-            let skill = pick_place::PickPlaceSkill::new(p, &mut jitter);
-            Box::new(waypoint::Scripted::new(skill, jitter))
+    let skill = skill_for((entry.recipe)(), &mut jitter);
+    Ok(Box::new(waypoint::Scripted::new(skill, jitter)))
+}
+
+/// The running skill of a recipe, its noise drawn from `jitter`.
+fn skill_for(recipe: registry::Recipe, jitter: &mut noise::Jitter) -> Box<dyn waypoint::Skill> {
+    use registry::Recipe;
+    match recipe {
+        Recipe::PickPlace(p) => Box::new(pick_place::PickPlaceSkill::new(p, jitter)),
+        Recipe::Push(p) => Box::new(push::PushSkill::new(p, jitter)),
+        Recipe::Drawer(d) => Box::new(articulated::DrawerPullSkill::new(d, jitter)),
+        Recipe::Knob(k) => Box::new(articulated::KnobTurnSkill::new(k, jitter)),
+        Recipe::Chain(steps) => {
+            Box::new(articulated::Chain::new(steps.into_iter().map(|r| skill_for(r, jitter)).collect()))
         }
-        registry::Recipe::Push(p) => {
-            let skill = push::PushSkill::new(p, &mut jitter);
-            Box::new(waypoint::Scripted::new(skill, jitter))
-        }
-    })
+    }
 }
 
 /// Every task with an expert, as (suite, task), core tasks first.
@@ -144,8 +151,9 @@ mod tests {
 
     #[test]
     fn unsupported_task_names_the_supported_ones() {
-        let err = expert_for("libero_goal", "turn_on_the_stove", 0).err().map(|e| e.to_string()).unwrap_or_default();
-        assert!(err.contains("no scripted expert for libero_goal/turn_on_the_stove"), "{err}");
+        let task = "LIVING_ROOM_SCENE2_put_both_the_alphabet_soup_and_the_tomato_sauce_in_the_basket";
+        let err = expert_for("libero_10", task, 0).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(err.contains(&format!("no scripted expert for libero_10/{task}")), "{err}");
         for (s, t) in supported_tasks() {
             assert!(err.contains(&format!("{s}/{t}")), "error does not list {s}/{t}");
         }

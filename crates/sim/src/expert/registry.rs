@@ -1,9 +1,11 @@
 //! Which expert solves which LIBERO task, with its per-object grasp parameters.
 //!
-//! Core: the 10 LIBERO-Core tasks of the paper's long-tail construction. Pretrain: other
-//! libero_spatial / libero_object tasks solved by the same skills (other objects and layouts),
-//! used as a pretraining set. Figures (offsets in metres, world frame, from the object's origin)
+//! Core: the 10 LIBERO-Core tasks of the paper's long-tail construction. Pretrain: the other
+//! libero_spatial / libero_object / libero_goal tasks (other objects, layouts and goals: the
+//! goal kitchen's drawers and stove knob), used as a pretraining set that covers every Core
+//! scene. Figures (offsets in metres, world frame, from the object's origin)
 //! were measured in the simulator; see measured-facts.md, "Scripted experts".
+use super::articulated::{DrawerPull, KnobTurn, WOODEN_CABINET_MIDDLE_HANDLE, WOODEN_CABINET_TOP_HANDLE};
 use super::pick_place::{PickNoise, PickPlace};
 use super::push::Push;
 use super::rack::RackPlace;
@@ -21,6 +23,12 @@ pub enum TaskSet {
 pub enum Recipe {
     PickPlace(PickPlace),
     Push(Push),
+    /// Pull a drawer open by its handle.
+    Drawer(DrawerPull),
+    /// Turn a knob.
+    Knob(KnobTurn),
+    /// Several recipes one after the other (e.g. clear the way, open a drawer, fill it).
+    Chain(Vec<Recipe>),
 }
 
 pub struct Entry {
@@ -199,6 +207,35 @@ fn object_orange_juice() -> Recipe {
     basket("orange_juice_1", 0.02, 0.085)
 }
 
+fn goal_open_middle_drawer() -> Recipe {
+    Recipe::Drawer(DrawerPull::new("wooden_cabinet_1", "wooden_cabinet_1_middle_region", WOODEN_CABINET_MIDDLE_HANDLE))
+}
+fn goal_bowl_on_stove() -> Recipe {
+    Recipe::PickPlace(bowl("flat_stove_1_cook_region", Rim::PlusY, 1.05, 0.03))
+}
+fn goal_top_drawer_bowl_inside() -> Recipe {
+    // The bowl starts just in front of the top drawer's front panel, and the hand (its body
+    // 21 cm long along the finger axis, 7 cm across, from 2.4 to 12.6 cm above the grip point)
+    // cannot reach the bowl's rim past the panel of the opened drawer (measured: stuck at eef z
+    // 0.947 under the panel, or on top of it on the way down, 2 of 6 episodes). So: first move
+    // the bowl 7 cm toward -x and 5 cm toward +y (clear of the wine bottle and the cream
+    // cheese), then pull the drawer open, then put the bowl into it.
+    let mut stage = bowl("main_table_akita_black_bowl_region", Rim::PlusY, 0.99, 0.015);
+    stage.release_offset = [-0.07, 0.05, 0.015];
+    let mut d = DrawerPull::new("wooden_cabinet_1", "wooden_cabinet_1_top_region", WOODEN_CABINET_TOP_HANDLE);
+    d.rise = 0.05;
+    // The open drawer's floor is 2.7 cm below its region site: release the bowl's origin 1.2 cm
+    // below the site, over the part of the drawer outside the cabinet.
+    let place = bowl("wooden_cabinet_1_top_region", Rim::PlusY, 1.25, -0.012);
+    Recipe::Chain(vec![Recipe::PickPlace(stage), Recipe::Drawer(d), Recipe::PickPlace(place)])
+}
+fn goal_turn_on_stove() -> Recipe {
+    Recipe::Knob(KnobTurn::new("flat_stove_1"))
+}
+fn goal_bowl_on_plate() -> Recipe {
+    bowl_on_plate(Rim::PlusY)
+}
+
 const fn e(suite: &'static str, task: &'static str, set: TaskSet, recipe: fn() -> Recipe) -> Entry {
     Entry { suite, task, set, recipe }
 }
@@ -271,6 +308,11 @@ pub static ENTRIES: &[Entry] = &[
     e("libero_object", "pick_up_the_milk_and_place_it_in_the_basket", Pretrain, object_milk),
     e("libero_object", "pick_up_the_chocolate_pudding_and_place_it_in_the_basket", Pretrain, object_chocolate_pudding),
     e("libero_object", "pick_up_the_orange_juice_and_place_it_in_the_basket", Pretrain, object_orange_juice),
+    e("libero_goal", "open_the_middle_drawer_of_the_cabinet", Pretrain, goal_open_middle_drawer),
+    e("libero_goal", "put_the_bowl_on_the_stove", Pretrain, goal_bowl_on_stove),
+    e("libero_goal", "open_the_top_drawer_and_put_the_bowl_inside", Pretrain, goal_top_drawer_bowl_inside),
+    e("libero_goal", "turn_on_the_stove", Pretrain, goal_turn_on_stove),
+    e("libero_goal", "put_the_bowl_on_the_plate", Pretrain, goal_bowl_on_plate),
 ];
 
 /// The registry entry of a task, if it is supported.
@@ -301,9 +343,13 @@ mod tests {
                     assert!(p.carry_z > p.grasp_offset[2], "{}", e.task);
                 }
                 Recipe::Push(p) => assert!(!p.object.is_empty() && !p.region.is_empty(), "{}", e.task),
+                Recipe::Drawer(d) => assert!(!d.cabinet.is_empty() && !d.drawer_site.is_empty(), "{}", e.task),
+                Recipe::Knob(k) => assert!(!k.fixture.is_empty() && k.turn > 0.5, "{}", e.task),
+                Recipe::Chain(steps) => assert!(steps.len() >= 2, "{}", e.task),
             }
         }
         assert!(find("libero_goal", "put_the_wine_bottle_on_the_rack").is_some());
-        assert!(find("libero_goal", "turn_on_the_stove").is_none());
+        assert!(find("libero_goal", "turn_on_the_stove").is_some());
+        assert!(find("libero_10", "KITCHEN_SCENE3_turn_on_the_stove_and_put_the_moka_pot_on_it").is_none());
     }
 }

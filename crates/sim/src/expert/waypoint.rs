@@ -169,6 +169,12 @@ pub trait Skill: Send {
     fn next(&mut self, env: &mut dyn Env, obs: &Observation, jitter: &mut Jitter) -> Result<Option<Waypoint>>;
 }
 
+impl Skill for Box<dyn Skill> {
+    fn next(&mut self, env: &mut dyn Env, obs: &Observation, jitter: &mut Jitter) -> Result<Option<Waypoint>> {
+        (**self).next(env, obs, jitter)
+    }
+}
+
 /// Most phase switches one `act` call may make (a guard against scripts of zero-length phases).
 const MAX_SWITCHES: usize = 16;
 /// Stall test: over this many steps the hand moved less than `STALL_POS` and turned less than
@@ -318,6 +324,7 @@ impl<S: Skill> Expert for Scripted<S> {
                 phase = w.name,
                 ee = ?obs.ee_pos,
                 fingers = ?obs.gripper_qpos,
+                joints = ?obs.joint_pos,
                 target = ?w.pos,
                 pos_err = dist(obs.ee_pos, w.pos),
                 rot_err = rotation_error(&ee_rot, &w.rot).norm(),
