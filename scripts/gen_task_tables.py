@@ -59,19 +59,24 @@ HEADER = """//! {what}
 //! `target` are the first two `:obj_of_interest` entries as LIBERO lists them (`target` is empty
 //! when there is one); for tasks with more objects of interest the others are not listed, and the
 //! first entry is not always the object the robot reaches for first (e.g. a plate), so the
-//! phase-wise analysis of such a task is approximate. No scripted expert exists for these tasks:
-//! they are registered so that official LIBERO files can be read, trained on and evaluated.
+//! phase-wise analysis of such a task is approximate. {experts}
 
 use super::{{task, Suite, Task}};
 
 """
+NO_EXPERTS = """No scripted expert exists for these tasks:
+//! they are registered so that official LIBERO files can be read, trained on and evaluated."""
+GOAL_10_EXPERTS = """The libero_goal tasks have scripted experts (they
+//! are part of the pretraining set, `data::tasks::pretrain_tasks`); the libero_10 tasks have none:
+//! they are registered so that official LIBERO files can be read, trained on and evaluated."""
 
 
 def main():
     libero = libero_dir()
     m = task_map(libero)
     goal = [(i, s) for i, s in enumerate(m["libero_goal"]) if s not in CORE_GOAL]
-    out = HEADER.format(what="The libero_goal tasks outside LIBERO-Core and the libero_10 (LIBERO-Long) suite.")
+    out = HEADER.format(what="The libero_goal tasks outside LIBERO-Core and the libero_10 (LIBERO-Long) suite.",
+                        experts=GOAL_10_EXPERTS)
     out += "/// The libero_goal tasks that are not LIBERO-Core tasks, in LIBERO's suite order.\n#[rustfmt::skip]\n"
     out += f"pub static GOAL_OTHER_TASKS: [Task; {len(goal)}] = [\n"
     out += "".join(entry(libero, "libero_goal", i, s, "Suite::LiberoGoal") for i, s in goal) + "];\n\n"
@@ -79,7 +84,8 @@ def main():
     out += f"pub static LIBERO_10_TASKS: [Task; {len(m['libero_10'])}] = [\n"
     out += "".join(entry(libero, "libero_10", i, s, "Suite::Libero10") for i, s in enumerate(m["libero_10"])) + "];\n"
     open(os.path.join(ROOT, "crates/data/src/tasks/libero_goal_10.rs"), "w").write(out)
-    out = HEADER.format(what="The libero_90 suite (LIBERO-90, the usual pretraining set of LIBERO policies).")
+    out = HEADER.format(what="The libero_90 suite (LIBERO-90, the usual pretraining set of LIBERO policies).",
+                        experts=NO_EXPERTS)
     out += "/// The libero_90 suite in LIBERO's order.\n#[rustfmt::skip]\n"
     out += f"pub static LIBERO_90_TASKS: [Task; {len(m['libero_90'])}] = [\n"
     out += "".join(entry(libero, "libero_90", i, s, "Suite::Libero90") for i, s in enumerate(m["libero_90"])) + "];\n"

@@ -1,7 +1,7 @@
 //! CLI parsing of task sets and demo-count presets (paper §III-B and appendix).
 //!
 //! Task sets: `core` (the ten LIBERO-Core tasks in Table 1 order), `pretrain` (the other
-//! libero_spatial / libero_object tasks), `all` (both: every task with a scripted expert), a
+//! libero_spatial / libero_object / libero_goal tasks), `all` (both: every task with a scripted expert), a
 //! suite name (`libero_spatial`, `libero_object`, `libero_goal`, `libero_10`, `libero_90`: the
 //! whole suite in LIBERO's order), `core:1,4` or `core:2-5` (Core tasks by 1-based Table 1 index,
 //! in the order given), or a comma-separated list of task names, each `suite/name` or a bare
@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::construct::{pareto_counts, PARETO_ALPHA, PARETO_MAX, PARETO_MIN};
 use crate::error::{DataError, Result};
 use crate::tasks::{
-    all_tasks, core_by_index, core_entry, find_task, suite_tasks, Suite, Task, CORE_TASKS, PRETRAIN_TASKS,
+    all_tasks, core_by_index, core_entry, find_task, pretrain_tasks, suite_tasks, Suite, Task, CORE_TASKS,
 };
 
 /// How many demonstrations of one task to keep.
@@ -37,7 +37,7 @@ pub fn parse_task_set(spec: &str) -> Result<Vec<&'static Task>> {
     let tasks: Vec<&'static Task> = match s {
         "" => return Err(err("empty task set".into())),
         "core" => CORE_TASKS.iter().map(|c| &c.task).collect(),
-        "pretrain" => PRETRAIN_TASKS.iter().collect(),
+        "pretrain" => pretrain_tasks().collect(),
         "all" => all_tasks().collect(),
         _ => {
             if let Some(suite) = Suite::parse(s) {
@@ -147,8 +147,8 @@ mod tests {
     #[test]
     fn task_sets() {
         assert_eq!(parse_task_set("core").unwrap().len(), 10);
-        assert_eq!(parse_task_set(" pretrain ").unwrap().len(), 15);
-        assert_eq!(parse_task_set("all").unwrap().len(), 25);
+        assert_eq!(parse_task_set(" pretrain ").unwrap().len(), 20);
+        assert_eq!(parse_task_set("all").unwrap().len(), 30);
         let sel = parse_task_set("core:4,1").unwrap();
         assert_eq!(
             ids(&sel),
@@ -198,7 +198,7 @@ mod tests {
         assert_eq!(parse_counts("5, 3", &two).unwrap(), exact(&[5, 3]));
         assert_eq!(parse_counts("7", &two).unwrap(), exact(&[7, 7]));
         let pre = parse_task_set("pretrain").unwrap();
-        assert_eq!(parse_counts("all", &pre).unwrap(), vec![DemoCount::All; 15]);
+        assert_eq!(parse_counts("all", &pre).unwrap(), vec![DemoCount::All; 20]);
         let msg = parse_counts("lt", &pre).unwrap_err().to_string();
         assert!(msg.contains("not a LIBERO-Core task"), "{msg}");
         assert!(parse_counts("5,5,3", &two).unwrap_err().to_string().contains("3 counts given for 2 tasks"));

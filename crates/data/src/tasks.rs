@@ -1,9 +1,10 @@
 //! Task registry: the ten LIBERO-Core tasks of the paper's Table 1 (§III-B) with their
-//! FULL / LT / LT-Shuffled demo counts (Table 1 and the appendix table), and the other
-//! libero_spatial / libero_object tasks used as a pretraining set; the other libero_goal tasks
-//! and the libero_10 and libero_90 suites are registered too (`tasks/`, generated from LIBERO's
-//! files), so official files of every LIBERO suite can be read, trained on and evaluated; only
-//! the Core and pretraining tasks have scripted experts.
+//! FULL / LT / LT-Shuffled demo counts (Table 1 and the appendix table), and the pretraining
+//! set: every other libero_spatial / libero_object / libero_goal task, so that it covers the
+//! scenes of all ten Core tasks. The libero_10 and libero_90 suites are registered too (`tasks/`,
+//! generated from LIBERO's files, as are the other libero_goal tasks), so official files of every
+//! LIBERO suite can be read, trained on and evaluated; only the Core and pretraining tasks have
+//! scripted experts.
 //!
 //! Names, primary objects and targets come from LIBERO's own files: `name` is the BDDL
 //! file stem (`bddl_files/<suite>/<name>.bddl`), `suite_index` the task's position in
@@ -170,7 +171,8 @@ pub static CORE_TASKS: [CoreTask; 10] = [
 ];
 
 /// The libero_spatial and libero_object tasks that are not in LIBERO-Core, in LIBERO's
-/// suite order: the pretraining set.
+/// suite order: the first part of the pretraining set ([`pretrain_tasks`]), whose other part is
+/// [`GOAL_OTHER_TASKS`].
 #[rustfmt::skip]
 pub static PRETRAIN_TASKS: [Task; 15] = [
     task(S, 0, "pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate",
@@ -227,15 +229,23 @@ pub static PRETRAIN_TASKS: [Task; 15] = [
         "Pick the orange juice and place it in the basket", "orange_juice_1", "basket_1"),
 ];
 
+/// The pretraining set (task set `pretrain`): every libero_spatial, libero_object and
+/// libero_goal task outside LIBERO-Core ([`PRETRAIN_TASKS`], then [`GOAL_OTHER_TASKS`]), so
+/// every Core task's scene is in it. Before the goal tasks had scripted experts it held the
+/// spatial and object ones only, and T6-T10 (libero_goal) shared no scene with pretraining.
+pub fn pretrain_tasks() -> impl Iterator<Item = &'static Task> {
+    PRETRAIN_TASKS.iter().chain(GOAL_OTHER_TASKS.iter())
+}
+
 /// The tasks with scripted experts: the ten Core tasks, then the pretraining set (the task set
 /// `all`, and the words every run's tokenizer knows).
 pub fn all_tasks() -> impl Iterator<Item = &'static Task> {
-    CORE_TASKS.iter().map(|c| &c.task).chain(PRETRAIN_TASKS.iter())
+    CORE_TASKS.iter().map(|c| &c.task).chain(pretrain_tasks())
 }
 
-/// Every registered task: [`all_tasks`], then the other libero_goal tasks, libero_10, libero_90.
+/// Every registered task: [`all_tasks`], then libero_10, libero_90.
 pub fn every_task() -> impl Iterator<Item = &'static Task> {
-    all_tasks().chain(GOAL_OTHER_TASKS.iter()).chain(LIBERO_10_TASKS.iter()).chain(LIBERO_90_TASKS.iter())
+    all_tasks().chain(LIBERO_10_TASKS.iter()).chain(LIBERO_90_TASKS.iter())
 }
 
 /// One suite's tasks in LIBERO's order (its task ids 0, 1, ...).
@@ -307,11 +317,17 @@ mod tests {
             assert_eq!(t.instruction, t.name.replace('_', " "));
             assert!(ids.insert(t.id()));
             assert!(names.insert(t.name), "bare name {} not unique", t.name);
-            assert!(t.primary_object.ends_with("_1"), "{}", t.primary_object);
+            // An object instance, or a drawer's region site ("open the middle drawer").
+            let p = t.primary_object;
+            assert!(p.ends_with("_1") || p.ends_with("_region"), "{p}");
         }
-        assert_eq!(ids.len(), 25);
-        assert_eq!(PRETRAIN_TASKS.iter().filter(|t| t.suite == Suite::LiberoSpatial).count(), 7);
-        assert_eq!(PRETRAIN_TASKS.iter().filter(|t| t.suite == Suite::LiberoObject).count(), 8);
+        assert_eq!(ids.len(), 30);
+        let pre: Vec<&Task> = pretrain_tasks().collect();
+        assert_eq!(pre.iter().filter(|t| t.suite == Suite::LiberoSpatial).count(), 7);
+        assert_eq!(pre.iter().filter(|t| t.suite == Suite::LiberoObject).count(), 8);
+        assert_eq!(pre.iter().filter(|t| t.suite == Suite::LiberoGoal).count(), 5);
+        // Every Core task's suite (scene family) is in the pretraining set.
+        assert!(CORE_TASKS.iter().all(|c| pre.iter().any(|t| t.suite == c.task.suite)));
     }
 
     #[test]

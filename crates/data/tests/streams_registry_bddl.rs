@@ -3,12 +3,12 @@
 //! its `:language` line is our `bddl_language`, and `suite_index` is the task's position in
 //! `libero_suite_task_map.py`. Also checks that every suite is registered whole (libero_10 and
 //! libero_90 included) and that the pretraining set is exactly the other libero_spatial /
-//! libero_object tasks.
+//! libero_object / libero_goal tasks.
 
 use std::fs;
 use std::path::PathBuf;
 
-use data::tasks::{every_task, suite_tasks, Suite, CORE_TASKS, PRETRAIN_TASKS, SUITES};
+use data::tasks::{every_task, pretrain_tasks, suite_tasks, Suite, CORE_TASKS, SUITES};
 
 #[path = "../../../tests/support/venv.rs"]
 mod venv;
@@ -68,13 +68,12 @@ fn registry_matches_the_installed_libero_files() {
         let names: Vec<&str> = suite_tasks(suite).iter().map(|t| t.name).collect();
         assert_eq!(names, suite_task_names(&map_py, suite.as_str()), "{suite}");
     }
-    for suite in [Suite::LiberoSpatial, Suite::LiberoObject] {
+    for suite in [Suite::LiberoSpatial, Suite::LiberoObject, Suite::LiberoGoal] {
         let mut others: Vec<String> = suite_task_names(&map_py, suite.as_str())
             .into_iter()
             .filter(|n| !CORE_TASKS.iter().any(|c| c.task.suite == suite && c.task.name == n))
             .collect();
-        let mut ours: Vec<String> =
-            PRETRAIN_TASKS.iter().filter(|t| t.suite == suite).map(|t| t.name.to_string()).collect();
+        let mut ours: Vec<String> = pretrain_tasks().filter(|t| t.suite == suite).map(|t| t.name.to_string()).collect();
         others.sort();
         ours.sort();
         assert_eq!(ours, others, "pretraining set of {suite}");

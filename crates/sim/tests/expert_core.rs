@@ -1,5 +1,6 @@
 //! Scripted experts in the real LIBERO simulator (they need scripts/setup.sh): a few Core tasks
-//! are solved from official init state 0, and the seeds really change the demonstrations.
+//! are solved from official init state 0, so is a pretraining task of the goal kitchen (the
+//! stove knob), and the seeds really change the demonstrations.
 use sim::expert::{expert_for, run_episode, tasks_in, TaskSet};
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 
@@ -64,4 +65,24 @@ fn sim_expert_seeds_give_different_demonstrations_and_a_seed_repeats() {
         a1.iter().zip(&a2).flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs())).fold(0.0f32, f32::max);
     assert!(max_diff > 0.01, "seeds differ only by {max_diff}");
     assert_eq!(a1, a1_again, "the same seed from the same init state gave a different rollout");
+}
+
+#[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
+fn sim_expert_turns_on_the_stove_from_official_init_state_0() {
+    let (suite, task) = ("libero_goal", "turn_on_the_stove");
+    assert!(tasks_in(TaskSet::Pretrain).contains(&(suite, task)));
+    let mut env = open(suite, task);
+    let mut expert = expert_for(suite, task, 5).unwrap();
+    let ep = run_episode(&mut env, expert.as_mut(), &Reset::Init(0), 300, false).unwrap();
+    assert!(ep.finished && ep.success, "{task}: phases {:?}", ep.phases);
+    assert!(ep.phases.iter().any(|(p, _)| *p == "turn"), "{:?}", ep.phases);
+    assert!(env.check_success().unwrap());
+    // A drawer task's primary object is a region site: its extent is the site's box.
+    let x = env.object_extent("wooden_cabinet_1_middle_region").unwrap();
+    let half: Vec<f64> = (0..3).map(|i| 0.5 * (x.hi[i] - x.lo[i])).collect();
+    assert!(
+        (half[0] - 0.102).abs() < 0.002 && (half[1] - 0.076).abs() < 0.002 && (half[2] - 0.030).abs() < 0.002,
+        "{x:?}"
+    );
 }

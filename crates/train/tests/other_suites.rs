@@ -1,8 +1,9 @@
-//! The suites registered beyond LIBERO-Core (the other libero_goal tasks, libero_10, libero_90)
-//! work where official files would be used: `vla eval` rolls out a libero_10 and a libero_90 task
-//! in the real simulator (official init states, the suite's own step limit with `--max-steps
+//! The suites registered beyond LIBERO-Core and the pretraining set (libero_10, libero_90) work
+//! where official files would be used: `vla eval` rolls out a libero_10 and a libero_90 task in
+//! the real simulator (official init states, the suite's own step limit with `--max-steps
 //! libero` unless capped), and `vla datagen` refuses them up front, naming the task, because no
-//! scripted expert exists for them.
+//! scripted expert exists for them. The libero_goal tasks outside Core do have experts (they are
+//! part of the pretraining set): datagen records one.
 mod common;
 use common::venv;
 use std::process::Output;
@@ -66,7 +67,7 @@ fn libero_10_and_libero_90_tasks_evaluate_in_the_simulator() {
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn datagen_refuses_a_registered_task_without_a_scripted_expert() {
     let d = tempfile::tempdir().unwrap();
-    for task in ["libero_goal/turn_on_the_stove", L10] {
+    for task in [L10, L90] {
         let o = vla(&[
             "datagen",
             "--tasks",
@@ -82,4 +83,31 @@ fn datagen_refuses_a_registered_task_without_a_scripted_expert() {
         let t = text(&o);
         assert!(t.contains("no scripted expert") && t.contains(task), "{task}: {t}");
     }
+}
+
+#[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
+fn datagen_records_a_libero_goal_pretraining_task() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("data");
+    let task = "libero_goal/turn_on_the_stove";
+    let o = vla(&[
+        "datagen",
+        "--tasks",
+        task,
+        "--counts",
+        "1",
+        "--workers",
+        "1",
+        "--fast-render",
+        "--image-size",
+        "64",
+        "--no-wrist",
+        "--out",
+        &out.display().to_string(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let file = out.join("turn_on_the_stove_demo.hdf5");
+    let r = data::format::DatasetReader::open(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    assert_eq!(r.num_demos(), 1, "{}", text(&o));
 }

@@ -4,7 +4,8 @@
 //! `target` are the first two `:obj_of_interest` entries as LIBERO lists them (`target` is empty
 //! when there is one); for tasks with more objects of interest the others are not listed, and the
 //! first entry is not always the object the robot reaches for first (e.g. a plate), so the
-//! phase-wise analysis of such a task is approximate. No scripted expert exists for these tasks:
+//! phase-wise analysis of such a task is approximate. The libero_goal tasks have scripted experts (they
+//! are part of the pretraining set, `data::tasks::pretrain_tasks`); the libero_10 tasks have none:
 //! they are registered so that official LIBERO files can be read, trained on and evaluated.
 
 use super::{task, Suite, Task};
