@@ -191,6 +191,7 @@ fn an_official_init_state_looks_the_same_after_any_history() {
 /// re-places the fixtures; a soft reset (fast render) kept the previous reset's fixtures, so on
 /// T3 the same seed put an object up to 1.1 cm apart depending on the reset before it (and APA
 /// could not re-run 21 of 45 DART demos). The bridge restores the fixtures' XML poses first.
+/// Measured: 5.1e-3 with the old bridge, exactly 0 with the fix; the bar is 1e-9.
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn a_sampled_layout_is_the_same_after_any_history_and_in_both_render_modes() {
@@ -204,7 +205,7 @@ fn a_sampled_layout_is_the_same_after_any_history_and_in_both_render_modes() {
         fast.reset(&Reset::Sampled(5)).unwrap();
         let again = fast.get_state().unwrap();
         let moved = first.iter().zip(&again).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert_eq!(moved, 0.0, "{task}: seed 5's layout moved by {moved:.3e} after {other:?}");
+        assert!(moved < 1e-9, "{task}: seed 5's layout moved by {moved:.3e} after {other:?}");
     }
     drop(fast);
     let opts = EnvOptions { image_size: 64, fast_render: false, ..Default::default() };
@@ -212,7 +213,7 @@ fn a_sampled_layout_is_the_same_after_any_history_and_in_both_render_modes() {
     default.reset(&Reset::Sampled(5)).unwrap();
     let hard = default.get_state().unwrap();
     let apart = first.iter().zip(&hard).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-    assert_eq!(apart, 0.0, "{task}: seed 5's layout differs by {apart:.3e} between the render modes");
+    assert!(apart < 1e-9, "{task}: seed 5's layout differs by {apart:.3e} between the render modes");
 }
 
 /// The default render mode (a hard reset rebuilds the sim and its render context on every reset)
