@@ -22,20 +22,17 @@ use crate::eval::chunking::Execution;
 use crate::eval::groups;
 use crate::eval::plan::{parse_seeds, Plan, StepLimit};
 use crate::eval::policy::{ExpertSource, PolicySource, ZeroSource};
-use crate::eval::record::Manifest;
-use crate::eval::runner::RunOptions;
 use crate::eval::summary::EvalSummary;
 use crate::eval::vla_policy::instruction_mode;
 use crate::eval::{evaluate, EvalSettings, Evaluated};
 use anyhow::{bail, Context, Result};
 use data::analysis::groups::Grouping;
-use data::analysis::phases::ApproachRule;
 use data::task_set::parse_task_set;
 use data::tasks::Task;
-use sim::EnvOptions;
 use std::path::{Path, PathBuf};
 
 pub mod defaults;
+pub mod launch;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum PolicyKind {
@@ -143,7 +140,6 @@ fn checkpoint(a: &Args) -> Result<Option<Checkpoint>> {
 struct Protocol {
     section: EvalSection,
     tasks: Vec<&'static Task>,
-    step_limit: StepLimit,
     plan: Plan,
     workers: usize,
     fast_render: bool,
@@ -170,7 +166,7 @@ impl Protocol {
         }
         let (fast_render, render_size) =
             defaults::render_for(run, defaults::fast_render_flag(a.fast_render, a.no_fast_render), a.image_size);
-        Ok(Self { section, tasks, step_limit, plan, workers, fast_render, render_size })
+        Ok(Self { section, tasks, plan, workers, fast_render, render_size })
     }
 }
 
@@ -200,8 +196,7 @@ fn policy_source(
     })
 }
 
-/// What `evaluate` runs: the plan, the workers and their scenes, and the manifest that a resumed
-/// run must match (`eval_config.json`).
+/// What `evaluate` runs ([`launch::Launch`], shared with `vla select`).
 fn settings(
     a: &Args,
     ckpt: Option<&Checkpoint>,
@@ -209,38 +204,20 @@ fn settings(
     source: &dyn PolicySource,
     execution: Option<Execution>,
 ) -> Result<EvalSettings> {
-    let env = EnvOptions {
-        image_size: p.render_size,
-        wrist: source.needs_wrist(),
-        fast_render: p.fast_render,
-        ..Default::default()
-    };
-    let rule = ApproachRule::default();
-    let manifest = Manifest {
-        policy: source.kind().to_string(),
-        checkpoint: ckpt.map(|c| std::fs::canonicalize(&c.dir).unwrap_or_else(|_| c.dir.clone()).display().to_string()),
-        instructions: ckpt.map(|c| instruction_mode(&c.run).to_string()),
-        step_limit: p.step_limit.to_string(),
-        render_size: p.render_size,
-        fast_render: p.fast_render,
-        settle_steps: env.settle_steps,
-        approach_rule: rule,
-        action_execution: execution,
-        starts: None,
-    };
-    Ok(EvalSettings {
+    launch::Launch {
+        source,
+        checkpoint: ckpt.map(|c| (c.dir.as_path(), &c.run)),
         plan: p.plan,
-        run: RunOptions {
-            worker_exe: std::env::current_exe().context("locating the vla executable")?,
-            workers: p.workers,
-            env,
-            rule,
-            save_video: a.save_video,
-            out: a.out.clone(),
-        },
-        manifest,
+        workers: p.workers,
+        fast_render: p.fast_render,
+        render_size: p.render_size,
+        execution,
+        starts: None,
+        save_video: a.save_video,
+        out: a.out.clone(),
         retry_errors: a.retry_errors,
-    })
+    }
+    .settings()
 }
 
 /// Prints the table, this run's timing and the files written.

@@ -13,20 +13,16 @@
 //! the highest mean success over tasks, ties to the later checkpoint (`eval/selection.rs`).
 //! Render mode and size and chunk execution follow each checkpoint like `vla eval`'s do.
 use crate::cmd::eval::defaults;
+use crate::cmd::eval::launch::Launch;
+use crate::eval::evaluate;
 use crate::eval::groups;
 use crate::eval::plan::{Plan, StepLimit};
-use crate::eval::policy::PolicySource;
-use crate::eval::record::{EpisodeLog, Manifest};
-use crate::eval::runner::RunOptions;
+use crate::eval::record::EpisodeLog;
 use crate::eval::selection::{pick_best, CheckpointResult, Selection, SELECTION_VERSION, TIE_RULE};
-use crate::eval::vla_policy::instruction_mode;
-use crate::eval::{evaluate, EvalSettings};
 use crate::rundir::{ckpt_name, write_atomic, write_json, write_pointer};
 use anyhow::{bail, Context, Result};
-use data::analysis::phases::ApproachRule;
 use data::task_set::parse_task_set;
 use data::tasks::Task;
-use sim::EnvOptions;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug, Clone)]
@@ -112,7 +108,6 @@ pub fn run(a: Args) -> Result<()> {
 struct Protocol {
     ckpts: Vec<(usize, PathBuf)>,
     tasks: Vec<&'static Task>,
-    step_limit: StepLimit,
     plan: Plan,
     workers: usize,
 }
@@ -142,7 +137,7 @@ impl Protocol {
         if workers == 0 {
             bail!("--workers must be at least 1");
         }
-        Ok(Self { ckpts, tasks, step_limit, plan, workers })
+        Ok(Self { ckpts, tasks, plan, workers })
     }
 }
 
@@ -154,34 +149,21 @@ fn evaluate_checkpoint(a: &Args, p: &Protocol, step: usize, dir: &Path, threads:
         defaults::render_for(Some(&run), defaults::fast_render_flag(a.fast_render, a.no_fast_render), a.image_size);
     let (source, exec) = defaults::load_policy(dir, &p.tasks, &run.eval, &a.execution)?;
     tracing::info!("checkpoint {} ({}, {threads} inference threads)", dir.display(), exec.describe());
-    let env = EnvOptions { image_size: render_size, wrist: source.needs_wrist(), fast_render, ..Default::default() };
-    let rule = ApproachRule::default();
     let out = a.run.join("selection").join(ckpt_name(step));
-    let manifest = Manifest {
-        policy: "vla".into(),
-        checkpoint: Some(std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf()).display().to_string()),
-        instructions: Some(instruction_mode(&run).to_string()),
-        step_limit: p.step_limit.to_string(),
-        render_size,
-        fast_render,
-        settle_steps: env.settle_steps,
-        approach_rule: rule,
-        action_execution: Some(exec),
-        starts: Some(format!("sampled (seed {})", a.seed)),
-    };
-    let settings = EvalSettings {
+    let settings = Launch {
+        source: &source,
+        checkpoint: Some((dir, &run)),
         plan: p.plan.clone(),
-        run: RunOptions {
-            worker_exe: std::env::current_exe().context("locating the vla executable")?,
-            workers: p.workers,
-            env,
-            rule,
-            save_video: 0,
-            out: out.clone(),
-        },
-        manifest,
+        workers: p.workers,
+        fast_render,
+        render_size,
+        execution: Some(exec),
+        starts: Some(format!("sampled (seed {})", a.seed)),
+        save_video: 0,
+        out: out.clone(),
         retry_errors: a.retry_errors,
-    };
+    }
+    .settings()?;
     let r = evaluate(&settings, &source, &groups::for_checkpoint(dir, &run))?;
     let records: Vec<_> = EpisodeLog::open(&out.join("episodes.jsonl"))?.records().into_values().collect();
     let row = CheckpointResult::from_summary(step, &ckpt_name(step), &r.summary, &records);
@@ -204,7 +186,7 @@ fn write_selection(a: &Args, p: &Protocol, rows: Vec<CheckpointResult>) -> Resul
         tasks: p.tasks.iter().map(|t| t.id()).collect(),
         episodes: a.episodes,
         seed: a.seed,
-        step_limit: p.step_limit.to_string(),
+        step_limit: p.plan.step_limit.to_string(),
         starts: p.plan.describe_starts(),
         rule: TIE_RULE.into(),
         checkpoints: rows,

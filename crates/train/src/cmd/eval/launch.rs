@@ -1,0 +1,72 @@
+//! The [`EvalSettings`] of one evaluation, built one way for `vla eval` and `vla select`: the
+//! worker scenes (render size and mode, the wrist camera when the policy reads it), the approach
+//! rule, and the manifest (`eval_config.json`) a resumed run must match. The two programs differ
+//! only in what they resolve before (flags, the checkpoint's run config) and pass in here.
+use crate::config::Config;
+use crate::eval::chunking::Execution;
+use crate::eval::plan::Plan;
+use crate::eval::policy::PolicySource;
+use crate::eval::record::Manifest;
+use crate::eval::runner::RunOptions;
+use crate::eval::vla_policy::instruction_mode;
+use crate::eval::EvalSettings;
+use anyhow::{Context, Result};
+use data::analysis::phases::ApproachRule;
+use sim::EnvOptions;
+use std::path::{Path, PathBuf};
+
+/// What one evaluation runs, as resolved by its program.
+pub struct Launch<'a> {
+    pub source: &'a dyn PolicySource,
+    /// The evaluated checkpoint's directory and the run config it recorded (`--policy vla`).
+    pub checkpoint: Option<(&'a Path, &'a Config)>,
+    pub plan: Plan,
+    pub workers: usize,
+    pub fast_render: bool,
+    pub render_size: usize,
+    pub execution: Option<Execution>,
+    /// How episodes start when not from official init states (`vla select`: sampled layouts).
+    pub starts: Option<String>,
+    pub save_video: usize,
+    pub out: PathBuf,
+    pub retry_errors: bool,
+}
+
+impl Launch<'_> {
+    pub fn settings(self) -> Result<EvalSettings> {
+        let env = EnvOptions {
+            image_size: self.render_size,
+            wrist: self.source.needs_wrist(),
+            fast_render: self.fast_render,
+            ..Default::default()
+        };
+        let rule = ApproachRule::default();
+        let manifest = Manifest {
+            policy: self.source.kind().to_string(),
+            checkpoint: self
+                .checkpoint
+                .map(|(dir, _)| std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf()).display().to_string()),
+            instructions: self.checkpoint.map(|(_, run)| instruction_mode(run).to_string()),
+            step_limit: self.plan.step_limit.to_string(),
+            render_size: self.render_size,
+            fast_render: self.fast_render,
+            settle_steps: env.settle_steps,
+            approach_rule: rule,
+            action_execution: self.execution,
+            starts: self.starts,
+        };
+        Ok(EvalSettings {
+            plan: self.plan,
+            run: RunOptions {
+                worker_exe: std::env::current_exe().context("locating the vla executable")?,
+                workers: self.workers,
+                env,
+                rule,
+                save_video: self.save_video,
+                out: self.out,
+            },
+            manifest,
+            retry_errors: self.retry_errors,
+        })
+    }
+}
