@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The paper's headline experiments end to end (Table 3, Fig. 1, Fig. 2, Fig. 4; §III, §V-A):
-#   datagen (LIBERO-Core-FULL, DART-recorded) -> FULL, LT and APA training with one recipe (the
-#   reference policy's, from scratch, 10 epochs each: configs/lt.toml) -> checkpoint selection
-#   (vla select over the last 6 checkpoints, 4 sampled-layout episodes per task) -> evaluation on
-#   every official init state once (50 episodes per task, seed 0, 350 steps) -> vla compare -> vla report.
+#   datagen (LIBERO-Core-FULL, DART-recorded), then for LT, APA and FULL in that order: training
+#   with one recipe (the reference policy's, from scratch, 10 epochs each: configs/lt.toml) ->
+#   checkpoint selection (vla select over the last 6 checkpoints, 4 sampled-layout episodes per
+#   task) -> evaluation on every official init state once (50 episodes per task, seed 0, 350
+#   steps); vla compare for APA vs LT and LT vs FULL; vla report.
 # The paper's protocol is 30 episodes x seeds 0, 1, 2 per task; its seeds permute the same 50 init
 # states, so 90 of its episodes cover at most 50 layouts. EPISODES=30 SEEDS=0,1,2 runs it as printed.
 #
@@ -89,17 +90,24 @@ describe() {
   fi
 }
 
+# select_eval RUN: pick the run's best of its last 6 checkpoints, then evaluate it.
+select_eval() {
+  step "select:$1"     "$VLA" select --run "runs/$1" --last 6 --episodes 4 --workers 2
+  step "eval:$1"       "$VLA" eval --checkpoint "runs/$1/best" --out "runs/$1/eval" "${PROTOCOL[@]}"
+}
+
+# The cheapest finding first: LT and APA train in ~45 min each (9,520 / ~10,300 steps), FULL in
+# ~2.5 h (28,000 steps), so APA vs LT (Fig. 4) is complete before the FULL run starts.
 step datagen:full      "$VLA" datagen --tasks core --counts full --workers 2 --fast-render --seed 11 --dart 0.25 --out data/libero_core_full_dart
-step train:full        train_run configs/full.toml
 step train:lt          train_run configs/lt.toml
+select_eval lt
 step augment:apa       "$VLA" augment --config configs/apa.toml
 step train:apa         train_run configs/apa.toml
-for r in full lt apa; do
-  step "select:$r"     "$VLA" select --run "runs/$r" --last 6 --episodes 4 --workers 2
-  step "eval:$r"       "$VLA" eval --checkpoint "runs/$r/best" --out "runs/$r/eval" "${PROTOCOL[@]}"
-done
-step compare:lt        "$VLA" compare --exposed runs/lt/eval --reference runs/full/eval --out "$STATE/compare_lt_vs_full"
+select_eval apa
 step compare:apa       "$VLA" compare --exposed runs/apa/eval --reference runs/lt/eval --out "$STATE/compare_apa_vs_lt"
+step train:full        train_run configs/full.toml
+select_eval full
+step compare:lt        "$VLA" compare --exposed runs/lt/eval --reference runs/full/eval --out "$STATE/compare_lt_vs_full"
 
 # The report reads every evaluation and the timings, so it runs every time (it takes seconds).
 REPORT=("$VLA" report --run full=runs/full/eval --run lt=runs/lt/eval --run apa=runs/apa/eval
