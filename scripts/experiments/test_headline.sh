@@ -24,14 +24,17 @@ EOF
 chmod +x "$tmp/vla"
 export VLA=$tmp/vla STATE=$tmp/state FAKE_CALLS=$tmp/calls
 
-# 1. The select of FULL fails: everything before it is done, nothing after it ran.
+# 1. The select of FULL fails: everything before it (LT and APA trained, selected, evaluated and
+#    compared; FULL trained) is done, nothing after it ran.
 if FAKE_FAIL="select --run runs/full" "$here/headline.sh" > "$tmp/out1" 2>&1; then fail "a failing step must stop the script"; fi
 grep -q 'select --run runs/full' "$tmp/calls" || fail "select was not called"
 grep -q 'eval --checkpoint runs/full/best' "$tmp/calls" && fail "eval ran after the failed select"
 [ -f "$STATE/done/train_apa" ] || fail "train:apa has no marker"
+[ -f "$STATE/done/compare_apa" ] || fail "compare:apa (before FULL) has no marker"
+grep -q 'compare --exposed runs/lt/eval' "$tmp/calls" && fail "compare:lt ran before FULL was evaluated"
 [ -f "$STATE/done/select_full" ] && fail "the failed step has a marker"
 grep -q '"step":"select:full","status":"failed"' "$STATE/timings.jsonl" || fail "no failed line in the log"
-[ "$(wc -l < "$STATE/timings.jsonl")" -eq 6 ] || fail "expected 6 log lines, got $(wc -l < "$STATE/timings.jsonl")"
+[ "$(wc -l < "$STATE/timings.jsonl")" -eq 11 ] || fail "expected 11 log lines, got $(wc -l < "$STATE/timings.jsonl")"
 
 # 2. DRY_RUN=1 runs nothing and reports the skips.
 : > "$tmp/calls"
@@ -39,7 +42,7 @@ DRY_RUN=1 "$here/headline.sh" > "$tmp/out2"
 [ -s "$tmp/calls" ] && fail "DRY_RUN called vla"
 grep -q '^skip  train:apa (done ' "$tmp/out2" || fail "DRY_RUN does not show train:apa as skipped"
 grep -q '^run   select:full: ' "$tmp/out2" || fail "DRY_RUN does not show select:full to run"
-[ "$(grep -c '^skip' "$tmp/out2")" -eq 5 ] || fail "DRY_RUN: expected 5 skipped steps"
+[ "$(grep -c '^skip' "$tmp/out2")" -eq 10 ] || fail "DRY_RUN: expected 10 skipped steps"
 
 # 3. The rerun continues at select:full and finishes; the report runs at the end.
 : > "$tmp/calls"
