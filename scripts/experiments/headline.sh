@@ -19,7 +19,8 @@
 #   DRY_RUN=1 scripts/experiments/headline.sh  # print each step and whether it would run or be skipped
 #
 # Environment: STATE (default runs/headline), VLA (default target/release/vla), DRY_RUN=1,
-# EPISODES / SEEDS (the evaluation, default 50 / 0).
+# EPISODES / SEEDS (the evaluation, default 50 / 0), TRAIN_SEEDS (more training seeds after
+# seed 0's runs, e.g. "1"; default none).
 # Takes days on a 2-core machine; never run two copies at once (or while a `vla datagen` on the
 # same --out is running: the script's datagen step would write into the same directory).
 set -euo pipefail
@@ -68,23 +69,34 @@ step() {
 # train_out CONFIG: its train.out.
 train_out() { sed -n 's/^out *= *"\([^"]*\)".*/\1/p' "$1" | head -n1; }
 
-# train_run CONFIG: a fresh run, or --resume when its train.out already has a checkpoint.
-train_run() {
-  local cfg=$1 out
+# train_args CONFIG [SEED]: the train arguments of the config's run, or (with SEED) of that
+# training seed's run: train.seed=SEED into <train.out>_s<SEED>; --resume once it has a `last`.
+train_args() {
+  local cfg=$1 seed=${2:-} out
   out=$(train_out "$cfg")
   [ -n "$out" ] || { echo "$cfg: no train.out" >&2; return 1; }
-  if [ -f "$out/last" ]; then
-    "$VLA" train --config "$cfg" --resume
-  else
-    "$VLA" train --config "$cfg"
+  local args=(train --config "$cfg")
+  if [ -n "$seed" ]; then
+    out=${out}_s$seed
+    args+=(--set "train.seed=$seed" --set "train.out=$out")
   fi
+  [ -f "$out/last" ] && args+=(--resume)
+  echo "${args[@]}"
+}
+
+# train_run CONFIG [SEED]: a fresh run, or --resume when its train.out already has a checkpoint.
+train_run() {
+  local args
+  args=$(train_args "$@") || return 1
+  # shellcheck disable=SC2086 # the arguments hold no spaces (config paths and seeds)
+  "$VLA" $args
 }
 
 # describe CMD...: the command as it will run (train_run resolved to fresh or --resume).
 describe() {
   if [ "$1" = train_run ]; then
-    local out; out=$(train_out "$2")
-    if [ -f "$out/last" ]; then echo "$VLA train --config $2 --resume"; else echo "$VLA train --config $2"; fi
+    shift
+    echo "$VLA $(train_args "$@")"
   else
     echo "$*"
   fi
@@ -109,8 +121,24 @@ step train:full        train_run configs/full.toml
 select_eval full
 step compare:lt        "$VLA" compare --exposed runs/lt/eval --reference runs/full/eval --out "$STATE/compare_lt_vs_full"
 
+# More training seeds (TRAIN_SEEDS, e.g. "1 2"): the same three runs with train.seed = s into
+# runs/<run>_s<s> (APA on the same augmented demos), each selected, evaluated and compared the
+# same way, and reported as runs of their own (lt_s1, ...) beside seed 0's.
+EXTRA=()
+for s in ${TRAIN_SEEDS:-}; do
+  step "train:lt_s$s"    train_run configs/lt.toml "$s"
+  select_eval "lt_s$s"
+  step "train:apa_s$s"   train_run configs/apa.toml "$s"
+  select_eval "apa_s$s"
+  step "compare:apa_s$s" "$VLA" compare --exposed "runs/apa_s$s/eval" --reference "runs/lt_s$s/eval" --out "$STATE/compare_apa_vs_lt_s$s"
+  step "train:full_s$s"  train_run configs/full.toml "$s"
+  select_eval "full_s$s"
+  step "compare:lt_s$s"  "$VLA" compare --exposed "runs/lt_s$s/eval" --reference "runs/full_s$s/eval" --out "$STATE/compare_lt_vs_full_s$s"
+  EXTRA+=(--run "lt_s$s=runs/lt_s$s/eval" --run "apa_s$s=runs/apa_s$s/eval" --run "full_s$s=runs/full_s$s/eval")
+done
+
 # The report reads every evaluation and the timings, so it runs every time (it takes seconds).
-REPORT=("$VLA" report --run full=runs/full/eval --run lt=runs/lt/eval --run apa=runs/apa/eval
+REPORT=("$VLA" report --run full=runs/full/eval --run lt=runs/lt/eval --run apa=runs/apa/eval "${EXTRA[@]}"
         --out docs/results --timings "$LOG" --fill docs/results.md)
 if [ "$DRY_RUN" = 1 ]; then
   echo "run   report: ${REPORT[*]} (every time)"

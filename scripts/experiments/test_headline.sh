@@ -2,8 +2,9 @@
 # Tests headline.sh's step logic in a second, without the simulator or training: a fake `vla`
 # records its arguments and fails once on a chosen step. Checks that a failed step stops the
 # script and logs a `failed` line, that a rerun skips the finished steps and continues at the
-# failed one, that every attempt has a timings line, that DRY_RUN=1 runs nothing, and that
-# train gets --resume once its run has a `last` pointer.
+# failed one, that every attempt has a timings line, that DRY_RUN=1 runs nothing, that
+# train gets --resume once its run has a `last` pointer, and that TRAIN_SEEDS adds the runs of
+# more training seeds.
 set -euo pipefail
 src=$(cd "$(dirname "$0")/../.." && pwd)
 tmp=$(mktemp -d)
@@ -64,4 +65,20 @@ grep -q '^run   train:lt: .*train --config configs/lt.toml --resume$' "$tmp/out6
 "$here/headline.sh" > "$tmp/out4" 2>&1 || fail "the third run failed"
 [ "$(head -n1 "$tmp/calls")" = "train --config configs/lt.toml --resume" ] || fail "train:lt did not resume: $(head -n1 "$tmp/calls")"
 [ "$(wc -l < "$tmp/calls")" -eq 2 ] || fail "only train:lt and the report should have run: $(cat "$tmp/calls")"
+# 5. TRAIN_SEEDS=1 adds seed 1's runs after seed 0's (which are done), into runs/<run>_s1, and
+#    reports them; a rerun resumes the seed's training once it has a `last` pointer.
+: > "$tmp/calls"
+TRAIN_SEEDS=1 "$here/headline.sh" > "$tmp/out7" 2>&1 || { cat "$tmp/out7"; fail "the TRAIN_SEEDS run failed"; }
+[ "$(head -n1 "$tmp/calls")" = "train --config configs/lt.toml --set train.seed=1 --set train.out=runs/lt_s1" ] \
+  || fail "seed 1 should start with LT: $(head -n1 "$tmp/calls")"
+grep -q '^train --config configs/apa.toml --set train.seed=1 --set train.out=runs/apa_s1$' "$tmp/calls" || fail "no APA seed-1 run"
+grep -q '^compare --exposed runs/apa_s1/eval --reference runs/lt_s1/eval' "$tmp/calls" || fail "no APA vs LT compare for seed 1"
+grep -q '^eval --checkpoint runs/full_s1/best --out runs/full_s1/eval' "$tmp/calls" || fail "no FULL seed-1 eval"
+grep -q '^train --config configs/lt.toml$\|^datagen' "$tmp/calls" && fail "seed 0's steps ran again"
+tail -n1 "$tmp/calls" | grep -q -- '--run lt_s1=runs/lt_s1/eval --run apa_s1=runs/apa_s1/eval --run full_s1=runs/full_s1/eval' \
+  || fail "the report does not include seed 1's runs: $(tail -n1 "$tmp/calls")"
+rm "$STATE/done/train_lt_s1"
+mkdir -p "$tmp/repo/runs/lt_s1" && echo ckpt-00000001 > "$tmp/repo/runs/lt_s1/last"
+DRY_RUN=1 TRAIN_SEEDS=1 "$here/headline.sh" > "$tmp/out8"
+grep -q '^run   train:lt_s1: .*--set train.out=runs/lt_s1 --resume$' "$tmp/out8" || fail "train:lt_s1 should resume"
 echo "headline.sh step logic: ok"
