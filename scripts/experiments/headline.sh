@@ -69,34 +69,33 @@ step() {
 # train_out CONFIG: its train.out.
 train_out() { sed -n 's/^out *= *"\([^"]*\)".*/\1/p' "$1" | head -n1; }
 
-# train_args CONFIG [SEED]: the train arguments of the config's run, or (with SEED) of that
-# training seed's run: train.seed=SEED into <train.out>_s<SEED>; --resume once it has a `last`.
+# train_args CONFIG [SEED]: sets TRAIN_ARGS to the train arguments of the config's run, or (with
+# SEED) of that training seed's run: train.seed=SEED into <train.out>_s<SEED>; --resume once the
+# run has a `last`.
 train_args() {
   local cfg=$1 seed=${2:-} out
   out=$(train_out "$cfg")
   [ -n "$out" ] || { echo "$cfg: no train.out" >&2; return 1; }
-  local args=(train --config "$cfg")
+  TRAIN_ARGS=(train --config "$cfg")
   if [ -n "$seed" ]; then
     out=${out}_s$seed
-    args+=(--set "train.seed=$seed" --set "train.out=$out")
+    TRAIN_ARGS+=(--set "train.seed=$seed" --set "train.out=$out")
   fi
-  [ -f "$out/last" ] && args+=(--resume)
-  echo "${args[@]}"
+  if [ -f "$out/last" ]; then TRAIN_ARGS+=(--resume); fi
 }
 
 # train_run CONFIG [SEED]: a fresh run, or --resume when its train.out already has a checkpoint.
 train_run() {
-  local args
-  args=$(train_args "$@") || return 1
-  # shellcheck disable=SC2086 # the arguments hold no spaces (config paths and seeds)
-  "$VLA" $args
+  train_args "$@" || return 1
+  "$VLA" "${TRAIN_ARGS[@]}"
 }
 
 # describe CMD...: the command as it will run (train_run resolved to fresh or --resume).
 describe() {
   if [ "$1" = train_run ]; then
     shift
-    echo "$VLA $(train_args "$@")"
+    train_args "$@" || return 1
+    echo "$VLA ${TRAIN_ARGS[*]}"
   else
     echo "$*"
   fi
@@ -108,38 +107,36 @@ select_eval() {
   step "eval:$1"       "$VLA" eval --checkpoint "runs/$1/best" --out "runs/$1/eval" "${PROTOCOL[@]}"
 }
 
-# The cheapest finding first: LT and APA train in ~45 min each (9,520 / ~10,300 steps), FULL in
-# ~2.5 h (28,000 steps), so APA vs LT (Fig. 4) is complete before the FULL run starts.
-step datagen:full      "$VLA" datagen --tasks core --counts full --workers 2 --fast-render --seed 11 --dart 0.25 --out data/libero_core_full_dart
-step train:lt          train_run configs/lt.toml
-select_eval lt
-step augment:apa       "$VLA" augment --config configs/apa.toml
-step train:apa         train_run configs/apa.toml
-select_eval apa
-step compare:apa       "$VLA" compare --exposed runs/apa/eval --reference runs/lt/eval --out "$STATE/compare_apa_vs_lt"
-step train:full        train_run configs/full.toml
-select_eval full
-step compare:lt        "$VLA" compare --exposed runs/lt/eval --reference runs/full/eval --out "$STATE/compare_lt_vs_full"
+# experiment [SEED]: LT, APA and FULL with training seed 0 (no SEED: runs/lt, ...) or SEED
+# (runs/lt_s<SEED>, ...), each trained, selected and evaluated, with both comparisons. The
+# cheapest finding first: LT and APA train in ~45 min each (9,520 / ~10,300 steps), FULL in
+# ~2.5 h (28,000 steps), so APA vs LT (Fig. 4) is complete before the FULL run starts. The APA
+# demos are augmented once, before seed 0's APA run; every seed trains on the same ones.
+experiment() {
+  local seed=${1:-} x=${1:+_s$1}
+  step "train:lt$x"      train_run configs/lt.toml ${seed:+"$seed"}
+  select_eval "lt$x"
+  if [ -z "$seed" ]; then
+    step augment:apa     "$VLA" augment --config configs/apa.toml
+  fi
+  step "train:apa$x"     train_run configs/apa.toml ${seed:+"$seed"}
+  select_eval "apa$x"
+  step "compare:apa$x"   "$VLA" compare --exposed "runs/apa$x/eval" --reference "runs/lt$x/eval" --out "$STATE/compare_apa_vs_lt$x"
+  step "train:full$x"    train_run configs/full.toml ${seed:+"$seed"}
+  select_eval "full$x"
+  step "compare:lt$x"    "$VLA" compare --exposed "runs/lt$x/eval" --reference "runs/full$x/eval" --out "$STATE/compare_lt_vs_full$x"
+  REPORT_RUNS+=(--run "full$x=runs/full$x/eval" --run "lt$x=runs/lt$x/eval" --run "apa$x=runs/apa$x/eval")
+}
 
-# More training seeds (TRAIN_SEEDS, e.g. "1 2"): the same three runs with train.seed = s into
-# runs/<run>_s<s> (APA on the same augmented demos), each selected, evaluated and compared the
-# same way, and reported as runs of their own (lt_s1, ...) beside seed 0's.
-EXTRA=()
-for s in ${TRAIN_SEEDS:-}; do
-  step "train:lt_s$s"    train_run configs/lt.toml "$s"
-  select_eval "lt_s$s"
-  step "train:apa_s$s"   train_run configs/apa.toml "$s"
-  select_eval "apa_s$s"
-  step "compare:apa_s$s" "$VLA" compare --exposed "runs/apa_s$s/eval" --reference "runs/lt_s$s/eval" --out "$STATE/compare_apa_vs_lt_s$s"
-  step "train:full_s$s"  train_run configs/full.toml "$s"
-  select_eval "full_s$s"
-  step "compare:lt_s$s"  "$VLA" compare --exposed "runs/lt_s$s/eval" --reference "runs/full_s$s/eval" --out "$STATE/compare_lt_vs_full_s$s"
-  EXTRA+=(--run "lt_s$s=runs/lt_s$s/eval" --run "apa_s$s=runs/apa_s$s/eval" --run "full_s$s=runs/full_s$s/eval")
-done
+step datagen:full      "$VLA" datagen --tasks core --counts full --workers 2 --fast-render --seed 11 --dart 0.25 --out data/libero_core_full_dart
+REPORT_RUNS=()
+experiment
+# More training seeds (TRAIN_SEEDS, e.g. "1 2"), after seed 0's: reported as runs of their own
+# (full_s1, lt_s1, apa_s1, ...) beside seed 0's.
+for s in ${TRAIN_SEEDS:-}; do experiment "$s"; done
 
 # The report reads every evaluation and the timings, so it runs every time (it takes seconds).
-REPORT=("$VLA" report --run full=runs/full/eval --run lt=runs/lt/eval --run apa=runs/apa/eval "${EXTRA[@]}"
-        --out docs/results --timings "$LOG" --fill docs/results.md)
+REPORT=("$VLA" report "${REPORT_RUNS[@]}" --out docs/results --timings "$LOG" --fill docs/results.md)
 if [ "$DRY_RUN" = 1 ]; then
   echo "run   report: ${REPORT[*]} (every time)"
 else

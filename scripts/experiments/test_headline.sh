@@ -75,7 +75,7 @@ grep -q '^train --config configs/apa.toml --set train.seed=1 --set train.out=run
 grep -q '^compare --exposed runs/apa_s1/eval --reference runs/lt_s1/eval' "$tmp/calls" || fail "no APA vs LT compare for seed 1"
 grep -q '^eval --checkpoint runs/full_s1/best --out runs/full_s1/eval' "$tmp/calls" || fail "no FULL seed-1 eval"
 grep -q '^train --config configs/lt.toml$\|^datagen' "$tmp/calls" && fail "seed 0's steps ran again"
-tail -n1 "$tmp/calls" | grep -q -- '--run lt_s1=runs/lt_s1/eval --run apa_s1=runs/apa_s1/eval --run full_s1=runs/full_s1/eval' \
+tail -n1 "$tmp/calls" | grep -q -- '--run apa=runs/apa/eval --run full_s1=runs/full_s1/eval --run lt_s1=runs/lt_s1/eval --run apa_s1=runs/apa_s1/eval --out' \
   || fail "the report does not include seed 1's runs: $(tail -n1 "$tmp/calls")"
 rm "$STATE/done/train_lt_s1"
 mkdir -p "$tmp/repo/runs/lt_s1" && echo ckpt-00000001 > "$tmp/repo/runs/lt_s1/last"
