@@ -20,12 +20,30 @@
 #
 # Environment: STATE (default runs/headline), VLA (default target/release/vla), DRY_RUN=1,
 # EPISODES / SEEDS (the evaluation, default 50 / 0), TRAIN_SEEDS (more training seeds after
-# seed 0's runs, e.g. "1"; default none).
+# seed 0's runs, e.g. "1"; default none), DATA (full, the default, or lt; below).
+#
+# DATA=lt: LT and APA only (Fig. 4), for a machine whose disk may not outlive a ~3 h sitting.
+# The datagen makes only the LT counts (154 demos, ~40 min instead of ~1.5 h for FULL's 435)
+# into data/libero_core_lt_dart: a task's demos are its first k slots, the same demos a FULL
+# datagen with the same --seed makes first (each slot's layout and noise are drawn from the seed,
+# the task and the slot alone), so the LT set is a seeded subset of FULL's demos, though not the
+# one data.subset_seed draws from a FULL directory. LT and APA train on it with --set overrides
+# (data.root, data.augmented, train.out) into runs/ltdata/{lt,apa}; STATE defaults to
+# runs/headline-ltdata; no FULL run, so no compare:lt; the report goes to docs/results/ltdata
+# (docs/results.md is left to the FULL/LT/APA report).
 # Takes days on a 2-core machine; never run two copies at once (or while a `vla datagen` on the
 # same --out is running: the script's datagen step would write into the same directory).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-STATE=${STATE:-runs/headline}
+DATA=${DATA:-full}
+case $DATA in
+  full) STATE=${STATE:-runs/headline}; RUNS=runs; DATAGEN=(--counts full --out data/libero_core_full_dart)
+        DATA_SET=(); AUG_SET=(); REPORT_OUT=(--out docs/results --fill docs/results.md) ;;
+  lt)   STATE=${STATE:-runs/headline-ltdata}; RUNS=runs/ltdata; DATAGEN=(--counts lt --out data/libero_core_lt_dart)
+        DATA_SET=(--set data.root=data/libero_core_lt_dart); AUG_SET=(--set data.augmented=data/apa_core_ltdata_dart)
+        REPORT_OUT=(--out docs/results/ltdata) ;;
+  *) echo "DATA=$DATA: expected full or lt" >&2; exit 2 ;;
+esac
 VLA=${VLA:-target/release/vla}
 DRY_RUN=${DRY_RUN:-0}
 LOG=$STATE/timings.jsonl
@@ -69,18 +87,22 @@ step() {
 # train_out CONFIG: its train.out.
 train_out() { sed -n 's/^out *= *"\([^"]*\)".*/\1/p' "$1" | head -n1; }
 
-# train_args CONFIG [SEED]: sets TRAIN_ARGS to the train arguments of the config's run, or (with
+# train_args CONFIG [SEED] [SET...]: sets TRAIN_ARGS to the train arguments of the config's run, or (with
 # SEED) of that training seed's run: train.seed=SEED into <train.out>_s<SEED>; --resume once the
-# run has a `last`.
+# run has a `last`. DATA=lt adds its data overrides (and SET..., the APA ones) and moves
+# train.out under $RUNS.
 train_args() {
   local cfg=$1 seed=${2:-} out
+  shift 2 || shift $#
   out=$(train_out "$cfg")
   [ -n "$out" ] || { echo "$cfg: no train.out" >&2; return 1; }
-  TRAIN_ARGS=(train --config "$cfg")
+  TRAIN_ARGS=(train --config "$cfg" ${DATA_SET[@]+"${DATA_SET[@]}"} "$@")
+  if [ "$RUNS" != runs ]; then out=$RUNS/${out#runs/}; fi
   if [ -n "$seed" ]; then
     out=${out}_s$seed
-    TRAIN_ARGS+=(--set "train.seed=$seed" --set "train.out=$out")
+    TRAIN_ARGS+=(--set "train.seed=$seed")
   fi
+  if [ -n "$seed" ] || [ "$RUNS" != runs ]; then TRAIN_ARGS+=(--set "train.out=$out"); fi
   if [ -f "$out/last" ]; then TRAIN_ARGS+=(--resume); fi
 }
 
@@ -103,8 +125,8 @@ describe() {
 
 # select_eval RUN: pick the run's best of its last 6 checkpoints, then evaluate it.
 select_eval() {
-  step "select:$1"     "$VLA" select --run "runs/$1" --last 6 --episodes 4 --workers 2
-  step "eval:$1"       "$VLA" eval --checkpoint "runs/$1/best" --out "runs/$1/eval" "${PROTOCOL[@]}"
+  step "select:$1"     "$VLA" select --run "$RUNS/$1" --last 6 --episodes 4 --workers 2
+  step "eval:$1"       "$VLA" eval --checkpoint "$RUNS/$1/best" --out "$RUNS/$1/eval" "${PROTOCOL[@]}"
 }
 
 # experiment [SEED]: LT, APA and FULL with training seed 0 (no SEED: runs/lt, ...) or SEED
@@ -114,21 +136,24 @@ select_eval() {
 # demos are augmented once, before seed 0's APA run; every seed trains on the same ones.
 experiment() {
   local seed=${1:-} x=${1:+_s$1}
-  step "train:lt$x"      train_run configs/lt.toml ${seed:+"$seed"}
+  step "train:lt$x"      train_run configs/lt.toml "$seed"
   select_eval "lt$x"
   if [ -z "$seed" ]; then
-    step augment:apa     "$VLA" augment --config configs/apa.toml
+    step augment:apa     "$VLA" augment --config configs/apa.toml ${DATA_SET[@]+"${DATA_SET[@]}"} ${AUG_SET[@]+"${AUG_SET[@]}"}
   fi
-  step "train:apa$x"     train_run configs/apa.toml ${seed:+"$seed"}
+  step "train:apa$x"     train_run configs/apa.toml "$seed" ${AUG_SET[@]+"${AUG_SET[@]}"}
   select_eval "apa$x"
-  step "compare:apa$x"   "$VLA" compare --exposed "runs/apa$x/eval" --reference "runs/lt$x/eval" --out "$STATE/compare_apa_vs_lt$x"
-  step "train:full$x"    train_run configs/full.toml ${seed:+"$seed"}
-  select_eval "full$x"
-  step "compare:lt$x"    "$VLA" compare --exposed "runs/lt$x/eval" --reference "runs/full$x/eval" --out "$STATE/compare_lt_vs_full$x"
-  REPORT_RUNS+=(--run "full$x=runs/full$x/eval" --run "lt$x=runs/lt$x/eval" --run "apa$x=runs/apa$x/eval")
+  step "compare:apa$x"   "$VLA" compare --exposed "$RUNS/apa$x/eval" --reference "$RUNS/lt$x/eval" --out "$STATE/compare_apa_vs_lt$x"
+  if [ "$DATA" = full ]; then
+    step "train:full$x"  train_run configs/full.toml "$seed"
+    select_eval "full$x"
+    step "compare:lt$x"  "$VLA" compare --exposed "runs/lt$x/eval" --reference "runs/full$x/eval" --out "$STATE/compare_lt_vs_full$x"
+    REPORT_RUNS+=(--run "full$x=runs/full$x/eval")
+  fi
+  REPORT_RUNS+=(--run "lt$x=$RUNS/lt$x/eval" --run "apa$x=$RUNS/apa$x/eval")
 }
 
-step datagen:full      "$VLA" datagen --tasks core --counts full --workers 2 --fast-render --seed 11 --dart 0.25 --out data/libero_core_full_dart
+step "datagen:$DATA"   "$VLA" datagen --tasks core "${DATAGEN[@]}" --workers 2 --fast-render --seed 11 --dart 0.25
 REPORT_RUNS=()
 experiment
 # More training seeds (TRAIN_SEEDS, e.g. "1 2"), after seed 0's: reported as runs of their own
@@ -136,7 +161,7 @@ experiment
 for s in ${TRAIN_SEEDS:-}; do experiment "$s"; done
 
 # The report reads every evaluation and the timings, so it runs every time (it takes seconds).
-REPORT=("$VLA" report "${REPORT_RUNS[@]}" --out docs/results --timings "$LOG" --fill docs/results.md)
+REPORT=("$VLA" report "${REPORT_RUNS[@]}" --timings "$LOG" "${REPORT_OUT[@]}")
 if [ "$DRY_RUN" = 1 ]; then
   echo "run   report: ${REPORT[*]} (every time)"
 else

@@ -4,7 +4,8 @@
 # script and logs a `failed` line, that a rerun skips the finished steps and continues at the
 # failed one, that every attempt has a timings line, that DRY_RUN=1 runs nothing, that
 # train gets --resume once its run has a `last` pointer, and that TRAIN_SEEDS adds the runs of
-# more training seeds.
+# more training seeds, and that DATA=lt runs LT and APA on the LT-only data into their own
+# runs, without FULL.
 set -euo pipefail
 src=$(cd "$(dirname "$0")/../.." && pwd)
 tmp=$(mktemp -d)
@@ -75,10 +76,23 @@ grep -q '^train --config configs/apa.toml --set train.seed=1 --set train.out=run
 grep -q '^compare --exposed runs/apa_s1/eval --reference runs/lt_s1/eval' "$tmp/calls" || fail "no APA vs LT compare for seed 1"
 grep -q '^eval --checkpoint runs/full_s1/best --out runs/full_s1/eval' "$tmp/calls" || fail "no FULL seed-1 eval"
 grep -q '^train --config configs/lt.toml$\|^datagen' "$tmp/calls" && fail "seed 0's steps ran again"
-tail -n1 "$tmp/calls" | grep -q -- '--run apa=runs/apa/eval --run full_s1=runs/full_s1/eval --run lt_s1=runs/lt_s1/eval --run apa_s1=runs/apa_s1/eval --out' \
+tail -n1 "$tmp/calls" | grep -q -- '--run apa=runs/apa/eval --run full_s1=runs/full_s1/eval --run lt_s1=runs/lt_s1/eval --run apa_s1=runs/apa_s1/eval --timings' \
   || fail "the report does not include seed 1's runs: $(tail -n1 "$tmp/calls")"
 rm "$STATE/done/train_lt_s1"
 mkdir -p "$tmp/repo/runs/lt_s1" && echo ckpt-00000001 > "$tmp/repo/runs/lt_s1/last"
 DRY_RUN=1 TRAIN_SEEDS=1 "$here/headline.sh" > "$tmp/out8"
 grep -q '^run   train:lt_s1: .*--set train.out=runs/lt_s1 --resume$' "$tmp/out8" || fail "train:lt_s1 should resume"
+# 6. DATA=lt: the LT-count datagen, LT and APA with the data overrides into runs/ltdata/, no
+#    FULL step, its own state directory, and the report outside docs/results.md.
+: > "$tmp/calls"
+STATE=$tmp/state-lt DATA=lt "$here/headline.sh" > "$tmp/out9" 2>&1 || { cat "$tmp/out9"; fail "the DATA=lt run failed"; }
+head -n1 "$tmp/calls" | grep -q '^datagen --tasks core --counts lt --out data/libero_core_lt_dart ' || fail "DATA=lt datagen: $(head -n1 "$tmp/calls")"
+grep -q '^train --config configs/lt.toml --set data.root=data/libero_core_lt_dart --set train.out=runs/ltdata/lt$' "$tmp/calls" || fail "DATA=lt: no LT run on the LT data"
+grep -q '^augment --config configs/apa.toml --set data.root=data/libero_core_lt_dart --set data.augmented=data/apa_core_ltdata_dart$' "$tmp/calls" || fail "DATA=lt: augment"
+grep -q '^train --config configs/apa.toml --set data.root=data/libero_core_lt_dart --set data.augmented=data/apa_core_ltdata_dart --set train.out=runs/ltdata/apa$' "$tmp/calls" || fail "DATA=lt: APA run"
+grep -q '^compare --exposed runs/ltdata/apa/eval --reference runs/ltdata/lt/eval' "$tmp/calls" || fail "DATA=lt: compare:apa"
+grep -q 'full' "$tmp/calls" && fail "DATA=lt ran a FULL step: $(grep full "$tmp/calls")"
+tail -n1 "$tmp/calls" | grep -q -- '^report --run lt=runs/ltdata/lt/eval --run apa=runs/ltdata/apa/eval --timings .* --out docs/results/ltdata$' || fail "DATA=lt report: $(tail -n1 "$tmp/calls")"
+[ "$(wc -l < "$tmp/state-lt/timings.jsonl")" -eq 9 ] || fail "DATA=lt: expected 9 steps"
+DATA=nope "$here/headline.sh" > /dev/null 2>&1 && fail "an unknown DATA must be refused"
 echo "headline.sh step logic: ok"
