@@ -1,7 +1,7 @@
 //! `vla export` end to end on a tiny trained run: the export holds the inference files and no
 //! optimizer state, its run config records the render protocol resolved from the training data,
 //! it is itself a checkpoint `vla export` (and so `vla eval`) accepts, an existing export is
-//! replaced only with `--force`, and weights holding a NaN are refused without touching it.
+//! replaced only with `--force`, an evaluation's record (`--eval`) travels along, and weights holding a NaN are refused without touching it.
 mod common;
 use common::*;
 use std::path::Path;
@@ -67,9 +67,21 @@ fn a_trained_run_exports_to_a_self_contained_policy_directory() {
     // An existing export is replaced only with --force.
     let o = export_to(&run, &out, &[]);
     assert!(!o.status.success() && text(&o).contains("--force"), "{}", text(&o));
-    let o = export_to(&run, &out, &["--force"]);
+    // With --eval, the evaluation's record travels along: eval.json is what `vla report` and
+    // `vla compare` read, so a shipped policy can be reported without re-running its episodes.
+    let ev = d.path().join("eval");
+    std::fs::create_dir_all(&ev).unwrap();
+    for (f, body) in
+        [("eval.md", "| task | success |\n"), ("eval.json", "{\"planned\": 1}"), ("eval_config.json", "{}")]
+    {
+        std::fs::write(ev.join(f), body).unwrap();
+    }
+    let o = export_to(&run, &out, &["--force", "--eval", ev.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(out.join("model.safetensors").is_file());
+    for f in ["eval.md", "eval.json", "eval_config.json"] {
+        assert_eq!(std::fs::read(out.join(f)).unwrap(), std::fs::read(ev.join(f)).unwrap(), "{f} not exported");
+    }
 }
 
 #[test]

@@ -7,8 +7,8 @@
 //! `vla eval --checkpoint models/core-full` reproduces the training data's pixels on a machine
 //! that does not have the data. The optimizer state stays behind (it doubles the size). Beside
 //! them: the run's `dataset_spec.json`, its `training.png` and `selection.md` when present, the
-//! evaluation's `eval.md` / `success.png` / `summary.json` (`--eval`), and a `README.md` with
-//! the provenance (source checkpoint, step, commit, training time and samples/s from
+//! evaluation's `eval.md` / `success.png` / `eval.json` / `eval_config.json` (`--eval`), and a
+//! `README.md` with the provenance (source checkpoint, step, commit, training time and samples/s from
 //! `metrics.jsonl`, sha256 of the weights) under the caller's notes (`--notes`).
 //!
 //! Written to a temporary directory next to `--out` and renamed; an existing export is replaced
@@ -29,7 +29,8 @@ pub struct Args {
     /// The export directory (e.g. models/core-full).
     #[arg(long)]
     pub out: PathBuf,
-    /// A `vla eval` directory of this checkpoint: its eval.md, success.png and summary.json go along.
+    /// A `vla eval` directory of this checkpoint: its eval.md, success.png, eval.json (the record
+    /// `vla report` and `vla compare` read) and eval_config.json go along.
     #[arg(long)]
     pub eval: Option<PathBuf>,
     /// A markdown file put at the top of the export's README.md (what it is, the commands that made it).
@@ -43,7 +44,7 @@ pub struct Args {
 /// Files of the run directory that travel with the policy when they exist.
 const RUN_FILES: [&str; 3] = ["dataset_spec.json", "training.png", "selection.md"];
 /// Files of an evaluation directory that travel with the policy.
-const EVAL_FILES: [&str; 4] = ["eval.md", "success.png", "summary.json", "eval_config.json"];
+const EVAL_FILES: [&str; 4] = ["eval.md", "success.png", "eval.json", "eval_config.json"];
 
 pub fn run(a: Args) -> Result<()> {
     let ck = resolve_checkpoint(&a.checkpoint)?;
