@@ -23,7 +23,7 @@
 # seed 0's runs, e.g. "1"; default none), DATA (full, the default, or lt; below).
 #
 # DATA=lt: LT and APA only (Fig. 4), for a machine whose disk may not outlive a ~3 h sitting.
-# The datagen makes only the LT counts (154 demos, ~40 min instead of ~1.5 h for FULL's 435)
+# The datagen makes only the LT counts (154 demos, 31 min with 2 workers against ~1.5 h for FULL's 435)
 # into data/libero_core_lt_dart: a task's demos are its first k slots, the same demos a FULL
 # datagen with the same --seed makes first (each slot's layout and noise are drawn from the seed,
 # the task and the slot alone), so the LT set is a seeded subset of FULL's demos, though not the
@@ -39,8 +39,9 @@ DATA=${DATA:-full}
 case $DATA in
   full) STATE=${STATE:-runs/headline}; RUNS=runs; DATAGEN=(--counts full --out data/libero_core_full_dart)
         DATA_SET=(); AUG_SET=(); REPORT_OUT=(--out docs/results --fill docs/results.md) ;;
-  lt)   STATE=${STATE:-runs/headline-ltdata}; RUNS=runs/ltdata; DATAGEN=(--counts lt --out data/libero_core_lt_dart)
-        DATA_SET=(--set data.root=data/libero_core_lt_dart); AUG_SET=(--set data.augmented=data/apa_core_ltdata_dart)
+  lt)   STATE=${STATE:-runs/headline-ltdata}; RUNS=runs/ltdata; root=data/libero_core_lt_dart
+        DATAGEN=(--counts lt --out "$root"); DATA_SET=(--set "data.root=$root")
+        AUG_SET=(--set data.augmented=data/apa_core_ltdata_dart)
         REPORT_OUT=(--out docs/results/ltdata) ;;
   *) echo "DATA=$DATA: expected full or lt" >&2; exit 2 ;;
 esac
@@ -92,17 +93,18 @@ train_out() { sed -n 's/^out *= *"\([^"]*\)".*/\1/p' "$1" | head -n1; }
 # run has a `last`. DATA=lt adds its data overrides (and SET..., the APA ones) and moves
 # train.out under $RUNS.
 train_args() {
-  local cfg=$1 seed=${2:-} out
+  local cfg=$1 seed=${2:-} base out
   shift 2 || shift $#
-  out=$(train_out "$cfg")
-  [ -n "$out" ] || { echo "$cfg: no train.out" >&2; return 1; }
+  base=$(train_out "$cfg")
+  [ -n "$base" ] || { echo "$cfg: no train.out" >&2; return 1; }
   TRAIN_ARGS=(train --config "$cfg" ${DATA_SET[@]+"${DATA_SET[@]}"} "$@")
+  out=$base
   if [ "$RUNS" != runs ]; then out=$RUNS/${out#runs/}; fi
   if [ -n "$seed" ]; then
     out=${out}_s$seed
     TRAIN_ARGS+=(--set "train.seed=$seed")
   fi
-  if [ -n "$seed" ] || [ "$RUNS" != runs ]; then TRAIN_ARGS+=(--set "train.out=$out"); fi
+  if [ "$out" != "$base" ]; then TRAIN_ARGS+=(--set "train.out=$out"); fi
   if [ -f "$out/last" ]; then TRAIN_ARGS+=(--resume); fi
 }
 

@@ -1,7 +1,8 @@
 //! `vla export` end to end on a tiny trained run: the export holds the inference files and no
 //! optimizer state, its run config records the render protocol resolved from the training data,
 //! it is itself a checkpoint `vla export` (and so `vla eval`) accepts, an existing export is
-//! replaced only with `--force`, an evaluation's record (`--eval`) travels along, and weights holding a NaN are refused without touching it.
+//! replaced only with `--force`, an evaluation's record (`--eval`) travels along, and weights
+//! holding a NaN are refused without touching it.
 mod common;
 use common::*;
 use std::path::Path;
