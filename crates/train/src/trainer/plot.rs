@@ -116,6 +116,32 @@ pub fn training_plot(path: &Path, title: &str, c: &Curves, selection: Option<&Se
 
 type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
 
+/// A step-axis tick: a whole number of steps ("1000", not plotters' default "1000.0"), in
+/// thousands ("12.5k") from 10,000 on, where the full number crowds its neighbours.
+fn step_label(v: f64) -> String {
+    if v.abs() >= 10_000.0 {
+        let k = format!("{:.1}", v / 1000.0);
+        format!("{}k", k.strip_suffix(".0").unwrap_or(&k))
+    } else {
+        format!("{v:.0}")
+    }
+}
+
+/// A value-axis tick: small magnitudes (learning rates) in e-notation, the rest to three decimals
+/// without trailing zeros ("4.5", "100", "0.35").
+fn value_label(v: f64) -> String {
+    if v.abs() < 1e-2 && v != 0.0 {
+        return format!("{v:.1e}");
+    }
+    let s = format!("{v:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" {
+        "0".into()
+    } else {
+        s.into()
+    }
+}
+
 fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel<'_>, x_max: f64, text: bool) -> DrawResult {
     let (lo, hi) = p.y_range.unwrap_or_else(|| y_range(&p.lines));
     let mut b = ChartBuilder::on(area);
@@ -129,14 +155,9 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel<'_>, x_max
             .configure_mesh()
             .light_line_style(RGBColor(238, 238, 238))
             .x_desc("step")
+            .x_label_formatter(&|v: &f64| step_label(*v))
             .y_desc(p.y_label)
-            .y_label_formatter(&|v: &f64| {
-                if v.abs() < 1e-2 && *v != 0.0 {
-                    format!("{v:.1e}")
-                } else {
-                    format!("{v:.3}")
-                }
-            })
+            .y_label_formatter(&|v: &f64| value_label(*v))
             .label_style(("sans-serif", 13))
             .axis_desc_style(("sans-serif", 14))
             .draw()?;
@@ -170,6 +191,27 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel<'_>, x_max
 mod tests {
     use super::*;
     use crate::trainer::curves::parse_metrics;
+
+    #[test]
+    fn step_ticks_are_whole_steps_and_thousands_from_ten_thousand() {
+        assert_eq!(step_label(0.0), "0");
+        assert_eq!(step_label(1000.0), "1000");
+        assert_eq!(step_label(2500.4), "2500");
+        assert_eq!(step_label(10_000.0), "10k");
+        assert_eq!(step_label(12_500.0), "12.5k");
+        assert_eq!(step_label(28_000.0), "28k");
+    }
+
+    #[test]
+    fn value_ticks_drop_trailing_zeros_and_keep_small_rates_in_e_notation() {
+        assert_eq!(value_label(4.5), "4.5");
+        assert_eq!(value_label(100.0), "100");
+        assert_eq!(value_label(0.35), "0.35");
+        assert_eq!(value_label(0.0), "0");
+        assert_eq!(value_label(-0.0001), "-1.0e-4");
+        assert_eq!(value_label(1e-3), "1.0e-3");
+        assert_eq!(value_label(20.0), "20");
+    }
 
     #[test]
     fn a_small_metrics_file_becomes_a_png_with_a_selection_panel_when_given() {
