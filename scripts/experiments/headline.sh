@@ -29,8 +29,10 @@
 # the task and the slot alone), so the LT set is a seeded subset of FULL's demos, though not the
 # one data.subset_seed draws from a FULL directory. LT and APA train on it with --set overrides
 # (data.root, data.augmented, train.out) into runs/ltdata/{lt,apa}; STATE defaults to
-# runs/headline-ltdata; no FULL run, so no compare:lt; the report goes to docs/results/ltdata
-# (docs/results.md is left to the FULL/LT/APA report).
+# runs/headline-ltdata; no FULL run. FULL is the shipped reference policy's evaluation instead,
+# FULL_REF (default models/core-full/eval.json, trained on an older FULL datagen of the same
+# recipe): when it exists, compare:lt compares LT against it and the report shows it as `full`.
+# The report goes to docs/results/ltdata (docs/results.md is left to the FULL/LT/APA report).
 # Takes days on a 2-core machine; never run two copies at once (or while a `vla datagen` on the
 # same --out is running: the script's datagen step would write into the same directory).
 set -euo pipefail
@@ -42,7 +44,7 @@ case $DATA in
   lt)   STATE=${STATE:-runs/headline-ltdata}; RUNS=runs/ltdata; root=data/libero_core_lt_dart
         DATAGEN=(--counts lt --out "$root"); DATA_SET=(--set "data.root=$root")
         AUG_SET=(--set data.augmented=data/apa_core_ltdata_dart)
-        REPORT_OUT=(--out docs/results/ltdata) ;;
+        REPORT_OUT=(--out docs/results/ltdata); FULL_REF=${FULL_REF:-models/core-full/eval.json} ;;
   *) echo "DATA=$DATA: expected full or lt" >&2; exit 2 ;;
 esac
 VLA=${VLA:-target/release/vla}
@@ -151,12 +153,15 @@ experiment() {
     select_eval "full$x"
     step "compare:lt$x"  "$VLA" compare --exposed "runs/lt$x/eval" --reference "runs/full$x/eval" --out "$STATE/compare_lt_vs_full$x"
     REPORT_RUNS+=(--run "full$x=runs/full$x/eval")
+  elif [ -f "${FULL_REF:-}" ]; then
+    step "compare:lt$x"  "$VLA" compare --exposed "$RUNS/lt$x/eval" --reference "$FULL_REF" --out "$STATE/compare_lt_vs_full$x"
   fi
   REPORT_RUNS+=(--run "lt$x=$RUNS/lt$x/eval" --run "apa$x=$RUNS/apa$x/eval")
 }
 
 step "datagen:$DATA"   "$VLA" datagen --tasks core "${DATAGEN[@]}" --workers 2 --fast-render --seed 11 --dart 0.25
 REPORT_RUNS=()
+if [ "$DATA" = lt ] && [ -f "$FULL_REF" ]; then REPORT_RUNS+=(--run "full=$FULL_REF"); fi
 experiment
 # More training seeds (TRAIN_SEEDS, e.g. "1 2"), after seed 0's: reported as runs of their own
 # (full_s1, lt_s1, apa_s1, ...) beside seed 0's.

@@ -94,5 +94,20 @@ grep -q '^compare --exposed runs/ltdata/apa/eval --reference runs/ltdata/lt/eval
 grep -q 'full' "$tmp/calls" && fail "DATA=lt ran a FULL step: $(grep full "$tmp/calls")"
 tail -n1 "$tmp/calls" | grep -q -- '^report --run lt=runs/ltdata/lt/eval --run apa=runs/ltdata/apa/eval --timings .* --out docs/results/ltdata$' || fail "DATA=lt report: $(tail -n1 "$tmp/calls")"
 [ "$(wc -l < "$tmp/state-lt/timings.jsonl")" -eq 9 ] || fail "DATA=lt: expected 9 steps"
+# 7. DATA=lt with the shipped FULL reference's evaluation (FULL_REF, default
+#    models/core-full/eval.json): LT is compared against it and the report shows it as `full`;
+#    still no FULL training.
+mkdir -p "$tmp/repo/models/core-full" && echo '{}' > "$tmp/repo/models/core-full/eval.json"
+: > "$tmp/calls"
+STATE=$tmp/state-lt2 DATA=lt "$here/headline.sh" > "$tmp/out10" 2>&1 || { cat "$tmp/out10"; fail "DATA=lt with FULL_REF failed"; }
+grep -q '^compare --exposed runs/ltdata/lt/eval --reference models/core-full/eval.json --out .*/compare_lt_vs_full$' "$tmp/calls" \
+  || fail "DATA=lt: no LT vs FULL_REF compare: $(grep compare "$tmp/calls")"
+grep -q 'full.toml' "$tmp/calls" && fail "DATA=lt trained FULL"
+tail -n1 "$tmp/calls" | grep -q -- '^report --run full=models/core-full/eval.json --run lt=runs/ltdata/lt/eval --run apa=runs/ltdata/apa/eval ' \
+  || fail "DATA=lt report without FULL_REF: $(tail -n1 "$tmp/calls")"
+[ "$(wc -l < "$tmp/state-lt2/timings.jsonl")" -eq 10 ] || fail "DATA=lt with FULL_REF: expected 10 steps"
+: > "$tmp/calls"
+STATE=$tmp/state-lt3 DATA=lt FULL_REF=elsewhere/none.json "$here/headline.sh" > "$tmp/out11" 2>&1 || fail "DATA=lt with a missing FULL_REF failed"
+grep -q 'core-full\|compare_lt_vs_full' "$tmp/calls" && fail "a missing FULL_REF was used"
 DATA=nope "$here/headline.sh" > /dev/null 2>&1 && fail "an unknown DATA must be refused"
 echo "headline.sh step logic: ok"
