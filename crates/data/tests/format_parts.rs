@@ -73,6 +73,43 @@ fn merge_renumbers_gaps_in_index_order() {
 }
 
 #[test]
+fn a_merged_file_unpacks_into_parts_that_merge_back_with_more_demos() {
+    let dir = tempfile::tempdir().unwrap();
+    let h = header(ImageConvention::OpenCv);
+    let first = PartDir::create(dir.path().join("first")).unwrap();
+    for i in 0..2 {
+        first.write(i, &h, &make_demo(i, 3 + i, 8, 6, true)).unwrap();
+    }
+    let file = dir.path().join("task.hdf5");
+    merge_parts(first.dir(), &h, &file).unwrap();
+    // Unpack demos 0 and 1 of the merged file, add demo 2, merge again.
+    let grown = PartDir::create(dir.path().join("grown")).unwrap();
+    let r = DatasetReader::open(&file).unwrap();
+    for i in 0..2 {
+        assert_eq!(grown.write_copy(i, &r, i).unwrap(), grown.part_path(i));
+    }
+    drop(r);
+    grown.write(2, &h, &make_demo(2, 5, 8, 6, true)).unwrap();
+    assert_eq!(grown.read(1).unwrap(), make_demo(1, 4, 8, 6, true), "a copied part reads back as the demo");
+    let out = dir.path().join("task3.hdf5");
+    merge_parts(grown.dir(), &h, &out).unwrap();
+    assert_eq!(validate(&out).unwrap().num_demos, 3);
+    let r = DatasetReader::open(&out).unwrap();
+    for i in 0..3 {
+        assert_eq!(r.read_demo(i).unwrap(), make_demo(i, 3 + i, 8, 6, true), "demo {i}");
+    }
+    // A part copied from an OpenGL-convention file keeps the convention and reads back upright.
+    let gl = dir.path().join("task_gl.hdf5");
+    merge_parts(first.dir(), &header(ImageConvention::OpenGl), &gl).unwrap();
+    let r = DatasetReader::open(&gl).unwrap();
+    let p = grown.write_copy(7, &r, 1).unwrap();
+    let part = DatasetReader::open(&p).unwrap();
+    assert_eq!(part.header().image_convention, ImageConvention::OpenGl);
+    assert_eq!(part.read_demo(0).unwrap(), make_demo(1, 4, 8, 6, true));
+    assert_eq!(part.demo_extra(0).unwrap()["source_seed"], data::format::AttrValue::Int(1001));
+}
+
+#[test]
 fn stale_tmp_files_can_be_removed() {
     let dir = tempfile::tempdir().unwrap();
     let parts = PartDir::create(dir.path()).unwrap();

@@ -1,6 +1,6 @@
 //! `vla datagen` end to end in the real simulator: a small set of two Core tasks, killed midway and
 //! resumed; the files validate and hold the wrist camera; a stored demo replayed from its stored
-//! init state succeeds again; `--dart` records clean labels from perturbed states; a task whose
+//! init state succeeds again; a finished task grows by more demos (only under its own --seed); `--dart` records clean labels from perturbed states; a task whose
 //! expert keeps failing is given up without losing the others.
 use data::format::DatasetReader;
 use sim::{Env, EnvOptions, LocalEnv, Reset};
@@ -83,6 +83,32 @@ fn datagen_small_set_resumes_after_a_kill_and_replays() {
         .map(|o| o.iter().zip(&d.init_state).skip(10).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max))
         .fold(f64::INFINITY, f64::min);
     assert!(nearest > 1e-3);
+    drop(env);
+
+    // Growing: asking for more demos of a finished task makes only the missing slots; the stored
+    // demo stays demo 0, and the other task's file is not touched.
+    let ketchup_demo0 = DatasetReader::open(&ketchup).unwrap().read_demo(0).unwrap();
+    let bowl_bytes = std::fs::read(&bowl).unwrap();
+    let mut grow = args;
+    grow[4] = "2,2";
+    let st = vla().args(grow).arg("--out").arg(out.path()).output().unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let stdout = String::from_utf8_lossy(&st.stdout);
+    assert!(stdout.contains("1 new demos"), "only the second ketchup demo is new: {stdout}");
+    let r = DatasetReader::open(&ketchup).unwrap();
+    assert_eq!(r.num_demos(), 2);
+    assert_eq!(r.read_demo(0).unwrap(), ketchup_demo0, "the stored demo stays demo 0, unchanged");
+    assert_ne!(r.read_demo(1).unwrap().init_state, ketchup_demo0.init_state);
+    assert_eq!(std::fs::read(&bowl).unwrap(), bowl_bytes, "a task with enough demos is left alone");
+    assert!(!out.path().join(".parts").exists(), "parts left behind after growing");
+    // A file recorded with another --seed is not grown (it would mix two datagens), and stays.
+    let mut other = grow;
+    other[4] = "2,3";
+    other[11] = "4";
+    let st = vla().args(other).arg("--out").arg(out.path()).output().unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(!st.status.success() && err.contains("--seed 4") && err.contains("source_seed"), "{err}");
+    assert_eq!(DatasetReader::open(&ketchup).unwrap().num_demos(), 2);
 }
 
 /// `--dart`: the same seed gives the same layout and the same first label as a clean demo (the

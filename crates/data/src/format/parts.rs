@@ -8,6 +8,9 @@
 //! per-task file (itself written atomically), renumbering them `demo_0..demo_{n-1}`; parts
 //! stored in the output's image convention are copied as HDF5 objects without recompression.
 //!
+//! `write_copy` goes the other way, one demo of a merged file back into a part, so that a task
+//! file can be grown by more demos and merged again.
+//!
 //! One process per part directory: two writers of the same index would share a `.tmp` name.
 
 use std::path::{Path, PathBuf};
@@ -67,6 +70,15 @@ impl PartDir {
     pub fn write(&self, index: usize, header: &DatasetHeader, demo: &Demo) -> Result<PathBuf> {
         let mut w = DatasetWriter::create(self.part_path(index), header)?;
         w.add_demo(demo)?;
+        w.finish()
+    }
+
+    /// Writes demo `i` of an existing file as part `index`, atomically, under the file's own
+    /// header: its groups are copied as HDF5 objects (frames not recompressed, attributes such
+    /// as `source_seed` kept). How a merged task file is unpacked to grow it by more demos.
+    pub fn write_copy(&self, index: usize, src: &DatasetReader, i: usize) -> Result<PathBuf> {
+        let mut w = DatasetWriter::create(self.part_path(index), src.header())?;
+        w.add_demo_copy(src.demo_group(i)?, src.demo_len(i)?, src.image_size(i)?, src.wrist_size(i)?)?;
         w.finish()
     }
 

@@ -13,7 +13,9 @@
 //! (`obs/eye_in_hand_rgb`, same size) unless `--no-wrist` is given; `--wrist` is still accepted
 //! and does nothing. A resumed run refuses part files recorded with the other wrist setting.
 //! Each finished demo is its own part file (atomic rename), so a killed run continues where it
-//! stopped; parts are merged into the task file when all its demos exist.
+//! stopped; parts are merged into the task file when all its demos exist. A task file with fewer
+//! demos than asked for is grown: its demos are checked to be this --seed's first slots, and only
+//! the missing slots are made (`datagen/grow.rs`).
 //! The demos run in a [`sim::Pool`] of `vla sim-worker` processes, each worker keeping its task
 //! (and the task's official layouts) while it has demos of it.
 //! A task whose expert fails `--max-attempts` times in a row on one demo is given up (its
@@ -32,6 +34,7 @@ use std::time::Instant;
 
 pub mod dart_replay;
 mod finish;
+mod grow;
 mod jobs;
 mod rollout;
 

@@ -7,11 +7,12 @@ use anyhow::{bail, Result};
 use data::format::{merge_parts, PartDir};
 use data::tasks::Task;
 
-/// Merges the parts of every task that has all `counts` demos and no file yet.
+/// Merges the parts of every task that has all `counts` demos: a task without a file yet, or one
+/// being grown (its file unpacked into parts, replaced atomically by the merge).
 pub(super) fn merge_finished(a: &Args, tasks: &[&'static Task], counts: &[usize], tallies: &[TaskTally]) -> Result<()> {
     for ((task, &n), t) in tasks.iter().zip(counts).zip(tallies) {
         let file = task_file(&a.out, task);
-        if file.exists() || t.gave_up_at_demo.is_some() {
+        if (file.exists() && !part_dir(&a.out, task).exists()) || t.gave_up_at_demo.is_some() {
             continue;
         }
         let parts = PartDir::create(part_dir(&a.out, task))?;

@@ -1,17 +1,18 @@
 //! The demos `vla datagen` still has to make, and making one: the plan skips merged task files
-//! and finished part files (refusing part directories recorded with other settings), and each
+//! that hold enough demos, unpacks those that hold fewer to grow them ([`super::grow`]), skips
+//! finished part files (refusing part directories recorded with other settings), and each
 //! job runs in a [`sim::Pool`] worker that keeps its task's scene and official layouts, trying
 //! up to `--max-attempts` rollouts ([`super::rollout`]) before the task is given up.
 use super::rollout::{header_for, rollout, Attempt};
 use super::{attempt_seed, part_dir, task_file, Args};
 use anyhow::{bail, Context, Result};
-use data::format::{AttrValue, PartDir};
+use data::format::{AttrValue, DatasetReader, PartDir};
 use data::tasks::Task;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use sim::{EnvOptions, Finished, Pool, Processes, Scene, Seat};
 use std::collections::HashSet;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use crate::layouts::{official_layouts, Layout};
@@ -52,9 +53,17 @@ pub(super) fn plan(a: &Args, tasks: &[&'static Task], counts: &[usize]) -> Resul
     let mut tallies: Vec<TaskTally> = Vec::new();
     for (task, &n) in tasks.iter().zip(counts) {
         tallies.push(TaskTally { task: task.id(), ..Default::default() });
-        if task_file(&a.out, task).exists() {
-            done_already += n;
-            continue;
+        let file = task_file(&a.out, task);
+        if file.exists() {
+            let k = DatasetReader::open(&file).with_context(|| format!("reading {}", file.display()))?.num_demos();
+            if k >= n {
+                if k > n {
+                    tracing::warn!("{}: holds {k} demos, more than the {n} asked for; kept as it is", file.display());
+                }
+                done_already += n;
+                continue;
+            }
+            super::grow::unpack_for_growth(a, task, &file, n)?;
         }
         let parts = PartDir::create(part_dir(&a.out, task))?;
         parts.remove_stale_tmp()?;
@@ -162,25 +171,27 @@ fn demo(
 /// `obs/eye_in_hand_rgb`, or noise levels; each DART demo records its `dart_sigma`).
 fn check_resume_settings(parts: &PartDir, wrist: bool, sigma: f64) -> Result<()> {
     let Some(&first) = parts.finished()?.first() else { return Ok(()) };
-    let part = parts.open(first)?;
-    let had = part.wrist_size(0)?.is_some();
+    check_settings(&parts.open(first)?, parts.dir(), wrist, sigma)
+}
+
+/// Refuses demos (the first of `r`, stored under `what`) recorded with another wrist setting or
+/// `--dart` sigma than this run's.
+pub(super) fn check_settings(r: &DatasetReader, what: &Path, wrist: bool, sigma: f64) -> Result<()> {
+    let had = r.wrist_size(0)?.is_some();
     if had != wrist {
         bail!(
-            "{} holds demos recorded {} the wrist camera; resume with{} --no-wrist, or remove the directory",
-            parts.dir().display(),
+            "{} holds demos recorded {} the wrist camera; resume with{} --no-wrist, or remove it",
+            what.display(),
             if had { "with" } else { "without" },
             if had { "out" } else { "" }
         );
     }
-    let had = match part.demo_extra(0)?.get("dart_sigma") {
+    let had = match r.demo_extra(0)?.get("dart_sigma") {
         Some(AttrValue::Float(v)) => *v,
         _ => 0.0,
     };
     if (had - sigma).abs() > 1e-12 {
-        bail!(
-            "{} holds demos recorded with --dart {had}; resume with --dart {had}, or remove the directory",
-            parts.dir().display()
-        );
+        bail!("{} holds demos recorded with --dart {had}; resume with --dart {had}, or remove it", what.display());
     }
     Ok(())
 }
