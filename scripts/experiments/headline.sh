@@ -159,6 +159,15 @@ experiment() {
   REPORT_RUNS+=(--run "lt$x=$RUNS/lt$x/eval" --run "apa$x=$RUNS/apa$x/eval")
 }
 
+# A FULL datagen into a new directory starts from the LT-count datagen's task files when there
+# are any (DATA=lt's): `vla datagen` grows each to its FULL count and makes only the missing demos
+# (281 of 435), after checking that every stored demo is its slot's under this --seed.
+full_root=data/libero_core_full_dart lt_root=data/libero_core_lt_dart
+if [ "$DATA" = full ] && [ "$DRY_RUN" != 1 ] && [ ! -e "$full_root" ] && compgen -G "$lt_root/*_demo.hdf5" > /dev/null; then
+  rm -rf "$full_root.tmp" && mkdir -p "$full_root.tmp" && cp "$lt_root"/*_demo.hdf5 "$full_root.tmp/"
+  mv "$full_root.tmp" "$full_root"
+  echo "datagen:full starts from the task files of $lt_root (copied into $full_root)"
+fi
 step "datagen:$DATA"   "$VLA" datagen --tasks core "${DATAGEN[@]}" --workers 2 --fast-render --seed 11 --dart 0.25
 REPORT_RUNS=()
 if [ "$DATA" = lt ] && [ -f "$FULL_REF" ]; then REPORT_RUNS+=(--run "full=$FULL_REF"); fi

@@ -4,8 +4,9 @@
 # script and logs a `failed` line, that a rerun skips the finished steps and continues at the
 # failed one, that every attempt has a timings line, that DRY_RUN=1 runs nothing, that
 # train gets --resume once its run has a `last` pointer, and that TRAIN_SEEDS adds the runs of
-# more training seeds, and that DATA=lt runs LT and APA on the LT-only data into their own
-# runs, without FULL.
+# more training seeds, that DATA=lt runs LT and APA on the LT-only data into their own
+# runs, without FULL (against the shipped FULL evaluation when there is one), and that a FULL
+# datagen starts from the LT datagen's files.
 set -euo pipefail
 src=$(cd "$(dirname "$0")/../.." && pwd)
 tmp=$(mktemp -d)
@@ -109,5 +110,14 @@ tail -n1 "$tmp/calls" | grep -q -- '^report --run full=models/core-full/eval.jso
 : > "$tmp/calls"
 STATE=$tmp/state-lt3 DATA=lt FULL_REF=elsewhere/none.json "$here/headline.sh" > "$tmp/out11" 2>&1 || fail "DATA=lt with a missing FULL_REF failed"
 grep -q 'core-full\|compare_lt_vs_full' "$tmp/calls" && fail "a missing FULL_REF was used"
+# 8. A FULL datagen into a new directory starts from the LT datagen's task files; an existing
+#    FULL directory is left as it is.
+mkdir -p "$tmp/repo/data/libero_core_lt_dart" && echo a > "$tmp/repo/data/libero_core_lt_dart/a_demo.hdf5"
+STATE=$tmp/state-full2 "$here/headline.sh" > "$tmp/out12" 2>&1 || { cat "$tmp/out12"; fail "DATA=full with LT data failed"; }
+[ "$(cat "$tmp/repo/data/libero_core_full_dart/a_demo.hdf5" 2>/dev/null)" = a ] || fail "the LT task files were not copied"
+[ -f "$tmp/repo/data/libero_core_lt_dart/a_demo.hdf5" ] || fail "the LT task files were moved"
+echo b > "$tmp/repo/data/libero_core_lt_dart/b_demo.hdf5"
+STATE=$tmp/state-full3 "$here/headline.sh" > "$tmp/out13" 2>&1 || fail "the second DATA=full run failed"
+[ -e "$tmp/repo/data/libero_core_full_dart/b_demo.hdf5" ] && fail "an existing FULL directory was changed"
 DATA=nope "$here/headline.sh" > /dev/null 2>&1 && fail "an unknown DATA must be refused"
 echo "headline.sh step logic: ok"
