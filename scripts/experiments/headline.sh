@@ -38,11 +38,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 DATA=${DATA:-full}
+full_root=data/libero_core_full_dart lt_root=data/libero_core_lt_dart
 case $DATA in
-  full) STATE=${STATE:-runs/headline}; RUNS=runs; DATAGEN=(--counts full --out data/libero_core_full_dart)
+  full) STATE=${STATE:-runs/headline}; RUNS=runs; DATAGEN=(--counts full --out "$full_root")
         DATA_SET=(); AUG_SET=(); REPORT_OUT=(--out docs/results --fill docs/results.md) ;;
-  lt)   STATE=${STATE:-runs/headline-ltdata}; RUNS=runs/ltdata; root=data/libero_core_lt_dart
-        DATAGEN=(--counts lt --out "$root"); DATA_SET=(--set "data.root=$root")
+  lt)   STATE=${STATE:-runs/headline-ltdata}; RUNS=runs/ltdata
+        DATAGEN=(--counts lt --out "$lt_root"); DATA_SET=(--set "data.root=$lt_root")
         AUG_SET=(--set data.augmented=data/apa_core_ltdata_dart)
         REPORT_OUT=(--out docs/results/ltdata); FULL_REF=${FULL_REF:-models/core-full/eval.json} ;;
   *) echo "DATA=$DATA: expected full or lt" >&2; exit 2 ;;
@@ -162,7 +163,6 @@ experiment() {
 # A FULL datagen into a new directory starts from the LT-count datagen's task files when there
 # are any (DATA=lt's): `vla datagen` grows each to its FULL count and makes only the missing demos
 # (281 of 435), after checking that every stored demo is its slot's under this --seed.
-full_root=data/libero_core_full_dart lt_root=data/libero_core_lt_dart
 if [ "$DATA" = full ] && [ "$DRY_RUN" != 1 ] && [ ! -e "$full_root" ] && compgen -G "$lt_root/*_demo.hdf5" > /dev/null; then
   rm -rf "$full_root.tmp" && mkdir -p "$full_root.tmp" && cp "$lt_root"/*_demo.hdf5 "$full_root.tmp/"
   mv "$full_root.tmp" "$full_root"

@@ -1,7 +1,8 @@
 //! `vla datagen` end to end in the real simulator: a small set of two Core tasks, killed midway and
 //! resumed; the files validate and hold the wrist camera; a stored demo replayed from its stored
-//! init state succeeds again; a finished task grows by more demos (only under its own --seed); `--dart` records clean labels from perturbed states; a task whose
-//! expert keeps failing is given up without losing the others.
+//! init state succeeds again; a finished task grows by more demos (only under its own --seed);
+//! `--dart` records clean labels from perturbed states; a task whose expert keeps failing is given
+//! up without losing the others.
 use data::format::DatasetReader;
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 use std::path::Path;

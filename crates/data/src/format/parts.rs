@@ -78,7 +78,7 @@ impl PartDir {
     /// as `source_seed` kept). How a merged task file is unpacked to grow it by more demos.
     pub fn write_copy(&self, index: usize, src: &DatasetReader, i: usize) -> Result<PathBuf> {
         let mut w = DatasetWriter::create(self.part_path(index), src.header())?;
-        w.add_demo_copy(src.demo_group(i)?, src.demo_len(i)?, src.image_size(i)?, src.wrist_size(i)?)?;
+        w.add_demo_from(src, i)?;
         w.finish()
     }
 
@@ -164,11 +164,7 @@ pub fn merge_parts(dir: impl AsRef<Path>, header: &DatasetHeader, out_path: impl
                 format!("language_instruction {got:?} differs from the merge header's {want:?}"),
             ));
         }
-        if r.header().image_convention == w.convention() {
-            w.add_demo_copy(r.demo_group(0)?, r.demo_len(0)?, r.image_size(0)?, r.wrist_size(0)?)?;
-        } else {
-            w.add_demo(&r.read_demo(0)?)?;
-        }
+        w.add_demo_from(&r, 0)?;
     }
     let (demos, frames) = (w.num_demos(), w.total_frames());
     let path = w.finish()?;

@@ -17,6 +17,7 @@ use super::attrs;
 use super::error::{FormatError, Result};
 use super::h5io::{self, GZIP_LEVEL};
 use super::layout::{names, DatasetHeader, Demo, Image, ImageConvention};
+use super::reader::DatasetReader;
 
 /// `<path>.tmp` (the suffix is appended to the whole file name).
 pub fn tmp_path(path: &Path) -> PathBuf {
@@ -132,9 +133,20 @@ impl DatasetWriter {
         Ok(self.commit(demo.len(), image, wrist))
     }
 
+    /// Appends demo `i` of `src`: an HDF5 object copy of its group (no recompression, every
+    /// attribute kept) when `src` stores frames in this writer's convention, otherwise read
+    /// upright and rewritten in it.
+    pub(crate) fn add_demo_from(&mut self, src: &DatasetReader, i: usize) -> Result<usize> {
+        if src.header().image_convention == self.convention {
+            self.add_demo_copy(src.demo_group(i)?, src.demo_len(i)?, src.image_size(i)?, src.wrist_size(i)?)
+        } else {
+            self.add_demo(&src.read_demo(i)?)
+        }
+    }
+
     /// Appends a demo group copied verbatim (HDF5 object copy: no decompression) from another
     /// file whose frames are in this writer's convention. The caller has checked the group.
-    pub(crate) fn add_demo_copy(
+    fn add_demo_copy(
         &mut self,
         src: &Group,
         len: usize,

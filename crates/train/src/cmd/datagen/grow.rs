@@ -14,10 +14,9 @@
 //! still has the old file.
 use super::jobs::check_settings;
 use super::{attempt_seed, part_dir, Args};
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use data::format::{AttrValue, DatasetReader, PartDir};
 use data::tasks::Task;
-use std::path::Path;
 
 /// Attempts searched for a stored demo's seed: datagen's `--max-attempts` default is 6, and a run
 /// with a larger one may have used more.
@@ -28,11 +27,10 @@ pub(super) fn attempt_of(run_seed: u64, task: &Task, slot: usize, seed: u64, max
     (0..max_attempts.max(MAX_ATTEMPTS_SEARCHED)).find(|&j| attempt_seed(run_seed, task, slot, j) == seed)
 }
 
-/// Checks that `file`'s `k` demos are slots 0..k of this run (see the module docs), then
-/// unpacks them into the task's part directory (parts already there are kept).
-pub(super) fn unpack_for_growth(a: &Args, task: &Task, file: &Path, want: usize) -> Result<()> {
-    let r = DatasetReader::open(file).with_context(|| format!("reading {} to grow it", file.display()))?;
-    let k = r.num_demos();
+/// Checks that the `k` demos of the task file `r` are slots 0..k of this run (see the module
+/// docs), then unpacks them into the task's part directory (parts already there are kept).
+pub(super) fn unpack_for_growth(a: &Args, task: &Task, r: &DatasetReader, want: usize) -> Result<()> {
+    let (file, k) = (r.path(), r.num_demos());
     for i in 0..k {
         let seed = match r.demo_extra(i)?.get("source_seed") {
             Some(AttrValue::Int(s)) => *s as u64,
@@ -51,11 +49,11 @@ pub(super) fn unpack_for_growth(a: &Args, task: &Task, file: &Path, want: usize)
             );
         }
     }
-    check_settings(&r, file, !a.no_wrist, a.dart)?;
+    check_settings(r, file, !a.no_wrist, a.dart)?;
     let parts = PartDir::create(part_dir(&a.out, task))?;
     for i in 0..k {
         if !parts.is_finished(i) {
-            parts.write_copy(i, &r, i)?;
+            parts.write_copy(i, r, i)?;
         }
     }
     tracing::info!("{}: {k} demos unpacked into {}, growing to {want}", file.display(), parts.dir().display());

@@ -55,7 +55,8 @@ pub(super) fn plan(a: &Args, tasks: &[&'static Task], counts: &[usize]) -> Resul
         tallies.push(TaskTally { task: task.id(), ..Default::default() });
         let file = task_file(&a.out, task);
         if file.exists() {
-            let k = DatasetReader::open(&file).with_context(|| format!("reading {}", file.display()))?.num_demos();
+            let r = DatasetReader::open(&file).with_context(|| format!("reading {}", file.display()))?;
+            let k = r.num_demos();
             if k >= n {
                 if k > n {
                     tracing::warn!("{}: holds {k} demos, more than the {n} asked for; kept as it is", file.display());
@@ -63,7 +64,7 @@ pub(super) fn plan(a: &Args, tasks: &[&'static Task], counts: &[usize]) -> Resul
                 done_already += n;
                 continue;
             }
-            super::grow::unpack_for_growth(a, task, &file, n)?;
+            super::grow::unpack_for_growth(a, task, &r, n)?;
         }
         let parts = PartDir::create(part_dir(&a.out, task))?;
         parts.remove_stale_tmp()?;
