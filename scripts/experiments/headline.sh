@@ -33,6 +33,10 @@
 # FULL_REF (default models/core-full/eval.json, trained on an older FULL datagen of the same
 # recipe): when it exists, compare:lt compares LT against it and the report shows it as `full`.
 # The report goes to docs/results/ltdata (docs/results.md is left to the FULL/LT/APA report).
+# DATA=lt FULL_RUN=1: after LT and APA, FULL on the same draw: the FULL datagen grows the LT task
+# files into data/libero_core_full_dart (281 more demos), configs/full.toml trains on it into
+# runs/ltdata/full, which is selected and evaluated and is then FULL_REF (so the three runs share
+# one datagen: the LT demos are each task's first slots of the FULL ones).
 # Takes days on a 2-core machine; never run two copies at once (or while a `vla datagen` on the
 # same --out is running: the script's datagen step would write into the same directory).
 set -euo pipefail
@@ -45,7 +49,8 @@ case $DATA in
   lt)   STATE=${STATE:-runs/headline-ltdata}; RUNS=runs/ltdata
         DATAGEN=(--counts lt --out "$lt_root"); DATA_SET=(--set "data.root=$lt_root")
         AUG_SET=(--set data.augmented=data/apa_core_ltdata_dart)
-        REPORT_OUT=(--out docs/results/ltdata); FULL_REF=${FULL_REF:-models/core-full/eval.json} ;;
+        REPORT_OUT=(--out docs/results/ltdata); FULL_REF=${FULL_REF:-models/core-full/eval.json}
+        if [ "${FULL_RUN:-0}" = 1 ]; then FULL_REF=$RUNS/full/eval; fi ;;
   *) echo "DATA=$DATA: expected full or lt" >&2; exit 2 ;;
 esac
 VLA=${VLA:-target/release/vla}
@@ -100,7 +105,10 @@ train_args() {
   shift 2 || shift $#
   base=$(train_out "$cfg")
   [ -n "$base" ] || { echo "$cfg: no train.out" >&2; return 1; }
-  TRAIN_ARGS=(train --config "$cfg" ${DATA_SET[@]+"${DATA_SET[@]}"} "$@")
+  TRAIN_ARGS=(train --config "$cfg")
+  # DATA=lt's data root is the LT one, except for FULL (FULL_RUN=1), whose config names its own.
+  if [ "$cfg" != configs/full.toml ]; then TRAIN_ARGS+=(${DATA_SET[@]+"${DATA_SET[@]}"}); fi
+  TRAIN_ARGS+=("$@")
   out=$base
   if [ "$RUNS" != runs ]; then out=$RUNS/${out#runs/}; fi
   if [ -n "$seed" ]; then
@@ -154,6 +162,15 @@ experiment() {
     select_eval "full$x"
     step "compare:lt$x"  "$VLA" compare --exposed "runs/lt$x/eval" --reference "runs/full$x/eval" --out "$STATE/compare_lt_vs_full$x"
     REPORT_RUNS+=(--run "full$x=runs/full$x/eval")
+  elif [ "${FULL_RUN:-0}" = 1 ]; then
+    if [ -z "$seed" ]; then
+      grow_full_from_lt
+      step datagen:full  "$VLA" datagen --tasks core --counts full --out "$full_root" --workers 2 --fast-render --seed 11 --dart 0.25
+    fi
+    step "train:full$x"  train_run configs/full.toml "$seed"
+    select_eval "full$x"
+    step "compare:lt$x"  "$VLA" compare --exposed "$RUNS/lt$x/eval" --reference "$RUNS/full$x/eval" --out "$STATE/compare_lt_vs_full$x"
+    REPORT_RUNS+=(--run "full$x=$RUNS/full$x/eval")
   elif [ -f "${FULL_REF:-}" ]; then
     step "compare:lt$x"  "$VLA" compare --exposed "$RUNS/lt$x/eval" --reference "$FULL_REF" --out "$STATE/compare_lt_vs_full$x"
   fi
@@ -163,14 +180,17 @@ experiment() {
 # A FULL datagen into a new directory starts from the LT-count datagen's task files when there
 # are any (DATA=lt's): `vla datagen` grows each to its FULL count and makes only the missing demos
 # (281 of 435), after checking that every stored demo is its slot's under this --seed.
-if [ "$DATA" = full ] && [ "$DRY_RUN" != 1 ] && [ ! -e "$full_root" ] && compgen -G "$lt_root/*_demo.hdf5" > /dev/null; then
-  rm -rf "$full_root.tmp" && mkdir -p "$full_root.tmp" && cp "$lt_root"/*_demo.hdf5 "$full_root.tmp/"
-  mv "$full_root.tmp" "$full_root"
-  echo "datagen:full starts from the task files of $lt_root (copied into $full_root)"
-fi
+grow_full_from_lt() {
+  if [ "$DRY_RUN" != 1 ] && [ ! -e "$full_root" ] && compgen -G "$lt_root/*_demo.hdf5" > /dev/null; then
+    rm -rf "$full_root.tmp" && mkdir -p "$full_root.tmp" && cp "$lt_root"/*_demo.hdf5 "$full_root.tmp/"
+    mv "$full_root.tmp" "$full_root"
+    echo "datagen:full starts from the task files of $lt_root (copied into $full_root)"
+  fi
+}
+if [ "$DATA" = full ]; then grow_full_from_lt; fi
 step "datagen:$DATA"   "$VLA" datagen --tasks core "${DATAGEN[@]}" --workers 2 --fast-render --seed 11 --dart 0.25
 REPORT_RUNS=()
-if [ "$DATA" = lt ] && [ -f "$FULL_REF" ]; then REPORT_RUNS+=(--run "full=$FULL_REF"); fi
+if [ "$DATA" = lt ] && [ "${FULL_RUN:-0}" != 1 ] && [ -f "$FULL_REF" ]; then REPORT_RUNS+=(--run "full=$FULL_REF"); fi
 experiment
 # More training seeds (TRAIN_SEEDS, e.g. "1 2"), after seed 0's: reported as runs of their own
 # (full_s1, lt_s1, apa_s1, ...) beside seed 0's.

@@ -6,7 +6,8 @@
 # train gets --resume once its run has a `last` pointer, and that TRAIN_SEEDS adds the runs of
 # more training seeds, that DATA=lt runs LT and APA on the LT-only data into their own
 # runs, without FULL (against the shipped FULL evaluation when there is one), and that a FULL
-# datagen starts from the LT datagen's files.
+# datagen starts from the LT datagen's files, and that DATA=lt FULL_RUN=1 adds FULL on the same
+# draw after them.
 set -euo pipefail
 src=$(cd "$(dirname "$0")/../.." && pwd)
 tmp=$(mktemp -d)
@@ -119,5 +120,20 @@ STATE=$tmp/state-full2 "$here/headline.sh" > "$tmp/out12" 2>&1 || { cat "$tmp/ou
 echo b > "$tmp/repo/data/libero_core_lt_dart/b_demo.hdf5"
 STATE=$tmp/state-full3 "$here/headline.sh" > "$tmp/out13" 2>&1 || fail "the second DATA=full run failed"
 [ -e "$tmp/repo/data/libero_core_full_dart/b_demo.hdf5" ] && fail "an existing FULL directory was changed"
+# 9. DATA=lt FULL_RUN=1: after LT and APA, the FULL datagen grows the LT files (already copied
+#    above, so the directory is left as it is), FULL trains on its own root into runs/ltdata/full,
+#    and LT is compared against that run, which the report shows as `full`.
+: > "$tmp/calls"
+STATE=$tmp/state-lt4 DATA=lt FULL_RUN=1 "$here/headline.sh" > "$tmp/out14" 2>&1 || { cat "$tmp/out14"; fail "DATA=lt FULL_RUN=1 failed"; }
+grep -n . "$tmp/calls" | grep -q '^[0-9]*:datagen --tasks core --counts full --out data/libero_core_full_dart ' || fail "FULL_RUN: no FULL datagen"
+[ "$(grep -n 'counts full' "$tmp/calls" | cut -d: -f1)" -gt "$(grep -n 'compare --exposed runs/ltdata/apa/eval' "$tmp/calls" | cut -d: -f1)" ] \
+  || fail "FULL_RUN: the FULL datagen ran before APA was compared"
+grep -q '^train --config configs/full.toml --set train.out=runs/ltdata/full$' "$tmp/calls" || fail "FULL_RUN: train:full: $(grep full.toml "$tmp/calls")"
+grep -q '^eval --checkpoint runs/ltdata/full/best --out runs/ltdata/full/eval ' "$tmp/calls" || fail "FULL_RUN: eval:full"
+grep -q '^compare --exposed runs/ltdata/lt/eval --reference runs/ltdata/full/eval --out ' "$tmp/calls" || fail "FULL_RUN: compare:lt"
+grep -q 'core-full' "$tmp/calls" && fail "FULL_RUN used the shipped FULL reference"
+tail -n1 "$tmp/calls" | grep -q -- '^report --run full=runs/ltdata/full/eval --run lt=runs/ltdata/lt/eval --run apa=runs/ltdata/apa/eval ' \
+  || fail "FULL_RUN report: $(tail -n1 "$tmp/calls")"
+[ "$(wc -l < "$tmp/state-lt4/timings.jsonl")" -eq 14 ] || fail "FULL_RUN: expected 14 steps, got $(wc -l < "$tmp/state-lt4/timings.jsonl")"
 DATA=nope "$here/headline.sh" > /dev/null 2>&1 && fail "an unknown DATA must be refused"
 echo "headline.sh step logic: ok"

@@ -149,6 +149,15 @@ fn table3_counts_give_back_the_papers_relative_risks_and_verdicts() {
     for f in ["table3.md", "fig1_degradation.png", "fig2_demos.png", "fig4_apa.png", "verdicts.md", "README.md"] {
         assert!(wrote.contains(&out.join(f)), "{f} not in {wrote:?}");
     }
+    // Its own index is rewritten; a README.md someone else wrote stops it before any file changes.
+    write(&out, &s).unwrap();
+    let mine = d.path().join("mine");
+    std::fs::create_dir_all(&mine).unwrap();
+    std::fs::write(mine.join("README.md"), "# Records\nby hand\n").unwrap();
+    let err = write(&mine, &s).unwrap_err().to_string();
+    assert!(err.contains("mine/README.md") && err.contains("not written by `vla report`"), "{err}");
+    assert_eq!(std::fs::read_to_string(mine.join("README.md")).unwrap(), "# Records\nby hand\n");
+    assert_eq!(std::fs::read_dir(&mine).unwrap().count(), 1, "nothing else written");
 }
 
 #[test]
