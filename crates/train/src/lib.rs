@@ -8,6 +8,7 @@ pub mod config;
 pub mod eval;
 pub mod layouts;
 pub mod logging;
+pub mod progress;
 pub mod report;
 pub mod rundir;
 pub mod schedule;

@@ -200,6 +200,7 @@ pub fn run_jobs(
         })
         .collect();
     let t0 = Instant::now();
+    let mut progress = crate::progress::Progress::new("eval", "episodes", 0, jobs.len(), 25);
     let ran = pool.run(
         jobs,
         |seat: &mut Seat<'_>, job: Job| -> Result<EpisodeRecord> { Ok(episode(&sh, seat, &job)) },
@@ -218,6 +219,7 @@ pub fn run_jobs(
                 report.successes, report.new_episodes, report.errors
             ));
             bar.inc(1);
+            progress.inc();
             Ok(())
         },
     );

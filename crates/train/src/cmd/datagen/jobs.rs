@@ -98,6 +98,7 @@ pub(super) fn make_demos(
     let tally = Mutex::new(p.tallies);
     let given_up: Mutex<HashSet<&str>> = Mutex::new(HashSet::new());
     let mut new_demos = 0usize;
+    let mut progress = crate::progress::Progress::new("datagen", "demos", p.done_already, total, 10);
     let ran = pool.run(
         jobs,
         |seat: &mut Seat<'_, Processes, Vec<Layout>>, job: Job| demo(seat, &job, tasks, &tally, &given_up, a),
@@ -106,6 +107,7 @@ pub(super) fn make_demos(
                 new_demos += 1;
                 bar.inc(1);
                 bar.set_message(task.name.chars().take(40).collect::<String>());
+                progress.inc();
             }
             Ok(())
         },
