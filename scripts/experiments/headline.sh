@@ -37,6 +37,12 @@
 # files into data/libero_core_full_dart (281 more demos), configs/full.toml trains on it into
 # runs/ltdata/full, which is selected and evaluated and is then FULL_REF (so the three runs share
 # one datagen: the LT demos are each task's first slots of the FULL ones).
+# FROM_RECORDS=DIR (e.g. docs/results/ltdata): on a machine whose runs/ are gone, the LT and APA
+# evaluations kept in DIR/<run>/eval.json stand for those runs: each is copied into
+# $RUNS/<run>/eval (never over an evaluation already there), its train/select/eval steps (and
+# augment:apa) are marked done, and their lines of DIR/timings.jsonl start a new timings log.
+# With both restored the LT datagen is not needed either. The comparisons and the report run
+# from the restored evaluations. Used with DATA=lt FULL_RUN=1 to add FULL to committed LT/APA.
 # Takes days on a 2-core machine; never run two copies at once (or while a `vla datagen` on the
 # same --out is running: the script's datagen step would write into the same directory).
 set -euo pipefail
@@ -180,6 +186,37 @@ experiment() {
 # A FULL datagen into a new directory starts from the LT-count datagen's task files when there
 # are any (DATA=lt's): `vla datagen` grows each to its FULL count and makes only the missing demos
 # (281 of 435), after checking that every stored demo is its slot's under this --seed.
+# restore_from_records: FROM_RECORDS (above).
+restore_from_records() {
+  [ -n "${FROM_RECORDS:-}" ] || return 0
+  [ -d "$FROM_RECORDS" ] || { echo "FROM_RECORDS=$FROM_RECORDS: no such directory" >&2; exit 2; }
+  local r st steps restored=0 fresh_log=0
+  [ -e "$LOG" ] || fresh_log=1
+  for r in lt apa; do
+    [ -f "$FROM_RECORDS/$r/eval.json" ] || continue
+    if [ -e "$RUNS/$r/eval" ]; then echo "keep  $RUNS/$r/eval (not restored from $FROM_RECORDS)"; continue; fi
+    steps="train:$r select:$r eval:$r"
+    if [ "$r" = apa ]; then steps="augment:apa $steps"; fi
+    echo "restore $r from $FROM_RECORDS/$r/eval.json: $steps"
+    restored=$((restored + 1))
+    [ "$DRY_RUN" = 1 ] && continue
+    mkdir -p "$RUNS/$r/eval.tmp" && cp "$FROM_RECORDS/$r/eval.json" "$RUNS/$r/eval.tmp/" && mv "$RUNS/$r/eval.tmp" "$RUNS/$r/eval"
+    for st in $steps; do
+      echo "restored from $FROM_RECORDS" > "$(marker "$st")"
+      if [ $fresh_log = 1 ] && [ -f "$FROM_RECORDS/timings.jsonl" ]; then
+        grep -F "\"step\":\"$st\"," "$FROM_RECORDS/timings.jsonl" >> "$LOG" || true
+      fi
+    done
+  done
+  if [ "$restored" = 2 ] && [ "$DATA" = lt ] && [ "$DRY_RUN" != 1 ]; then
+    echo "restored from $FROM_RECORDS (LT and APA need no LT data)" > "$(marker datagen:lt)"
+    if [ $fresh_log = 1 ] && [ -f "$FROM_RECORDS/timings.jsonl" ]; then
+      grep -F '"step":"datagen:lt",' "$FROM_RECORDS/timings.jsonl" >> "$LOG" || true
+    fi
+  fi
+}
+restore_from_records
+
 grow_full_from_lt() {
   if [ "$DRY_RUN" != 1 ] && [ ! -e "$full_root" ] && compgen -G "$lt_root/*_demo.hdf5" > /dev/null; then
     rm -rf "$full_root.tmp" && mkdir -p "$full_root.tmp" && cp "$lt_root"/*_demo.hdf5 "$full_root.tmp/"

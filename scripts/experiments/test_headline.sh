@@ -7,7 +7,7 @@
 # more training seeds, that DATA=lt runs LT and APA on the LT-only data into their own
 # runs, without FULL (against the shipped FULL evaluation when there is one), and that a FULL
 # datagen starts from the LT datagen's files, and that DATA=lt FULL_RUN=1 adds FULL on the same
-# draw after them.
+# draw after them, and that FROM_RECORDS restores committed LT/APA evaluations in place of their runs.
 set -euo pipefail
 src=$(cd "$(dirname "$0")/../.." && pwd)
 tmp=$(mktemp -d)
@@ -135,5 +135,26 @@ grep -q 'core-full' "$tmp/calls" && fail "FULL_RUN used the shipped FULL referen
 tail -n1 "$tmp/calls" | grep -q -- '^report --run full=runs/ltdata/full/eval --run lt=runs/ltdata/lt/eval --run apa=runs/ltdata/apa/eval ' \
   || fail "FULL_RUN report: $(tail -n1 "$tmp/calls")"
 [ "$(wc -l < "$tmp/state-lt4/timings.jsonl")" -eq 14 ] || fail "FULL_RUN: expected 14 steps, got $(wc -l < "$tmp/state-lt4/timings.jsonl")"
+# 10. FROM_RECORDS: on a bare machine, committed LT and APA evaluations stand for their runs: no
+#    LT datagen, training, selection or evaluation of them; the comparisons and the report read
+#    the restored files; the timings log starts with the records' lines of the restored steps.
+rec=$tmp/repo/records && mkdir -p "$rec/lt" "$rec/apa" && echo '{"lt":1}' > "$rec/lt/eval.json" && echo '{"apa":1}' > "$rec/apa/eval.json"
+for st in datagen:lt train:lt select:lt eval:lt compare:lt augment:apa train:apa; do
+  printf '{"step":"%s","status":"done","wall_s":60,"started":"a","finished":"b"}\n' "$st" >> "$rec/timings.jsonl"
+done
+rm -rf "$tmp/repo/runs/ltdata"
+: > "$tmp/calls"
+STATE=$tmp/state-lt5 DATA=lt FULL_RUN=1 FROM_RECORDS=records "$here/headline.sh" > "$tmp/out15" 2>&1 || { cat "$tmp/out15"; fail "FROM_RECORDS failed"; }
+grep -q 'counts lt\|config configs/lt.toml\|config configs/apa.toml\|runs/ltdata/lt/best\|runs/ltdata/apa/best\|select --run runs/ltdata/lt\|select --run runs/ltdata/apa' "$tmp/calls" \
+  && fail "FROM_RECORDS reran a restored step: $(cat "$tmp/calls")"
+[ "$(cat "$tmp/repo/runs/ltdata/apa/eval/eval.json")" = '{"apa":1}' ] || fail "APA's evaluation was not restored"
+head -n1 "$tmp/calls" | grep -q '^compare --exposed runs/ltdata/apa/eval --reference runs/ltdata/lt/eval ' || fail "FROM_RECORDS: first call $(head -n1 "$tmp/calls")"
+grep -q '^train --config configs/full.toml --set train.out=runs/ltdata/full$' "$tmp/calls" || fail "FROM_RECORDS: no FULL run"
+grep -q '"step":"compare:lt","status":"done","wall_s":60' "$tmp/state-lt5/timings.jsonl" && fail "a step that reruns kept its recorded line"
+[ "$(grep -c '"wall_s":60' "$tmp/state-lt5/timings.jsonl")" -eq 6 ] || fail "expected the 6 restored steps' lines: $(cat "$tmp/state-lt5/timings.jsonl")"
+echo '{"mine":1}' > "$tmp/repo/runs/ltdata/lt/eval/eval.json"
+STATE=$tmp/state-lt6 DATA=lt FROM_RECORDS=records "$here/headline.sh" > "$tmp/out16" 2>&1 || fail "FROM_RECORDS second run failed"
+[ "$(cat "$tmp/repo/runs/ltdata/lt/eval/eval.json")" = '{"mine":1}' ] || fail "FROM_RECORDS overwrote an evaluation"
+STATE=$tmp/state-lt7 DATA=lt FROM_RECORDS=nowhere "$here/headline.sh" > /dev/null 2>&1 && fail "a missing FROM_RECORDS must be refused"
 DATA=nope "$here/headline.sh" > /dev/null 2>&1 && fail "an unknown DATA must be refused"
 echo "headline.sh step logic: ok"
