@@ -74,7 +74,13 @@ fi
 
 marker() { echo "$STATE/done/${1//:/_}"; }
 
-# step NAME CMD...: run CMD unless NAME is done; log its wall time either way it ends.
+# log_attempt NAME STATUS T0 STARTED: one line of the timings log.
+log_attempt() {
+  printf '{"step":"%s","status":"%s","wall_s":%d,"started":"%s","finished":"%s"}\n' \
+    "$1" "$2" $(( $(date +%s) - $3 )) "$4" "$(date -u +%FT%TZ)" >> "$LOG"
+}
+
+# step NAME CMD...: run CMD unless NAME is done; log its wall time however it ends.
 step() {
   local name=$1; shift
   local m; m=$(marker "$name")
@@ -89,9 +95,11 @@ step() {
   echo "== $name: $(describe "$@")"
   local t0 started status=done
   t0=$(date +%s); started=$(date -u +%FT%TZ)
+  # A stop (SIGTERM, SIGINT, SIGHUP) still logs the attempt's time, as `interrupted`.
+  trap 'log_attempt "$name" interrupted "$t0" "$started"; exit 143' TERM INT HUP
   "$@" || status=failed
-  printf '{"step":"%s","status":"%s","wall_s":%d,"started":"%s","finished":"%s"}\n' \
-    "$name" "$status" $(( $(date +%s) - t0 )) "$started" "$(date -u +%FT%TZ)" >> "$LOG"
+  trap - TERM INT HUP
+  log_attempt "$name" "$status" "$t0" "$started"
   if [ "$status" != done ]; then
     echo "step $name failed; fix the cause and rerun $0 (finished steps are skipped)" >&2
     exit 1

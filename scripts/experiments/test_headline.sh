@@ -7,7 +7,8 @@
 # more training seeds, that DATA=lt runs LT and APA on the LT-only data into their own
 # runs, without FULL (against the shipped FULL evaluation when there is one), and that a FULL
 # datagen starts from the LT datagen's files, and that DATA=lt FULL_RUN=1 adds FULL on the same
-# draw after them, and that FROM_RECORDS restores committed LT/APA evaluations in place of their runs.
+# draw after them, and that FROM_RECORDS restores committed LT/APA evaluations in place of their runs,
+# and that a stop (SIGTERM) during a step still logs that attempt's time.
 set -euo pipefail
 src=$(cd "$(dirname "$0")/../.." && pwd)
 tmp=$(mktemp -d)
@@ -23,6 +24,8 @@ cat > "$tmp/vla" <<'EOF'
 #!/usr/bin/env bash
 echo "$*" >> "$FAKE_CALLS"
 if [ -n "${FAKE_FAIL:-}" ] && [[ "$*" == *"$FAKE_FAIL"* ]]; then exit 3; fi
+# A stop while this step runs: the script (our parent) gets SIGTERM.
+if [ -n "${FAKE_STOP:-}" ] && [[ "$*" == *"$FAKE_STOP"* ]]; then kill -TERM "$PPID"; exit 143; fi
 exit 0
 EOF
 chmod +x "$tmp/vla"
@@ -156,5 +159,12 @@ echo '{"mine":1}' > "$tmp/repo/runs/ltdata/lt/eval/eval.json"
 STATE=$tmp/state-lt6 DATA=lt FROM_RECORDS=records "$here/headline.sh" > "$tmp/out16" 2>&1 || fail "FROM_RECORDS second run failed"
 [ "$(cat "$tmp/repo/runs/ltdata/lt/eval/eval.json")" = '{"mine":1}' ] || fail "FROM_RECORDS overwrote an evaluation"
 STATE=$tmp/state-lt7 DATA=lt FROM_RECORDS=nowhere "$here/headline.sh" > /dev/null 2>&1 && fail "a missing FROM_RECORDS must be refused"
+# 11. A stop (SIGTERM) during a step logs the attempt as `interrupted`, leaves no marker and
+#     stops the script.
+: > "$tmp/calls"
+if STATE=$tmp/state-stop FAKE_STOP="select --run runs/lt " "$here/headline.sh" > "$tmp/out17" 2>&1; then fail "a stopped run must not succeed"; fi
+grep -q '"step":"select:lt","status":"interrupted"' "$tmp/state-stop/timings.jsonl" || fail "no interrupted line: $(cat "$tmp/state-stop/timings.jsonl")"
+[ -f "$tmp/state-stop/done/select_lt" ] && fail "a stopped step has a marker"
+grep -q '^eval' "$tmp/calls" && fail "a step ran after the stop"
 DATA=nope "$here/headline.sh" > /dev/null 2>&1 && fail "an unknown DATA must be refused"
 echo "headline.sh step logic: ok"
