@@ -35,8 +35,9 @@
 # The report goes to docs/results/ltdata (docs/results.md is left to the FULL/LT/APA report).
 # DATA=lt FULL_RUN=1: after LT and APA, FULL on the same draw: the FULL datagen grows the LT task
 # files into data/libero_core_full_dart (281 more demos), configs/full.toml trains on it into
-# runs/ltdata/full, which is selected and evaluated and is then FULL_REF (so the three runs share
-# one datagen: the LT demos are each task's first slots of the FULL ones).
+# runs/ltdata/full, which is selected and evaluated and stands for FULL in compare:lt and the
+# report (so the three runs share one datagen: the LT demos are each task's first slots of the
+# FULL ones).
 # FROM_RECORDS=DIR (e.g. docs/results/ltdata): on a machine whose runs/ are gone, the LT and APA
 # evaluations kept in DIR/<run>/eval.json stand for those runs: each is copied into
 # $RUNS/<run>/eval (never over an evaluation already there), its train/select/eval steps (and
@@ -50,13 +51,12 @@ cd "$(dirname "$0")/../.."
 DATA=${DATA:-full}
 full_root=data/libero_core_full_dart lt_root=data/libero_core_lt_dart
 case $DATA in
-  full) STATE=${STATE:-runs/headline}; RUNS=runs; DATAGEN=(--counts full --out "$full_root")
+  full) STATE=${STATE:-runs/headline}; RUNS=runs; DATA_ROOT=$full_root
         DATA_SET=(); AUG_SET=(); REPORT_OUT=(--out docs/results --fill docs/results.md) ;;
   lt)   STATE=${STATE:-runs/headline-ltdata}; RUNS=runs/ltdata
-        DATAGEN=(--counts lt --out "$lt_root"); DATA_SET=(--set "data.root=$lt_root")
+        DATA_ROOT=$lt_root; DATA_SET=(--set "data.root=$lt_root")
         AUG_SET=(--set data.augmented=data/apa_core_ltdata_dart)
-        REPORT_OUT=(--out docs/results/ltdata); FULL_REF=${FULL_REF:-models/core-full/eval.json}
-        if [ "${FULL_RUN:-0}" = 1 ]; then FULL_REF=$RUNS/full/eval; fi ;;
+        REPORT_OUT=(--out docs/results/ltdata); FULL_REF=${FULL_REF:-models/core-full/eval.json} ;;
   *) echo "DATA=$DATA: expected full or lt" >&2; exit 2 ;;
 esac
 VLA=${VLA:-target/release/vla}
@@ -177,10 +177,7 @@ experiment() {
     step "compare:lt$x"  "$VLA" compare --exposed "runs/lt$x/eval" --reference "runs/full$x/eval" --out "$STATE/compare_lt_vs_full$x"
     REPORT_RUNS+=(--run "full$x=runs/full$x/eval")
   elif [ "${FULL_RUN:-0}" = 1 ]; then
-    if [ -z "$seed" ]; then
-      grow_full_from_lt
-      step datagen:full  "$VLA" datagen --tasks core --counts full --out "$full_root" --workers 2 --fast-render --seed 11 --dart 0.25
-    fi
+    if [ -z "$seed" ]; then datagen_step full "$full_root"; fi
     step "train:full$x"  train_run configs/full.toml "$seed"
     select_eval "full$x"
     step "compare:lt$x"  "$VLA" compare --exposed "$RUNS/lt$x/eval" --reference "$RUNS/full$x/eval" --out "$STATE/compare_lt_vs_full$x"
@@ -191,9 +188,6 @@ experiment() {
   REPORT_RUNS+=(--run "lt$x=$RUNS/lt$x/eval" --run "apa$x=$RUNS/apa$x/eval")
 }
 
-# A FULL datagen into a new directory starts from the LT-count datagen's task files when there
-# are any (DATA=lt's): `vla datagen` grows each to its FULL count and makes only the missing demos
-# (281 of 435), after checking that every stored demo is its slot's under this --seed.
 # restore_from_records: FROM_RECORDS (above).
 restore_from_records() {
   [ -n "${FROM_RECORDS:-}" ] || return 0
@@ -209,22 +203,23 @@ restore_from_records() {
     restored=$((restored + 1))
     [ "$DRY_RUN" = 1 ] && continue
     mkdir -p "$RUNS/$r/eval.tmp" && cp "$FROM_RECORDS/$r/eval.json" "$RUNS/$r/eval.tmp/" && mv "$RUNS/$r/eval.tmp" "$RUNS/$r/eval"
-    for st in $steps; do
-      echo "restored from $FROM_RECORDS" > "$(marker "$st")"
-      if [ $fresh_log = 1 ] && [ -f "$FROM_RECORDS/timings.jsonl" ]; then
-        grep -F "\"step\":\"$st\"," "$FROM_RECORDS/timings.jsonl" >> "$LOG" || true
-      fi
-    done
+    for st in $steps; do restore_step "$st" "$fresh_log"; done
   done
-  if [ "$restored" = 2 ] && [ "$DATA" = lt ] && [ "$DRY_RUN" != 1 ]; then
-    echo "restored from $FROM_RECORDS (LT and APA need no LT data)" > "$(marker datagen:lt)"
-    if [ $fresh_log = 1 ] && [ -f "$FROM_RECORDS/timings.jsonl" ]; then
-      grep -F '"step":"datagen:lt",' "$FROM_RECORDS/timings.jsonl" >> "$LOG" || true
-    fi
+  if [ "$restored" = 2 ] && [ "$DATA" = lt ] && [ "$DRY_RUN" != 1 ]; then restore_step datagen:lt "$fresh_log"; fi
+}
+
+# restore_step NAME FRESH_LOG: NAME's marker, and (into a log this run started) its recorded lines.
+restore_step() {
+  echo "restored from $FROM_RECORDS" > "$(marker "$1")"
+  if [ "$2" = 1 ] && [ -f "$FROM_RECORDS/timings.jsonl" ]; then
+    grep -F "\"step\":\"$1\"," "$FROM_RECORDS/timings.jsonl" >> "$LOG" || true
   fi
 }
 restore_from_records
 
+# A FULL datagen into a new directory starts from the LT-count datagen's task files when there
+# are any (DATA=lt's): `vla datagen` grows each to its FULL count and makes only the missing demos
+# (281 of 435), after checking that every stored demo is its slot's under this --seed.
 grow_full_from_lt() {
   if [ "$DRY_RUN" != 1 ] && [ ! -e "$full_root" ] && compgen -G "$lt_root/*_demo.hdf5" > /dev/null; then
     rm -rf "$full_root.tmp" && mkdir -p "$full_root.tmp" && cp "$lt_root"/*_demo.hdf5 "$full_root.tmp/"
@@ -232,8 +227,13 @@ grow_full_from_lt() {
     echo "datagen:full starts from the task files of $lt_root (copied into $full_root)"
   fi
 }
-if [ "$DATA" = full ]; then grow_full_from_lt; fi
-step "datagen:$DATA"   "$VLA" datagen --tasks core "${DATAGEN[@]}" --workers 2 --fast-render --seed 11 --dart 0.25
+
+# datagen_step COUNTS OUT: the Core datagen of one count set (a FULL one grows the LT files first).
+datagen_step() {
+  if [ "$1" = full ]; then grow_full_from_lt; fi
+  step "datagen:$1"    "$VLA" datagen --tasks core --counts "$1" --out "$2" --workers 2 --fast-render --seed 11 --dart 0.25
+}
+datagen_step "$DATA" "$DATA_ROOT"
 REPORT_RUNS=()
 if [ "$DATA" = lt ] && [ "${FULL_RUN:-0}" != 1 ] && [ -f "$FULL_REF" ]; then REPORT_RUNS+=(--run "full=$FULL_REF"); fi
 experiment
