@@ -12,8 +12,8 @@
 # cut short by a stop is run again, and its command resumes: datagen, augment, select and eval
 # continue their own output directories, and train gets --resume once the run has a `last`
 # checkpoint. Delete $STATE/done/<step> to run a step again. Every attempt of a step appends
-# one JSON line to $STATE/timings.jsonl ({"step", "status", "wall_s", "started", "finished"}),
-# which `vla report --timings` turns into the compute table of docs/results.md.
+# one JSON line to $STATE/timings.jsonl ({"step", "status", "wall_s", "started", "finished",
+# "machine"}), which `vla report --timings` turns into the compute table of docs/results.md.
 #
 #   scripts/experiments/headline.sh            # run (or continue) everything
 #   DRY_RUN=1 scripts/experiments/headline.sh  # print each step and whether it would run or be skipped
@@ -74,10 +74,24 @@ fi
 
 marker() { echo "$STATE/done/${1//:/_}"; }
 
+# machine_label: the CPU model, CPU count, widest SIMD level gemm can use and clock, e.g.
+# "AMD EPYC, 2 CPUs, avx2, 2.0 GHz". Every timings line carries it: the same step's wall time
+# differs by up to ~2.5x between machines of one kind (docs/measured.md), so a time means
+# something only beside its machine.
+machine_label() {
+  local info=/proc/cpuinfo model simd=no-avx2 mhz
+  model=$(grep -m1 '^model name' "$info" 2>/dev/null | cut -d: -f2- | tr -d '"\\' | sed 's/^ *//; s/ *$//')
+  if grep -qw avx512f "$info" 2>/dev/null; then simd=avx512f; elif grep -qw avx2 "$info" 2>/dev/null; then simd=avx2; fi
+  mhz=$(grep -m1 '^cpu MHz' "$info" 2>/dev/null | cut -d: -f2 | tr -d ' ')
+  printf '%s, %s CPUs, %s' "${model:-unknown CPU}" "$(nproc)" "$simd"
+  if [ -n "$mhz" ]; then awk -v m="$mhz" 'BEGIN { printf ", %.1f GHz", m / 1000 }'; fi
+}
+MACHINE=$(machine_label)
+
 # log_attempt NAME STATUS T0 STARTED: one line of the timings log.
 log_attempt() {
-  printf '{"step":"%s","status":"%s","wall_s":%d,"started":"%s","finished":"%s"}\n' \
-    "$1" "$2" $(( $(date +%s) - $3 )) "$4" "$(date -u +%FT%TZ)" >> "$LOG"
+  printf '{"step":"%s","status":"%s","wall_s":%d,"started":"%s","finished":"%s","machine":"%s"}\n' \
+    "$1" "$2" $(( $(date +%s) - $3 )) "$4" "$(date -u +%FT%TZ)" "$MACHINE" >> "$LOG"
 }
 
 # step NAME CMD...: run CMD unless NAME is done; log its wall time however it ends.

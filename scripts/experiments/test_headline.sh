@@ -8,7 +8,8 @@
 # runs, without FULL (against the shipped FULL evaluation when there is one), and that a FULL
 # datagen starts from the LT datagen's files, and that DATA=lt FULL_RUN=1 adds FULL on the same
 # draw after them, and that FROM_RECORDS restores committed LT/APA evaluations in place of their runs,
-# and that a stop (SIGTERM) during a step still logs that attempt's time.
+# and that a stop (SIGTERM) during a step still logs that attempt's time, and that every
+# timings line names its machine.
 set -euo pipefail
 src=$(cd "$(dirname "$0")/../.." && pwd)
 tmp=$(mktemp -d)
@@ -59,6 +60,12 @@ grep -q '^datagen\|^train' "$tmp/calls" && fail "the rerun repeated finished ste
 tail -n1 "$tmp/calls" | grep -q '^report --run full=runs/full/eval --run lt=runs/lt/eval --run apa=runs/apa/eval' || fail "no report at the end"
 [ "$(grep -c '"step":"select:full"' "$STATE/timings.jsonl")" -eq 2 ] || fail "select:full should have two attempts logged"
 python3 -c "import json,sys; [json.loads(l) for l in open(sys.argv[1])]" "$STATE/timings.jsonl" || fail "the log is not JSON lines"
+# Every line names the machine it ran on (CPU model, count, SIMD level), the same on every line.
+python3 -c "
+import json, sys
+ms = {json.loads(l).get('machine') for l in open(sys.argv[1])}
+assert len(ms) == 1 and None not in ms and ' CPUs, ' in ms.pop(), ms
+" "$STATE/timings.jsonl" || fail "the log lines do not all name the machine: $(head -n1 "$STATE/timings.jsonl")"
 
 # 4. train gets --resume once the run has a `last` pointer, both in DRY_RUN and for real.
 rm "$STATE/done/train_lt"

@@ -1,9 +1,13 @@
 //! The wall time of each step of `scripts/experiments/headline.sh`, from its machine-readable
 //! log (one JSON object per line and attempt: `{"step": "train:full", "status": "done",
-//! "wall_s": 5400, "started": "...", "finished": "..."}`), as the compute table of the report:
-//! per step the attempts and their summed wall time, and per experiment (the part of the step
-//! name after `:`) the total. A last line cut short by a kill is dropped; any other bad line is
-//! an error naming the file and line.
+//! "wall_s": 5400, "started": "...", "finished": "...", "machine": "AMD EPYC, 2 CPUs, avx2,
+//! 2.0 GHz"}`), as the compute table of the report: per step the attempts, their summed wall time
+//! and the machines they ran on, and per experiment (the part of the step name after `:`) the
+//! total. The machine is there because the same step's wall time differs by up to ~2.5x between
+//! machines of one kind (`train` on libero128: 75-135 samples/s on 2026-12-22's machine, 44-54 on
+//! 2026-12-23's 2.0 GHz AVX2 EPYC; docs/measured.md); lines written before it was logged have
+//! none. A last line cut short by a
+//! kill is dropped; any other bad line is an error naming the file and line.
 use super::{ReportError, Result, Section};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -19,6 +23,22 @@ pub struct StepRecord {
     pub started: Option<String>,
     #[serde(default)]
     pub finished: Option<String>,
+    /// CPU model, CPU count, widest SIMD level and clock, as `headline.sh` reads them.
+    #[serde(default)]
+    pub machine: Option<String>,
+}
+
+/// One step of the log, its attempts folded together.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepSummary {
+    pub step: String,
+    pub attempts: usize,
+    /// Summed over the attempts.
+    pub wall_s: f64,
+    /// The last attempt's.
+    pub status: String,
+    /// Distinct machines of the attempts that logged one, first-seen order.
+    pub machines: Vec<String>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -63,20 +83,39 @@ impl Timings {
         Self::parse(&text, path)
     }
 
-    /// Steps in first-seen order: (step, attempts, summed wall s, last status).
-    pub fn per_step(&self) -> Vec<(String, usize, f64, String)> {
-        let mut out: Vec<(String, usize, f64, String)> = Vec::new();
+    /// Steps in first-seen order, with their attempts folded together.
+    pub fn per_step(&self) -> Vec<StepSummary> {
+        let mut out: Vec<StepSummary> = Vec::new();
         for r in &self.records {
-            match out.iter_mut().find(|s| s.0 == r.step) {
-                Some(s) => {
-                    s.1 += 1;
-                    s.2 += r.wall_s;
-                    s.3 = r.status.clone();
+            let i = match out.iter().position(|s| s.step == r.step) {
+                Some(i) => i,
+                None => {
+                    out.push(StepSummary { step: r.step.clone(), ..Default::default() });
+                    out.len() - 1
                 }
-                None => out.push((r.step.clone(), 1, r.wall_s, r.status.clone())),
+            };
+            let s = &mut out[i];
+            s.attempts += 1;
+            s.wall_s += r.wall_s;
+            s.status = r.status.clone();
+            if let Some(m) = &r.machine {
+                if !s.machines.contains(m) {
+                    s.machines.push(m.clone());
+                }
             }
         }
         out
+    }
+
+    /// Every machine named in the log, in first-seen order (the legend's letters A, B, ...).
+    pub fn machines(&self) -> Vec<String> {
+        let mut v: Vec<String> = Vec::new();
+        for m in self.records.iter().filter_map(|r| r.machine.as_ref()) {
+            if !v.contains(m) {
+                v.push(m.clone());
+            }
+        }
+        v
     }
 
     /// Summed wall time per experiment (the step name after `:`, else the whole name).
@@ -92,9 +131,22 @@ impl Timings {
     pub fn section(&self) -> Section {
         let mut o =
             format!("From `{}` (every attempt of every step; a resumed step adds its attempts).\n\n", self.source);
-        o += "| step | attempts | wall time (h:mm:ss) | last status |\n|---|---|---|---|\n";
-        for (s, n, w, st) in self.per_step() {
-            o += &format!("| `{s}` | {n} | {} | {st} |\n", hms(w));
+        let legend = self.machines();
+        let letter = |m: &String| legend.iter().position(|x| x == m).map_or('?', |i| (b'A' + (i % 26) as u8) as char);
+        o += "| step | attempts | wall time (h:mm:ss) | last status | machine |\n|---|---|---|---|---|\n";
+        for s in self.per_step() {
+            let on = if s.machines.is_empty() {
+                "not logged".to_string()
+            } else {
+                s.machines.iter().map(|m| letter(m).to_string()).collect::<Vec<_>>().join(", ")
+            };
+            o += &format!("| `{}` | {} | {} | {} | {on} |\n", s.step, s.attempts, hms(s.wall_s), s.status);
+        }
+        if !legend.is_empty() {
+            o += "\nMachines (wall times are comparable only within one):\n\n";
+            for m in &legend {
+                o += &format!("- {}: {m}\n", letter(m));
+            }
         }
         o += "\n| experiment | wall time (h:mm:ss) |\n|---|---|\n";
         let per = self.per_experiment();
@@ -115,19 +167,22 @@ mod tests {
         let p = Path::new("t.jsonl");
         let text = concat!(
             "{\"step\":\"datagen:full\",\"status\":\"done\",\"wall_s\":3600}\n",
-            "{\"step\":\"train:full\",\"status\":\"failed\",\"wall_s\":100.4}\n",
-            "{\"step\":\"train:full\",\"status\":\"done\",\"wall_s\":200}\n",
+            "{\"step\":\"train:full\",\"status\":\"failed\",\"wall_s\":100.4,\"machine\":\"X, 2 CPUs, avx512f\"}\n",
+            "{\"step\":\"train:full\",\"status\":\"done\",\"wall_s\":200,\"machine\":\"Y, 2 CPUs, avx2\"}\n",
             "{\"step\":\"report\",\"status\":\"done\",\"wall_s\":1}\n",
             "{\"step\":\"eval:lt\",\"sta"
         );
         let t = Timings::parse(text, p).unwrap();
         assert_eq!(t.records.len(), 4);
         let s = t.per_step();
-        assert_eq!((s[1].0.as_str(), s[1].1, s[1].3.as_str()), ("train:full", 2, "done"));
-        assert!((s[1].2 - 300.4).abs() < 1e-9 && (t.per_experiment()["full"] - 3900.4).abs() < 1e-9);
+        assert_eq!((s[1].step.as_str(), s[1].attempts, s[1].status.as_str()), ("train:full", 2, "done"));
+        assert!((s[1].wall_s - 300.4).abs() < 1e-9 && (t.per_experiment()["full"] - 3900.4).abs() < 1e-9);
         let md = t.section().body;
         assert!(
-            md.contains("| `train:full` | 2 | 0:05:00 | done |") && md.contains("| **total** | **1:05:01** |"),
+            md.contains("| `train:full` | 2 | 0:05:00 | done | A, B |")
+                && md.contains("| `datagen:full` | 1 | 1:00:00 | done | not logged |")
+                && md.contains("- A: X, 2 CPUs, avx512f\n- B: Y, 2 CPUs, avx2\n")
+                && md.contains("| **total** | **1:05:01** |"),
             "{md}"
         );
         let e = Timings::parse("{\"step\":1}\n{}\n", p).unwrap_err().to_string();
