@@ -16,7 +16,7 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 # A copy of the script and the configs in a scratch checkout: runs/ there is ours to change.
 mkdir -p "$tmp/repo/scripts/experiments"
-cp "$src/scripts/experiments/headline.sh" "$tmp/repo/scripts/experiments/"
+cp "$src/scripts/experiments/headline.sh" "$src/scripts/experiments/steps.sh" "$tmp/repo/scripts/experiments/"
 cp -r "$src/configs" "$tmp/repo/"
 here=$tmp/repo/scripts/experiments
 fail() { echo "FAIL: $*" >&2; exit 1; }
