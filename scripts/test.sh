@@ -22,3 +22,4 @@ else
 fi
 cargo test --release --workspace "$@" -- --include-ignored
 bash scripts/experiments/test_headline.sh
+bash scripts/experiments/test_pretrain.sh
