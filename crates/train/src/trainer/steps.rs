@@ -36,6 +36,8 @@ pub(super) struct Trainer<'a> {
     at: ActionTokenizer,
     validation: Option<Validation>,
     bar: ProgressBar,
+    /// The bar as log lines (every 20 metrics lines), for runs whose stderr is a file.
+    progress: crate::progress::Progress,
     started: Instant,
     /// Start and samples of the current samples/s window (validation time left out).
     window: (Instant, usize),
@@ -75,6 +77,7 @@ impl<'a> Trainer<'a> {
         let at = ActionTokenizer::new(files.action_stats.clone())?;
         let bar = ProgressBar::new(total_steps as u64).with_position(step as u64);
         bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} steps {elapsed_precise} eta {eta} {msg}")?);
+        let progress = crate::progress::Progress::new("train", "steps", step, total_steps, cfg.train.log_every * 20);
         Ok(Self {
             cfg,
             out: cfg.train.out.clone(),
@@ -90,6 +93,7 @@ impl<'a> Trainer<'a> {
             at,
             validation,
             bar,
+            progress,
             started: Instant::now(),
             window: (Instant::now(), 0),
             step,
@@ -108,6 +112,7 @@ impl<'a> Trainer<'a> {
         self.last_loss = u.loss;
         self.window.1 += raw.len();
         self.bar.inc(1);
+        self.progress.inc();
         let (step, total) = (self.step, self.total);
         if step.is_multiple_of(self.cfg.train.log_every) || step == total {
             self.log(&u, &raw)?;
