@@ -5,8 +5,8 @@
 #
 # step NAME CMD... runs CMD unless $STATE/done/<NAME> exists, appends one JSON line per attempt
 # to $STATE/timings.jsonl ({"step", "status", "wall_s", "started", "finished", "machine"}; a
-# stop logs the attempt as `interrupted`), and marks NAME done when CMD succeeds. A script may
-# define describe CMD... (how a step is printed) after sourcing; train_run is described resolved.
+# stop logs the attempt as `interrupted`), and marks NAME done when CMD succeeds; a CMD of
+# `train_run CONFIG [SEED]` is printed resolved (fresh or --resume).
 
 VLA=${VLA:-target/release/vla}
 DRY_RUN=${DRY_RUN:-0}
@@ -72,8 +72,8 @@ train_out() { sed -n 's/^out *= *"\([^"]*\)".*/\1/p' "$1" | head -n1; }
 
 # train_args CONFIG [SEED] [SET...]: sets TRAIN_ARGS to the train arguments of the config's run, or (with
 # SEED) of that training seed's run: train.seed=SEED into <train.out>_s<SEED>; --resume once the
-# run has a `last`. DATA=lt adds its data overrides (and SET..., the APA ones) and moves
-# train.out under $RUNS.
+# run has a `last`. DATA_SET (headline.sh's DATA=lt data overrides) and SET... (the APA ones)
+# are added, and train.out moves under $RUNS.
 train_args() {
   local cfg=$1 seed=${2:-} base out
   shift 2 || shift $#
