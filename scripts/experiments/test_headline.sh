@@ -10,27 +10,7 @@
 # draw after them, and that FROM_RECORDS restores committed LT/APA evaluations in place of their runs,
 # and that a stop (SIGTERM) during a step still logs that attempt's time, and that every
 # timings line names its machine.
-set -euo pipefail
-src=$(cd "$(dirname "$0")/../.." && pwd)
-tmp=$(mktemp -d)
-trap 'rm -rf "$tmp"' EXIT
-# A copy of the script and the configs in a scratch checkout: runs/ there is ours to change.
-mkdir -p "$tmp/repo/scripts/experiments"
-cp "$src/scripts/experiments/headline.sh" "$src/scripts/experiments/steps.sh" "$tmp/repo/scripts/experiments/"
-cp -r "$src/configs" "$tmp/repo/"
-here=$tmp/repo/scripts/experiments
-fail() { echo "FAIL: $*" >&2; exit 1; }
-
-cat > "$tmp/vla" <<'EOF'
-#!/usr/bin/env bash
-echo "$*" >> "$FAKE_CALLS"
-if [ -n "${FAKE_FAIL:-}" ] && [[ "$*" == *"$FAKE_FAIL"* ]]; then exit 3; fi
-# A stop while this step runs: the script (our parent) gets SIGTERM.
-if [ -n "${FAKE_STOP:-}" ] && [[ "$*" == *"$FAKE_STOP"* ]]; then kill -TERM "$PPID"; exit 143; fi
-exit 0
-EOF
-chmod +x "$tmp/vla"
-export VLA=$tmp/vla STATE=$tmp/state FAKE_CALLS=$tmp/calls
+source "$(dirname "$0")/test_steps_lib.sh"
 
 # 1. The select of FULL fails: everything before it (LT and APA trained, selected, evaluated and
 #    compared; FULL trained) is done, nothing after it ran.

@@ -4,24 +4,7 @@
 # data root and run directory read from configs/pretrain.toml), that a failed step stops the
 # script and a rerun continues there, that train resumes once its run has a `last` checkpoint,
 # that the export replaces an existing OUT only with FORCE=1, and that DRY_RUN=1 runs nothing.
-set -euo pipefail
-src=$(cd "$(dirname "$0")/../.." && pwd)
-tmp=$(mktemp -d)
-trap 'rm -rf "$tmp"' EXIT
-mkdir -p "$tmp/repo/scripts/experiments"
-cp "$src/scripts/experiments/pretrain.sh" "$src/scripts/experiments/steps.sh" "$tmp/repo/scripts/experiments/"
-cp -r "$src/configs" "$tmp/repo/"
-here=$tmp/repo/scripts/experiments
-fail() { echo "FAIL: $*" >&2; exit 1; }
-
-cat > "$tmp/vla" <<'EOF'
-#!/usr/bin/env bash
-echo "$*" >> "$FAKE_CALLS"
-if [ -n "${FAKE_FAIL:-}" ] && [[ "$*" == *"$FAKE_FAIL"* ]]; then exit 3; fi
-exit 0
-EOF
-chmod +x "$tmp/vla"
-export VLA=$tmp/vla STATE=$tmp/state FAKE_CALLS=$tmp/calls
+source "$(dirname "$0")/test_steps_lib.sh"
 
 # 1. The evaluation fails: datagen and training are done, the export did not run.
 if FAKE_FAIL="eval --checkpoint" "$here/pretrain.sh" > "$tmp/out1" 2>&1; then fail "a failing step must stop the script"; fi
