@@ -17,15 +17,14 @@
 # COUNTS (demos per task, default 20: 400 demos), EPISODES (per task, default 10: 200 episodes),
 # OUT (default models/pretrain), NOTES (a markdown file for the export's README, e.g. how the
 # run went), FORCE=1 (replace an existing OUT; without it the export step fails and leaves OUT
-# as it is). Compute: see docs/results.md (each step's wall time and machine
-# go to $STATE/timings.jsonl).
+# as it is). Each step's wall time and machine go to $STATE/timings.jsonl.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 STATE=${STATE:-runs/headline-pretrain}
 source scripts/experiments/steps.sh
 
 CFG=configs/pretrain.toml
-ROOT=$(sed -n 's/^root *= *"\([^"]*\)".*/\1/p' "$CFG" | head -n1)
+ROOT=$(config_str "$CFG" root)
 RUN=$(train_out "$CFG")
 OUT=${OUT:-models/pretrain}
 [ -n "$ROOT" ] && [ -n "$RUN" ] || { echo "$CFG: no data.root or train.out" >&2; exit 2; }

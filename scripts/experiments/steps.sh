@@ -67,8 +67,11 @@ step() {
   date -u +%FT%TZ > "$m"
 }
 
+# config_str CONFIG KEY: the first string value of KEY in the TOML file CONFIG (empty when none).
+config_str() { sed -n "s/^$2 *= *\"\([^\"]*\)\".*/\1/p" "$1" | head -n1; }
+
 # train_out CONFIG: its train.out.
-train_out() { sed -n 's/^out *= *"\([^"]*\)".*/\1/p' "$1" | head -n1; }
+train_out() { config_str "$1" out; }
 
 # train_args CONFIG [SEED] [SET...]: sets TRAIN_ARGS to the train arguments of the config's run, or (with
 # SEED) of that training seed's run: train.seed=SEED into <train.out>_s<SEED>; --resume once the

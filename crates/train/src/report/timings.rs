@@ -6,8 +6,8 @@
 //! total. The machine is there because the same step's wall time differs by up to ~2.5x between
 //! machines of one kind (`train` on libero128: 75-135 samples/s on 2026-12-22's machine, 44-54 on
 //! 2026-12-23's 2.0 GHz AVX2 EPYC; docs/measured.md); lines written before it was logged have
-//! none. A last line cut short by a
-//! kill is dropped; any other bad line is an error naming the file and line.
+//! none. A last line cut short by a kill is dropped; any other bad line is an error naming the
+//! file and line.
 use super::{ReportError, Result, Section};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -45,6 +45,13 @@ pub struct StepSummary {
 pub struct Timings {
     pub source: String,
     pub records: Vec<StepRecord>,
+}
+
+/// Appends `m` unless `v` has it already (first-seen order).
+fn push_new(v: &mut Vec<String>, m: &str) {
+    if !v.iter().any(|x| x == m) {
+        v.push(m.to_string());
+    }
 }
 
 fn hms(s: f64) -> String {
@@ -99,9 +106,7 @@ impl Timings {
             s.wall_s += r.wall_s;
             s.status = r.status.clone();
             if let Some(m) = &r.machine {
-                if !s.machines.contains(m) {
-                    s.machines.push(m.clone());
-                }
+                push_new(&mut s.machines, m);
             }
         }
         out
@@ -111,9 +116,7 @@ impl Timings {
     pub fn machines(&self) -> Vec<String> {
         let mut v: Vec<String> = Vec::new();
         for m in self.records.iter().filter_map(|r| r.machine.as_ref()) {
-            if !v.contains(m) {
-                v.push(m.clone());
-            }
+            push_new(&mut v, m);
         }
         v
     }
