@@ -78,12 +78,12 @@ select_eval() {
 # demos are augmented once, before seed 0's APA run; every seed trains on the same ones.
 experiment() {
   local seed=${1:-} x=${1:+_s$1}
-  step "train:lt$x"      train_run configs/lt.toml "$seed"
+  step "train:lt$x"      train_run configs/lt.toml "$seed" ${DATA_SET[@]+"${DATA_SET[@]}"}
   select_eval "lt$x"
   if [ -z "$seed" ]; then
     step augment:apa     "$VLA" augment --config configs/apa.toml ${DATA_SET[@]+"${DATA_SET[@]}"} ${AUG_SET[@]+"${AUG_SET[@]}"}
   fi
-  step "train:apa$x"     train_run configs/apa.toml "$seed" ${AUG_SET[@]+"${AUG_SET[@]}"}
+  step "train:apa$x"     train_run configs/apa.toml "$seed" ${DATA_SET[@]+"${DATA_SET[@]}"} ${AUG_SET[@]+"${AUG_SET[@]}"}
   select_eval "apa$x"
   step "compare:apa$x"   "$VLA" compare --exposed "$RUNS/apa$x/eval" --reference "$RUNS/lt$x/eval" --out "$STATE/compare_apa_vs_lt$x"
   if [ "$DATA" = full ]; then

@@ -1,7 +1,7 @@
 # Sourced by the experiment scripts (headline.sh, pretrain.sh) from the repository root: resumable,
 # timed steps. Set before sourcing: STATE (the step state directory); optionally VLA (default
 # target/release/vla), DRY_RUN=1, RUNS (where train_args puts a run under another root; default
-# runs) and DATA_SET (train --set overrides added for every config but configs/full.toml).
+# runs).
 #
 # step NAME CMD... runs CMD unless $STATE/done/<NAME> exists, appends one JSON line per attempt
 # to $STATE/timings.jsonl ({"step", "status", "wall_s", "started", "finished", "machine"}; a
@@ -75,16 +75,14 @@ train_out() { config_str "$1" out; }
 
 # train_args CONFIG [SEED] [SET...]: sets TRAIN_ARGS to the train arguments of the config's run, or (with
 # SEED) of that training seed's run: train.seed=SEED into <train.out>_s<SEED>; --resume once the
-# run has a `last`. DATA_SET (headline.sh's DATA=lt data overrides) and SET... (the APA ones)
-# are added, and train.out moves under $RUNS.
+# run has a `last`. SET... (e.g. headline.sh's DATA=lt data root, the APA augmented set) are
+# added as given, and train.out moves under $RUNS.
 train_args() {
   local cfg=$1 seed=${2:-} base out
   shift 2 || shift $#
   base=$(train_out "$cfg")
   [ -n "$base" ] || { echo "$cfg: no train.out" >&2; return 1; }
   TRAIN_ARGS=(train --config "$cfg")
-  # DATA=lt's data root is the LT one, except for FULL (FULL_RUN=1), whose config names its own.
-  if [ "$cfg" != configs/full.toml ]; then TRAIN_ARGS+=(${DATA_SET[@]+"${DATA_SET[@]}"}); fi
   TRAIN_ARGS+=("$@")
   out=$base
   if [ "${RUNS:-runs}" != runs ]; then out=${RUNS:-runs}/${out#runs/}; fi
