@@ -171,7 +171,7 @@ pub fn section(runs: &Runs) -> Section {
     for f in findings(runs) {
         o += &format!("| {} | {} | {} | **{}** |\n", f.claim, f.paper, f.ours, f.verdict.as_str());
     }
-    o += "\nRules: a finding is confirmed when our 95% interval(s) lie entirely on the paper's side, refuted when entirely on the other side, and inconclusive otherwise; two estimates are compared by non-overlap of their intervals (conservative). Intervals: Katz (degradation, per-task RR), Eq. 6 on the log scale (geometric means), Newcombe hybrid score (APA − LT); group figures pool the episodes of their tasks.\n";
+    o += "\nRules: a finding is confirmed when our 95% interval(s) lie entirely on the paper's side, refuted when entirely on the other side, and inconclusive otherwise; two estimates are compared by non-overlap of their intervals (conservative). Intervals: Katz (degradation, per-task RR), Eq. 6 on the log scale (geometric means), Newcombe hybrid score (APA − LT); group figures pool the episodes of their tasks. Each interval covers the evaluation episodes of one trained policy per condition (the runs `full`, `lt`, `apa`), not the spread between training runs of a condition (training seed, demo draw), which docs/results.md measures at tens of points on single tail tasks: a verdict holds for these trained policies, and for the recipe only as far as that spread allows.\n";
     Section { name: "verdicts", title: "Verdict per finding", body: o, chart: None }
 }
 
