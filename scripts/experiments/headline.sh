@@ -37,7 +37,8 @@
 # files into data/libero_core_full_dart (281 more demos), configs/full.toml trains on it into
 # runs/ltdata/full, which is selected and evaluated and stands for FULL in compare:lt and the
 # report (so the three runs share one datagen: the LT demos are each task's first slots of the
-# FULL ones).
+# FULL ones); with FULL_REF present, compare:full_ref compares this FULL run against it (two
+# FULL trainings on different draws) and the report adds it as `full_ref`.
 # FROM_RECORDS=DIR (e.g. docs/results/ltdata): on a machine whose runs/ are gone, the LT and APA
 # evaluations kept in DIR/<run>/eval.json stand for those runs: each is copied into
 # $RUNS/<run>/eval (never over an evaluation already there), its train/select/eval steps (and
@@ -97,6 +98,11 @@ experiment() {
     select_eval "full$x"
     step "compare:lt$x"  "$VLA" compare --exposed "$RUNS/lt$x/eval" --reference "$RUNS/full$x/eval" --out "$STATE/compare_lt_vs_full$x"
     REPORT_RUNS+=(--run "full$x=$RUNS/full$x/eval")
+    # Two FULL trainings on different draws: the run-to-run spread the one-seed verdicts leave out.
+    if [ -z "$seed" ] && [ -f "${FULL_REF:-}" ]; then
+      step compare:full_ref "$VLA" compare --exposed "$RUNS/full/eval" --reference "$FULL_REF" --out "$STATE/compare_full_vs_ref"
+      REPORT_RUNS+=(--run "full_ref=$FULL_REF")
+    fi
   elif [ -f "${FULL_REF:-}" ]; then
     step "compare:lt$x"  "$VLA" compare --exposed "$RUNS/lt$x/eval" --reference "$FULL_REF" --out "$STATE/compare_lt_vs_full$x"
   fi

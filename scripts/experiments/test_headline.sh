@@ -112,7 +112,8 @@ STATE=$tmp/state-full3 "$here/headline.sh" > "$tmp/out13" 2>&1 || fail "the seco
 [ -e "$tmp/repo/data/libero_core_full_dart/b_demo.hdf5" ] && fail "an existing FULL directory was changed"
 # 9. DATA=lt FULL_RUN=1: after LT and APA, the FULL datagen grows the LT files (already copied
 #    above, so the directory is left as it is), FULL trains on its own root into runs/ltdata/full,
-#    and LT is compared against that run, which the report shows as `full`.
+#    and LT is compared against that run, which the report shows as `full`; the shipped FULL
+#    reference is compared against it (compare:full_ref) and reported as `full_ref`.
 : > "$tmp/calls"
 STATE=$tmp/state-lt4 DATA=lt FULL_RUN=1 "$here/headline.sh" > "$tmp/out14" 2>&1 || { cat "$tmp/out14"; fail "DATA=lt FULL_RUN=1 failed"; }
 grep -n . "$tmp/calls" | grep -q '^[0-9]*:datagen --tasks core --counts full --out data/libero_core_full_dart ' || fail "FULL_RUN: no FULL datagen"
@@ -121,10 +122,11 @@ grep -n . "$tmp/calls" | grep -q '^[0-9]*:datagen --tasks core --counts full --o
 grep -q '^train --config configs/full.toml --set train.out=runs/ltdata/full$' "$tmp/calls" || fail "FULL_RUN: train:full: $(grep full.toml "$tmp/calls")"
 grep -q '^eval --checkpoint runs/ltdata/full/best --out runs/ltdata/full/eval ' "$tmp/calls" || fail "FULL_RUN: eval:full"
 grep -q '^compare --exposed runs/ltdata/lt/eval --reference runs/ltdata/full/eval --out ' "$tmp/calls" || fail "FULL_RUN: compare:lt"
-grep -q 'core-full' "$tmp/calls" && fail "FULL_RUN used the shipped FULL reference"
-tail -n1 "$tmp/calls" | grep -q -- '^report --run full=runs/ltdata/full/eval --run lt=runs/ltdata/lt/eval --run apa=runs/ltdata/apa/eval ' \
+grep -q -- '--exposed runs/ltdata/lt/eval --reference models/core-full' "$tmp/calls" && fail "FULL_RUN compared LT with the shipped FULL reference"
+grep -q '^compare --exposed runs/ltdata/full/eval --reference models/core-full/eval.json --out ' "$tmp/calls" || fail "FULL_RUN: compare:full_ref"
+tail -n1 "$tmp/calls" | grep -q -- '^report --run full=runs/ltdata/full/eval --run full_ref=models/core-full/eval.json --run lt=runs/ltdata/lt/eval --run apa=runs/ltdata/apa/eval ' \
   || fail "FULL_RUN report: $(tail -n1 "$tmp/calls")"
-[ "$(wc -l < "$tmp/state-lt4/timings.jsonl")" -eq 14 ] || fail "FULL_RUN: expected 14 steps, got $(wc -l < "$tmp/state-lt4/timings.jsonl")"
+[ "$(wc -l < "$tmp/state-lt4/timings.jsonl")" -eq 15 ] || fail "FULL_RUN: expected 15 steps, got $(wc -l < "$tmp/state-lt4/timings.jsonl")"
 # 10. FROM_RECORDS: on a bare machine, committed LT and APA evaluations stand for their runs: no
 #    LT datagen, training, selection or evaluation of them; the comparisons and the report read
 #    the restored files; the timings log starts with the records' lines of the restored steps.

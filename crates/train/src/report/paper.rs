@@ -71,10 +71,12 @@ pub const FIG4_LT_PCT: f64 = 26.5;
 pub const FIG4_APA_PCT: f64 = 36.1;
 
 /// The paper's overall success (%) of an experiment, by our config name (`configs/<name>.toml`,
-/// `train.out = runs/<name>`). `full` and `lt` are the ten-task means of Table 3's rows (52.1,
-/// 26.6); Tables 2, 4 and 5 and Fig. 4 print the LT baseline as 26.5.
+/// `train.out = runs/<name>`), also for another run of the same condition: a training seed's
+/// (`lt_s1`, headline.sh's `TRAIN_SEEDS`) or the reference FULL policy beside a FULL run
+/// (`full_ref`). `full` and `lt` are the ten-task means of Table 3's rows (52.1, 26.6); Tables 2,
+/// 4 and 5 and Fig. 4 print the LT baseline as 26.5.
 pub fn overall_pct(name: &str) -> Option<(f64, &'static str)> {
-    Some(match name {
+    Some(match condition(name) {
         "full" => (table3_mean(&TABLE3_FULL, 0..10), "Table 3 (mean of T1-T10)"),
         "lt" => (table3_mean(&TABLE3_LT, 0..10), "Table 3 (mean of T1-T10); 26.5 in Tables 2, 4, 5 and Fig. 4"),
         "apa" => (FIG4_APA_PCT, "Fig. 4 / §V-A, Tables 4 and 5"),
@@ -87,6 +89,17 @@ pub fn overall_pct(name: &str) -> Option<(f64, &'static str)> {
         "apa_n9" => (32.0, "Table 5"),
         _ => return None,
     })
+}
+
+/// The experiment a run name stands for: the name without a `_s<seed>` or `_ref` suffix.
+fn condition(name: &str) -> &str {
+    if let Some(base) = name.strip_suffix("_ref") {
+        return base;
+    }
+    match name.rsplit_once("_s") {
+        Some((base, seed)) if !seed.is_empty() && seed.bytes().all(|b| b.is_ascii_digit()) => base,
+        _ => name,
+    }
 }
 
 /// Mean success (%) of Table 3 rows `range` (0-based task indices).
@@ -143,6 +156,12 @@ mod tests {
         assert!((rr(&|c| c.p_exec_share.unwrap() / (1.0 - c.p_appr.unwrap())) - RR_EXEC_PCT).abs() < 0.2);
         assert_eq!(overall_pct("apa").map(|p| p.0), Some(36.1));
         assert_eq!(overall_pct("nonexistent"), None);
+        // Other runs of a condition: training seeds and the reference FULL policy.
+        assert_eq!(overall_pct("lt_s2"), overall_pct("lt"));
+        assert_eq!(overall_pct("apa_n9_s1").map(|p| p.0), Some(32.0));
+        assert_eq!(overall_pct("full_ref"), overall_pct("full"));
+        assert_eq!(overall_pct("apa_aug_only").map(|p| p.0), Some(26.9));
+        assert_eq!(overall_pct("lt_sx"), None);
         // Fig. 1 derived: the tail degrades far more than the head.
         assert!((group_degradation_pct(HEAD) - 26.6).abs() < 0.1);
         assert!((group_degradation_pct(TAIL) - 65.6).abs() < 0.1);
