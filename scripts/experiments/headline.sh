@@ -39,12 +39,17 @@
 # report (so the three runs share one datagen: the LT demos are each task's first slots of the
 # FULL ones); with FULL_REF present, compare:full_ref compares this FULL run against it (two
 # FULL trainings on different draws) and the report adds it as `full_ref`.
-# FROM_RECORDS=DIR (e.g. docs/results/ltdata): on a machine whose runs/ are gone, the LT and APA
-# evaluations kept in DIR/<run>/eval.json stand for those runs: each is copied into
-# $RUNS/<run>/eval (never over an evaluation already there), its train/select/eval steps (and
-# augment:apa) are marked done, and their lines of DIR/timings.jsonl start a new timings log.
-# With both restored the LT datagen is not needed either. The comparisons and the report run
-# from the restored evaluations. Used with DATA=lt FULL_RUN=1 to add FULL to committed LT/APA.
+# Records: after the report, each evaluated run's eval.json, eval.md, eval_config.json,
+# success.png and selection.md go to <report dir>/<run>/ (docs/results, or docs/results/ltdata for
+# DATA=lt), every comparison's compare.md to <report dir>/compare_<a>_vs_<b>.md and the timings log
+# to <report dir>/timings.jsonl: the files to commit, since runs/ may not outlive the sitting.
+# FROM_RECORDS=DIR (e.g. docs/results/ltdata): on a machine whose runs/ are gone, the
+# evaluations kept in DIR/<run>/eval.json (lt, apa, and full for DATA=full or FULL_RUN=1) stand
+# for those runs: each is copied into $RUNS/<run>/eval (never over an evaluation already there),
+# its train/select/eval steps (augment:apa with APA, datagen:full with a DATA=lt FULL run) are
+# marked done, and their lines of DIR/timings.jsonl start a new timings log. With every run
+# restored the datagen is not needed either. The comparisons and the report run from the
+# restored evaluations. Used with DATA=lt FULL_RUN=1 to add FULL to committed LT/APA.
 # Takes days on a 2-core machine; never run two copies at once (or while a `vla datagen` on the
 # same --out is running: the script's datagen step would write into the same directory).
 set -euo pipefail
@@ -52,12 +57,12 @@ cd "$(dirname "$0")/../.."
 DATA=${DATA:-full}
 full_root=data/libero_core_full_dart lt_root=data/libero_core_lt_dart
 case $DATA in
-  full) STATE=${STATE:-runs/headline}; RUNS=runs; DATA_ROOT=$full_root
-        DATA_SET=(); AUG_SET=(); REPORT_OUT=(--out docs/results --fill docs/results.md) ;;
-  lt)   STATE=${STATE:-runs/headline-ltdata}; RUNS=runs/ltdata
+  full) STATE=${STATE:-runs/headline}; RUNS=runs; DATA_ROOT=$full_root; REC_DIR=docs/results
+        DATA_SET=(); AUG_SET=(); REPORT_OUT=(--out "$REC_DIR" --fill docs/results.md) ;;
+  lt)   STATE=${STATE:-runs/headline-ltdata}; RUNS=runs/ltdata; REC_DIR=docs/results/ltdata
         DATA_ROOT=$lt_root; DATA_SET=(--set "data.root=$lt_root")
         AUG_SET=(--set data.augmented=data/apa_core_ltdata_dart)
-        REPORT_OUT=(--out docs/results/ltdata); FULL_REF=${FULL_REF:-models/core-full/eval.json} ;;
+        REPORT_OUT=(--out "$REC_DIR"); FULL_REF=${FULL_REF:-models/core-full/eval.json} ;;
   *) echo "DATA=$DATA: expected full or lt" >&2; exit 2 ;;
 esac
 # The step machinery (marker, step, timings with the machine, train_run): shared with pretrain.sh.
@@ -113,20 +118,27 @@ experiment() {
 restore_from_records() {
   [ -n "${FROM_RECORDS:-}" ] || return 0
   [ -d "$FROM_RECORDS" ] || { echo "FROM_RECORDS=$FROM_RECORDS: no such directory" >&2; exit 2; }
-  local r st steps restored=0 fresh_log=0
+  local r st steps restored=" " fresh_log=0 runs=(lt apa)
   [ -e "$LOG" ] || fresh_log=1
-  for r in lt apa; do
+  if [ "$DATA" = full ] || [ "${FULL_RUN:-0}" = 1 ]; then runs+=(full); fi
+  for r in "${runs[@]}"; do
     [ -f "$FROM_RECORDS/$r/eval.json" ] || continue
     if [ -e "$RUNS/$r/eval" ]; then echo "keep  $RUNS/$r/eval (not restored from $FROM_RECORDS)"; continue; fi
     steps="train:$r select:$r eval:$r"
     if [ "$r" = apa ]; then steps="augment:apa $steps"; fi
+    if [ "$r" = full ] && [ "$DATA" = lt ]; then steps="datagen:full $steps"; fi
     echo "restore $r from $FROM_RECORDS/$r/eval.json: $steps"
-    restored=$((restored + 1))
+    restored+="$r "
     [ "$DRY_RUN" = 1 ] && continue
     mkdir -p "$RUNS/$r/eval.tmp" && cp "$FROM_RECORDS/$r/eval.json" "$RUNS/$r/eval.tmp/" && mv "$RUNS/$r/eval.tmp" "$RUNS/$r/eval"
     for st in $steps; do restore_step "$st" "$fresh_log"; done
   done
-  if [ "$restored" = 2 ] && [ "$DATA" = lt ] && [ "$DRY_RUN" != 1 ]; then restore_step datagen:lt "$fresh_log"; fi
+  [ "$DRY_RUN" = 1 ] && return 0
+  # The datagen only when no run left to make needs its demos (APA's augment grafts LT's).
+  case "$DATA$restored" in
+    "lt lt apa "*) restore_step datagen:lt "$fresh_log" ;;
+    "full lt apa full ") restore_step datagen:full "$fresh_log" ;;
+  esac
 }
 
 # restore_step NAME FRESH_LOG: NAME's marker, and (into a log this run started) its recorded lines.
@@ -162,11 +174,36 @@ experiment
 # (full_s1, lt_s1, apa_s1, ...) beside seed 0's.
 for s in ${TRAIN_SEEDS:-}; do experiment "$s"; done
 
+# put SRC DEST: copy through a temporary name, so DEST is never left half-written.
+put() { cp "$1" "$2.tmp" && mv "$2.tmp" "$2"; }
+
+# save_records: the records above (Records), from the files that exist: a restored run has only
+# its eval.json, so its richer committed records are kept. Shipped references (FULL_REF) are not
+# this script's runs and are left where they are.
+save_records() {
+  local a name path f
+  for a in "${REPORT_RUNS[@]}"; do
+    name=${a%%=*} path=${a#*=}
+    if [ "$a" = --run ] || [ "${path#"$RUNS"/}" = "$path" ] || [ ! -f "$path/eval.json" ]; then continue; fi
+    mkdir -p "$REC_DIR/$name"
+    for f in "$path"/{eval.json,eval.md,eval_config.json,success.png} "${path%/eval}/selection.md"; do
+      if [ -f "$f" ]; then put "$f" "$REC_DIR/$name/${f##*/}"; fi
+    done
+  done
+  for f in "$STATE"/compare_*/compare.md; do
+    if [ -f "$f" ]; then a=${f%/compare.md}; put "$f" "$REC_DIR/${a##*/}.md"; fi
+  done
+  if [ -f "$LOG" ]; then put "$LOG" "$REC_DIR/timings.jsonl"; fi
+}
+
 # The report reads every evaluation and the timings, so it runs every time (it takes seconds).
 REPORT=("$VLA" report "${REPORT_RUNS[@]}" --timings "$LOG" "${REPORT_OUT[@]}")
 if [ "$DRY_RUN" = 1 ]; then
   echo "run   report: ${REPORT[*]} (every time)"
+  echo "run   records: into $REC_DIR (every time)"
 else
   echo "== report: ${REPORT[*]}"
   "${REPORT[@]}"
+  save_records
+  echo "== records: into $REC_DIR"
 fi

@@ -127,6 +127,15 @@ grep -q '^compare --exposed runs/ltdata/full/eval --reference models/core-full/e
 tail -n1 "$tmp/calls" | grep -q -- '^report --run full=runs/ltdata/full/eval --run full_ref=models/core-full/eval.json --run lt=runs/ltdata/lt/eval --run apa=runs/ltdata/apa/eval ' \
   || fail "FULL_RUN report: $(tail -n1 "$tmp/calls")"
 [ "$(wc -l < "$tmp/state-lt4/timings.jsonl")" -eq 15 ] || fail "FULL_RUN: expected 15 steps, got $(wc -l < "$tmp/state-lt4/timings.jsonl")"
+#    The records: every evaluated run's files, the comparisons and the log, in the report's
+#    directory; the shipped reference is not copied.
+recs=$tmp/repo/docs/results/ltdata
+for f in lt/eval.json apa/eval.json full/eval.json compare_lt_vs_full.md compare_full_vs_ref.md compare_apa_vs_lt.md; do
+  [ -f "$recs/$f" ] || fail "FULL_RUN records: no $f in docs/results/ltdata: $(ls -R "$recs")"
+done
+cmp -s "$recs/timings.jsonl" "$tmp/state-lt4/timings.jsonl" || fail "FULL_RUN records: timings.jsonl is not the run's log"
+[ -e "$recs/full_ref" ] && fail "FULL_RUN records: the shipped reference was copied"
+ls -a "$recs" "$recs/full" | grep -q '\.tmp$' && fail "FULL_RUN records: a temporary file was left"
 # 10. FROM_RECORDS: on a bare machine, committed LT and APA evaluations stand for their runs: no
 #    LT datagen, training, selection or evaluation of them; the comparisons and the report read
 #    the restored files; the timings log starts with the records' lines of the restored steps.
@@ -148,6 +157,16 @@ echo '{"mine":1}' > "$tmp/repo/runs/ltdata/lt/eval/eval.json"
 STATE=$tmp/state-lt6 DATA=lt FROM_RECORDS=records "$here/headline.sh" > "$tmp/out16" 2>&1 || fail "FROM_RECORDS second run failed"
 [ "$(cat "$tmp/repo/runs/ltdata/lt/eval/eval.json")" = '{"mine":1}' ] || fail "FROM_RECORDS overwrote an evaluation"
 STATE=$tmp/state-lt7 DATA=lt FROM_RECORDS=nowhere "$here/headline.sh" > /dev/null 2>&1 && fail "a missing FROM_RECORDS must be refused"
+#    With FULL's record too (DATA=lt FULL_RUN=1, or DATA=full), nothing is trained, selected,
+#    evaluated or generated: only the comparisons and the report run.
+mkdir -p "$rec/full" && echo '{"full":1}' > "$rec/full/eval.json"
+for d in lt full; do
+  rm -rf "$tmp/repo/runs/ltdata" "$tmp/repo/runs/lt" "$tmp/repo/runs/apa" "$tmp/repo/runs/full"
+  : > "$tmp/calls"
+  STATE=$tmp/state-rec-$d DATA=$d FULL_RUN=1 FROM_RECORDS=records "$here/headline.sh" > "$tmp/out-rec-$d" 2>&1 || { cat "$tmp/out-rec-$d"; fail "FROM_RECORDS with FULL ($d) failed"; }
+  grep -v '^compare \|^report ' "$tmp/calls" && fail "FROM_RECORDS with FULL ($d) ran more than the comparisons and the report"
+  grep -q '^report --run full=runs/\(ltdata/\)\?full/eval ' "$tmp/calls" || fail "FROM_RECORDS with FULL ($d): report $(grep '^report' "$tmp/calls")"
+done
 # 11. A stop (SIGTERM) during a step logs the attempt as `interrupted`, leaves no marker and
 #     stops the script.
 : > "$tmp/calls"

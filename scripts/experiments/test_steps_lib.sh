@@ -1,7 +1,8 @@
 # Sourced by test_headline.sh and test_pretrain.sh: a scratch checkout with the experiment
 # scripts and the configs (its runs/ is ours to change), and a fake `vla` that records its
 # arguments in $FAKE_CALLS, exits 3 on a call containing $FAKE_FAIL, and on one containing
-# $FAKE_STOP sends SIGTERM to the script that called it (a stop during that step).
+# $FAKE_STOP sends SIGTERM to the script that called it (a stop during that step); `eval` and
+# `compare` leave their --out directory's main file (eval.json, compare.md) when it is not there.
 # Sets src, tmp (removed on exit), here (the scratch scripts/experiments), VLA, STATE, FAKE_CALLS
 # and fail MESSAGE.
 set -euo pipefail
@@ -19,6 +20,10 @@ cat > "$tmp/vla" <<'FAKE'
 echo "$*" >> "$FAKE_CALLS"
 if [ -n "${FAKE_FAIL:-}" ] && [[ "$*" == *"$FAKE_FAIL"* ]]; then exit 3; fi
 if [ -n "${FAKE_STOP:-}" ] && [[ "$*" == *"$FAKE_STOP"* ]]; then kill -TERM "$PPID"; exit 143; fi
+cmd=$1 out=
+while [ $# -gt 0 ]; do if [ "$1" = --out ]; then out=$2; fi; shift; done
+case $cmd in eval) file=eval.json ;; compare) file=compare.md ;; *) file= ;; esac
+if [ -n "$file" ] && [ -n "$out" ] && [ ! -e "$out/$file" ]; then mkdir -p "$out" && echo "$cmd" > "$out/$file"; fi
 exit 0
 FAKE
 chmod +x "$tmp/vla"
