@@ -1,188 +1,19 @@
-//! Parallel environments through worker processes (`vla sim-worker`), one interpreter each.
-//!
-//! Frames on stdin/stdout: `[u32 LE length][JSON]` then `[u32 LE length][raw bytes]`, the raw part
-//! carrying images so they do not go through JSON. Anything Python or MuJoCo prints goes to the
-//! worker's stderr (fd 1 is moved aside before the interpreter starts). The parent keeps the tail
-//! of each worker's stderr so a crash is reported with it, and a request that gets no answer within
-//! the timeout (or before a job's deadline, [`RemoteEnv::set_deadline`]) kills the worker instead
-//! of hanging; a killed worker says so ([`RemoteEnv::is_dead`]) so a pool can replace it.
-use crate::env::{Env, LocalEnv};
+//! The parent's handle on one worker process: spawns it, keeps the tail of its stderr so a crash
+//! is reported with it, and kills it when a request gets no answer within the timeout (or before a
+//! job's deadline) instead of hanging; a killed worker says so ([`RemoteEnv::is_dead`]) so a pool
+//! can replace it.
+use super::protocol::{attach_raw, read_frame, write_frame, Request, Response};
+use crate::env::Env;
 use crate::error::{Result, SimError};
 use crate::obs::{EnvOptions, Extent, Frames, Observation, Pose, Reset, SceneLayout, StepOutput, TaskInfo};
-use serde::{Deserialize, Serialize};
-use std::io::{BufReader, BufWriter, Read, Write};
+use std::io::{BufReader, BufWriter, Read};
 use std::path::Path;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-#[derive(Debug, Serialize, Deserialize)]
-enum Request {
-    Open {
-        suite: String,
-        task: String,
-        opts: EnvOptions,
-    },
-    Reset(Reset, Frames),
-    Step(Vec<f32>, Frames),
-    CheckSuccess,
-    ObjectPose(String),
-    RegionHalfSize(String),
-    ObjectExtent(String),
-    GetState,
-    SetState(Vec<f64>, Frames),
-    InitStates,
-    ModelXml,
-    SceneLayout,
-    BodyPoses(Vec<String>),
-    SetBodyPoses(Vec<(String, Pose)>),
-    /// A benchmark task's BDDL text; needs no opened scene.
-    TaskBddl {
-        suite: String,
-        task: String,
-    },
-}
-
-#[derive(Debug, Serialize, Deserialize)]
-enum Response {
-    Opened(TaskInfo),
-    Obs(Observation),
-    Step(StepOutput),
-    Bool(bool),
-    Pose(Pose),
-    Vec3([f64; 3]),
-    Extent(Extent),
-    State(Vec<f64>),
-    States(Vec<Vec<f64>>),
-    Text(String),
-    Layout(SceneLayout),
-    Poses(Vec<Pose>),
-    Done,
-    Error { invalid: bool, message: String },
-}
-
-fn write_frame(w: &mut impl Write, header: &[u8], raw: &[u8]) -> std::io::Result<()> {
-    w.write_all(&(header.len() as u32).to_le_bytes())?;
-    w.write_all(header)?;
-    w.write_all(&(raw.len() as u32).to_le_bytes())?;
-    w.write_all(raw)?;
-    w.flush()
-}
-
-fn read_chunk(r: &mut impl Read) -> std::io::Result<Vec<u8>> {
-    let mut len = [0u8; 4];
-    r.read_exact(&mut len)?;
-    let mut buf = vec![0u8; u32::from_le_bytes(len) as usize];
-    r.read_exact(&mut buf)?;
-    Ok(buf)
-}
-
-fn read_frame(r: &mut impl Read) -> std::io::Result<(Vec<u8>, Vec<u8>)> {
-    let header = read_chunk(r)?;
-    let raw = read_chunk(r)?;
-    Ok((header, raw))
-}
-
-fn obs_raw(o: &Observation) -> Vec<u8> {
-    let mut raw = o.agentview.clone();
-    if let Some(w) = &o.wrist {
-        raw.extend_from_slice(w);
-    }
-    raw
-}
-
-fn attach_raw(o: &mut Observation, raw: &[u8], wrist: bool) -> Result<()> {
-    let n = o.image_size * o.image_size * 3;
-    let want = if o.frames_skipped {
-        0
-    } else if wrist {
-        2 * n
-    } else {
-        n
-    };
-    if raw.len() != want {
-        return Err(SimError::Protocol(format!("observation carries {} image bytes, expected {want}", raw.len())));
-    }
-    if o.frames_skipped {
-        return Ok(());
-    }
-    o.agentview = raw[..n].to_vec();
-    o.wrist = wrist.then(|| raw[n..].to_vec());
-    Ok(())
-}
-
-/// Moves the protocol off fd 1 so that prints from Python or C land on stderr.
-fn protocol_stdout() -> std::io::Result<std::fs::File> {
-    use std::os::fd::FromRawFd;
-    // SAFETY: plain POSIX fd juggling on our own process's descriptors before other threads exist.
-    unsafe {
-        let fd = libc::dup(1);
-        if fd < 0 || libc::dup2(2, 1) < 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-        Ok(std::fs::File::from_raw_fd(fd))
-    }
-}
-
-/// The worker's main loop: serves requests on stdin until it closes.
-pub fn serve_stdio() -> Result<()> {
-    let mut out = BufWriter::new(protocol_stdout()?);
-    let mut input = BufReader::new(std::io::stdin().lock());
-    let mut env: Option<LocalEnv> = None;
-    loop {
-        let (header, _) = match read_frame(&mut input) {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => return Ok(()),
-            Err(e) => return Err(e.into()),
-        };
-        let req: Request = serde_json::from_slice(&header).map_err(|e| SimError::Protocol(e.to_string()))?;
-        let resp = handle(&mut env, req)
-            .unwrap_or_else(|e| Response::Error { invalid: matches!(e, SimError::Invalid(_)), message: e.to_string() });
-        let raw = match &resp {
-            Response::Obs(o) => obs_raw(o),
-            Response::Step(s) => obs_raw(&s.obs),
-            _ => Vec::new(),
-        };
-        let header = serde_json::to_vec(&resp).map_err(|e| SimError::Protocol(e.to_string()))?;
-        write_frame(&mut out, &header, &raw)?;
-    }
-}
-
-fn handle(env: &mut Option<LocalEnv>, req: Request) -> Result<Response> {
-    if let Request::Open { suite, task, opts } = &req {
-        *env = None; // close the previous scene first
-        let e = LocalEnv::open(suite, task, opts)?;
-        let info = e.info().clone();
-        *env = Some(e);
-        return Ok(Response::Opened(info));
-    }
-    if let Request::TaskBddl { suite, task } = &req {
-        return Ok(Response::Text(crate::env::task_bddl(suite, task)?));
-    }
-    let e = env.as_mut().ok_or_else(|| SimError::Invalid("no task opened in this worker".into()))?;
-    Ok(match req {
-        Request::Open { .. } | Request::TaskBddl { .. } => unreachable!("handled above"),
-        Request::Reset(r, f) => Response::Obs(e.reset_with(&r, f)?),
-        Request::Step(a, f) => Response::Step(e.step_with(&a, f)?),
-        Request::CheckSuccess => Response::Bool(e.check_success()?),
-        Request::ObjectPose(n) => Response::Pose(e.object_pose(&n)?),
-        Request::RegionHalfSize(n) => Response::Vec3(e.region_half_size(&n)?),
-        Request::ObjectExtent(n) => Response::Extent(e.object_extent(&n)?),
-        Request::GetState => Response::State(e.get_state()?),
-        Request::SetState(s, f) => Response::Obs(e.set_state_with(&s, f)?),
-        Request::InitStates => Response::States(e.init_states()?),
-        Request::ModelXml => Response::Text(e.model_xml()?),
-        Request::SceneLayout => Response::Layout(e.scene_layout()?),
-        Request::BodyPoses(b) => Response::Poses(e.body_poses(&b)?),
-        Request::SetBodyPoses(p) => {
-            e.set_body_poses(&p)?;
-            Response::Done
-        }
-    })
-}
-
-/// A LIBERO scene in a worker subprocess; implements [`Env`] like [`LocalEnv`].
+/// A LIBERO scene in a worker subprocess; implements [`Env`] like [`LocalEnv`](crate::env::LocalEnv).
 pub struct RemoteEnv {
     id: usize,
     child: Child,
