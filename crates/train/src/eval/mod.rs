@@ -27,6 +27,7 @@ pub mod runner;
 pub mod selection;
 pub mod sensitivity;
 pub mod summary;
+mod summary_markdown;
 pub mod video;
 pub mod vla_policy;
 
