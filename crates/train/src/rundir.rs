@@ -64,9 +64,10 @@ pub fn resolve_checkpoint(p: &Path) -> Result<PathBuf> {
 }
 
 /// Publishes a fully written checkpoint directory: `tmp_dir` is renamed to `ckpt-<step>` and
-/// `last` is rewritten to point at it. Older checkpoints beyond `keep` are removed, except the
-/// one `best` points at.
-pub fn publish_checkpoint(run: &Path, tmp_dir: &Path, step: usize, keep: usize) -> Result<PathBuf> {
+/// `last` is rewritten to point at it. Then `retire` (checkpoints this one makes obsolete: a
+/// stop's, `trainer::stop`) is removed, and older checkpoints beyond `keep` are, except the one
+/// `best` points at; `retire` does not count against `keep`.
+pub fn publish_checkpoint(run: &Path, tmp_dir: &Path, step: usize, keep: usize, retire: &[PathBuf]) -> Result<PathBuf> {
     let final_dir = run.join(ckpt_name(step));
     if final_dir.exists() {
         std::fs::remove_dir_all(&final_dir).with_context(|| format!("replacing {}", final_dir.display()))?;
@@ -74,6 +75,9 @@ pub fn publish_checkpoint(run: &Path, tmp_dir: &Path, step: usize, keep: usize) 
     std::fs::rename(tmp_dir, &final_dir)
         .with_context(|| format!("renaming {} to {}", tmp_dir.display(), final_dir.display()))?;
     write_pointer(run, "last", step)?;
+    for p in retire.iter().filter(|p| **p != final_dir) {
+        std::fs::remove_dir_all(p).with_context(|| format!("removing the obsolete checkpoint {}", p.display()))?;
+    }
     let best = pointer_target(&run.join("best"));
     let mut old: Vec<PathBuf> = std::fs::read_dir(run)?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -143,7 +147,7 @@ mod tests {
             let tmp = d.path().join(".tmp-ckpt");
             std::fs::create_dir_all(&tmp).unwrap();
             std::fs::write(tmp.join("model.safetensors"), b"x").unwrap();
-            publish_checkpoint(d.path(), &tmp, step, 2).unwrap();
+            publish_checkpoint(d.path(), &tmp, step, 2, &[]).unwrap();
         }
         let last = resolve_checkpoint(d.path()).unwrap();
         assert!(last.ends_with(ckpt_name(30)));
@@ -159,7 +163,7 @@ mod tests {
             let tmp = d.path().join(".tmp-ckpt");
             std::fs::create_dir_all(&tmp).unwrap();
             std::fs::write(tmp.join("model.safetensors"), b"x").unwrap();
-            publish_checkpoint(d.path(), &tmp, step, 2).unwrap();
+            publish_checkpoint(d.path(), &tmp, step, 2, &[]).unwrap();
         }
         assert!(d.path().join(ckpt_name(20)).exists(), "best is kept");
         assert!(!d.path().join(ckpt_name(30)).exists());

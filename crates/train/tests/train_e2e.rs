@@ -1,5 +1,5 @@
 //! The trainer end to end through the `train` binary: determinism, exact resume after a kill
-//! (with `train.keep_checkpoints` changed on resume),
+//! (with `train.keep_checkpoints` changed on resume) and after a stop by SIGTERM,
 //! fine-tuning from a checkpoint with new instructions, bad configs, a NaN stop, the wrist camera
 //! refused on data without it, wrist + chunks + augmentation deterministic and resumable, and
 //! the validation loss over held-out demos (`data.val_demos`) deterministic and resumable.
@@ -63,6 +63,61 @@ fn a_killed_run_resumes_exactly() {
     assert_eq!(losses(&killed), losses(&full), "resumed losses differ from the uninterrupted run");
     assert_eq!(checkpoints(&full), ["ckpt-00000160", "ckpt-00000200", "ckpt-00000240"], "default keep_checkpoints = 3");
     assert_eq!(checkpoints(&killed), ["ckpt-00000200", "ckpt-00000240"]);
+}
+
+#[test]
+fn a_stopped_run_checkpoints_where_it_stopped_and_resumes_exactly() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset(&root);
+    let (full, stopped) = (d.path().join("full"), d.path().join("stopped"));
+    // Every checkpoint kept, so a stop's left behind would show.
+    let steps = [
+        "--set",
+        "train.steps=240",
+        "--set",
+        "train.checkpoint_every=40",
+        "--set",
+        "train.log_every=1",
+        "--set",
+        "train.keep_checkpoints=10",
+    ];
+    let o = train(&config(d.path(), &root, &full, ""), &steps);
+    assert!(o.status.success(), "{}", text(&o));
+    let cfg = config(d.path(), &root, &stopped, "");
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_train"))
+        .arg("--config")
+        .arg(&cfg)
+        .args(steps)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut child = child;
+    // SIGTERM once a step past the first checkpoint is logged (the event), off the 40-step grid.
+    let logged =
+        |n: usize| std::fs::read_to_string(stopped.join("metrics.jsonl")).is_ok_and(|t| t.lines().count() >= n);
+    wait_for(&mut child, "step 45's metrics line", || logged(45));
+    let st = std::process::Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(st.success());
+    let o = child.wait_with_output().unwrap();
+    assert!(!o.status.success(), "a stopped run reports failure: {}", text(&o));
+    let last = std::fs::read_to_string(stopped.join("last")).unwrap();
+    let at: usize = last.trim().trim_start_matches("ckpt-").parse().unwrap();
+    assert!(at < 240, "the run finished before the signal arrived");
+    assert!(text(&o).contains(&format!("stopped by a signal after step {at} of 240")), "{}", text(&o));
+    assert!(text(&o).contains("--resume"), "{}", text(&o));
+    let state = std::fs::read_to_string(stopped.join(last.trim()).join("state.json")).unwrap();
+    let stop_mark = serde_json::from_str::<serde_json::Value>(&state).unwrap()["stopped"] == serde_json::json!(true);
+    assert_eq!(stop_mark, !at.is_multiple_of(40), "{state}");
+    // Resumed from the stop's step: the same losses as the uninterrupted run, and the same
+    // checkpoints kept (the stop's is retired by the next regular one).
+    let o = train(&cfg, &[&steps[..], &["--resume"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains(&format!("resuming {} at step {at}", stopped.display())), "{}", text(&o));
+    assert_eq!(losses(&stopped), losses(&full), "resumed losses differ from the uninterrupted run");
+    assert_eq!(checkpoints(&stopped), checkpoints(&full));
+    assert_eq!(checkpoints(&full).len(), 6);
 }
 
 fn checkpoints(run: &Path) -> Vec<String> {

@@ -1,6 +1,6 @@
 //! A checkpoint directory is self-contained, so evaluation and fine-tuning need nothing else:
 //! `model.safetensors` (names = module paths), `optimizer.safetensors` (AdamW moments),
-//! `state.json` (step, optimizer step, stream position), `model_config.json`, `tokenizer.json`,
+//! `state.json` (step, optimizer step, stream position, whether a stop wrote it), `model_config.json`, `tokenizer.json`,
 //! `action_stats.json` (q01 / q99) and `run_config.toml` (the resolved experiment config, e.g.
 //! whether APA instruction formatting was on, which evaluation must reproduce).
 use crate::config::Config;
@@ -19,6 +19,10 @@ pub struct TrainState {
     pub optimizer_t: u64,
     pub stream: StreamState,
     pub last_loss: f64,
+    /// Written by a stop (SIGINT / SIGTERM, [`super::stop`]) off the `checkpoint_every` grid;
+    /// the resumed run removes it at its next regular checkpoint.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub stopped: bool,
 }
 
 /// Everything a policy needs at inference time.

@@ -3,7 +3,8 @@
 //! (fresh, resumed, or fine-tuned from `init_from`), then steps AdamW over loader batches, logging
 //! `metrics.jsonl` and writing atomic checkpoints. With `data.val_demos`, a validation loss over
 //! held-out demos is logged on its own lines ([`validate`]). A NaN / inf loss stops the run with a
-//! clear message and leaves the last good checkpoint in place.
+//! clear message and leaves the last good checkpoint in place; SIGINT / SIGTERM stop it after the
+//! current step with a checkpoint there ([`stop`]).
 //!
 //! [`run`] reads as the run's stages: the checkpoint to resume, the setup (everything that can
 //! fail before the run directory exists), the optimiser, the run's files; the per-step work
@@ -14,6 +15,7 @@ pub mod optim;
 pub mod plot;
 pub mod setup;
 mod steps;
+pub mod stop;
 pub mod validate;
 
 use crate::config::Config;
@@ -103,9 +105,19 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
     let (opt, step) = optimizer(cfg, &s.varmap, prev.as_deref())?;
     write_run_files(cfg, &s, &out)?;
     let metrics = Metrics::open(&out.join("metrics.jsonl"), prev.as_ref().map(|_| step))?;
+    let stop = stop::StopRequest::install().context("installing the SIGINT / SIGTERM handlers")?;
     let mut t = Trainer::start(cfg, s, opt, metrics, step, prev.unwrap_or_default())?;
     while t.step < t.total {
         t.train_step()?;
+        if stop.requested() && t.step < t.total {
+            let ck = t.checkpoint_for_stop()?;
+            bail!(
+                "stopped by a signal after step {} of {}: checkpoint {} written; continue with --resume",
+                t.step,
+                t.total,
+                ck.display()
+            );
+        }
     }
     Ok(t.finish(threads))
 }

@@ -6,6 +6,7 @@
 use super::checkpoint::{write_policy_files, PolicyFiles, TrainState};
 use super::optim::AdamW;
 use super::setup::Setup;
+use super::stop::obsolete_stop_checkpoints;
 use super::validate::{self, Validation};
 use super::{to_batch, EncodedInstructions, RunSummary};
 use crate::config::Config;
@@ -13,6 +14,7 @@ use crate::rundir::{ckpt_name, publish_checkpoint, Metrics};
 use crate::schedule::lr_at;
 use anyhow::{bail, Context, Result};
 use data::loader::{Loader, LoaderOptions, RawBatch};
+use data::stream::StreamState;
 use data::training_set::TrainingSet;
 use indicatif::{ProgressBar, ProgressStyle};
 use model::{ActionTokenizer, Vla};
@@ -44,6 +46,8 @@ pub(super) struct Trainer<'a> {
     pub step: usize,
     pub total: usize,
     last_loss: f64,
+    /// The stream position after the last step's batch (what a stop's checkpoint records).
+    last_stream: Option<StreamState>,
     samples_per_s: f64,
     last_ckpt: PathBuf,
 }
@@ -99,6 +103,7 @@ impl<'a> Trainer<'a> {
             step,
             total: total_steps,
             last_loss: f64::NAN,
+            last_stream: None,
             samples_per_s: 0.0,
             last_ckpt,
         })
@@ -110,6 +115,7 @@ impl<'a> Trainer<'a> {
         let u = self.update(&raw)?;
         self.step += 1;
         self.last_loss = u.loss;
+        self.last_stream = Some(raw.state_after);
         self.window.1 += raw.len();
         self.bar.inc(1);
         self.progress.inc();
@@ -123,22 +129,40 @@ impl<'a> Trainer<'a> {
             self.validate()?;
         }
         if step.is_multiple_of(self.cfg.train.checkpoint_every) || step == total {
-            let state = TrainState {
-                step,
-                total_steps: total,
-                optimizer_t: self.opt.t,
-                stream: raw.state_after,
-                last_loss: u.loss,
-            };
-            self.last_ckpt = save_checkpoint(
-                &self.out,
-                &self.varmap,
-                &self.opt,
-                &state,
-                &self.files,
-                self.cfg.train.keep_checkpoints,
-            )?;
+            self.checkpoint(false)?;
         }
+        Ok(())
+    }
+
+    /// The checkpoint a stop leaves: this step's, written now unless the step just wrote it.
+    pub fn checkpoint_for_stop(&mut self) -> Result<PathBuf> {
+        if self.last_ckpt.file_name().is_some_and(|n| n.to_string_lossy() == ckpt_name(self.step)) {
+            return Ok(self.last_ckpt.clone());
+        }
+        self.checkpoint(true)?;
+        Ok(self.last_ckpt.clone())
+    }
+
+    /// Writes the checkpoint of the current step (`stopped`: a stop's, off the grid). A regular
+    /// one retires the stops' checkpoints before it ([`super::stop`]).
+    fn checkpoint(&mut self, stopped: bool) -> Result<()> {
+        let stream = self.last_stream.context("a checkpoint before the first step")?;
+        let state = TrainState {
+            step: self.step,
+            total_steps: self.total,
+            optimizer_t: self.opt.t,
+            stream,
+            last_loss: self.last_loss,
+            stopped,
+        };
+        let retire = if stopped {
+            Vec::new()
+        } else {
+            let best = std::fs::read_to_string(self.out.join("best")).ok();
+            obsolete_stop_checkpoints(&self.out, self.step, best.as_deref().map(str::trim))
+        };
+        let keep = self.cfg.train.keep_checkpoints;
+        self.last_ckpt = save_checkpoint(&self.out, &self.varmap, &self.opt, &state, &self.files, keep, &retire)?;
         Ok(())
     }
 
@@ -232,7 +256,8 @@ impl<'a> Trainer<'a> {
 }
 
 /// Writes `ckpt-<state.step>/` (weights, optimiser moments, `state.json`, the policy files) into
-/// a temporary directory and publishes it as the run's `last`, keeping the newest `keep`.
+/// a temporary directory and publishes it as the run's `last`, keeping the newest `keep` and
+/// removing `retire`.
 fn save_checkpoint(
     run: &Path,
     varmap: &candle_nn::VarMap,
@@ -240,6 +265,7 @@ fn save_checkpoint(
     state: &TrainState,
     files: &PolicyFiles,
     keep: usize,
+    retire: &[PathBuf],
 ) -> Result<PathBuf> {
     let step = state.step;
     let tmp = run.join(format!(".{}.tmp", ckpt_name(step)));
@@ -251,5 +277,5 @@ fn save_checkpoint(
     opt.save(&tmp.join("optimizer.safetensors"))?;
     crate::rundir::write_json(&tmp.join("state.json"), state)?;
     write_policy_files(&tmp, files)?;
-    publish_checkpoint(run, &tmp, step, keep)
+    publish_checkpoint(run, &tmp, step, keep, retire)
 }
