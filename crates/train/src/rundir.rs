@@ -65,8 +65,8 @@ pub fn resolve_checkpoint(p: &Path) -> Result<PathBuf> {
 
 /// Publishes a fully written checkpoint directory: `tmp_dir` is renamed to `ckpt-<step>` and
 /// `last` is rewritten to point at it. Then `retire` (checkpoints this one makes obsolete: a
-/// stop's, `trainer::stop`) is removed, and older checkpoints beyond `keep` are, except the one
-/// `best` points at; `retire` does not count against `keep`.
+/// stop's, `trainer::stop`) is removed, and older checkpoints beyond `keep` are, both except the
+/// one `best` points at; `retire` does not count against `keep`.
 pub fn publish_checkpoint(run: &Path, tmp_dir: &Path, step: usize, keep: usize, retire: &[PathBuf]) -> Result<PathBuf> {
     let final_dir = run.join(ckpt_name(step));
     if final_dir.exists() {
@@ -75,10 +75,11 @@ pub fn publish_checkpoint(run: &Path, tmp_dir: &Path, step: usize, keep: usize, 
     std::fs::rename(tmp_dir, &final_dir)
         .with_context(|| format!("renaming {} to {}", tmp_dir.display(), final_dir.display()))?;
     write_pointer(run, "last", step)?;
-    for p in retire.iter().filter(|p| **p != final_dir) {
+    let best = pointer_target(&run.join("best"));
+    let named_best = |p: &Path| best.as_deref().is_some_and(|b| p.file_name().is_some_and(|n| n == b));
+    for p in retire.iter().filter(|p| **p != final_dir && !named_best(p)) {
         std::fs::remove_dir_all(p).with_context(|| format!("removing the obsolete checkpoint {}", p.display()))?;
     }
-    let best = pointer_target(&run.join("best"));
     let mut old: Vec<PathBuf> = std::fs::read_dir(run)?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_dir() && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ckpt-")))

@@ -155,12 +155,7 @@ impl<'a> Trainer<'a> {
             last_loss: self.last_loss,
             stopped,
         };
-        let retire = if stopped {
-            Vec::new()
-        } else {
-            let best = std::fs::read_to_string(self.out.join("best")).ok();
-            obsolete_stop_checkpoints(&self.out, self.step, best.as_deref().map(str::trim))
-        };
+        let retire = if stopped { Vec::new() } else { obsolete_stop_checkpoints(&self.out, self.step) };
         let keep = self.cfg.train.keep_checkpoints;
         self.last_ckpt = save_checkpoint(&self.out, &self.varmap, &self.opt, &state, &self.files, keep, &retire)?;
         Ok(())

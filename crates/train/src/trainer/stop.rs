@@ -44,15 +44,15 @@ impl Drop for StopRequest {
     }
 }
 
-/// The checkpoints of `run` written by a stop before `step`, except `keep` (the one `best`
-/// names): what a regular checkpoint at `step` makes obsolete.
-pub fn obsolete_stop_checkpoints(run: &Path, step: usize, keep: Option<&str>) -> Vec<PathBuf> {
+/// The checkpoints of `run` written by a stop before `step`: what a regular checkpoint at `step`
+/// makes obsolete (`rundir::publish_checkpoint` keeps the one `best` names).
+pub fn obsolete_stop_checkpoints(run: &Path, step: usize) -> Vec<PathBuf> {
     let Ok(entries) = std::fs::read_dir(run) else { return Vec::new() };
     let mut v: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            name.starts_with("ckpt-") && keep != Some(name)
+            name.starts_with("ckpt-")
         })
         .filter(|p| read_json::<TrainState>(&p.join("state.json")).is_ok_and(|st| st.stopped && st.step < step))
         .collect();
@@ -80,7 +80,7 @@ mod tests {
     }
 
     #[test]
-    fn only_earlier_stop_checkpoints_are_obsolete_and_best_is_kept() {
+    fn only_earlier_stop_checkpoints_are_retired_and_best_is_kept() {
         let d = tempfile::tempdir().unwrap();
         ckpt(d.path(), 40, false);
         ckpt(d.path(), 57, true);
@@ -90,9 +90,17 @@ mod tests {
         let names = |v: Vec<PathBuf>| -> Vec<String> {
             v.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect()
         };
-        assert_eq!(names(obsolete_stop_checkpoints(d.path(), 80, None)), ["ckpt-00000057", "ckpt-00000063"]);
-        assert_eq!(names(obsolete_stop_checkpoints(d.path(), 80, Some("ckpt-00000057"))), ["ckpt-00000063"]);
-        assert!(obsolete_stop_checkpoints(&d.path().join("absent"), 80, None).is_empty());
+        assert_eq!(names(obsolete_stop_checkpoints(d.path(), 80)), ["ckpt-00000057", "ckpt-00000063"]);
+        assert!(obsolete_stop_checkpoints(&d.path().join("absent"), 80).is_empty());
+        // Retired at a regular checkpoint, except the one `best` names.
+        std::fs::write(d.path().join("best"), "ckpt-00000057").unwrap();
+        let tmp = d.path().join(".tmp");
+        std::fs::create_dir_all(&tmp).unwrap();
+        let retire = obsolete_stop_checkpoints(d.path(), 80);
+        crate::rundir::publish_checkpoint(d.path(), &tmp, 80, 10, &retire).unwrap();
+        assert!(d.path().join("ckpt-00000057").exists(), "best is kept");
+        assert!(!d.path().join("ckpt-00000063").exists());
+        assert!(d.path().join("ckpt-00000093").exists(), "a later stop's is not obsolete");
         // A state.json from before the field existed reads as a regular checkpoint.
         let old = r#"{"step":5,"total_steps":9,"optimizer_t":5,"stream":{"epoch":0,"position":5,"fingerprint":0},"last_loss":1.0}"#;
         assert!(!serde_json::from_str::<TrainState>(old).unwrap().stopped);
