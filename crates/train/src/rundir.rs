@@ -83,7 +83,7 @@ pub fn publish_checkpoint(run: &Path, tmp_dir: &Path, step: usize, keep: usize, 
     let mut old: Vec<PathBuf> = std::fs::read_dir(run)?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_dir() && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ckpt-")))
-        .filter(|p| best.as_deref().is_none_or(|b| p.file_name().is_none_or(|n| n != b)))
+        .filter(|p| !named_best(p))
         .collect();
     old.sort();
     while old.len() > keep {
