@@ -3,7 +3,9 @@
 # headline.sh (the same step machinery, scripts/experiments/steps.sh):
 #   datagen of the 20 pretraining tasks (the libero_spatial, libero_object and libero_goal tasks
 #   outside LIBERO-Core, so every Core scene is in it; scripted experts, DART-recorded with
-#   --seed 11 and --dart 0.25 like the Core data) -> `train --config configs/pretrain.toml` (the
+#   --seed 11 and --dart 0.25 like the Core data; --max-attempts 12 because the top-drawer bowl's
+#   expert succeeds ~60 % of the time, and 6 failures in a row would give the task up) ->
+#   `train --config configs/pretrain.toml` (the
 #   Core recipe, from scratch) -> a closed-loop evaluation of its last checkpoint on the
 #   pretraining tasks (EPISODES official init states each, seed 0) -> `vla export` of that
 #   checkpoint with its evaluation into OUT.
@@ -32,7 +34,7 @@ EXPORT_ARGS=(export --checkpoint "$RUN/last" --out "$OUT" --eval "$RUN/eval")
 if [ -n "${NOTES:-}" ]; then EXPORT_ARGS+=(--notes "$NOTES"); fi
 if [ "${FORCE:-0}" = 1 ]; then EXPORT_ARGS+=(--force); fi
 
-step datagen:pretrain "$VLA" datagen --tasks pretrain --counts "${COUNTS:-20}" --out "$ROOT" --workers 2 --fast-render --seed 11 --dart 0.25
+step datagen:pretrain "$VLA" datagen --tasks pretrain --counts "${COUNTS:-20}" --out "$ROOT" --workers 2 --fast-render --seed 11 --dart 0.25 --max-attempts 12
 step train:pretrain   train_run "$CFG"
 step eval:pretrain    "$VLA" eval --checkpoint "$RUN/last" --out "$RUN/eval" --episodes "${EPISODES:-10}" --seeds 0 --workers 2
 step export:pretrain  "$VLA" "${EXPORT_ARGS[@]}"

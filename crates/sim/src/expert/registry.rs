@@ -45,6 +45,8 @@ enum Rim {
     PlusY,
     PlusX,
     MinusX,
+    /// The rim at this angle (radians, world frame, from +x), fingers closing radially.
+    Angle(f64),
 }
 
 /// The rim's distance from the bowl's origin and the grasp height above it.
@@ -57,6 +59,7 @@ fn bowl(target: &str, rim: Rim, carry_z: f64, release_dz: f64) -> PickPlace {
         Rim::PlusY => ([0.0, RIM_R, RIM_DZ], 0.0),
         Rim::PlusX => ([RIM_R, 0.0, RIM_DZ], FRAC_PI_2),
         Rim::MinusX => ([-RIM_R, 0.0, RIM_DZ], FRAC_PI_2),
+        Rim::Angle(a) => ([RIM_R * a.cos(), RIM_R * a.sin(), RIM_DZ], a - FRAC_PI_2),
     };
     p.grasp_offset = offset;
     p.grasp_yaw = yaw;
@@ -181,6 +184,18 @@ fn spatial_on_stove() -> Recipe {
 fn spatial_on_cabinet() -> Recipe {
     Recipe::PickPlace(bowl("plate_1", Rim::PlusY, 1.25, 0.03))
 }
+fn spatial_in_top_drawer() -> Recipe {
+    // The bowl sits in the open top drawer (its floor 0.3 cm below the bowl's origin, walls 6 cm
+    // high, 2.6 cm from the rim at the front and 4.5 cm at the sides), which points along
+    // ~63° in the world. A rim grasp from the front or the back leaves the fingers no room
+    // against the walls (0 of 4 episodes at 63° and 90°); from the side at 153° they fit, 0.5 cm
+    // higher than on the table, clear of the drawer floor: 16 of 26 from official init states
+    // 0-25 (4 of 6 on 0-5, where the table's grasp height made 2 of 4 and 1 cm above it 2 of
+    // 6). Below the 90 % of the other experts; pretrain.sh gives datagen 12 attempts per demo.
+    let mut p = bowl("plate_1", Rim::Angle(153f64.to_radians()), 1.25, 0.03);
+    p.grasp_offset[2] = RIM_DZ + 0.005;
+    Recipe::PickPlace(p)
+}
 
 fn object_cream_cheese() -> Recipe {
     basket("cream_cheese_1", 0.003, 0.06)
@@ -299,6 +314,12 @@ pub static ENTRIES: &[Entry] = &[
         "pick_up_the_black_bowl_on_the_wooden_cabinet_and_place_it_on_the_plate",
         Pretrain,
         spatial_on_cabinet,
+    ),
+    e(
+        "libero_spatial",
+        "pick_up_the_black_bowl_in_the_top_drawer_of_the_wooden_cabinet_and_place_it_on_the_plate",
+        Pretrain,
+        spatial_in_top_drawer,
     ),
     e("libero_object", "pick_up_the_cream_cheese_and_place_it_in_the_basket", Pretrain, object_cream_cheese),
     e("libero_object", "pick_up_the_salad_dressing_and_place_it_in_the_basket", Pretrain, object_salad_dressing),

@@ -375,6 +375,23 @@ mod tests {
         assert!(parse_tasks(" , ").is_err());
     }
 
+    /// `vla datagen --tasks pretrain` resolves the set in `data::tasks`, the experts live in
+    /// `sim`'s registry: every task of the set must have an expert (the spatial top-drawer task
+    /// had none, and the pretraining datagen stopped at it).
+    #[test]
+    fn the_data_task_sets_and_the_expert_registry_agree() {
+        let name = |t: &data::tasks::Task| (t.suite.as_str().to_string(), t.name.to_string());
+        let core: Vec<_> = data::tasks::CORE_TASKS.iter().map(|c| name(&c.task)).collect();
+        let pretrain: Vec<_> = data::tasks::pretrain_tasks().map(name).collect();
+        assert_eq!(core, parse_tasks("core").unwrap());
+        assert_eq!(pretrain.len(), 20);
+        let mut experts = parse_tasks("pretrain").unwrap();
+        let mut want = pretrain.clone();
+        experts.sort();
+        want.sort();
+        assert_eq!(experts, want, "the pretraining set and the registry's Pretrain entries differ");
+    }
+
     #[test]
     fn seeds_differ_per_episode_and_do_not_depend_on_the_task_list() {
         let mut seen = std::collections::HashSet::new();

@@ -35,14 +35,33 @@ pub struct Grouped<'a> {
 }
 
 impl Grouped<'_> {
-    /// A y range holding every value and interval, with 0 and a 10% margin.
-    pub fn fit_range(&mut self) {
+    /// The smallest and largest value or interval end, with 0.
+    fn extent(&self) -> (f64, f64) {
         let all = self.series.iter().flat_map(|s| {
             s.values.iter().flatten().copied().chain(s.intervals.iter().flatten().flat_map(|&(l, u)| [l, u]))
         });
-        let (lo, hi) = all.fold((0.0f64, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
-        let pad = 0.1 * (hi - lo).max(1.0);
-        self.y_range = (if lo < 0.0 { lo - pad } else { 0.0 }, hi + pad);
+        all.fold((0.0f64, 0.0f64), |(a, b), v| (a.min(v), b.max(v)))
+    }
+
+    /// A y range holding every value and interval, with 0, a 10% margin below and 25% above
+    /// (room for the legend in the upper right corner, clear of the bars).
+    pub fn fit_range(&mut self) {
+        let (lo, hi) = self.extent();
+        let span = (hi - lo).max(1.0);
+        self.y_range = (if lo < 0.0 { lo - 0.1 * span } else { 0.0 }, hi + 0.25 * span);
+    }
+
+    /// Raises the bottom of the y range to `floor` when it is lower (and shrinks the top margin
+    /// to the remaining span), so that one extreme bar (e.g. a −400 % degradation) does not
+    /// flatten the others; the bars and intervals below it are cut at the axis, their values
+    /// still printed. True when something is cut.
+    pub fn cut_below(&mut self, floor: f64) -> bool {
+        let cut = self.y_range.0 < floor;
+        if cut {
+            let hi = self.extent().1;
+            self.y_range = (floor, hi + 0.25 * (hi - floor).max(1.0));
+        }
+        cut
     }
 
     fn check(&self) -> std::result::Result<(), String> {
@@ -96,7 +115,7 @@ impl Grouped<'_> {
         for (j, s) in self.series.iter().enumerate() {
             let c = PALETTE[j];
             let bars = s.values.iter().enumerate().filter_map(|(i, v)| {
-                v.map(|v| Rectangle::new([(x0(i, j) + 0.05 * w, 0.0), (x0(i, j) + 0.95 * w, v)], c.filled()))
+                v.map(|v| Rectangle::new([(x0(i, j) + 0.05 * w, 0.0), (x0(i, j) + 0.95 * w, v.max(lo))], c.filled()))
             });
             let drawn = chart.draw_series(bars)?;
             if text {
@@ -107,7 +126,8 @@ impl Grouped<'_> {
             let interval = |i: usize| s.intervals.get(i).copied().flatten();
             chart.draw_series(s.values.iter().enumerate().filter_map(|(i, v)| {
                 let (l, u) = interval(i)?;
-                Some(ErrorBar::new_vertical(x0(i, j) + 0.5 * w, l, v.unwrap_or(l), u, BLACK.stroke_width(1), 6))
+                let (l, m, u) = (l.max(lo), v.unwrap_or(l).max(lo), u.max(lo));
+                Some(ErrorBar::new_vertical(x0(i, j) + 0.5 * w, l, m, u, BLACK.stroke_width(1), 6))
             }))?;
             if text {
                 chart.draw_series(s.values.iter().enumerate().filter_map(|(i, v)| {
@@ -161,6 +181,8 @@ mod tests {
         };
         g.fit_range();
         assert!(g.y_range.0 < -5.0 && g.y_range.1 > 60.0, "{:?}", g.y_range);
+        assert!(!g.cut_below(-50.0), "nothing lies below -50");
+        assert!(g.cut_below(-2.0) && g.y_range.0 == -2.0 && g.y_range.1 > 60.0, "{:?}", g.y_range);
         g.draw(&p).unwrap();
         let img = image::open(&p).unwrap().to_rgb8();
         let has = |c: RGBColor| img.pixels().any(|p| p.0 == [c.0, c.1, c.2]);

@@ -156,6 +156,9 @@ pub fn fig1(runs: &Runs) -> Section {
         decimals: 0,
     };
     chart.fit_range();
+    if chart.cut_below(-100.0) {
+        o += "\nIn the chart, bars and intervals below −100 % are cut at the axis (their values are printed at the zero line).\n";
+    }
     Section { name: "fig1_degradation", title: "Fig. 1: relative degradation, LT vs FULL", body: o, chart: Some(chart) }
 }
 
