@@ -4,9 +4,9 @@
 #   datagen of the 20 pretraining tasks (the libero_spatial, libero_object and libero_goal tasks
 #   outside LIBERO-Core, so every Core scene is in it; scripted experts, DART-recorded with
 #   --seed 11 and --dart 0.25 like the Core data; --max-attempts 12 because the top-drawer bowl's
-#   expert succeeds about half the time (43 rollouts for 20 demos), and 6 failures in a row would give the task up) ->
-#   `train --config configs/pretrain.toml` (the
-#   Core recipe, from scratch) -> a closed-loop evaluation of its last checkpoint on the
+#   expert succeeds about half the time (43 rollouts for 20 demos), and 6 failures in a row would
+#   give the task up) -> `train --config configs/pretrain.toml` (the Core recipe, from scratch)
+#   -> a closed-loop evaluation of its last checkpoint on the
 #   pretraining tasks (EPISODES official init states each, seed 0) -> `vla export` of that
 #   checkpoint with its evaluation into OUT.
 # The paper fine-tunes miniVLA pretrained on LIBERO-90; our paper configs train from scratch (the

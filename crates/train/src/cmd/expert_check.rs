@@ -382,14 +382,13 @@ mod tests {
     fn the_data_task_sets_and_the_expert_registry_agree() {
         let name = |t: &data::tasks::Task| (t.suite.as_str().to_string(), t.name.to_string());
         let core: Vec<_> = data::tasks::CORE_TASKS.iter().map(|c| name(&c.task)).collect();
-        let pretrain: Vec<_> = data::tasks::pretrain_tasks().map(name).collect();
+        let mut pretrain: Vec<_> = data::tasks::pretrain_tasks().map(name).collect();
         assert_eq!(core, parse_tasks("core").unwrap());
         assert_eq!(pretrain.len(), 20);
         let mut experts = parse_tasks("pretrain").unwrap();
-        let mut want = pretrain.clone();
         experts.sort();
-        want.sort();
-        assert_eq!(experts, want, "the pretraining set and the registry's Pretrain entries differ");
+        pretrain.sort();
+        assert_eq!(experts, pretrain, "the pretraining set and the registry's Pretrain entries differ");
     }
 
     #[test]
