@@ -33,8 +33,11 @@ if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] && [ -x "$VENV/bin/python"
 else
   PY=${PYTHON:-python3}
   log "creating venv $VENV with $($PY --version)"
-  [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
-  "$VENV/bin/pip" install -q --disable-pip-version-check -r "$REQ"
+  # A venv whose creation was cut short (python linked, pip not yet installed) is made again.
+  if ! { [ -x "$VENV/bin/python" ] && "$VENV/bin/python" -m pip --version >/dev/null 2>&1; }; then
+    "$PY" -m venv --clear "$VENV"
+  fi
+  "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r "$REQ"
   # LIBERO must import without prompts or downloads.
   MUJOCO_GL=egl "$VENV/bin/python" -c "import libero.libero.envs, h5py, safetensors" 2>/dev/null
   echo "$want" > "$STAMP"

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # All tests: sets the machine up first (scripts/setup.sh), then runs the whole workspace's tests
-# (every crate's, and the root package's tests/: the programs end to end) in the release profile
+# (every crate's, and the root package's tests/: the programs end to end; two binaries at a time
+# on 2 cores, scripts/test_lanes.py) in the release profile
 # (a debug Candle step is ~50x slower), including the ones a plain `cargo test` skips because
 # they need the venv (`#[ignore = "needs scripts/setup.sh (LIBERO venv)"]`: they drive the real
 # LIBERO, h5py or safetensors through the project's venv, found by tests/support/venv.rs:
@@ -20,6 +21,9 @@ if cargo fmt --version >/dev/null 2>&1 && cargo clippy --version >/dev/null 2>&1
 else
   echo "[test] WARNING: rustfmt or clippy is not installed (rustup component add rustfmt clippy): format and lint NOT checked" >&2
 fi
-cargo test --release --workspace "$@" -- --include-ignored
+# The test binaries in parallel lanes (scripts/test_lanes.py: cargo runs them one at a time,
+# and most use about one core), then the doc tests (which cargo runs apart anyway).
+python3 scripts/test_lanes.py --release --workspace "$@" -- --include-ignored
+cargo test --release --workspace --doc "$@"
 bash scripts/experiments/test_headline.sh
 bash scripts/experiments/test_pretrain.sh

@@ -49,7 +49,7 @@ fn select_picks_a_best_checkpoint_from_sampled_layouts_and_resumes() {
     std::fs::write(
         &cfg,
         format!(
-            "[model]\npreset = \"tiny\"\n[data]\nroot = \"{}\"\ntasks = \"core:1\"\ncounts = \"2\"\n[train]\nout = \"{}\"\nsteps = 20\nbatch_size = 16\nlog_every = 5\ncheckpoint_every = 10\n[optim]\nwarmup_steps = 5\n[eval]\nepisodes = 1\nseeds = [4]\nmax_steps = 12\nworkers = 1\n",
+            "[model]\npreset = \"tiny\"\n[data]\nroot = \"{}\"\ntasks = \"core:1\"\ncounts = \"2\"\n[train]\nout = \"{}\"\nsteps = 20\nbatch_size = 16\nlog_every = 5\ncheckpoint_every = 10\n[optim]\nwarmup_steps = 5\n[eval]\ntasks = \"core:1\"\nepisodes = 1\nseeds = [4]\nmax_steps = 12\nworkers = 1\n",
             s(&data),
             s(&run)
         ),

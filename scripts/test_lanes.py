@@ -1,0 +1,131 @@
+#!/usr/bin/env python3
+"""Runs the workspace's test binaries in parallel lanes (what `scripts/test.sh` uses).
+
+Why: `cargo test` runs its test binaries one after another, and most of ours drive one LIBERO
+process at a time (~1.15 of the 2 cores on average: `select_checkpoints` used 416 CPU-seconds
+in 361 s of wall time on 2026-12-24), so on 2 cores the whole suite took 36 minutes with a core
+half idle. This builds every test binary with `cargo test --no-run` (the same arguments),
+then runs them LANES at a time (default: the CPU count), longest first, each exactly as cargo
+would: in its package's directory, with CARGO and CARGO_MANIFEST_DIR set, and the test
+arguments (default `--include-ignored`). A binary's output is printed whole when it ends (never
+interleaved), with its wall time; a table of all wall times closes the run and is kept in
+`<target>/test-times.tsv`, whose figures order the next run (on a fresh clone: HINT_S below).
+
+Usage: scripts/test_lanes.py [CARGO ARGS...] [-- TEST ARGS...]
+       e.g. scripts/test_lanes.py --release --workspace -- --include-ignored
+Environment: TEST_LANES (default: the CPU count). Exit status 1 if any binary failed.
+"""
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+
+# Wall seconds of the slowest binaries in a clean run on 2 cores (2026-12-24, one lane): the
+# order of a run that has no test-times.tsv yet. Binaries not named here run first.
+HINT_S = {
+    "datagen_e2e": 459, "select_checkpoints": 361, "sim_bridge": 223, "input_alignment": 201,
+    "apa_pipeline": 199, "train_e2e": 183, "expert_core": 94, "eval_harness": 90, "pipeline": 85,
+    "eval_errors": 77, "other_suites": 59, "frames_on_demand": 57, "sim_workers": 30,
+}
+
+
+def split_args(argv):
+    if "--" in argv:
+        i = argv.index("--")
+        return argv[:i], argv[i + 1:]
+    return argv, ["--include-ignored"]
+
+
+def build(cargo, cargo_args):
+    """`cargo test --no-run`: the (name, executable, package dir, src path) of every test binary."""
+    cmd = [cargo, "test", "--no-run", "--message-format=json-render-diagnostics", *cargo_args]
+    p = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
+    if p.returncode != 0:
+        sys.exit(f"[test] {' '.join(cmd)} failed (exit {p.returncode})")
+    bins, target_dir = [], None
+    for line in p.stdout.splitlines():
+        try:
+            m = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if m.get("reason") == "compiler-artifact" and m.get("profile", {}).get("test") and m.get("executable"):
+            t = m["target"]
+            name = t["name"] if "lib" not in t["kind"] and "bin" not in t["kind"] else f"{t['name']} ({t['kind'][0]})"
+            src = os.path.relpath(t["src_path"], os.path.dirname(m["manifest_path"]))
+            bins.append((name, m["executable"], os.path.dirname(m["manifest_path"]), src))
+            target_dir = target_dir or os.path.dirname(os.path.dirname(os.path.dirname(m["executable"])))
+    return bins, target_dir
+
+
+def load_times(path):
+    times = {}
+    try:
+        with open(path) as f:
+            for line in f:
+                name, _, secs = line.rstrip("\n").rpartition("\t")
+                times[name] = float(secs)
+    except (OSError, ValueError):
+        pass
+    return times
+
+
+def main():
+    cargo_args, test_args = split_args(sys.argv[1:])
+    cargo = os.environ.get("CARGO", "cargo")
+    bins, target_dir = build(cargo, cargo_args)
+    if not bins:
+        sys.exit("[test] cargo built no test binary")
+    times_path = os.path.join(target_dir, "test-times.tsv")
+    known = {**HINT_S, **load_times(times_path)}
+    # Longest first (unknown ones before everything), so the lanes end together.
+    bins.sort(key=lambda b: -known.get(b[0], float("inf")))
+    lanes = int(os.environ.get("TEST_LANES", os.cpu_count() or 1))
+    print(f"[test] {len(bins)} test binaries in {lanes} lanes, longest first", flush=True)
+
+    queue, lock, results = list(bins), threading.Lock(), []
+
+    def lane():
+        while True:
+            with lock:
+                if not queue:
+                    return
+                name, exe, pkg_dir, src = queue.pop(0)
+            env = {**os.environ, "CARGO": cargo, "CARGO_MANIFEST_DIR": pkg_dir}
+            t0 = time.monotonic()
+            p = subprocess.run([exe, *test_args], cwd=pkg_dir, env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True, errors="replace")
+            secs = time.monotonic() - t0
+            with lock:
+                results.append((name, secs, p.returncode))
+                print(f"     Running {src} ({os.path.relpath(exe)}) — {secs:.0f} s"
+                      f"{'' if p.returncode == 0 else f', FAILED (exit {p.returncode})'}\n{p.stdout}", flush=True)
+
+    t0 = time.monotonic()
+    threads = [threading.Thread(target=lane) for _ in range(max(1, lanes))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    wall = time.monotonic() - t0
+
+    results.sort(key=lambda r: -r[1])
+    print(f"[test] wall time per binary ({lanes} lanes, {wall:.0f} s in all):")
+    for name, secs, rc in results:
+        print(f"[test]   {secs:7.1f} s  {name}{'' if rc == 0 else '  FAILED'}")
+    # Kept for the next run's order: this run's passing binaries, earlier figures for the rest.
+    times = {**load_times(times_path), **{n: s for n, s, rc in results if rc == 0}}
+    tmp = times_path + ".tmp"
+    with open(tmp, "w") as f:
+        f.writelines(f"{n}\t{s:.1f}\n" for n, s in sorted(times.items(), key=lambda x: -x[1]))
+    os.replace(tmp, times_path)
+    failed = [n for n, _, rc in results if rc != 0]
+    if failed:
+        print(f"[test] FAILED: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
