@@ -22,8 +22,10 @@ else
   echo "[test] WARNING: rustfmt or clippy is not installed (rustup component add rustfmt clippy): format and lint NOT checked" >&2
 fi
 # The test binaries in parallel lanes (scripts/test_lanes.py: cargo runs them one at a time,
-# and most use about one core), then the doc tests (which cargo runs apart anyway).
-python3 scripts/test_lanes.py --release --workspace "$@" -- --include-ignored
+# and most use about one core), then the doc tests (which cargo runs apart anyway). Run by the
+# venv's interpreter, not a pyenv shim: the shim puts its own directories in front of PATH, and
+# pyo3's build script, which watches PATH, would rebuild pyo3 and everything above it twice.
+"${VLA_VENV:-.venv}/bin/python" scripts/test_lanes.py --release --workspace "$@" -- --include-ignored
 cargo test --release --workspace --doc "$@"
 bash scripts/experiments/test_headline.sh
 bash scripts/experiments/test_pretrain.sh
