@@ -4,7 +4,7 @@
 Why: `cargo test` runs its test binaries one after another, and most of ours drive one LIBERO
 process at a time (~1.15 of the 2 cores on average: `select_checkpoints` used 416 CPU-seconds
 in 361 s of wall time on 2026-12-24), so on 2 cores the whole suite took 36 minutes with a core
-half idle. This builds every test binary with `cargo test --no-run` (the same arguments),
+half idle (in two lanes: 1,103 s instead of 2,152 s). This builds every test binary with `cargo test --no-run` (the same arguments),
 then runs them LANES at a time (default: the CPU count), longest first, each exactly as cargo
 would: in its package's directory, with CARGO and CARGO_MANIFEST_DIR set, and the test
 arguments (default `--include-ignored`). A binary's output is printed whole when it ends (never
@@ -22,12 +22,13 @@ import sys
 import threading
 import time
 
-# Wall seconds of the slowest binaries in a clean run on 2 cores (2026-12-24, one lane): the
-# order of a run that has no test-times.tsv yet. Binaries not named here run first.
+# Wall seconds of the slowest binaries in two lanes on 2 cores (2026-12-24): the order of a run
+# that has no test-times.tsv yet. Binaries not named here run first.
 HINT_S = {
-    "datagen_e2e": 459, "select_checkpoints": 361, "sim_bridge": 223, "input_alignment": 201,
-    "apa_pipeline": 199, "train_e2e": 183, "expert_core": 94, "eval_harness": 90, "pipeline": 85,
-    "eval_errors": 77, "other_suites": 59, "frames_on_demand": 57, "sim_workers": 30,
+    "apa_pipeline": 435, "datagen_e2e": 408, "sim_bridge": 267, "select_checkpoints": 209,
+    "expert_core": 169, "train_e2e": 147, "input_alignment": 122, "pipeline": 95,
+    "frames_on_demand": 75, "eval_harness": 74, "eval_errors": 54, "other_suites": 32,
+    "sim_workers": 25,
 }
 
 
@@ -114,12 +115,14 @@ def main():
     print(f"[test] wall time per binary ({lanes} lanes, {wall:.0f} s in all):")
     for name, secs, rc in results:
         print(f"[test]   {secs:7.1f} s  {name}{'' if rc == 0 else '  FAILED'}")
-    # Kept for the next run's order: this run's passing binaries, earlier figures for the rest.
-    times = {**load_times(times_path), **{n: s for n, s, rc in results if rc == 0}}
-    tmp = times_path + ".tmp"
-    with open(tmp, "w") as f:
-        f.writelines(f"{n}\t{s:.1f}\n" for n, s in sorted(times.items(), key=lambda x: -x[1]))
-    os.replace(tmp, times_path)
+    # Kept for the next run's order: this run's passing binaries, earlier figures for the rest
+    # (not from a run with a filter or --list, whose times say nothing of a whole binary).
+    if all(a == "--include-ignored" for a in test_args):
+        times = {**load_times(times_path), **{n: s for n, s, rc in results if rc == 0}}
+        tmp = times_path + ".tmp"
+        with open(tmp, "w") as f:
+            f.writelines(f"{n}\t{s:.1f}\n" for n, s in sorted(times.items(), key=lambda x: -x[1]))
+        os.replace(tmp, times_path)
     failed = [n for n, _, rc in results if rc != 0]
     if failed:
         print(f"[test] FAILED: {', '.join(failed)}", file=sys.stderr)
