@@ -25,7 +25,10 @@ fi
 # and most use about one core), then the doc tests (which cargo runs apart anyway). Run by the
 # venv's interpreter, not a pyenv shim: the shim puts its own directories in front of PATH, and
 # pyo3's build script, which watches PATH, would rebuild pyo3 and everything above it twice.
-"${VLA_VENV:-.venv}/bin/python" scripts/test_lanes.py --release --workspace "$@" -- --include-ignored
-cargo test --release --workspace --doc "$@"
+# Arguments pick packages instead of the whole workspace (`--workspace` would override `-p`).
+SEL=("$@"); [ $# -gt 0 ] || SEL=(--workspace)
+"${VLA_VENV:-.venv}/bin/python" scripts/test_lanes.py --release "${SEL[@]}" -- --include-ignored
+# The doc tests with the whole workspace only (`--doc` refuses a package without a library, e2e).
+[ $# -gt 0 ] || cargo test --release --workspace --doc
 bash scripts/experiments/test_headline.sh
 bash scripts/experiments/test_pretrain.sh
