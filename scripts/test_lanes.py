@@ -4,8 +4,8 @@
 Why: `cargo test` runs its test binaries one after another, and most of ours drive one LIBERO
 process at a time (~1.15 of the 2 cores on average: `select_checkpoints` used 416 CPU-seconds
 in 361 s of wall time on 2026-12-24), so on 2 cores the whole suite took 36 minutes with a core
-half idle (in two lanes: 1,103 s instead of 2,152 s). This builds every test binary with `cargo test --no-run` (the same arguments),
-then runs them LANES at a time (default: the CPU count), longest first, each exactly as cargo
+half idle (in two lanes: 1,103 s instead of 2,152 s). This builds every test binary with
+`cargo test --no-run` (the same arguments), then runs them LANES at a time (default: the CPU count), longest first, each exactly as cargo
 would: in its package's directory, with CARGO and CARGO_MANIFEST_DIR set, and the test
 arguments (default `--include-ignored`). A binary's output is printed whole when it ends (never
 interleaved), with its wall time; a table of all wall times closes the run and is kept in
@@ -79,10 +79,11 @@ def main():
     if not bins:
         sys.exit("[test] cargo built no test binary")
     times_path = os.path.join(target_dir, "test-times.tsv")
-    known = {**HINT_S, **load_times(times_path)}
+    recorded = load_times(times_path)
+    known = {**HINT_S, **recorded}
     # Longest first (unknown ones before everything), so the lanes end together.
     bins.sort(key=lambda b: -known.get(b[0], float("inf")))
-    lanes = int(os.environ.get("TEST_LANES", os.cpu_count() or 1))
+    lanes = max(1, int(os.environ.get("TEST_LANES", os.cpu_count() or 1)))
     print(f"[test] {len(bins)} test binaries in {lanes} lanes, longest first", flush=True)
 
     queue, lock, results = list(bins), threading.Lock(), []
@@ -104,7 +105,7 @@ def main():
                       f"{'' if p.returncode == 0 else f', FAILED (exit {p.returncode})'}\n{p.stdout}", flush=True)
 
     t0 = time.monotonic()
-    threads = [threading.Thread(target=lane) for _ in range(max(1, lanes))]
+    threads = [threading.Thread(target=lane) for _ in range(lanes)]
     for t in threads:
         t.start()
     for t in threads:
@@ -118,7 +119,7 @@ def main():
     # Kept for the next run's order: this run's passing binaries, earlier figures for the rest
     # (not from a run with a filter or --list, whose times say nothing of a whole binary).
     if all(a == "--include-ignored" for a in test_args):
-        times = {**load_times(times_path), **{n: s for n, s, rc in results if rc == 0}}
+        times = {**recorded, **{n: s for n, s, rc in results if rc == 0}}
         tmp = times_path + ".tmp"
         with open(tmp, "w") as f:
             f.writelines(f"{n}\t{s:.1f}\n" for n, s in sorted(times.items(), key=lambda x: -x[1]))
