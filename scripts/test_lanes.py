@@ -5,11 +5,12 @@ Why: `cargo test` runs its test binaries one after another, and most of ours dri
 process at a time (~1.15 of the 2 cores on average: `select_checkpoints` used 416 CPU-seconds
 in 361 s of wall time on 2026-12-24), so on 2 cores the whole suite took 36 minutes with a core
 half idle (in two lanes: 1,103 s instead of 2,152 s). This builds every test binary with
-`cargo test --no-run` (the same arguments), then runs them LANES at a time (default: the CPU count), longest first, each exactly as cargo
-would: in its package's directory, with CARGO and CARGO_MANIFEST_DIR set, and the test
-arguments (default `--include-ignored`). A binary's output is printed whole when it ends (never
-interleaved), with its wall time; a table of all wall times closes the run and is kept in
-`<target>/test-times.tsv`, whose figures order the next run (on a fresh clone: HINT_S below).
+`cargo test --no-run` (the same arguments), then runs them LANES at a time (default: the CPU
+count), longest first, each exactly as cargo would: in its package's directory, with CARGO and
+CARGO_MANIFEST_DIR set, and the test arguments (default `--include-ignored`). A binary's output
+is printed whole when it ends (never interleaved), with its wall time; a table of all wall times
+closes the run and is kept in `<target>/test-times.tsv`, whose figures order the next run (on a
+fresh clone: HINT_S below).
 
 Usage: scripts/test_lanes.py [CARGO ARGS...] [-- TEST ARGS...]
        e.g. scripts/test_lanes.py --release --workspace -- --include-ignored
