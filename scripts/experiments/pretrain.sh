@@ -16,7 +16,7 @@
 # Usage: scripts/experiments/pretrain.sh            # run (or continue) every step
 #        DRY_RUN=1 scripts/experiments/pretrain.sh  # print each step and whether it would run
 # Environment: STATE (default runs/headline-pretrain), VLA (default target/release/vla),
-# COUNTS (demos per task, default 20: 400 demos), EPISODES (per task, default 10: 200 episodes),
+# COUNTS (demos per task, default 10: 200 demos), EPISODES (per task, default 10: 200 episodes),
 # OUT (default models/pretrain), NOTES (a markdown file for the export's README, e.g. how the
 # run went), FORCE=1 (replace an existing OUT; without it the export step fails and leaves OUT
 # as it is). Each step's wall time and machine go to $STATE/timings.jsonl.
@@ -34,7 +34,7 @@ EXPORT_ARGS=(export --checkpoint "$RUN/last" --out "$OUT" --eval "$RUN/eval")
 if [ -n "${NOTES:-}" ]; then EXPORT_ARGS+=(--notes "$NOTES"); fi
 if [ "${FORCE:-0}" = 1 ]; then EXPORT_ARGS+=(--force); fi
 
-step datagen:pretrain "$VLA" datagen --tasks pretrain --counts "${COUNTS:-20}" --out "$ROOT" --workers 2 --fast-render --seed 11 --dart 0.25 --max-attempts 12
+step datagen:pretrain "$VLA" datagen --tasks pretrain --counts "${COUNTS:-10}" --out "$ROOT" --workers 2 --fast-render --seed 11 --dart 0.25 --max-attempts 12
 step train:pretrain   train_run "$CFG"
 step eval:pretrain    "$VLA" eval --checkpoint "$RUN/last" --out "$RUN/eval" --episodes "${EPISODES:-10}" --seeds 0 --workers 2
 step export:pretrain  "$VLA" "${EXPORT_ARGS[@]}"

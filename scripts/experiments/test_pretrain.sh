@@ -8,7 +8,7 @@ source "$(dirname "$0")/test_steps_lib.sh"
 
 # 1. The evaluation fails: datagen and training are done, the export did not run.
 if FAKE_FAIL="eval --checkpoint" "$here/pretrain.sh" > "$tmp/out1" 2>&1; then fail "a failing step must stop the script"; fi
-sed -n 1p "$tmp/calls" | grep -qx 'datagen --tasks pretrain --counts 20 --out data/libero_pretrain --workers 2 --fast-render --seed 11 --dart 0.25 --max-attempts 12' \
+sed -n 1p "$tmp/calls" | grep -qx 'datagen --tasks pretrain --counts 10 --out data/libero_pretrain --workers 2 --fast-render --seed 11 --dart 0.25 --max-attempts 12' \
   || fail "datagen: $(sed -n 1p "$tmp/calls")"
 sed -n 2p "$tmp/calls" | grep -qx 'train --config configs/pretrain.toml' || fail "train: $(sed -n 2p "$tmp/calls")"
 sed -n 3p "$tmp/calls" | grep -qx 'eval --checkpoint runs/pretrain/last --out runs/pretrain/eval --episodes 10 --seeds 0 --workers 2' \

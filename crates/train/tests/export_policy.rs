@@ -2,10 +2,12 @@
 //! optimizer state, its run config records the render protocol resolved from the training data,
 //! it is itself a checkpoint `vla export` (and so `vla eval`) accepts, an existing export is
 //! replaced only with `--force`, an evaluation's record (`--eval`) travels along, and weights
-//! holding a NaN are refused without touching it.
+//! holding a NaN are refused without touching it. Then the policies shipped in `models/`: they
+//! load, match their provenance, and `models/pretrain` initialises every Core config.
 mod common;
 use common::*;
-use std::path::Path;
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn export_to(ck: &Path, out: &Path, more: &[&str]) -> Output {
@@ -113,4 +115,71 @@ fn weights_with_a_nan_are_refused_and_the_existing_export_survives() {
     // A directory that is no checkpoint gets a message naming it.
     let o = export_to(&root, &out, &[]);
     assert!(!o.status.success() && text(&o).contains(root.to_str().unwrap()), "{}", text(&o));
+}
+
+/// The policies shipped under `models/` (the reference policy of issue 10, the pretraining
+/// checkpoint of issue 16): every file inference and `vla report` need, weights whose sha256 and
+/// parameter count are the ones their provenance names and that load into the model their config
+/// describes, a tokenizer that encodes every Core instruction (plain, Step 3 formatted and APA's
+/// augmented form) whole, and, for `models/pretrain`, a model every libero128 Core config accepts
+/// as `train.init_from` (fine-tuning keeps the checkpoint's architecture and refuses another).
+#[test]
+fn shipped_models_load_and_pretrain_initialises_every_core_config() {
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut pretrain_model = None;
+    for name in ["core-full", "pretrain"] {
+        let dir = repo.join("models").join(name);
+        let files =
+            train::trainer::checkpoint::read_policy_files(&dir).unwrap_or_else(|e| panic!("models/{name}: {e:#}"));
+        for f in ["proprio_stats.json", "provenance.json", "README.md", "eval.json", "eval.md"] {
+            assert!(dir.join(f).is_file(), "models/{name}/{f} missing");
+        }
+        let weights = dir.join("model.safetensors");
+        let prov: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("provenance.json")).unwrap()).unwrap();
+        let sha: String = Sha256::digest(std::fs::read(&weights).unwrap()).iter().map(|b| format!("{b:02x}")).collect();
+        assert_eq!(
+            prov["weights_sha256"].as_str(),
+            Some(sha.as_str()),
+            "models/{name}: weights differ from provenance.json"
+        );
+        let (varmap, _) =
+            model::load_model(&files.model_config, &weights).unwrap_or_else(|e| panic!("models/{name}: {e}"));
+        assert_eq!(Some(model::count_params(&varmap) as u64), prov["parameters"].as_u64(), "models/{name}");
+        for i in 1..=10 {
+            let instr = data::tasks::core_by_index(i).unwrap().task.instruction;
+            let target = data::instruction::parse_instruction(instr).unwrap().target_object;
+            for text in [
+                instr.to_string(),
+                data::instruction::format_original(instr).unwrap(),
+                data::instruction::format_augmented(&target),
+            ] {
+                let e = files.tokenizer.encode(&text).unwrap();
+                let unk = e.ids[..e.len].contains(&files.tokenizer.unk_id());
+                assert!(!unk && !e.truncated, "models/{name}: T{i} {text:?} encodes to {:?}", &e.ids[..e.len]);
+            }
+        }
+        if name == "pretrain" {
+            pretrain_model = Some(files.model_config);
+        }
+    }
+    let pretrain_model = pretrain_model.unwrap();
+    let root = tempfile::tempdir().unwrap();
+    let init = repo.join("models/pretrain");
+    for cfg in [
+        "full.toml",
+        "lt.toml",
+        "apa.toml",
+        "apa_aug_only.toml",
+        "apa_format_only.toml",
+        "resample_q025.toml",
+        "resample_q050.toml",
+        "resample_q075.toml",
+        "reference.toml",
+    ] {
+        let overrides = [format!("data.root={}", root.path().display()), format!("train.init_from={}", init.display())];
+        let c = train::config::Config::load(&repo.join("configs").join(cfg), &overrides)
+            .unwrap_or_else(|e| panic!("{cfg} with init_from = models/pretrain: {e}"));
+        assert_eq!(c.model.resolve().unwrap(), pretrain_model, "{cfg}: [model] is not models/pretrain's architecture");
+    }
 }
