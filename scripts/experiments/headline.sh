@@ -48,7 +48,8 @@
 # for those runs: each is copied into $RUNS/<run>/eval (never over an evaluation already there),
 # its train/select/eval steps (augment:apa with APA, datagen:full with a DATA=lt FULL run) are
 # marked done, and their lines of DIR/timings.jsonl start a new timings log. With every run
-# restored the datagen is not needed either. The comparisons and the report run from the
+# restored the datagen is not needed either; with TRAIN_SEEDS it is (and so is APA's augment),
+# since the other seeds' runs train on its demos. The comparisons and the report run from the
 # restored evaluations. Used with DATA=lt FULL_RUN=1 to add FULL to committed LT/APA.
 # Takes days on a 2-core machine; never run two copies at once (or while a `vla datagen` on the
 # same --out is running: the script's datagen step would write into the same directory).
@@ -118,22 +119,31 @@ experiment() {
 restore_from_records() {
   [ -n "${FROM_RECORDS:-}" ] || return 0
   [ -d "$FROM_RECORDS" ] || { echo "FROM_RECORDS=$FROM_RECORDS: no such directory" >&2; exit 2; }
-  local r st steps restored=" " fresh_log=0 runs=(lt apa)
+  local r st steps restored=" " fresh_log=0 runs=(lt apa) data_steps=1
   [ -e "$LOG" ] || fresh_log=1
   if [ "$DATA" = full ] || [ "${FULL_RUN:-0}" = 1 ]; then runs+=(full); fi
+  # TRAIN_SEEDS' runs train on the datagen's demos and APA's grafts: those steps then run.
+  local seeds=${TRAIN_SEEDS:-}
+  if [ -n "${seeds// /}" ]; then data_steps=0; fi
+  # ... also when an earlier call without TRAIN_SEEDS marked them restored.
+  for st in datagen:lt datagen:full augment:apa; do
+    if [ "$data_steps" = 0 ] && [ "$DRY_RUN" != 1 ] && grep -qs '^restored from' "$(marker "$st")"; then
+      rm "$(marker "$st")" && echo "unmark $st (restored, but TRAIN_SEEDS' runs need what it makes)"
+    fi
+  done
   for r in "${runs[@]}"; do
     [ -f "$FROM_RECORDS/$r/eval.json" ] || continue
     if [ -e "$RUNS/$r/eval" ]; then echo "keep  $RUNS/$r/eval (not restored from $FROM_RECORDS)"; continue; fi
     steps="train:$r select:$r eval:$r"
-    if [ "$r" = apa ]; then steps="augment:apa $steps"; fi
-    if [ "$r" = full ] && [ "$DATA" = lt ]; then steps="datagen:full $steps"; fi
+    if [ "$data_steps" = 1 ] && [ "$r" = apa ]; then steps="augment:apa $steps"; fi
+    if [ "$data_steps" = 1 ] && [ "$r" = full ] && [ "$DATA" = lt ]; then steps="datagen:full $steps"; fi
     echo "restore $r from $FROM_RECORDS/$r/eval.json: $steps"
     restored+="$r "
     [ "$DRY_RUN" = 1 ] && continue
     mkdir -p "$RUNS/$r/eval.tmp" && cp "$FROM_RECORDS/$r/eval.json" "$RUNS/$r/eval.tmp/" && mv "$RUNS/$r/eval.tmp" "$RUNS/$r/eval"
     for st in $steps; do restore_step "$st" "$fresh_log"; done
   done
-  [ "$DRY_RUN" = 1 ] && return 0
+  [ "$DRY_RUN" = 1 ] || [ "$data_steps" = 0 ] && return 0
   # The datagen only when no run left to make needs its demos (APA's augment grafts LT's).
   case "$DATA$restored" in
     "lt lt apa "*) restore_step datagen:lt "$fresh_log" ;;

@@ -167,6 +167,17 @@ for d in lt full; do
   grep -v '^compare \|^report ' "$tmp/calls" && fail "FROM_RECORDS with FULL ($d) ran more than the comparisons and the report"
   grep -q '^report --run full=runs/\(ltdata/\)\?full/eval ' "$tmp/calls" || fail "FROM_RECORDS with FULL ($d): report $(grep '^report' "$tmp/calls")"
 done
+#    With TRAIN_SEEDS the other seeds' runs need the demos and APA's grafts: the datagens and
+#    the augment run (also where an earlier call marked them restored), seed 0's runs do not.
+rm -rf "$tmp/repo/runs/ltdata"
+STATE=$tmp/state-rec-seeds DATA=lt FULL_RUN=1 FROM_RECORDS=records "$here/headline.sh" > /dev/null 2>&1 || fail "FROM_RECORDS before TRAIN_SEEDS failed"
+: > "$tmp/calls"
+STATE=$tmp/state-rec-seeds DATA=lt FULL_RUN=1 TRAIN_SEEDS=1 FROM_RECORDS=records "$here/headline.sh" > "$tmp/out-seeds" 2>&1 || { cat "$tmp/out-seeds"; fail "FROM_RECORDS with TRAIN_SEEDS failed"; }
+for want in '^datagen --tasks core --counts lt ' '^augment --config configs/apa.toml ' '^datagen --tasks core --counts full ' \
+  '^train --config configs/lt.toml .*--set train.seed=1 --set train.out=runs/ltdata/lt_s1$' '^train --config configs/full.toml --set train.seed=1 '; do
+  grep -q -- "$want" "$tmp/calls" || fail "FROM_RECORDS with TRAIN_SEEDS: no call matching $want: $(cat "$tmp/calls")"
+done
+grep -q 'train.out=runs/ltdata/lt$\|train.out=runs/ltdata/apa$\|train.out=runs/ltdata/full$' "$tmp/calls" && fail "FROM_RECORDS with TRAIN_SEEDS retrained seed 0"
 # 11. A stop (SIGTERM) during a step logs the attempt as `interrupted`, leaves no marker and
 #     stops the script.
 : > "$tmp/calls"
