@@ -166,17 +166,7 @@ fn shipped_models_load_and_pretrain_initialises_every_core_config() {
     let pretrain_model = pretrain_model.unwrap();
     let root = tempfile::tempdir().unwrap();
     let init = repo.join("models/pretrain");
-    for cfg in [
-        "full.toml",
-        "lt.toml",
-        "apa.toml",
-        "apa_aug_only.toml",
-        "apa_format_only.toml",
-        "resample_q025.toml",
-        "resample_q050.toml",
-        "resample_q075.toml",
-        "reference.toml",
-    ] {
+    for cfg in PAPER_CONFIGS.into_iter().chain(["reference.toml"]) {
         let overrides = [format!("data.root={}", root.path().display()), format!("train.init_from={}", init.display())];
         let c = train::config::Config::load(&repo.join("configs").join(cfg), &overrides)
             .unwrap_or_else(|e| panic!("{cfg} with init_from = models/pretrain: {e}"));

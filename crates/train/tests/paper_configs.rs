@@ -3,6 +3,8 @@
 //! experiment is about, so a difference in the results is the experiment's and not the recipe's.
 //! The recipe is the reference policy's (`configs/reference.toml`): the same model, optimiser and
 //! data files, and the same number of epochs for every run (paper §V-A: 36 epochs for all).
+mod common;
+use common::PAPER_CONFIGS;
 use std::path::{Path, PathBuf};
 use train::config::{Config, StreamKind};
 
@@ -39,15 +41,7 @@ fn paper_configs_share_the_lt_recipe_and_differ_only_in_their_experiment() {
     assert_eq!(lt.train.batch_size, reference.train.batch_size);
 
     let mut outs = vec![lt.train.out.clone()];
-    for name in [
-        "full.toml",
-        "apa.toml",
-        "apa_aug_only.toml",
-        "apa_format_only.toml",
-        "resample_q025.toml",
-        "resample_q050.toml",
-        "resample_q075.toml",
-    ] {
+    for name in PAPER_CONFIGS.into_iter().filter(|n| *n != "lt.toml") {
         let c = load(name, root.path());
         assert_eq!(recipe(&c, &lt), lt, "{name} differs from lt.toml outside its experiment's keys");
         outs.push(c.train.out.clone());

@@ -11,6 +11,20 @@ use data::tasks::Task;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// The paper's experiment configs in `configs/` (Tables 1-5): one recipe, `lt.toml`'s, trained on
+/// other streams. `paper_configs.rs` checks they share it; `export_policy.rs` that each accepts
+/// `models/pretrain` as `train.init_from`.
+pub const PAPER_CONFIGS: [&str; 8] = [
+    "lt.toml",
+    "full.toml",
+    "apa.toml",
+    "apa_aug_only.toml",
+    "apa_format_only.toml",
+    "resample_q025.toml",
+    "resample_q050.toml",
+    "resample_q075.toml",
+];
+
 /// Writes `demos` synthetic demos of `len` steps for `task` into `root/<task>_demo.hdf5`.
 /// Frames carry a pattern that depends on the step so that images relate to actions.
 pub fn write_task(root: &Path, task: &Task, demos: usize, len: usize, seed: u64) {
