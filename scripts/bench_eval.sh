@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Closed-loop evaluation and data generation speed (issue 15), all cases on the same task, the
+# Closed-loop evaluation and data generation speed, all cases on the same task, the
 # same official init states, the same step limit and 2 worker processes each, interleaved per
 # round so they see the same machine load; figures are medians over the rounds:
 #   (a)  the plain-Python LIBERO loop as OpenVLA's run_libero_eval.py writes it

@@ -3,7 +3,7 @@
 
 Why: `cargo test` runs its test binaries one after another, and most of ours drive one LIBERO
 process at a time (~1.15 of the 2 cores on average: `select_checkpoints` used 416 CPU-seconds
-in 361 s of wall time on 2026-12-24), so on 2 cores the whole suite took 36 minutes with a core
+in 361 s of wall time; docs/measured.md), so on 2 cores the whole suite took 36 minutes with a core
 half idle (in two lanes: 1,103 s instead of 2,152 s). This builds every test binary with
 `cargo test --no-run` (the same arguments), then runs them LANES at a time (default: the CPU
 count), longest first, each exactly as cargo would: in its package's directory, with CARGO and
@@ -23,7 +23,7 @@ import sys
 import threading
 import time
 
-# Wall seconds of the slowest binaries in two lanes on 2 cores (2026-12-24): the order of a run
+# Wall seconds of the slowest binaries in two lanes on 2 cores (docs/measured.md): the order of a run
 # that has no test-times.tsv yet. Binaries not named here run first.
 HINT_S = {
     "apa_pipeline": 435, "datagen_e2e": 408, "sim_bridge": 267, "select_checkpoints": 209,

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The pretraining checkpoint `models/pretrain` (issue 16 item 4), step by step and resumable like
+# The pretraining checkpoint `models/pretrain`, step by step and resumable like
 # headline.sh (the same step machinery, scripts/experiments/steps.sh):
 #   datagen of the 20 pretraining tasks (the libero_spatial, libero_object and libero_goal tasks
 #   outside LIBERO-Core, so every Core scene is in it; scripted experts, DART-recorded with

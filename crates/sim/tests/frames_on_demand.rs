@@ -7,10 +7,10 @@
 //!
 //! Why a sampled layout: a sampled reset seeds numpy, which also places the fixtures (a reset to
 //! a state seeds it from the state, see `sim_bridge::an_official_init_state_looks_the_same_after_any_history`).
-//! Both modes compare pixels. Until 2026-12-18 the default mode (hard reset) drew mostly black or
-//! striped frames after a hard reset, differing between identical processes: robosuite freed the
-//! replaced render context whenever the garbage collector got to it, deleting GL objects by id in
-//! the new scene's context (the bridge now frees it first, `Bridge._release_render_context`).
+//! Both modes compare pixels, because the default mode (hard reset) can draw black or striped
+//! frames after a hard reset when robosuite frees the replaced render context whenever the garbage
+//! collector gets to it, deleting GL objects by id in the new scene's context (the bridge frees it
+//! first, `Bridge._release_render_context`).
 use sim::{Env, EnvOptions, Frames, LocalEnv, Observation, Reset};
 
 #[path = "../../../tests/support/venv.rs"]

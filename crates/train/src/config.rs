@@ -161,8 +161,8 @@ pub struct TrainSection {
     /// Train for this many epochs of the stream...
     pub epochs: Option<usize>,
     /// ...or this many optimizer steps (takes precedence when both are set, e.g. by an override).
-    /// Neither has a default: until 2026-12-18 `steps` defaulted to 1,000, which silently
-    /// overrode every config's `epochs`.
+    /// Neither has a default: a default `steps` would silently override every config's
+    /// `epochs`.
     pub steps: Option<usize>,
     pub batch_size: usize,
     pub seed: u64,

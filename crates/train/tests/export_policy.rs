@@ -117,8 +117,8 @@ fn weights_with_a_nan_are_refused_and_the_existing_export_survives() {
     assert!(!o.status.success() && text(&o).contains(root.to_str().unwrap()), "{}", text(&o));
 }
 
-/// The policies shipped under `models/` (the reference policy of issue 10, the pretraining
-/// checkpoint of issue 16): every file inference and `vla report` need, weights whose sha256 and
+/// The policies shipped under `models/` (the reference policy `core-full`, the pretraining
+/// checkpoint `pretrain`): every file inference and `vla report` need, weights whose sha256 and
 /// parameter count are the ones their provenance names and that load into the model their config
 /// describes, a tokenizer that encodes every Core instruction (plain, Step 3 formatted and APA's
 /// augmented form) whole, and, for `models/pretrain`, a model every libero128 Core config accepts

@@ -1,4 +1,4 @@
-//! Input alignment between evaluation and training (issue 13): the model input `vla eval` builds
+//! Input alignment between evaluation and training: the model input `vla eval` builds
 //! from a simulator observation equals, bit for bit, the input training builds from the same frame
 //! written by `vla datagen` and read back — agentview and wrist images (orientation, resize,
 //! normalisation), proprio values and order, and the gripper sign of the recorded actions.
@@ -162,7 +162,7 @@ fn eval_and_training_hand_the_model_the_same_input() {
     // -1 is open at the start: the opening is near its maximum (2 x 0.04 m).
     assert!(width(0) > 0.07, "the gripper is not open at the start: {}", width(0));
 
-    // Frames on demand (issue 15): the evaluation draws the cameras only for the observations the
+    // Frames on demand: the evaluation draws the cameras only for the observations the
     // policy reads. The same replay with the prefix skipped and one frame drawn per 8 steps (a
     // chunk of 8 executed open loop) must give exactly the recorded pixels at every drawn frame.
     env.reset_with(&Reset::Sampled(seed), Frames::Skip).unwrap();

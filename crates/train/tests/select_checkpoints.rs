@@ -1,4 +1,4 @@
-//! Checkpoint selection end to end (issue 14): `vla datagen` writes two fast-rendered demos of
+//! Checkpoint selection end to end: `vla datagen` writes two fast-rendered demos of
 //! Core task 1, `vla train` fits the tiny preset for 20 steps with a checkpoint every 10, and
 //! `vla select` rolls both checkpoints out for one sampled-layout episode each in the real
 //! simulator. Checks `selection.json`, the `best` pointer, that the episodes never started from

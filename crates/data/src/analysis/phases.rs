@@ -43,7 +43,7 @@ impl ObjectBox {
 }
 
 /// The vicinity rule: the object's own box plus a margin (the default), or the fixed cylinder
-/// eval directories before 2026-12-18 were written with.
+/// older eval directories were written with.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum ApproachRule {

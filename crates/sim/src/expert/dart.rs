@@ -21,7 +21,7 @@ pub fn phase_scale(phase: &str) -> f64 {
     match phase {
         "close" | "open" | "done" => 0.0,
         // In contact the noise moves the object too, and the expert's next waypoint follows it:
-        // at full noise T6 left the plate 10-20 cm short in 10+ rollouts in a row (session 7).
+        // at full noise T6 left the plate 10-20 cm short in 10+ rollouts in a row.
         // Likewise while the fingers close in on a drawer handle, pull it or turn the stove knob.
         "descend" | "lower" | "push-x" | "push-y" | "insert" | "pull" | "turn" => 0.25,
         _ => 1.0,

@@ -7,7 +7,7 @@
 //! section (then the defaults core / 30 / 0,1,2 / 350 / 2), and so do the render mode and size
 //! and the chunk execution (`eval/section.rs`: the render follows the training data unless the
 //! section or a flag says otherwise), so `--checkpoint DIR --out OUT` alone reproduces the
-//! checkpoint's protocol (issue 14). `--policy expert` and `--policy zero` run the scripted experts and a zero-action
+//! checkpoint's protocol. `--policy expert` and `--policy zero` run the scripted experts and a zero-action
 //! policy through the same path (harness checks: ~100% and ~0%).
 //! Prints the table, policy ms per step and per query, and environment steps/s; exits non-zero
 //! when any planned episode failed to run (the report says how many, and a rerun with

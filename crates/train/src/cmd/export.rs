@@ -1,5 +1,5 @@
 //! `vla export --checkpoint runs/reference/best --out models/core-full [--eval DIR] [--notes FILE]`:
-//! a checkpoint as a policy people can ship and evaluate anywhere (issue 14, "Ship it").
+//! a checkpoint as a policy people can ship and evaluate anywhere.
 //!
 //! The export holds what inference needs and nothing for training: the weights (checked against
 //! the model config, every value finite), model config, tokenizer, action and proprio statistics,

@@ -1,4 +1,4 @@
-//! `vla select`: checkpoint selection by rollouts (issue 14; robomimic §5, LIBERO's best of
+//! `vla select`: checkpoint selection by rollouts (robomimic §5, LIBERO's best of
 //! periodic evaluations). Evaluates a run's `ckpt-<step>/` checkpoints closed loop on a few
 //! episodes per task that start from freshly sampled layouts — never from the 50 official init
 //! states, which stay held out for the reported `vla eval` — and writes the best one's name to

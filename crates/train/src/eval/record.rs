@@ -39,7 +39,8 @@ pub struct EpisodeRecord {
     pub approach_step: Option<usize>,
     /// The gripper's smallest distance (m, 0.1 mm) to the primary object's collision box while
     /// the object stood still; with `object_moved_step`, the approach outcome under any margin
-    /// (`data::analysis::phases::reached_with_margin`). Absent in records before 2026-12-18.
+    /// (`data::analysis::phases::reached_with_margin`). Absent in records written before
+    /// the box rule existed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub approach_closest_m: Option<f64>,
     /// The step the primary object first stood more than the rule's displacement from its start.

@@ -1,4 +1,4 @@
-//! Checkpoint selection by rollouts (`vla select`, issue 14): the success of every evaluated
+//! Checkpoint selection by rollouts (`vla select`): the success of every evaluated
 //! checkpoint on a few sampled-layout episodes per task, the pick of the best, and the table.
 //!
 //! robomimic (Mandlekar et al. 2021, §5) found the checkpoint with the best validation loss often

@@ -1,4 +1,4 @@
-//! How the paper's phase split moves with the approach threshold (issue 16 item 3). The paper
+//! How the paper's phase split moves with the approach threshold. The paper
 //! (§III-D) defines the approach phase as reaching "the immediate vicinity of the primary object"
 //! without a number, and its central finding (tail tasks fail mostly in the approach phase) rests
 //! on where that line is drawn. Every episode record keeps the gripper's closest distance to the

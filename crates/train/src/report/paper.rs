@@ -132,7 +132,7 @@ mod tests {
 
     #[test]
     fn transcription_reproduces_the_papers_own_summaries() {
-        // Issue 16 / §III-D: FULL 52.1 % (head 73.7, tail 42.9), LT 26.6 % (54.1, 14.8).
+        // §III-D: FULL 52.1 % (head 73.7, tail 42.9), LT 26.6 % (54.1, 14.8).
         let r1 = |x: f64| (x * 10.0).round() / 10.0;
         assert_eq!(r1(table3_mean(&TABLE3_FULL, 0..10)), 52.1);
         assert_eq!(r1(table3_mean(&TABLE3_FULL, HEAD)), 73.7);

@@ -4,8 +4,8 @@
 //! 2.0 GHz"}`), as the compute table of the report: per step the attempts, their summed wall time
 //! and the machines they ran on, and per experiment (the part of the step name after `:`) the
 //! total. The machine is there because the same step's wall time differs by up to ~2.5x between
-//! machines of one kind (`train` on libero128: 75-135 samples/s on 2026-12-22's machine, 44-54 on
-//! 2026-12-23's 2.0 GHz AVX2 EPYC; docs/measured.md); lines written before it was logged have
+//! machines of one kind (`train` on libero128: 44-160 samples/s between AVX2 and AVX-512 hosts;
+//! docs/measured.md); lines written before it was logged have
 //! none. A last line cut short by a kill is dropped; any other bad line is an error naming the
 //! file and line.
 use super::{ReportError, Result, Section};

@@ -181,7 +181,7 @@ mod tests {
 
     #[test]
     fn the_tail_must_degrade_itself_not_only_beat_an_improved_head() {
-        // Measured 2026-12-18 (LT vs the reference FULL policy): head -16.5 % (-27.3 to -6.7),
+        // A measured case (LT vs the reference FULL policy): head -16.5 % (-27.3 to -6.7),
         // tail 6.7 % (-1.8 to 14.4): the tail's interval holds 0.
         assert_eq!(tail_degrades_more((0.067, (-0.018, 0.144)), (-0.165, (-0.273, -0.067))), Verdict::Inconclusive);
         // The paper's shape: tail 65.6 %, head 26.6 %, tight intervals.

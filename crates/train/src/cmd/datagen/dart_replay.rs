@@ -72,12 +72,12 @@ pub type Rederived = std::result::Result<Vec<[f32; 7]>, Mismatch>;
 /// re-derived in `env` (the head task's own scene, opened as `vla datagen` opens it: 10 settle
 /// steps), or where the re-derivation parted from the stored labels. Errors are the simulator's.
 ///
-/// Measured on `data/libero_core_full_dart` (session 11): every T1 and T2 demo `vla augment` tried
+/// Measured on `data/libero_core_full_dart`: every T1 and T2 demo `vla augment` tried
 /// re-derived (a graft that touched nothing replayed with a path deviation of 0.0000 m); of T3's 45
 /// (the bowl resting on the cookie box) 21 gave another first action in one fresh process
 /// (differences 1e-4 to 6e-2), and a different subset in another (3 of the 5 that failed in `vla
 /// augment` had re-derived in that process):
-/// the layout depended on the process's history. Cause (found session 12): LIBERO samples the
+/// the layout depended on the process's history. Cause: LIBERO samples the
 /// objects on regions from site positions computed before it re-places the fixtures, and a soft
 /// reset kept the previous reset's fixtures (an object up to 1.1 cm apart for the same seed). The
 /// bridge now restores the fixtures' XML poses before every soft reset, so a sampled layout is a

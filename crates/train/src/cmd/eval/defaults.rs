@@ -1,4 +1,4 @@
-//! What an evaluation takes from the checkpoint when a flag is unset (issue 14 item 6), shared
+//! What an evaluation takes from the checkpoint when a flag is unset, shared
 //! by `vla eval` and `vla select`, so `vla eval --checkpoint DIR --out OUT` reproduces the
 //! checkpoint's protocol:
 //!
