@@ -204,7 +204,7 @@ fn check(root: &Path, md: &str) -> Vec<String> {
         let module_dir = if stem == "mod" { Some(dir.clone()) } else { Some(dir.join(stem)).filter(|d| d.is_dir()) };
         let covered = files.contains(&f)
             || stem == "lib" && dir.ends_with("src")
-            || module_dir.is_some_and(|d| dirs.contains(&d) || itemised(&d))
+            || module_dir.as_ref().is_some_and(|d| dirs.contains(d) || itemised(d))
             || (dirs.contains(&dir) && !dir.ends_with("src") && !itemised(&dir));
         if covered {
             continue;
@@ -217,16 +217,25 @@ fn check(root: &Path, md: &str) -> Vec<String> {
             .max_by_key(|b| b.base.components().count());
         let name = f.strip_prefix(&dir).map(|p| p.display().to_string()).unwrap_or_default();
         problems.push(match host {
-            Some(b) => format!(
-                "{} is not in ARCHITECTURE.md's code map: add `{}` with what it holds to the bullet at \
-                 ARCHITECTURE.md:{} (section `{}`, base {}):\n    {}",
-                rel(root, &f),
-                f.strip_prefix(&b.base).map(|p| p.display().to_string()).unwrap_or(name),
-                b.line,
-                b.section,
-                rel(root, &b.base),
-                b.first_line.chars().take(100).collect::<String>()
-            ),
+            Some(b) => {
+                let under = |p: &Path| p.strip_prefix(&b.base).map(|p| p.display().to_string()).unwrap_or_default();
+                let what = match &module_dir {
+                    Some(d) => format!("`{}/` (what the directory holds)", under(d)),
+                    None if dir != b.base && !dirs.contains(&dir) => {
+                        format!("`{}` (what it holds), or `{}/` for the whole directory,", under(&f), under(&dir))
+                    }
+                    None => format!("`{}` (what it holds)", under(&f)),
+                };
+                format!(
+                    "{} is not in ARCHITECTURE.md's code map: add {what} to the bullet at ARCHITECTURE.md:{} \
+                     (section \"### {}\", names relative to {}):\n    {}",
+                    rel(root, &f),
+                    b.line,
+                    b.section,
+                    rel(root, &b.base),
+                    b.first_line.chars().take(100).collect::<String>()
+                )
+            }
             None => format!(
                 "{} is not in ARCHITECTURE.md's code map, which has no section for crates/{krate}: add \
                  `### \\`crates/{krate}\\` — what it is` under \"## Code map\" with a `- \\`src/\\` (top level): ...` \
@@ -276,7 +285,7 @@ fn the_check_reports_stale_names_and_unnamed_files() {
     let p = check(root, md);
     let has = |s: &str| p.iter().any(|m| m.contains(s));
     assert!(has("ARCHITECTURE.md:7: the code map names `gone.rs`"), "{p:#?}");
-    assert!(has("crates/k/src/new.rs is not in ARCHITECTURE.md's code map: add `new.rs`"), "{p:#?}");
+    assert!(has("crates/k/src/new.rs is not in ARCHITECTURE.md's code map: add `new.rs` (what it holds)"), "{p:#?}");
     assert!(has("crates/k/src/listed/two.rs is not in ARCHITECTURE.md's code map: add `two.rs`"), "{p:#?}");
     assert!(has("ARCHITECTURE.md:12: `nowhere.rs` is no file of the tree"), "{p:#?}");
     assert_eq!(p.len(), 4, "{p:#?}");
