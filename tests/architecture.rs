@@ -9,10 +9,10 @@
 //!    backticked name when that is a directory (`src/graph/`), else its section's root: the path
 //!    in the `### ` heading (`crates/model`, `tests/`), or the workspace root for a heading
 //!    without one. A name may also be relative to a directory named earlier in its bullet
-//!    (`worker/` (`protocol.rs`, ...)). Outside the code map, any `.rs` name must be the tail of a path in the tree
-//!    (`augment/rounds.rs`).
+//!    (`worker/` (`protocol.rs`, ...)). Outside the code map, any `.rs` name must be the tail of
+//!    a path in the tree (`augment/rounds.rs`).
 //! 2. **Every `.rs` file under `crates/*/src` is named by the map or by its directory.** A file is
-//!    covered when the map names it; `lib.rs` always is; a directory's module file (`mod.rs`, or
+//!    covered when the map names it; a crate's `src/lib.rs` always is; a directory's module file (`mod.rs`, or
 //!    `D.rs` beside a directory `D/`) is covered when the map names the directory or a file in it;
 //!    and the files of a directory the map names as a whole (it names the directory and none of
 //!    the files directly in it, like `tasks/`) are covered by it. A directory whose files the map
