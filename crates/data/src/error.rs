@@ -16,6 +16,10 @@ pub enum DataError {
     #[error("unknown task '{name}': expected a LIBERO task name or 'suite/name' from the registry (see data::tasks)")]
     UnknownTask { name: String },
 
+    /// A task of a perturbed suite that varies no registered task.
+    #[error("'{name}' cannot be evaluated as a variant of a task a policy trained on: {reason}")]
+    Unlinked { name: String, reason: String },
+
     /// A bare task name that matches tasks in more than one suite.
     #[error("task name '{name}' is ambiguous ({candidates}); write it as 'suite/name'")]
     AmbiguousTask { name: String, candidates: String },

@@ -7,6 +7,14 @@
 //! in the order given), or a comma-separated list of task names, each `suite/name` or a bare
 //! (unique) name.
 //!
+//! Perturbed suites (`data::tasks::perturbed`, evaluation only): a perturbed suite's folder name
+//! (`libero_goal_swap`: its linked tasks), `suite/name` with such a folder
+//! (`libero_goal_swap/put_the_wine_bottle_on_the_rack`), or `SET@P`, the tasks of any set above
+//! under perturbation `P`: each task's variant in `<its suite>_P` (`core@swap`: the ten Core tasks
+//! in libero_spatial_swap, libero_object_swap, libero_goal_swap) or in `libero_P`
+//! (`core:4,5@object_temp_x0.1`). Every task named must have that variant, with a link to it;
+//! a task without one is refused with the reason.
+//!
 //! Counts: `all` (keep every available demo), `full` / `lt` / `lt-shuffled` (the paper's
 //! per-task counts, Core tasks only), `pareto` (the truncated Pareto rule of
 //! `construct::pareto_counts` over the tasks in the order given), a single number for every
@@ -16,6 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::construct::{pareto_counts, PARETO_ALPHA, PARETO_MAX, PARETO_MIN};
 use crate::error::{DataError, Result};
+use crate::tasks::perturbed::{perturbation, perturbed_suite_tasks, variant_of, Perturbation, UNLINKED};
 use crate::tasks::{
     all_tasks, core_by_index, core_entry, find_task, pretrain_tasks, suite_tasks, Suite, Task, CORE_TASKS,
 };
@@ -34,6 +43,11 @@ pub enum DemoCount {
 pub fn parse_task_set(spec: &str) -> Result<Vec<&'static Task>> {
     let err = |reason: String| DataError::TaskSet { spec: spec.to_string(), reason };
     let s = spec.trim();
+    if let Some((set, pert)) = s.rsplit_once('@') {
+        let base = parse_task_set(set).map_err(|e| err(e.to_string()))?;
+        let tasks = under_perturbation(&base, pert.trim()).map_err(err)?;
+        return Ok(tasks);
+    }
     let tasks: Vec<&'static Task> = match s {
         "" => return Err(err("empty task set".into())),
         "core" => CORE_TASKS.iter().map(|c| &c.task).collect(),
@@ -42,6 +56,8 @@ pub fn parse_task_set(spec: &str) -> Result<Vec<&'static Task>> {
         _ => {
             if let Some(suite) = Suite::parse(s) {
                 suite_tasks(suite)
+            } else if let Some(p) = perturbation(s) {
+                whole_perturbed_suite(p).map_err(err)?
             } else if let Some(list) = s.strip_prefix("core:") {
                 let mut out = Vec::new();
                 for index in parse_index_list(list).map_err(err)? {
@@ -67,6 +83,67 @@ pub fn parse_task_set(spec: &str) -> Result<Vec<&'static Task>> {
         }
     }
     Ok(tasks)
+}
+
+/// Every task of a perturbed suite, refused when one of its files has no link (a suite is never
+/// taken in part).
+fn whole_perturbed_suite(p: &Perturbation) -> std::result::Result<Vec<&'static Task>, String> {
+    let bad: Vec<String> =
+        UNLINKED.iter().filter(|u| u.suite == p.suite).map(|u| format!("{}: {}", u.name, u.reason)).collect();
+    if bad.is_empty() {
+        return Ok(perturbed_suite_tasks(p));
+    }
+    let linked = perturbed_suite_tasks(p).len();
+    Err(format!(
+        "{} of the {} tasks of {} have no link to a task a policy trained on ({linked} do: name them as \
+         '{}/<name>' or 'core@{}'): {}",
+        bad.len(),
+        bad.len() + linked,
+        p.suite,
+        p.suite,
+        p.suffix(),
+        bad.join("; ")
+    ))
+}
+
+/// Each task's variant under perturbation `pert` (`swap`, `object_temp_x0.1`, `temp_x0.1`).
+fn under_perturbation(tasks: &[&'static Task], pert: &str) -> std::result::Result<Vec<&'static Task>, String> {
+    if pert.is_empty() {
+        return Err("no perturbation after '@' (e.g. core@swap)".into());
+    }
+    let mut out = Vec::new();
+    for t in tasks {
+        if t.perturbation.is_some() {
+            return Err(format!("{} is already a perturbed task", t.id()));
+        }
+        let label = core_entry(t).map(|c| format!("T{} ({})", c.index, t.id())).unwrap_or_else(|| t.id());
+        let own = format!("{}_{pert}", t.suite.as_str());
+        let p = perturbation(&own).or_else(|| perturbation(&format!("libero_{pert}"))).ok_or_else(|| {
+            format!("no perturbed suite {own} or libero_{pert} in the installed LIBERO package, so {label} has no '{pert}' variant")
+        })?;
+        match variant_of(t, p)? {
+            Some(v) => out.push(v),
+            None => return Err(format!("{label} has no '{pert}' variant: {} varies {} tasks only", p.suite, p.base)),
+        }
+    }
+    Ok(out)
+}
+
+/// Refuses perturbed tasks where only LIBERO's own suites make sense (demonstrations, training,
+/// the experts' check): a perturbed suite's layouts and init states stay held out for evaluation.
+pub fn ensure_unperturbed(tasks: &[&Task], spec: &str) -> Result<()> {
+    match tasks.iter().find(|t| t.perturbation.is_some()) {
+        Some(t) => Err(DataError::TaskSet {
+            spec: spec.to_string(),
+            reason: format!(
+                "{} is a perturbed variant of {}: perturbed suites are for `vla eval` only (their layouts and init \
+                 states stay held out from demonstrations and training)",
+                t.id(),
+                t.base_id()
+            ),
+        }),
+        None => Ok(()),
+    }
 }
 
 /// `1,4` or `2-5` or a mix (`1,3-5`) of positive integers.
@@ -179,6 +256,53 @@ mod tests {
             ("libero_goal/fly_to_the_moon", "unknown task"),
             ("put_the_wine_bottle_on_the_rack,,core", "empty entry"),
             ("", "empty task set"),
+        ] {
+            let msg = parse_task_set(spec).unwrap_err().to_string();
+            assert!(msg.contains(needle), "{spec}: {msg}");
+        }
+    }
+
+    #[test]
+    fn perturbed_task_sets() {
+        let swap = parse_task_set("core@swap").unwrap();
+        assert_eq!(swap.len(), 10);
+        for (v, c) in swap.iter().zip(CORE_TASKS.iter()) {
+            assert_eq!(v.base_id(), c.task.id());
+            assert_eq!(v.scene_suite(), format!("{}_swap", c.task.suite.as_str()));
+        }
+        let sweep = parse_task_set("core:4,5@object_temp_x0.1").unwrap();
+        assert_eq!(
+            ids(&sweep),
+            [
+                "libero_object_temp_x0.1/pick_up_the_ketchup_and_place_it_in_the_basket",
+                "libero_object_temp_x0.1/pick_up_the_alphabet_soup_and_place_it_in_the_basket"
+            ]
+        );
+        assert_eq!(
+            ids(&parse_task_set("core:4@temp_y0.1").unwrap()),
+            ids(&parse_task_set("core:4@object_temp_y0.1").unwrap())
+        );
+        let one = parse_task_set("libero_goal_swap/put_the_wine_bottle_on_the_rack").unwrap();
+        assert_eq!(one[0], swap[9]);
+        assert_eq!(parse_task_set("libero_goal_swap").unwrap().len(), 10);
+        assert_eq!(parse_task_set("libero_goal@object").unwrap()[9].primary_object, "white_bottle_1");
+        let msg = ensure_unperturbed(&sweep, "core:4,5@object_temp_x0.1").unwrap_err().to_string();
+        assert!(msg.contains("for `vla eval` only"), "{msg}");
+        assert!(ensure_unperturbed(&parse_task_set("core").unwrap(), "core").is_ok());
+    }
+
+    #[test]
+    fn perturbed_variants_without_a_link_are_refused_with_the_reason() {
+        for (spec, needle) in [
+            ("core@task", "another goal"),
+            ("libero_object_task/pick_up_the_ketchup_and_place_it_in_the_basket", "another goal"),
+            ("libero_goal_task", "have no link"),
+            ("core@object_temp_x0.1", "varies libero_object tasks only"),
+            ("core:4@warp", "no perturbed suite libero_object_warp or libero_warp"),
+            ("core@", "no perturbation after '@'"),
+            ("core@swap@swap", "already a perturbed task"),
+            ("libero_object_temp_y0.5", "0 init states"),
+            ("libero_goal_with_milk", "has no task of this name"),
         ] {
             let msg = parse_task_set(spec).unwrap_err().to_string();
             assert!(msg.contains(needle), "{spec}: {msg}");

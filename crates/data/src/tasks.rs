@@ -14,6 +14,10 @@
 //! wording of the paper's tables and of the evaluation prompt); `bddl_language` is the
 //! BDDL `:language` line, which differs ("Pick the akita black bowl ...") and is kept only
 //! for reference. Parsing of CLI task sets and count presets lives in `task_set`.
+//!
+//! The perturbed suites of the installed package (LIBERO-PRO's `*_swap`, `*_object`, `*_lan`, the
+//! position sweeps `libero_object_temp_x0.1` ...) are tasks too, each linked to the task it varies:
+//! `perturbed` (evaluation only; nothing trains on them).
 
 use crate::error::{DataError, Result};
 
@@ -74,17 +78,21 @@ pub struct Task {
     pub primary_object: &'static str,
     /// Second `:obj_of_interest` entry: object instance or region/site name.
     pub target: &'static str,
+    /// `None` for a task of LIBERO's five suites; for a perturbed variant its suite folder (then
+    /// `suite` is the base suite, and the other fields are the variant's own; see `perturbed`).
+    pub perturbation: Option<&'static Perturbation>,
 }
 
 impl Task {
-    /// `suite/name`, the unambiguous id used in specs and CLI lists.
+    /// `suite/name`, the unambiguous id used in specs and CLI lists (a perturbed task's suite is
+    /// its folder: `libero_goal_swap/put_the_wine_bottle_on_the_rack`).
     pub fn id(&self) -> String {
-        format!("{}/{}", self.suite.as_str(), self.name)
+        format!("{}/{}", self.scene_suite(), self.name)
     }
 
     /// Path of the BDDL file relative to LIBERO's `bddl_files/` directory.
     pub fn bddl_relpath(&self) -> String {
-        format!("{}/{}.bddl", self.suite.as_str(), self.name)
+        format!("{}/{}.bddl", self.scene_suite(), self.name)
     }
 }
 
@@ -104,8 +112,11 @@ pub struct CoreTask {
 
 mod libero_90;
 mod libero_goal_10;
+pub mod perturbed;
+mod perturbed_tables;
 pub use libero_90::LIBERO_90_TASKS;
 pub use libero_goal_10::{GOAL_OTHER_TASKS, LIBERO_10_TASKS};
+pub use perturbed::Perturbation;
 
 const fn task(
     suite: Suite,
@@ -116,7 +127,7 @@ const fn task(
     primary_object: &'static str,
     target: &'static str,
 ) -> Task {
-    Task { suite, suite_index, name, instruction, bddl_language, primary_object, target }
+    Task { suite, suite_index, name, instruction, bddl_language, primary_object, target, perturbation: None }
 }
 
 const fn core(index: usize, task: Task, full: usize, lt: usize, lt_shuffled: usize) -> CoreTask {
@@ -260,15 +271,23 @@ pub fn core_by_index(index: usize) -> Result<&'static CoreTask> {
     index.checked_sub(1).and_then(|i| CORE_TASKS.get(i)).ok_or(DataError::CoreIndex { index, n: CORE_TASKS.len() })
 }
 
-/// The Core entry of a task, if it is one of the ten.
+/// The Core entry of a task, if it is one of the ten or a perturbed variant of one (whose base
+/// it is).
 pub fn core_entry(task: &Task) -> Option<&'static CoreTask> {
     CORE_TASKS.iter().find(|c| c.task.suite == task.suite && c.task.name == task.name)
 }
 
-/// Look a task up by `suite/name` or by bare name (which must then be unique).
+/// Look a task up by `suite/name` or by bare name (which must then be unique; bare names are those
+/// of LIBERO's five suites). A perturbed suite's task without a link is refused with the reason.
 pub fn find_task(name: &str) -> Result<&'static Task> {
     let name = name.trim().trim_end_matches(".bddl");
     let matches: Vec<&'static Task> = match name.split_once('/') {
+        Some((suite, stem)) if Suite::parse(suite).is_none() => {
+            if let Some(u) = perturbed::unlinked(suite, stem) {
+                return Err(DataError::Unlinked { name: name.to_string(), reason: u.reason.to_string() });
+            }
+            perturbed::PERTURBED_TASKS.iter().filter(|t| t.scene_suite() == suite && t.name == stem).collect()
+        }
         Some((suite, stem)) => {
             let suite = Suite::parse(suite).ok_or_else(|| DataError::UnknownTask { name: name.to_string() })?;
             every_task().filter(|t| t.suite == suite && t.name == stem).collect()

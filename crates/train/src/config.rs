@@ -253,6 +253,11 @@ impl Config {
             Ok(m) => m,
             Err(e) => return bad("model", e.to_string()),
         };
+        if let Ok(tasks) = data::task_set::parse_task_set(&self.data.tasks) {
+            if let Err(e) = data::task_set::ensure_unperturbed(&tasks, &self.data.tasks) {
+                return bad("data.tasks", e.to_string());
+            }
+        }
         if !(0.0..=1.0).contains(&self.data.q) || !self.data.q.is_finite() {
             return bad("data.q", format!("{} is outside [0, 1] (paper Eq. 2)", self.data.q));
         }

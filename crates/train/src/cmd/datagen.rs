@@ -135,6 +135,7 @@ pub fn run(a: Args) -> Result<()> {
 fn tasks_and_counts(a: &Args) -> Result<(Vec<&'static Task>, Vec<usize>)> {
     anyhow::ensure!(a.workers >= 1, "--workers must be at least 1");
     let tasks = parse_task_set(&a.tasks)?;
+    data::task_set::ensure_unperturbed(&tasks, &a.tasks)?;
     for t in &tasks {
         // Before any worker starts: registered tasks without a scripted expert (libero_10, ...).
         sim::expert::expert_for(t.suite.as_str(), t.name, 0).with_context(|| format!("--tasks {}", a.tasks))?;

@@ -82,6 +82,7 @@ fn parse_tasks(spec: &str) -> Result<Vec<(String, String)>> {
         "all" => Ok(own(supported_tasks())),
         core if core.starts_with("core:") => {
             let tasks = data::task_set::parse_task_set(core).with_context(|| "--tasks".to_string())?;
+            data::task_set::ensure_unperturbed(&tasks, core).context("--tasks")?;
             Ok(tasks.iter().map(|t| (t.suite.as_str().to_string(), t.name.to_string())).collect())
         }
         list => {

@@ -114,7 +114,7 @@ pub fn compare(exposed: &EvalSummary, reference: &EvalSummary, exposed_name: &st
     let mut tail_margins = Vec::new();
     let mut only_in_exposed = Vec::new();
     for e in &exposed.tasks {
-        let Some(r) = reference.tasks.iter().find(|r| r.task == e.task) else {
+        let Some(r) = reference.tasks.iter().find(|r| r.clean_id() == e.clean_id()) else {
             only_in_exposed.push(e.task.clone());
             continue;
         };
@@ -140,7 +140,7 @@ pub fn compare(exposed: &EvalSummary, reference: &EvalSummary, exposed_name: &st
     let only_in_reference = reference
         .tasks
         .iter()
-        .filter(|r| !exposed.tasks.iter().any(|e| e.task == r.task))
+        .filter(|r| !exposed.tasks.iter().any(|e| e.clean_id() == r.clean_id()))
         .map(|r| r.task.clone())
         .collect();
     let tail: Vec<&CompareRow> = rows.iter().filter(|r| r.group == Group::Tail).collect();

@@ -196,7 +196,7 @@ pub fn run_jobs(
         .into_iter()
         .map(|j| {
             let task = plan.tasks[j.task];
-            (Scene::new(task.suite.as_str(), task.name, opts.env.clone()), j)
+            (Scene::new(task.scene_suite(), task.name, opts.env.clone()), j)
         })
         .collect();
     let t0 = Instant::now();

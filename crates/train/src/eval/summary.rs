@@ -30,6 +30,10 @@ pub struct SeedRate {
 pub struct TaskSummary {
     /// `suite/name`.
     pub task: String,
+    /// A perturbed task's base (`libero_goal/put_the_wine_bottle_on_the_rack` for
+    /// `libero_goal_swap/...`): its group, training demos and the clean row `vla compare` matches.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base: Option<String>,
     /// Paper Table 1 index for LIBERO-Core tasks.
     pub index: Option<usize>,
     /// `T4` for Core task 4, else the task name.
@@ -63,6 +67,13 @@ pub struct TaskSummary {
     /// empty for records written before the distance was recorded.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub counts_by_margin: Vec<MarginCounts>,
+}
+
+impl TaskSummary {
+    /// The id of the clean task this row is about: the base of a perturbed task, else its own.
+    pub fn clean_id(&self) -> &str {
+        self.base.as_deref().unwrap_or(&self.task)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -159,11 +170,13 @@ impl TimeTotals {
 fn empty_task(t: &data::tasks::Task, grouping: &Grouping, prompts: &dyn Fn(&str) -> Option<String>) -> TaskSummary {
     let id = t.id();
     let index = data::tasks::core_entry(t).map(|c| c.index);
+    let base = t.base_id();
     TaskSummary {
         label: index.map(|i| format!("T{i}")).unwrap_or_else(|| t.name.to_string()),
         instruction: prompts(&id).unwrap_or_else(|| t.instruction.to_string()),
-        group: grouping.group(&id),
-        train_demos: grouping.count(&id),
+        group: grouping.group(&base),
+        train_demos: grouping.count(&base),
+        base: t.perturbation.is_some().then_some(base),
         task: id,
         index,
         planned: 0,

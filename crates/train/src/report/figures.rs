@@ -224,10 +224,13 @@ pub fn fig4(runs: &Runs) -> Section {
         .iter()
         .map(|n| Series { name: n.to_string(), values: vec![], intervals: vec![] })
         .collect();
-    let counts =
-        |s: Option<&EvalSummary>, id: &str| s.and_then(|s| s.tasks.iter().find(|t| t.task == id).map(|t| t.counts));
-    let ids: Vec<(String, String)> =
-        lt.or(apa).map(|s| s.tasks.iter().map(|t| (t.task.clone(), t.label.clone())).collect()).unwrap_or_default();
+    let counts = |s: Option<&EvalSummary>, id: &str| {
+        s.and_then(|s| s.tasks.iter().find(|t| t.clean_id() == id).map(|t| t.counts))
+    };
+    let ids: Vec<(String, String)> = lt
+        .or(apa)
+        .map(|s| s.tasks.iter().map(|t| (t.clean_id().to_string(), t.label.clone())).collect())
+        .unwrap_or_default();
     let mut rows: Vec<Fig4Row> = ids
         .iter()
         .map(|(id, label)| {

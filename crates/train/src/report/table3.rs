@@ -25,8 +25,13 @@ fn rows(sides: &[Option<&EvalSummary>]) -> Vec<Row> {
     let mut out: Vec<Row> = Vec::new();
     for s in sides.iter().flatten() {
         for t in &s.tasks {
-            if !out.iter().any(|r| r.task.as_deref() == Some(t.task.as_str())) {
-                out.push(Row { label: t.label.clone(), index: t.index, group: t.group, task: Some(t.task.clone()) });
+            if !out.iter().any(|r| r.task.as_deref() == Some(t.clean_id())) {
+                out.push(Row {
+                    label: t.label.clone(),
+                    index: t.index,
+                    group: t.group,
+                    task: Some(t.clean_id().to_string()),
+                });
             }
         }
     }
@@ -40,7 +45,7 @@ fn rows(sides: &[Option<&EvalSummary>]) -> Vec<Row> {
 }
 
 fn task<'a>(s: &'a EvalSummary, r: &Row) -> Option<&'a TaskSummary> {
-    r.task.as_ref().and_then(|id| s.tasks.iter().find(|t| &t.task == id))
+    r.task.as_ref().and_then(|id| s.tasks.iter().find(|t| t.clean_id() == id))
 }
 
 fn dash() -> String {
