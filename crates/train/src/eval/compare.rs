@@ -249,7 +249,12 @@ mod tests {
 
     /// An evaluation of Core tasks 1, 4, 5 with given (n_appr, n_exec, n_succ) per task.
     fn eval(counts: [(usize, usize, usize); 3]) -> EvalSummary {
-        let tasks = data::task_set::parse_task_set("core:1,4,5").unwrap();
+        eval_of("core:1,4,5", counts)
+    }
+
+    /// An evaluation of three tasks with given (n_appr, n_exec, n_succ) per task.
+    fn eval_of(set: &str, counts: [(usize, usize, usize); 3]) -> EvalSummary {
+        let tasks = data::task_set::parse_task_set(set).unwrap();
         let n: usize = counts[0].0 + counts[0].1 + counts[0].2;
         let plan = Plan::new(tasks, vec![0], n, StepLimit::Fixed(350)).unwrap();
         let mut recs = BTreeMap::new();
@@ -313,6 +318,24 @@ mod tests {
         let c = compare(&exposed, &other, "lt", "full");
         assert_eq!(c.protocol_differences, vec!["step_limit: 350 vs 220".to_string()]);
         assert!(c.to_markdown().contains("WARNING"));
+    }
+
+    #[test]
+    fn a_perturbed_evaluation_is_matched_with_the_clean_one_task_by_task() {
+        let clean = eval([(0, 2, 8), (0, 0, 10), (0, 1, 9)]);
+        let swap = eval_of("core:1,4,5@swap", [(3, 7, 0), (8, 2, 0), (5, 5, 0)]);
+        assert_eq!(swap.tasks[1].task, "libero_object_swap/pick_up_the_ketchup_and_place_it_in_the_basket");
+        assert_eq!(swap.tasks[1].clean_id(), "libero_object/pick_up_the_ketchup_and_place_it_in_the_basket");
+        assert_eq!((swap.tasks[1].label.as_str(), swap.tasks[1].group), ("T4", Group::Tail), "grouped as its base");
+        let c = compare(&swap, &clean, "swap", "clean");
+        assert!(c.only_in_exposed.is_empty() && c.only_in_reference.is_empty(), "{c:?}");
+        assert_eq!(c.rows.len(), 3);
+        // T4: 8 of 10 approach failures against 0 of 10 (corrected: (8.5/11) / (0.5/11)).
+        let rr = c.rows[1].rr_appr.unwrap();
+        assert!(rr.corrected && (rr.rr - 17.0).abs() < 1e-9, "{rr:?}");
+        assert_eq!(c.rows[1].degradation, Some(1.0));
+        assert!(swap.to_markdown().contains("Perturbed tasks (libero_spatial_swap, libero_object_swap)"));
+        assert!(!clean.to_markdown().contains("Perturbed tasks"));
     }
 
     #[test]

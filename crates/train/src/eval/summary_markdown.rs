@@ -31,6 +31,25 @@ fn short(s: &str, n: usize) -> String {
     }
 }
 
+/// Which rows are perturbed variants, and of what (empty when none is).
+fn perturbed_note(s: &EvalSummary) -> String {
+    let mut suites: Vec<&str> = Vec::new();
+    for t in s.tasks.iter().filter(|t| t.base.is_some()) {
+        let suite = t.task.split_once('/').map_or(t.task.as_str(), |p| p.0);
+        if !suites.contains(&suite) {
+            suites.push(suite);
+        }
+    }
+    if suites.is_empty() {
+        return String::new();
+    }
+    format!(
+        "Perturbed tasks ({}): each from its own official init states, labelled, grouped and given the step limit and \
+         training demos of the task it varies; `vla compare` matches it with that task's clean row.\n",
+        suites.join(", ")
+    )
+}
+
 impl EvalSummary {
     /// The report as a markdown table (also what `vla eval` prints).
     pub fn to_markdown(&self) -> String {
@@ -92,6 +111,7 @@ impl EvalSummary {
             "\nepisodes: {} planned, {} ran, {} failed to run, {} missing. Head/tail from {}.\n",
             self.planned, self.ran, self.failed, self.missing, self.grouping
         );
+        o += &perturbed_note(self);
         let warn: Vec<String> = self
             .tasks
             .iter()
