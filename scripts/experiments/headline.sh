@@ -40,7 +40,7 @@
 # FULL ones); with FULL_REF present, compare:full_ref compares this FULL run against it (two
 # FULL trainings on different draws) and the report adds it as `full_ref`.
 # Records: after the report, each evaluated run's eval.json, eval.md, eval_config.json,
-# success.png and selection.md go to <report dir>/<run>/ (docs/results, or docs/results/ltdata for
+# success.png, selection.md and episodes.jsonl (gzipped) go to <report dir>/<run>/ (docs/results, or docs/results/ltdata for
 # DATA=lt), every comparison's compare.md to <report dir>/compare_<a>_vs_<b>.md and the timings log
 # to <report dir>/timings.jsonl: the files to commit, since runs/ may not outlive the sitting.
 # FROM_RECORDS=DIR (e.g. docs/results/ltdata): on a machine whose runs/ are gone, the
@@ -199,6 +199,11 @@ save_records() {
     for f in "$path"/{eval.json,eval.md,eval_config.json,success.png} "${path%/eval}/selection.md"; do
       if [ -f "$f" ]; then put "$f" "$REC_DIR/$name/${f##*/}"; fi
     done
+    # Every episode, so a per-episode claim can be checked later (tests/results_records.rs).
+    if [ -f "$path/episodes.jsonl" ]; then
+      gzip -9 -n -c "$path/episodes.jsonl" >"$REC_DIR/$name/episodes.jsonl.gz.tmp"
+      mv "$REC_DIR/$name/episodes.jsonl.gz.tmp" "$REC_DIR/$name/episodes.jsonl.gz"
+    fi
   done
   for f in "$STATE"/compare_*/compare.md; do
     if [ -f "$f" ]; then a=${f%/compare.md}; put "$f" "$REC_DIR/${a##*/}.md"; fi
