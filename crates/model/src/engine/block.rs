@@ -6,10 +6,10 @@
 
 use super::attention::{attn_bwd, attn_fwd, AttnDims, AttnSaved, AttnScratch};
 use super::gemm::{linear_dw, linear_dx, linear_fwd};
-use super::kernels::{add_assign, dropout_mask, mul_assign, rms_bwd_acc};
+use super::kernels::{add_assign, dropout_mask, mul_assign};
 use super::mlp::{mlp_bwd, mlp_fwd, MlpActs};
 use super::params::{BlockP, LinearP};
-use crate::ops::rmsnorm::norm_rows;
+use crate::ops::rmsnorm::{norm_bwd_acc, norm_rows};
 use crate::ops::rope::RopeTable;
 
 /// A contiguous sequence of `len` rows starting at row `start`; its attention probabilities sit
@@ -176,5 +176,5 @@ pub(crate) fn block_bwd(
     let dxn1 = buf(&mut sc.rows.tw, rw);
     linear_dx(dxn1, dqkv, weight(params, bp.qkv), r, 3 * w, w, false);
     linear_dw(weight_grad(grads, bp.qkv), dqkv, &a.xn1[..rw], r, 3 * w, w);
-    rms_bwd_acc(g, &mut grads[bp.ln1..bp.ln1 + w], x, dxn1, &params[bp.ln1..bp.ln1 + w], bp.eps);
+    norm_bwd_acc(g, &mut grads[bp.ln1..bp.ln1 + w], x, dxn1, &params[bp.ln1..bp.ln1 + w], bp.eps);
 }

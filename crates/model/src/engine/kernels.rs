@@ -1,30 +1,10 @@
-//! Row kernels of the training engine that the custom ops do not already provide: RMSNorm
-//! backward accumulating into the residual gradient, bias add / column sums, dropout masks and
+//! Row kernels of the training engine that the custom ops do not already provide (the RMSNorm
+//! rows, forward and backward, are `ops::rmsnorm`'s): bias add / column sums, dropout masks and
 //! the cross-entropy rows. Each runs on the calling thread (the engine parallelises across
 //! micro-batches) and is compiled for AVX2+FMA via `simd_kernel!`.
 
-use crate::ops::simd::{dot, exp_approx, max, simd_kernel, sum};
+use crate::ops::simd::{exp_approx, max, simd_kernel, sum};
 use rand::{Rng, SeedableRng};
-
-simd_kernel! {
-    /// RMSNorm backward over rows of width `w.len()`: `dx += d/dx`, `dw += d/dw`.
-    pub(crate) fn rms_bwd_acc(dx: &mut [f32], dw: &mut [f32], x: &[f32], dy: &[f32], w: &[f32], eps: f32) {
-        let d = w.len();
-        for ((dxr, xr), dyr) in dx.chunks_exact_mut(d).zip(x.chunks_exact(d)).zip(dy.chunks_exact(d)) {
-            let rstd = 1.0 / (dot(xr, xr) / d as f32 + eps).sqrt();
-            let mut c = 0f32;
-            for i in 0..d {
-                let xhat = xr[i] * rstd;
-                c += dyr[i] * w[i] * xhat;
-                dw[i] += dyr[i] * xhat;
-            }
-            c /= d as f32;
-            for i in 0..d {
-                dxr[i] += rstd * (dyr[i] * w[i] - xr[i] * rstd * c);
-            }
-        }
-    }
-}
 
 simd_kernel! {
     /// `y[r, :] += b` for every row.
@@ -140,19 +120,6 @@ mod tests {
         let p0 = (2.0f32).exp() / logits[..3].iter().map(|v| v.exp()).sum::<f32>();
         assert!((g[1] - 0.5 * (p0 - 1.0)).abs() < 1e-6);
         assert!((g.iter().sum::<f32>()).abs() < 1e-6);
-    }
-
-    #[test]
-    fn rms_backward_accumulates() {
-        let x = [1.0f32, -2.0, 0.5, 3.0];
-        let w = [0.5f32, 2.0];
-        let dy = [1.0f32, 0.0, -1.0, 2.0];
-        let (mut a, mut b) = (vec![0f32; 4], vec![1f32; 4]);
-        let (mut ga, mut gb) = (vec![0f32; 2], vec![0f32; 2]);
-        rms_bwd_acc(&mut a, &mut ga, &x, &dy, &w, 1e-5);
-        rms_bwd_acc(&mut b, &mut gb, &x, &dy, &w, 1e-5);
-        assert!(a.iter().zip(&b).all(|(p, q)| (p + 1.0 - q).abs() < 1e-6));
-        assert_eq!(ga, gb);
     }
 
     #[test]

@@ -5,8 +5,8 @@
 
 use super::block::{buf, weight, weight_grad, Dropout, RowScratch, Weights};
 use super::gemm::{linear_dw, linear_dx, linear_fwd};
-use super::kernels::{add_assign, dropout_mask, mul_assign, rms_bwd_acc};
-use crate::ops::rmsnorm::norm_rows;
+use super::kernels::{add_assign, dropout_mask, mul_assign};
+use crate::ops::rmsnorm::{norm_bwd_acc, norm_rows};
 use crate::ops::silu::{swiglu_bwd_rows, swiglu_rows};
 
 /// Seed offset of the MLP branch's dropout mask (the attention branch uses the block's seed).
@@ -72,5 +72,5 @@ pub(crate) fn mlp_bwd(
     let dxn2 = buf(&mut sc.tw2, rw);
     linear_dx(dxn2, dgu, weight(params, bp.gu), r, 2 * f, w, false);
     linear_dw(weight_grad(grads, bp.gu), dgu, &a.xn2[..rw], r, 2 * f, w);
-    rms_bwd_acc(g, &mut grads[bp.ln2..bp.ln2 + w], h, dxn2, &params[bp.ln2..bp.ln2 + w], bp.eps);
+    norm_bwd_acc(g, &mut grads[bp.ln2..bp.ln2 + w], h, dxn2, &params[bp.ln2..bp.ln2 + w], bp.eps);
 }

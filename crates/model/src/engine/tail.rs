@@ -8,9 +8,9 @@
 
 use super::block::{buf, weight, weight_grad, Dropout, RowScratch, Seq, Weights};
 use super::gemm::{linear_dw, linear_dx, linear_fwd, matmul, View};
-use super::kernels::{add_assign, dropout_mask, mul_assign, rms_bwd_acc};
+use super::kernels::{add_assign, dropout_mask, mul_assign};
 use super::mlp::{mlp_bwd, mlp_fwd, MlpActs};
-use crate::ops::rmsnorm::norm_rows;
+use crate::ops::rmsnorm::{norm_bwd_acc, norm_rows};
 use crate::ops::rope::RopeTable;
 use crate::ops::softmax::{softmax_bwd_row, softmax_row};
 
@@ -184,5 +184,5 @@ pub(crate) fn tail_bwd(
     for (j, row) in tail_rows(seqs, nq) {
         add_assign(&mut dxn1[row * w..(row + nq) * w], &dxq[j * nq * w..(j + 1) * nq * w]);
     }
-    rms_bwd_acc(gx, &mut grads[bp.ln1..bp.ln1 + w], x, dxn1, &params[bp.ln1..bp.ln1 + w], bp.eps);
+    norm_bwd_acc(gx, &mut grads[bp.ln1..bp.ln1 + w], x, dxn1, &params[bp.ln1..bp.ln1 + w], bp.eps);
 }

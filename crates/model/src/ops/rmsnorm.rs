@@ -23,8 +23,10 @@ simd_kernel! {
 }
 
 simd_kernel! {
-    /// dx for a block of rows and this block's share of dw.
-    fn norm_bwd_rows(dx: &mut [f32], dw: &mut [f32], x: &[f32], dy: &[f32], w: &[f32], eps: f32) {
+    /// RMSNorm backward over rows of width `w.len()`: `dx += d/dx`, `dw += d/dw`. The op's
+    /// backward runs it into zeroed buffers; the training engine accumulates into the residual
+    /// gradient it already holds.
+    pub(crate) fn norm_bwd_acc(dx: &mut [f32], dw: &mut [f32], x: &[f32], dy: &[f32], w: &[f32], eps: f32) {
         let d = w.len();
         for ((dxr, xr), dyr) in dx.chunks_exact_mut(d).zip(x.chunks_exact(d)).zip(dy.chunks_exact(d)) {
             let rstd = 1.0 / (dot(xr, xr) / d as f32 + eps).sqrt();
@@ -37,7 +39,7 @@ simd_kernel! {
             }
             c /= d as f32;
             for i in 0..d {
-                dxr[i] = rstd * (dyr[i] * w[i] - xr[i] * rstd * c);
+                dxr[i] += rstd * (dyr[i] * w[i] - xr[i] * rstd * c);
             }
         }
     }
@@ -75,7 +77,7 @@ impl CustomOp2 for RmsNormOp {
                         .zip(dys.par_chunks(chunk))
                         .map(|((dxc, xc), dyc)| {
                             let mut dw = vec![0f32; d];
-                            norm_bwd_rows(dxc, &mut dw, xc, dyc, ws, eps);
+                            norm_bwd_acc(dxc, &mut dw, xc, dyc, ws, eps);
                             dw
                         })
                         .reduce(
@@ -143,5 +145,18 @@ mod tests {
         let x = Tensor::zeros((2, 5), candle_core::DType::F32, &dev).unwrap();
         let w = Tensor::ones(4, candle_core::DType::F32, &dev).unwrap();
         assert!(rms_norm(&x, &w, 1e-5).is_err());
+    }
+
+    #[test]
+    fn rms_backward_accumulates() {
+        let x = [1.0f32, -2.0, 0.5, 3.0];
+        let w = [0.5f32, 2.0];
+        let dy = [1.0f32, 0.0, -1.0, 2.0];
+        let (mut a, mut b) = (vec![0f32; 4], vec![1f32; 4]);
+        let (mut ga, mut gb) = (vec![0f32; 2], vec![0f32; 2]);
+        norm_bwd_acc(&mut a, &mut ga, &x, &dy, &w, 1e-5);
+        norm_bwd_acc(&mut b, &mut gb, &x, &dy, &w, 1e-5);
+        assert!(a.iter().zip(&b).all(|(p, q)| (p + 1.0 - q).abs() < 1e-6));
+        assert_eq!(ga, gb);
     }
 }

@@ -7,8 +7,9 @@
 use super::{lin, Pass, Workspace};
 use crate::engine::block::{block_bwd, buf, BlockCall, Weights};
 use crate::engine::gemm::{linear_dw, linear_dx};
-use crate::engine::kernels::{add_assign, col_sums_acc, mul_assign, rms_bwd_acc};
+use crate::engine::kernels::{add_assign, col_sums_acc, mul_assign};
 use crate::engine::tail::{tail_bwd, TailCall};
+use crate::ops::rmsnorm::norm_bwd_acc;
 use crate::ops::silu::silu_bwd_slice;
 use crate::sequence::{N_BINS, PROPRIO_DIM};
 
@@ -22,7 +23,7 @@ pub(super) fn head(p: &Pass, ws: &mut Workspace, grads: &mut [f32]) {
     let gsel = buf(&mut ws.t2, n7 * d);
     gsel.fill(0.0);
     let lnorm = &params[lay.lnorm..lay.lnorm + d];
-    rms_bwd_acc(gsel, &mut grads[lay.lnorm..lay.lnorm + d], &ws.hsel[..n7 * d], dhn, lnorm, p.m.cfg.norm_eps);
+    norm_bwd_acc(gsel, &mut grads[lay.lnorm..lay.lnorm + d], &ws.hsel[..n7 * d], dhn, lnorm, p.m.cfg.norm_eps);
 }
 
 /// The last block (tail), the other LM blocks and the input dropout: dL/d(LM input) in `ws.g`
@@ -97,7 +98,7 @@ pub(super) fn vision(p: &Pass, ws: &mut Workspace, grads: &mut [f32]) {
     gv.fill(0.0);
     let vnorm = &params[lay.vnorm..lay.vnorm + vw];
     let vlast = &ws.vx[lay.vblocks.len()][..rv * vw];
-    rms_bwd_acc(gv, &mut grads[lay.vnorm..lay.vnorm + vw], vlast, dfeats, vnorm, p.m.cfg.norm_eps);
+    norm_bwd_acc(gv, &mut grads[lay.vnorm..lay.vnorm + vw], vlast, dfeats, vnorm, p.m.cfg.norm_eps);
     let drop = p.dropout.is_some();
     for (l, bp) in lay.vblocks.iter().enumerate().rev() {
         let x = &ws.vx[l][..rv * vw];
