@@ -4,7 +4,7 @@
 # on 2 cores, scripts/test_lanes.py) in the release profile
 # (a debug Candle step is ~50x slower), including the ones a plain `cargo test` skips because
 # they need the venv (`#[ignore = "needs scripts/setup.sh (LIBERO venv)"]`: they drive the real
-# LIBERO, h5py or safetensors through the project's venv, found by tests/support/venv.rs:
+# LIBERO, h5py or safetensors through the project's venv, found by crates/test-support's venv.rs:
 # $VLA_VENV, else .venv). Then the step logic of the experiment scripts
 # (a fake `vla`, no simulator). Arguments go to cargo (e.g. `-p train`).
 #

@@ -12,8 +12,7 @@
 //! grew the inspect, compare and printed-figure steps rather than being duplicated.)
 #[path = "support/programs.rs"]
 mod programs;
-#[path = "support/venv.rs"]
-mod venv;
+use test_support::venv;
 
 use data::format::DatasetReader;
 use serde_json::Value;

@@ -10,8 +10,7 @@ use std::path::PathBuf;
 
 use data::tasks::{every_task, pretrain_tasks, suite_tasks, Suite, CORE_TASKS, SUITES};
 
-#[path = "../../../tests/support/venv.rs"]
-mod venv;
+use test_support::venv;
 
 fn libero_dir() -> PathBuf {
     let p = venv::site_packages().join("libero/libero");

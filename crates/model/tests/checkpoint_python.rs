@@ -5,8 +5,7 @@ use candle_nn::VarMap;
 use model::{save_weights, seeded_var_builder, Vla, VlaConfig};
 use std::process::Command;
 
-#[path = "../../../tests/support/venv.rs"]
-mod venv;
+use test_support::venv;
 
 fn python() -> std::path::PathBuf {
     venv::python()

@@ -4,8 +4,7 @@
 use sim::expert::{expert_for, run_episode, tasks_in, TaskSet};
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 
-#[path = "../../../tests/support/venv.rs"]
-mod venv;
+use test_support::venv;
 
 /// 64 px, fast render; checks first that the venv is there.
 fn fast() -> EnvOptions {

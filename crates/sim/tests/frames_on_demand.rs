@@ -13,8 +13,7 @@
 //! first, `Bridge._release_render_context`).
 use sim::{Env, EnvOptions, Frames, LocalEnv, Observation, Reset};
 
-#[path = "../../../tests/support/venv.rs"]
-mod venv;
+use test_support::venv;
 
 const SUITE: &str = "libero_spatial";
 const TASK: &str = "pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate";

@@ -16,8 +16,7 @@ const CORE: [(&str, &str); 10] = [
 
 const NOOP: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
 
-#[path = "../../../tests/support/venv.rs"]
-mod venv;
+use test_support::venv;
 
 /// The tests of this file share one embedded interpreter, and with it numpy's global RNG, which
 /// every reset draws from (LIBERO places fixtures and sampled layouts with it; the bridge seeds it

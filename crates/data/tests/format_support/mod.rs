@@ -82,9 +82,9 @@ pub fn header(conv: ImageConvention) -> DatasetHeader {
     }
 }
 
-/// The workspace's one venv locator (tests/support/venv.rs).
-#[path = "../../../../tests/support/venv.rs"]
-pub mod venv;
+/// The workspace's one venv locator (not every test binary that includes this module uses it).
+#[allow(unused_imports)]
+pub use test_support::venv;
 
 /// The venv interpreter (panics with the setup instruction when the venv is missing).
 pub fn venv_python() -> PathBuf {

@@ -1,6 +1,5 @@
 //! The one venv locator of every test in the workspace (crates/*/tests and the root package's
-//! tests/*.rs include this file with `#[path]`, so it needs no crate of its own): `$VLA_VENV`
-//! when set, else `.venv` at the workspace root, the venv `scripts/setup.sh` creates. The
+//! tests/*.rs): `$VLA_VENV` when set, else `.venv` at the workspace root, the venv `scripts/setup.sh` creates. The
 //! simulator finds the same venv (crates/sim/src/python.rs: `$VLA_VENV`, else a `.venv` above
 //! the executable or the working directory, which for a test is its crate directory), and
 //! [`command`] hands it to the programs a test starts explicitly.
@@ -8,8 +7,6 @@
 //! Tests that need it are `#[ignore = "needs scripts/setup.sh (LIBERO venv)"]`: a plain
 //! `cargo test` skips them, `scripts/test.sh` runs them (`-- --include-ignored`). They call
 //! [`require`] first, so a missing venv fails with the setup instruction, not a Python error.
-#![allow(dead_code)]
-
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -21,14 +18,13 @@ pub fn location() -> PathBuf {
     }
 }
 
-/// The workspace root: the directory above the including crate that holds this file (a crate
-/// under crates/, or the root package `e2e` itself).
+/// The workspace root: two levels above this crate (crates/test-support).
 pub fn workspace_root() -> PathBuf {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
     manifest
         .ancestors()
-        .find(|d| d.join("tests/support/venv.rs").is_file())
-        .unwrap_or_else(|| panic!("no tests/support/venv.rs above {}", manifest.display()))
+        .nth(2)
+        .unwrap_or_else(|| panic!("{} is not at crates/test-support of a workspace", manifest.display()))
         .to_path_buf()
 }
 
