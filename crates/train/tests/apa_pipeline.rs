@@ -5,7 +5,7 @@
 //! rules; a DART head demo's graft replays its executed actions on the recorded path. Small on
 //! purpose: 64x64, fast render, one graft per run. Needs scripts/setup.sh.
 mod common;
-use common::venv;
+use common::{datagen_args, venv};
 use data::analysis::phases::ApproachRule;
 use data::apa::{approach_end, CutRule};
 use data::format::{AttrValue, DatasetReader, Image};
@@ -33,21 +33,8 @@ fn dataset() -> &'static Path {
         let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("apa_pipeline_data");
         let _ = std::fs::remove_dir_all(&dir);
         let st = vla()
-            .args([
-                "datagen",
-                "--tasks",
-                "core:1,8",
-                "--counts",
-                "2,1",
-                "--workers",
-                "1",
-                "--fast-render",
-                "--image-size",
-                "64",
-                "--seed",
-                "5",
-                "--out",
-            ])
+            .args(datagen_args("core:1,8", "2,1"))
+            .args(["--seed", "5", "--out"])
             .arg(&dir)
             .output()
             .expect("run vla datagen");
@@ -267,8 +254,8 @@ fn augment_replays_a_dart_head_demo_on_its_recorded_path() {
     let work = tempfile::tempdir().unwrap();
     let root = work.path().join("dart");
     let st = vla()
-        .args(["datagen", "--tasks", "core:1", "--counts", "1", "--workers", "1", "--fast-render"])
-        .args(["--image-size", "64", "--seed", "5", "--dart", "0.25", "--out"])
+        .args(datagen_args("core:1", "1"))
+        .args(["--seed", "5", "--dart", "0.25", "--out"])
         .arg(&root)
         .output()
         .unwrap();

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::Command;
 
 mod common;
-use common::{venv, wait_for};
+use common::{datagen_args, venv, wait_for};
 
 fn vla() -> Command {
     venv::command(env!("CARGO_BIN_EXE_vla"))
@@ -25,28 +25,15 @@ fn finished_parts(dir: &Path) -> usize {
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn datagen_small_set_resumes_after_a_kill_and_replays() {
     let out = tempfile::tempdir().unwrap();
-    let args = [
-        "datagen",
-        "--tasks",
-        "core:1,4",
-        "--counts",
-        "2,1",
-        "--workers",
-        "1",
-        "--fast-render",
-        "--image-size",
-        "64",
-        "--seed",
-        "3",
-    ];
+    let args = [&datagen_args("core:1,4", "2,1")[..], &["--seed", "3"]].concat();
     // Start, wait for the first finished demo part, kill.
-    let mut child = vla().args(args).arg("--out").arg(out.path()).spawn().unwrap();
+    let mut child = vla().args(&args).arg("--out").arg(out.path()).spawn().unwrap();
     let parts = out.path().join(".parts").join("pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate");
     wait_for(&mut child, "the first demo part was written", || finished_parts(&parts) >= 1);
     child.kill().unwrap();
     child.wait().unwrap();
     // Rerun: continues where it stopped.
-    let st = vla().args(args).arg("--out").arg(out.path()).output().unwrap();
+    let st = vla().args(&args).arg("--out").arg(out.path()).output().unwrap();
     let stdout = String::from_utf8_lossy(&st.stdout);
     assert!(st.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&st.stderr));
     let bowl = out.path().join("pick_up_the_black_bowl_next_to_the_plate_and_place_it_on_the_plate_demo.hdf5");
@@ -92,7 +79,7 @@ fn datagen_small_set_resumes_after_a_kill_and_replays() {
     let bowl_bytes = std::fs::read(&bowl).unwrap();
     let mut grow = args;
     grow[4] = "2,2";
-    let st = vla().args(grow).arg("--out").arg(out.path()).output().unwrap();
+    let st = vla().args(&grow).arg("--out").arg(out.path()).output().unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let stdout = String::from_utf8_lossy(&st.stdout);
     assert!(stdout.contains("1 new demos"), "only the second ketchup demo is new: {stdout}");
@@ -122,22 +109,8 @@ fn datagen_dart_records_clean_labels_from_perturbed_states() {
     let out = tempfile::tempdir().unwrap();
     let run = |dir: &str, dart: &str| {
         let st = vla()
-            .args([
-                "datagen",
-                "--tasks",
-                "core:8",
-                "--counts",
-                "1",
-                "--workers",
-                "1",
-                "--fast-render",
-                "--image-size",
-                "64",
-                "--seed",
-                "5",
-                "--dart",
-                dart,
-            ])
+            .args(datagen_args("core:8", "1"))
+            .args(["--seed", "5", "--dart", dart])
             .arg("--out")
             .arg(out.path().join(dir))
             .output()
@@ -209,24 +182,8 @@ fn executed_actions_re_derive_and_replay_the_recorded_path(dart: &data::format::
 fn datagen_gives_up_on_a_failing_task_and_still_merges_the_others() {
     let out = tempfile::tempdir().unwrap();
     let st = vla()
-        .args([
-            "datagen",
-            "--tasks",
-            "core:6,8",
-            "--counts",
-            "2,1",
-            "--workers",
-            "1",
-            "--fast-render",
-            "--image-size",
-            "64",
-            "--seed",
-            "5",
-            "--max-steps",
-            "180",
-            "--max-attempts",
-            "2",
-        ])
+        .args(datagen_args("core:6,8", "2,1"))
+        .args(["--seed", "5", "--max-steps", "180", "--max-attempts", "2"])
         .arg("--out")
         .arg(out.path())
         .output()
@@ -264,8 +221,8 @@ fn t3_dart_demos_re_derive_after_another_history() {
     use train::cmd::datagen::perturb_and_settle;
     let out = tempfile::tempdir().unwrap();
     let st = vla()
-        .args(["datagen", "--tasks", "core:3", "--counts", "3", "--workers", "1", "--fast-render"])
-        .args(["--image-size", "64", "--no-wrist", "--seed", "11", "--dart", "0.25", "--out"])
+        .args(datagen_args("core:3", "3"))
+        .args(["--no-wrist", "--seed", "11", "--dart", "0.25", "--out"])
         .arg(out.path())
         .output()
         .unwrap();

@@ -5,15 +5,11 @@
 //! scripted expert exists for them. The libero_goal tasks outside Core do have experts (they are
 //! part of the pretraining set): datagen records one.
 mod common;
-use common::venv;
+use common::{datagen_args, text, venv};
 use std::process::Output;
 
 fn vla(args: &[&str]) -> Output {
     venv::command(env!("CARGO_BIN_EXE_vla")).args(args).output().expect("running vla")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
 const L10: &str = "libero_10/KITCHEN_SCENE3_turn_on_the_stove_and_put_the_moka_pot_on_it";
@@ -68,17 +64,7 @@ fn libero_10_and_libero_90_tasks_evaluate_in_the_simulator() {
 fn datagen_refuses_a_registered_task_without_a_scripted_expert() {
     let d = tempfile::tempdir().unwrap();
     for task in [L10, L90] {
-        let o = vla(&[
-            "datagen",
-            "--tasks",
-            task,
-            "--counts",
-            "1",
-            "--workers",
-            "1",
-            "--out",
-            &d.path().join("data").display().to_string(),
-        ]);
+        let o = vla(&[&datagen_args(task, "1")[..], &["--out", &d.path().join("data").display().to_string()]].concat());
         assert!(!o.status.success(), "{task}: datagen should fail");
         let t = text(&o);
         assert!(t.contains("no scripted expert") && t.contains(task), "{task}: {t}");
@@ -91,21 +77,7 @@ fn datagen_records_a_libero_goal_pretraining_task() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("data");
     let task = "libero_goal/turn_on_the_stove";
-    let o = vla(&[
-        "datagen",
-        "--tasks",
-        task,
-        "--counts",
-        "1",
-        "--workers",
-        "1",
-        "--fast-render",
-        "--image-size",
-        "64",
-        "--no-wrist",
-        "--out",
-        &out.display().to_string(),
-    ]);
+    let o = vla(&[&datagen_args(task, "1")[..], &["--no-wrist", "--out", &out.display().to_string()]].concat());
     assert!(o.status.success(), "{}", text(&o));
     let file = out.join("turn_on_the_stove_demo.hdf5");
     let r = data::format::DatasetReader::open(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));

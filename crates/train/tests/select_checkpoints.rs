@@ -6,7 +6,7 @@
 //! --checkpoint RUN/best` works with the render mode taken from the training data (the run
 //! config does not set `[eval] fast_render`).
 mod common;
-use common::venv;
+use common::{datagen_args, venv};
 use std::path::Path;
 use std::process::Output;
 
@@ -31,20 +31,7 @@ fn select_picks_a_best_checkpoint_from_sampled_layouts_and_resumes() {
     let data = d.path().join("data");
     let run = d.path().join("run");
     let s = |p: &Path| p.display().to_string();
-    ok(vla(&[
-        "datagen",
-        "--tasks",
-        "core:1",
-        "--counts",
-        "2",
-        "--image-size",
-        "64",
-        "--fast-render",
-        "--workers",
-        "1",
-        "--out",
-        &s(&data),
-    ]));
+    ok(vla(&[&datagen_args("core:1", "2")[..], &["--out", &s(&data)]].concat()));
     let cfg = d.path().join("tiny.toml");
     std::fs::write(
         &cfg,

@@ -72,23 +72,15 @@ fn a_stopped_run_checkpoints_where_it_stopped_and_resumes_exactly() {
     dataset(&root);
     let (full, stopped) = (d.path().join("full"), d.path().join("stopped"));
     // Every checkpoint kept, so a stop's left behind would show.
-    let steps = [
-        "--set",
-        "train.steps=240",
-        "--set",
-        "train.checkpoint_every=40",
-        "--set",
-        "train.log_every=1",
-        "--set",
-        "train.keep_checkpoints=10",
-    ];
+    let steps =
+        sets(&["train.steps=240", "train.checkpoint_every=40", "train.log_every=1", "train.keep_checkpoints=10"]);
     let o = train(&config(d.path(), &root, &full, ""), &steps);
     assert!(o.status.success(), "{}", text(&o));
     let cfg = config(d.path(), &root, &stopped, "");
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_train"))
         .arg("--config")
         .arg(&cfg)
-        .args(steps)
+        .args(&steps)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -146,18 +138,13 @@ fn fine_tuning_from_a_checkpoint_with_new_instructions() {
     std::fs::write(&cfg, text_cfg).unwrap();
     let o = train(
         &cfg,
-        &[
-            "--set",
+        &sets(&[
             "data.tasks=core:1",
-            "--set",
             "data.counts=4",
-            "--set",
             "data.format_instructions=true",
-            "--set",
             "optim.schedule=constant",
-            "--set",
             "optim.lr=1e-4",
-        ],
+        ]),
     );
     assert!(o.status.success(), "{}", text(&o));
     let out = text(&o);
@@ -210,20 +197,14 @@ fn a_diverging_loss_stops_the_run_and_keeps_the_last_checkpoint() {
     let out = d.path().join("nan");
     let o = train(
         &config(d.path(), &root, &out, ""),
-        &[
-            "--set",
+        &sets(&[
             "optim.lr=1e30",
-            "--set",
             "optim.min_lr=0",
-            "--set",
             "optim.grad_clip=0",
-            "--set",
             "optim.warmup_steps=0",
-            "--set",
             "optim.schedule=constant",
-            "--set",
             "train.checkpoint_every=1",
-        ],
+        ]),
     );
     let t = text(&o);
     assert!(!o.status.success(), "a diverging run succeeded: {t}");
@@ -271,23 +252,16 @@ fn wrist_chunks_and_augmentation_train_deterministically_and_resume_exactly() {
     let d = tempfile::tempdir().unwrap();
     let root = d.path().join("data");
     dataset_with_wrist(&root);
-    let on = [
-        "--set",
+    let on = sets(&[
         "model.use_wrist=true",
-        "--set",
         "model.use_proprio=true",
-        "--set",
         "model.chunk=4",
-        "--set",
         "data.augment_shift_px=4",
-        "--set",
         "data.augment_color_jitter=0.2",
-        "--set",
         "train.steps=8",
         // Constant after warm-up, so a run stopped at step 4 and resumed to 8 has the same schedule.
-        "--set",
         "optim.schedule=constant",
-    ];
+    ]);
     let a = train_twice_and_resumed(d.path(), &root, &on);
     assert_eq!(losses(&a).len(), 8);
     let cfg = std::fs::read_to_string(a.join("config.toml")).unwrap();
@@ -306,22 +280,15 @@ fn validation_loss_on_held_out_demos_is_deterministic_and_resumes_exactly() {
     dataset_with_wrist(&root);
     // Wrist, chunks and training augmentation on: validation frames must be decoded the same
     // way without augmentation, and must not disturb the training stream.
-    let on = [
-        "--set",
+    let on = sets(&[
         "model.use_wrist=true",
-        "--set",
         "model.chunk=4",
-        "--set",
         "data.augment_shift_px=4",
-        "--set",
         "data.val_demos=1",
-        "--set",
         "data.val_max_frames=20",
-        "--set",
         "train.steps=8",
-        "--set",
         "optim.schedule=constant",
-    ];
+    ]);
     let a = train_twice_and_resumed(d.path(), &root, &on);
     let b = d.path().join("b");
     // Validation at every checkpoint (checkpoint_every = 4) and the last step, on its own lines.

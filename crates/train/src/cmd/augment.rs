@@ -39,12 +39,8 @@ use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Experiment config (TOML) with an [apa] section and data.augmented, e.g. configs/apa.toml.
-    #[arg(long)]
-    pub config: PathBuf,
-    /// Override a config value, e.g. --set apa.n_aug=3 (repeatable).
-    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
-    pub set: Vec<String>,
+    #[command(flatten)]
+    pub config: super::config_args::ConfigArgs,
 }
 
 /// The augmented file of a tail task.
@@ -110,12 +106,12 @@ struct Target {
 
 /// Reads the config, creates the output directory and checks an earlier run's manifest.
 fn resolve(a: &Args) -> Result<Target> {
-    let cfg = load_config(&a.config, &a.set)?;
+    let cfg = load_config(&a.config.path, &a.config.set)?;
     let out = cfg
         .data
         .augmented
         .clone()
-        .with_context(|| format!("{}: data.augmented is not set, so this config trains without augmentation and there is nothing to generate", a.config.display()))?;
+        .with_context(|| format!("{}: data.augmented is not set, so this config trains without augmentation and there is nothing to generate", a.config.path.display()))?;
     let settings = Settings::of(&cfg);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let manifest_path = out.join("apa-manifest.json");

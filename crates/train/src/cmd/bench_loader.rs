@@ -2,16 +2,13 @@
 //! same config, and the process's peak memory — the loader must stay well ahead of training
 //! (target ≥ 10x) without holding the dataset in memory. The loader runs as training runs it:
 //! wrist frames with `model.use_wrist`, chunks of `model.chunk` actions, `[data]` augmentation.
-use anyhow::{Context, Result};
-use std::path::PathBuf;
+use anyhow::Result;
 use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    #[arg(long)]
-    pub config: PathBuf,
-    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
-    pub set: Vec<String>,
+    #[command(flatten)]
+    pub config: super::config_args::ConfigArgs,
     /// Batches drawn from the loader alone.
     #[arg(long, default_value_t = 200)]
     pub batches: usize,
@@ -33,8 +30,7 @@ fn peak_rss_mib() -> f64 {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let cfg =
-        crate::config::Config::load(&a.config, &a.set).with_context(|| format!("loading {}", a.config.display()))?;
+    let cfg = a.config.load()?;
     model::configure_threads(None, Some(1));
     let t = Instant::now();
     let s = crate::trainer::setup::prepare(&cfg, None)?;

@@ -2,6 +2,7 @@
 pub mod augment;
 pub mod bench_loader;
 pub mod compare;
+pub mod config_args;
 pub mod datagen;
 pub mod eval;
 pub mod expert_check;

@@ -1,23 +1,17 @@
 //! `vla train --config FILE [--set section.key=value ...] [--resume]` (also the `train` binary).
-use anyhow::{Context, Result};
-use std::path::PathBuf;
+use anyhow::Result;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Experiment config (TOML), e.g. configs/apa.toml.
-    #[arg(long)]
-    pub config: PathBuf,
-    /// Override a config value, e.g. --set train.steps=200 (repeatable).
-    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
-    pub set: Vec<String>,
+    #[command(flatten)]
+    pub config: super::config_args::ConfigArgs,
     /// Continue the run in train.out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let cfg =
-        crate::config::Config::load(&a.config, &a.set).with_context(|| format!("loading {}", a.config.display()))?;
+    let cfg = a.config.load()?;
     let s = crate::trainer::run(&cfg, a.resume)?;
     println!(
         "trained {}: {} steps, last loss {:.4}, {:.0} samples/s; checkpoint {}",

@@ -241,7 +241,7 @@ impl Comparison {
 mod tests {
     use super::*;
     use crate::eval::plan::{Plan, StepLimit};
-    use crate::eval::record::{test_record, Manifest};
+    use crate::eval::record::{test_manifest, test_record};
     use crate::eval::summary::summarize;
     use data::analysis::groups::Grouping;
     use data::analysis::stats::Outcome;
@@ -267,18 +267,7 @@ mod tests {
             r.approach_closest_m = Some(if o == Outcome::ApproachFailed { 0.2 } else { 0.0 });
             recs.insert(r.key(), r);
         }
-        let m = Manifest {
-            policy: "vla".into(),
-            checkpoint: None,
-            instructions: None,
-            step_limit: "350".into(),
-            render_size: 128,
-            fast_render: false,
-            settle_steps: 10,
-            approach_rule: Default::default(),
-            action_execution: None,
-            starts: None,
-        };
+        let m = test_manifest("vla");
         summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None)
     }
 

@@ -3,7 +3,7 @@
 //! (demos per task, FULL vs LT) and Fig. 4 (APA vs LT per task). Drawn on `plot::render_png`
 //! like the other charts (without a font: the bars and intervals only).
 use super::error::{EvalError, Result};
-use super::plot::{render_png, DrawResult};
+use super::plot::{draw_legend, render_png, DrawResult};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -144,13 +144,7 @@ impl Grouped<'_> {
                 let (px, py) = chart.plotting_area().map_coordinate(&(i as f64 + 0.5, lo));
                 root.draw(&Text::new(c.clone(), (px, py + 6), style.clone()))?;
             }
-            chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.9))
-                .label_font(("sans-serif", 14))
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()?;
+            draw_legend(&mut chart, 14)?;
         }
         Ok(())
     }

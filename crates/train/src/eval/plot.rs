@@ -105,6 +105,21 @@ pub(crate) fn render_png(
 
 pub(crate) type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
 
+/// The series legend every chart draws: upper right, boxed, on translucent white.
+pub(crate) fn draw_legend<'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, CT>,
+    font_px: u32,
+) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.9))
+        .label_font(("sans-serif", font_px))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
+    Ok(())
+}
+
 fn draw_labelled(
     root: &DrawingArea<BitMapBackend<'_>, Shift>,
     title: &str,
@@ -157,13 +172,7 @@ fn draw_labelled(
     chart.draw_series(bars.iter().enumerate().map(|(i, b)| {
         Text::new(format!("{:.0}", b.value), (SegmentValue::CenterOf(i), top(b) + 0.02 * (hi - lo)), style.clone())
     }))?;
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.9))
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()?;
+    draw_legend(&mut chart, 14)?;
     Ok(())
 }
 

@@ -232,6 +232,24 @@ impl Manifest {
     }
 }
 
+/// The manifest tests start from: `policy`, no checkpoint, 350 steps, 128 px, LIBERO's render,
+/// the 10 settle steps, the default approach rule, official init states.
+#[cfg(test)]
+pub(crate) fn test_manifest(policy: &str) -> Manifest {
+    Manifest {
+        policy: policy.into(),
+        checkpoint: None,
+        instructions: None,
+        step_limit: "350".into(),
+        render_size: 128,
+        fast_render: false,
+        settle_steps: 10,
+        approach_rule: Default::default(),
+        action_execution: None,
+        starts: None,
+    }
+}
+
 /// A finished (or, with `o = None`, failed) episode record of job `j`, for tests.
 #[cfg(test)]
 pub(crate) fn test_record(
@@ -332,18 +350,7 @@ mod tests {
     fn manifest_mismatch_is_refused() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("eval_config.json");
-        let m = Manifest {
-            policy: "zero".into(),
-            checkpoint: None,
-            instructions: None,
-            step_limit: "350".into(),
-            render_size: 128,
-            fast_render: false,
-            settle_steps: 10,
-            approach_rule: Default::default(),
-            action_execution: None,
-            starts: None,
-        };
+        let m = test_manifest("zero");
         m.write_or_check(&p).unwrap();
         m.write_or_check(&p).unwrap();
         let other = Manifest { step_limit: "220".into(), ..m.clone() };
@@ -363,16 +370,11 @@ mod tests {
         let p = d.path().join("eval_config.json");
         let whole = Execution::resolve(8, None, false, None).unwrap();
         let m = Manifest {
-            policy: "vla".into(),
             checkpoint: Some("/runs/a/ckpt-00001000".into()),
             instructions: Some("original".into()),
-            step_limit: "350".into(),
-            render_size: 128,
             fast_render: true,
-            settle_steps: 10,
-            approach_rule: Default::default(),
             action_execution: Some(whole),
-            starts: None,
+            ..test_manifest("vla")
         };
         m.write_or_check(&p).unwrap();
         assert!(std::fs::read_to_string(&p).unwrap().contains("\"action_horizon\": 8"));

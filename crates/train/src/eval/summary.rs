@@ -328,7 +328,7 @@ pub fn summarize(
 mod tests {
     use super::*;
     use crate::eval::plan::StepLimit;
-    use crate::eval::record::test_record as rec;
+    use crate::eval::record::{test_manifest, test_record as rec};
     use data::analysis::stats::Outcome;
 
     #[test]
@@ -350,18 +350,7 @@ mod tests {
             let r = rec(&plan, j, o);
             recs.insert(r.key(), r);
         }
-        let m = Manifest {
-            policy: "zero".into(),
-            checkpoint: None,
-            instructions: None,
-            step_limit: "350".into(),
-            render_size: 128,
-            fast_render: false,
-            settle_steps: 10,
-            approach_rule: Default::default(),
-            action_execution: None,
-            starts: None,
-        };
+        let m = test_manifest("zero");
         let s = summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None);
         assert_eq!((s.planned, s.ran, s.failed, s.missing), (16, 12, 2, 2));
         let t1 = &s.tasks[0];

@@ -4,7 +4,7 @@
 use super::*;
 use crate::eval::compare::compare;
 use crate::eval::plan::{Plan, StepLimit};
-use crate::eval::record::{EpisodeRecord, Manifest};
+use crate::eval::record::{test_manifest, EpisodeRecord, Manifest};
 use crate::eval::summary::summarize;
 use data::analysis::groups::Grouping;
 use data::analysis::stats::{Outcome, Phase};
@@ -77,18 +77,7 @@ pub(crate) fn eval(counts: &[(usize, usize, usize); 10]) -> EvalSummary {
         };
         recs.insert(r.key(), r);
     }
-    let m = Manifest {
-        policy: "vla".into(),
-        checkpoint: None,
-        instructions: None,
-        step_limit: "350".into(),
-        render_size: 128,
-        fast_render: true,
-        settle_steps: 10,
-        approach_rule: Default::default(),
-        action_execution: None,
-        starts: None,
-    };
+    let m = Manifest { fast_render: true, ..test_manifest("vla") };
     summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None)
 }
 

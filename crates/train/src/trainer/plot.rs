@@ -7,6 +7,7 @@
 //! text through the system TrueType font when one is found (else the curves without text),
 //! written to a temporary name and renamed.
 use super::curves::{Curves, Series};
+use crate::eval::plot::draw_legend;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
@@ -176,13 +177,7 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel<'_>, x_max
         }
     }
     if labelled {
-        chart
-            .configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.9))
-            .label_font(("sans-serif", 13))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()?;
+        draw_legend(&mut chart, 13)?;
     }
     Ok(())
 }

@@ -2,9 +2,9 @@
 //! project's own writer (the trainer is under test here, not the simulator), and config files.
 #![allow(dead_code)]
 
-/// The workspace's one venv locator (tests/support/venv.rs).
-#[path = "../../../../tests/support/venv.rs"]
-pub mod venv;
+/// The workspace's one venv locator (not every test binary that includes this module uses it).
+#[allow(unused_imports)]
+pub use test_support::venv;
 
 use data::format::{DatasetHeader, DatasetWriter, Demo, Image, ImageConvention};
 use data::tasks::Task;
@@ -128,6 +128,17 @@ pub fn metric(run: &Path, key: &str) -> Vec<(u64, f64)> {
             Some((v["step"].as_u64().unwrap(), v.get(key)?.as_f64().unwrap()))
         })
         .collect()
+}
+
+/// `vla datagen` of `counts` demos of `tasks` as the tests run it: one worker, 64 px frames,
+/// fast render (the caller adds the seed, the output directory and anything else).
+pub fn datagen_args<'a>(tasks: &'a str, counts: &'a str) -> [&'a str; 10] {
+    ["datagen", "--tasks", tasks, "--counts", counts, "--workers", "1", "--fast-render", "--image-size", "64"]
+}
+
+/// `--set <kv>` for each of `kv`, the overrides of a `train` / `vla augment` command line.
+pub fn sets<'a>(kv: &[&'a str]) -> Vec<&'a str> {
+    kv.iter().flat_map(|s| ["--set", *s]).collect()
 }
 
 pub fn text(o: &Output) -> String {
