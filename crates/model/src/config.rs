@@ -64,9 +64,34 @@ pub struct VlaConfig {
     /// of autoregressively from teacher-forced tokens (see `sequence.rs`).
     #[serde(default)]
     pub parallel_decoding: bool,
-    /// Use the fused attention kernel (`ops::attention`); `false` selects the composed path
-    /// (head split + matmul + custom softmax), kept as a cross-check and fallback.
+    /// The layer graph's attention kernel (inference, and training with
+    /// [`TrainEngine::Graph`]): the fused kernel (`ops::attention`), or with `false` the composed
+    /// path (head split + matmul + custom softmax), kept as a cross-check. It does not choose
+    /// the training engine; that is [`TrainEngine`], `train.engine` in a run config.
     pub fused_attention: bool,
+}
+
+/// What computes the training loss and its gradient (`train.engine` in a run config). Both give
+/// the same loss and gradients (tested); inference always runs the layer graph.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrainEngine {
+    /// The training engine (`crate::engine`): the whole loss as one op on raw buffers with
+    /// hand-written backward passes, the forward pass computing the gradient.
+    #[default]
+    Fused,
+    /// The Candle layer graph (`crate::graph`, `Vla::loss_layers`): one op per layer, the
+    /// readable reference.
+    Graph,
+}
+
+impl std::fmt::Display for TrainEngine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            TrainEngine::Fused => "fused",
+            TrainEngine::Graph => "graph",
+        })
+    }
 }
 
 impl VlaConfig {
@@ -292,7 +317,11 @@ pub struct VlaConfigOverrides {
     pub dropout: Option<f32>,
     pub chunk: Option<usize>,
     pub parallel_decoding: Option<bool>,
-    pub fused_attention: Option<bool>,
+    /// Retired: it selected the training engine, which is now `train.engine`. Read so that a
+    /// config naming it is refused with the new key (by the program that reads the config),
+    /// never written.
+    #[serde(default, rename = "fused_attention", skip_serializing)]
+    pub retired_fused_attention: Option<bool>,
 }
 
 impl VlaConfigOverrides {
@@ -321,8 +350,7 @@ impl VlaConfigOverrides {
             norm_eps,
             dropout,
             chunk,
-            parallel_decoding,
-            fused_attention
+            parallel_decoding
         );
         c.validate()?;
         Ok(c)

@@ -37,7 +37,7 @@ pub mod threads;
 pub use action_tokens::{median_bin, ActionStats, ActionTokenizer, ACTION_DIMS, GRIPPER_DIM, N_BINS};
 pub use batch::Batch;
 pub use checkpoint::{count_params, load_model, load_weights, save_weights, tensor_shapes};
-pub use config::{VlaConfig, VlaConfigOverrides};
+pub use config::{TrainEngine, VlaConfig, VlaConfigOverrides};
 pub use error::{ModelError, Result};
 pub use graph::Vla;
 pub use image::hwc_u8_to_tensor;

@@ -177,6 +177,10 @@ pub struct TrainSection {
     /// Validation loss every this many steps and at the last step (with `data.val_demos`);
     /// unset = at every checkpoint (`checkpoint_every`).
     pub val_every: Option<usize>,
+    /// What computes the loss and its gradient: `fused` (the training engine, one op with
+    /// hand-written backward passes) or `graph` (the Candle layer graph that inference runs, the
+    /// readable reference). Same loss and gradients; `fused` is about 1.4x faster.
+    pub engine: model::TrainEngine,
 }
 
 impl Default for TrainSection {
@@ -192,6 +196,7 @@ impl Default for TrainSection {
             keep_checkpoints: 3,
             init_from: None,
             val_every: None,
+            engine: model::TrainEngine::Fused,
         }
     }
 }
@@ -249,6 +254,15 @@ impl Config {
         let bad = |field: &str, message: String| {
             Err(ConfigError::Invalid { path: path.into(), field: field.into(), message })
         };
+        if let Some(v) = self.model.retired_fused_attention {
+            let engine = if v { model::TrainEngine::Fused } else { model::TrainEngine::Graph };
+            return bad(
+                "model.fused_attention",
+                format!(
+                    "this key is now train.engine (it chose the training engine): write `[train] engine = \"{engine}\"` instead"
+                ),
+            );
+        }
         let model = match self.model.resolve() {
             Ok(m) => m,
             Err(e) => return bad("model", e.to_string()),

@@ -1,6 +1,6 @@
 //! The layer graph: the policy as Candle modules, one op per layer over the differentiable custom
 //! ops of `crate::ops`. It is the readable reference the training engine (`crate::engine`) is
-//! tested against, the path of `fused_attention = false` (`Vla::loss_layers`), and, with the KV
+//! tested against, the path of `train.engine = "graph"` (`Vla::loss_layers`), and, with the KV
 //! cache, what inference (`Vla::predict`) runs.
 //!
 //! - [`vla`]: `Vla`, the whole policy: prefix embeddings, the LM, the action head, the loss and

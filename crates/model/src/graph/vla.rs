@@ -8,7 +8,7 @@ use super::layers::{linear, INIT_STD};
 use super::lm::Lm;
 use super::vision::{Projector, VisionEncoder};
 use crate::batch::{action_rows, check_inputs, lm_input_ids, text_rows, Batch};
-use crate::config::VlaConfig;
+use crate::config::{TrainEngine, VlaConfig};
 use crate::image::patchify;
 use crate::ops::cross_entropy::{accuracy, argmax, cross_entropy};
 use crate::ops::with_f32;
@@ -107,21 +107,24 @@ impl Vla {
         self.action_head.forward(&self.lm.final_norm(&h)?) // [B*S, 256]
     }
 
-    /// Mean cross-entropy over the S action tokens and action-token accuracy (both scalars).
-    ///
-    /// With `fused_attention` (the default) this runs the training engine (`crate::engine`):
-    /// one fused op over all parameters whose gradient, when `train` is set, is computed in the
-    /// same pass, so `loss.backward()` costs almost nothing. Otherwise it is `loss_layers`.
+    /// Mean cross-entropy over the S action tokens and action-token accuracy (both scalars),
+    /// through the training engine (`crate::engine`): one fused op over all parameters whose
+    /// gradient, when `train` is set, is computed in the same pass, so `loss.backward()` costs
+    /// almost nothing.
     pub fn loss(&self, batch: &Batch, train: bool) -> Result<(Tensor, Tensor)> {
-        if self.cfg.fused_attention {
-            crate::engine::loss(self, batch, train, None)
-        } else {
-            self.loss_layers(batch, train)
+        crate::engine::loss(self, batch, train, None)
+    }
+
+    /// The loss through `engine`: [`Vla::loss`] or [`Vla::loss_layers`].
+    pub fn loss_with(&self, engine: TrainEngine, batch: &Batch, train: bool) -> Result<(Tensor, Tensor)> {
+        match engine {
+            TrainEngine::Fused => self.loss(batch, train),
+            TrainEngine::Graph => self.loss_layers(batch, train),
         }
     }
 
     /// `loss` through the Candle layer graph (`action_logits` + `ops::cross_entropy`): the
-    /// reference the engine is tested against, and the path of `fused_attention = false`.
+    /// reference the engine is tested against, and the path of `train.engine = "graph"`.
     pub fn loss_layers(&self, batch: &Batch, train: bool) -> Result<(Tensor, Tensor)> {
         let logits = self.action_logits(batch, train)?;
         let targets: Vec<u32> = batch.action_tokens.flatten_all()?.to_vec1::<u32>()?;

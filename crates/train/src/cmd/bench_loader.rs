@@ -71,7 +71,7 @@ pub fn run(a: Args) -> Result<()> {
         let raw = loader.next_batch()?;
         let b = crate::trainer::to_batch(&raw, &s.text, &at, &s.files.model_config, s.files.proprio_stats.as_ref())?;
         model::in_pool(|| -> Result<()> {
-            let (loss, _) = s.model.loss(&b, true)?;
+            let (loss, _) = s.model.loss_with(cfg.train.engine, &b, true)?;
             let g = loss.backward()?;
             opt.step(&g, cfg.optim.lr, 1.0)
         })

@@ -105,3 +105,24 @@ fn bad_values_are_rejected_before_work() {
     let e = parse("[data]\nroot = \"ROOT\"\n", &["nodot=1"]).unwrap_err().to_string();
     assert!(e.contains("section.key"), "{e}");
 }
+
+#[test]
+fn the_training_engine_is_train_engine_and_the_old_model_key_is_refused_naming_it() {
+    let c = parse("[data]\nroot = \"ROOT\"\n", &[]).unwrap();
+    assert_eq!(c.train.engine, model::TrainEngine::Fused);
+    let c = parse("[data]\nroot = \"ROOT\"\n[train]\nengine = \"graph\"\n", &[]).unwrap();
+    assert_eq!(c.train.engine, model::TrainEngine::Graph);
+    assert!(toml::to_string_pretty(&c).unwrap().contains("engine = \"graph\""));
+    assert!(parse("[data]\nroot = \"ROOT\"\n[train]\nengine = \"fast\"\n", &[]).is_err());
+    for (v, engine) in [("false", "graph"), ("true", "fused")] {
+        let e =
+            parse(&format!("[data]\nroot = \"ROOT\"\n[model]\nfused_attention = {v}\n"), &[]).unwrap_err().to_string();
+        assert!(e.contains("model.fused_attention") && e.contains(&format!("engine = \"{engine}\"")), "{e}");
+        let e = parse("[data]\nroot = \"ROOT\"\n", &[&format!("model.fused_attention={v}")]).unwrap_err().to_string();
+        assert!(e.contains("train.engine"), "{e}");
+    }
+    // A checkpoint's saved run config is read without validation (inference never trains):
+    // the retired key there is accepted and not written back.
+    let saved: Config = toml::from_str("[model]\nfused_attention = false\n").unwrap();
+    assert!(!toml::to_string_pretty(&saved).unwrap().contains("fused_attention"));
+}

@@ -166,9 +166,9 @@ impl<'a> Trainer<'a> {
     fn update(&mut self, raw: &RawBatch) -> Result<Update> {
         let batch = to_batch(raw, &self.text, &self.at, &self.files.model_config, self.files.proprio_stats.as_ref())?;
         let lr = lr_at(&self.cfg.optim, self.step, self.total);
-        let (vla, opt, clip) = (&self.model, &mut self.opt, self.cfg.optim.grad_clip);
+        let (vla, opt, clip, engine) = (&self.model, &mut self.opt, self.cfg.optim.grad_clip, self.cfg.train.engine);
         let (loss, acc, grad_norm) = model::in_pool(|| -> Result<(f64, f64, f64)> {
-            let (loss, acc) = vla.loss(&batch, true)?;
+            let (loss, acc) = vla.loss_with(engine, &batch, true)?;
             let lv = f64::from(loss.to_scalar::<f32>()?);
             if !lv.is_finite() {
                 return Ok((lv, 0.0, 0.0));
