@@ -109,6 +109,48 @@ fn load_demo(reader: &DatasetReader, path: &Path, i: usize) -> Result<DemoSeries
     Ok((actions, proprio))
 }
 
+/// The augmented demos in `dir` (`vla augment`'s `<task>_apa.hdf5` files, in name order) of
+/// the tasks in `s`, each assigned to its tail task by its `apa_tail_task` attribute; demos of
+/// other tasks are skipped.
+fn load_augmented(
+    s: &SetSpec<'_>,
+    dir: &Path,
+    files: &mut Vec<(PathBuf, DatasetReader)>,
+    demos: &mut Vec<DemoData>,
+    instructions: &mut Vec<String>,
+) -> Result<()> {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| io(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "hdf5"))
+        .collect();
+    paths.sort();
+    for path in paths {
+        let reader = DatasetReader::open(&path).map_err(|e| io(&path, e))?;
+        let fi = files.len();
+        for i in 0..reader.num_demos() {
+            let extra = reader.demo_extra(i).map_err(|e| io(&path, e))?;
+            let tail = match extra.get("apa_tail_task") {
+                Some(crate::format::AttrValue::Text(t)) => t.clone(),
+                _ => {
+                    return Err(io(
+                        &path,
+                        format!("demo {i} has no apa_tail_task attribute (not written by `vla augment`)"),
+                    ))
+                }
+            };
+            let Some(ti) = s.tasks.iter().position(|t| t.id() == tail) else { continue };
+            let short = reader.header().language_instruction().unwrap_or_default().to_string();
+            let text = if s.format_instructions { short } else { s.tasks[ti].instruction.to_string() };
+            let instr = intern(instructions, text);
+            let (actions, proprio) = load_demo(&reader, &path, i)?;
+            demos.push(DemoData { file: fi, demo: i, task: ti, augmented: true, instruction: instr, actions, proprio });
+        }
+        files.push((path, reader));
+    }
+    Ok(())
+}
+
 impl TrainingSet {
     pub fn build(s: &SetSpec<'_>) -> Result<Self> {
         let mut files = Vec::new();
@@ -152,43 +194,7 @@ impl TrainingSet {
             }
         }
         if let Some(dir) = s.augmented_dir {
-            let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
-                .map_err(|e| io(dir, e))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|x| x == "hdf5"))
-                .collect();
-            paths.sort();
-            for path in paths {
-                let reader = DatasetReader::open(&path).map_err(|e| io(&path, e))?;
-                let fi = files.len();
-                for i in 0..reader.num_demos() {
-                    let extra = reader.demo_extra(i).map_err(|e| io(&path, e))?;
-                    let tail = match extra.get("apa_tail_task") {
-                        Some(crate::format::AttrValue::Text(t)) => t.clone(),
-                        _ => {
-                            return Err(io(
-                                &path,
-                                format!("demo {i} has no apa_tail_task attribute (not written by `vla augment`)"),
-                            ))
-                        }
-                    };
-                    let Some(ti) = s.tasks.iter().position(|t| t.id() == tail) else { continue };
-                    let short = reader.header().language_instruction().unwrap_or_default().to_string();
-                    let text = if s.format_instructions { short } else { s.tasks[ti].instruction.to_string() };
-                    let instr = intern(&mut instructions, text);
-                    let (actions, proprio) = load_demo(&reader, &path, i)?;
-                    demos.push(DemoData {
-                        file: fi,
-                        demo: i,
-                        task: ti,
-                        augmented: true,
-                        instruction: instr,
-                        actions,
-                        proprio,
-                    });
-                }
-                files.push((path, reader));
-            }
+            load_augmented(s, dir, &mut files, &mut demos, &mut instructions)?;
         }
         if demos.is_empty() {
             return Err(DataError::Stream { reason: "the training set is empty".into() });

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 mod apa;
+mod checks;
 mod eval;
 pub use apa::{ApaCut, ApaSection};
 pub use eval::EvalSection;
@@ -249,139 +250,17 @@ impl Config {
         Ok(cfg)
     }
 
-    /// Checks values serde cannot: ranges, mutually dependent keys, existing paths.
+    /// Checks values serde cannot: ranges, mutually dependent keys, existing paths; section by
+    /// section (`config/checks.rs`), the first problem named with its field.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |field: &str, message: String| {
-            Err(ConfigError::Invalid { path: path.into(), field: field.into(), message })
-        };
-        if let Some(v) = self.model.retired_fused_attention {
-            let engine = if v { model::TrainEngine::Fused } else { model::TrainEngine::Graph };
-            return bad(
-                "model.fused_attention",
-                format!(
-                    "this key is now train.engine (it chose the training engine): write `[train] engine = \"{engine}\"` instead"
-                ),
-            );
-        }
-        let model = match self.model.resolve() {
-            Ok(m) => m,
-            Err(e) => return bad("model", e.to_string()),
-        };
-        if !(0.0..=1.0).contains(&self.data.q) || !self.data.q.is_finite() {
-            return bad("data.q", format!("{} is outside [0, 1] (paper Eq. 2)", self.data.q));
-        }
-        if self.train.batch_size == 0 {
-            return bad("train.batch_size", "must be at least 1".into());
-        }
-        match (self.train.steps, self.train.epochs) {
-            (None, None) => return bad("train", "set train.steps or train.epochs".into()),
-            (Some(0), _) => return bad("train.steps", "must be at least 1".into()),
-            (None, Some(0)) => return bad("train.epochs", "must be at least 1".into()),
-            _ => {}
-        }
-        let o = &self.optim;
-        if !(o.lr > 0.0 && o.lr.is_finite()) {
-            return bad("optim.lr", format!("{} must be a positive number", o.lr));
-        }
-        if !(o.min_lr >= 0.0 && o.min_lr <= o.lr) {
-            return bad("optim.min_lr", format!("{} must be in [0, lr = {}]", o.min_lr, o.lr));
-        }
-        if !(0.0..1.0).contains(&o.beta1) || !(0.0..1.0).contains(&o.beta2) {
-            return bad("optim.beta1/beta2", "must be in [0, 1)".into());
-        }
-        if o.grad_clip < 0.0 || o.weight_decay < 0.0 {
-            return bad("optim.grad_clip/weight_decay", "must be non-negative".into());
-        }
-        if self.train.log_every == 0 || self.train.checkpoint_every == 0 {
-            return bad("train.log_every/checkpoint_every", "must be at least 1".into());
-        }
-        if self.train.keep_checkpoints == 0 {
-            return bad("train.keep_checkpoints", "must be at least 1 (the checkpoint a resume starts from)".into());
-        }
-        if self.data.loader_threads == 0 || self.data.prefetch == 0 {
-            return bad("data.loader_threads/prefetch", "must be at least 1".into());
-        }
-        if self.data.augment_shift_px > model.image_size / 4 {
-            return bad(
-                "data.augment_shift_px",
-                format!(
-                    "{} px is more than a quarter of the {} px model input",
-                    self.data.augment_shift_px, model.image_size
-                ),
-            );
-        }
-        let j = self.data.augment_color_jitter;
-        if !(j.is_finite() && (0.0..1.0).contains(&j)) {
-            return bad(
-                "data.augment_color_jitter",
-                format!("{j} is outside [0, 1) (factors are drawn from [1 - j, 1 + j])"),
-            );
-        }
-        if self.train.val_every == Some(0) || (self.data.val_demos > 0 && self.data.val_max_frames == 0) {
-            return bad("train.val_every/data.val_max_frames", "must be at least 1".into());
-        }
-        if self.data.val_demos > 0 {
-            // Explicit counts are checked here; `all` counts once the files are read.
-            let counts = data::task_set::parse_task_set(&self.data.tasks)
-                .and_then(|t| data::task_set::parse_counts(&self.data.counts, &t).map(|c| (t, c)));
-            if let Ok((tasks, counts)) = counts {
-                for (t, c) in tasks.iter().zip(counts) {
-                    if let data::task_set::DemoCount::Exactly(k) = c {
-                        if k < self.data.val_demos + 1 {
-                            return bad(
-                                "data.val_demos",
-                                format!(
-                                    "task {} keeps {k} demos (data.counts), so holding out {} for validation leaves {} to train on; it needs at least {}",
-                                    t.id(),
-                                    self.data.val_demos,
-                                    k.saturating_sub(self.data.val_demos),
-                                    self.data.val_demos + 1
-                                ),
-                            );
-                        }
-                    }
-                }
-            }
-        }
-        if !self.data.root.is_dir() {
-            return bad(
-                "data.root",
-                format!(
-                    "dataset directory {} does not exist (run `vla datagen --out {}` first)",
-                    self.data.root.display(),
-                    self.data.root.display()
-                ),
-            );
-        }
-        if let Some(i) = &self.train.init_from {
-            if !i.exists() {
-                return bad("train.init_from", format!("checkpoint {} does not exist", i.display()));
-            }
-        }
-        let a = &self.apa;
-        if a.n_aug == 0 || a.workers == 0 {
-            return bad("apa.n_aug/workers", "must be at least 1".into());
-        }
-        if !(8..=1024).contains(&a.image_size) {
-            return bad("apa.image_size", format!("{} is outside 8..=1024", a.image_size));
-        }
-        if !(a.disturbance_m.is_finite()
-            && a.disturbance_m > 0.0
-            && a.qpos_min_drop.is_finite()
-            && a.qpos_min_drop > 0.0)
-        {
-            return bad("apa.disturbance_m/qpos_min_drop", "must be positive distances in metres".into());
-        }
-        if !(a.path_deviation_m.is_finite() && a.path_deviation_m >= 0.0) {
-            return bad(
-                "apa.path_deviation_m",
-                format!("{} must be a distance in metres (0 = off)", a.path_deviation_m),
-            );
-        }
-        if let Err((field, message)) = self.eval.check() {
-            return bad(field, message);
-        }
-        Ok(())
+        let checked = self.model_image_size().and_then(|image_size| {
+            self.train.check()?;
+            self.optim.check()?;
+            self.data.check(image_size)?;
+            self.apa.check()?;
+            self.eval.check()
+        });
+        checked.map_err(|(field, message)| ConfigError::Invalid { path: path.into(), field: field.into(), message })
     }
 }
 

@@ -198,91 +198,95 @@ impl CustomOp1 for FusedAttention {
     fn bwd(&self, qkv_t: &Tensor, _out: &Tensor, dout_t: &Tensor) -> Result<Option<Tensor>> {
         let dm = self.dims(qkv_t.shape())?;
         let Dims { b, t, d, h, hd } = dm;
-        let scale = 1.0 / (hd as f32).sqrt();
         let dqkv = with_f32(qkv_t, self.name(), |qkv| {
             with_f32(dout_t, self.name(), |dout| {
                 let mut dqkv = vec![0f32; b * t * 3 * d];
                 let gptr = SyncPtr(dqkv.as_mut_ptr());
                 (0..b * h).into_par_iter().for_each_init(
                     || Scratch::new(t, hd, true),
-                    |sc, bh| {
-                        let (bi, hi) = (bh / h, bh % h);
-                        self.probs(qkv, &dm, bi, hi, sc);
-                        // SAFETY: task (bi, hi) alone writes the head-hi columns of batch bi in
-                        // the q, k and v parts of dqkv; the inputs are read-only.
-                        unsafe {
-                            let v = qkv.as_ptr().add(bi * t * 3 * d + 2 * d + hi * hd);
-                            let dov = dout.as_ptr().add(bi * t * d + hi * hd);
-                            let dv = gptr.get().add(bi * t * 3 * d + 2 * d + hi * hd);
-                            // dV = P^T dO
-                            mm(
-                                t,
-                                hd,
-                                t,
-                                Dst::rows(dv, 3 * d),
-                                Src::transposed(sc.p.as_ptr(), t),
-                                Src::rows(dov, d),
-                                1.0,
-                            );
-                            // dP = dO V^T
-                            mm(
-                                t,
-                                t,
-                                hd,
-                                Dst::rows(sc.dp.as_mut_ptr(), t),
-                                Src::rows(dov, d),
-                                Src::transposed(v, 3 * d),
-                                1.0,
-                            );
-                        }
-                        for i in 0..t {
-                            let r = i * t..(i + 1) * t;
-                            softmax_bwd_row(&mut sc.ds[r.clone()], &sc.p[r.clone()], &sc.dp[r], scale);
-                        }
-                        // SAFETY: scratch buffers of this task only.
-                        unsafe {
-                            // dQ = dS K, dK = dS^T Q (rotated frame)
-                            mm(
-                                t,
-                                hd,
-                                t,
-                                Dst::rows(sc.dq.as_mut_ptr(), hd),
-                                Src::rows(sc.ds.as_ptr(), t),
-                                Src::rows(sc.k.as_ptr(), hd),
-                                1.0,
-                            );
-                            mm(
-                                t,
-                                hd,
-                                t,
-                                Dst::rows(sc.dk.as_mut_ptr(), hd),
-                                Src::transposed(sc.ds.as_ptr(), t),
-                                Src::rows(sc.q.as_ptr(), hd),
-                                1.0,
-                            );
-                        }
-                        if let Some(r) = &self.rope {
-                            // Back from the rotated frame; q/k scratch is free to reuse now.
-                            r.rotate_rows(&mut sc.q, &sc.dq, hd, t, true);
-                            r.rotate_rows(&mut sc.k, &sc.dk, hd, t, true);
-                        } else {
-                            sc.q.copy_from_slice(&sc.dq);
-                            sc.k.copy_from_slice(&sc.dk);
-                        }
-                        for ti in 0..t {
-                            let base = (bi * t + ti) * 3 * d + hi * hd;
-                            // SAFETY: disjoint head columns of this task (see above).
-                            unsafe {
-                                std::ptr::copy_nonoverlapping(sc.q.as_ptr().add(ti * hd), gptr.get().add(base), hd);
-                                std::ptr::copy_nonoverlapping(sc.k.as_ptr().add(ti * hd), gptr.get().add(base + d), hd);
-                            }
-                        }
-                    },
+                    // SAFETY: every (batch, head) pair is one task, so each writes its own columns.
+                    |sc, bh| unsafe { self.head_bwd(qkv, dout, &dm, (bh / h, bh % h), sc, gptr) },
                 );
                 Ok(dqkv)
             })
         })?;
         Ok(Some(Tensor::from_vec(dqkv, qkv_t.shape(), qkv_t.device())?))
+    }
+}
+
+impl FusedAttention {
+    /// The backward of one (batch `bi`, head `hi`): the probabilities recomputed, then dV, dP,
+    /// dS (softmax backward), dQ and dK (rotated back through RoPE), written into the head's
+    /// columns of `dqkv` ([B, T, 3D]).
+    ///
+    /// # Safety
+    /// `gptr` points to dqkv's B x T x 3D floats, and no other thread reads or writes the head-`hi`
+    /// columns of batch `bi` while this runs.
+    unsafe fn head_bwd(
+        &self,
+        qkv: &[f32],
+        dout: &[f32],
+        dm: &Dims,
+        (bi, hi): (usize, usize),
+        sc: &mut Scratch,
+        gptr: SyncPtr,
+    ) {
+        let Dims { t, d, hd, .. } = *dm;
+        let scale = 1.0 / (hd as f32).sqrt();
+        self.probs(qkv, dm, bi, hi, sc);
+        // SAFETY: the caller's guarantee: this call alone writes the head-hi columns of
+        // batch bi in the q, k and v parts of dqkv; the inputs are read-only.
+        unsafe {
+            let v = qkv.as_ptr().add(bi * t * 3 * d + 2 * d + hi * hd);
+            let dov = dout.as_ptr().add(bi * t * d + hi * hd);
+            let dv = gptr.get().add(bi * t * 3 * d + 2 * d + hi * hd);
+            // dV = P^T dO
+            mm(t, hd, t, Dst::rows(dv, 3 * d), Src::transposed(sc.p.as_ptr(), t), Src::rows(dov, d), 1.0);
+            // dP = dO V^T
+            mm(t, t, hd, Dst::rows(sc.dp.as_mut_ptr(), t), Src::rows(dov, d), Src::transposed(v, 3 * d), 1.0);
+        }
+        for i in 0..t {
+            let r = i * t..(i + 1) * t;
+            softmax_bwd_row(&mut sc.ds[r.clone()], &sc.p[r.clone()], &sc.dp[r], scale);
+        }
+        // SAFETY: scratch buffers of this task only.
+        unsafe {
+            // dQ = dS K, dK = dS^T Q (rotated frame)
+            mm(
+                t,
+                hd,
+                t,
+                Dst::rows(sc.dq.as_mut_ptr(), hd),
+                Src::rows(sc.ds.as_ptr(), t),
+                Src::rows(sc.k.as_ptr(), hd),
+                1.0,
+            );
+            mm(
+                t,
+                hd,
+                t,
+                Dst::rows(sc.dk.as_mut_ptr(), hd),
+                Src::transposed(sc.ds.as_ptr(), t),
+                Src::rows(sc.q.as_ptr(), hd),
+                1.0,
+            );
+        }
+        if let Some(r) = &self.rope {
+            // Back from the rotated frame; q/k scratch is free to reuse now.
+            r.rotate_rows(&mut sc.q, &sc.dq, hd, t, true);
+            r.rotate_rows(&mut sc.k, &sc.dk, hd, t, true);
+        } else {
+            sc.q.copy_from_slice(&sc.dq);
+            sc.k.copy_from_slice(&sc.dk);
+        }
+        for ti in 0..t {
+            let base = (bi * t + ti) * 3 * d + hi * hd;
+            // SAFETY: the head columns this call alone writes (see above).
+            unsafe {
+                std::ptr::copy_nonoverlapping(sc.q.as_ptr().add(ti * hd), gptr.get().add(base), hd);
+                std::ptr::copy_nonoverlapping(sc.k.as_ptr().add(ti * hd), gptr.get().add(base + d), hd);
+            }
+        }
     }
 }
 

@@ -177,16 +177,11 @@ impl PickPlaceSkill {
     }
 }
 
-impl Skill for PickPlaceSkill {
-    fn next(&mut self, env: &mut dyn Env, obs: &Observation, j: &mut Jitter) -> Result<Option<Waypoint>> {
-        let ee = obs.ee_pos;
-        let n = self.p.noise;
-        let fast = self.speed;
-        if tracing::enabled!(tracing::Level::DEBUG) {
-            let (o, t) = (env.object_pose(&self.p.object)?, env.object_pose(&self.p.target)?.pos);
-            tracing::debug!(stage = ?self.stage, ee = ?ee, object = ?o.pos, object_quat = ?o.quat_wxyz, target = ?t, "pick-place phase");
-        }
-        let w = match self.stage {
+impl PickPlaceSkill {
+    /// Approach, hover, descend onto the object and close: the grasp, re-targeted every step.
+    fn pick(&mut self, env: &mut dyn Env, ee: [f64; 3], j: &mut Jitter) -> Result<Waypoint> {
+        let (n, fast) = (self.p.noise, self.speed);
+        Ok(match self.stage {
             Stage::Approach => {
                 // Travel high over the grasp point (never lower than where we are or approach_z).
                 let obj = env.object_pose(&self.p.object)?.pos;
@@ -218,6 +213,15 @@ impl Skill for PickPlaceSkill {
                 self.stage = Stage::Lift;
                 Waypoint::hold("close", ee, self.grasp_rot, CLOSE, j.count(12, 16))
             }
+            _ => unreachable!("pick is called in the grasp stages only"),
+        })
+    }
+
+    /// Lift, turn to the placing orientation, carry over the target and lower onto it; a lift
+    /// that left the object behind turns into a re-grasp.
+    fn carry(&mut self, env: &mut dyn Env, ee: [f64; 3]) -> Result<Option<Waypoint>> {
+        let fast = self.speed;
+        let w = match self.stage {
             Stage::Lift => {
                 self.stage = if self.p.place_orientation.is_some() { Stage::Orient } else { Stage::Carry };
                 Waypoint::to("lift", [ee[0], ee[1], self.carry_z], self.grasp_rot, CLOSE)
@@ -267,6 +271,15 @@ impl Skill for PickPlaceSkill {
                 let w = if reach == goal { w.follow(&self.p.target, off) } else { w };
                 w.speed(0.5 * fast).tol(0.006, 0.06).steps(0, 120).integral()
             }
+            _ => unreachable!("carry is called in the carrying stages only"),
+        };
+        Ok(Some(w))
+    }
+
+    /// Open, re-centre on the object (when asked), back away and rise.
+    fn release(&mut self, env: &mut dyn Env, obs: &Observation, j: &mut Jitter) -> Result<Option<Waypoint>> {
+        let (ee, fast) = (obs.ee_pos, self.speed);
+        let w = match self.stage {
             Stage::Open => {
                 self.release_at = ee;
                 self.stage = Stage::Clear;
@@ -300,9 +313,25 @@ impl Skill for PickPlaceSkill {
                     .tol(0.015, 0.2)
                     .steps(0, 40)
             }
-            Stage::Done => return Ok(None),
+            _ => unreachable!("release is called in the releasing stages only"),
         };
         Ok(Some(w))
+    }
+}
+
+impl Skill for PickPlaceSkill {
+    fn next(&mut self, env: &mut dyn Env, obs: &Observation, j: &mut Jitter) -> Result<Option<Waypoint>> {
+        let ee = obs.ee_pos;
+        if tracing::enabled!(tracing::Level::DEBUG) {
+            let (o, t) = (env.object_pose(&self.p.object)?, env.object_pose(&self.p.target)?.pos);
+            tracing::debug!(stage = ?self.stage, ee = ?ee, object = ?o.pos, object_quat = ?o.quat_wxyz, target = ?t, "pick-place phase");
+        }
+        match self.stage {
+            Stage::Approach | Stage::Hover | Stage::Descend | Stage::Close => self.pick(env, ee, j).map(Some),
+            Stage::Lift | Stage::Orient | Stage::Carry | Stage::Lower => self.carry(env, ee),
+            Stage::Open | Stage::Clear | Stage::Retreat | Stage::Rise => self.release(env, obs, j),
+            Stage::Done => Ok(None),
+        }
     }
 }
 

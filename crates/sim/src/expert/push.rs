@@ -105,6 +105,42 @@ impl PushSkill {
     }
 }
 
+impl PushSkill {
+    /// The first leg: push along y to the region's goal line, the hand behind the plate, x
+    /// kept clear of the obstacle (`avoid`).
+    fn push_y(&self, env: &mut dyn Env, plate: [f64; 3], region: [f64; 3], j: &mut Jitter) -> Result<Waypoint> {
+        let obj = &self.p.object;
+        let keep_x = match &self.p.avoid {
+            Some((name, clearance)) => plate[0].max(env.object_pose(name)?.pos[0] + clearance + j.range(0.0, 0.005)),
+            None => plate[0],
+        };
+        let goal_y = region[1] + self.leg1_y;
+        // x goal mirrors the plate's drift about keep_x; y leads the plate; z tracks it.
+        Ok(Waypoint::to("push-y", [keep_x, plate[1] + LEAD, plate[2] + self.dz1], self.rot, CLOSE)
+            .follow_affine(obj, [-1.0, 1.0, 1.0], [2.0 * keep_x, LEAD, self.dz1])
+            .until(obj, 1, goal_y, true)
+            .hold_height()
+            .speed(self.speed1)
+            .tol(0.0, f64::INFINITY)
+            .steps(0, 220))
+    }
+
+    /// The second leg: push along x to the region, y held on the first leg's goal line.
+    fn push_x(&self, plate: [f64; 3], region: [f64; 3]) -> Waypoint {
+        let obj = &self.p.object;
+        let goal_x = region[0] + self.leg2_x;
+        let goal_y = region[1] + self.leg1_y;
+        // x leads the plate; y holds the first leg's goal line (steering against the drift).
+        Waypoint::to("push-x", [plate[0] - LEAD, goal_y, plate[2] + self.dz2], self.rot, CLOSE)
+            .follow_affine(obj, [1.0, 0.0, 1.0], [-LEAD, goal_y, self.dz2])
+            .until(obj, 0, goal_x, false)
+            .hold_height()
+            .speed(self.speed2)
+            .tol(0.0, f64::INFINITY)
+            .steps(0, 220)
+    }
+}
+
 impl Skill for PushSkill {
     fn next(&mut self, env: &mut dyn Env, obs: &Observation, j: &mut Jitter) -> Result<Option<Waypoint>> {
         let ee = obs.ee_pos;
@@ -130,21 +166,7 @@ impl Skill for PushSkill {
             }
             Stage::Leg1 => {
                 self.stage = Stage::Lift;
-                let keep_x = match &self.p.avoid {
-                    Some((name, clearance)) => {
-                        plate[0].max(env.object_pose(name)?.pos[0] + clearance + j.range(0.0, 0.005))
-                    }
-                    None => plate[0],
-                };
-                let goal_y = region[1] + self.leg1_y;
-                // x goal mirrors the plate's drift about keep_x; y leads the plate; z tracks it.
-                Waypoint::to("push-y", [keep_x, plate[1] + LEAD, plate[2] + self.dz1], self.rot, CLOSE)
-                    .follow_affine(&obj, [-1.0, 1.0, 1.0], [2.0 * keep_x, LEAD, self.dz1])
-                    .until(&obj, 1, goal_y, true)
-                    .hold_height()
-                    .speed(self.speed1)
-                    .tol(0.0, f64::INFINITY)
-                    .steps(0, 220)
+                self.push_y(env, plate, region, j)?
             }
             Stage::Lift => {
                 self.stage = Stage::Recentre;
@@ -171,16 +193,7 @@ impl Skill for PushSkill {
             }
             Stage::Leg2 => {
                 self.stage = Stage::Rise;
-                let goal_x = region[0] + self.leg2_x;
-                let goal_y = region[1] + self.leg1_y;
-                // x leads the plate; y holds the first leg's goal line (steering against the drift).
-                Waypoint::to("push-x", [plate[0] - LEAD, goal_y, plate[2] + self.dz2], self.rot, CLOSE)
-                    .follow_affine(&obj, [1.0, 0.0, 1.0], [-LEAD, goal_y, self.dz2])
-                    .until(&obj, 0, goal_x, false)
-                    .hold_height()
-                    .speed(self.speed2)
-                    .tol(0.0, f64::INFINITY)
-                    .steps(0, 220)
+                self.push_x(plate, region)
             }
             Stage::Rise => {
                 self.stage = Stage::Done;

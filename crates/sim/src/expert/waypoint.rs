@@ -259,6 +259,67 @@ impl<S: Skill> Scripted<S> {
         let rot_err = rotation_error(&quat_from_xyzw(obs.ee_quat), &w.rot).norm();
         Ok(dist(obs.ee_pos, w.pos) <= w.pos_tol && rot_err <= w.rot_tol)
     }
+
+    /// Asks the skill for its next phase and starts it (fresh stall window and integral terms);
+    /// false when the skill has none left.
+    fn start_next_phase(&mut self, env: &mut dyn Env, obs: &Observation) -> Result<bool> {
+        match self.skill.next(env, obs, &mut self.jitter)? {
+            Some(w) => {
+                self.log.push((w.name, self.step));
+                self.current = Some(w);
+                self.in_phase = 0;
+                self.recent.clear();
+                self.i_pos = Vector3::zeros();
+                self.i_rot = Vector3::zeros();
+            }
+            None => {
+                self.finished = true;
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    }
+
+    /// The action that servos towards `w` from the hand's pose (`ee_rot`): the goal, with the
+    /// integral terms when `w.integral`, through the pose controller, with `w.wobble`.
+    fn servo(&mut self, w: &Waypoint, obs: &Observation, ee_rot: &UnitQuaternion<f64>) -> [f32; 7] {
+        let (mut goal, mut goal_rot) = (w.pos, w.rot);
+        if w.integral {
+            let e = Vector3::new(w.pos[0] - obs.ee_pos[0], w.pos[1] - obs.ee_pos[1], w.pos[2] - obs.ee_pos[2]);
+            if e.norm() < I_BAND_POS {
+                self.i_pos = cap(self.i_pos + e * KI, I_MAX_POS);
+            }
+            let er = rotation_error(ee_rot, &w.rot);
+            if er.norm() < I_BAND_ROT {
+                self.i_rot = cap(self.i_rot + er * KI, I_MAX_ROT);
+            }
+            goal = add(goal, [self.i_pos.x, self.i_pos.y, self.i_pos.z]);
+            goal_rot = UnitQuaternion::from_scaled_axis(self.i_rot) * goal_rot;
+        }
+        let mut t = if w.hold_height {
+            translation_action_split(obs.ee_pos, goal, w.speed)
+        } else {
+            translation_action(obs.ee_pos, goal, w.speed)
+        };
+        if w.wobble > 0.0 {
+            for v in &mut t {
+                *v += self.jitter.sym(w.wobble);
+            }
+        }
+        let r = rotation_action(ee_rot, &goal_rot, w.rot_speed);
+        tracing::trace!(
+            step = self.step,
+            phase = w.name,
+            ee = ?obs.ee_pos,
+            fingers = ?obs.gripper_qpos,
+            joints = ?obs.joint_pos,
+            target = ?w.pos,
+            pos_err = dist(obs.ee_pos, w.pos),
+            rot_err = rotation_error(ee_rot, &w.rot).norm(),
+            "servo"
+        );
+        compose(t, r, w.gripper)
+    }
 }
 
 impl<S: Skill> Expert for Scripted<S> {
@@ -267,21 +328,8 @@ impl<S: Skill> Expert for Scripted<S> {
             if self.finished {
                 break;
             }
-            if self.current.is_none() {
-                match self.skill.next(env, obs, &mut self.jitter)? {
-                    Some(w) => {
-                        self.log.push((w.name, self.step));
-                        self.current = Some(w);
-                        self.in_phase = 0;
-                        self.recent.clear();
-                        self.i_pos = Vector3::zeros();
-                        self.i_rot = Vector3::zeros();
-                    }
-                    None => {
-                        self.finished = true;
-                        break;
-                    }
-                }
+            if self.current.is_none() && !self.start_next_phase(env, obs)? {
+                break;
             }
             let Some(mut w) = self.current.take() else { continue };
             if let Some(f) = &w.follow {
@@ -295,42 +343,7 @@ impl<S: Skill> Expert for Scripted<S> {
             if self.phase_done(&w, obs, env)? {
                 continue; // `current` stays None: the next loop turn asks for the next phase
             }
-            let (mut goal, mut goal_rot) = (w.pos, w.rot);
-            if w.integral {
-                let e = Vector3::new(w.pos[0] - obs.ee_pos[0], w.pos[1] - obs.ee_pos[1], w.pos[2] - obs.ee_pos[2]);
-                if e.norm() < I_BAND_POS {
-                    self.i_pos = cap(self.i_pos + e * KI, I_MAX_POS);
-                }
-                let er = rotation_error(&ee_rot, &w.rot);
-                if er.norm() < I_BAND_ROT {
-                    self.i_rot = cap(self.i_rot + er * KI, I_MAX_ROT);
-                }
-                goal = add(goal, [self.i_pos.x, self.i_pos.y, self.i_pos.z]);
-                goal_rot = UnitQuaternion::from_scaled_axis(self.i_rot) * goal_rot;
-            }
-            let mut t = if w.hold_height {
-                translation_action_split(obs.ee_pos, goal, w.speed)
-            } else {
-                translation_action(obs.ee_pos, goal, w.speed)
-            };
-            if w.wobble > 0.0 {
-                for v in &mut t {
-                    *v += self.jitter.sym(w.wobble);
-                }
-            }
-            let r = rotation_action(&ee_rot, &goal_rot, w.rot_speed);
-            tracing::trace!(
-                step = self.step,
-                phase = w.name,
-                ee = ?obs.ee_pos,
-                fingers = ?obs.gripper_qpos,
-                joints = ?obs.joint_pos,
-                target = ?w.pos,
-                pos_err = dist(obs.ee_pos, w.pos),
-                rot_err = rotation_error(&ee_rot, &w.rot).norm(),
-                "servo"
-            );
-            let a = compose(t, r, w.gripper);
+            let a = self.servo(&w, obs, &ee_rot);
             if w.gripper > 0.0 && self.grasp_started.is_none() {
                 self.grasp_started = Some(self.step);
             }

@@ -312,10 +312,20 @@ pub fn run(a: Args) -> Result<()> {
         t0.elapsed().as_secs_f64(),
         loadavg.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
     );
+    let below = print_table(&tasks, &results, a.min_rate);
+    if !below.is_empty() {
+        bail!("{} task(s) below --min-rate {}: {}", below.len(), a.min_rate, below.join(", "));
+    }
+    Ok(())
+}
+
+/// Prints the per-task table (successes, rate, mean steps and seconds per episode, errors) and
+/// a total; returns the tasks whose success rate is below `min_rate`, with their rates.
+fn print_table(tasks: &[(String, String)], results: &[EpisodeResult], min_rate: f64) -> Vec<String> {
     println!("{:<90} {:>7} {:>6} {:>7} {:>7} {:>6}", "task", "success", "rate", "steps", "s/ep", "errors");
     let mut below = Vec::new();
     let mut all = Row::default();
-    for (suite, task) in &tasks {
+    for (suite, task) in tasks {
         let mut r = Row::default();
         for x in results.iter().filter(|x| &x.suite == suite && &x.task == task) {
             r.episodes += 1;
@@ -335,7 +345,7 @@ pub fn run(a: Args) -> Result<()> {
             r.wall_s / r.episodes.max(1) as f64,
             r.errors
         );
-        if rate < a.min_rate {
+        if rate < min_rate {
             below.push(format!("{name} ({rate:.2})"));
         }
         all.episodes += r.episodes;
@@ -349,10 +359,7 @@ pub fn run(a: Args) -> Result<()> {
         all.successes as f64 / all.episodes.max(1) as f64,
         all.steps as f64 / all.episodes.max(1) as f64
     );
-    if !below.is_empty() {
-        bail!("{} task(s) below --min-rate {}: {}", below.len(), a.min_rate, below.join(", "));
-    }
-    Ok(())
+    below
 }
 
 #[cfg(test)]

@@ -49,6 +49,38 @@ impl EvalSummary {
             if m.fast_render { " (fast render)" } else { "" },
             m.settle_steps
         );
+        o += &self.task_table();
+        o += &format!(
+            "\nepisodes: {} planned, {} ran, {} failed to run, {} missing. Head/tail from {}.\n",
+            self.planned, self.ran, self.failed, self.missing, self.grouping
+        );
+        let warn: Vec<String> = self
+            .tasks
+            .iter()
+            .filter(|t| t.success_without_approach > 0)
+            .map(|t| format!("{} ({})", t.label, t.success_without_approach))
+            .collect();
+        if !warn.is_empty() {
+            o += &format!(
+                "WARNING: successes without a detected approach (the approach rule missed them): {}\n",
+                warn.join(", ")
+            );
+        }
+        let f = |x: Option<f64>, unit: &str| x.map(|v| format!("{v:.1} {unit}")).unwrap_or_else(|| "-".into());
+        o += &format!(
+            "timing: policy {} per step ({} per query), environment {} per step and worker, {} in total this run\n",
+            f(self.timing.policy_ms_per_step, "ms"),
+            f(self.timing.policy_ms_per_query, "ms"),
+            f(self.timing.env_ms_per_step, "ms"),
+            f(self.timing.steps_per_s, "steps/s")
+        );
+        o += &sensitivity::to_markdown(&self.approach_sensitivity, &m.approach_rule.to_string());
+        o
+    }
+
+    /// The per-task rows (counts, Eq. 3-4 probabilities, intervals) and a mean row per group.
+    fn task_table(&self) -> String {
+        let mut o = String::new();
         o += "| # | task | group | demos | n | success % | 95% CI | seeds mean ± std | n_appr | n_exec | n_succ | p_appr | p_exec (Eq. 4) | n_exec/N (Table 3) | steps | errors |\n";
         o += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for t in &self.tasks {
@@ -88,31 +120,6 @@ impl EvalSummary {
                 prob(g.p_exec_share)
             );
         }
-        o += &format!(
-            "\nepisodes: {} planned, {} ran, {} failed to run, {} missing. Head/tail from {}.\n",
-            self.planned, self.ran, self.failed, self.missing, self.grouping
-        );
-        let warn: Vec<String> = self
-            .tasks
-            .iter()
-            .filter(|t| t.success_without_approach > 0)
-            .map(|t| format!("{} ({})", t.label, t.success_without_approach))
-            .collect();
-        if !warn.is_empty() {
-            o += &format!(
-                "WARNING: successes without a detected approach (the approach rule missed them): {}\n",
-                warn.join(", ")
-            );
-        }
-        let f = |x: Option<f64>, unit: &str| x.map(|v| format!("{v:.1} {unit}")).unwrap_or_else(|| "-".into());
-        o += &format!(
-            "timing: policy {} per step ({} per query), environment {} per step and worker, {} in total this run\n",
-            f(self.timing.policy_ms_per_step, "ms"),
-            f(self.timing.policy_ms_per_query, "ms"),
-            f(self.timing.env_ms_per_step, "ms"),
-            f(self.timing.steps_per_s, "steps/s")
-        );
-        o += &sensitivity::to_markdown(&self.approach_sensitivity, &m.approach_rule.to_string());
         o
     }
 }

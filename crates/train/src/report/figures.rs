@@ -215,15 +215,9 @@ pub fn fig2(runs: &Runs) -> Section {
 /// One row of Fig. 4: label, LT and APA counts, the paper's LT and APA %, and a note.
 type Fig4Row = (String, Option<PhaseCounts>, Option<PhaseCounts>, Option<f64>, Option<f64>, String);
 
-pub fn fig4(runs: &Runs) -> Section {
-    let mut o = runs.missing(&["lt", "apa"]).unwrap_or_default();
-    let (lt, apa) = (runs.get("lt").map(|r| &r.summary), runs.get("apa").map(|r| &r.summary));
-    o += "| task | LT ours % (95% CI) | APA ours % (95% CI) | APA − LT, pp (95% CI) | paper LT % | paper APA % |\n|---|---|---|---|---|---|\n";
-    let mut cats: Vec<String> = Vec::new();
-    let mut series: Vec<Series> = ["LT (ours)", "APA (ours)", "LT (paper, mean only)", "APA (paper, mean only)"]
-        .iter()
-        .map(|n| Series { name: n.to_string(), values: vec![], intervals: vec![] })
-        .collect();
+/// Fig. 4's rows: every task of the evaluations (LT and APA counts), then the head / tail / all
+/// groups pooled, with the paper's means where the .tex gives them.
+fn fig4_rows(lt: Option<&EvalSummary>, apa: Option<&EvalSummary>) -> Vec<Fig4Row> {
     let counts =
         |s: Option<&EvalSummary>, id: &str| s.and_then(|s| s.tasks.iter().find(|t| t.task == id).map(|t| t.counts));
     let ids: Vec<(String, String)> =
@@ -248,6 +242,19 @@ pub fn fig4(runs: &Runs) -> Section {
         };
         rows.push((format!("**{label}**"), lt.map(|s| pooled(s, g)), apa.map(|s| pooled(s, g)), pl, pa, note));
     }
+    rows
+}
+
+pub fn fig4(runs: &Runs) -> Section {
+    let mut o = runs.missing(&["lt", "apa"]).unwrap_or_default();
+    let (lt, apa) = (runs.get("lt").map(|r| &r.summary), runs.get("apa").map(|r| &r.summary));
+    o += "| task | LT ours % (95% CI) | APA ours % (95% CI) | APA − LT, pp (95% CI) | paper LT % | paper APA % |\n|---|---|---|---|---|---|\n";
+    let mut cats: Vec<String> = Vec::new();
+    let mut series: Vec<Series> = ["LT (ours)", "APA (ours)", "LT (paper, mean only)", "APA (paper, mean only)"]
+        .iter()
+        .map(|n| Series { name: n.to_string(), values: vec![], intervals: vec![] })
+        .collect();
+    let rows = fig4_rows(lt, apa);
     let bar = |c: &Option<PhaseCounts>| -> (Option<f64>, Option<(f64, f64)>) {
         match c.as_ref().and_then(|c| c.success_rate().map(|p| (p, wilson_95(c.n_succ, c.total())))) {
             Some((p, (lo, hi))) => (Some(100.0 * p), Some((100.0 * lo, 100.0 * hi))),

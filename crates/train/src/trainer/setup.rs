@@ -85,6 +85,41 @@ fn same_experiment(a: &Config, b: &Config) -> bool {
 }
 
 pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
+    let (set, norm_stats) = training_set(cfg)?;
+    let (model_config, tokenizer, weights) = starting_point(cfg, &set, resume_from)?;
+    if model_config.use_wrist {
+        set.require_wrist()?;
+    }
+    if tokenizer.vocab_size() > model_config.text_vocab_size {
+        bail!(
+            "the tokenizer has {} words but model.text_vocab_size is {}",
+            tokenizer.vocab_size(),
+            model_config.text_vocab_size
+        );
+    }
+    let text = encode_instructions(&set.instructions, &tokenizer, &model_config)?;
+    let (stream, total_steps) = sample_stream(cfg, &set, resume_from)?;
+
+    let varmap = VarMap::new();
+    let model = Vla::new(&model_config, model::seeded_var_builder(&varmap, cfg.train.seed))?;
+    if let Some(ck) = &weights {
+        model::load_weights(&varmap, &ck.join("model.safetensors"))?;
+    }
+    tracing::info!(
+        "model: {} parameters; {} steps of batch {}",
+        model::count_params(&varmap),
+        total_steps,
+        cfg.train.batch_size
+    );
+    let action_stats = action_stats(&norm_stats)?;
+    let proprio_stats = proprio_stats(&set, &model_config, resume_from)?;
+    let files = PolicyFiles { model_config, tokenizer, action_stats, run_config: cfg.clone(), proprio_stats };
+    Ok(Setup { set: Arc::new(set), stream, text, files, norm_stats, varmap, model, total_steps })
+}
+
+/// The training set of `cfg.data` (originals, augmented demos, held-out validation demos) and
+/// the action statistics of its demos.
+fn training_set(cfg: &Config) -> Result<(TrainingSet, NormStats)> {
     if let Some(a) = &cfg.data.augmented {
         if !a.is_dir() {
             bail!("data.augmented: augmented-demo directory {} does not exist; create it with `vla augment --config <this config>`", a.display());
@@ -124,11 +159,18 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
             set.val.iter().map(|d| d.actions.len()).sum::<usize>()
         );
     }
+    Ok((set, norm_stats))
+}
 
-    // Model config, tokenizer and the checkpoint whose weights we start from.
-    let (model_config, tokenizer, weights): (VlaConfig, TextTokenizer, Option<std::path::PathBuf>) = if let Some(ck) =
-        resume_from
-    {
+/// The model config, tokenizer and the checkpoint whose weights the run starts from: the one
+/// resumed (same experiment), the one fine-tuned from (`train.init_from`, same architecture),
+/// or none (a fresh model; a tokenizer trained on the instructions).
+fn starting_point(
+    cfg: &Config,
+    set: &TrainingSet,
+    resume_from: Option<&Path>,
+) -> Result<(VlaConfig, TextTokenizer, Option<std::path::PathBuf>)> {
+    Ok(if let Some(ck) = resume_from {
         let f = read_policy_files(ck)?;
         if !same_experiment(&f.run_config, cfg) {
             bail!("--resume: the config differs from the one {} was trained with (only train.steps / train.epochs / train.keep_checkpoints and [eval] may change)", ck.display());
@@ -147,19 +189,17 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
         let tok =
             TextTokenizer::train_with_max_len(&tokenizer_corpus(&set.instructions), cfg.model.resolve()?.max_text_len)?;
         (cfg.model.resolve()?, tok, None)
-    };
-    if model_config.use_wrist {
-        set.require_wrist()?;
-    }
-    if tokenizer.vocab_size() > model_config.text_vocab_size {
-        bail!(
-            "the tokenizer has {} words but model.text_vocab_size is {}",
-            tokenizer.vocab_size(),
-            model_config.text_vocab_size
-        );
-    }
+    })
+}
+
+/// Every instruction's token ids and length, warning about cut instructions and unknown words.
+fn encode_instructions(
+    instructions: &[String],
+    tokenizer: &TextTokenizer,
+    model_config: &VlaConfig,
+) -> Result<EncodedInstructions> {
     let mut text = EncodedInstructions { ids: Vec::new(), lens: Vec::new() };
-    for s in &set.instructions {
+    for s in instructions {
         let e = tokenizer.encode(s)?;
         if e.truncated {
             tracing::warn!("instruction cut to {} tokens: {s:?}", model_config.max_text_len);
@@ -170,7 +210,12 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
         text.ids.push(e.ids);
         text.lens.push(e.len);
     }
+    Ok(text)
+}
 
+/// The sample stream (natural or re-sampled, Eq. 2; resumed from the checkpoint's position) and
+/// the run's length in steps.
+fn sample_stream(cfg: &Config, set: &TrainingSet, resume_from: Option<&Path>) -> Result<(SampleStream, usize)> {
     let sampling = match cfg.data.stream {
         StreamKind::Natural => Sampling::Natural,
         StreamKind::Resample => Sampling::Resampled { q: cfg.data.q },
@@ -188,22 +233,7 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
         (None, Some(e)) => e * stream.epoch_len().div_ceil(cfg.train.batch_size),
         (None, None) => bail!("set train.steps or train.epochs"),
     };
-
-    let varmap = VarMap::new();
-    let model = Vla::new(&model_config, model::seeded_var_builder(&varmap, cfg.train.seed))?;
-    if let Some(ck) = &weights {
-        model::load_weights(&varmap, &ck.join("model.safetensors"))?;
-    }
-    tracing::info!(
-        "model: {} parameters; {} steps of batch {}",
-        model::count_params(&varmap),
-        total_steps,
-        cfg.train.batch_size
-    );
-    let action_stats = action_stats(&norm_stats)?;
-    let proprio_stats = proprio_stats(&set, &model_config, resume_from)?;
-    let files = PolicyFiles { model_config, tokenizer, action_stats, run_config: cfg.clone(), proprio_stats };
-    Ok(Setup { set: Arc::new(set), stream, text, files, norm_stats, varmap, model, total_steps })
+    Ok((stream, total_steps))
 }
 
 /// The proprio statistics of the training demos (with `use_proprio`), so the proprio token sees

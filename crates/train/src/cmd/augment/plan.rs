@@ -127,23 +127,42 @@ pub fn build(cfg: &Config) -> Result<Plan> {
         bail!("data.tasks / data.counts: every task is a head task, so there is no tail task to augment");
     }
     let heads: Vec<&'static Task> = split.head.iter().map(|&i| tasks[i]).collect();
+    let head_counts: Vec<DemoCount> = split.head.iter().map(|&i| counts[i]).collect();
+    let (files, head_demos) = training_head_demos(cfg, &heads, &head_counts)?;
+    let pool_idx = select_head_pool(head_demos.len(), cfg.apa.head_pool, cfg.apa.seed)?;
+    let (pool, unsegmented) = segment_pool(cfg, &s, &heads, &files, &head_demos, &pool_idx)?;
+    let tails = split.tail.iter().map(|&i| tail_task(tasks[i])).collect::<Result<Vec<_>>>()?;
+    let orders = candidate_order(pool.len(), tails.len(), cfg.apa.n_aug, cfg.apa.seed)?;
+    Ok(Plan { heads, tails, pool, orders, unsegmented })
+}
 
-    // The head demos of the training subset: the same per-task seeded subset the trainer keeps.
+/// A head demo of the training subset: (head index, demo index in its file, demo name).
+type HeadDemo = (usize, usize, String);
+
+/// A head task's demo file, open.
+type HeadFile = (PathBuf, DatasetReader);
+
+/// The head tasks' files and the head demos of the training subset: the same per-task seeded
+/// subset the trainer keeps, without the demos it holds out for validation.
+fn training_head_demos(
+    cfg: &Config,
+    heads: &[&'static Task],
+    head_counts: &[DemoCount],
+) -> Result<(Vec<HeadFile>, Vec<HeadDemo>)> {
     let mut files = Vec::new();
     let mut available = Vec::new();
-    for t in &heads {
+    for t in heads {
         let (path, r) = open(t, &cfg.data.root)?;
         available.push(AvailableDemos { task: t.id(), demos: r.demo_names().iter().map(|d| d.to_string()).collect() });
         files.push((path, r));
     }
-    let head_counts: Vec<DemoCount> = split.head.iter().map(|&i| counts[i]).collect();
-    // Without the demos held out for validation (each task's draw ignores the other tasks).
+    // Each task's held-out draw ignores the other tasks.
     let spec = data::holdout::hold_out(
-        select_demos(&available, &head_counts, cfg.data.subset_seed)?,
+        select_demos(&available, head_counts, cfg.data.subset_seed)?,
         cfg.data.val_demos,
         cfg.data.subset_seed,
     )?;
-    let mut head_demos: Vec<(usize, usize, String)> = Vec::new(); // (head index, demo index, name)
+    let mut head_demos = Vec::new();
     for (hi, sel) in spec.tasks.iter().enumerate() {
         let names = files[hi].1.demo_names().iter().map(|d| d.to_string()).collect::<Vec<_>>();
         for name in &sel.demos {
@@ -151,13 +170,23 @@ pub fn build(cfg: &Config) -> Result<Plan> {
             head_demos.push((hi, i, name.clone()));
         }
     }
-    let pool_idx = select_head_pool(head_demos.len(), cfg.apa.head_pool, cfg.apa.seed)?;
+    Ok((files, head_demos))
+}
 
-    // Step 1 on every pool demo.
+/// Step 1 on every pool demo: the segments, and why the others have no approach phase. The
+/// demos' frames must all have `apa.image_size`.
+fn segment_pool(
+    cfg: &Config,
+    s: &Settings,
+    heads: &[&'static Task],
+    files: &[HeadFile],
+    head_demos: &[HeadDemo],
+    pool_idx: &[usize],
+) -> Result<(Vec<Segment>, Vec<String>)> {
     let mut pool = Vec::new();
     let mut unsegmented = Vec::new();
     let mut image_size = None;
-    for &p in &pool_idx {
+    for &p in pool_idx {
         let (hi, i, name) = &head_demos[p];
         let (path, r) = &files[*hi];
         let id = format!("{}/{name}", path.display());
@@ -194,19 +223,17 @@ pub fn build(cfg: &Config) -> Result<Plan> {
     if pool.is_empty() {
         bail!("no head demo has an approach phase ({} tried): {}", pool_idx.len(), unsegmented.join("; "));
     }
-    let mut tails = Vec::new();
-    for &i in &split.tail {
-        let task = tasks[i];
-        let target =
-            parse_instruction(task.instruction).with_context(|| format!("tail task {}", task.id()))?.target_object;
-        tails.push(TailTask {
-            task,
-            category: object_category(task.primary_object).to_string(),
-            instruction: format_augmented(&target),
-        });
-    }
-    let orders = candidate_order(pool.len(), tails.len(), cfg.apa.n_aug, cfg.apa.seed)?;
-    Ok(Plan { heads, tails, pool, orders, unsegmented })
+    Ok((pool, unsegmented))
+}
+
+/// A tail task with its object category and the augmented demos' instruction ("approach the X").
+fn tail_task(task: &'static Task) -> Result<TailTask> {
+    let target = parse_instruction(task.instruction).with_context(|| format!("tail task {}", task.id()))?.target_object;
+    Ok(TailTask {
+        task,
+        category: object_category(task.primary_object).to_string(),
+        instruction: format_augmented(&target),
+    })
 }
 
 /// Seed of one graft attempt (the grafted scene's sampled reset).
