@@ -15,9 +15,13 @@ bash scripts/setup.sh
 export RUST_BACKTRACE=1
 # Format and lint first (fails fast, before the long tests): rustfmt.toml's style, clippy's
 # default lints as errors.
+# Without them, a CI run (VLA_CI=1, set by .ci/run) fails; a developer's run warns and goes on.
 if cargo fmt --version >/dev/null 2>&1 && cargo clippy --version >/dev/null 2>&1; then
   cargo fmt --all --check
   cargo clippy --workspace --all-targets --release -- -D warnings
+elif [ "${VLA_CI:-0}" = 1 ]; then
+  echo "[test] rustfmt or clippy is not installed (rustup component add rustfmt clippy): CI needs format and lint checked" >&2
+  exit 1
 else
   echo "[test] WARNING: rustfmt or clippy is not installed (rustup component add rustfmt clippy): format and lint NOT checked" >&2
 fi

@@ -14,7 +14,8 @@ fresh clone: HINT_S below).
 
 Usage: scripts/test_lanes.py [CARGO ARGS...] [-- TEST ARGS...]
        e.g. scripts/test_lanes.py --release --workspace -- --include-ignored
-Environment: TEST_LANES (default: the CPU count). Exit status 1 if any binary failed.
+Environment: TEST_LANES (default: the CPU count). Exit status 1 if any binary failed, could not
+be run, or did not report a result (no libtest `test result:` line, or no row at all).
 """
 import json
 import os
@@ -73,6 +74,22 @@ def load_times(path):
     return times
 
 
+def run_binary(cmd, cwd, env, listing=False):
+    """Runs one test binary: (exit status, output, why it failed). A binary that could not be
+    started, or that exits 0 without libtest's `test result:` line, fails (status 1): a test run
+    passes only on a result it reported."""
+    try:
+        p = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True, errors="replace")
+    except (OSError, subprocess.SubprocessError) as e:
+        return 1, "", f"could not run it: {e}"
+    if p.returncode != 0:
+        return p.returncode, p.stdout, f"exit {p.returncode}"
+    if not listing and "test result: " not in p.stdout:
+        return 1, p.stdout, "exit 0 without a `test result:` line"
+    return 0, p.stdout, ""
+
+
 def main():
     cargo_args, test_args = split_args(sys.argv[1:])
     cargo = os.environ.get("CARGO", "cargo")
@@ -97,13 +114,12 @@ def main():
                 name, exe, pkg_dir, src = queue.pop(0)
             env = {**os.environ, "CARGO": cargo, "CARGO_MANIFEST_DIR": pkg_dir}
             t0 = time.monotonic()
-            p = subprocess.run([exe, *test_args], cwd=pkg_dir, env=env, stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True, errors="replace")
+            rc, out, why = run_binary([exe, *test_args], pkg_dir, env, listing="--list" in test_args)
             secs = time.monotonic() - t0
             with lock:
-                results.append((name, secs, p.returncode))
+                results.append((name, secs, rc))
                 print(f"     Running {src} ({os.path.relpath(exe)}) — {secs:.0f} s"
-                      f"{'' if p.returncode == 0 else f', FAILED (exit {p.returncode})'}\n{p.stdout}", flush=True)
+                      f"{'' if rc == 0 else f', FAILED ({why})'}\n{out}", flush=True)
 
     t0 = time.monotonic()
     threads = [threading.Thread(target=lane) for _ in range(lanes)]
@@ -113,10 +129,13 @@ def main():
         t.join()
     wall = time.monotonic() - t0
 
+    # A lane that died, or a binary never started, leaves no row: that is a failure, not a pass.
+    ran = {r[0] for r in results}
+    results.extend((b[0], 0.0, None) for b in bins if b[0] not in ran)
     results.sort(key=lambda r: -r[1])
     print(f"[test] wall time per binary ({lanes} lanes, {wall:.0f} s in all):")
     for name, secs, rc in results:
-        print(f"[test]   {secs:7.1f} s  {name}{'' if rc == 0 else '  FAILED'}")
+        print(f"[test]   {secs:7.1f} s  {name}{'' if rc == 0 else '  FAILED' if rc is not None else '  DID NOT REPORT'}")
     # Kept for the next run's order: this run's passing binaries, earlier figures for the rest
     # (not from a run with a filter or --list, whose times say nothing of a whole binary).
     if all(a == "--include-ignored" for a in test_args):

@@ -41,9 +41,8 @@ fn row_mean(img: &[u8], size: usize, rows: std::ops::Range<usize>) -> f64 {
     s as f64 / n as f64
 }
 
-/// Upright check against the raw renderer output: the bridge image must equal the robosuite
-/// frame flipped in both axes, and differ from the unflipped one.
-fn raw_frame_flipped(img: &[u8], size: usize) -> Vec<u8> {
+/// `img` (`size` x `size` x 3) turned by 180 degrees: both axes flipped.
+fn flipped_both_axes(img: &[u8], size: usize) -> Vec<u8> {
     let mut out = vec![0u8; img.len()];
     for r in 0..size {
         for c in 0..size {
@@ -53,6 +52,34 @@ fn raw_frame_flipped(img: &[u8], size: usize) -> Vec<u8> {
         }
     }
     out
+}
+
+fn mean_abs_diff(a: &[u8], b: &[u8]) -> f64 {
+    a.iter().zip(b).map(|(&x, &y)| f64::from(x.abs_diff(y))).sum::<f64>() / a.len() as f64
+}
+
+/// robosuite's own agentview frame of `state`, as its renderer returns it (no flip): a second
+/// scene of the same task and options, set to `state` through LIBERO's `set_init_state`, its
+/// observation read before the bridge packs it.
+fn raw_renderer_frame(suite: &str, task: &str, opts: &EnvOptions, state: &[f64]) -> Vec<u8> {
+    use pyo3::prelude::*;
+    use pyo3::types::PyDict;
+    sim::python::with_bridge(|py, m| {
+        let run = || -> PyResult<Vec<u8>> {
+            let kw = PyDict::new(py);
+            kw.set_item("image_size", opts.image_size)?;
+            kw.set_item("fast_render", opts.fast_render)?;
+            let b = m.getattr("Bridge")?.call((suite, task), Some(&kw))?;
+            b.call_method1("set_state", (state.to_vec(),))?;
+            let raw = b.getattr("_last_obs")?.get_item("agentview_image")?;
+            let bytes: Vec<u8> =
+                py.import("numpy")?.call_method1("ascontiguousarray", (raw,))?.call_method0("tobytes")?.extract()?;
+            b.call_method0("close")?;
+            Ok(bytes)
+        };
+        sim::python::ctx(py, run(), "the raw renderer frame")
+    })
+    .unwrap()
 }
 
 #[test]
@@ -76,9 +103,6 @@ fn libero_core_tasks_open_reset_step_and_measure_the_primary_object() {
         // far wall / floor the top, so the bottom rows are brighter than the top rows.
         let (top, bottom) = (row_mean(img, 64, 0..8), row_mean(img, 64, 56..64));
         assert!(bottom > top, "{task}: image looks upside down (top {top:.1}, bottom {bottom:.1})");
-        let flipped = raw_frame_flipped(img, 64);
-        let (ftop, fbottom) = (row_mean(&flipped, 64, 0..8), row_mean(&flipped, 64, 56..64));
-        assert!(ftop > fbottom, "{task}: flip check inconsistent");
         assert!(!env.check_success().unwrap(), "{task}: success after no-ops");
         assert_eq!(env.get_state().unwrap().len(), env.init_states().unwrap()[0].len());
         // The primary object's collision box (the approach rule's vicinity): around its origin
@@ -96,6 +120,27 @@ fn libero_core_tasks_open_reset_step_and_measure_the_primary_object() {
         }
         assert!(env.object_extent("no_such_object").is_err());
     }
+}
+
+/// The bridge's frames are robosuite's renderer output turned upright (both axes flipped), not a
+/// copy of it: compared with the raw frame of the same state rendered by a second scene.
+#[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
+fn frames_are_the_raw_renderer_output_flipped_in_both_axes() {
+    let _serial = serial();
+    let (suite, task) = CORE[0];
+    let opts = fast();
+    let (img, state) = {
+        let mut env = LocalEnv::open(suite, task, &opts).unwrap();
+        env.reset(&Reset::Init(0)).unwrap();
+        let img = env.step(&NOOP).unwrap().obs.agentview;
+        (img, env.get_state().unwrap())
+    };
+    let raw = raw_renderer_frame(suite, task, &opts, &state);
+    assert_eq!(raw.len(), img.len());
+    let (upright, as_is) = (mean_abs_diff(&img, &flipped_both_axes(&raw, 64)), mean_abs_diff(&img, &raw));
+    assert!(upright < 1.0, "the bridge frame is not the raw frame flipped: mean difference {upright:.2}");
+    assert!(as_is > 10.0 * upright.max(0.5), "the raw frame is as close unflipped ({as_is:.2} vs {upright:.2})");
 }
 
 #[test]
@@ -132,11 +177,13 @@ fn sampled_layouts_are_seeded_and_differ_from_official_init_states() {
     let official = env.init_states().unwrap();
     let nearest = official.iter().map(|o| dist(&o[1..], &a[1..])).fold(f64::INFINITY, f64::min);
     assert!(nearest > 1e-3, "a sampled layout equals an official init state");
-    // Round trip of the flattened state.
-    let s = env.get_state().unwrap();
-    env.set_state(&s).unwrap();
-    let s2 = env.get_state().unwrap();
-    assert_eq!(s.len(), s2.len());
+    // Round trip of the flattened state, value by value, into a scene in another layout.
+    env.reset(&Reset::Sampled(8)).unwrap();
+    env.set_state(&a).unwrap();
+    let back = env.get_state().unwrap();
+    assert_eq!(a.len(), back.len());
+    let worst = dist(&a, &back);
+    assert!(worst < 1e-9, "set_state then get_state moved the state by {worst:e}");
 }
 
 #[test]

@@ -49,7 +49,14 @@ fn paper_configs_share_the_lt_recipe_and_differ_only_in_their_experiment() {
             "full.toml" => assert_eq!(c.data.counts, "full"),
             n if n.starts_with("resample") => {
                 assert_eq!((c.data.counts.as_str(), c.data.stream), ("lt", StreamKind::Resample));
-                assert!(c.data.q > 0.0 && c.data.q < 1.0);
+                // Table 2's three re-sampling exponents, one per config, named in the file name.
+                let q = match n {
+                    "resample_q025.toml" => 0.25,
+                    "resample_q050.toml" => 0.5,
+                    "resample_q075.toml" => 0.75,
+                    other => panic!("{other}: a re-sampling config the paper does not have"),
+                };
+                assert_eq!(c.data.q, q, "{name}");
             }
             _ => assert_eq!(c.data.counts, "lt"),
         }

@@ -62,6 +62,10 @@ fn select_picks_a_best_checkpoint_from_sampled_layouts_and_resumes() {
     assert_eq!(seeds[0], seeds[1], "every checkpoint sees the same layouts");
     assert_eq!(seeds[0].as_array().map(|a| a.len()), Some(1));
     let best = sel["best"].as_u64().unwrap() as usize;
+    // The rule on these rows: the highest mean success; among equals, the latest step.
+    let top = rows.iter().map(|r| r["mean_success"].as_f64().unwrap()).fold(f64::NEG_INFINITY, f64::max);
+    let rule = rows.iter().filter(|r| r["mean_success"].as_f64() == Some(top)).filter_map(|r| r["step"].as_u64()).max();
+    assert_eq!(Some(best as u64), rule, "best does not follow the rule on {rows:?}");
     let pointer = std::fs::read_to_string(run.join("best")).unwrap();
     assert_eq!(pointer, format!("ckpt-{best:08}"), "same format as last");
     assert!(std::fs::read_to_string(run.join("selection.md")).unwrap().contains("ties go to the later checkpoint"));

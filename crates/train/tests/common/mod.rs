@@ -145,13 +145,27 @@ pub fn text(o: &Output) -> String {
     format!("{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
+/// How long [`wait_for`] waits at most: far beyond any event the tests wait for (seconds to a
+/// few minutes on a loaded 2-core machine), only so that a child that hangs without exiting fails
+/// the test instead of stalling the suite.
+pub const WAIT_CAP: std::time::Duration = std::time::Duration::from_secs(20 * 60);
+
 /// Waits for an event (`happened()`: a file appears, a log line is written), checking every
-/// 10 ms; panics naming `what` if `child` exits first. No wall-clock limit: the event or the
-/// child's end decides.
+/// 10 ms; panics naming `what` if `child` exits first, or (killing it) if neither happens within
+/// [`WAIT_CAP`]. The event or the child's end decides; the cap only catches a hang.
 pub fn wait_for(child: &mut std::process::Child, what: &str, happened: impl Fn() -> bool) {
+    let start = std::time::Instant::now();
     while !happened() {
         if let Some(st) = child.try_wait().expect("polling the child") {
             panic!("the child exited ({st}) before {what}");
+        }
+        if start.elapsed() > WAIT_CAP {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "still waiting for {what} after {} min, the child running: killed it (hung?)",
+                WAIT_CAP.as_secs() / 60
+            );
         }
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
