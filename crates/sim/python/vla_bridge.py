@@ -94,6 +94,10 @@ class Bridge:
         self._last_obs = None
         self._ctx_configured = None
         self._skipped = False  # frames were skipped since the last rendered observation
+        self._rust_key = None  # (sim, controller, robot) the Rust loop's static config is for
+        self._rust_gen = 0
+        self._rust_static = None
+        self._rust_observables = []
 
     # ---------------------------------------------------------------- rendering
     def _activate(self):
@@ -316,6 +320,162 @@ class Bridge:
         self._activate()
         with self._frames(render):
             obs, reward, done, _ = self.env.step(action)
+        self._last_obs = obs
+        return self._pack(obs, render) + (float(reward), bool(done))
+
+    # ---------------------------------------------------------------- Rust control loop
+    # `control::step` (Rust) runs a control step's 25 substeps itself: robosuite's OSC_POSE torques
+    # and gripper command, then `mj_step`, on this sim's own mjModel / mjData. These three calls
+    # are its Python side: what the step reads from robosuite before, the observables robosuite
+    # samples at a substep, and everything robosuite keeps after a step (controller, gripper,
+    # robot buffers, observable clocks, time, reward, goal check, observations), so a Python step
+    # may follow a Rust one and see exactly the state it would have seen.
+
+    def _rust_static_config(self):
+        """What stays fixed for one sim: pointers, indices, gains, limits. Refuses any
+        configuration the Rust loop does not mirror, so it can never silently differ."""
+        import mujoco
+        from libero.libero.envs.bddl_base_domain import BDDLBaseDomain
+        from robosuite.controllers.osc import OperationalSpaceController
+        from robosuite.environments.base import MujocoEnv
+        from robosuite.models.grippers.panda_gripper import PandaGripper
+        from robosuite.robots.single_arm import SingleArm
+
+        e = self.env.env
+        checks = [
+            (len(e.robots) == 1, "one robot"),
+            (isinstance(e, BDDLBaseDomain) and type(e).step is BDDLBaseDomain.step, "BDDLBaseDomain.step"),
+            (type(e)._pre_action is BDDLBaseDomain._pre_action, "BDDLBaseDomain._pre_action"),
+            (type(e)._update_observables is MujocoEnv._update_observables, "MujocoEnv._update_observables"),
+            (e.viewer is None, "no on-screen viewer"),
+            (e.action_dim == 7, "a 7-D action"),
+        ]
+        r = e.robots[0]
+        c, g = r.controller, getattr(r, "gripper", None)
+        checks += [
+            (type(r).control is SingleArm.control, "SingleArm.control"),
+            (type(c) is OperationalSpaceController, "the OSC controller"),
+            (c.impedance_mode == "fixed" and c.use_delta and c.use_ori and c.uncoupling, "OSC_POSE, fixed impedance, delta, uncoupled"),
+            (c.interpolator_pos is None and c.interpolator_ori is None, "no interpolators"),
+            (c.position_limits is None and c.orientation_limits is None, "no goal limits"),
+            (c.control_dim == 6 and len(c.qpos_index) == 7 and len(c.qvel_index) == 7, "7 arm joints"),
+            (g is not None and type(g).format_action is PandaGripper.format_action and g.dof == 1, "the Panda gripper"),
+        ]
+        missing = [what for ok, what in checks if not ok]
+        if missing:
+            raise ValueError("the Rust control loop mirrors robosuite only for: " + ", ".join(missing) + " (use --sim-loop python)")
+        sim = e.sim
+        m, d = sim.model._model, sim.data._data
+        sensor = lambda name: int(np.sum(m.sensor_dim[: sim.model.sensor_name2id(name)]))  # noqa: E731
+        low, high = r.torque_limits
+        grip_ids = [sim.model.actuator_name2id(a) for a in g.actuators]
+        ptr = lambda a: int(a.ctypes.data)  # noqa: E731
+        return dict(
+            lib=os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so.%d.%d.%d" % tuple(int(v) for v in mujoco.__version__.split(".")[:3])),
+            model=int(m._address), data=int(d._address),
+            qpos=ptr(d.qpos), qvel=ptr(d.qvel), ctrl=ptr(d.ctrl), qfrc_bias=ptr(d.qfrc_bias),
+            site_xpos=ptr(d.site_xpos), site_xmat=ptr(d.site_xmat), qM=ptr(d.qM), sensordata=ptr(d.sensordata),
+            nq=int(m.nq), nv=int(m.nv), nu=int(m.nu), nsite=int(m.nsite), nM=int(m.nM), nsensordata=int(m.nsensordata),
+            substeps=int(e.control_timestep / e.model_timestep), dt=float(e.model_timestep),
+            site=int(sim.model.site_name2id(c.eef_name)),
+            qpos_index=[int(i) for i in c.qpos_index], qvel_index=[int(i) for i in c.qvel_index],
+            joint_pos_index=[int(i) for i in r._ref_joint_pos_indexes],
+            arm_actuators=[int(i) for i in r._ref_joint_actuator_indexes],
+            torque_low=[float(v) for v in low], torque_high=[float(v) for v in high],
+            grip_actuators=[int(i) for i in grip_ids],
+            grip_ranges=[[float(v) for v in m.actuator_ctrlrange[i]] for i in grip_ids],
+            grip_speed=float(g.speed),
+            force_adr=sensor(g.important_sensors["force_ee"]), torque_adr=sensor(g.important_sensors["torque_ee"]),
+            kp=[float(v) for v in c.kp], kd=[float(v) for v in c.kd],
+            input_min=[float(v) for v in c.input_min], input_max=[float(v) for v in c.input_max],
+            output_min=[float(v) for v in c.output_min], output_max=[float(v) for v in c.output_max],
+        )
+
+    def rust_begin(self, known):
+        """The start of robosuite's `env.step`, and what the Rust loop reads: the static config
+        (when `known` is not the current sim's generation), then the per-step state."""
+        e = self.env.env
+        if e.done:
+            raise ValueError("executing action in terminated episode")
+        self._activate()
+        r = e.robots[0]
+        c, g = r.controller, r.gripper
+        key = (e.sim, c, r)
+        if self._rust_key is None or any(a is not b for a, b in zip(key, self._rust_key)):
+            self._rust_static = self._rust_static_config()
+            self._rust_key = key
+            self._rust_gen += 1
+        self._rust_observables = list(e._observables.values())
+        clocks = [(bool(o._enabled), float(o._time_since_last_sample), bool(o._sampled), float(o._sampling_timestep),
+                   float(o._current_delay)) for o in self._rust_observables]
+        stale = None
+        if not c.new_update:
+            # The controller skips its next update and uses what it read last (after a reset).
+            stale = (c.ee_pos, c.ee_ori_mat.reshape(-1), c.ee_pos_vel, c.ee_ori_vel, c.joint_pos, c.joint_vel,
+                     c.J_pos.reshape(-1), c.J_ori.reshape(-1), c.mass_matrix.reshape(-1))
+            stale = tuple(np.ascontiguousarray(v, dtype=np.float64) for v in stale)
+        state = (np.ascontiguousarray(c.goal_pos, dtype=np.float64), np.ascontiguousarray(c.goal_ori, dtype=np.float64).reshape(-1),
+                 np.ascontiguousarray(c.initial_joint, dtype=np.float64), np.ascontiguousarray(g.current_action, dtype=np.float64),
+                 clocks, stale)
+        e.timestep += 1
+        return self._rust_gen, (self._rust_static if known != self._rust_gen else None), state
+
+    def rust_sample(self, indices, render):
+        """Observable.update's sampling branch for the observables robosuite samples at this
+        substep, in its order; returns their new delays."""
+        cache = self.env.env._obs_cache
+        delays = []
+        with self._frames(render):
+            for i in indices:
+                o = self._rust_observables[i]
+                v = np.array(o._filter(o._corrupter(o._sensor(cache))))
+                o._current_observed_value = v[0] if len(v.shape) == 1 and v.shape[0] == 1 else v
+                cache[o.name] = np.array(o._current_observed_value)
+                o._current_delay = o._delayer()
+                delays.append(float(o._current_delay))
+        return delays
+
+    def rust_end(self, action, render, ctl, first, clocks):
+        """The rest of `env.step` after the substeps, with the controller's and robot's state as
+        robosuite would have left it."""
+        import robosuite.utils.transform_utils as T
+
+        e = self.env.env
+        r = e.robots[0]
+        c, g = r.controller, r.gripper
+        ((goal_pos, goal_ori), (ee_pos, ee_ori, ee_pos_vel, ee_ori_vel, joint_pos, joint_vel, j_pos, j_ori, mass),
+         (torques, clipped, grip)) = ctl
+        c.goal_pos, c.goal_ori = goal_pos, goal_ori.reshape(3, 3)
+        c.ee_pos, c.ee_ori_mat, c.ee_pos_vel, c.ee_ori_vel = ee_pos, ee_ori.reshape(3, 3), ee_pos_vel, ee_ori_vel
+        c.joint_pos, c.joint_vel = joint_pos, joint_vel
+        c.J_pos, c.J_ori = j_pos.reshape(3, -1), j_ori.reshape(3, -1)
+        c.J_full = np.vstack([c.J_pos, c.J_ori])
+        c.mass_matrix = mass.reshape(7, 7)
+        c.torques = torques
+        c.new_update = True
+        if c.action_scale is None:
+            c.scale_action(np.zeros(c.control_dim))  # sets the scale exactly as set_goal would
+        r.torques = clipped
+        g.current_action = grip
+        # SingleArm.control's buffers, with the values of the policy substep (the first).
+        (jp1, tau1, ft1, eep1, eeo1, vel1) = first
+        r.recent_qpos.push(jp1)
+        r.recent_actions.push(action)
+        r.recent_torques.push(tau1)
+        r.recent_ee_forcetorques.push(ft1)
+        r.recent_ee_pose.push(np.concatenate((eep1, T.mat2quat(eeo1.reshape(3, 3)))))
+        r.recent_ee_vel.push(vel1)
+        r.recent_ee_vel_buffer.push(vel1)
+        diffs = np.vstack([r.recent_ee_acc.current, r.control_freq * np.diff(r.recent_ee_vel_buffer.buf, axis=0)])
+        r.recent_ee_acc.push(np.array([np.convolve(col, np.ones(10) / 10.0, mode="valid")[0] for col in diffs.transpose()]))
+        for o, (t, sampled) in zip(self._rust_observables, clocks):
+            o._time_since_last_sample, o._sampled = t, sampled
+        # MujocoEnv.step after its loop, then BDDLBaseDomain.step's goal check.
+        e.cur_time += e.control_timestep
+        with self._frames(render):
+            reward, _, _ = e._post_action(action)
+            obs = e._get_observations()
+        done = e._check_success()
         self._last_obs = obs
         return self._pack(obs, render) + (float(reward), bool(done))
 

@@ -1,10 +1,11 @@
 //! A LIBERO environment driven from Rust. [`Env`] is the interface experts, datagen, evaluation
 //! and APA grafting program against; [`LocalEnv`] implements it with the embedded interpreter in
 //! this process, and `RemoteEnv` (worker.rs) with a `vla sim-worker` subprocess.
+use crate::control;
 use crate::error::{Result, SimError};
 use crate::obs::{
     validate_action, EnvOptions, Extent, Frames, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout,
-    SceneObject, StepOutput, TaskInfo,
+    SceneObject, SimLoop, StepOutput, TaskInfo,
 };
 use crate::python::{ctx, with_bridge};
 use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
@@ -57,7 +58,12 @@ pub struct LocalEnv {
     obj: Py<PyAny>,
     info: TaskInfo,
     settle: usize,
+    sim_loop: SimLoop,
+    rust_loop: control::step::Cache,
 }
+
+/// LIBERO's settle action (`Bridge.SETTLE_ACTION`): no motion, gripper open.
+const SETTLE_ACTION: [f64; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
 
 fn arr<const N: usize>(t: &Bound<'_, PyTuple>, i: usize, what: &str) -> PyResult<[f64; N]> {
     let a: PyReadonlyArray1<f64> = t.get_item(i)?.extract()?;
@@ -99,12 +105,71 @@ impl LocalEnv {
             let args = (suite, task, opts.image_size, opts.wrist, opts.fast_render, opts.bddl_override.clone());
             let obj = ctx(py, m.getattr("Bridge").and_then(|c| c.call1(args)), &what)?;
             let info = ctx(py, read_info(&obj, suite, task, opts), &what)?;
-            Ok(Self { obj: obj.unbind(), info, settle: opts.settle_steps })
+            Ok(Self {
+                obj: obj.unbind(),
+                info,
+                settle: opts.settle_steps,
+                sim_loop: opts.sim_loop,
+                rust_loop: control::step::Cache::default(),
+            })
         })
     }
 
     fn call<R>(&self, what: &str, f: impl FnOnce(&Bound<'_, PyAny>) -> PyResult<R>) -> Result<R> {
         with_bridge(|py, _| ctx(py, f(self.obj.bind(py)), &format!("{what} ({}/{})", self.info.suite, self.info.name)))
+    }
+
+    /// Switches the inner loop of the following steps (the state carries over: a Python step may
+    /// follow a Rust one and the other way round).
+    pub fn set_sim_loop(&mut self, sim_loop: SimLoop) {
+        self.sim_loop = sim_loop;
+    }
+
+    pub fn sim_loop(&self) -> SimLoop {
+        self.sim_loop
+    }
+
+    /// The bridge's reset followed by `settle` settle steps in robosuite's own loop.
+    fn reset_python(&mut self, how: &Reset, settle: usize, r: bool) -> Result<Observation> {
+        match how {
+            Reset::Init(i) => {
+                let n = self.info.num_init_states;
+                if *i >= n {
+                    return Err(SimError::Invalid(format!(
+                        "init-state index {i} out of range: {}/{} has {n} official init states (0..{})",
+                        self.info.suite,
+                        self.info.name,
+                        n.saturating_sub(1)
+                    )));
+                }
+                self.call_obs("reset to an official init state", |o| o.call_method1("reset_init", (*i, settle, r)))
+            }
+            Reset::State(s) => {
+                if s.iter().any(|v| !v.is_finite()) {
+                    return Err(SimError::Invalid("reset state contains NaN or inf".into()));
+                }
+                let s = s.clone();
+                self.call_obs("reset to an explicit state", |o| o.call_method1("reset_state", (s, settle, r)))
+            }
+            Reset::Sampled(seed) => {
+                self.call_obs("reset to a sampled layout", |o| o.call_method1("reset_sampled", (*seed, settle, r)))
+            }
+        }
+    }
+
+    /// One control step with the inner loop in Rust ([`control::step`]).
+    fn rust_step(&mut self, a: &[f64; 7], render: bool) -> Result<StepOutput> {
+        let size = self.info.image_size;
+        let what = format!("step, Rust loop ({}/{})", self.info.suite, self.info.name);
+        let (obj, cache) = (&self.obj, &mut self.rust_loop);
+        with_bridge(|py, _| {
+            let mut run = || -> PyResult<StepOutput> {
+                let t = control::step::step(obj.bind(py), cache, a, render)?;
+                let obs = unpack_obs(&t, size)?;
+                Ok(StepOutput { obs, reward: t.get_item(7)?.extract()?, done: t.get_item(8)?.extract()? })
+            };
+            ctx(py, run(), &what)
+        })
     }
 
     fn call_obs(
@@ -163,35 +228,24 @@ impl Env for LocalEnv {
     }
 
     fn reset_with(&mut self, how: &Reset, frames: Frames) -> Result<Observation> {
-        let (settle, r) = (self.settle, frames.render());
-        match how {
-            Reset::Init(i) => {
-                let n = self.info.num_init_states;
-                if *i >= n {
-                    return Err(SimError::Invalid(format!(
-                        "init-state index {i} out of range: {}/{} has {n} official init states (0..{})",
-                        self.info.suite,
-                        self.info.name,
-                        n.saturating_sub(1)
-                    )));
-                }
-                self.call_obs("reset to an official init state", |o| o.call_method1("reset_init", (*i, settle, r)))
-            }
-            Reset::State(s) => {
-                if s.iter().any(|v| !v.is_finite()) {
-                    return Err(SimError::Invalid("reset state contains NaN or inf".into()));
-                }
-                let s = s.clone();
-                self.call_obs("reset to an explicit state", |o| o.call_method1("reset_state", (s, settle, r)))
-            }
-            Reset::Sampled(seed) => {
-                self.call_obs("reset to a sampled layout", |o| o.call_method1("reset_sampled", (*seed, settle, r)))
-            }
+        let r = frames.render();
+        // The Rust loop runs the settle steps itself, so the reset asks Python for none.
+        let (settle, rust_settle) = match self.sim_loop {
+            SimLoop::Python => (self.settle, 0),
+            SimLoop::Rust => (0, self.settle),
+        };
+        let mut obs = self.reset_python(how, settle, r && rust_settle == 0)?;
+        for i in 0..rust_settle {
+            obs = self.rust_step(&SETTLE_ACTION, r && i + 1 == rust_settle)?.obs;
         }
+        Ok(obs)
     }
 
     fn step_with(&mut self, action: &[f32], frames: Frames) -> Result<StepOutput> {
         let a = validate_action(action)?;
+        if self.sim_loop == SimLoop::Rust {
+            return self.rust_step(&a, frames.render());
+        }
         let size = self.info.image_size;
         self.call("step", |o| {
             let np = o.py().import("numpy")?;

@@ -17,11 +17,53 @@ pub struct EnvOptions {
     pub settle_steps: usize,
     /// Use this BDDL file instead of the task's own (APA grafting builds edited scenes).
     pub bddl_override: Option<String>,
+    /// Who runs the 25 substeps of a control step (controller and physics).
+    #[serde(default)]
+    pub sim_loop: SimLoop,
 }
 
 impl Default for EnvOptions {
     fn default() -> Self {
-        Self { image_size: 128, wrist: false, fast_render: false, settle_steps: 10, bddl_override: None }
+        Self {
+            image_size: 128,
+            wrist: false,
+            fast_render: false,
+            settle_steps: 10,
+            bddl_override: None,
+            sim_loop: SimLoop::default(),
+        }
+    }
+}
+
+/// Who runs a control step's inner loop: robosuite's Python (`env.step`, the reference), or
+/// `control::step` in Rust, which computes the same OSC_POSE torques and calls libmujoco on
+/// robosuite's own mjModel / mjData (`tests/sim_loop_equivalence.rs`: the same states within
+/// round-off). Rendering, the BDDL goal check and the observations stay robosuite's either way.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum SimLoop {
+    #[default]
+    Python,
+    Rust,
+}
+
+impl SimLoop {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Python => "python",
+            Self::Rust => "rust",
+        }
+    }
+}
+
+impl std::str::FromStr for SimLoop {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "python" => Ok(Self::Python),
+            "rust" => Ok(Self::Rust),
+            other => Err(format!("unknown sim loop {other:?}; expected rust or python")),
+        }
     }
 }
 
