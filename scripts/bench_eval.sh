@@ -7,13 +7,16 @@
 #        render) and (a=) with the bridge's fast render, i.e. the pixels `vla eval --fast-render` draws;
 #   (b)  `vla eval --policy zero`;
 #   (c)  `vla eval` with a trained checkpoint (skipped, saying so, without one);
-#   (d)  `vla datagen` demos/h.
+#   (d)  `vla datagen` demos/h;
+#   (b), (c) and (d) each with the default control loop (`--sim-loop rust`) and with
+#   robosuite's own (`--sim-loop python`, the "py loop" lines).
 # Steps/s = policy steps (settle steps not counted) / wall time of the whole command (process
 # start, LIBERO import, scene construction and resets included), for every case alike.
 # With --before BIN (e.g. a build of main), (b)-(d) also run with that binary, and the datagen
 # frames of both binaries are compared pixel for pixel.
-# Last line: `vla/python env steps/s ratio: X` = (c) / (a), the trained checkpoint against the
-# peer as written.
+# Last lines: the Rust loop against robosuite's for the zero policy and the checkpoint, then
+# `vla/python env steps/s ratio, same pixels (c vs a=): X` and `vla/python env steps/s ratio: X`
+# = (c) / (a), the trained checkpoint (default loop) against the peer as written.
 # Usage: scripts/bench_eval.sh [--checkpoint DIR] [--before BIN] [--task core:1] [--episodes 4]
 #        [--max-steps 120] [--rounds 1] [--demos 2]
 set -euo pipefail
@@ -76,8 +79,9 @@ vla_eval() {  # $1 = binary, $2 = out, rest = policy args
   rate "$(steps_of "$out")" "$t0" "$t1"
 }
 datagen() {  # $1 = binary, $2 = out
-  "$1" datagen --tasks "$TASK" --counts "$DEMOS" --workers 2 --fast-render --seed 5 --out "$2" >"$2.log" 2>&1
-  sed -n 's/.*(\([0-9.]*\) demos\/hour).*/\1/p' "$2.log"
+  local bin=$1 out=$2; shift 2
+  "$bin" datagen --tasks "$TASK" --counts "$DEMOS" --workers 2 --fast-render --seed 5 --out "$out" "$@" >"$out.log" 2>&1
+  sed -n 's/.*(\([0-9.]*\) demos\/hour).*/\1/p' "$out.log"
 }
 add() { R[$1]="${R[$1]:-} $2"; printf '  %-34s %s\n' "$1" "$2"; }
 
@@ -86,12 +90,15 @@ for r in $(seq 1 "$ROUNDS"); do
   add "(a) python peer, as written" "$(peer "")"
   add "(a=) python peer, fast render" "$(peer --same-render)"
   add "(b) vla eval zero" "$(vla_eval "$VLA" "$TMP/b$r" --policy zero --fast-render)"
+  add "(b) py loop: vla eval zero" "$(vla_eval "$VLA" "$TMP/bp$r" --policy zero --fast-render --sim-loop python)"
   [ -n "$BEFORE" ] && add "(b) before: vla eval zero" "$(vla_eval "$BEFORE" "$TMP/B$r" --policy zero --fast-render)"
   if [ -n "$CKPT" ]; then
     add "(c) vla eval checkpoint" "$(vla_eval "$VLA" "$TMP/c$r" --checkpoint "$CKPT")"
+    add "(c) py loop: vla eval checkpoint" "$(vla_eval "$VLA" "$TMP/cp$r" --checkpoint "$CKPT" --sim-loop python)"
     [ -n "$BEFORE" ] && add "(c) before: vla eval checkpoint" "$(vla_eval "$BEFORE" "$TMP/C$r" --checkpoint "$CKPT")"
   fi
   add "(d) vla datagen demos/h" "$(datagen "$VLA" "$TMP/d$r")"
+  add "(d) py loop: vla datagen demos/h" "$(datagen "$VLA" "$TMP/dp$r" --sim-loop python)"
   if [ -n "$BEFORE" ]; then
     add "(d) before: vla datagen demos/h" "$(datagen "$BEFORE" "$TMP/D$r")"
     "$PY" - "$TMP/d$r" "$TMP/D$r" <<'EOF'
@@ -111,12 +118,17 @@ done
 
 med() { "$PY" -c "import statistics,sys; v=[float(x) for x in sys.argv[1:]]; print(f'{statistics.median(v):.2f}' if v else 'n/a')" ${R[$1]:-}; }
 echo "medians over $ROUNDS round(s):"
-for k in "(a) python peer, as written" "(a=) python peer, fast render" "(b) vla eval zero" "(b) before: vla eval zero" \
-         "(c) vla eval checkpoint" "(c) before: vla eval checkpoint" "(d) vla datagen demos/h" "(d) before: vla datagen demos/h"; do
+for k in "(a) python peer, as written" "(a=) python peer, fast render" "(b) vla eval zero" "(b) py loop: vla eval zero" \
+         "(b) before: vla eval zero" "(c) vla eval checkpoint" "(c) py loop: vla eval checkpoint" \
+         "(c) before: vla eval checkpoint" "(d) vla datagen demos/h" "(d) py loop: vla datagen demos/h" \
+         "(d) before: vla datagen demos/h"; do
   [ -n "${R[$k]:-}" ] && printf '  %-34s %s\n' "$k" "$(med "$k")"
 done
 ratio() { "$PY" -c "import sys; print(f'{float(sys.argv[1]) / float(sys.argv[2]):.2f}')" "$1" "$2"; }
 A=$(med "(a) python peer, as written"); AF=$(med "(a=) python peer, fast render")
+echo "rust/python control loop, zero policy (b): $(ratio "$(med "(b) vla eval zero")" "$(med "(b) py loop: vla eval zero")")"
+[ -n "$CKPT" ] && echo "rust/python control loop, checkpoint (c): $(ratio "$(med "(c) vla eval checkpoint")" "$(med "(c) py loop: vla eval checkpoint")")"
+echo "rust/python control loop, datagen (d): $(ratio "$(med "(d) vla datagen demos/h")" "$(med "(d) py loop: vla datagen demos/h")")"
 if [ -n "$CKPT" ]; then
   C=$(med "(c) vla eval checkpoint")
   echo "vla/python env steps/s ratio, same pixels (c vs a=): $(ratio "$C" "$AF")"

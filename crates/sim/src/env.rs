@@ -15,21 +15,26 @@ use pyo3::types::PyTuple;
 /// Operations on one LIBERO scene.
 pub trait Env: Send {
     fn info(&self) -> &TaskInfo;
-    /// Resets (official init state, explicit state, or sampled layout), then runs the settle steps.
-    fn reset(&mut self, how: &Reset) -> Result<Observation>;
-    /// One 20 Hz control step with a 7-D OSC_POSE delta action in [-1, 1].
-    fn step(&mut self, action: &[f32]) -> Result<StepOutput>;
-    /// [`Env::reset`], drawing the cameras only with [`Frames::Render`]. The default renders.
-    fn reset_with(&mut self, how: &Reset, _frames: Frames) -> Result<Observation> {
-        self.reset(how)
+    /// Resets (official init state, explicit state, or sampled layout), then runs the settle
+    /// steps; the cameras are drawn only with [`Frames::Render`].
+    fn reset_with(&mut self, how: &Reset, frames: Frames) -> Result<Observation>;
+    /// One 20 Hz control step with a 7-D OSC_POSE delta action in [-1, 1]; the cameras are drawn
+    /// only with [`Frames::Render`].
+    fn step_with(&mut self, action: &[f32], frames: Frames) -> Result<StepOutput>;
+    /// Sets the flattened state `[time, qpos, qvel]` and observes it; the cameras are drawn only
+    /// with [`Frames::Render`].
+    fn set_state_with(&mut self, state: &[f64], frames: Frames) -> Result<Observation>;
+    /// [`Env::reset_with`], every frame drawn.
+    fn reset(&mut self, how: &Reset) -> Result<Observation> {
+        self.reset_with(how, Frames::Render)
     }
-    /// [`Env::step`], drawing the cameras only with [`Frames::Render`]. The default renders.
-    fn step_with(&mut self, action: &[f32], _frames: Frames) -> Result<StepOutput> {
-        self.step(action)
+    /// [`Env::step_with`], every frame drawn.
+    fn step(&mut self, action: &[f32]) -> Result<StepOutput> {
+        self.step_with(action, Frames::Render)
     }
-    /// [`Env::set_state`], drawing the cameras only with [`Frames::Render`]. The default renders.
-    fn set_state_with(&mut self, state: &[f64], _frames: Frames) -> Result<Observation> {
-        self.set_state(state)
+    /// Sets the flattened state and returns the observation there, frames drawn.
+    fn set_state(&mut self, state: &[f64]) -> Result<Observation> {
+        self.set_state_with(state, Frames::Render)
     }
     fn check_success(&mut self) -> Result<bool>;
     fn object_pose(&mut self, name: &str) -> Result<Pose>;
@@ -39,7 +44,6 @@ pub trait Env: Send {
     fn object_extent(&mut self, name: &str) -> Result<Extent>;
     /// The flattened MuJoCo state `[time, qpos, qvel]`.
     fn get_state(&mut self) -> Result<Vec<f64>>;
-    fn set_state(&mut self, state: &[f64]) -> Result<Observation>;
     /// The task's official init states (each a flattened MuJoCo state).
     fn init_states(&mut self) -> Result<Vec<Vec<f64>>>;
     /// The current MJCF model as XML (LIBERO datasets store it per demo).
@@ -129,6 +133,11 @@ impl LocalEnv {
         self.sim_loop
     }
 
+    /// Where the Rust loop's steps spent their time so far.
+    pub fn rust_loop_timings(&self) -> control::step::Timings {
+        self.rust_loop.timings
+    }
+
     /// The bridge's reset followed by `settle` settle steps in robosuite's own loop.
     fn reset_python(&mut self, how: &Reset, settle: usize, r: bool) -> Result<Observation> {
         match how {
@@ -213,18 +222,6 @@ fn read_info(obj: &Bound<'_, PyAny>, suite: &str, task: &str, opts: &EnvOptions)
 impl Env for LocalEnv {
     fn info(&self) -> &TaskInfo {
         &self.info
-    }
-
-    fn reset(&mut self, how: &Reset) -> Result<Observation> {
-        self.reset_with(how, Frames::Render)
-    }
-
-    fn step(&mut self, action: &[f32]) -> Result<StepOutput> {
-        self.step_with(action, Frames::Render)
-    }
-
-    fn set_state(&mut self, state: &[f64]) -> Result<Observation> {
-        self.set_state_with(state, Frames::Render)
     }
 
     fn reset_with(&mut self, how: &Reset, frames: Frames) -> Result<Observation> {

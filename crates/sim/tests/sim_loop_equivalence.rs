@@ -81,28 +81,60 @@ fn checkpoints(r: &Recorded) -> Vec<usize> {
     ks
 }
 
+/// Resets and replays the recorded actions before step `k` in robosuite's loop.
+fn replay(env: &mut LocalEnv, rec: &Recorded, k: usize) {
+    env.set_sim_loop(SimLoop::Python);
+    env.reset_with(&Reset::Init(0), Frames::Skip).unwrap();
+    for a in &rec.actions[..k] {
+        env.step_with(a, Frames::Skip).unwrap();
+    }
+    // robosuite is deterministic: the replay reaches the recorded state bit for bit.
+    assert_eq!(env.get_state().unwrap(), rec.states[k], "the Python replay to step {k} differs");
+}
+
+/// How far robosuite's own step `k` moves from the recorded one when its start is disturbed at
+/// round-off level: the state written back unchanged (`set_state`: one more `mj_forward`, which
+/// also refreshes the solver's warm start), or with one object coordinate 1e-14 off.
+fn sensitivity(env: &mut LocalEnv, rec: &Recorded, k: usize) -> f64 {
+    let mut worst: f64 = 0.0;
+    for eps in [0.0, 1e-14] {
+        replay(env, rec, k);
+        let mut s = rec.states[k].clone();
+        let last = s.len() - 1 - env.scene_layout().unwrap().nv; // the last qpos: an object's
+        s[last] += eps;
+        env.set_state_with(&s, Frames::Skip).unwrap();
+        env.step_with(&rec.actions[k], Frames::Skip).unwrap();
+        worst = worst.max(max_diff(&env.get_state().unwrap(), &rec.states[k + 1]));
+    }
+    worst
+}
+
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
-fn one_rust_control_step_ends_where_robosuites_does_within_1e9() {
+fn one_rust_control_step_ends_within_1e9_of_robosuites_where_robosuite_is_continuous() {
     for (suite, task) in SCENES {
         let mut env = open(suite, task, SimLoop::Python);
         let rec = record(&mut env, suite, task, 400);
         assert!(rec.actions.iter().any(|a| a[6] > 0.0), "{task}: the expert never closed the gripper");
         let mut worst: f64 = 0.0;
         for k in checkpoints(&rec) {
-            env.set_sim_loop(SimLoop::Python);
-            env.reset_with(&Reset::Init(0), Frames::Skip).unwrap();
-            for a in &rec.actions[..k] {
-                env.step_with(a, Frames::Skip).unwrap();
-            }
-            // robosuite is deterministic: the replay reaches the recorded state bit for bit.
-            assert_eq!(env.get_state().unwrap(), rec.states[k], "{task}: the Python replay to step {k} differs");
+            replay(&mut env, &rec, k);
             env.set_sim_loop(SimLoop::Rust);
             let out = env.step_with(&rec.actions[k], Frames::Skip).unwrap();
             let d = max_diff(&env.get_state().unwrap(), &rec.states[k + 1]);
             let od = obs_diff(&out.obs, &rec.obs[k]);
             println!("{task}: step {k} (action {:?}): max |state diff| {d:.3e}, observation {od:.3e}", rec.actions[k]);
-            assert!(d <= TOLERANCE, "{task}: after the Rust step {k} the state is {d:e} off robosuite's");
+            if d > TOLERANCE {
+                // Only where robosuite itself is discontinuous: its own step from the same state,
+                // after a set_state round trip or a 1e-14 nudge, moves as far.
+                let own = sensitivity(&mut env, &rec, k);
+                println!("{task}: step {k}: robosuite's own step after a round-off perturbation moves {own:.3e}");
+                assert!(
+                    own > 1e3 * TOLERANCE && d <= 10.0 * own,
+                    "{task}: after the Rust step {k} the state is {d:e} off robosuite's (robosuite's own sensitivity {own:e})"
+                );
+                continue;
+            }
             assert!(od <= TOLERANCE, "{task}: after the Rust step {k} the observation is {od:e} off robosuite's");
             // Then robosuite's own step continues from what the Rust step left behind.
             env.set_sim_loop(SimLoop::Python);
@@ -114,7 +146,7 @@ fn one_rust_control_step_ends_where_robosuites_does_within_1e9() {
             }
             worst = worst.max(d);
         }
-        println!("{task}: worst one-step difference {worst:.3e}");
+        println!("{task}: worst one-step difference where robosuite is continuous {worst:.3e}");
     }
 }
 

@@ -55,11 +55,26 @@ struct Pointers {
 // SAFETY: the pointers are only dereferenced while the GIL is held and the bridge keeps the sim.
 unsafe impl Send for Static {}
 
-/// The Rust loop's cache of the static config, per bridge object.
+/// The Rust loop's cache of the static config, per bridge object, and where its steps' time went.
 #[derive(Default)]
 pub struct Cache {
     generation: i64,
     config: Option<Static>,
+    pub timings: Timings,
+}
+
+/// Wall time of the Rust loop's steps by part, summed over `steps`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Timings {
+    pub steps: u64,
+    /// `Bridge.rust_begin` and reading its answer.
+    pub begin: std::time::Duration,
+    /// The substeps: controller, `mj_forward` x 2 and `mj_step` x 25, without the observables.
+    pub substeps: std::time::Duration,
+    /// `Bridge.rust_sample`: the observables robosuite samples (and the cameras, when drawn).
+    pub sample: std::time::Duration,
+    /// `Bridge.rust_end`: state written back, reward, goal check, observation.
+    pub end: std::time::Duration,
 }
 
 fn err(msg: impl Into<String>) -> PyErr {
@@ -234,6 +249,7 @@ pub fn step<'py>(
     render: bool,
 ) -> PyResult<Bound<'py, PyTuple>> {
     let py = bridge.py();
+    let t0 = std::time::Instant::now();
     let begun = bridge.call_method1("rust_begin", (cache.generation,))?;
     let (generation, config, state): (i64, Bound<'py, PyAny>, Bound<'py, PyTuple>) = begun.extract()?;
     if !config.is_none() {
@@ -266,6 +282,9 @@ pub fn step<'py>(
     let mut new_update = stale.is_none();
     let mut arm = if new_update { None } else { Some(stale_arm(stale.cast::<PyTuple>()?)?) };
 
+    let t_begin = t0.elapsed();
+    let t1 = std::time::Instant::now();
+    let mut t_sample = std::time::Duration::ZERO;
     let (nv, lib, sim) = (s.nv, s.lib, s.sim);
     let (mut jacp, mut jacr, mut full) = (vec![0.0; 3 * nv], vec![0.0; 3 * nv], vec![0.0; nv * nv]);
     let arm_action = [action[0], action[1], action[2], action[3], action[4], action[5]];
@@ -326,12 +345,16 @@ pub fn step<'py>(
         unsafe { lib.step(sim) };
         let fire: Vec<usize> = clocks.iter_mut().enumerate().filter_map(|(i, c)| c.tick(s.dt).then_some(i)).collect();
         if !fire.is_empty() {
+            let ts = std::time::Instant::now();
             let delays: Vec<f64> = bridge.call_method1("rust_sample", (fire.clone(), render))?.extract()?;
             for (i, d) in fire.into_iter().zip(delays) {
                 clocks[i].delay = d;
             }
+            t_sample += ts.elapsed();
         }
     }
+    let t_substeps = t1.elapsed().saturating_sub(t_sample);
+    let t2 = std::time::Instant::now();
     let a = arm.ok_or_else(|| err("no controller state"))?;
     let (jp, tau1, ft, eep, eeo, vel) = first.ok_or_else(|| err("a control step needs at least one substep"))?;
     let ctl = (
@@ -352,5 +375,11 @@ pub fn step<'py>(
     let first = (np(py, &jp), np(py, &tau1), np(py, &ft), np(py, &eep), np(py, &eeo), np(py, &vel));
     let clocks: Vec<(f64, bool)> = clocks.iter().map(|c| (c.time, c.sampled)).collect();
     let r = bridge.call_method1("rust_end", (np(py, action), render, ctl, first, clocks))?;
+    let t = &mut cache.timings;
+    t.steps += 1;
+    t.begin += t_begin;
+    t.substeps += t_substeps;
+    t.sample += t_sample;
+    t.end += t2.elapsed();
     Ok(r.cast_into::<PyTuple>()?)
 }

@@ -188,15 +188,6 @@ impl Env for RemoteEnv {
     fn info(&self) -> &TaskInfo {
         &self.info
     }
-    fn reset(&mut self, how: &Reset) -> Result<Observation> {
-        self.reset_with(how, Frames::Render)
-    }
-    fn step(&mut self, action: &[f32]) -> Result<StepOutput> {
-        self.step_with(action, Frames::Render)
-    }
-    fn set_state(&mut self, state: &[f64]) -> Result<Observation> {
-        self.set_state_with(state, Frames::Render)
-    }
     fn reset_with(&mut self, how: &Reset, frames: Frames) -> Result<Observation> {
         self.obs(&Request::Reset(how.clone(), frames))
     }

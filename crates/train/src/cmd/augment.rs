@@ -45,6 +45,8 @@ pub struct Args {
     /// Override a config value, e.g. --set apa.n_aug=3 (repeatable).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub set: Vec<String>,
+    #[command(flatten)]
+    pub sim: super::sim_flags::SimLoopArgs,
 }
 
 /// The augmented file of a tail task.
@@ -116,7 +118,7 @@ fn resolve(a: &Args) -> Result<Target> {
         .augmented
         .clone()
         .with_context(|| format!("{}: data.augmented is not set, so this config trains without augmentation and there is nothing to generate", a.config.display()))?;
-    let settings = Settings::of(&cfg);
+    let settings = Settings { sim_loop: a.sim.sim_loop, ..Settings::of(&cfg) };
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let manifest_path = out.join("apa-manifest.json");
     let sheet_path = out.join("contact_sheet.png");

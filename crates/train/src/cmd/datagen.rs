@@ -69,6 +69,8 @@ pub struct Args {
     /// Faster rendering that changes the look (reflections off).
     #[arg(long)]
     pub fast_render: bool,
+    #[command(flatten)]
+    pub sim: super::sim_flags::SimLoopArgs,
     /// Step limit of one expert rollout.
     #[arg(long, default_value_t = 600)]
     pub max_steps: usize,
@@ -113,8 +115,13 @@ pub fn run(a: Args) -> Result<()> {
     let (tasks, counts) = tasks_and_counts(&a)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let exe = std::env::current_exe().context("locating the vla executable")?;
-    let opts =
-        EnvOptions { image_size: a.image_size, wrist: !a.no_wrist, fast_render: a.fast_render, ..Default::default() };
+    let opts = EnvOptions {
+        image_size: a.image_size,
+        wrist: !a.no_wrist,
+        fast_render: a.fast_render,
+        sim_loop: a.sim.sim_loop,
+        ..Default::default()
+    };
     let plan = jobs::plan(&a, &tasks, &counts)?;
     let total: usize = counts.iter().sum();
     tracing::info!(

@@ -71,17 +71,10 @@ pub struct Args {
     /// for libero_spatial / libero_object / libero_goal).
     #[arg(long)]
     pub max_steps: Option<String>,
-    /// Faster rendering that changes the look (reflections off). Default: the checkpoint's
-    /// `[eval] fast_render`, else the render mode its training data recorded.
-    #[arg(long, conflicts_with = "no_fast_render")]
-    pub fast_render: bool,
-    /// LIBERO's default rendering even when the checkpoint or its training data used fast rendering.
-    #[arg(long)]
-    pub no_fast_render: bool,
-    /// Simulator render size (default: the checkpoint's `[eval] image_size`, else the training
-    /// data's frame size, else 128).
-    #[arg(long)]
-    pub image_size: Option<usize>,
+    #[command(flatten)]
+    pub render: super::sim_flags::RenderArgs,
+    #[command(flatten)]
+    pub sim: super::sim_flags::SimLoopArgs,
     /// Save GIFs of the first N episodes of each task under <out>/videos.
     #[arg(long, default_value_t = 0)]
     pub save_video: usize,
@@ -164,8 +157,7 @@ impl Protocol {
         if workers == 0 {
             bail!("--workers must be at least 1");
         }
-        let (fast_render, render_size) =
-            defaults::render_for(run, defaults::fast_render_flag(a.fast_render, a.no_fast_render), a.image_size);
+        let (fast_render, render_size) = a.render.resolve(run);
         Ok(Self { section, tasks, plan, workers, fast_render, render_size })
     }
 }
@@ -211,6 +203,7 @@ fn settings(
         workers: p.workers,
         fast_render: p.fast_render,
         render_size: p.render_size,
+        sim_loop: a.sim.sim_loop,
         execution,
         starts: None,
         save_video: a.save_video,

@@ -33,6 +33,8 @@ pub struct Args {
     pub fast_render: bool,
     #[arg(long, default_value_t = 128)]
     pub image_size: usize,
+    #[command(flatten)]
+    pub sim: super::sim_flags::SimLoopArgs,
     /// Step limit of one expert episode.
     #[arg(long, default_value_t = 600)]
     pub max_steps: usize,
@@ -276,7 +278,12 @@ pub fn run(a: Args) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let opts = EnvOptions { image_size: a.image_size, fast_render: a.fast_render, ..Default::default() };
+    let opts = EnvOptions {
+        image_size: a.image_size,
+        fast_render: a.fast_render,
+        sim_loop: a.sim.sim_loop,
+        ..Default::default()
+    };
     let jobs: Vec<Job> = (0..tasks.len())
         .flat_map(|task| (a.first_init..a.first_init + a.episodes).map(move |init| Job { task, init }))
         .collect();

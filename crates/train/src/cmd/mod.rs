@@ -11,4 +11,5 @@ pub mod plot;
 pub mod report;
 pub mod select;
 pub mod sim_check;
+pub mod sim_flags;
 pub mod train;

@@ -48,14 +48,11 @@ pub struct Args {
     /// Policy steps per episode: a number or `libero` (default: the checkpoint's `[eval] max_steps`).
     #[arg(long)]
     pub max_steps: Option<String>,
-    /// Fast rendering (default: as the checkpoint's `[eval]` / training data, like `vla eval`).
-    #[arg(long, conflicts_with = "no_fast_render")]
-    pub fast_render: bool,
-    #[arg(long)]
-    pub no_fast_render: bool,
-    /// Simulator render size (default as `vla eval`: `[eval] image_size`, the data's frame size).
-    #[arg(long)]
-    pub image_size: Option<usize>,
+    /// Render mode and size, as `vla eval` (default: each checkpoint's `[eval]` / training data).
+    #[command(flatten)]
+    pub render: super::sim_flags::RenderArgs,
+    #[command(flatten)]
+    pub sim: super::sim_flags::SimLoopArgs,
     /// Chunk execution, as `vla eval` (default: the checkpoint's `[eval]` keys).
     #[command(flatten)]
     pub execution: defaults::ExecutionArgs,
@@ -145,8 +142,7 @@ impl Protocol {
 /// `RUN/selection/ckpt-<step>/`, with its own render mode, size and chunk execution.
 fn evaluate_checkpoint(a: &Args, p: &Protocol, step: usize, dir: &Path, threads: usize) -> Result<CheckpointResult> {
     let run = crate::trainer::checkpoint::read_policy_files(dir)?.run_config;
-    let (fast_render, render_size) =
-        defaults::render_for(Some(&run), defaults::fast_render_flag(a.fast_render, a.no_fast_render), a.image_size);
+    let (fast_render, render_size) = a.render.resolve(Some(&run));
     let (source, exec) = defaults::load_policy(dir, &p.tasks, &run.eval, &a.execution)?;
     tracing::info!("checkpoint {} ({}, {threads} inference threads)", dir.display(), exec.describe());
     let out = a.run.join("selection").join(ckpt_name(step));
@@ -157,6 +153,7 @@ fn evaluate_checkpoint(a: &Args, p: &Protocol, step: usize, dir: &Path, threads:
         workers: p.workers,
         fast_render,
         render_size,
+        sim_loop: a.sim.sim_loop,
         execution: Some(exec),
         starts: Some(format!("sampled (seed {})", a.seed)),
         save_video: 0,

@@ -274,6 +274,7 @@ mod tests {
             step_limit: "350".into(),
             render_size: 128,
             fast_render: false,
+            sim_loop: None,
             settle_steps: 10,
             approach_rule: Default::default(),
             action_execution: None,

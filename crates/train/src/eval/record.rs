@@ -167,6 +167,12 @@ pub struct Manifest {
     /// Simulator render size (square); frames are resized to the model's input size.
     pub render_size: usize,
     pub fast_render: bool,
+    /// The control loop that ran the episodes (`rust` or `python`; absent in manifests written
+    /// before the Rust loop existed, which ran robosuite's). Not held to on resume: the two loops
+    /// end each step within round-off of each other, so a resumed evaluation may continue with
+    /// the other one, and says so.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim_loop: Option<String>,
     pub settle_steps: usize,
     pub approach_rule: data::analysis::phases::ApproachRule,
     /// How the VLA's action chunks are executed (K, and H or the ensembling decay); `None` for
@@ -196,6 +202,15 @@ impl Manifest {
                     message: e.to_string(),
                 })?;
                 old.action_execution = old.execution();
+                if old.sim_loop != self.sim_loop {
+                    tracing::warn!(
+                        "{}: its episodes ran with the {} control loop, the new ones with {}",
+                        path.display(),
+                        old.sim_loop.as_deref().unwrap_or("python"),
+                        self.sim_loop.as_deref().unwrap_or("python")
+                    );
+                    old.sim_loop.clone_from(&self.sim_loop);
+                }
                 let (a, b) =
                     (serde_json::to_value(&old).unwrap_or_default(), serde_json::to_value(self).unwrap_or_default());
                 if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
@@ -339,6 +354,7 @@ mod tests {
             step_limit: "350".into(),
             render_size: 128,
             fast_render: false,
+            sim_loop: None,
             settle_steps: 10,
             approach_rule: Default::default(),
             action_execution: None,
@@ -346,6 +362,8 @@ mod tests {
         };
         m.write_or_check(&p).unwrap();
         m.write_or_check(&p).unwrap();
+        // A resumed run may switch control loops: they agree within round-off.
+        Manifest { sim_loop: Some("rust".into()), ..m.clone() }.write_or_check(&p).unwrap();
         let other = Manifest { step_limit: "220".into(), ..m.clone() };
         let e = other.write_or_check(&p).unwrap_err().to_string();
         assert!(e.contains("step_limit") && e.contains("220"), "{e}");
@@ -369,6 +387,7 @@ mod tests {
             step_limit: "350".into(),
             render_size: 128,
             fast_render: true,
+            sim_loop: None,
             settle_steps: 10,
             approach_rule: Default::default(),
             action_execution: Some(whole),

@@ -325,10 +325,10 @@ mod tests {
         fn info(&self) -> &sim::TaskInfo {
             &self.0
         }
-        fn reset(&mut self, _: &sim::Reset) -> sim::Result<Observation> {
+        fn reset_with(&mut self, _: &sim::Reset, _: sim::Frames) -> sim::Result<Observation> {
             Err(sim::SimError::Invalid("no env".into()))
         }
-        fn step(&mut self, _: &[f32]) -> sim::Result<sim::StepOutput> {
+        fn step_with(&mut self, _: &[f32], _: sim::Frames) -> sim::Result<sim::StepOutput> {
             Err(sim::SimError::Invalid("no env".into()))
         }
         fn check_success(&mut self) -> sim::Result<bool> {
@@ -346,7 +346,7 @@ mod tests {
         fn get_state(&mut self) -> sim::Result<Vec<f64>> {
             Err(sim::SimError::Invalid("no env".into()))
         }
-        fn set_state(&mut self, _: &[f64]) -> sim::Result<Observation> {
+        fn set_state_with(&mut self, _: &[f64], _: sim::Frames) -> sim::Result<Observation> {
             Err(sim::SimError::Invalid("no env".into()))
         }
         fn init_states(&mut self) -> sim::Result<Vec<Vec<f64>>> {

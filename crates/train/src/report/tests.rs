@@ -84,6 +84,7 @@ pub(crate) fn eval(counts: &[(usize, usize, usize); 10]) -> EvalSummary {
         step_limit: "350".into(),
         render_size: 128,
         fast_render: true,
+        sim_loop: None,
         settle_steps: 10,
         approach_rule: Default::default(),
         action_execution: None,

@@ -42,6 +42,9 @@ pub struct TailSummary {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Manifest {
     pub settings: Settings,
+    /// The control loop of this run's grafts (`rust` or `python`; absent in older manifests).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim_loop: Option<String>,
     pub complete: bool,
     pub tails: Vec<TailSummary>,
     pub pool: Vec<plan::Segment>,
@@ -125,6 +128,7 @@ pub(super) fn begin(t: &Target, plan: &Plan) -> Result<Manifest> {
     }
     let mut manifest = Manifest {
         settings: t.settings.clone(),
+        sim_loop: Some(t.settings.sim_loop.name().to_string()),
         complete: false,
         tails: vec![],
         pool: plan.pool.clone(),

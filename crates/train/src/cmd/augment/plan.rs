@@ -47,8 +47,9 @@ pub struct Plan {
     pub unsegmented: Vec<String>,
 }
 
-/// The settings an output directory was made with; a rerun with other settings is refused.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+/// The settings an output directory was made with; a rerun with other settings is refused
+/// (except for the control loop, whose two choices agree within round-off).
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Settings {
     pub format: u32,
     pub data_root: PathBuf,
@@ -69,6 +70,16 @@ pub struct Settings {
     pub disturbance_m: f64,
     pub path_deviation_m: f64,
     pub max_tries: usize,
+    /// `--sim-loop`; recorded in the manifest, not part of what a rerun must match.
+    #[serde(skip)]
+    pub sim_loop: sim::SimLoop,
+}
+
+impl PartialEq for Settings {
+    /// Equal when their serialized forms are: every setting but the control loop.
+    fn eq(&self, other: &Self) -> bool {
+        serde_json::to_value(self).ok() == serde_json::to_value(other).ok()
+    }
 }
 
 impl Settings {
@@ -93,6 +104,7 @@ impl Settings {
             disturbance_m: a.disturbance_m,
             path_deviation_m: a.path_deviation_m,
             max_tries: a.max_tries,
+            sim_loop: sim::SimLoop::default(),
         }
     }
 

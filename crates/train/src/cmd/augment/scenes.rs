@@ -17,7 +17,13 @@ use std::path::Path;
 /// A head task's own scene, as `vla datagen` opens it (its BDDL, 10 settle steps): where the
 /// DART demos' executed actions re-derive.
 pub fn head_scene(task: &Task, wrist: bool, s: &Settings) -> Scene {
-    let opts = EnvOptions { image_size: s.image_size, wrist, fast_render: s.fast_render, ..EnvOptions::default() };
+    let opts = EnvOptions {
+        image_size: s.image_size,
+        wrist,
+        fast_render: s.fast_render,
+        sim_loop: s.sim_loop,
+        ..EnvOptions::default()
+    };
     Scene::new(task.suite.as_str(), task.name, opts)
 }
 
@@ -30,6 +36,7 @@ pub fn graft_scene(pair: &Pair, wrist: bool, s: &Settings) -> Scene {
         fast_render: s.fast_render,
         settle_steps: 0,
         bddl_override: Some(pair.bddl_path.display().to_string()),
+        sim_loop: s.sim_loop,
     };
     Scene::new(pair.head_task.suite.as_str(), pair.head_task.name, opts)
 }
