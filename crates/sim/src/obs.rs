@@ -42,8 +42,8 @@ impl Default for EnvOptions {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum SimLoop {
-    #[default]
     Python,
+    #[default]
     Rust,
 }
 
