@@ -1,12 +1,22 @@
 //! Where one control step goes with each inner loop (`SimLoop::Python`, robosuite's `env.step`;
 //! `SimLoop::Rust`, `sim::control::step`), on one scene and one scripted-expert episode: the
 //! same actions replayed in both loops, medians per step without frames and with both cameras
-//! drawn, and the Rust loop's parts. Needs the venv (scripts/setup.sh).
+//! drawn, and the Rust loop's parts. Each figure is given as wall time and as the process's CPU
+//! time (all its threads, llvmpipe's included), which a loaded machine inflates far less.
+//! Needs the venv (scripts/setup.sh).
 //!
 //! `cargo run --release -p sim --example profile_loop -- [suite task] [--steps N]`
 use sim::expert::expert_for;
 use sim::{Env, EnvOptions, Frames, LocalEnv, Reset, SimLoop};
 use std::time::Instant;
+
+/// CPU time of the whole process so far, in ms.
+fn cpu_ms() -> f64 {
+    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut t) };
+    t.tv_sec as f64 * 1e3 + t.tv_nsec as f64 / 1e6
+}
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
@@ -52,20 +62,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (mut skip, mut draw) = (Vec::new(), Vec::new());
         for (i, a) in actions.iter().enumerate() {
             let frames = Frames::when(i % 8 == 0);
-            let t = Instant::now();
+            let (t, c) = (Instant::now(), cpu_ms());
             env.step_with(a, frames)?;
-            let ms = t.elapsed().as_secs_f64() * 1e3;
+            let ms = (t.elapsed().as_secs_f64() * 1e3, cpu_ms() - c);
             if frames.render() {
                 draw.push(ms)
             } else {
                 skip.push(ms)
             }
         }
+        let wall = |v: &[(f64, f64)]| median(v.iter().map(|x| x.0).collect());
+        let cpu = |v: &[(f64, f64)]| median(v.iter().map(|x| x.1).collect());
         println!(
-            "  {:<6} loop: {:6.2} without frames, {:6.1} with agentview + wrist drawn; reset + 10 settle steps {reset:.0}",
+            "  {:<6} loop: {:6.2} wall / {:6.2} cpu without frames, {:6.1} / {:6.1} with agentview + wrist drawn; reset + 10 settle steps {reset:.0} wall",
             l.name(),
-            median(skip),
-            median(draw)
+            wall(&skip),
+            cpu(&skip),
+            wall(&draw),
+            cpu(&draw)
         );
         if l == SimLoop::Rust {
             let t = env.rust_loop_timings();
