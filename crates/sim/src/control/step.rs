@@ -240,6 +240,10 @@ fn row_major<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -
     (0..R).flat_map(|r| (0..C).map(move |c| m[(r, c)])).collect()
 }
 
+/// What `SingleArm.control` pushes into the robot's buffers at the policy substep: joint
+/// positions, clipped torques, eef force and torque, eef position, orientation (row-major), velocity.
+type FirstSubstep = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
+
 /// One control step of `bridge` (a `vla_bridge.Bridge`) with `action`, the Rust loop. Returns
 /// what `Bridge.step` returns: the packed observation tuple, then reward and done.
 pub fn step<'py>(
@@ -290,7 +294,7 @@ pub fn step<'py>(
     let arm_action = [action[0], action[1], action[2], action[3], action[4], action[5]];
     let mut torques = JointVec::zeros();
     let mut clipped = JointVec::zeros();
-    let mut first: Option<(Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> = None;
+    let mut first: Option<FirstSubstep> = None;
     let mut update = |arm: &mut Option<ArmState>, new_update: &mut bool| {
         if *new_update {
             // SAFETY: the sim is live (see `Pointers`).
