@@ -1,10 +1,11 @@
 //! A LIBERO environment driven from Rust. [`Env`] is the interface experts, datagen, evaluation
 //! and APA grafting program against; [`LocalEnv`] implements it with the embedded interpreter in
 //! this process, and `RemoteEnv` (worker.rs) with a `vla sim-worker` subprocess.
+use crate::control;
 use crate::error::{Result, SimError};
 use crate::obs::{
     validate_action, EnvOptions, Extent, Frames, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout,
-    SceneObject, StepOutput, TaskInfo,
+    SceneObject, SimLoop, StepOutput, TaskInfo,
 };
 use crate::python::{ctx, with_bridge};
 use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
@@ -14,21 +15,26 @@ use pyo3::types::PyTuple;
 /// Operations on one LIBERO scene.
 pub trait Env: Send {
     fn info(&self) -> &TaskInfo;
-    /// Resets (official init state, explicit state, or sampled layout), then runs the settle steps.
-    fn reset(&mut self, how: &Reset) -> Result<Observation>;
-    /// One 20 Hz control step with a 7-D OSC_POSE delta action in [-1, 1].
-    fn step(&mut self, action: &[f32]) -> Result<StepOutput>;
-    /// [`Env::reset`], drawing the cameras only with [`Frames::Render`]. The default renders.
-    fn reset_with(&mut self, how: &Reset, _frames: Frames) -> Result<Observation> {
-        self.reset(how)
+    /// Resets (official init state, explicit state, or sampled layout), then runs the settle
+    /// steps; the cameras are drawn only with [`Frames::Render`].
+    fn reset_with(&mut self, how: &Reset, frames: Frames) -> Result<Observation>;
+    /// One 20 Hz control step with a 7-D OSC_POSE delta action in [-1, 1]; the cameras are drawn
+    /// only with [`Frames::Render`].
+    fn step_with(&mut self, action: &[f32], frames: Frames) -> Result<StepOutput>;
+    /// Sets the flattened state `[time, qpos, qvel]` and observes it; the cameras are drawn only
+    /// with [`Frames::Render`].
+    fn set_state_with(&mut self, state: &[f64], frames: Frames) -> Result<Observation>;
+    /// [`Env::reset_with`], every frame drawn.
+    fn reset(&mut self, how: &Reset) -> Result<Observation> {
+        self.reset_with(how, Frames::Render)
     }
-    /// [`Env::step`], drawing the cameras only with [`Frames::Render`]. The default renders.
-    fn step_with(&mut self, action: &[f32], _frames: Frames) -> Result<StepOutput> {
-        self.step(action)
+    /// [`Env::step_with`], every frame drawn.
+    fn step(&mut self, action: &[f32]) -> Result<StepOutput> {
+        self.step_with(action, Frames::Render)
     }
-    /// [`Env::set_state`], drawing the cameras only with [`Frames::Render`]. The default renders.
-    fn set_state_with(&mut self, state: &[f64], _frames: Frames) -> Result<Observation> {
-        self.set_state(state)
+    /// Sets the flattened state and returns the observation there, frames drawn.
+    fn set_state(&mut self, state: &[f64]) -> Result<Observation> {
+        self.set_state_with(state, Frames::Render)
     }
     fn check_success(&mut self) -> Result<bool>;
     fn object_pose(&mut self, name: &str) -> Result<Pose>;
@@ -38,7 +44,6 @@ pub trait Env: Send {
     fn object_extent(&mut self, name: &str) -> Result<Extent>;
     /// The flattened MuJoCo state `[time, qpos, qvel]`.
     fn get_state(&mut self) -> Result<Vec<f64>>;
-    fn set_state(&mut self, state: &[f64]) -> Result<Observation>;
     /// The task's official init states (each a flattened MuJoCo state).
     fn init_states(&mut self) -> Result<Vec<Vec<f64>>>;
     /// The current MJCF model as XML (LIBERO datasets store it per demo).
@@ -57,7 +62,12 @@ pub struct LocalEnv {
     obj: Py<PyAny>,
     info: TaskInfo,
     settle: usize,
+    sim_loop: SimLoop,
+    rust_loop: control::step::Cache,
 }
+
+/// LIBERO's settle action (`Bridge.SETTLE_ACTION`): no motion, gripper open.
+const SETTLE_ACTION: [f64; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
 
 fn arr<const N: usize>(t: &Bound<'_, PyTuple>, i: usize, what: &str) -> PyResult<[f64; N]> {
     let a: PyReadonlyArray1<f64> = t.get_item(i)?.extract()?;
@@ -99,12 +109,76 @@ impl LocalEnv {
             let args = (suite, task, opts.image_size, opts.wrist, opts.fast_render, opts.bddl_override.clone());
             let obj = ctx(py, m.getattr("Bridge").and_then(|c| c.call1(args)), &what)?;
             let info = ctx(py, read_info(&obj, suite, task, opts), &what)?;
-            Ok(Self { obj: obj.unbind(), info, settle: opts.settle_steps })
+            Ok(Self {
+                obj: obj.unbind(),
+                info,
+                settle: opts.settle_steps,
+                sim_loop: opts.sim_loop,
+                rust_loop: control::step::Cache::default(),
+            })
         })
     }
 
     fn call<R>(&self, what: &str, f: impl FnOnce(&Bound<'_, PyAny>) -> PyResult<R>) -> Result<R> {
         with_bridge(|py, _| ctx(py, f(self.obj.bind(py)), &format!("{what} ({}/{})", self.info.suite, self.info.name)))
+    }
+
+    /// Switches the inner loop of the following steps (the state carries over: a Python step may
+    /// follow a Rust one and the other way round).
+    pub fn set_sim_loop(&mut self, sim_loop: SimLoop) {
+        self.sim_loop = sim_loop;
+    }
+
+    pub fn sim_loop(&self) -> SimLoop {
+        self.sim_loop
+    }
+
+    /// Where the Rust loop's steps spent their time so far.
+    pub fn rust_loop_timings(&self) -> control::step::Timings {
+        self.rust_loop.timings
+    }
+
+    /// The bridge's reset followed by `settle` settle steps in robosuite's own loop.
+    fn reset_python(&mut self, how: &Reset, settle: usize, r: bool) -> Result<Observation> {
+        match how {
+            Reset::Init(i) => {
+                let n = self.info.num_init_states;
+                if *i >= n {
+                    return Err(SimError::Invalid(format!(
+                        "init-state index {i} out of range: {}/{} has {n} official init states (0..{})",
+                        self.info.suite,
+                        self.info.name,
+                        n.saturating_sub(1)
+                    )));
+                }
+                self.call_obs("reset to an official init state", |o| o.call_method1("reset_init", (*i, settle, r)))
+            }
+            Reset::State(s) => {
+                if s.iter().any(|v| !v.is_finite()) {
+                    return Err(SimError::Invalid("reset state contains NaN or inf".into()));
+                }
+                let s = s.clone();
+                self.call_obs("reset to an explicit state", |o| o.call_method1("reset_state", (s, settle, r)))
+            }
+            Reset::Sampled(seed) => {
+                self.call_obs("reset to a sampled layout", |o| o.call_method1("reset_sampled", (*seed, settle, r)))
+            }
+        }
+    }
+
+    /// One control step with the inner loop in Rust ([`control::step`]).
+    fn rust_step(&mut self, a: &[f64; 7], render: bool) -> Result<StepOutput> {
+        let size = self.info.image_size;
+        let what = format!("step, Rust loop ({}/{})", self.info.suite, self.info.name);
+        let (obj, cache) = (&self.obj, &mut self.rust_loop);
+        with_bridge(|py, _| {
+            let mut run = || -> PyResult<StepOutput> {
+                let t = control::step::step(obj.bind(py), cache, a, render)?;
+                let obs = unpack_obs(&t, size)?;
+                Ok(StepOutput { obs, reward: t.get_item(7)?.extract()?, done: t.get_item(8)?.extract()? })
+            };
+            ctx(py, run(), &what)
+        })
     }
 
     fn call_obs(
@@ -150,48 +224,25 @@ impl Env for LocalEnv {
         &self.info
     }
 
-    fn reset(&mut self, how: &Reset) -> Result<Observation> {
-        self.reset_with(how, Frames::Render)
-    }
-
-    fn step(&mut self, action: &[f32]) -> Result<StepOutput> {
-        self.step_with(action, Frames::Render)
-    }
-
-    fn set_state(&mut self, state: &[f64]) -> Result<Observation> {
-        self.set_state_with(state, Frames::Render)
-    }
-
     fn reset_with(&mut self, how: &Reset, frames: Frames) -> Result<Observation> {
-        let (settle, r) = (self.settle, frames.render());
-        match how {
-            Reset::Init(i) => {
-                let n = self.info.num_init_states;
-                if *i >= n {
-                    return Err(SimError::Invalid(format!(
-                        "init-state index {i} out of range: {}/{} has {n} official init states (0..{})",
-                        self.info.suite,
-                        self.info.name,
-                        n.saturating_sub(1)
-                    )));
-                }
-                self.call_obs("reset to an official init state", |o| o.call_method1("reset_init", (*i, settle, r)))
-            }
-            Reset::State(s) => {
-                if s.iter().any(|v| !v.is_finite()) {
-                    return Err(SimError::Invalid("reset state contains NaN or inf".into()));
-                }
-                let s = s.clone();
-                self.call_obs("reset to an explicit state", |o| o.call_method1("reset_state", (s, settle, r)))
-            }
-            Reset::Sampled(seed) => {
-                self.call_obs("reset to a sampled layout", |o| o.call_method1("reset_sampled", (*seed, settle, r)))
-            }
+        let r = frames.render();
+        // The Rust loop runs the settle steps itself, so the reset asks Python for none.
+        let (settle, rust_settle) = match self.sim_loop {
+            SimLoop::Python => (self.settle, 0),
+            SimLoop::Rust => (0, self.settle),
+        };
+        let mut obs = self.reset_python(how, settle, r && rust_settle == 0)?;
+        for i in 0..rust_settle {
+            obs = self.rust_step(&SETTLE_ACTION, r && i + 1 == rust_settle)?.obs;
         }
+        Ok(obs)
     }
 
     fn step_with(&mut self, action: &[f32], frames: Frames) -> Result<StepOutput> {
         let a = validate_action(action)?;
+        if self.sim_loop == SimLoop::Rust {
+            return self.rust_step(&a, frames.render());
+        }
         let size = self.info.image_size;
         self.call("step", |o| {
             let np = o.py().import("numpy")?;

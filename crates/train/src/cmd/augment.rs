@@ -41,6 +41,8 @@ use std::time::Instant;
 pub struct Args {
     #[command(flatten)]
     pub config: super::config_args::ConfigArgs,
+    #[command(flatten)]
+    pub sim: super::sim_flags::SimLoopArgs,
 }
 
 /// The augmented file of a tail task.
@@ -112,7 +114,7 @@ fn resolve(a: &Args) -> Result<Target> {
         .augmented
         .clone()
         .with_context(|| format!("{}: data.augmented is not set, so this config trains without augmentation and there is nothing to generate", a.config.path.display()))?;
-    let settings = Settings::of(&cfg);
+    let settings = Settings { sim_loop: a.sim.sim_loop, ..Settings::of(&cfg) };
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let manifest_path = out.join("apa-manifest.json");
     let sheet_path = out.join("contact_sheet.png");
