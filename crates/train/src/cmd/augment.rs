@@ -194,6 +194,7 @@ fn simulate(t: &Target, plan: &Plan, records: &mut [BTreeMap<usize, Record>], do
 
 pub fn run(a: Args) -> Result<()> {
     let t = resolve(&a)?;
+    let _lock = crate::outputs::claim(&t.out, crate::outputs::Kind::Augment, "data.augmented")?;
     if up_to_date(&t)? {
         return Ok(());
     }

@@ -5,8 +5,9 @@
 use crate::eval::compare::compare;
 use crate::eval::plot::{bar_chart, Bar};
 use crate::eval::read_summary;
+use crate::eval::summary::EvalSummary;
 use anyhow::{Context, Result};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
@@ -21,9 +22,30 @@ pub struct Args {
     pub out: Option<PathBuf>,
 }
 
+/// An evaluation compared with itself (the same directory, or a copy of its `eval.json`) has
+/// every relative risk at 100 % by construction: that is no finding, so it is refused.
+fn refuse_same(a: &Args, exposed: &EvalSummary, reference: &EvalSummary) -> Result<()> {
+    let file = |p: &Path| {
+        let f = if p.is_dir() { p.join("eval.json") } else { p.to_path_buf() };
+        std::fs::canonicalize(&f).unwrap_or(f)
+    };
+    let same_file = file(&a.exposed) == file(&a.reference);
+    if same_file || serde_json::to_value(exposed).ok() == serde_json::to_value(reference).ok() {
+        anyhow::bail!(
+            "--exposed {} and --reference {} are {} evaluation: every relative risk would be 100 % by construction; \
+             compare two different evaluations (e.g. --exposed runs/lt/eval --reference runs/full/eval)",
+            a.exposed.display(),
+            a.reference.display(),
+            if same_file { "the same" } else { "copies of one" }
+        );
+    }
+    Ok(())
+}
+
 pub fn run(a: Args) -> Result<()> {
     let exposed = read_summary(&a.exposed)?;
     let reference = read_summary(&a.reference)?;
+    refuse_same(&a, &exposed, &reference)?;
     for (s, p) in [(&exposed, &a.exposed), (&reference, &a.reference)] {
         if s.failed + s.missing > 0 {
             tracing::warn!(

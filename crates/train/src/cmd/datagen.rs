@@ -111,7 +111,7 @@ pub(crate) fn attempt_seed(seed: u64, task: &Task, slot: usize, attempt: usize) 
 
 pub fn run(a: Args) -> Result<()> {
     let (tasks, counts) = tasks_and_counts(&a)?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let _lock = crate::outputs::claim(&a.out, crate::outputs::Kind::Dataset, "--out")?;
     let exe = std::env::current_exe().context("locating the vla executable")?;
     let opts =
         EnvOptions { image_size: a.image_size, wrist: !a.no_wrist, fast_render: a.fast_render, ..Default::default() };

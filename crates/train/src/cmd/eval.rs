@@ -105,6 +105,7 @@ pub fn run(a: Args) -> Result<()> {
         None => Grouping::libero_core_lt(),
     };
     let settings = settings(&a, ckpt.as_ref(), protocol, source.as_ref(), execution)?;
+    let _lock = crate::outputs::claim(&a.out, crate::outputs::Kind::Evaluation, "--out")?;
     let r = evaluate(&settings, source.as_ref(), &grouping)?;
     print_report(&r, &a.out);
     refuse_incomplete(&r.summary, &a.out)

@@ -12,13 +12,19 @@
 //! `metrics.jsonl`, sha256 of the weights) under the caller's notes (`--notes`).
 //!
 //! Written to a temporary directory next to `--out` and renamed; an existing export is replaced
-//! only with `--force`, and only after the new one is complete.
+//! only with `--force`, only when it is an export (`outputs::Kind::Export`: its marker, or the
+//! `provenance.json` of an older one), and only after the new one is complete. `--out` may not
+//! overlap the checkpoint or the evaluation it is made from. The source weights are checked
+//! against their recorded sha256 (`weights_check`), and `--eval` must be an evaluation of those
+//! very weights (the `weights_sha256` of its `eval_config.json`).
 use crate::cmd::eval::defaults::render_for;
+use crate::outputs::{kind_of, mark, Kind, MARKER};
 use crate::rundir::{resolve_checkpoint, write_atomic, write_json};
 use crate::trainer::checkpoint::{read_json, read_policy_files, write_policy_files, TrainState};
-use crate::trainer::curves::{parse_metrics, Curves};
+use crate::trainer::curves::{parse_metrics, parse_selection, Curves};
+use crate::trainer::plot::training_plot;
+use crate::weights_check::{sha256_file, verify_weights, WEIGHTS};
 use anyhow::{bail, Context, Result};
-use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug, Clone)]
@@ -41,47 +47,44 @@ pub struct Args {
     pub force: bool,
 }
 
-/// Files of the run directory that travel with the policy when they exist.
-const RUN_FILES: [&str; 3] = ["dataset_spec.json", "training.png", "selection.md"];
+/// Files of the run directory that travel with the policy when they exist (`training.png` is
+/// drawn anew, [`plot_training`]).
+const RUN_FILES: [&str; 2] = ["dataset_spec.json", "selection.md"];
 /// Files of an evaluation directory that travel with the policy.
 const EVAL_FILES: [&str; 4] = ["eval.md", "success.png", "eval.json", "eval_config.json"];
 
 pub fn run(a: Args) -> Result<()> {
     let ck = resolve_checkpoint(&a.checkpoint)?;
-    if a.out.exists() && !a.force {
-        bail!(
-            "{} exists; pass --force to replace it (the old export is kept until the new one is complete)",
-            a.out.display()
-        );
-    }
+    let (parent, name) = split_out(&a.out)?;
+    finish_interrupted_publish(&a.out, &parent, &name)?;
+    refuse_overlap(&a, &ck)?;
+    check_target(&a.out, a.force)?;
+    // The source's own record first: an export of changed weights would carry a new hash and
+    // hide the change.
+    let weights_sha256 = verify_weights(&ck)?;
     if let Some(e) = &a.eval {
-        anyhow::ensure!(
-            e.join("eval.md").is_file(),
-            "--eval {}: no eval.md there (is it a `vla eval --out` directory?)",
-            e.display()
-        );
+        check_eval_of(e, &ck, &weights_sha256)?;
     }
     let notes = match &a.notes {
         Some(p) => Some(std::fs::read_to_string(p).with_context(|| format!("reading --notes {}", p.display()))?),
         None => None,
     };
     let mut files = read_policy_files(&ck)?;
-    let weights = ck.join("model.safetensors");
+    let weights = ck.join(WEIGHTS);
     let params = check_weights(&files.model_config, &weights)?;
     // Resolve the render protocol now, while the training data may still be on this machine.
     let (fast, size) = render_for(Some(&files.run_config), None, None);
     files.run_config.eval.fast_render = fast;
     files.run_config.eval.image_size = Some(size);
 
-    let parent = a.out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
-    let name = a.out.file_name().and_then(|n| n.to_str()).context("--out needs a directory name")?;
+    std::fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
     let tmp = parent.join(format!(".{name}.export.tmp"));
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).with_context(|| format!("removing the stale {}", tmp.display()))?;
     }
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    copy(&weights, &tmp.join("model.safetensors"))?;
+    mark(&tmp, Kind::Export)?;
+    copy(&weights, &tmp.join(WEIGHTS))?;
     write_policy_files(&tmp, &files)?;
     if ck.join("state.json").is_file() {
         copy(&ck.join("state.json"), &tmp.join("state.json"))?;
@@ -100,13 +103,14 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     let step = read_step(&ck);
+    plot_training(&ck, run_dir, step, &tmp.join("training.png"))?;
     let prov = Provenance {
         source: ck.display().to_string(),
         step,
         commit: git_commit(),
         exported_at: chrono_now(),
         parameters: params,
-        weights_sha256: sha256_file(&weights)?,
+        weights_sha256,
         weights_bytes: std::fs::metadata(&weights).map(|m| m.len()).unwrap_or(0),
         fast_render: fast,
         image_size: size,
@@ -114,7 +118,9 @@ pub fn run(a: Args) -> Result<()> {
     };
     write_json(&tmp.join("provenance.json"), &prov)?;
     write_atomic(&tmp.join("README.md"), readme(notes.as_deref(), &prov).as_bytes())?;
-    publish(&tmp, &a.out)?;
+    // The copy is what ships: check it is the bytes that were hashed.
+    verify_weights(&tmp)?;
+    publish(&tmp, &a.out, &parent, &name)?;
     println!(
         "exported {} (step {}, {} parameters, {:.1} MB) to {}",
         ck.display(),
@@ -123,6 +129,130 @@ pub fn run(a: Args) -> Result<()> {
         dir_bytes(&a.out) as f64 / 1e6,
         a.out.display()
     );
+    Ok(())
+}
+
+/// `--out`'s parent directory (`.` for a bare name) and its file name.
+fn split_out(out: &Path) -> Result<(PathBuf, String)> {
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")).to_path_buf();
+    let name = out
+        .file_name()
+        .and_then(|n| n.to_str())
+        .with_context(|| format!("--out {} needs a directory name", out.display()))?;
+    Ok((parent, name.to_string()))
+}
+
+/// `p` made absolute with its symlinks resolved; a path that does not exist yet is resolved
+/// through its nearest existing ancestor.
+fn absolute(p: &Path) -> PathBuf {
+    if let Ok(c) = std::fs::canonicalize(p) {
+        return c;
+    }
+    match (p.parent().filter(|q| !q.as_os_str().is_empty()), p.file_name()) {
+        (Some(parent), Some(name)) => absolute(parent).join(name),
+        (None, Some(name)) => absolute(Path::new(".")).join(name),
+        _ => p.to_path_buf(),
+    }
+}
+
+/// `--out` may not be, contain, or sit inside the checkpoint or the evaluation it exports:
+/// replacing it would delete the source (and with a run directory, the whole run).
+fn refuse_overlap(a: &Args, ck: &Path) -> Result<()> {
+    let out = absolute(&a.out);
+    let mut sources = vec![("--checkpoint", absolute(ck))];
+    if let Some(e) = &a.eval {
+        sources.push(("--eval", absolute(e)));
+    }
+    for (flag, src) in sources {
+        if src.starts_with(&out) || out.starts_with(&src) {
+            bail!(
+                "--out {} overlaps the {flag} source {} (it is the same directory, inside it or contains it); \
+                 an export never replaces what it is made from: choose another --out",
+                a.out.display(),
+                src.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// An existing `--out` is replaced only with `--force`, and only when it is an export.
+fn check_target(out: &Path, force: bool) -> Result<()> {
+    if !out.exists() && out.symlink_metadata().is_err() {
+        return Ok(());
+    }
+    if !force {
+        bail!(
+            "{} exists; pass --force to replace it (the old export is kept until the new one is complete)",
+            out.display()
+        );
+    }
+    if !out.is_dir() {
+        bail!("--out {} is a file, not an export; --force replaces only a directory `vla export` made", out.display());
+    }
+    match kind_of(out) {
+        Some(Kind::Export) => Ok(()),
+        Some(k) => bail!(
+            "--out {} holds {}, not a policy export; --force replaces only a directory `vla export` made, so it is left as it is",
+            out.display(),
+            k.describe()
+        ),
+        None => bail!(
+            "--out {} was not made by `vla export` (no {MARKER} marker, no provenance.json); --force replaces only an export, so it is left as it is",
+            out.display()
+        ),
+    }
+}
+
+/// The evaluation `--eval` names must be of the exported weights: same sha256 as recorded in
+/// its `eval_config.json` (evaluations written before the record: its checkpoint's weights as
+/// they are now).
+fn check_eval_of(e: &Path, ck: &Path, sha: &str) -> Result<()> {
+    anyhow::ensure!(
+        e.join("eval.md").is_file(),
+        "--eval {}: no eval.md there (is it a `vla eval --out` directory?)",
+        e.display()
+    );
+    let cfg_path = e.join("eval_config.json");
+    let m: serde_json::Value = read_json(&cfg_path)?;
+    let policy = m.get("policy").and_then(|v| v.as_str()).unwrap_or("?");
+    if policy != "vla" {
+        bail!(
+            "--eval {}: an evaluation of the `{policy}` policy, not of a checkpoint ({})",
+            e.display(),
+            cfg_path.display()
+        );
+    }
+    let evaluated = m.get("checkpoint").and_then(|v| v.as_str()).unwrap_or("?").to_string();
+    let recorded = match m.get("weights_sha256").and_then(|v| v.as_str()) {
+        Some(h) => h.to_string(),
+        None => {
+            let w = Path::new(&evaluated).join(WEIGHTS);
+            let now = sha256_file(&w).with_context(|| {
+                format!(
+                    "--eval {}: {} records no weights_sha256 and its checkpoint {evaluated} cannot be read, so it cannot be shown to be {}; evaluate the exported checkpoint again",
+                    e.display(),
+                    cfg_path.display(),
+                    ck.display()
+                )
+            })?;
+            tracing::warn!(
+                "--eval {}: {} records no weights_sha256; comparing the weights of its checkpoint {evaluated} as they are now",
+                e.display(),
+                cfg_path.display()
+            );
+            now
+        }
+    };
+    if recorded != sha {
+        bail!(
+            "--eval {} is an evaluation of other weights: {evaluated} with sha256 {recorded}, not the exported {} with sha256 {sha}; \
+             evaluate this checkpoint (`vla eval --checkpoint {}`) and pass that directory",
+            e.display(),
+            ck.display(),
+            ck.display()
+        );
+    }
     Ok(())
 }
 
@@ -201,6 +331,35 @@ fn check_weights(cfg: &model::VlaConfig, path: &Path) -> Result<usize> {
     Ok(model::count_params(&varmap))
 }
 
+/// `training.png` of the exported checkpoint: the run's curves up to its step, drawn now from
+/// `metrics.jsonl` (and `selection.json`). A plot the run left behind shows the run as it was
+/// when drawn, not the exported step. An export of an export keeps the one it has.
+fn plot_training(ck: &Path, run_dir: &Path, step: Option<usize>, to: &Path) -> Result<()> {
+    let metrics = run_dir.join("metrics.jsonl");
+    let Ok(text) = std::fs::read_to_string(&metrics) else {
+        if ck.join("training.png").is_file() {
+            copy(&ck.join("training.png"), to)?;
+        }
+        return Ok(());
+    };
+    let mut c = parse_metrics(&text).with_context(|| metrics.display().to_string())?;
+    if let Some(s) = step {
+        for series in [&mut c.loss, &mut c.val_loss, &mut c.accuracy, &mut c.val_accuracy, &mut c.lr] {
+            series.retain(|p| p.0 <= s as u64);
+        }
+    }
+    if c.loss.is_empty() {
+        return Ok(());
+    }
+    let sel = std::fs::read_to_string(run_dir.join("selection.json")).ok().and_then(|t| parse_selection(&t).ok());
+    let title = match step {
+        Some(s) => format!("{} (exported step {s})", run_dir.display()),
+        None => run_dir.display().to_string(),
+    };
+    training_plot(to, &title, &c, sel.as_ref()).with_context(|| format!("drawing {}", to.display()))?;
+    Ok(())
+}
+
 fn read_step(ck: &Path) -> Option<usize> {
     read_json::<TrainState>(&ck.join("state.json")).ok().map(|s| s.step)
 }
@@ -236,11 +395,6 @@ pub fn utc_date(secs: u64) -> String {
     format!("{y:04}-{m:02}-{d:02} {:02}:{:02} UTC", rem / 3600, (rem % 3600) / 60)
 }
 
-fn sha256_file(p: &Path) -> Result<String> {
-    let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
-    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
-}
-
 fn copy(from: &Path, to: &Path) -> Result<()> {
     std::fs::copy(from, to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
     Ok(())
@@ -252,20 +406,59 @@ fn dir_bytes(d: &Path) -> u64 {
         .unwrap_or(0)
 }
 
-/// Replaces `out` with the complete `tmp`: the old export is moved aside first and removed last.
-fn publish(tmp: &Path, out: &Path) -> Result<()> {
-    let old = out.with_extension("old-export");
+/// Where `publish` keeps the previous export while the new one is renamed in.
+fn aside(parent: &Path, name: &str) -> PathBuf {
+    parent.join(format!(".{name}.old-export"))
+}
+
+/// Replaces `out` with the complete `tmp`: the old export is moved aside, the new one renamed
+/// in, and only then the old one removed. A kill between the two renames leaves no `out` and
+/// the old export aside, which [`finish_interrupted_publish`] puts back.
+fn publish(tmp: &Path, out: &Path, parent: &Path, name: &str) -> Result<()> {
+    let old = aside(parent, name);
     if out.exists() {
         if old.exists() {
-            std::fs::remove_dir_all(&old).with_context(|| format!("removing {}", old.display()))?;
+            remove_export(&old)?;
         }
-        std::fs::rename(out, &old).with_context(|| format!("moving {} aside", out.display()))?;
+        std::fs::rename(out, &old).with_context(|| format!("moving {} aside to {}", out.display(), old.display()))?;
     }
-    std::fs::rename(tmp, out).with_context(|| format!("renaming {} to {}", tmp.display(), out.display()))?;
+    if let Err(e) = std::fs::rename(tmp, out) {
+        if old.exists() {
+            std::fs::rename(&old, out).ok();
+        }
+        return Err(e).with_context(|| format!("renaming {} to {}", tmp.display(), out.display()));
+    }
     if old.exists() {
-        std::fs::remove_dir_all(&old).with_context(|| format!("removing {}", old.display()))?;
+        remove_export(&old)?;
     }
     Ok(())
+}
+
+/// An export cut between `publish`'s renames: the previous export is put back when the new
+/// one never arrived, and removed when it did.
+fn finish_interrupted_publish(out: &Path, parent: &Path, name: &str) -> Result<()> {
+    let old = aside(parent, name);
+    if !old.is_dir() || kind_of(&old) != Some(Kind::Export) {
+        return Ok(());
+    }
+    if out.exists() {
+        tracing::warn!("removing {}, the previous export an interrupted `vla export` left aside", old.display());
+        remove_export(&old)
+    } else {
+        tracing::warn!(
+            "{}: an interrupted `vla export` left the previous export aside; putting it back",
+            out.display()
+        );
+        std::fs::rename(&old, out).with_context(|| format!("restoring {} from {}", out.display(), old.display()))
+    }
+}
+
+/// Removes a directory only when it is an export (what `publish` moved aside).
+fn remove_export(dir: &Path) -> Result<()> {
+    if kind_of(dir) != Some(Kind::Export) {
+        bail!("{} is in the way and is not an export; move it and export again", dir.display());
+    }
+    std::fs::remove_dir_all(dir).with_context(|| format!("removing {}", dir.display()))
 }
 
 fn readme(notes: Option<&str>, p: &Provenance) -> String {

@@ -95,6 +95,7 @@ pub fn run(a: Args) -> Result<()> {
         p.tasks.len(),
         a.episodes
     );
+    let _lock = crate::outputs::claim(&a.run.join("selection"), crate::outputs::Kind::Selection, "--run")?;
     let mut rows = Vec::new();
     for (step, dir) in &p.ckpts {
         rows.push(evaluate_checkpoint(&a, &p, *step, dir, threads)?);
@@ -150,6 +151,7 @@ fn evaluate_checkpoint(a: &Args, p: &Protocol, step: usize, dir: &Path, threads:
     let (source, exec) = defaults::load_policy(dir, &p.tasks, &run.eval, &a.execution)?;
     tracing::info!("checkpoint {} ({}, {threads} inference threads)", dir.display(), exec.describe());
     let out = a.run.join("selection").join(ckpt_name(step));
+    let _lock = crate::outputs::claim(&out, crate::outputs::Kind::Evaluation, "--run")?;
     let settings = Launch {
         source: &source,
         checkpoint: Some((dir, &run)),

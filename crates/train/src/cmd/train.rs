@@ -19,6 +19,17 @@ pub fn run(a: Args) -> Result<()> {
     let cfg =
         crate::config::Config::load(&a.config, &a.set).with_context(|| format!("loading {}", a.config.display()))?;
     let s = crate::trainer::run(&cfg, a.resume)?;
+    if s.already_complete {
+        println!(
+            "{} is already trained to step {} of {} (last loss {:.4}); nothing to train. Checkpoint {}",
+            s.out.display(),
+            s.steps,
+            s.steps,
+            s.last_loss,
+            s.last_checkpoint.display()
+        );
+        return Ok(());
+    }
     println!(
         "trained {}: {} steps, last loss {:.4}, {:.0} samples/s; checkpoint {}",
         s.out.display(),

@@ -283,6 +283,7 @@ mod tests {
             approach_rule: Default::default(),
             action_execution: None,
             starts: None,
+            weights_sha256: None,
         };
         summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None)
     }

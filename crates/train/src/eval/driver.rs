@@ -93,7 +93,7 @@ pub fn write_report(out: &Path, summary: &EvalSummary) -> Result<()> {
 
 fn write(path: &Path, bytes: &[u8]) -> Result<()> {
     crate::rundir::write_atomic(path, bytes)
-        .map_err(|e| EvalError::Io { path: path.to_path_buf(), source: std::io::Error::other(format!("{e:#}")) })
+        .map_err(|e| EvalError::Io { path: path.to_path_buf(), error: std::io::Error::other(format!("{e:#}")) })
 }
 
 /// Reads an `eval.json` (or the one in a directory).

@@ -6,8 +6,9 @@ use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum EvalError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    /// Not a `#[source]`: the message holds it once (a chain would print the OS error twice).
+    #[error("{path}: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
     /// A line of a JSON-lines file or a JSON file that does not parse.
     #[error("{path}{}: {message}", line.map(|l| format!(" line {l}")).unwrap_or_default())]
     Parse { path: PathBuf, line: Option<usize>, message: String },
@@ -31,7 +32,7 @@ pub enum EvalError {
 impl EvalError {
     pub fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Self {
         let path = path.into();
-        move |source| Self::Io { path, source }
+        move |error| Self::Io { path, error }
     }
 
     /// Whether the simulator worker should be replaced after this error: anything but a

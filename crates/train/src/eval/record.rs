@@ -178,6 +178,11 @@ pub struct Manifest {
     /// official init states, so older manifests still match.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub starts: Option<String>,
+    /// sha256 of the evaluated checkpoint's weights (VLA only), so a result names the policy
+    /// that made it (`vla export --eval` checks it). Absent in manifests written before it,
+    /// which still match.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights_sha256: Option<String>,
 }
 
 impl Manifest {
@@ -196,6 +201,9 @@ impl Manifest {
                     message: e.to_string(),
                 })?;
                 old.action_execution = old.execution();
+                if old.weights_sha256.is_none() {
+                    old.weights_sha256.clone_from(&self.weights_sha256);
+                }
                 let (a, b) =
                     (serde_json::to_value(&old).unwrap_or_default(), serde_json::to_value(self).unwrap_or_default());
                 if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
@@ -224,7 +232,7 @@ impl Manifest {
                 })?;
                 crate::rundir::write_atomic(path, &bytes).map_err(|e| EvalError::Io {
                     path: path.to_path_buf(),
-                    source: std::io::Error::other(format!("{e:#}")),
+                    error: std::io::Error::other(format!("{e:#}")),
                 })
             }
             Err(e) => Err(EvalError::io(path)(e)),
@@ -343,6 +351,7 @@ mod tests {
             approach_rule: Default::default(),
             action_execution: None,
             starts: None,
+            weights_sha256: None,
         };
         m.write_or_check(&p).unwrap();
         m.write_or_check(&p).unwrap();
@@ -373,6 +382,7 @@ mod tests {
             approach_rule: Default::default(),
             action_execution: Some(whole),
             starts: None,
+            weights_sha256: None,
         };
         m.write_or_check(&p).unwrap();
         assert!(std::fs::read_to_string(&p).unwrap().contains("\"action_horizon\": 8"));

@@ -374,6 +374,7 @@ mod tests {
             approach_rule: Default::default(),
             action_execution: None,
             starts: None,
+            weights_sha256: None,
         };
         let s = summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None);
         assert_eq!((s.planned, s.ran, s.failed, s.missing), (16, 12, 2, 2));

@@ -84,6 +84,7 @@ impl VlaSource {
     /// whole (H = K) until [`VlaSource::with_execution`] says otherwise.
     pub fn load(dir: &Path, tasks: &[&Task]) -> Result<Self> {
         let files = read_policy_files(dir).map_err(|e| EvalError::Policy(format!("{e:#}")))?;
+        crate::weights_check::verify_weights(dir).map_err(|e| EvalError::Policy(format!("{e:#}")))?;
         let weights = dir.join("model.safetensors");
         let (varmap, model) = model::load_model(&files.model_config, &weights)
             .map_err(|e| EvalError::Policy(format!("{}: {e}", weights.display())))?;

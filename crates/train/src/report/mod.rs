@@ -33,13 +33,17 @@ pub enum ReportError {
     RunArg(String),
     #[error("--run {0}: the name is given twice")]
     Duplicate(String),
+    /// A `--run` whose evaluation cannot be read: the argument named, the cause once.
+    #[error("--run {arg}: {error} (expected a `vla eval --out` directory or its eval.json)")]
+    Run { arg: String, error: EvalError },
     #[error(transparent)]
     Eval(#[from] EvalError),
     /// A malformed input file (timings log, the markdown to fill).
     #[error("{path}{}: {message}", line.map(|l| format!(" line {l}")).unwrap_or_default())]
     Parse { path: PathBuf, line: Option<usize>, message: String },
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    /// Not a `#[source]`: the message holds it once (a chain would print the OS error twice).
+    #[error("{path}: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
     #[error("writing {path}: {message}")]
     Write { path: PathBuf, message: String },
     /// `<out>/README.md` exists and was not written by `vla report`: it is left as it is.
@@ -78,7 +82,8 @@ impl Runs {
             if runs.iter().any(|r: &Run| r.name == name) {
                 return Err(ReportError::Duplicate(name));
             }
-            let summary = crate::eval::read_summary(&path)?;
+            let summary =
+                crate::eval::read_summary(&path).map_err(|error| ReportError::Run { arg: a.clone(), error })?;
             runs.push(Run { name, path, summary });
         }
         Ok(Self(runs))
@@ -167,7 +172,7 @@ pub fn build(runs: &Runs, timings: Option<&timings::Timings>) -> Vec<Section> {
 pub fn write(out: &Path, sections: &[Section]) -> Result<Vec<PathBuf>> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
-        move |source| ReportError::Io { path, source }
+        move |error| ReportError::Io { path, error }
     };
     let readme = out.join("README.md");
     match std::fs::read_to_string(&readme) {

@@ -88,6 +88,7 @@ pub(crate) fn eval(counts: &[(usize, usize, usize); 10]) -> EvalSummary {
         approach_rule: Default::default(),
         action_execution: None,
         starts: None,
+        weights_sha256: None,
     };
     summarize(&plan, &recs, &Grouping::libero_core_lt(), &m, &|_| None, None)
 }

@@ -86,7 +86,7 @@ impl Timings {
 
     pub fn load(path: &Path) -> Result<Self> {
         let text =
-            std::fs::read_to_string(path).map_err(|source| ReportError::Io { path: path.to_path_buf(), source })?;
+            std::fs::read_to_string(path).map_err(|error| ReportError::Io { path: path.to_path_buf(), error })?;
         Self::parse(&text, path)
     }
 

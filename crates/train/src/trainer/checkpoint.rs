@@ -23,6 +23,10 @@ pub struct TrainState {
     /// the resumed run removes it at its next regular checkpoint.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub stopped: bool,
+    /// sha256 of the checkpoint's `model.safetensors`, checked on every load
+    /// ([`crate::weights_check::verify_weights`]); absent in checkpoints written before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights_sha256: Option<String>,
 }
 
 /// Everything a policy needs at inference time.
@@ -38,7 +42,41 @@ pub struct PolicyFiles {
 
 pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+    serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}", json_error(path, &text, &e)))
+}
+
+/// A JSON parse error in words: JSON has no NaN or infinity, so a non-finite value shows up as
+/// a bare `NaN` / `Infinity` token (written by another program) or as `null` (how serde_json
+/// writes a non-finite float); both are named as what they are.
+pub fn json_error(path: &Path, text: &str, e: &serde_json::Error) -> String {
+    let at = text
+        .lines()
+        .nth(e.line().saturating_sub(1))
+        .map(|l| l.chars().skip(e.column().saturating_sub(1)).collect::<String>())
+        .unwrap_or_default();
+    let key = text
+        .lines()
+        .nth(e.line().saturating_sub(1))
+        .and_then(|l| l.split_once(':'))
+        .map(|(k, _)| k.trim().trim_matches(|c| c == '"' || c == '{' || c == ',' || c == ' ').to_string())
+        .filter(|k| !k.is_empty())
+        .map(|k| format!(" (key `{k}`)"))
+        .unwrap_or_default();
+    let tok = at.trim_start();
+    let non_finite = ["NaN", "-NaN", "Infinity", "-Infinity", "inf", "-inf", "nan"]
+        .into_iter()
+        .find(|t| tok.starts_with(t))
+        .or_else(|| (e.to_string().contains("invalid type: null") || tok.starts_with("null")).then_some("null"));
+    match non_finite {
+        Some(t) => format!(
+            "{} line {} column {}{key}: a non-finite value ({t}) where a finite number belongs; \
+             the file was not written from finite statistics (recompute it, or retrain)",
+            path.display(),
+            e.line(),
+            e.column()
+        ),
+        None => format!("parsing {}: {e}", path.display()),
+    }
 }
 
 /// Writes the inference-time files into `dir`.

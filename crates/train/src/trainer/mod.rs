@@ -36,6 +36,8 @@ pub struct RunSummary {
     pub last_loss: f64,
     pub last_checkpoint: PathBuf,
     pub samples_per_s: f64,
+    /// `--resume` of a run that had already reached its last step: nothing was trained.
+    pub already_complete: bool,
 }
 
 /// Encoded instructions, one per `TrainingSet::instructions` entry.
@@ -101,8 +103,11 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
     // Everything that can be wrong with the config or the data fails here, before the run
     // directory exists.
     let s = setup::prepare(cfg, prev.as_deref())?;
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let _lock = crate::outputs::claim(&out, crate::outputs::Kind::Run, "train.out")?;
     let (opt, step) = optimizer(cfg, &s.varmap, prev.as_deref())?;
+    if let Some(ck) = prev.as_deref().filter(|_| step >= s.total_steps) {
+        return nothing_to_train(&out, ck, step, s.total_steps);
+    }
     write_run_files(cfg, &s, &out)?;
     let metrics = Metrics::open(&out.join("metrics.jsonl"), prev.as_ref().map(|_| step))?;
     let stop = stop::StopRequest::install().context("installing the SIGINT / SIGTERM handlers")?;
@@ -120,6 +125,27 @@ pub fn run(cfg: &Config, resume: bool) -> Result<RunSummary> {
         }
     }
     Ok(t.finish(threads))
+}
+
+/// `--resume` of a run at or past the steps the config now asks for: a finished run is
+/// reported as such (with its last loss, not a loss of no step), a shorter `train.steps` refused.
+fn nothing_to_train(out: &Path, ck: &Path, step: usize, total: usize) -> Result<RunSummary> {
+    if step > total {
+        bail!(
+            "--resume: {} has already trained {step} steps ({}), more than the {total} that train.steps / train.epochs now give; nothing to train (raise train.steps above {step} to continue)",
+            out.display(),
+            ck.display()
+        );
+    }
+    let st: TrainState = checkpoint::read_json(&ck.join("state.json"))?;
+    Ok(RunSummary {
+        out: out.to_path_buf(),
+        steps: step,
+        last_loss: st.last_loss,
+        last_checkpoint: ck.to_path_buf(),
+        samples_per_s: 0.0,
+        already_complete: true,
+    })
 }
 
 /// The checkpoint `--resume` continues from; without `--resume`, refuses a directory that

@@ -72,16 +72,44 @@ fn action_stats(n: &NormStats) -> Result<ActionStats> {
     Ok(ActionStats { q01: arr(&n.q01, "q01")?, q99: arr(&n.q99, "q99")? })
 }
 
-fn same_experiment(a: &Config, b: &Config) -> bool {
+/// The keys (`section.key: before there, now`) in which `now` is another experiment than the
+/// config a checkpoint was trained with (`was`). The length (`train.steps`, `train.epochs`),
+/// `train.keep_checkpoints`, `[eval]` and where the run lives (`train.out`: a moved run
+/// directory) may change on `--resume`.
+pub fn experiment_differences(was: &Config, now: &Config) -> Vec<String> {
     let strip = |c: &Config| {
         let mut c = c.clone();
         c.train.steps = None;
         c.train.epochs = None;
         c.train.keep_checkpoints = 0;
+        c.train.out = Default::default();
         c.eval = Default::default();
-        c
+        toml::Value::try_from(c).unwrap_or(toml::Value::Boolean(false))
     };
-    strip(a) == strip(b)
+    let mut out = Vec::new();
+    diff_values("", &strip(was), &strip(now), &mut out);
+    out
+}
+
+fn diff_values(prefix: &str, a: &toml::Value, b: &toml::Value, out: &mut Vec<String>) {
+    match (a, b) {
+        (toml::Value::Table(x), toml::Value::Table(y)) => {
+            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            for k in keys {
+                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                match (x.get(k), y.get(k)) {
+                    (Some(p), Some(q)) => diff_values(&key, p, q, out),
+                    (p, q) => out.push(format!(
+                        "{key}: {} there, {} now",
+                        p.map(|v| v.to_string()).unwrap_or_else(|| "unset".into()),
+                        q.map(|v| v.to_string()).unwrap_or_else(|| "unset".into())
+                    )),
+                }
+            }
+        }
+        _ if a != b => out.push(format!("{prefix}: {a} there, {b} now")),
+        _ => {}
+    }
 }
 
 pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
@@ -130,8 +158,21 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
         resume_from
     {
         let f = read_policy_files(ck)?;
-        if !same_experiment(&f.run_config, cfg) {
-            bail!("--resume: the config differs from the one {} was trained with (only train.steps / train.epochs / train.keep_checkpoints and [eval] may change)", ck.display());
+        let diffs = experiment_differences(&f.run_config, cfg);
+        if !diffs.is_empty() {
+            bail!(
+                "--resume: the config differs from the one {} was trained with ({}): {}; only train.steps / train.epochs / train.keep_checkpoints / train.out and [eval] may change",
+                ck.display(),
+                ck.join("run_config.toml").display(),
+                diffs.join("; ")
+            );
+        }
+        if f.run_config.train.out != cfg.train.out {
+            tracing::warn!(
+                "--resume: the run was trained in {} and continues in {} (train.out); it was moved",
+                f.run_config.train.out.display(),
+                cfg.train.out.display()
+            );
         }
         (f.model_config, f.tokenizer, Some(ck.to_path_buf()))
     } else if let Some(init) = &cfg.train.init_from {
@@ -192,6 +233,7 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
     let varmap = VarMap::new();
     let model = Vla::new(&model_config, model::seeded_var_builder(&varmap, cfg.train.seed))?;
     if let Some(ck) = &weights {
+        crate::weights_check::verify_weights(ck)?;
         model::load_weights(&varmap, &ck.join("model.safetensors"))?;
     }
     tracing::info!(

@@ -154,6 +154,7 @@ impl<'a> Trainer<'a> {
             stream,
             last_loss: self.last_loss,
             stopped,
+            weights_sha256: None,
         };
         let retire = if stopped { Vec::new() } else { obsolete_stop_checkpoints(&self.out, self.step) };
         let keep = self.cfg.train.keep_checkpoints;
@@ -246,6 +247,7 @@ impl<'a> Trainer<'a> {
             last_loss: self.last_loss,
             last_checkpoint: self.last_ckpt,
             samples_per_s: self.samples_per_s,
+            already_complete: false,
         }
     }
 }
@@ -268,9 +270,12 @@ fn save_checkpoint(
         std::fs::remove_dir_all(&tmp).ok();
     }
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    model::save_weights(varmap, &tmp.join("model.safetensors"))?;
+    let weights = tmp.join(crate::weights_check::WEIGHTS);
+    model::save_weights(varmap, &weights)?;
     opt.save(&tmp.join("optimizer.safetensors"))?;
-    crate::rundir::write_json(&tmp.join("state.json"), state)?;
+    // The hash of the file as written, so every later load can check it is still these bytes.
+    let state = TrainState { weights_sha256: Some(crate::weights_check::sha256_file(&weights)?), ..state.clone() };
+    crate::rundir::write_json(&tmp.join("state.json"), &state)?;
     write_policy_files(&tmp, files)?;
     publish_checkpoint(run, &tmp, step, keep, retire)
 }

@@ -75,6 +75,7 @@ mod tests {
             stream: StreamState { epoch: 0, position: step, fingerprint: 0 },
             last_loss: 1.0,
             stopped,
+            weights_sha256: None,
         };
         crate::rundir::write_json(&d.join("state.json"), &st).unwrap();
     }

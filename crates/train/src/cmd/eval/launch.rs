@@ -41,6 +41,10 @@ impl Launch<'_> {
             ..Default::default()
         };
         let rule = ApproachRule::default();
+        let weights_sha256 = match self.checkpoint {
+            Some((dir, _)) => Some(crate::weights_check::sha256_file(&dir.join(crate::weights_check::WEIGHTS))?),
+            None => None,
+        };
         let manifest = Manifest {
             policy: self.source.kind().to_string(),
             checkpoint: self
@@ -54,6 +58,7 @@ impl Launch<'_> {
             approach_rule: rule,
             action_execution: self.execution,
             starts: self.starts,
+            weights_sha256,
         };
         Ok(EvalSettings {
             plan: self.plan,
