@@ -7,6 +7,29 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// A seeded kill point for the fault-injection tests (`tests/faults.rs`): with
+/// `VLA_FAULT_KILL_AT=n` in the environment, the process SIGKILLs itself at its n-th call,
+/// the way a power cut or the OOM killer would stop it there. Called at every point where a
+/// file is about to become visible (before each rename of [`write_atomic`], between the
+/// renames of a checkpoint or an export being published). Without the variable it is a
+/// counter increment.
+pub fn fault_point(what: &str) {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::OnceLock;
+    static AT: OnceLock<Option<usize>> = OnceLock::new();
+    static SEEN: AtomicUsize = AtomicUsize::new(0);
+    let Some(at) = *AT.get_or_init(|| std::env::var("VLA_FAULT_KILL_AT").ok().and_then(|v| v.parse().ok())) else {
+        return;
+    };
+    if SEEN.fetch_add(1, Ordering::SeqCst) + 1 == at {
+        eprintln!("fault injection: SIGKILL at write point {at} ({what})");
+        // SAFETY: raise only delivers a signal to this process.
+        unsafe {
+            libc::raise(libc::SIGKILL);
+        }
+    }
+}
+
 /// Writes `bytes` to `path` atomically (temporary file in the same directory, fsync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
@@ -17,6 +40,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
         f.sync_all().ok();
     }
+    fault_point(&path.display().to_string());
     std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
 }
 
@@ -72,6 +96,7 @@ pub fn publish_checkpoint(run: &Path, tmp_dir: &Path, step: usize, keep: usize, 
     if final_dir.exists() {
         std::fs::remove_dir_all(&final_dir).with_context(|| format!("replacing {}", final_dir.display()))?;
     }
+    fault_point(&final_dir.display().to_string());
     std::fs::rename(tmp_dir, &final_dir)
         .with_context(|| format!("renaming {} to {}", tmp_dir.display(), final_dir.display()))?;
     write_pointer(run, "last", step)?;

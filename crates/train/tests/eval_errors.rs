@@ -44,6 +44,7 @@ fn settings(out: &Path, policy: &str, tasks: &str, episodes: usize, max_steps: u
         approach_rule: ApproachRule::default(),
         action_execution: None,
         starts: None,
+        weights_sha256: None,
     };
     EvalSettings {
         plan,

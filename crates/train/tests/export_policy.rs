@@ -72,13 +72,21 @@ fn a_trained_run_exports_to_a_self_contained_policy_directory() {
     assert!(!o.status.success() && text(&o).contains("--force"), "{}", text(&o));
     // With --eval, the evaluation's record travels along: eval.json is what `vla report` and
     // `vla compare` read, so a shipped policy can be reported without re-running its episodes.
+    // It must be an evaluation of these weights: its eval_config.json records their sha256.
     let ev = d.path().join("eval");
     std::fs::create_dir_all(&ev).unwrap();
-    for (f, body) in
-        [("eval.md", "| task | success |\n"), ("eval.json", "{\"planned\": 1}"), ("eval_config.json", "{}")]
-    {
+    let sha =
+        |p: &Path| -> String { Sha256::digest(std::fs::read(p).unwrap()).iter().map(|b| format!("{b:02x}")).collect() };
+    let other = sha(&run.join("ckpt-00000012/model.safetensors"));
+    let manifest = |h: &str| format!("{{\"policy\": \"vla\", \"checkpoint\": \"x\", \"weights_sha256\": \"{h}\"}}");
+    for (f, body) in [("eval.md", "| task | success |\n".to_string()), ("eval.json", "{\"planned\": 1}".into())] {
         std::fs::write(ev.join(f), body).unwrap();
     }
+    std::fs::write(ev.join("eval_config.json"), manifest(&other)).unwrap();
+    let o = export_to(&run, &out, &["--force", "--eval", ev.to_str().unwrap()]);
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("an evaluation of other weights") && text(&o).contains(&other), "{}", text(&o));
+    std::fs::write(ev.join("eval_config.json"), manifest(&sha(&run.join("ckpt-00000016/model.safetensors")))).unwrap();
     let o = export_to(&run, &out, &["--force", "--eval", ev.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(out.join("model.safetensors").is_file());
@@ -106,7 +114,16 @@ fn weights_with_a_nan_are_refused_and_the_existing_export_survives() {
     let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
     let at = 8 + header_len;
     bytes[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
-    std::fs::write(&ck, bytes).unwrap();
+    std::fs::write(&ck, &bytes).unwrap();
+    // The changed file no longer matches the sha256 its checkpoint recorded: refused, both named.
+    let recorded = std::fs::read_to_string(run.join("ckpt-00000016/state.json")).unwrap();
+    let o = export_to(&run, &out, &["--force"]);
+    assert!(!o.status.success() && text(&o).contains("does not match weights_sha256"), "{}", text(&o));
+    // A run that trained into NaN records the NaN weights' own hash: then the values are checked.
+    let st: serde_json::Value = serde_json::from_str(&recorded).unwrap();
+    let new_sha: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+    let rewritten = recorded.replace(st["weights_sha256"].as_str().unwrap(), &new_sha);
+    std::fs::write(run.join("ckpt-00000016/state.json"), rewritten).unwrap();
     let o = export_to(&run, &out, &["--force"]);
     assert!(!o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("NaN") && text(&o).contains("model.safetensors"), "{}", text(&o));
@@ -115,6 +132,61 @@ fn weights_with_a_nan_are_refused_and_the_existing_export_survives() {
     // A directory that is no checkpoint gets a message naming it.
     let o = export_to(&root, &out, &[]);
     assert!(!o.status.success() && text(&o).contains(root.to_str().unwrap()), "{}", text(&o));
+}
+
+/// `--force` replaces only an export, never what the export is made from, never a directory or
+/// file it did not make; each refusal leaves the target byte for byte as it was.
+#[test]
+fn force_replaces_only_an_export_and_never_its_source() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    dataset(&root);
+    let run = d.path().join("run");
+    assert!(train(&config(d.path(), &root, &run, ""), &[]).status.success());
+    let snapshot = |p: &Path| -> Vec<(PathBuf, Vec<u8>)> {
+        let mut v: Vec<(PathBuf, Vec<u8>)> =
+            walkdir(p).into_iter().map(|f| (f.clone(), std::fs::read(&f).unwrap())).collect();
+        v.sort();
+        v
+    };
+    let before = snapshot(&run);
+    for (out, why) in [(run.clone(), "overlaps the --checkpoint source"), (run.join("ckpt-00000016"), "overlaps")] {
+        let o = export_to(&run, &out, &["--force"]);
+        assert!(!o.status.success() && text(&o).contains(why), "{}", text(&o));
+    }
+    assert_eq!(snapshot(&run), before, "the run is untouched");
+    let mine = d.path().join("mine");
+    std::fs::create_dir_all(&mine).unwrap();
+    std::fs::write(mine.join("thesis.tex"), "keep").unwrap();
+    let o = export_to(&run, &mine, &["--force"]);
+    assert!(!o.status.success() && text(&o).contains("was not made by `vla export`"), "{}", text(&o));
+    assert_eq!(std::fs::read_to_string(mine.join("thesis.tex")).unwrap(), "keep");
+    let file = d.path().join("afile");
+    std::fs::write(&file, "data").unwrap();
+    let o = export_to(&run, &file, &["--force"]);
+    assert!(!o.status.success() && text(&o).contains("is a file"), "{}", text(&o));
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "data");
+    assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 5, "no stray .old-export or temporary");
+    // An export onto itself is refused; an export elsewhere is replaced with --force.
+    let e = d.path().join("e");
+    assert!(export_to(&run, &e, &[]).status.success());
+    let o = export_to(&e, &e, &["--force"]);
+    assert!(!o.status.success() && text(&o).contains("overlaps"), "{}", text(&o));
+    assert!(export_to(&run.join("ckpt-00000012"), &e, &["--force"]).status.success());
+    let prov = std::fs::read_to_string(e.join("provenance.json")).unwrap();
+    assert!(prov.contains("ckpt-00000012"), "{prov}");
+}
+
+fn walkdir(p: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(p).unwrap().flatten() {
+        if e.path().is_dir() {
+            out.extend(walkdir(&e.path()));
+        } else {
+            out.push(e.path());
+        }
+    }
+    out
 }
 
 /// The policies shipped under `models/` (the reference policy `core-full`, the pretraining

@@ -396,6 +396,7 @@ pub fn utc_date(secs: u64) -> String {
 }
 
 fn copy(from: &Path, to: &Path) -> Result<()> {
+    crate::rundir::fault_point(&to.display().to_string());
     std::fs::copy(from, to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
     Ok(())
 }
@@ -421,6 +422,7 @@ fn publish(tmp: &Path, out: &Path, parent: &Path, name: &str) -> Result<()> {
             remove_export(&old)?;
         }
         std::fs::rename(out, &old).with_context(|| format!("moving {} aside to {}", out.display(), old.display()))?;
+        crate::rundir::fault_point("between the renames of an export");
     }
     if let Err(e) = std::fs::rename(tmp, out) {
         if old.exists() {
