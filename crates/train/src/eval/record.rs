@@ -184,6 +184,11 @@ pub struct Manifest {
     /// official init states, so older manifests still match.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub starts: Option<String>,
+    /// sha256 of the evaluated checkpoint's weights (VLA only), so a result names the policy
+    /// that made it (`vla export --eval` checks it). Absent in manifests written before it,
+    /// which still match.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights_sha256: Option<String>,
 }
 
 impl Manifest {
@@ -210,6 +215,9 @@ impl Manifest {
                         self.sim_loop.as_deref().unwrap_or("python")
                     );
                     old.sim_loop.clone_from(&self.sim_loop);
+                }
+                if old.weights_sha256.is_none() {
+                    old.weights_sha256.clone_from(&self.weights_sha256);
                 }
                 let (a, b) =
                     (serde_json::to_value(&old).unwrap_or_default(), serde_json::to_value(self).unwrap_or_default());
@@ -239,7 +247,7 @@ impl Manifest {
                 })?;
                 crate::rundir::write_atomic(path, &bytes).map_err(|e| EvalError::Io {
                     path: path.to_path_buf(),
-                    source: std::io::Error::other(format!("{e:#}")),
+                    error: std::io::Error::other(format!("{e:#}")),
                 })
             }
             Err(e) => Err(EvalError::io(path)(e)),
@@ -263,6 +271,7 @@ pub(crate) fn test_manifest(policy: &str) -> Manifest {
         approach_rule: Default::default(),
         action_execution: None,
         starts: None,
+        weights_sha256: None,
     }
 }
 
