@@ -24,7 +24,9 @@ fn main() -> anyhow::Result<()> {
     let threads = model::configure_threads(args.get(3).map(|s| s.parse()).transpose()?, Some(1));
     let dir = train::rundir::resolve_checkpoint(&PathBuf::from(ckpt))?;
     let task = &data::tasks::CORE_TASKS[0].task;
-    let src = VlaSource::load(&dir, &[task])?;
+    // With the checkpoint's own chunk execution (e.g. median decoding), as `vla eval` loads it.
+    let section = VlaSource::load(&dir, &[task])?.run_config().eval.clone();
+    let (src, exec) = train::cmd::eval::defaults::load_policy(&dir, &[task], &section, &Default::default())?;
     let prompt = src.prompt(&task.id()).cloned().ok_or_else(|| anyhow::anyhow!("no prompt"))?;
     let mut obs =
         sim::Observation { image_size: render, agentview: vec![0; render * render * 3], ..Default::default() };
@@ -50,8 +52,8 @@ fn main() -> anyhow::Result<()> {
     let q = |f: f64| times[((times.len() - 1) as f64 * f).round() as usize];
     let c = src.config();
     println!(
-        "policy query (chunk {}, {} px model, {} px render, {} parameters, width {}, {} layers, {threads} threads): mean {mean:.2} ms, p50 {:.2}, p90 {:.2}, max {:.2} over {steps} queries; load {}",
-        c.chunk,
+        "policy query ({}, {} px model, {} px render, {} parameters, width {}, {} layers, {threads} threads): mean {mean:.2} ms, p50 {:.2}, p90 {:.2}, p99 {:.2}, max {:.2} over {steps} queries; load {}",
+        exec.describe(),
         c.image_size,
         render,
         c.num_params(),
@@ -59,6 +61,7 @@ fn main() -> anyhow::Result<()> {
         c.layers,
         q(0.5),
         q(0.9),
+        q(0.99),
         q(1.0),
         std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim()
     );

@@ -36,6 +36,8 @@ enum Cmd {
     Compare(crate::cmd::compare::Args),
     /// Package a checkpoint as a shippable policy directory (models/...): weights, configs, stats, provenance.
     Export(crate::cmd::export::Args),
+    /// Serve a policy over openpi's websocket + msgpack-numpy protocol (`openpi_client` connects as is).
+    Serve(crate::cmd::serve::Args),
     /// Plot a run's training curves (loss, validation loss, accuracy, lr; selection success) as PNG.
     Plot(crate::cmd::plot::Args),
     /// The paper's Table 3, Fig. 1, 2 and 4 from named evaluations, beside the paper's values, with verdicts.
@@ -64,6 +66,7 @@ fn dispatch(cli: Cli) -> ExitCode {
         Cmd::Select(a) => crate::cmd::select::run(a),
         Cmd::Compare(a) => crate::cmd::compare::run(a),
         Cmd::Export(a) => crate::cmd::export::run(a),
+        Cmd::Serve(a) => crate::cmd::serve::run(a),
         Cmd::Plot(a) => crate::cmd::plot::run(a),
         Cmd::Report(a) => crate::cmd::report::run(a),
         Cmd::BenchLoader(a) => crate::cmd::bench_loader::run(a),

@@ -12,4 +12,5 @@ pub mod progress;
 pub mod report;
 pub mod rundir;
 pub mod schedule;
+pub mod serve;
 pub mod trainer;

@@ -10,5 +10,6 @@ pub mod inspect;
 pub mod plot;
 pub mod report;
 pub mod select;
+pub mod serve;
 pub mod sim_check;
 pub mod train;

@@ -42,4 +42,19 @@ impl EvalError {
     }
 }
 
+/// Loading and inference errors keep their kind: a bad execution plan stays a plan error, a
+/// policy or model failure stays one (so the runner keeps its worker, `needs_fresh_worker`).
+impl From<policy::PolicyError> for EvalError {
+    fn from(e: policy::PolicyError) -> Self {
+        match e {
+            policy::PolicyError::Io { path, source } => Self::Io { path, source },
+            policy::PolicyError::Parse { path, message } => Self::Parse { path, line: None, message },
+            policy::PolicyError::Plan(m) => Self::Plan(m),
+            policy::PolicyError::Model(e) => Self::Model(e),
+            e @ policy::PolicyError::Input(_) => Self::Policy(e.to_string()),
+            policy::PolicyError::Policy(m) => Self::Policy(m),
+        }
+    }
+}
+
 pub type Result<T> = std::result::Result<T, EvalError>;

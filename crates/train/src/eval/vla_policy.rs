@@ -1,47 +1,31 @@
 //! The trained policy in the loop: a checkpoint directory (weights, model config, tokenizer,
 //! action statistics, run config) turned into per-step actions with KV-cached greedy decoding.
 //!
-//! Inputs are prepared exactly as training saw them (`trainer::to_batch` over the loader):
-//! - the agentview frame (upright, rendered at the datagen size) goes through
-//!   `data::loader::resize` to `model_config.image_size`, then `model::hwc_u8_to_tensor`;
-//!   the wrist frame likewise when the model uses it;
-//! - proprio is `[ee_pos(3), ee_axis_angle(3), gripper_qpos(2)]` of the current observation, as
-//!   the datasets store `ee_states` + `gripper_states`, only with `use_proprio`;
+//! The inference itself (preprocessing exactly as in training, decoding, de-tokenisation) is the
+//! sim-free `policy` crate's [`policy::Policy`], shared with `vla serve` and the Python package;
+//! this file adds what evaluation needs around it:
+//! - the observation is the bridge's (upright frames at the render size, proprio
+//!   `[ee_pos(3), ee_axis_angle(3), gripper_qpos(2)]` as the datasets store `ee_states` +
+//!   `gripper_states`);
 //! - the instruction is LIBERO's `task.instruction`, or its APA Step 3 form
 //!   `format_original(...)` when the run trained with `data.format_instructions` (paper §IV).
 //!
-//! Each query decodes the K actions of a chunk (`model.chunk`); each action's 7 tokens become
-//! continuous values through the run's `ActionTokenizer` (bin centres, de-normalised with
-//! q01/q99; the gripper exactly ±1). Which of them run, and when the policy is queried again,
-//! is `chunking.rs`'s [`Executor`], one per episode.
+//! Which actions of a chunk run, and when the policy is queried again, is `chunking.rs`'s
+//! [`Executor`], one per episode.
 use super::chunking::{Action, Execution, Executor};
 use super::error::{EvalError, Result};
 use super::policy::{EpisodePolicy, PolicySource};
 use crate::config::Config;
 use crate::trainer::checkpoint::read_policy_files;
-use candle_core::{Device, Tensor};
-use data::format::Image;
 use data::tasks::Task;
-use model::{ActionTokenizer, ProprioStats, Vla, VlaConfig};
+pub use policy::{prepare_frame, Prompt};
+use policy::{Frames, Policy};
 use sim::{Env, Observation};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-/// The instruction a task is prompted with, encoded.
-#[derive(Debug, Clone)]
-pub struct Prompt {
-    pub text: String,
-    pub ids: Vec<u32>,
-    pub len: usize,
-}
-
 pub struct VlaSource {
-    model: Vla,
-    _varmap: candle_nn::VarMap,
-    cfg: VlaConfig,
-    actions: ActionTokenizer,
-    /// The checkpoint's `proprio_stats.json` (None: trained on raw proprio, fed raw).
-    proprio_stats: Option<ProprioStats>,
+    core: Policy,
     prompts: HashMap<String, Prompt>,
     run_config: Config,
     dir: PathBuf,
@@ -67,12 +51,6 @@ pub fn prompt_text(run: &Config, task: &Task) -> Result<String> {
     }
 }
 
-/// Resizes one upright `render` x `render` frame to the model's input size, as the loader does.
-pub fn prepare_frame(frame: &[u8], render: usize, model_size: usize) -> Result<Vec<u8>> {
-    let img = Image::new(render, render, frame.to_vec()).map_err(EvalError::Policy)?;
-    Ok(data::loader::resize(&img, model_size))
-}
-
 /// The proprio vector of an observation, in the datasets' order.
 pub fn proprio_of(obs: &Observation) -> [f32; model::PROPRIO_DIM] {
     let (p, o, g) = (obs.ee_pos, obs.ee_axis_angle, obs.gripper_qpos);
@@ -85,43 +63,24 @@ impl VlaSource {
     pub fn load(dir: &Path, tasks: &[&Task]) -> Result<Self> {
         let files = read_policy_files(dir).map_err(|e| EvalError::Policy(format!("{e:#}")))?;
         let weights = dir.join("model.safetensors");
-        let (varmap, model) = model::load_model(&files.model_config, &weights)
-            .map_err(|e| EvalError::Policy(format!("{}: {e}", weights.display())))?;
-        let actions = ActionTokenizer::new(files.action_stats.clone())
-            .map_err(|e| EvalError::Policy(format!("{}: {e}", dir.join("action_stats.json").display())))?;
+        let core = Policy::new(files.model_config, &weights, files.action_stats, files.proprio_stats, files.tokenizer)?;
         let mut prompts = HashMap::new();
         for t in tasks {
             let text = prompt_text(&files.run_config, t)?;
-            let enc = files.tokenizer.encode(&text).map_err(|e| EvalError::Policy(e.to_string()))?;
-            if enc.ids[..enc.len].contains(&files.tokenizer.unk_id()) {
-                tracing::warn!("{}: the prompt {text:?} has words the checkpoint's tokenizer does not know", t.id());
-            }
-            if enc.truncated {
-                tracing::warn!("{}: the prompt {text:?} was cut to {} tokens", t.id(), enc.len);
-            }
-            prompts.insert(t.id(), Prompt { text, ids: enc.ids, len: enc.len });
+            prompts.insert(t.id(), core.encode_prompt(&t.id(), &text)?);
         }
-        let execution = Execution::resolve(files.model_config.chunk, None, false, None)?;
-        Ok(Self {
-            model,
-            _varmap: varmap,
-            execution,
-            cfg: files.model_config,
-            actions,
-            proprio_stats: files.proprio_stats,
-            prompts,
-            run_config: files.run_config,
-            dir: dir.to_path_buf(),
-        })
+        let execution = Execution::resolve(core.config().chunk, None, false, None)?;
+        Ok(Self { core, execution, prompts, run_config: files.run_config, dir: dir.to_path_buf() })
     }
 
     /// Sets how chunks are executed (validated against this checkpoint's K by the caller, see
     /// [`Execution::resolve`]).
     pub fn with_execution(mut self, execution: Execution) -> Result<Self> {
-        if execution.chunk != self.cfg.chunk {
+        if execution.chunk != self.core.config().chunk {
             return Err(EvalError::Policy(format!(
                 "execution planned for chunk {}, the checkpoint predicts {}",
-                execution.chunk, self.cfg.chunk
+                execution.chunk,
+                self.core.config().chunk
             )));
         }
         self.execution = execution;
@@ -131,18 +90,15 @@ impl VlaSource {
     /// The proprio token's input for `obs`: [`proprio_of`], standardised as in training when the
     /// checkpoint has statistics (`trainer::to_batch` applies the same `ProprioStats`).
     pub fn proprio_input(&self, obs: &Observation) -> [f32; model::PROPRIO_DIM] {
-        match &self.proprio_stats {
-            Some(s) => s.normalized(proprio_of(obs)),
-            None => proprio_of(obs),
-        }
+        self.core.proprio_input(proprio_of(obs))
     }
 
     pub fn execution(&self) -> Execution {
         self.execution
     }
 
-    pub fn config(&self) -> &VlaConfig {
-        &self.cfg
+    pub fn config(&self) -> &model::VlaConfig {
+        self.core.config()
     }
 
     pub fn run_config(&self) -> &Config {
@@ -167,44 +123,18 @@ impl VlaSource {
 
     /// The K actions predicted from one observation (batch 1, one forward pass), in time order.
     pub fn predict_chunk(&self, prompt: &Prompt, obs: &Observation) -> Result<Vec<Action>> {
-        let (n, r) = (self.cfg.image_size, obs.image_size);
-        let frame = prepare_frame(&obs.agentview, r, n)?;
-        let images = model::hwc_u8_to_tensor(&[&frame], n, n)?;
-        let wrist = if self.cfg.use_wrist {
-            let w = obs.wrist.as_ref().ok_or_else(|| {
-                EvalError::Policy("the model uses the wrist camera but the simulator sent none".into())
-            })?;
-            let f = prepare_frame(w, r, n)?;
-            Some(model::hwc_u8_to_tensor(&[&f], n, n)?)
-        } else {
-            None
-        };
-        let proprio = if self.cfg.use_proprio {
-            Some(Tensor::from_vec(self.proprio_input(obs).to_vec(), (1, model::PROPRIO_DIM), &Device::Cpu)?)
-        } else {
-            None
-        };
-        let w = prompt.len.max(1);
-        let text = Tensor::from_vec(prompt.ids[..w].to_vec(), (1, w), &Device::Cpu)?;
-        let chunk = if self.execution.median_decoding {
-            let (_, logits) =
-                self.model.predict_with_logits(&images, wrist.as_ref(), proprio.as_ref(), &text, &[prompt.len])?;
-            median_chunk(&logits.flatten_to(logits.rank().saturating_sub(2))?.to_vec2::<f32>()?)?
-        } else {
-            let tokens = self.model.predict(&images, wrist.as_ref(), proprio.as_ref(), &text, &[prompt.len])?;
-            tokens.into_iter().next().ok_or_else(|| EvalError::Policy("the model returned no action".into()))?
-        };
-        Ok(chunk.iter().map(|t| self.actions.decode(t)).collect())
+        Ok(self.chunk_of(prompt, obs)?)
     }
-}
 
-/// The chunk of one observation from its action-token logits `[S, 256]` (S = K x 7, row k*7 + j
-/// = dim j of action k), each token its median bin.
-fn median_chunk(rows: &[Vec<f32>]) -> Result<Vec<[u32; model::ACTION_DIM]>> {
-    if rows.is_empty() || !rows.len().is_multiple_of(model::ACTION_DIM) {
-        return Err(EvalError::Policy(format!("{} action-token rows are not whole actions", rows.len())));
+    fn chunk_of(&self, prompt: &Prompt, obs: &Observation) -> policy::Result<Vec<Action>> {
+        let frames = Frames {
+            image_size: obs.image_size,
+            agentview: &obs.agentview,
+            wrist: obs.wrist.as_deref(),
+            proprio: proprio_of(obs),
+        };
+        self.core.predict_chunk(prompt, &frames, self.execution.median_decoding)
     }
-    Ok(rows.chunks_exact(model::ACTION_DIM).map(|a| std::array::from_fn(|d| model::median_bin(&a[d]))).collect())
 }
 
 /// One episode: the shared model plus this episode's own chunk queue / ensemble buffer.
@@ -217,7 +147,7 @@ struct VlaEpisode<'a> {
 impl EpisodePolicy for VlaEpisode<'_> {
     fn act(&mut self, _env: &mut dyn Env, obs: &Observation) -> Result<[f32; 7]> {
         let (src, prompt) = (self.src, self.prompt);
-        self.exec.next(|| src.predict_chunk(prompt, obs))
+        Ok(self.exec.next(|| src.chunk_of(prompt, obs))?)
     }
     fn queries(&self) -> Option<usize> {
         Some(self.exec.queries())
@@ -240,7 +170,7 @@ impl PolicySource for VlaSource {
         Ok(Box::new(VlaEpisode { src: self, prompt, exec: Executor::new(self.execution) }))
     }
     fn needs_wrist(&self) -> bool {
-        self.cfg.use_wrist
+        self.core.config().use_wrist
     }
     fn prompt(&self, task_id: &str) -> Option<String> {
         self.prompts.get(task_id).map(|p| p.text.clone())
@@ -250,6 +180,8 @@ impl PolicySource for VlaSource {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use data::format::Image;
+    use model::{ActionTokenizer, Vla, VlaConfig};
 
     #[test]
     fn frames_are_resized_like_the_loader_and_proprio_is_in_dataset_order() {
@@ -268,17 +200,8 @@ mod tests {
         // A checkpoint without proprio_stats.json is fed raw proprio; one with it, standardised.
         let mut s = tiny_source(1);
         assert_eq!(s.proprio_input(&obs), proprio_of(&obs));
-        s.proprio_stats = Some(model::ProprioStats { mean: [1.0; 8], std: [0.5; 8] });
+        s.core.set_proprio_stats(Some(model::ProprioStats { mean: [1.0; 8], std: [0.5; 8] }));
         assert_eq!(s.proprio_input(&obs), [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]);
-    }
-
-    #[test]
-    fn median_chunks_are_whole_actions_of_median_bins() {
-        let row = |peak: usize| (0..256).map(|b| if b == peak { 9.0 } else { 0.0 }).collect::<Vec<f32>>();
-        let rows: Vec<Vec<f32>> = (0..14).map(row).collect();
-        let c = median_chunk(&rows).unwrap();
-        assert_eq!(c, vec![[0, 1, 2, 3, 4, 5, 6], [7, 8, 9, 10, 11, 12, 13]]);
-        assert!(median_chunk(&rows[..5]).is_err());
     }
 
     /// The VLA source over a freshly initialised tiny model predicting `chunk` actions, with the
@@ -294,13 +217,11 @@ mod tests {
         let stats = model::ActionStats { q01: [-0.5; 7], q99: [0.5; 7] };
         let task = &data::tasks::CORE_TASKS[0].task;
         let prompt = Prompt { text: task.instruction.into(), ids: vec![5, 6, 7, 0], len: 3 };
+        let tokenizer = model::TextTokenizer::train(&[task.instruction.to_string()]).unwrap();
+        let core = Policy::from_model(model, varmap, cfg, ActionTokenizer::new(stats).unwrap(), None, tokenizer);
         VlaSource {
-            model,
-            _varmap: varmap,
+            core,
             execution: Execution::resolve(chunk, None, false, None).unwrap(),
-            cfg,
-            actions: ActionTokenizer::new(stats).unwrap(),
-            proprio_stats: None,
             prompts: HashMap::from([(task.id(), prompt)]),
             run_config: Config::default(),
             dir: PathBuf::new(),
