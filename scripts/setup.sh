@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One-step, idempotent set-up of a fresh machine: Debian packages (HDF5, EGL/Mesa for offscreen
 # rendering), the project's Python venv (.venv, pinned in scripts/requirements.txt) and the release
-# binaries. A second run skips everything already done.
+# binaries, and the vla_lt Python package (python/, a maturin wheel) installed into the venv. A
+# second run skips everything already done.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
@@ -49,4 +50,23 @@ if [ "${VLA_SKIP_BUILD:-0}" != "1" ]; then
   log "building release binaries (cargo build --release)"
   cargo build --release --quiet --workspace --bins
 fi
-log "done: binaries in target/release (vla, train)"
+
+# --- Python package (vla_lt) -----------------------------------------------------------------
+# Its own cargo workspace (python/Cargo.toml says why); the wheel is reinstalled only when it
+# changed, so a second run costs a no-op cargo build.
+if [ "${VLA_SKIP_BUILD:-0}" != "1" ]; then
+  log "building the vla_lt wheel (maturin)"
+  (cd python && CARGO_TARGET_DIR="$ROOT/target" "$VENV/bin/maturin" build --release --quiet --out "$ROOT/target/wheels" >/dev/null)
+  WHEEL=$(ls -t "$ROOT"/target/wheels/vla_lt-*.whl | head -1)
+  WSTAMP="$VENV/.vla-wheel.sha256"
+  # The wheel's extension module, not the zip (whose timestamps change with every build).
+  wsum=$("$VENV/bin/python" -c "import sys, zipfile, hashlib; z = zipfile.ZipFile(sys.argv[1]); print(hashlib.sha256(b''.join(z.read(n) for n in sorted(z.namelist()) if not n.endswith('RECORD'))).hexdigest())" "$WHEEL")
+  if [ -f "$WSTAMP" ] && [ "$(cat "$WSTAMP")" = "$wsum" ] && "$VENV/bin/python" -c "import vla_lt" 2>/dev/null; then
+    log "vla_lt wheel up to date"
+  else
+    "$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps --force-reinstall "$WHEEL"
+    echo "$wsum" > "$WSTAMP"
+    log "vla_lt installed from $WHEEL"
+  fi
+fi
+log "done: binaries in target/release (vla, train), vla_lt in the venv"
