@@ -17,7 +17,7 @@ mod common;
 use common::venv;
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::OnceLock;
 
@@ -336,5 +336,4 @@ fn rollout_debug_lines_parse() {
     let l = "\u{1b}[2m2026\u{1b}[0m DEBUG train::eval::rollout: rollout step \u{1b}[3mstep\u{1b}[0m\u{1b}[2m=\u{1b}[0m12 \u{1b}[3maction\u{1b}[0m\u{1b}[2m=\u{1b}[0m[0.1, -0.25, 0.0, 1e-3, 0.5, -0.5, 1.0] ee=[0.1, 0.2, 0.3]";
     assert_eq!(rollout_step(l), Some((12, [0.1, -0.25, 0.0, 1e-3, 0.5, -0.5, 1.0])));
     assert_eq!(rollout_step("INFO something else"), None);
-    let _ = Path::new("");
 }
