@@ -105,7 +105,11 @@ def main():
     ap.add_argument("--n", type=int, default=200)
     a = ap.parse_args()
     print(f"policy {a.policy}, {a.n} queries per way, load before {' '.join(load())}, {os.cpu_count()} cores")
-    rows = [("inside vla eval (Rust, VlaSource)",) + rust_in_process(a.policy, a.n) + (None,)]
+    rows = []
+    if os.path.exists(os.path.join(ROOT, "target/release/examples/bench_eval_policy")):
+        rows.append(("inside vla eval (Rust, VlaSource)",) + rust_in_process(a.policy, a.n) + (None,))
+    else:
+        print("target/release/examples/bench_eval_policy not built: no in-process Rust row")
     rows.append(("Python, vla_lt wheel Policy.predict",) + python_wheel(a.policy, a.n) + (None,))
     for clients, workers in [(1, 1), (4, 1), (4, 2)]:
         med, p99, qps = server(a.policy, a.n, clients, workers)
