@@ -14,5 +14,6 @@ pub mod progress;
 pub mod report;
 pub mod rundir;
 pub mod schedule;
+pub mod serve;
 pub mod trainer;
 pub mod weights_check;

@@ -11,6 +11,7 @@ pub mod inspect;
 pub mod plot;
 pub mod report;
 pub mod select;
+pub mod serve;
 pub mod sim_check;
 pub mod sim_flags;
 pub mod train;
