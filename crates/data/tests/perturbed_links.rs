@@ -15,8 +15,7 @@ use std::path::{Path, PathBuf};
 use data::tasks::perturbed::{Kind, PERTURBATIONS, PERTURBED_TASKS, UNLINKED};
 use data::tasks::{every_task, Suite, SUITES};
 
-#[path = "../../../tests/support/venv.rs"]
-mod venv;
+use test_support::venv;
 
 fn libero_dir() -> PathBuf {
     let p = venv::site_packages().join("libero/libero");

@@ -6,8 +6,7 @@
 
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 
-#[path = "../../../tests/support/venv.rs"]
-mod venv;
+use test_support::venv;
 
 const TASK: &str = "pick_up_the_ketchup_and_place_it_in_the_basket";
 

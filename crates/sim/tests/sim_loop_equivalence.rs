@@ -11,8 +11,7 @@
 use sim::expert::{expert_for, run_episode};
 use sim::{Env, EnvOptions, Frames, LocalEnv, Observation, Reset, SimLoop};
 
-#[path = "../../../tests/support/venv.rs"]
-mod venv;
+use test_support::venv;
 
 /// One scene per skill family: rim-grasped bowl, a grocery item, a pushed plate, the wine rack.
 const SCENES: [(&str, &str); 4] = [

@@ -218,10 +218,13 @@ type Fig4Row = (String, Option<PhaseCounts>, Option<PhaseCounts>, Option<f64>, O
 /// Fig. 4's rows: every task of the evaluations (LT and APA counts), then the head / tail / all
 /// groups pooled, with the paper's means where the .tex gives them.
 fn fig4_rows(lt: Option<&EvalSummary>, apa: Option<&EvalSummary>) -> Vec<Fig4Row> {
-    let counts =
-        |s: Option<&EvalSummary>, id: &str| s.and_then(|s| s.tasks.iter().find(|t| t.clean_id() == id).map(|t| t.counts));
-    let ids: Vec<(String, String)> =
-        lt.or(apa).map(|s| s.tasks.iter().map(|t| (t.clean_id().to_string(), t.label.clone())).collect()).unwrap_or_default();
+    let counts = |s: Option<&EvalSummary>, id: &str| {
+        s.and_then(|s| s.tasks.iter().find(|t| t.clean_id() == id).map(|t| t.counts))
+    };
+    let ids: Vec<(String, String)> = lt
+        .or(apa)
+        .map(|s| s.tasks.iter().map(|t| (t.clean_id().to_string(), t.label.clone())).collect())
+        .unwrap_or_default();
     let mut rows: Vec<Fig4Row> = ids
         .iter()
         .map(|(id, label)| {
