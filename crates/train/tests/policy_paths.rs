@@ -69,10 +69,10 @@ impl sim::Env for NoEnv {
     fn info(&self) -> &sim::TaskInfo {
         unimplemented!("not called by the VLA policy")
     }
-    fn reset(&mut self, _: &sim::Reset) -> sim::Result<sim::Observation> {
+    fn reset_with(&mut self, _: &sim::Reset, _: sim::Frames) -> sim::Result<sim::Observation> {
         unimplemented!()
     }
-    fn step(&mut self, _: &[f32]) -> sim::Result<sim::StepOutput> {
+    fn step_with(&mut self, _: &[f32], _: sim::Frames) -> sim::Result<sim::StepOutput> {
         unimplemented!()
     }
     fn check_success(&mut self) -> sim::Result<bool> {
@@ -90,7 +90,7 @@ impl sim::Env for NoEnv {
     fn get_state(&mut self) -> sim::Result<Vec<f64>> {
         unimplemented!()
     }
-    fn set_state(&mut self, _: &[f64]) -> sim::Result<sim::Observation> {
+    fn set_state_with(&mut self, _: &[f64], _: sim::Frames) -> sim::Result<sim::Observation> {
         unimplemented!()
     }
     fn init_states(&mut self) -> sim::Result<Vec<Vec<f64>>> {
