@@ -271,7 +271,7 @@ fn a_sampled_layout_is_the_same_after_any_history_and_in_both_render_modes() {
 /// and an init state draws the same pixels on its second reset. robosuite used to free a replaced
 /// render context whenever the garbage collector got to it, deleting GL objects by id in the next
 /// scene's context: frames came out black (mean ~1 of 255) after a hard reset, and a scene opened
-/// after another could draw into a deleted framebuffer (CI, stop 22: T2 upside down).
+/// after another could draw into a deleted framebuffer (seen in CI: a T2 frame upside down).
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn default_render_frames_stay_real_across_hard_resets_and_scenes() {
