@@ -4,13 +4,13 @@ use crate::VlaError;
 use data::format::{DatasetReader, Image};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 fn open(path: &PathBuf) -> PyResult<DatasetReader> {
     DatasetReader::open(path).map_err(|e| VlaError::new_err(format!("{}: {e}", path.display())))
 }
 
-fn fail(path: &PathBuf, e: impl std::fmt::Display) -> PyErr {
+fn fail(path: &Path, e: impl std::fmt::Display) -> PyErr {
     VlaError::new_err(format!("{}: {e}", path.display()))
 }
 
@@ -38,7 +38,7 @@ fn frames<'py>(py: Python<'py>, imgs: &mut [Image], upright: bool) -> PyResult<B
     array(py, bytes, "|u1", vec![imgs.len(), h, w, 3])
 }
 
-fn index_of(r: &DatasetReader, path: &PathBuf, demo: &Bound<'_, PyAny>) -> PyResult<usize> {
+fn index_of(r: &DatasetReader, path: &Path, demo: &Bound<'_, PyAny>) -> PyResult<usize> {
     let names = r.demo_names();
     if let Ok(i) = demo.extract::<usize>() {
         if i < names.len() {
