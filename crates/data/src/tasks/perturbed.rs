@@ -79,7 +79,10 @@ pub(super) const fn ptask(
     primary_object: &'static str,
     target: &'static str,
 ) -> Task {
-    Task { suite: base, suite_index, name, instruction, bddl_language, primary_object, target, perturbation: Some(p) }
+    Task {
+        perturbation: Some(p),
+        ..super::task(base, suite_index, name, instruction, bddl_language, primary_object, target)
+    }
 }
 
 pub use super::perturbed_tables::{PERTURBATIONS, PERTURBED_TASKS, UNLINKED};
