@@ -19,6 +19,12 @@ pub enum PolicyError {
     /// An observation the policy cannot take (a missing key, a wrong shape, a non-finite value).
     #[error("observation: {0}")]
     Input(String),
+    /// Weights whose sha256 differs from the one their directory recorded when it was written.
+    #[error(
+        "{weights}: sha256 {actual} does not match weights_sha256 {expected} recorded in {record}; \
+         the weights changed after they were written (refusing to load them)"
+    )]
+    WeightsMismatch { weights: PathBuf, record: PathBuf, actual: String, expected: String },
     #[error("model: {0}")]
     Model(#[from] candle_core::Error),
 }

@@ -158,7 +158,8 @@ pub fn load(path: &Path) -> Result<Loaded> {
     let run_text =
         std::fs::read_to_string(&run_path).map_err(|source| PolicyError::Io { path: run_path.clone(), source })?;
     let preprocessing = Preprocessing::parse(&run_text, &run_path)?;
-    let policy = Policy::new(cfg, &dir.join("model.safetensors"), action_stats, proprio_stats, tokenizer)?;
+    crate::weights::verify_weights(&dir)?;
+    let policy = Policy::new(cfg, &dir.join(crate::weights::WEIGHTS), action_stats, proprio_stats, tokenizer)?;
     Ok(Loaded { dir, policy, preprocessing })
 }
 

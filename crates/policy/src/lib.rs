@@ -10,12 +10,14 @@
 //! - [`observation`]: LIBERO's observation keys (`agentview_image`, `robot0_eef_quat`, ...)
 //!   checked and turned into the model's inputs (image orientation, quaternion to axis-angle).
 //! - [`session`]: a loaded policy with its execution and one episode's executor.
+//! - [`weights`]: the weights' sha256 checked against the one their directory recorded.
 pub mod chunking;
 pub mod error;
 pub mod files;
 pub mod inference;
 pub mod observation;
 pub mod session;
+pub mod weights;
 
 pub use chunking::{Action, Execution, Executor};
 pub use error::{PolicyError, Result};

@@ -16,4 +16,3 @@ pub mod rundir;
 pub mod schedule;
 pub mod serve;
 pub mod trainer;
-pub mod weights_check;

@@ -121,7 +121,7 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
 
 /// A checkpoint or export directory loads: weights match their record and the model config.
 fn loads(dir: &Path) {
-    train::weights_check::verify_weights(dir).unwrap_or_else(|e| panic!("{}: {e:#}", dir.display()));
+    policy::weights::verify_weights(dir).unwrap_or_else(|e| panic!("{}: {e:#}", dir.display()));
     let f = train::trainer::checkpoint::read_policy_files(dir).unwrap_or_else(|e| panic!("{}: {e:#}", dir.display()));
     model::load_model(&f.model_config, &dir.join("model.safetensors"))
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));

@@ -15,7 +15,7 @@
 //! only with `--force`, only when it is an export (`outputs::Kind::Export`: its marker, or the
 //! `provenance.json` of an older one), and only after the new one is complete. `--out` may not
 //! overlap the checkpoint or the evaluation it is made from. The source weights are checked
-//! against their recorded sha256 (`weights_check`), and `--eval` must be an evaluation of those
+//! against their recorded sha256 (`policy::weights`), and `--eval` must be an evaluation of those
 //! very weights (the `weights_sha256` of its `eval_config.json`).
 use crate::cmd::eval::defaults::render_for;
 use crate::outputs::{kind_of, mark, Kind, MARKER};
@@ -23,8 +23,8 @@ use crate::rundir::{resolve_checkpoint, write_atomic, write_json};
 use crate::trainer::checkpoint::{read_json, read_policy_files, write_policy_files, TrainState};
 use crate::trainer::curves::{parse_metrics, parse_selection, Curves};
 use crate::trainer::plot::training_plot;
-use crate::weights_check::{sha256_file, verify_weights, WEIGHTS};
 use anyhow::{bail, Context, Result};
+use policy::weights::{sha256_file, verify_weights, WEIGHTS};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug, Clone)]

@@ -109,6 +109,45 @@ mod tests {
         assert!(toml::from_str::<EvalSection>("horizon = 3\n").is_err(), "unknown keys are refused");
     }
 
+    /// `policy::files::EvalKeys` reads these keys leniently for `vla serve` and the Python package
+    /// (a newer trainer's extra keys must not break them, so it cannot be this strict struct);
+    /// both must read a run config the same way.
+    #[test]
+    fn the_policy_crate_reads_the_inference_keys_as_written() {
+        let read = |e: &EvalSection| {
+            let text = format!("[eval]\n{}", toml::to_string(e).unwrap());
+            policy::files::Preprocessing::parse(&text, std::path::Path::new("run_config.toml")).unwrap().eval
+        };
+        let d = EvalSection::default();
+        let k = read(&d);
+        let want = policy::files::EvalKeys::default();
+        assert_eq!(k, want, "the defaults agree");
+        let e = EvalSection {
+            fast_render: true,
+            image_size: Some(64),
+            ensemble: true,
+            ensemble_decay: 0.2,
+            sticky_gripper: 3,
+            median_decoding: true,
+            ..d
+        };
+        let k = read(&e);
+        assert_eq!(
+            (
+                k.fast_render,
+                k.image_size,
+                k.action_horizon,
+                k.ensemble,
+                k.ensemble_decay,
+                k.sticky_gripper,
+                k.median_decoding
+            ),
+            (true, Some(64), None, true, 0.2, 3, true)
+        );
+        let k = read(&EvalSection { action_horizon: Some(4), ..EvalSection::default() });
+        assert_eq!(k.action_horizon, Some(4));
+    }
+
     #[test]
     fn bad_keys_are_named() {
         let bad = |e: EvalSection| e.check().unwrap_err().0;

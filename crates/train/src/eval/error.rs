@@ -52,7 +52,9 @@ impl From<policy::PolicyError> for EvalError {
             policy::PolicyError::Parse { path, message } => Self::Parse { path, line: None, message },
             policy::PolicyError::Plan(m) => Self::Plan(m),
             policy::PolicyError::Model(e) => Self::Model(e),
-            e @ policy::PolicyError::Input(_) => Self::Policy(e.to_string()),
+            e @ (policy::PolicyError::Input(_) | policy::PolicyError::WeightsMismatch { .. }) => {
+                Self::Policy(e.to_string())
+            }
             policy::PolicyError::Policy(m) => Self::Policy(m),
         }
     }

@@ -62,7 +62,7 @@ impl VlaSource {
     /// whole (H = K) until [`VlaSource::with_execution`] says otherwise.
     pub fn load(dir: &Path, tasks: &[&Task]) -> Result<Self> {
         let files = read_policy_files(dir).map_err(|e| EvalError::Policy(format!("{e:#}")))?;
-        crate::weights_check::verify_weights(dir).map_err(|e| EvalError::Policy(format!("{e:#}")))?;
+        policy::weights::verify_weights(dir).map_err(|e| EvalError::Policy(format!("{e:#}")))?;
         let weights = dir.join("model.safetensors");
         let core = Policy::new(files.model_config, &weights, files.action_stats, files.proprio_stats, files.tokenizer)?;
         let mut prompts = HashMap::new();

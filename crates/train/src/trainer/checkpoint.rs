@@ -24,7 +24,7 @@ pub struct TrainState {
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub stopped: bool,
     /// sha256 of the checkpoint's `model.safetensors`, checked on every load
-    /// ([`crate::weights_check::verify_weights`]); absent in checkpoints written before it.
+    /// ([`policy::weights::verify_weights`]); absent in checkpoints written before it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weights_sha256: Option<String>,
 }

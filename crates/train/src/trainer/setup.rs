@@ -131,7 +131,7 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
     let varmap = VarMap::new();
     let model = Vla::new(&model_config, model::seeded_var_builder(&varmap, cfg.train.seed))?;
     if let Some(ck) = &weights {
-        crate::weights_check::verify_weights(ck)?;
+        policy::weights::verify_weights(ck)?;
         model::load_weights(&varmap, &ck.join("model.safetensors"))?;
     }
     tracing::info!(

@@ -270,11 +270,11 @@ fn save_checkpoint(
         std::fs::remove_dir_all(&tmp).ok();
     }
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    let weights = tmp.join(crate::weights_check::WEIGHTS);
+    let weights = tmp.join(policy::weights::WEIGHTS);
     model::save_weights(varmap, &weights)?;
     opt.save(&tmp.join("optimizer.safetensors"))?;
     // The hash of the file as written, so every later load can check it is still these bytes.
-    let state = TrainState { weights_sha256: Some(crate::weights_check::sha256_file(&weights)?), ..state.clone() };
+    let state = TrainState { weights_sha256: Some(policy::weights::sha256_file(&weights)?), ..state.clone() };
     crate::rundir::write_json(&tmp.join("state.json"), &state)?;
     write_policy_files(&tmp, files)?;
     publish_checkpoint(run, &tmp, step, keep, retire)

@@ -44,7 +44,7 @@ impl Launch<'_> {
         };
         let rule = ApproachRule::default();
         let weights_sha256 = match self.checkpoint {
-            Some((dir, _)) => Some(crate::weights_check::sha256_file(&dir.join(crate::weights_check::WEIGHTS))?),
+            Some((dir, _)) => Some(policy::weights::sha256_file(&dir.join(policy::weights::WEIGHTS))?),
             None => None,
         };
         let manifest = Manifest {

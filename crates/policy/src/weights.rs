@@ -5,9 +5,10 @@
 //!
 //! The record is `weights_sha256` in `provenance.json` (written by `vla export`) and in
 //! `state.json` (written with every checkpoint). Checkpoints written before the record existed
-//! carry none and load with a warning. Standalone on purpose (files, sha2, serde_json): any
-//! crate that loads a policy directory calls [`verify_weights`] before reading the weights.
-use anyhow::{bail, Context, Result};
+//! carry none and load with a warning. [`crate::files::load`] calls [`verify_weights`] before it
+//! reads the weights, so `vla eval`, `vla serve` and the Python package refuse the same files the
+//! trainer refuses.
+use crate::error::{PolicyError, Result};
 use sha2::{Digest, Sha256};
 use std::path::Path;
 
@@ -23,7 +24,7 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 
 /// Hex sha256 of a file.
 pub fn sha256_file(p: &Path) -> Result<String> {
-    let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
+    let bytes = std::fs::read(p).map_err(|source| PolicyError::Io { path: p.into(), source })?;
     Ok(sha256_hex(&bytes))
 }
 
@@ -37,18 +38,14 @@ pub fn verify_weights(dir: &Path) -> Result<String> {
     for name in RECORDS {
         let p = dir.join(name);
         let Ok(text) = std::fs::read_to_string(&p) else { continue };
-        let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| PolicyError::Parse { path: p.clone(), message: e.to_string() })?;
         let Some(rec) = v.get("weights_sha256") else { continue };
         let Some(expected) = rec.as_str() else {
-            bail!("{}: weights_sha256 is {rec}, not a hex string", p.display());
+            return Err(PolicyError::Parse { path: p, message: format!("weights_sha256 is {rec}, not a hex string") });
         };
         if !expected.eq_ignore_ascii_case(&actual) {
-            bail!(
-                "{}: sha256 {actual} does not match weights_sha256 {expected} recorded in {}; \
-                 the weights changed after they were written (refusing to load them)",
-                weights.display(),
-                p.display()
-            );
+            return Err(PolicyError::WeightsMismatch { weights, record: p, actual, expected: expected.to_string() });
         }
         checked = true;
     }
@@ -91,6 +88,7 @@ mod tests {
         std::fs::write(d.path().join("provenance.json"), "{\"weights_sha256\":\"00ff\"}").unwrap();
         let e = verify_weights(d.path()).unwrap_err().to_string();
         assert!(e.contains("provenance.json") && e.contains("00ff"), "{e}");
-        assert!(verify_weights(&d.path().join("nope")).unwrap_err().to_string().contains("reading"));
+        let e = verify_weights(&d.path().join("nope")).unwrap_err().to_string();
+        assert!(e.contains("nope") && e.contains(WEIGHTS), "{e}");
     }
 }
