@@ -10,6 +10,9 @@
 //!   the intervals `vla report` judges by.
 //! - [`groups`]: head and tail tasks of an evaluation (top 30% by training demos; Core tasks by
 //!   the LIBERO-Core-LT counts).
+//! - [`bootstrap`]: two-level (training seeds, then episodes) bootstrap intervals, so a verdict
+//!   covers the spread between trainings of one recipe as well as the episodes.
+pub mod bootstrap;
 pub mod groups;
 pub mod phases;
 pub mod stats;

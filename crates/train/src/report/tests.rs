@@ -184,5 +184,45 @@ fn missing_runs_are_reported_missing_and_apa_gains_get_newcombe_intervals() {
     let e = Runs::load(&[format!("lt={}", d.path().join("nope").display())]).unwrap_err().to_string();
     assert!(e.contains("nope"), "{e}");
     let lt_dir = format!("lt={}", d.path().join("lt").display());
-    assert!(matches!(Runs::load(&[lt_dir.clone(), lt_dir]), Err(ReportError::Duplicate(_))));
+    assert!(
+        matches!(Runs::load(&[lt_dir.clone(), lt_dir]), Err(ReportError::Duplicate(_))),
+        "the same evaluation twice"
+    );
+}
+
+#[test]
+fn training_seeds_widen_the_verdicts_and_absent_failures_are_named() {
+    let d = tempfile::tempdir().unwrap();
+    // No approach failure anywhere (our clean layouts): findings 2 and 3 have nothing to measure.
+    let no_appr = |c: &[(usize, usize, usize); 10]| c.map(|(a, e, s)| (0, a + e, s));
+    let (full, lt) = (no_appr(&FULL), no_appr(&LT));
+    let r = runs(d.path(), &[("full", eval(&full)), ("lt", eval(&lt))]);
+    let v = verdict::findings(&r);
+    use verdict::Verdict::*;
+    assert_eq!(
+        v.iter().map(|f| f.verdict).collect::<Vec<_>>()[..3],
+        [Confirmed, PremiseAbsent, PremiseAbsent],
+        "{v:?}"
+    );
+    // LT trained twice: the second seed as good as FULL on the tail. Pooled, the tail still
+    // degrades, but the two-level interval now holds 0 (the seeds disagree).
+    let mut lt_good = lt;
+    lt_good[3..10].copy_from_slice(&full[3..10]);
+    let one = runs(d.path(), &[("full", eval(&full)), ("lt", eval(&lt))]);
+    let mut args = vec![format!("full={}", d.path().join("full").display())];
+    let seed_dir = |n: &str, s: &EvalSummary| {
+        let p = d.path().join(n);
+        std::fs::create_dir_all(&p).unwrap();
+        std::fs::write(p.join("eval.json"), serde_json::to_string(s).unwrap()).unwrap();
+        format!("lt={}", p.display())
+    };
+    args.push(seed_dir("lt_s0", &eval(&lt)));
+    args.push(seed_dir("lt_s1", &eval(&lt_good)));
+    let two = Runs::load(&args).unwrap();
+    assert_eq!(two.get("lt").unwrap().seeds.len(), 2);
+    let (f1, f2) = (&verdict::findings(&one)[0], &verdict::findings(&two)[0]);
+    assert_eq!((f1.verdict, f2.verdict), (Confirmed, Inconclusive), "{f1:?}\n{f2:?}");
+    assert_eq!(f2.per_seed.matches(" / ").count(), 1, "{}", f2.per_seed);
+    let body = verdict::section(&two).body;
+    assert!(body.contains("`full` 1, `lt` 2") && body.contains("premise absent"), "{body}");
 }

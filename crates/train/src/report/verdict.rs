@@ -1,34 +1,40 @@
 //! A verdict per headline finding of the paper (§I Fig. 1, §III-D, §V-A Fig. 4): confirmed,
-//! refuted, or inconclusive at our sample size, decided by 95% intervals only:
+//! refuted, inconclusive at our sample size, or premise absent, decided by 95% intervals only.
+//! Every interval is a two-level bootstrap (`seeded`, `data::analysis::bootstrap`): training
+//! seeds of each condition (a `--run` name given more than once), then the episodes within each,
+//! so a verdict speaks for the recipe as far as the seeds given allow, not only for one policy.
 //!
 //! 1. LT degrades the tail, and more than the head (Fig. 1): the tail's degradation interval
-//!    (Katz, pooled episodes) lies above 0 and above the head's → confirmed; the tail's lies below
+//!    lies above 0 and above the head's → confirmed; the tail's lies below
 //!    the head's, or entirely at or below 0 → refuted. A tail that merely beats a head which
 //!    *improved* under LT is not the paper's finding: it stays inconclusive while the tail's own
 //!    interval holds 0.
 //! 2. LT raises the tail's approach-phase failure risk (RR_appr 400.89 % > 100 %): Eq. 6's
-//!    interval above 100 % → confirmed, below → refuted.
+//!    interval above 100 % → confirmed, below → refuted; no approach failure on the tail in any
+//!    evaluation of FULL or LT → premise absent (the risk has nothing to measure).
 //! 3. The approach phase carries more of the extra risk than execution (400.89 % vs 164.34 %):
-//!    the two geometric-mean intervals do not overlap, RR_appr above → confirmed; below → refuted.
-//! 4. APA beats LT over all tasks (36.1 % vs 26.5 %): Newcombe's interval of the difference
-//!    above 0 → confirmed, below 0 → refuted.
+//!    the interval of RR_appr / RR_exec above 1 → confirmed, below → refuted; premise absent as
+//!    in 2 for either phase.
+//! 4. APA beats LT over all tasks (36.1 % vs 26.5 %): the interval of the difference above 0 →
+//!    confirmed, below 0 → refuted.
 //! 5. APA beats LT on head and on tail: both intervals above 0 → confirmed; either below 0 →
 //!    refuted.
 //!
-//! Anything else is inconclusive; a finding whose runs were not given is "not run". Non-overlap
-//! of two intervals is a conservative rule (it misses some real differences, never the reverse).
-use super::figures::degradation;
-use super::table3::gm_ci;
-use super::{pooled, Runs, Section};
-use crate::eval::compare::compare;
+//! Anything else is inconclusive; a finding whose runs were not given is "not run". Finding 1
+//! compares two intervals by non-overlap, a conservative rule (it misses some real differences,
+//! never the reverse).
+use super::seeded::{self, Frame};
+use super::{Run, Runs, Section};
+use data::analysis::bootstrap::Estimate;
 use data::analysis::groups::Group;
-use data::analysis::stats::{difference_95, Phase};
+use data::analysis::stats::{Phase, PhaseCounts};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Verdict {
     Confirmed,
     Refuted,
     Inconclusive,
+    PremiseAbsent,
     NotRun,
 }
 
@@ -38,6 +44,7 @@ impl Verdict {
             Self::Confirmed => "confirmed",
             Self::Refuted => "refuted",
             Self::Inconclusive => "inconclusive at this sample size",
+            Self::PremiseAbsent => "premise absent",
             Self::NotRun => "not run",
         }
     }
@@ -48,10 +55,16 @@ pub struct Finding {
     pub claim: &'static str,
     pub paper: String,
     pub ours: String,
+    /// The statistic of each training seed of each condition (the others pooled).
+    pub per_seed: String,
     pub verdict: Verdict,
 }
 
 type Ci = (f64, (f64, f64));
+
+fn ci(e: Estimate) -> Ci {
+    (e.value, (e.lo, e.hi))
+}
 
 /// `a` above `b` with no overlap → Confirmed, below → Refuted.
 fn above(a: Ci, b: Ci) -> Verdict {
@@ -82,83 +95,154 @@ fn fmt(x: Ci, unit: &str) -> String {
     format!("{:.1}{unit} ({:.1} to {:.1})", 100.0 * x.0, 100.0 * x.1 .0, 100.0 * x.1 .1)
 }
 
-fn apa_gain(runs: &Runs, g: Option<Group>) -> Option<Ci> {
-    let (l, a) = (pooled(&runs.get("lt")?.summary, g), pooled(&runs.get("apa")?.summary, g));
-    difference_95(a.n_succ, a.total(), l.n_succ, l.total())
+type Stat = fn(&[Vec<PhaseCounts>], &[Group]) -> Option<f64>;
+
+fn frame_of(runs: &Runs, names: &[&str]) -> Option<Frame> {
+    let rs: Option<Vec<&Run>> = names.iter().map(|n| runs.get(n)).collect();
+    seeded::frame(&rs?)
 }
 
-pub fn findings(runs: &Runs) -> Vec<Finding> {
-    let not_run = |claim, paper: String, need: &str| Finding {
-        claim,
-        paper,
-        ours: format!("needs {need}"),
-        verdict: Verdict::NotRun,
-    };
-    let mut v = Vec::new();
-    let fl = runs.get("full").zip(runs.get("lt"));
+/// `name: a / b` for each condition of the frame, `stat` per training seed.
+fn seeds_of(f: &Frame, names: &[&str], stat: impl Fn(&[Vec<PhaseCounts>], &[Group]) -> Option<f64> + Copy) -> String {
+    names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| format!("{n}: {}", seeded::per_seed(f, i, stat)))
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+fn not_run(claim: &'static str, paper: String, need: &str) -> Finding {
+    Finding { claim, paper, ours: format!("needs {need}"), per_seed: String::new(), verdict: Verdict::NotRun }
+}
+
+fn premise_absent(claim: &'static str, paper: String, what: &str) -> Finding {
+    let ours = format!("no {what} failure on the tail in any evaluation of `full` or `lt`");
+    Finding { claim, paper, ours, per_seed: String::new(), verdict: Verdict::PremiseAbsent }
+}
+
+const FL: [&str; 2] = ["full", "lt"];
+const LA: [&str; 2] = ["lt", "apa"];
+
+fn finding_degradation(runs: &Runs) -> Finding {
     let claim = "LT degrades the tail, and more than the head (Fig. 1)";
     let paper = format!(
         "head {:.1} %, tail {:.1} % (from Table 3)",
         paper_deg(super::paper::HEAD),
         paper_deg(super::paper::TAIL)
     );
-    v.push(
-        match fl.and_then(|(f, l)| {
-            let d = |g| degradation(&pooled(&l.summary, Some(g)), &pooled(&f.summary, Some(g)));
-            d(Group::Head).zip(d(Group::Tail))
-        }) {
-            Some((h, t)) => Finding {
-                claim,
-                paper,
-                ours: format!("head {}, tail {}", fmt(h, " %"), fmt(t, " %")),
-                verdict: tail_degrades_more(t, h),
-            },
-            None => not_run(claim, paper, "`full` and `lt` with successes under FULL"),
+    let need = "`full` and `lt` with successes under FULL";
+    let Some(f) = frame_of(runs, &FL) else { return not_run(claim, paper, need) };
+    let head: Stat = |c, g| seeded::degradation(&c[1], &c[0], g, Group::Head);
+    let tail: Stat = |c, g| seeded::degradation(&c[1], &c[0], g, Group::Tail);
+    match seeded::estimate(&f, head).zip(seeded::estimate(&f, tail)) {
+        Some((h, t)) => Finding {
+            claim,
+            paper,
+            ours: format!("head {}, tail {}", fmt(ci(h), " %"), fmt(ci(t), " %")),
+            per_seed: format!("tail {}", seeds_of(&f, &FL, tail)),
+            verdict: tail_degrades_more(ci(t), ci(h)),
         },
-    );
-    let c = fl.map(|(f, l)| compare(&l.summary, &f.summary, "lt", "full"));
-    let (ga, ge) =
-        c.as_ref().map(|c| (gm_ci(c, Phase::Approach).0, gm_ci(c, Phase::Execution).0)).unwrap_or((None, None));
-    let claim = "LT raises the tail's approach-failure risk (RR_appr > 100 %)";
-    let paper = format!("RR_appr {:.2} %", super::paper::RR_APPR_PCT);
-    v.push(match ga {
-        Some(a) => Finding { claim, paper, ours: format!("RR_appr {}", fmt(a, " %")), verdict: above_value(a, 1.0) },
-        None => not_run(claim, paper, "`full` and `lt` (with tail approach trials)"),
-    });
-    let claim = "the extra risk is concentrated in the approach phase (RR_appr > RR_exec)";
-    let paper = format!("{:.2} % vs {:.2} %", super::paper::RR_APPR_PCT, super::paper::RR_EXEC_PCT);
-    v.push(match ga.zip(ge) {
-        Some((a, e)) => {
-            Finding { claim, paper, ours: format!("{} vs {}", fmt(a, " %"), fmt(e, " %")), verdict: above(a, e) }
-        }
-        None => not_run(claim, paper, "`full` and `lt` (with tail execution trials)"),
-    });
-    let claim = "APA beats the LT baseline over all tasks (Fig. 4)";
-    let paper = format!(
+        None => not_run(claim, paper, need),
+    }
+}
+
+fn finding_rr(runs: &Runs, ratio: bool) -> Finding {
+    let (claim, paper) = if ratio {
+        (
+            "the extra risk is concentrated in the approach phase (RR_appr > RR_exec)",
+            format!("{:.2} % vs {:.2} %", super::paper::RR_APPR_PCT, super::paper::RR_EXEC_PCT),
+        )
+    } else {
+        (
+            "LT raises the tail's approach-failure risk (RR_appr > 100 %)",
+            format!("RR_appr {:.2} %", super::paper::RR_APPR_PCT),
+        )
+    };
+    let Some(f) = frame_of(runs, &FL) else { return not_run(claim, paper, "`full` and `lt`") };
+    if seeded::no_tail_failures(&f, Phase::Approach) {
+        return premise_absent(claim, paper, "approach");
+    }
+    if ratio && seeded::no_tail_failures(&f, Phase::Execution) {
+        return premise_absent(claim, paper, "execution");
+    }
+    let appr: Stat = |c, g| seeded::tail_rr(&c[1], &c[0], g, Phase::Approach);
+    let exec: Stat = |c, g| seeded::tail_rr(&c[1], &c[0], g, Phase::Execution);
+    let quotient: Stat = |c, g| {
+        let a = seeded::tail_rr(&c[1], &c[0], g, Phase::Approach)?;
+        Some(a / seeded::tail_rr(&c[1], &c[0], g, Phase::Execution)?)
+    };
+    let stat = if ratio { quotient } else { appr };
+    let Some(e) = seeded::estimate(&f, stat) else {
+        return not_run(claim, paper, "`full` and `lt` with tail trials in both phases");
+    };
+    let ours = if ratio {
+        let a = seeded::estimate(&f, appr).map_or("-".into(), |a| fmt(ci(a), " %"));
+        let x = seeded::estimate(&f, exec).map_or("-".into(), |x| fmt(ci(x), " %"));
+        format!("{a} vs {x}; ratio {:.2} ({:.2} to {:.2})", e.value, e.lo, e.hi)
+    } else {
+        format!("RR_appr {}", fmt(ci(e), " %"))
+    };
+    Finding { claim, paper, ours, per_seed: seeds_of(&f, &FL, stat), verdict: above_value(ci(e), 1.0) }
+}
+
+fn apa_gain(f: &Frame, g: Option<Group>) -> Option<Estimate> {
+    seeded::estimate(f, move |c, gr| Some(seeded::success(&c[1], gr, g)? - seeded::success(&c[0], gr, g)?))
+}
+
+fn findings_apa(runs: &Runs) -> [Finding; 2] {
+    let claim_all = "APA beats the LT baseline over all tasks (Fig. 4)";
+    let paper_all = format!(
         "{:.1} % vs {:.1} % (+{:.1} pp)",
         super::paper::FIG4_APA_PCT,
         super::paper::FIG4_LT_PCT,
         super::paper::FIG4_APA_PCT - super::paper::FIG4_LT_PCT
     );
-    v.push(match apa_gain(runs, None) {
-        Some(d) => {
-            Finding { claim, paper, ours: format!("APA − LT {}", fmt(d, " pp")), verdict: above_value(d, 0.0) }
-        }
-        None => not_run(claim, paper, "`lt` and `apa`"),
-    });
-    let claim = "APA improves both head and tail (Fig. 4)";
-    let paper = "both better (§V-A, no numbers)".to_string();
-    v.push(match apa_gain(runs, Some(Group::Head)).zip(apa_gain(runs, Some(Group::Tail))) {
+    let claim_groups = "APA improves both head and tail (Fig. 4)";
+    let paper_groups = "both better (§V-A, no numbers)".to_string();
+    let Some(f) = frame_of(runs, &LA) else {
+        return [
+            not_run(claim_all, paper_all, "`lt` and `apa`"),
+            not_run(claim_groups, paper_groups, "`lt` and `apa`"),
+        ];
+    };
+    let per_seed = format!(
+        "APA − LT {}",
+        seeds_of(&f, &LA, |c, g| Some(seeded::success(&c[1], g, None)? - seeded::success(&c[0], g, None)?))
+    );
+    let first = match apa_gain(&f, None) {
+        Some(d) => Finding {
+            claim: claim_all,
+            paper: paper_all,
+            ours: format!("APA − LT {}", fmt(ci(d), " pp")),
+            per_seed: per_seed.clone(),
+            verdict: above_value(ci(d), 0.0),
+        },
+        None => not_run(claim_all, paper_all, "`lt` and `apa`"),
+    };
+    let second = match apa_gain(&f, Some(Group::Head)).zip(apa_gain(&f, Some(Group::Tail))) {
         Some((h, t)) => {
-            let verdict = match (above_value(h, 0.0), above_value(t, 0.0)) {
+            let verdict = match (above_value(ci(h), 0.0), above_value(ci(t), 0.0)) {
                 (Verdict::Confirmed, Verdict::Confirmed) => Verdict::Confirmed,
                 (Verdict::Refuted, _) | (_, Verdict::Refuted) => Verdict::Refuted,
                 _ => Verdict::Inconclusive,
             };
-            Finding { claim, paper, ours: format!("head {}, tail {}", fmt(h, " pp"), fmt(t, " pp")), verdict }
+            Finding {
+                claim: claim_groups,
+                paper: paper_groups,
+                ours: format!("head {}, tail {}", fmt(ci(h), " pp"), fmt(ci(t), " pp")),
+                per_seed,
+                verdict,
+            }
         }
-        None => not_run(claim, paper, "`lt` and `apa`"),
-    });
+        None => not_run(claim_groups, paper_groups, "`lt` and `apa`"),
+    };
+    [first, second]
+}
+
+pub fn findings(runs: &Runs) -> Vec<Finding> {
+    let mut v = vec![finding_degradation(runs), finding_rr(runs, false), finding_rr(runs, true)];
+    v.extend(findings_apa(runs));
     v
 }
 
@@ -167,11 +251,13 @@ fn paper_deg(r: std::ops::Range<usize>) -> f64 {
 }
 
 pub fn section(runs: &Runs) -> Section {
-    let mut o = String::from("| finding | paper | ours (95% CI) | verdict |\n|---|---|---|---|\n");
+    let seeds: Vec<String> = runs.0.iter().map(|r| format!("`{}` {}", r.name, r.seeds.len())).collect();
+    let mut o = format!("Training seeds per condition: {}.\n\n", seeds.join(", "));
+    o += "| finding | paper | ours (two-level 95% CI) | per training seed (%) | verdict |\n|---|---|---|---|---|\n";
     for f in findings(runs) {
-        o += &format!("| {} | {} | {} | **{}** |\n", f.claim, f.paper, f.ours, f.verdict.as_str());
+        o += &format!("| {} | {} | {} | {} | **{}** |\n", f.claim, f.paper, f.ours, f.per_seed, f.verdict.as_str());
     }
-    o += "\nRules: a finding is confirmed when our 95% interval(s) lie entirely on the paper's side, refuted when entirely on the other side, and inconclusive otherwise; two estimates are compared by non-overlap of their intervals (conservative). Intervals: Katz (degradation, per-task RR), Eq. 6 on the log scale (geometric means), Newcombe hybrid score (APA − LT); group figures pool the episodes of their tasks. Each interval covers the evaluation episodes of one trained policy per condition (the runs `full`, `lt`, `apa`), not the spread between training runs of a condition (training seed, demo draw), which docs/results.md measures at tens of points on single tail tasks: a verdict holds for these trained policies, and for the recipe only as far as that spread allows.\n";
+    o += "\nRules: a finding is confirmed when our 95% interval(s) lie entirely on the paper's side, refuted when entirely on the other side, premise absent when the failures it is about never occur (no tail failure of that phase in any evaluation of FULL or LT), and inconclusive otherwise. Intervals: a two-level percentile bootstrap (2,000 replicates, fixed seed): each condition's training seeds (a `--run` name given more than once) drawn with replacement, then each drawn seed's episodes of every task; degradation, Eq. 6's geometric mean and APA − LT are recomputed on every replicate. With one seed per condition the interval covers the episodes only, and a verdict holds for those trained policies, not for the recipe: two trainings of one recipe differ by tens of points on single tail tasks (docs/results.md). The per-seed column gives each seed's value with the other conditions pooled.\n";
     Section { name: "verdicts", title: "Verdict per finding", body: o, chart: None }
 }
 
