@@ -13,6 +13,10 @@
 //! when any planned episode failed to run (the report says how many, and a rerun with
 //! `--retry-errors` redoes them).
 //!
+//! `--shard i/N` runs every N-th episode of the plan into its own `--out`, and `--merge
+//! DIR,...` with the same protocol flags combines the N shard directories into the evaluation
+//! an unsharded run would have written (`eval/shard.rs`).
+//!
 //! A checkpoint that predicts K actions per query (`model.chunk`) executes the first
 //! `--action-horizon H` of them (default K) before querying again, or, with `--ensemble`, queries
 //! every step and executes ACT's temporal ensemble (`eval/chunking.rs`). The two are mutually
@@ -21,6 +25,7 @@ use crate::config::{Config, EvalSection};
 use crate::eval::chunking::Execution;
 use crate::eval::groups;
 use crate::eval::plan::{parse_seeds, Plan, StepLimit};
+use crate::eval::shard::Shard;
 use crate::eval::policy::{ExpertSource, PolicySource, ZeroSource};
 use crate::eval::summary::EvalSummary;
 use crate::eval::vla_policy::instruction_mode;
@@ -86,6 +91,15 @@ pub struct Args {
     pub threads: Option<usize>,
     #[command(flatten)]
     pub execution: defaults::ExecutionArgs,
+    /// Run shard i of N: the plan's episodes at positions i-1, i-1+N, ... (1 <= i <= N), into
+    /// its own --out; `--merge` combines the N shards into the unsharded evaluation.
+    #[arg(long, value_name = "I/N", conflicts_with = "merge")]
+    pub shard: Option<String>,
+    /// Merge the shard directories (comma-separated, all N of one split, each run with
+    /// `--shard i/N` and these same protocol flags) into --out: the episodes.jsonl and eval.json
+    /// of the unsharded evaluation. Runs no episode.
+    #[arg(long, value_name = "DIR,DIR,...", value_delimiter = ',', num_args = 1.., conflicts_with_all = ["retry_errors", "save_video"])]
+    pub merge: Vec<PathBuf>,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -97,9 +111,14 @@ pub fn run(a: Args) -> Result<()> {
         Some(c) => groups::for_checkpoint(&c.dir, &c.run),
         None => Grouping::libero_core_lt(),
     };
-    let settings = settings(&a, ckpt.as_ref(), protocol, source.as_ref(), execution)?;
+    let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+    let settings = settings(&a, ckpt.as_ref(), protocol, source.as_ref(), execution, shard)?;
     let _lock = crate::outputs::claim(&a.out, crate::outputs::Kind::Evaluation, "--out")?;
-    let r = evaluate(&settings, source.as_ref(), &grouping)?;
+    let r = if a.merge.is_empty() {
+        evaluate(&settings, source.as_ref(), &grouping)?
+    } else {
+        crate::eval::shard::merge(&settings, &a.merge, source.as_ref(), &grouping)?
+    };
     print_report(&r, &a.out);
     refuse_incomplete(&r.summary, &a.out)
 }
@@ -196,6 +215,7 @@ fn settings(
     p: Protocol,
     source: &dyn PolicySource,
     execution: Option<Execution>,
+    shard: Option<Shard>,
 ) -> Result<EvalSettings> {
     launch::Launch {
         source,
@@ -210,6 +230,7 @@ fn settings(
         save_video: a.save_video,
         out: a.out.clone(),
         retry_errors: a.retry_errors,
+        shard,
     }
     .settings()
 }

@@ -161,6 +161,7 @@ fn evaluate_checkpoint(a: &Args, p: &Protocol, step: usize, dir: &Path, threads:
         save_video: 0,
         out: out.clone(),
         retry_errors: a.retry_errors,
+        shard: None,
     }
     .settings()?;
     let r = evaluate(&settings, &source, &groups::for_checkpoint(dir, &run))?;

@@ -11,6 +11,7 @@
 //! - [`compare`]: relative risk per phase (Eq. 5) and its geometric mean (Eq. 6), Fig. 1.
 //! - [`plot`], [`grouped`], [`video`]: PNG bar charts (one or several series per task) and GIF rollouts.
 //! - [`driver`]: one evaluation end to end on an output directory (what `vla eval` runs).
+//! - [`shard`]: `vla eval --shard i/N` (every N-th episode of the plan) and the merge of the shards.
 //! - [`selection`]: checkpoint selection by sampled-layout rollouts (`vla select`): rows, best, table.
 pub mod chunking;
 pub mod compare;
@@ -26,6 +27,7 @@ pub mod rollout;
 pub mod runner;
 pub mod selection;
 pub mod sensitivity;
+pub mod shard;
 pub mod summary;
 mod summary_markdown;
 pub mod video;

@@ -189,6 +189,10 @@ pub struct Manifest {
     /// which still match.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weights_sha256: Option<String>,
+    /// `i/N` for a shard of an evaluation (`vla eval --shard`, `eval/shard.rs`); absent for a
+    /// whole evaluation and for the merge of its shards.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<String>,
 }
 
 impl Manifest {
@@ -201,43 +205,12 @@ impl Manifest {
     pub fn write_or_check(&self, path: &Path) -> Result<()> {
         match std::fs::read_to_string(path) {
             Ok(text) => {
-                let mut old: Manifest = serde_json::from_str(&text).map_err(|e| EvalError::Parse {
+                let old: Manifest = serde_json::from_str(&text).map_err(|e| EvalError::Parse {
                     path: path.to_path_buf(),
                     line: None,
                     message: e.to_string(),
                 })?;
-                old.action_execution = old.execution();
-                if old.sim_loop != self.sim_loop {
-                    tracing::warn!(
-                        "{}: its episodes ran with the {} control loop, the new ones with {}",
-                        path.display(),
-                        old.sim_loop.as_deref().unwrap_or("python"),
-                        self.sim_loop.as_deref().unwrap_or("python")
-                    );
-                    old.sim_loop.clone_from(&self.sim_loop);
-                }
-                if old.weights_sha256.is_none() {
-                    old.weights_sha256.clone_from(&self.weights_sha256);
-                }
-                let (a, b) =
-                    (serde_json::to_value(&old).unwrap_or_default(), serde_json::to_value(self).unwrap_or_default());
-                if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
-                    // Keys of either side (an optional key, like `starts`, may be absent from one).
-                    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
-                    for k in keys {
-                        let before = a.get(k).cloned().unwrap_or_default();
-                        let v = &b.get(k).cloned().unwrap_or_default();
-                        if before != *v {
-                            return Err(EvalError::Mismatch {
-                                path: path.to_path_buf(),
-                                field: k.clone(),
-                                before: before.to_string(),
-                                now: v.to_string(),
-                            });
-                        }
-                    }
-                }
-                Ok(())
+                old.check_matches(self, path)
             }
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 let bytes = serde_json::to_vec_pretty(self).map_err(|e| EvalError::Parse {
@@ -252,6 +225,44 @@ impl Manifest {
             }
             Err(e) => Err(EvalError::io(path)(e)),
         }
+    }
+
+    /// Checks that episodes recorded under `self` (read from `path`) may be counted with new
+    /// ones under `now`: every field equal, except the control loop (warned about) and a
+    /// weights hash the older manifest lacks.
+    pub fn check_matches(self, now: &Manifest, path: &Path) -> Result<()> {
+        let mut old = self;
+        old.action_execution = old.execution();
+        if old.sim_loop != now.sim_loop {
+            tracing::warn!(
+                "{}: its episodes ran with the {} control loop, the new ones with {}",
+                path.display(),
+                old.sim_loop.as_deref().unwrap_or("python"),
+                now.sim_loop.as_deref().unwrap_or("python")
+            );
+            old.sim_loop.clone_from(&now.sim_loop);
+        }
+        if old.weights_sha256.is_none() {
+            old.weights_sha256.clone_from(&now.weights_sha256);
+        }
+        let (a, b) = (serde_json::to_value(&old).unwrap_or_default(), serde_json::to_value(now).unwrap_or_default());
+        if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
+            // Keys of either side (an optional key, like `starts`, may be absent from one).
+            let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+            for k in keys {
+                let before = a.get(k).cloned().unwrap_or_default();
+                let v = &b.get(k).cloned().unwrap_or_default();
+                if before != *v {
+                    return Err(EvalError::Mismatch {
+                        path: path.to_path_buf(),
+                        field: k.clone(),
+                        before: before.to_string(),
+                        now: v.to_string(),
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 }
 
@@ -272,6 +283,7 @@ pub(crate) fn test_manifest(policy: &str) -> Manifest {
         action_execution: None,
         starts: None,
         weights_sha256: None,
+        shard: None,
     }
 }
 

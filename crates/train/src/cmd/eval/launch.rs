@@ -8,6 +8,7 @@ use crate::eval::plan::Plan;
 use crate::eval::policy::PolicySource;
 use crate::eval::record::Manifest;
 use crate::eval::runner::RunOptions;
+use crate::eval::shard::Shard;
 use crate::eval::vla_policy::instruction_mode;
 use crate::eval::EvalSettings;
 use anyhow::{Context, Result};
@@ -31,6 +32,8 @@ pub struct Launch<'a> {
     pub save_video: usize,
     pub out: PathBuf,
     pub retry_errors: bool,
+    /// `vla eval --shard i/N`: the plan's share this process runs (`eval/shard.rs`).
+    pub shard: Option<Shard>,
 }
 
 impl Launch<'_> {
@@ -62,9 +65,14 @@ impl Launch<'_> {
             action_execution: self.execution,
             starts: self.starts,
             weights_sha256,
+            shard: self.shard.map(|s| s.to_string()),
+        };
+        let plan = match self.shard {
+            Some(s) => s.select(self.plan),
+            None => self.plan,
         };
         Ok(EvalSettings {
-            plan: self.plan,
+            plan,
             run: RunOptions {
                 worker_exe: std::env::current_exe().context("locating the vla executable")?,
                 workers: self.workers,
