@@ -30,16 +30,26 @@ pub fn overview(runs: &Runs) -> Section {
         o += "**Missing:** no evaluation was given: no number of ours is shown.\n\n";
     }
     o += "| run | eval | episodes ran / planned | head % (95% CI) | tail % (95% CI) | all % (95% CI) | paper all % | paper source |\n|---|---|---|---|---|---|---|---|\n";
-    for r in &runs.0 {
-        let s = &r.summary;
+    // Every training seed's evaluation gets its row: `lt`, then `lt` (training 2 of 3), ….
+    let each = || {
+        runs.0.iter().flat_map(|r| {
+            r.seeds.iter().enumerate().map(move |(i, (p, s))| {
+                let label = match r.seeds.len() {
+                    1 => format!("`{}`", r.name),
+                    n => format!("`{}` (training {} of {n})", r.name, i + 1),
+                };
+                (r, label, p, s)
+            })
+        })
+    };
+    for (r, label, path, s) in each() {
         let cells: Vec<String> = GROUPS.iter().map(|(_, g)| rate_ci(&pooled(s, *g))).collect();
         let (p, src) = paper::overall_pct(&r.name)
             .map(|(p, s)| (format!("{p:.1}"), s))
             .unwrap_or(("-".into(), "not in the paper"));
         o += &format!(
-            "| `{}` | `{}` | {} / {} | {} | {} | {} | {p} | {src} |\n",
-            r.name,
-            r.path.display(),
+            "| {label} | `{}` | {} / {} | {} | {} | {} | {p} | {src} |\n",
+            path.display(),
             s.ran,
             s.planned,
             cells[0],
@@ -48,11 +58,10 @@ pub fn overview(runs: &Runs) -> Section {
         );
     }
     o += "\nProtocol of each evaluation (from its `eval_config.json`):\n\n";
-    for r in &runs.0 {
-        let (s, m) = (&r.summary, &r.summary.manifest);
+    for (_, label, _, s) in each() {
+        let m = &s.manifest;
         o += &format!(
-            "- `{}`: seeds {:?} × {} episodes per task, {}; step limit {}; render {} px{}; {}{}\n",
-            r.name,
+            "- {label}: seeds {:?} × {} episodes per task, {}; step limit {}; render {} px{}; {}{}\n",
             s.seeds,
             s.episodes_per_seed,
             s.init_states,

@@ -10,10 +10,16 @@
 //! (e.g. `resample_q075`) appears in the overview beside the paper's overall number for it. A
 //! run that was not given is reported as missing; its numbers are never filled in.
 //!
+//! A name may carry a layout: `lt@swap` is the LT policy evaluated on a perturbed task set
+//! (LIBERO-PRO's `core@swap`), matched task by task with the clean rows through each row's base
+//! task. Tables 3 and the figures are the paper's and show the clean layouts; the verdicts are
+//! given per layout, and `layouts` sets clean and perturbed side by side.
+//!
 //! Group rows (head, tail, all) pool the episodes of their tasks: with the same number of
 //! episodes per task this is the paper's mean over tasks, and it gives the Wilson interval.
 pub mod figures;
 pub mod fill;
+pub mod layouts;
 pub mod paper;
 pub mod seeded;
 pub mod table3;
@@ -37,6 +43,9 @@ pub enum ReportError {
     /// A `--run` whose evaluation cannot be read: the argument named, the cause once.
     #[error("--run {arg}: {error} (expected a `vla eval --out` directory or its eval.json)")]
     Run { arg: String, error: EvalError },
+    /// A `--run` whose name's layout (`lt@swap`, or none) does not match its evaluation's tasks.
+    #[error("--run {arg}: {message}")]
+    Layout { arg: String, message: String },
     #[error(transparent)]
     Eval(#[from] EvalError),
     /// A malformed input file (timings log, the markdown to fill).
@@ -86,6 +95,7 @@ impl Runs {
             let (name, path) = parse_run_arg(a)?;
             let summary =
                 crate::eval::read_summary(&path).map_err(|error| ReportError::Run { arg: a.clone(), error })?;
+            check_layout(&name, &summary).map_err(|message| ReportError::Layout { arg: a.clone(), message })?;
             match runs.iter_mut().find(|r| r.name == name) {
                 Some(r) if r.seeds.iter().any(|(p, _)| same_file(p, &path)) => {
                     return Err(ReportError::Duplicate(a.clone()))
@@ -111,6 +121,60 @@ impl Runs {
             "**Missing:** no evaluation was given for {names} (`vla report {args} ...`); no number of ours is shown for {}.\n\n",
             if m.len() == 1 { "it" } else { "them" }
         ))
+    }
+}
+
+impl Runs {
+    /// The layouts present: `""` (clean) first when given, then each `@tag` in order.
+    pub fn layout_tags(&self) -> Vec<String> {
+        let mut tags: Vec<String> = Vec::new();
+        for r in &self.0 {
+            let t = split_layout(&r.name).1.to_string();
+            if !tags.contains(&t) {
+                tags.push(t);
+            }
+        }
+        tags.sort_by_key(|t| !t.is_empty());
+        tags
+    }
+
+    /// The runs evaluated on layout `tag` (`""`: clean), named by their condition alone.
+    pub fn layout(&self, tag: &str) -> Runs {
+        Runs(
+            self.0
+                .iter()
+                .filter(|r| split_layout(&r.name).1 == tag)
+                .map(|r| Run { name: split_layout(&r.name).0.to_string(), ..r.clone() })
+                .collect(),
+        )
+    }
+}
+
+/// `lt@swap` → (`lt`, `swap`); `lt` → (`lt`, ``).
+pub fn split_layout(name: &str) -> (&str, &str) {
+    name.split_once('@').unwrap_or((name, ""))
+}
+
+/// A clean name must name a clean evaluation and a `name@tag` a perturbed one, so that clean and
+/// perturbed numbers never pool by a typo.
+fn check_layout(name: &str, s: &EvalSummary) -> std::result::Result<(), String> {
+    let (cond, tag) = split_layout(name);
+    let perturbed = s.tasks.iter().filter(|t| t.base.is_some()).count();
+    if cond.is_empty() || (name.contains('@') && tag.is_empty()) {
+        return Err(format!("{name:?}: expected NAME or NAME@LAYOUT (e.g. lt@swap)"));
+    }
+    match (tag.is_empty(), perturbed) {
+        (true, 0) => Ok(()),
+        (true, n) => Err(format!(
+            "{n} of its {} tasks are perturbed variants; name it by its layout, e.g. {cond}@swap",
+            s.tasks.len()
+        )),
+        (false, n) if n == s.tasks.len() && n > 0 => Ok(()),
+        (false, n) => Err(format!(
+            "named as layout {tag:?}, but {} of its {} tasks are clean; a clean evaluation is named {cond}",
+            s.tasks.len() - n,
+            s.tasks.len()
+        )),
     }
 }
 
@@ -160,13 +224,15 @@ pub struct Section {
 
 /// Every section `vla report` writes, in order.
 pub fn build(runs: &Runs, timings: Option<&timings::Timings>) -> Vec<Section> {
+    let clean = runs.layout("");
     let mut v = vec![
         figures::overview(runs),
-        table3::table3(runs),
-        figures::fig1(runs),
-        figures::fig2(runs),
-        figures::fig4(runs),
+        table3::table3(&clean),
+        figures::fig1(&clean),
+        figures::fig2(&clean),
+        figures::fig4(&clean),
         verdict::section(runs),
+        layouts::section(runs),
     ];
     v.push(match timings {
         Some(t) => t.section(),

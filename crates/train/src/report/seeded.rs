@@ -47,7 +47,7 @@ pub fn frame(runs: &[&Run]) -> Option<Frame> {
 }
 
 /// Counts of the tasks in `g` (`None`: all) summed.
-fn group_counts(counts: &[PhaseCounts], groups: &[Group], g: Option<Group>) -> PhaseCounts {
+pub fn group_counts(counts: &[PhaseCounts], groups: &[Group], g: Option<Group>) -> PhaseCounts {
     let mut c = PhaseCounts::default();
     for (x, _) in counts.iter().zip(groups).filter(|(_, &gr)| g.is_none_or(|g| gr == g)) {
         c.n_appr += x.n_appr;

@@ -39,7 +39,12 @@ pub(crate) const LT: [(usize, usize, usize); 10] = [
 
 /// A Core evaluation, 3 seeds x 30 episodes per task, with these counts per task.
 pub(crate) fn eval(counts: &[(usize, usize, usize); 10]) -> EvalSummary {
-    let tasks = data::task_set::parse_task_set("core").unwrap();
+    eval_on("core", counts)
+}
+
+/// The same on another task set of the ten Core tasks (e.g. `core@swap`).
+pub(crate) fn eval_on(set: &str, counts: &[(usize, usize, usize); 10]) -> EvalSummary {
+    let tasks = data::task_set::parse_task_set(set).unwrap();
     let plan = Plan::new(tasks, vec![0, 1, 2], 30, StepLimit::Fixed(350)).unwrap();
     let mut recs = BTreeMap::new();
     for j in &plan.jobs {
@@ -225,4 +230,43 @@ fn training_seeds_widen_the_verdicts_and_absent_failures_are_named() {
     assert_eq!(f2.per_seed.matches(" / ").count(), 1, "{}", f2.per_seed);
     let body = verdict::section(&two).body;
     assert!(body.contains("`full` 1, `lt` 2") && body.contains("premise absent"), "{body}");
+}
+
+#[test]
+fn perturbed_layouts_get_their_own_verdicts_beside_the_clean_ones() {
+    let d = tempfile::tempdir().unwrap();
+    let save = |n: &str, s: &EvalSummary| {
+        let p = d.path().join(n);
+        std::fs::create_dir_all(&p).unwrap();
+        std::fs::write(p.join("eval.json"), serde_json::to_string(s).unwrap()).unwrap();
+        p.display().to_string()
+    };
+    // Clean: no approach failures at all. Swapped layouts: the paper's counts, approach failures
+    // included.
+    let no_appr = |c: &[(usize, usize, usize); 10]| c.map(|(a, e, s)| (0, a + e, s));
+    let args = vec![
+        format!("full={}", save("full", &eval(&no_appr(&FULL)))),
+        format!("lt={}", save("lt", &eval(&no_appr(&LT)))),
+        format!("full@swap={}", save("full_swap", &eval_on("core@swap", &FULL))),
+        format!("lt@swap={}", save("lt_swap", &eval_on("core@swap", &LT))),
+    ];
+    let runs = Runs::load(&args).unwrap();
+    assert_eq!(runs.layout_tags(), vec!["".to_string(), "swap".to_string()]);
+    use verdict::Verdict::*;
+    let clean: Vec<_> = verdict::findings(&runs.layout("")).iter().map(|f| f.verdict).collect();
+    let swap: Vec<_> = verdict::findings(&runs.layout("swap")).iter().map(|f| f.verdict).collect();
+    assert_eq!(clean[1..3], [PremiseAbsent, PremiseAbsent]);
+    assert_eq!(swap[..3], [Confirmed, Confirmed, Confirmed], "the paper's own counts");
+    let built = build(&runs, None);
+    let v = &section(&built, "verdicts").body;
+    assert!(v.contains("## Clean layouts") && v.contains("## Perturbed layouts: `swap`"), "{v}");
+    let l = &section(&built, "layouts").body;
+    assert!(l.contains("no tail failures") && l.lines().filter(|x| x.starts_with("| ")).count() == 3, "{l}");
+    // Table 3 reads the clean runs only: its FULL p_appr column has no approach failure.
+    assert!(!section(&built, "table3").body.contains("@swap"));
+    // A perturbed evaluation under a clean name, and a clean one under a layout, are refused.
+    let e = Runs::load(&[format!("lt={}", d.path().join("lt_swap").display())]).unwrap_err().to_string();
+    assert!(e.contains("perturbed variants") && e.contains("lt@swap"), "{e}");
+    let e = Runs::load(&[format!("lt@swap={}", d.path().join("lt").display())]).unwrap_err().to_string();
+    assert!(e.contains("are clean"), "{e}");
 }

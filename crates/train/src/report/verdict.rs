@@ -250,14 +250,34 @@ fn paper_deg(r: std::ops::Range<usize>) -> f64 {
     super::paper::group_degradation_pct(r)
 }
 
-pub fn section(runs: &Runs) -> Section {
+/// The verdict table of one layout's runs (named by condition alone).
+fn table(runs: &Runs) -> String {
     let seeds: Vec<String> = runs.0.iter().map(|r| format!("`{}` {}", r.name, r.seeds.len())).collect();
     let mut o = format!("Training seeds per condition: {}.\n\n", seeds.join(", "));
     o += "| finding | paper | ours (two-level 95% CI) | per training seed (%) | verdict |\n|---|---|---|---|---|\n";
     for f in findings(runs) {
         o += &format!("| {} | {} | {} | {} | **{}** |\n", f.claim, f.paper, f.ours, f.per_seed, f.verdict.as_str());
     }
-    o += "\nRules: a finding is confirmed when our 95% interval(s) lie entirely on the paper's side, refuted when entirely on the other side, premise absent when the failures it is about never occur (no tail failure of that phase in any evaluation of FULL or LT), and inconclusive otherwise. Intervals: a two-level percentile bootstrap (2,000 replicates, fixed seed): each condition's training seeds (a `--run` name given more than once) drawn with replacement, then each drawn seed's episodes of every task; degradation, Eq. 6's geometric mean and APA − LT are recomputed on every replicate. With one seed per condition the interval covers the episodes only, and a verdict holds for those trained policies, not for the recipe: two trainings of one recipe differ by tens of points on single tail tasks (docs/results.md). The per-seed column gives each seed's value with the other conditions pooled.\n";
+    o
+}
+
+/// A heading for layout `tag`.
+pub fn layout_title(tag: &str) -> String {
+    if tag.is_empty() {
+        "Clean layouts (LIBERO's own init states)".into()
+    } else {
+        format!("Perturbed layouts: `{tag}` (runs named `…@{tag}`)")
+    }
+}
+
+/// One verdict table per layout given (clean first), then the rules.
+pub fn section(runs: &Runs) -> Section {
+    let tags = runs.layout_tags();
+    let mut o = String::new();
+    for tag in if tags.is_empty() { vec![String::new()] } else { tags } {
+        o += &format!("## {}\n\n{}\n", layout_title(&tag), table(&runs.layout(&tag)));
+    }
+    o += "Rules: a finding is confirmed when our 95% interval(s) lie entirely on the paper's side, refuted when entirely on the other side, premise absent when the failures it is about never occur (no tail failure of that phase in any evaluation of FULL or LT), and inconclusive otherwise. Intervals: a two-level percentile bootstrap (2,000 replicates, fixed seed): each condition's training seeds (a `--run` name given more than once) drawn with replacement, then each drawn seed's episodes of every task; degradation, Eq. 6's geometric mean and APA − LT are recomputed on every replicate. With one seed per condition the interval covers the episodes only, and a verdict holds for those trained policies, not for the recipe: two trainings of one recipe differ by tens of points on single tail tasks (docs/results.md). The per-seed column gives each seed's value with the other conditions pooled.\n";
     Section { name: "verdicts", title: "Verdict per finding", body: o, chart: None }
 }
 
