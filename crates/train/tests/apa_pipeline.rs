@@ -5,7 +5,7 @@
 //! rules; a DART head demo's graft replays its executed actions on the recorded path. Small on
 //! purpose: 64x64, fast render, one graft per run. Needs scripts/setup.sh.
 mod common;
-use common::{datagen_args, venv};
+use common::{datagen_args, kill_when, venv};
 use data::analysis::phases::ApproachRule;
 use data::apa::{approach_end, CutRule};
 use data::format::{AttrValue, DatasetReader, Image};
@@ -125,9 +125,13 @@ fn write_config(dir: &Path, root: &Path) -> PathBuf {
 }
 
 fn write_config_counts(dir: &Path, root: &Path, counts: &str) -> PathBuf {
+    write_config_full(dir, root, counts, 1)
+}
+
+fn write_config_full(dir: &Path, root: &Path, counts: &str, n_aug: usize) -> PathBuf {
     let cfg = format!(
         "[data]\nroot = \"{}\"\ntasks = \"core:1,8\"\ncounts = \"{counts}\"\naugmented = \"{}\"\nformat_instructions = true\n\
-         [train]\nsteps = 1\n[apa]\nn_aug = 1\nimage_size = 64\nfast_render = true\nworkers = 1\n",
+         [train]\nsteps = 1\n[apa]\nn_aug = {n_aug}\nimage_size = 64\nfast_render = true\nworkers = 1\n",
         root.display(),
         dir.join("aug").display()
     );
@@ -375,4 +379,59 @@ fn states_map_by_joint_name_and_fixture_poses_travel_between_real_scenes() {
     graft.set_body_poses(&copied).unwrap();
     let after = graft.object_pose("wooden_cabinet_1").unwrap().pos;
     assert!(dist_xy(after, target) < 1e-5, "cabinet at {after:?}, head scene's at {target:?}");
+}
+
+/// Each kept graft of an augmented file: (head demo, number of steps), in file order.
+fn grafts(out: &Path) -> Vec<(String, usize)> {
+    let r = DatasetReader::open(out.join(format!("{CHEESE_TASK}_apa.hdf5"))).unwrap();
+    (0..r.num_demos())
+        .map(|i| {
+            let head = match r.demo_extra(i).unwrap().get("apa_head_demo") {
+                Some(AttrValue::Text(t)) => t.clone(),
+                other => panic!("demo {i}: apa_head_demo {other:?}"),
+            };
+            (head, r.read_demo(i).unwrap().len())
+        })
+        .collect()
+}
+
+#[test]
+#[ignore = "needs scripts/setup.sh (LIBERO venv)"]
+fn augment_killed_after_a_seeded_number_of_attempts_keeps_every_graft_once() {
+    use rand::{Rng, SeedableRng};
+    let root = dataset();
+    let clean = tempfile::tempdir().unwrap();
+    let run = |dir: &Path| {
+        let mut c = vla();
+        c.args(["augment", "--config"]).arg(write_config_full(dir, root, "2,1", 2));
+        c
+    };
+    let o = run(clean.path()).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let want = grafts(&clean.path().join("aug"));
+    assert_eq!(want.len(), 2, "two head demos, two grafts: {want:?}");
+
+    let faulted = tempfile::tempdir().unwrap();
+    let parts = faulted.path().join("aug").join(".parts").join(CHEESE_TASK);
+    let attempts = || {
+        std::fs::read_dir(&parts)
+            .map(|d| d.flatten().filter(|e| e.file_name().to_string_lossy().starts_with("attempt_")).count())
+            .unwrap_or(0)
+    };
+    let k = rand_chacha::ChaCha8Rng::seed_from_u64(43).random_range(1..=2);
+    let hit = kill_when(run(faulted.path()), "augment", || attempts() >= k);
+    println!("augment: killed after {k} attempt record(s): {hit}");
+    let o = run(faulted.path()).output().unwrap();
+    assert!(o.status.success(), "the rerun: {}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(grafts(&faulted.path().join("aug")), want, "the same grafts, each once");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(faulted.path().join("aug").join("apa-manifest.json")).unwrap())
+            .unwrap();
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(clean.path().join("aug").join("apa-manifest.json")).unwrap())
+            .unwrap();
+    let count = |v: &serde_json::Value| v["records"].as_array().map(Vec::len);
+    assert!(count(&c).is_some_and(|n| n >= 2), "{c}");
+    assert_eq!(count(&m), count(&c), "every attempt recorded once");
+    assert_eq!(m["complete"], serde_json::Value::Bool(true));
 }

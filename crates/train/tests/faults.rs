@@ -62,23 +62,6 @@ fn killed_at(mut c: Command, n: usize) -> bool {
     }
 }
 
-/// Spawns `c`, waits for `event`, SIGKILLs it. Returns false when `c` finished first.
-fn kill_when(mut c: Command, what: &str, event: impl Fn() -> bool) -> bool {
-    let mut child = c.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
-    loop {
-        if event() {
-            child.kill().unwrap();
-            child.wait().unwrap();
-            return true;
-        }
-        if let Some(st) = child.try_wait().unwrap() {
-            assert!(st.success(), "{what}: the program failed before the kill ({st})");
-            return false;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-}
-
 /// Every `.json` file under `dir` parses, every `.jsonl` line parses; hidden temporaries
 /// (`.name.tmp`) are not outputs and are skipped. Returns the files checked.
 fn all_parse(dir: &Path) -> usize {

@@ -103,24 +103,45 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let threads = model::configure_threads(a.threads, Some(1));
-    let ckpt = checkpoint(&a)?;
-    let protocol = Protocol::resolve(&a, ckpt.as_ref())?;
-    let (source, execution) = policy_source(&a, ckpt.as_ref(), &protocol, threads)?;
-    let grouping = match &ckpt {
-        Some(c) => groups::for_checkpoint(&c.dir, &c.run),
-        None => Grouping::libero_core_lt(),
-    };
-    let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
-    let settings = settings(&a, ckpt.as_ref(), protocol, source.as_ref(), execution, shard)?;
-    let _lock = crate::outputs::claim(&a.out, crate::outputs::Kind::Evaluation, "--out")?;
-    let r = if a.merge.is_empty() {
-        evaluate(&settings, source.as_ref(), &grouping)?
-    } else {
-        crate::eval::shard::merge(&settings, &a.merge, source.as_ref(), &grouping)?
-    };
-    print_report(&r, &a.out);
-    refuse_incomplete(&r.summary, &a.out)
+    Resolved::from_args(a)?.execute()
+}
+
+/// Everything `vla eval` runs, resolved once from the flags, the checkpoint and its `[eval]`
+/// section before the output is claimed or any episode runs: the policy, the task grouping and
+/// the settings that `evaluate` (or the shard merge) reads. Nothing after this looks at `Args`.
+struct Resolved {
+    source: Box<dyn PolicySource>,
+    grouping: Grouping,
+    settings: EvalSettings,
+    merge: Vec<PathBuf>,
+}
+
+impl Resolved {
+    fn from_args(a: Args) -> Result<Self> {
+        let threads = model::configure_threads(a.threads, Some(1));
+        let ckpt = checkpoint(&a)?;
+        let protocol = Protocol::resolve(&a, ckpt.as_ref())?;
+        let (source, execution) = policy_source(&a, ckpt.as_ref(), &protocol, threads)?;
+        let grouping = match &ckpt {
+            Some(c) => groups::for_checkpoint(&c.dir, &c.run),
+            None => Grouping::libero_core_lt(),
+        };
+        let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+        let settings = settings(&a, ckpt.as_ref(), protocol, source.as_ref(), execution, shard)?;
+        Ok(Self { source, grouping, settings, merge: a.merge })
+    }
+
+    fn execute(self) -> Result<()> {
+        let out = self.settings.run.out.clone();
+        let _lock = crate::outputs::claim(&out, crate::outputs::Kind::Evaluation, "--out")?;
+        let r = if self.merge.is_empty() {
+            evaluate(&self.settings, self.source.as_ref(), &self.grouping)?
+        } else {
+            crate::eval::shard::merge(&self.settings, &self.merge, self.source.as_ref(), &self.grouping)?
+        };
+        print_report(&r, &out);
+        refuse_incomplete(&r.summary, &out)
+    }
 }
 
 /// The checkpoint of `--policy vla` and the run config it recorded.

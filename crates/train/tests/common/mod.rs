@@ -170,3 +170,27 @@ pub fn wait_for(child: &mut std::process::Child, what: &str, happened: impl Fn()
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
 }
+
+/// Spawns `c`, waits for `event` (as [`wait_for`], with its cap), SIGKILLs it. Returns false when
+/// `c` finished first (successfully: a failure before the kill fails the test).
+pub fn kill_when(mut c: std::process::Command, what: &str, event: impl Fn() -> bool) -> bool {
+    use std::process::Stdio;
+    let mut child = c.stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("spawning the program");
+    let start = std::time::Instant::now();
+    loop {
+        if event() {
+            child.kill().expect("SIGKILL");
+            child.wait().expect("reaping the killed child");
+            return true;
+        }
+        if let Some(st) = child.try_wait().expect("polling the child") {
+            assert!(st.success(), "{what}: the program failed before the kill ({st})");
+            return false;
+        }
+        if start.elapsed() > WAIT_CAP {
+            let _ = child.kill();
+            panic!("{what}: still running after {} min without the event (hung?)", WAIT_CAP.as_secs() / 60);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
