@@ -12,6 +12,7 @@
 //! programs fail with a message naming the file and the cause, and what was there survives.
 //! Mounting needs privileges; where the machine refuses, those cases print why and return.
 //!
+//! `vla augment`'s case is in `apa_pipeline.rs`, which already has the expert demos it needs.
 //! The simulator cases (eval, select, datagen) are `#[ignore]`d like every test that needs the
 //! venv; inputs are tiny (a synthetic dataset, 5-step episodes, one worker) to keep the suite's
 //! wall time small.
