@@ -5,8 +5,9 @@ use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum PolicyError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    /// Not a `#[source]`: the message holds the OS error once (a chain would print it twice).
+    #[error("{path}: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
     /// A file of the policy directory that does not parse.
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },

@@ -21,7 +21,7 @@ const POINTERS: [&str; 2] = ["last", "best"];
 /// `last`, or the directory a `last` / `best` pointer file names.
 pub fn resolve(p: &Path) -> Result<PathBuf> {
     let read_pointer = |f: &Path| -> Result<PathBuf> {
-        let name = std::fs::read_to_string(f).map_err(|source| PolicyError::Io { path: f.into(), source })?;
+        let name = std::fs::read_to_string(f).map_err(|error| PolicyError::Io { path: f.into(), error })?;
         let dir = f.parent().unwrap_or(Path::new(".")).join(name.trim());
         if !dir.is_dir() {
             return Err(PolicyError::Policy(format!(
@@ -131,7 +131,7 @@ impl Preprocessing {
 }
 
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|source| PolicyError::Io { path: path.into(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|error| PolicyError::Io { path: path.into(), error })?;
     serde_json::from_str(&text).map_err(|e| PolicyError::Parse { path: path.into(), message: e.to_string() })
 }
 
@@ -151,12 +151,12 @@ pub fn load(path: &Path) -> Result<Loaded> {
     let proprio_stats: Option<ProprioStats> = if p.exists() { Some(read_json(&p)?) } else { None };
     let tok_path = dir.join("tokenizer.json");
     let tok =
-        std::fs::read_to_string(&tok_path).map_err(|source| PolicyError::Io { path: tok_path.clone(), source })?;
+        std::fs::read_to_string(&tok_path).map_err(|error| PolicyError::Io { path: tok_path.clone(), error })?;
     let tokenizer = TextTokenizer::from_json(&tok)
         .map_err(|e| PolicyError::Parse { path: tok_path.clone(), message: e.to_string() })?;
     let run_path = dir.join("run_config.toml");
     let run_text =
-        std::fs::read_to_string(&run_path).map_err(|source| PolicyError::Io { path: run_path.clone(), source })?;
+        std::fs::read_to_string(&run_path).map_err(|error| PolicyError::Io { path: run_path.clone(), error })?;
     let preprocessing = Preprocessing::parse(&run_text, &run_path)?;
     crate::weights::verify_weights(&dir)?;
     let policy = Policy::new(cfg, &dir.join(crate::weights::WEIGHTS), action_stats, proprio_stats, tokenizer)?;

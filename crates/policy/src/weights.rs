@@ -24,7 +24,7 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 
 /// Hex sha256 of a file.
 pub fn sha256_file(p: &Path) -> Result<String> {
-    let bytes = std::fs::read(p).map_err(|source| PolicyError::Io { path: p.into(), source })?;
+    let bytes = std::fs::read(p).map_err(|error| PolicyError::Io { path: p.into(), error })?;
     Ok(sha256_hex(&bytes))
 }
 

@@ -48,7 +48,7 @@ impl EvalError {
 impl From<policy::PolicyError> for EvalError {
     fn from(e: policy::PolicyError) -> Self {
         match e {
-            policy::PolicyError::Io { path, source } => Self::Io { path, error: source },
+            policy::PolicyError::Io { path, error } => Self::Io { path, error },
             policy::PolicyError::Parse { path, message } => Self::Parse { path, line: None, message },
             policy::PolicyError::Plan(m) => Self::Plan(m),
             policy::PolicyError::Model(e) => Self::Model(e),
