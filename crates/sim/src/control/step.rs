@@ -244,6 +244,33 @@ fn row_major<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -
 /// positions, clipped torques, eef force and torque, eef position, orientation (row-major), velocity.
 type FirstSubstep = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
 
+/// What `Bridge.rust_begin` hands over for one step: the sim's static config, the controller's
+/// goal and reference posture, the gripper's current action, the observables' clocks and, when
+/// robosuite's controller state is still fresh from the last substep, that state.
+struct Begun {
+    s: Static,
+    goal_pos: Vector3<f64>,
+    goal_ori: Matrix3<f64>,
+    initial_joint: JointVec,
+    grip: [f64; 2],
+    clocks: Vec<Clock>,
+    arm: Option<ArmState>,
+}
+
+/// What the substeps leave for `Bridge.rust_end`.
+struct Substepped {
+    goal_pos: Vector3<f64>,
+    goal_ori: Matrix3<f64>,
+    arm: ArmState,
+    torques: JointVec,
+    clipped: JointVec,
+    grip: [f64; 2],
+    first: FirstSubstep,
+    clocks: Vec<Clock>,
+    /// Time spent in `Bridge.rust_sample` (observables, cameras).
+    sampling: std::time::Duration,
+}
+
 /// One control step of `bridge` (a `vla_bridge.Bridge`) with `action`, the Rust loop. Returns
 /// what `Bridge.step` returns: the packed observation tuple, then reward and done.
 pub fn step<'py>(
@@ -252,10 +279,27 @@ pub fn step<'py>(
     action: &[f64; 7],
     render: bool,
 ) -> PyResult<Bound<'py, PyTuple>> {
-    let py = bridge.py();
     let t0 = std::time::Instant::now();
+    let b = begin(bridge, cache)?;
+    let t_begin = t0.elapsed();
+    let t1 = std::time::Instant::now();
+    let r = substeps(bridge, b, action, render)?;
+    let t_substeps = t1.elapsed().saturating_sub(r.sampling);
+    let t2 = std::time::Instant::now();
+    let out = end(bridge, action, render, &r)?;
+    let t = &mut cache.timings;
+    t.steps += 1;
+    t.begin += t_begin;
+    t.substeps += t_substeps;
+    t.sample += r.sampling;
+    t.end += t2.elapsed();
+    Ok(out)
+}
+
+/// `Bridge.rust_begin`: the state the step starts from, and the static config when the sim is new.
+fn begin(bridge: &Bound<'_, PyAny>, cache: &mut Cache) -> PyResult<Begun> {
     let begun = bridge.call_method1("rust_begin", (cache.generation,))?;
-    let (generation, config, state): (i64, Bound<'py, PyAny>, Bound<'py, PyTuple>) = begun.extract()?;
+    let (generation, config, state): (i64, Bound<'_, PyAny>, Bound<'_, PyTuple>) = begun.extract()?;
     if !config.is_none() {
         cache.config = Some(parse_static(config.cast::<PyDict>()?)?);
         cache.generation = generation;
@@ -268,27 +312,31 @@ pub fn step<'py>(
         let a: PyReadonlyArray1<f64> = state.get_item(i)?.extract()?;
         Ok(a.as_slice()?.to_vec())
     };
-    let mut goal_pos = Vector3::from(arr::<3, f64>(get(0)?, "goal_pos")?);
-    let mut goal_ori = Matrix3::from_row_slice(&arr::<9, f64>(get(1)?, "goal_ori")?);
+    let goal_pos = Vector3::from(arr::<3, f64>(get(0)?, "goal_pos")?);
+    let goal_ori = Matrix3::from_row_slice(&arr::<9, f64>(get(1)?, "goal_ori")?);
     let initial_joint = JointVec::from(arr::<7, f64>(get(2)?, "initial_joint")?);
     // A fresh gripper holds one value (`np.zeros(dof)`), which robosuite broadcasts over both fingers.
-    let mut grip = match get(3)?.as_slice() {
+    let grip = match get(3)?.as_slice() {
         [c] => [*c, *c],
         [l, r] => [*l, *r],
         other => return Err(err(format!("gripper current_action: expected 1 or 2 values, got {}", other.len()))),
     };
     let clocks: Vec<(bool, f64, bool, f64, f64)> = state.get_item(4)?.extract()?;
-    let mut clocks: Vec<Clock> = clocks
+    let clocks: Vec<Clock> = clocks
         .into_iter()
         .map(|(enabled, time, sampled, period, delay)| Clock { enabled, time, sampled, period, delay })
         .collect();
     let stale = state.get_item(5)?;
-    let mut new_update = stale.is_none();
-    let mut arm = if new_update { None } else { Some(stale_arm(stale.cast::<PyTuple>()?)?) };
+    let arm = if stale.is_none() { None } else { Some(stale_arm(stale.cast::<PyTuple>()?)?) };
+    Ok(Begun { s, goal_pos, goal_ori, initial_joint, grip, clocks, arm })
+}
 
-    let t_begin = t0.elapsed();
-    let t1 = std::time::Instant::now();
-    let mut t_sample = std::time::Duration::ZERO;
+/// The 25 substeps in robosuite's order: `mj_forward`, the OSC update where robosuite makes one
+/// (a fresh controller state), torques, gripper, `mj_step`, and the observables whose clocks fire.
+fn substeps(bridge: &Bound<'_, PyAny>, b: Begun, action: &[f64; 7], render: bool) -> PyResult<Substepped> {
+    let Begun { s, mut goal_pos, mut goal_ori, initial_joint, mut grip, mut clocks, mut arm } = b;
+    let mut new_update = arm.is_none();
+    let mut sampling = std::time::Duration::ZERO;
     let (nv, lib, sim) = (s.nv, s.lib, s.sim);
     let (mut jacp, mut jacr, mut full) = (vec![0.0; 3 * nv], vec![0.0; 3 * nv], vec![0.0; nv * nv]);
     let arm_action = [action[0], action[1], action[2], action[3], action[4], action[5]];
@@ -329,21 +377,7 @@ pub fn step<'py>(
             ctrl[u] = clipped[i];
         }
         if k == 0 {
-            let (qpos, sens) = (s.slice(s.ptr.qpos), s.slice(s.ptr.sensordata));
-            let ft: Vec<f64> = sens[s.force_adr..s.force_adr + 3]
-                .iter()
-                .chain(&sens[s.torque_adr..s.torque_adr + 3])
-                .copied()
-                .collect();
-            let vel: Vec<f64> = a.ee_pos_vel.iter().chain(a.ee_ori_vel.iter()).copied().collect();
-            first = Some((
-                s.joint_pos_index.iter().map(|&i| qpos[i]).collect(),
-                clipped.as_slice().to_vec(),
-                ft,
-                a.ee_pos.as_slice().to_vec(),
-                row_major(&a.ee_ori),
-                vel,
-            ));
+            first = Some(first_substep(&s, a, &clipped));
         }
         // SAFETY: the sim is live (see `Pointers`).
         unsafe { lib.step(sim) };
@@ -354,15 +388,42 @@ pub fn step<'py>(
             for (i, d) in fire.into_iter().zip(delays) {
                 clocks[i].delay = d;
             }
-            t_sample += ts.elapsed();
+            sampling += ts.elapsed();
         }
     }
-    let t_substeps = t1.elapsed().saturating_sub(t_sample);
-    let t2 = std::time::Instant::now();
-    let a = arm.ok_or_else(|| err("no controller state"))?;
-    let (jp, tau1, ft, eep, eeo, vel) = first.ok_or_else(|| err("a control step needs at least one substep"))?;
+    let arm = arm.ok_or_else(|| err("no controller state"))?;
+    let first = first.ok_or_else(|| err("a control step needs at least one substep"))?;
+    Ok(Substepped { goal_pos, goal_ori, arm, torques, clipped, grip, first, clocks, sampling })
+}
+
+/// What `SingleArm.control` records at the policy substep (see [`FirstSubstep`]).
+fn first_substep(s: &Static, a: &ArmState, clipped: &JointVec) -> FirstSubstep {
+    let (qpos, sens) = (s.slice(s.ptr.qpos), s.slice(s.ptr.sensordata));
+    let ft: Vec<f64> =
+        sens[s.force_adr..s.force_adr + 3].iter().chain(&sens[s.torque_adr..s.torque_adr + 3]).copied().collect();
+    let vel: Vec<f64> = a.ee_pos_vel.iter().chain(a.ee_ori_vel.iter()).copied().collect();
+    (
+        s.joint_pos_index.iter().map(|&i| qpos[i]).collect(),
+        clipped.as_slice().to_vec(),
+        ft,
+        a.ee_pos.as_slice().to_vec(),
+        row_major(&a.ee_ori),
+        vel,
+    )
+}
+
+/// `Bridge.rust_end`: the controller's, robot's and clocks' state written back to robosuite,
+/// which then computes reward, goal check and observation.
+fn end<'py>(
+    bridge: &Bound<'py, PyAny>,
+    action: &[f64; 7],
+    render: bool,
+    r: &Substepped,
+) -> PyResult<Bound<'py, PyTuple>> {
+    let py = bridge.py();
+    let a = &r.arm;
     let ctl = (
-        (np(py, goal_pos.as_slice()), np(py, &row_major(&goal_ori))),
+        (np(py, r.goal_pos.as_slice()), np(py, &row_major(&r.goal_ori))),
         (
             np(py, a.ee_pos.as_slice()),
             np(py, &row_major(&a.ee_ori)),
@@ -374,16 +435,11 @@ pub fn step<'py>(
             np(py, &row_major(&a.j_ori)),
             np(py, &row_major(&a.mass)),
         ),
-        (np(py, torques.as_slice()), np(py, clipped.as_slice()), np(py, &grip)),
+        (np(py, r.torques.as_slice()), np(py, r.clipped.as_slice()), np(py, &r.grip)),
     );
-    let first = (np(py, &jp), np(py, &tau1), np(py, &ft), np(py, &eep), np(py, &eeo), np(py, &vel));
-    let clocks: Vec<(f64, bool)> = clocks.iter().map(|c| (c.time, c.sampled)).collect();
-    let r = bridge.call_method1("rust_end", (np(py, action), render, ctl, first, clocks))?;
-    let t = &mut cache.timings;
-    t.steps += 1;
-    t.begin += t_begin;
-    t.substeps += t_substeps;
-    t.sample += t_sample;
-    t.end += t2.elapsed();
-    Ok(r.cast_into::<PyTuple>()?)
+    let (jp, tau1, ft, eep, eeo, vel) = &r.first;
+    let first = (np(py, jp), np(py, tau1), np(py, ft), np(py, eep), np(py, eeo), np(py, vel));
+    let clocks: Vec<(f64, bool)> = r.clocks.iter().map(|c| (c.time, c.sampled)).collect();
+    let out = bridge.call_method1("rust_end", (np(py, action), render, ctl, first, clocks))?;
+    Ok(out.cast_into::<PyTuple>()?)
 }
