@@ -2,6 +2,7 @@
 //! evaluation, the paper's tables and figures from evaluations (`report`) and the `vla` /
 //! `train` command-line programs.
 pub mod alloc;
+pub mod campaign;
 pub mod cli;
 pub mod cmd;
 pub mod config;

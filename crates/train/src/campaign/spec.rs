@@ -1,0 +1,389 @@
+//! The campaign file (`configs/campaign/*.toml`): what a whole experiment campaign is made of —
+//! datasets to generate, APA augmentations, training conditions (a config plus `--set`
+//! overrides) run under every training seed, checkpoint selection, evaluations on clean and
+//! perturbed task sets, comparisons and the report. Parsed with serde (unknown keys refused) and
+//! checked by [`Spec::check`] before any step runs; [`super::expand`] turns it into steps.
+use super::{CampaignError, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Spec {
+    pub campaign: CampaignSection,
+    #[serde(default)]
+    pub datagen: Vec<Datagen>,
+    #[serde(default)]
+    pub augment: Vec<Augment>,
+    #[serde(default)]
+    pub condition: Vec<Condition>,
+    #[serde(default)]
+    pub select: Option<Select>,
+    #[serde(default)]
+    pub evaluation: Vec<Evaluation>,
+    #[serde(default)]
+    pub compare: Vec<Compare>,
+    #[serde(default)]
+    pub report: Option<Report>,
+    #[serde(default)]
+    pub export: Vec<Export>,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CampaignSection {
+    /// What the campaign is for (printed with the plan).
+    #[serde(default)]
+    pub about: String,
+    /// Where the timings log (`timings.jsonl`), the comparisons and the expanded plan go.
+    pub state: PathBuf,
+    /// Training seeds of every condition. Seed 0 is the config's run as written (its
+    /// `train.seed` and `train.out`); seed s > 0 sets `train.seed = s` and trains into
+    /// `<train.out>_s<s>`, reported as `<condition>_s<s>`.
+    #[serde(default = "default_seeds")]
+    pub seeds: Vec<u64>,
+}
+
+fn default_seeds() -> Vec<u64> {
+    vec![0]
+}
+
+/// `vla datagen --tasks TASKS --counts COUNTS --out OUT ARGS...`.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Datagen {
+    pub name: String,
+    pub tasks: String,
+    pub counts: String,
+    pub out: PathBuf,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Another datagen of this campaign whose task files this one grows (runs after it).
+    #[serde(default)]
+    pub after: Option<String>,
+    #[serde(default)]
+    pub cpus: Option<u32>,
+    /// Expected wall time on the reference 2-core machine, for the estimate.
+    #[serde(default)]
+    pub minutes: Option<f64>,
+}
+
+/// `vla augment --config CONFIG --set ...`: APA's grafts of the demos of datagen `data`.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Augment {
+    pub name: String,
+    pub config: PathBuf,
+    #[serde(default)]
+    pub set: Vec<String>,
+    pub data: String,
+    #[serde(default)]
+    pub cpus: Option<u32>,
+    #[serde(default)]
+    pub minutes: Option<f64>,
+}
+
+/// One training condition: `train --config CONFIG --set ...` on datagen `data` (and the APA
+/// grafts of augment `augment`), once per campaign seed.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Condition {
+    pub name: String,
+    pub config: PathBuf,
+    #[serde(default)]
+    pub set: Vec<String>,
+    pub data: String,
+    #[serde(default)]
+    pub augment: Option<String>,
+    /// The campaign's seeds when absent.
+    #[serde(default)]
+    pub seeds: Option<Vec<u64>>,
+    #[serde(default)]
+    pub cpus: Option<u32>,
+    #[serde(default)]
+    pub minutes: Option<f64>,
+}
+
+/// `vla select --run RUN --last LAST --episodes EPISODES ARGS...` for every run; without this
+/// section the evaluations take each run's `last` checkpoint.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Select {
+    pub last: usize,
+    pub episodes: usize,
+    #[serde(default)]
+    pub args: Vec<String>,
+    #[serde(default)]
+    pub cpus: Option<u32>,
+    #[serde(default)]
+    pub minutes: Option<f64>,
+}
+
+/// `vla eval --checkpoint RUN/best --tasks TASKS --episodes .. --seeds .. --max-steps ..`
+/// for every run. The first evaluation writes `RUN/eval`, any other `RUN/eval-<name>`.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Evaluation {
+    pub name: String,
+    /// A task set as `vla eval --tasks` takes it: `core`, `core@swap`, `core:1,4`; default the
+    /// checkpoint's `[eval]` tasks.
+    #[serde(default)]
+    pub tasks: Option<String>,
+    pub episodes: usize,
+    #[serde(default = "default_eval_seeds")]
+    pub seeds: String,
+    /// Default the checkpoint's `[eval]` step limit.
+    #[serde(default)]
+    pub max_steps: Option<usize>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Split into this many `vla eval --shard i/N` steps, then merged (`--merge`).
+    #[serde(default = "one")]
+    pub shards: usize,
+    #[serde(default)]
+    pub cpus: Option<u32>,
+    #[serde(default)]
+    pub minutes: Option<f64>,
+}
+
+fn default_eval_seeds() -> String {
+    "0".into()
+}
+
+fn one() -> usize {
+    1
+}
+
+/// `vla compare --exposed EXPOSED/eval --reference REFERENCE/eval`, per seed; `reference`
+/// may also be an existing `eval.json` (a shipped model's evaluation), compared for every seed.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Compare {
+    /// The step's name (`compare:<name>`); default the exposed condition's.
+    #[serde(default)]
+    pub name: Option<String>,
+    pub exposed: String,
+    pub reference: String,
+    /// Which evaluation; default the first.
+    #[serde(default)]
+    pub evaluation: Option<String>,
+}
+
+/// `vla report --run NAME=EVAL ... --timings STATE/timings.jsonl --out OUT [--fill FILL]`,
+/// every time the campaign runs (it takes seconds).
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Report {
+    pub out: PathBuf,
+    #[serde(default)]
+    pub fill: Option<PathBuf>,
+    /// Conditions reported (every seed of each); default all.
+    #[serde(default)]
+    pub runs: Option<Vec<String>>,
+    /// Evaluations kept elsewhere, as `NAME=PATH` (e.g. a shipped model's `eval.json`).
+    #[serde(default)]
+    pub extra: Vec<String>,
+    #[serde(default)]
+    pub evaluation: Option<String>,
+}
+
+/// `vla export --checkpoint RUN/last --out OUT --eval RUN/eval ARGS...` of a condition's seed-0 run.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Export {
+    pub condition: String,
+    pub out: PathBuf,
+    #[serde(default)]
+    pub args: Vec<String>,
+}
+
+impl Spec {
+    /// Reads and checks a campaign file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| CampaignError::Io { path: path.into(), error: e })?;
+        let spec: Spec =
+            toml::from_str(&text).map_err(|e| CampaignError::Spec { path: path.into(), message: e.to_string() })?;
+        spec.check().map_err(|message| CampaignError::Spec { path: path.into(), message })?;
+        Ok(spec)
+    }
+
+    /// What serde cannot check: names unique and well-formed, every reference to a datagen,
+    /// augment, condition or evaluation resolving, counts positive.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        let mut names: Vec<(&str, &str)> = Vec::new();
+        let mut name = |kind: &'static str, n: &'static str, v: &str| -> std::result::Result<(), String> {
+            if v.is_empty() || !v.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+                return Err(format!("{kind}.{n} = {v:?}: use letters, digits, '_' and '-' only"));
+            }
+            Ok(())
+        };
+        for d in &self.datagen {
+            name("datagen", "name", &d.name)?;
+            names.push(("datagen", &d.name));
+        }
+        for a in &self.augment {
+            name("augment", "name", &a.name)?;
+            names.push(("augment", &a.name));
+        }
+        for c in &self.condition {
+            name("condition", "name", &c.name)?;
+            names.push(("condition", &c.name));
+        }
+        for e in &self.evaluation {
+            name("evaluation", "name", &e.name)?;
+            names.push(("evaluation", &e.name));
+        }
+        for (i, (k, n)) in names.iter().enumerate() {
+            if names[..i].contains(&(k, n)) {
+                return Err(format!("{k}.name = {n:?} is given twice"));
+            }
+        }
+        let has = |k: &str, n: &str| names.contains(&(k, n));
+        if self.campaign.seeds.is_empty() {
+            return Err("campaign.seeds: give at least one training seed".into());
+        }
+        for (i, d) in self.datagen.iter().enumerate() {
+            if let Some(a) = &d.after {
+                if !self.datagen[..i].iter().any(|x| &x.name == a) {
+                    return Err(format!("datagen {:?}: after = {a:?} names no datagen above it", d.name));
+                }
+            }
+        }
+        for a in &self.augment {
+            if !has("datagen", &a.data) {
+                return Err(format!("augment {:?}: data = {:?} names no datagen", a.name, a.data));
+            }
+        }
+        for c in &self.condition {
+            if !has("datagen", &c.data) {
+                return Err(format!("condition {:?}: data = {:?} names no datagen", c.name, c.data));
+            }
+            if let Some(a) = &c.augment {
+                if !has("augment", a) {
+                    return Err(format!("condition {:?}: augment = {a:?} names no augment", c.name));
+                }
+            }
+            if c.seeds.as_ref().is_some_and(|s| s.is_empty()) {
+                return Err(format!("condition {:?}: seeds = []: leave it out for the campaign's", c.name));
+            }
+        }
+        if let Some(s) = &self.select {
+            if s.last == 0 || s.episodes == 0 {
+                return Err("select.last and select.episodes must be at least 1".into());
+            }
+        }
+        for e in &self.evaluation {
+            if e.episodes == 0 || e.max_steps == Some(0) || e.shards == 0 {
+                return Err(format!("evaluation {:?}: episodes, max_steps and shards must be at least 1", e.name));
+            }
+        }
+        let eval_ok = |e: &Option<String>, what: String| match e {
+            Some(e) if !has("evaluation", e) => Err(format!("{what}: evaluation = {e:?} names no evaluation")),
+            _ => Ok(()),
+        };
+        for c in &self.compare {
+            if !has("condition", &c.exposed) {
+                return Err(format!("compare: exposed = {:?} names no condition", c.exposed));
+            }
+            if !has("condition", &c.reference) && !c.reference.ends_with(".json") {
+                return Err(format!(
+                    "compare: reference = {:?} names no condition (nor an eval.json file)",
+                    c.reference
+                ));
+            }
+            eval_ok(&c.evaluation, format!("compare {:?}", c.exposed))?;
+        }
+        if !self.compare.is_empty() && self.evaluation.is_empty() {
+            return Err("compare needs an [[evaluation]]".into());
+        }
+        if let Some(r) = &self.report {
+            if self.evaluation.is_empty() {
+                return Err("report needs an [[evaluation]]".into());
+            }
+            for n in r.runs.iter().flatten() {
+                if !has("condition", n) {
+                    return Err(format!("report.runs: {n:?} names no condition"));
+                }
+            }
+            for x in &r.extra {
+                if !x.contains('=') {
+                    return Err(format!("report.extra: {x:?}: give NAME=PATH"));
+                }
+            }
+            eval_ok(&r.evaluation, "report".into())?;
+        }
+        for x in &self.export {
+            if !has("condition", &x.condition) {
+                return Err(format!("export: condition = {:?} names no condition", x.condition));
+            }
+        }
+        Ok(())
+    }
+
+    /// The seeds condition `c` trains with.
+    pub fn seeds_of<'a>(&'a self, c: &'a Condition) -> &'a [u64] {
+        c.seeds.as_deref().unwrap_or(&self.campaign.seeds)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = r#"
+[campaign]
+state = "runs/c"
+seeds = [0, 1]
+[[datagen]]
+name = "full"
+tasks = "core"
+counts = "full"
+out = "data/full"
+[[condition]]
+name = "lt"
+config = "configs/lt.toml"
+data = "full"
+[[evaluation]]
+name = "core"
+tasks = "core"
+episodes = 50
+max_steps = 350
+"#;
+
+    fn parse(extra: &str) -> std::result::Result<Spec, String> {
+        let s: Spec = toml::from_str(&format!("{BASE}{extra}")).map_err(|e| e.to_string())?;
+        s.check()?;
+        Ok(s)
+    }
+
+    #[test]
+    fn a_small_campaign_parses_with_defaults() {
+        let s = parse("").unwrap();
+        assert_eq!(s.campaign.seeds, [0, 1]);
+        assert_eq!(s.evaluation[0].shards, 1);
+        assert_eq!(s.evaluation[0].seeds, "0");
+        assert!(s.select.is_none());
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_references_are_refused() {
+        let e = parse("[select]\nlast = 6\nepisodes = 4\nworkers = 2\n").unwrap_err();
+        assert!(e.contains("unknown field `workers`"), "{e}");
+        let e = parse("[[compare]]\nexposed = \"apa\"\nreference = \"lt\"\n").unwrap_err();
+        assert!(e.contains("\"apa\" names no condition"), "{e}");
+        let e = parse("[[condition]]\nname = \"lt\"\nconfig = \"x.toml\"\ndata = \"full\"\n").unwrap_err();
+        assert!(e.contains("given twice"), "{e}");
+        let e = parse("[[condition]]\nname = \"b\"\nconfig = \"x.toml\"\ndata = \"lt\"\n").unwrap_err();
+        assert!(e.contains("names no datagen"), "{e}");
+        let e = parse("[[condition]]\nname = \"a b\"\nconfig = \"x.toml\"\ndata = \"full\"\n").unwrap_err();
+        assert!(e.contains("letters, digits"), "{e}");
+        let e = parse("[report]\nout = \"r\"\nevaluation = \"swap\"\n").unwrap_err();
+        assert!(e.contains("names no evaluation"), "{e}");
+    }
+
+    #[test]
+    fn a_reference_may_be_an_evaluation_file() {
+        let s = parse("[[compare]]\nexposed = \"lt\"\nreference = \"models/core-full/eval.json\"\n").unwrap();
+        assert_eq!(s.compare.len(), 1);
+    }
+}
