@@ -42,6 +42,8 @@ enum Cmd {
     Plot(crate::cmd::plot::Args),
     /// The paper's Table 3, Fig. 1, 2 and 4 from named evaluations, beside the paper's values, with verdicts.
     Report(crate::cmd::report::Args),
+    /// Run a campaign of experiments (configs/campaign/*.toml) step by step, here or on Ray.
+    Campaign(crate::cmd::campaign::Args),
     /// Benchmark: loader batches/s vs training steps/s, and peak memory.
     BenchLoader(crate::cmd::bench_loader::Args),
     /// Serve one LIBERO environment over stdin/stdout (used by the worker pool; not for people).
@@ -69,6 +71,7 @@ fn dispatch(cli: Cli) -> ExitCode {
         Cmd::Serve(a) => crate::cmd::serve::run(a),
         Cmd::Plot(a) => crate::cmd::plot::run(a),
         Cmd::Report(a) => crate::cmd::report::run(a),
+        Cmd::Campaign(a) => crate::cmd::campaign::run(a),
         Cmd::BenchLoader(a) => crate::cmd::bench_loader::run(a),
         Cmd::SimWorker => sim::serve_stdio().map_err(anyhow::Error::from),
     };

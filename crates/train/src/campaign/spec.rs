@@ -211,7 +211,7 @@ impl Spec {
     /// augment, condition or evaluation resolving, counts positive.
     pub fn check(&self) -> std::result::Result<(), String> {
         let mut names: Vec<(&str, &str)> = Vec::new();
-        let mut name = |kind: &'static str, n: &'static str, v: &str| -> std::result::Result<(), String> {
+        let name = |kind: &'static str, n: &'static str, v: &str| -> std::result::Result<(), String> {
             if v.is_empty() || !v.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
                 return Err(format!("{kind}.{n} = {v:?}: use letters, digits, '_' and '-' only"));
             }

@@ -1,6 +1,7 @@
 //! One module per `vla` subcommand.
 pub mod augment;
 pub mod bench_loader;
+pub mod campaign;
 pub mod compare;
 pub mod config_args;
 pub mod datagen;

@@ -1,0 +1,61 @@
+//! `--ray ADDRESS`: the plan handed to Ray. The expanded plan goes to `STATE/plan.json` (each
+//! step's name, the steps it needs, its CPUs; the `vla` binary, the campaign file and the
+//! working directory) and the driver `scripts/ray_campaign.py` (compiled in, written beside the
+//! plan) runs under the Ray venv's Python (`$VLA_RAY_VENV`, else `.venv-ray`, made by
+//! scripts/setup_ray.sh): each step one Ray task with its CPUs, its needs as object refs,
+//! running `vla campaign step FILE NAME` on a directory every node shares. No scheduling is
+//! done here; without `--ray` nothing needs Ray.
+use crate::campaign::Plan;
+use anyhow::{bail, Context, Result};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const DRIVER: &str = include_str!("../../../../../scripts/ray_campaign.py");
+
+/// The plan as the driver reads it.
+fn plan_json(file: &Path, plan: &Plan, eval_shards: Option<usize>) -> Result<serde_json::Value> {
+    let cwd = std::env::current_dir().context("reading the working directory")?;
+    let vla = std::env::current_exe().context("locating the vla executable")?;
+    let mut extra = Vec::new();
+    if let Some(n) = eval_shards {
+        extra.extend(["--eval-shards".to_string(), n.to_string()]);
+    }
+    let steps: Vec<serde_json::Value> = plan
+        .steps
+        .iter()
+        .map(|s| serde_json::json!({"name": s.name, "needs": s.needs, "cpus": s.cpus, "kind": s.kind, "args": s.args}))
+        .collect();
+    Ok(serde_json::json!({
+        "file": file, "vla": vla, "cwd": cwd, "extra_args": extra, "state": plan.state, "steps": steps,
+    }))
+}
+
+fn ray_python() -> PathBuf {
+    let venv = std::env::var_os("VLA_RAY_VENV").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(".venv-ray"));
+    venv.join("bin").join("python")
+}
+
+pub fn run(file: &Path, plan: &Plan, address: &str, eval_shards: Option<usize>) -> Result<()> {
+    let py = ray_python();
+    if !py.exists() {
+        bail!("--ray: no Ray venv at {} (run scripts/setup_ray.sh, or set VLA_RAY_VENV)", py.display());
+    }
+    std::fs::create_dir_all(&plan.state).with_context(|| format!("creating {}", plan.state.display()))?;
+    let json = serde_json::to_vec_pretty(&plan_json(file, plan, eval_shards)?)?;
+    let plan_file = plan.state.join("plan.json");
+    crate::rundir::write_atomic(&plan_file, &json)?;
+    let driver = plan.state.join("ray_campaign.py");
+    crate::rundir::write_atomic(&driver, DRIVER.as_bytes())?;
+    println!("ray: {} steps to {address} ({})", plan.steps.len(), plan_file.display());
+    let st = Command::new(&py)
+        .arg(&driver)
+        .arg("--plan")
+        .arg(&plan_file)
+        .args(["--address", address])
+        .status()
+        .with_context(|| format!("starting {}", py.display()))?;
+    if !st.success() {
+        bail!("the Ray campaign did not finish ({st}); rerun to continue (complete steps are skipped)");
+    }
+    Ok(())
+}
