@@ -41,7 +41,10 @@ def main():
     with open(a.plan) as f:
         plan = json.load(f)
     if a.address == "local":
-        ray.init(include_dashboard=False, log_to_driver=True)
+        # A one-node cluster for this campaign alone, gone when it ends; its session files under
+        # $VLA_RAY_TEMP_DIR when set. The steps pass files, not objects: a small object store.
+        extra = {"_temp_dir": os.environ["VLA_RAY_TEMP_DIR"]} if os.environ.get("VLA_RAY_TEMP_DIR") else {}
+        ray.init(include_dashboard=False, log_to_driver=True, object_store_memory=100 * 1024 * 1024, **extra)
     else:
         ray.init(address=a.address, log_to_driver=True)
     total_cpus = int(ray.cluster_resources().get("CPU", 1))

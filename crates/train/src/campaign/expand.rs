@@ -338,20 +338,18 @@ pub fn expand(
         for x in &r.extra {
             args.extend(["--run".into(), x.clone()]);
         }
-        for &seed in &all_seeds {
-            let wanted = |c: &&Condition| r.runs.as_ref().is_none_or(|v| v.contains(&c.name));
-            let order: Vec<&Condition> = match &r.runs {
-                Some(v) => v.iter().filter_map(|n| spec.condition.iter().find(|c| &c.name == n)).collect(),
-                None => spec.condition.iter().filter(wanted).collect(),
-            };
-            for c in order {
-                if !spec.seeds_of(c).contains(&seed) {
-                    continue;
-                }
-                let p = &bases[spec.condition.iter().position(|x| x.name == c.name).expect("listed")];
+        // A condition's seeds under its one name: `vla report` reads a name given again as
+        // another training seed of that condition (seed 0's first).
+        let order: Vec<&Condition> = match &r.runs {
+            Some(v) => v.iter().filter_map(|n| spec.condition.iter().find(|c| &c.name == n)).collect(),
+            None => spec.condition.iter().collect(),
+        };
+        for c in order {
+            let p = &bases[spec.condition.iter().position(|x| x.name == c.name).expect("listed")];
+            for &seed in spec.seeds_of(c) {
                 let run = run_of(c, &p.out, seed);
                 let (dir, step) = eval_of(&run, ei, &spec.evaluation[ei]);
-                args.extend(["--run".into(), format!("{}={}", run.name, dir.display())]);
+                args.extend(["--run".into(), format!("{}={}", c.name, dir.display())]);
                 needs.push(step);
             }
         }

@@ -142,8 +142,8 @@ fn the_headline_campaign_runs_in_the_scripts_order() {
     );
     assert_eq!(
         st("report").args.join(" "),
-        "report --run full=runs/full/eval --run lt=runs/lt/eval --run apa=runs/apa/eval --run lt_s1=runs/lt_s1/eval \
-         --run apa_s1=runs/apa_s1/eval --timings runs/headline/timings.jsonl --out docs/results"
+        "report --run full=runs/full/eval --run lt=runs/lt/eval --run lt=runs/lt_s1/eval --run apa=runs/apa/eval \
+         --run apa=runs/apa_s1/eval --timings runs/headline/timings.jsonl --out docs/results"
     );
 }
 

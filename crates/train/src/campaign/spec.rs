@@ -39,7 +39,8 @@ pub struct CampaignSection {
     pub state: PathBuf,
     /// Training seeds of every condition. Seed 0 is the config's run as written (its
     /// `train.seed` and `train.out`); seed s > 0 sets `train.seed = s` and trains into
-    /// `<train.out>_s<s>`, reported as `<condition>_s<s>`.
+    /// `<train.out>_s<s>` (the run `<condition>_s<s>`), reported under the condition's name as
+    /// another training seed of it.
     #[serde(default = "default_seeds")]
     pub seeds: Vec<u64>,
 }

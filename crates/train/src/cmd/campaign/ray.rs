@@ -30,16 +30,27 @@ fn plan_json(file: &Path, plan: &Plan, eval_shards: Option<usize>) -> Result<ser
     }))
 }
 
-fn ray_python() -> PathBuf {
-    let venv = std::env::var_os("VLA_RAY_VENV").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(".venv-ray"));
-    venv.join("bin").join("python")
+/// The Ray venv's Python: `$VLA_RAY_VENV`, else the first `.venv-ray` above the executable
+/// (target/release/vla in the repository) or the working directory.
+fn ray_python() -> Option<PathBuf> {
+    let py = |v: &Path| v.join("bin").join("python");
+    if let Some(v) = std::env::var_os("VLA_RAY_VENV") {
+        return Some(py(Path::new(&v)));
+    }
+    let mut roots: Vec<PathBuf> = Vec::new();
+    if let Ok(exe) = std::env::current_exe() {
+        roots.extend(exe.ancestors().skip(1).map(|a| a.join(".venv-ray")));
+    }
+    if let Ok(cwd) = std::env::current_dir() {
+        roots.extend(cwd.ancestors().map(|a| a.join(".venv-ray")));
+    }
+    roots.iter().map(|r| py(r)).find(|p| p.exists())
 }
 
 pub fn run(file: &Path, plan: &Plan, address: &str, eval_shards: Option<usize>) -> Result<()> {
-    let py = ray_python();
-    if !py.exists() {
-        bail!("--ray: no Ray venv at {} (run scripts/setup_ray.sh, or set VLA_RAY_VENV)", py.display());
-    }
+    let Some(py) = ray_python().filter(|p| p.exists()) else {
+        bail!("--ray: no Ray venv (.venv-ray; run scripts/setup_ray.sh, or set VLA_RAY_VENV)");
+    };
     std::fs::create_dir_all(&plan.state).with_context(|| format!("creating {}", plan.state.display()))?;
     let json = serde_json::to_vec_pretty(&plan_json(file, plan, eval_shards)?)?;
     let plan_file = plan.state.join("plan.json");
