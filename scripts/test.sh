@@ -12,6 +12,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+# The Ray venv (.venv-ray) for tests/campaign.rs's run on a local Ray cluster; idempotent.
+bash scripts/setup_ray.sh
 export RUST_BACKTRACE=1
 # Format and lint first (fails fast, before the long tests): rustfmt.toml's style, clippy's
 # default lints as errors.

@@ -27,7 +27,7 @@ import time
 # Wall seconds of the slowest binaries in two lanes on 2 cores (docs/measured.md): the order of a run
 # that has no test-times.tsv yet. Binaries not named here run first.
 HINT_S = {
-    "apa_pipeline": 435, "datagen_e2e": 408, "sim_bridge": 267, "select_checkpoints": 209,
+    "apa_pipeline": 435, "campaign": 400, "datagen_e2e": 408, "sim_bridge": 267, "select_checkpoints": 209,
     "expert_core": 169, "train_e2e": 147, "input_alignment": 122, "pipeline": 95,
     "frames_on_demand": 75, "eval_harness": 74, "eval_errors": 54, "other_suites": 32,
     "sim_workers": 25,

@@ -18,6 +18,10 @@
 #   scripts/experiments/headline.sh            # run (or continue) everything
 #   DRY_RUN=1 scripts/experiments/headline.sh  # print each step and whether it would run or be skipped
 #
+# configs/campaign/headline.toml is this script's default run (DATA=full) as a campaign file:
+# `vla campaign run configs/campaign/headline.toml` runs the same steps with the same commands,
+# step names and timings log, and can run them on a Ray cluster (docs/guide/campaign.md).
+#
 # Environment: STATE (default runs/headline), VLA (default target/release/vla), DRY_RUN=1,
 # EPISODES / SEEDS (the evaluation, default 50 / 0), TRAIN_SEEDS (more training seeds after
 # seed 0's runs, e.g. "1"; default none), DATA (full, the default, or lt; below).

@@ -13,6 +13,9 @@
 # recipe that reached 78-83 % on LIBERO-Core), so this checkpoint is for fine-tuning experiments:
 #   train --config configs/lt.toml --set train.init_from=models/pretrain --set train.out=runs/lt_ft
 #
+# configs/campaign/pretrain.toml is the same with the defaults, as a campaign file
+# (`vla campaign run configs/campaign/pretrain.toml`, docs/guide/campaign.md).
+#
 # Usage: scripts/experiments/pretrain.sh            # run (or continue) every step
 #        DRY_RUN=1 scripts/experiments/pretrain.sh  # print each step and whether it would run
 # Environment: STATE (default runs/headline-pretrain), VLA (default target/release/vla),

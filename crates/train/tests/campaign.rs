@@ -1,7 +1,7 @@
 //! `vla campaign run` end to end. Without the simulator: a campaign file is checked before any
 //! step runs (an unknown key, a condition on other data than its datagen), and `--dry-run`
 //! prints the plan and the estimate and runs nothing. In the real simulator, and on a local
-//! one-node Ray cluster (scripts/setup_ray.sh's venv): a tiny campaign (two Core tasks, three
+//! one-node Ray cluster (scripts/setup_ray.sh's venv): a tiny campaign (two Core tasks, two
 //! demos, 20 training steps, one evaluation in two shards merged, the report) run here step by
 //! step and again through Ray, in two directories, leaves the same files; a rerun skips every
 //! complete step.
@@ -17,7 +17,7 @@ fn vla(dir: &Path, args: &[&str]) -> Output {
 
 /// A tiny campaign: its config and campaign files in `dir`, every path relative to it.
 fn tiny(dir: &Path, extra: &str) {
-    let cfg = "[model]\npreset = \"tiny\"\n[data]\nroot = \"data/tiny\"\ntasks = \"core:1,4\"\ncounts = \"2,1\"\n\
+    let cfg = "[model]\npreset = \"tiny\"\n[data]\nroot = \"data/tiny\"\ntasks = \"core:1,4\"\ncounts = \"1,1\"\n\
                [train]\nout = \"runs/tiny\"\nsteps = 20\nbatch_size = 16\nlog_every = 5\ncheckpoint_every = 10\n\
                [optim]\nwarmup_steps = 5\n";
     std::fs::write(dir.join("tiny.toml"), cfg).unwrap();
@@ -27,7 +27,7 @@ state = "runs/campaign"
 [[datagen]]
 name = "tiny"
 tasks = "core:1,4"
-counts = "2,1"
+counts = "1,1"
 out = "data/tiny"
 args = ["--workers", "1", "--fast-render", "--image-size", "64", "--seed", "5"]
 minutes = 1
@@ -42,7 +42,7 @@ name = "core"
 tasks = "core:1,4"
 episodes = 1
 seeds = "0"
-max_steps = 20
+max_steps = 10
 args = ["--workers", "1", "--fast-render"]
 shards = 2
 minutes = 1

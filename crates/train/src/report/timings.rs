@@ -121,11 +121,14 @@ impl Timings {
         v
     }
 
-    /// Summed wall time per experiment (the step name after `:`, else the whole name).
+    /// Summed wall time per experiment (the step name after `:`, else the whole name, up to a
+    /// campaign's shard `#i/N` or other evaluation `@name`: a run's shards and evaluations are
+    /// its experiment's time).
     pub fn per_experiment(&self) -> BTreeMap<String, f64> {
         let mut m = BTreeMap::new();
         for r in &self.records {
-            let e = r.step.split_once(':').map(|x| x.1).unwrap_or(&r.step).to_string();
+            let e = r.step.split_once(':').map(|x| x.1).unwrap_or(&r.step);
+            let e = e.split(['#', '@']).next().unwrap_or(e).to_string();
             *m.entry(e).or_insert(0.0) += r.wall_s;
         }
         m
@@ -173,19 +176,21 @@ mod tests {
             "{\"step\":\"train:full\",\"status\":\"failed\",\"wall_s\":100.4,\"machine\":\"X, 2 CPUs, avx512f\"}\n",
             "{\"step\":\"train:full\",\"status\":\"done\",\"wall_s\":200,\"machine\":\"Y, 2 CPUs, avx2\"}\n",
             "{\"step\":\"report\",\"status\":\"done\",\"wall_s\":1}\n",
+            "{\"step\":\"eval:full#1/2\",\"status\":\"done\",\"wall_s\":7}\n",
+            "{\"step\":\"eval:full@swap\",\"status\":\"done\",\"wall_s\":3}\n",
             "{\"step\":\"eval:lt\",\"sta"
         );
         let t = Timings::parse(text, p).unwrap();
-        assert_eq!(t.records.len(), 4);
+        assert_eq!(t.records.len(), 6);
         let s = t.per_step();
         assert_eq!((s[1].step.as_str(), s[1].attempts, s[1].status.as_str()), ("train:full", 2, "done"));
-        assert!((s[1].wall_s - 300.4).abs() < 1e-9 && (t.per_experiment()["full"] - 3900.4).abs() < 1e-9);
+        assert!((s[1].wall_s - 300.4).abs() < 1e-9 && (t.per_experiment()["full"] - 3910.4).abs() < 1e-9);
         let md = t.section().body;
         assert!(
             md.contains("| `train:full` | 2 | 0:05:00 | done | A, B |")
                 && md.contains("| `datagen:full` | 1 | 1:00:00 | done | not logged |")
                 && md.contains("- A: X, 2 CPUs, avx512f\n- B: Y, 2 CPUs, avx2\n")
-                && md.contains("| **total** | **1:05:01** |"),
+                && md.contains("| **total** | **1:05:11** |"),
             "{md}"
         );
         let e = Timings::parse("{\"step\":1}\n{}\n", p).unwrap_err().to_string();
