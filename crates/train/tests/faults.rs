@@ -12,6 +12,7 @@
 //! programs fail with a message naming the file and the cause, and what was there survives.
 //! Mounting needs privileges; where the machine refuses, those cases print why and return.
 //!
+//! `vla augment`'s case is in `apa_pipeline.rs`, which already has the expert demos it needs.
 //! The simulator cases (eval, select, datagen) are `#[ignore]`d like every test that needs the
 //! venv; inputs are tiny (a synthetic dataset, 5-step episodes, one worker) to keep the suite's
 //! wall time small.
@@ -59,23 +60,6 @@ fn killed_at(mut c: Command, n: usize) -> bool {
             assert!(o.status.success(), "not killed at write point {n}, and failed: {}", text(&o));
             false
         }
-    }
-}
-
-/// Spawns `c`, waits for `event`, SIGKILLs it. Returns false when `c` finished first.
-fn kill_when(mut c: Command, what: &str, event: impl Fn() -> bool) -> bool {
-    let mut child = c.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
-    loop {
-        if event() {
-            child.kill().unwrap();
-            child.wait().unwrap();
-            return true;
-        }
-        if let Some(st) = child.try_wait().unwrap() {
-            assert!(st.success(), "{what}: the program failed before the kill ({st})");
-            return false;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(5));
     }
 }
 
