@@ -150,8 +150,7 @@ pub fn load(path: &Path) -> Result<Loaded> {
     let p = dir.join("proprio_stats.json");
     let proprio_stats: Option<ProprioStats> = if p.exists() { Some(read_json(&p)?) } else { None };
     let tok_path = dir.join("tokenizer.json");
-    let tok =
-        std::fs::read_to_string(&tok_path).map_err(|error| PolicyError::Io { path: tok_path.clone(), error })?;
+    let tok = std::fs::read_to_string(&tok_path).map_err(|error| PolicyError::Io { path: tok_path.clone(), error })?;
     let tokenizer = TextTokenizer::from_json(&tok)
         .map_err(|e| PolicyError::Parse { path: tok_path.clone(), message: e.to_string() })?;
     let run_path = dir.join("run_config.toml");
