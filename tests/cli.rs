@@ -57,6 +57,7 @@ fn help_lists_every_subcommand() {
         "plot",
         "report",
         "bench-loader",
+        "campaign",
     ] {
         assert!(help.lines().any(|l| l.trim_start().starts_with(&format!("{sub} "))), "{sub} missing:\n{help}");
     }

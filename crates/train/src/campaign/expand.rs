@@ -8,6 +8,7 @@
 //! (the first evaluation; others `eval:<run>@<evaluation>`), `compare:<name>`, `report`, where
 //! a run is a condition's name, with `_s<seed>` for seeds other than 0. A sharded evaluation is
 //! `eval:<run>#<i>/<N>` per shard and its merge is `eval:<run>`.
+use super::evals::{compare_steps, eval_steps};
 use super::spec::{Condition, Evaluation, Spec};
 use super::{CampaignError, Result};
 use serde::{Deserialize, Serialize};
@@ -96,7 +97,7 @@ pub struct RunPaths {
 }
 
 /// The `--workers N` of a command line, if any.
-fn workers(args: &[String]) -> Option<u32> {
+pub(super) fn workers(args: &[String]) -> Option<u32> {
     args.windows(2).find(|w| w[0] == "--workers").and_then(|w| w[1].parse().ok())
 }
 
@@ -104,17 +105,17 @@ fn sets(set: &[String]) -> Vec<String> {
     set.iter().flat_map(|s| ["--set".to_string(), s.clone()]).collect()
 }
 
-fn s(p: &Path) -> String {
+pub(super) fn s(p: &Path) -> String {
     p.display().to_string()
 }
 
 /// A run of a condition under one seed.
-struct Run {
-    name: String,
-    out: PathBuf,
+pub(super) struct Run {
+    pub(super) name: String,
+    pub(super) out: PathBuf,
 }
 
-fn run_of(c: &Condition, base: &Path, seed: u64) -> Run {
+pub(super) fn run_of(c: &Condition, base: &Path, seed: u64) -> Run {
     if seed == 0 {
         Run { name: c.name.clone(), out: base.to_path_buf() }
     } else {
@@ -123,7 +124,7 @@ fn run_of(c: &Condition, base: &Path, seed: u64) -> Run {
 }
 
 /// The directory and step name of evaluation `i` (0 = the first) of a run.
-fn eval_of(run: &Run, i: usize, e: &Evaluation) -> (PathBuf, String) {
+pub(super) fn eval_of(run: &Run, i: usize, e: &Evaluation) -> (PathBuf, String) {
     if i == 0 {
         (run.out.join("eval"), format!("eval:{}", run.name))
     } else {
@@ -131,15 +132,15 @@ fn eval_of(run: &Run, i: usize, e: &Evaluation) -> (PathBuf, String) {
     }
 }
 
-struct Builder {
-    steps: Vec<Step>,
+pub(super) struct Builder {
+    pub(super) steps: Vec<Step>,
 }
 
 impl Builder {
-    fn has(&self, name: &str) -> bool {
+    pub(super) fn has(&self, name: &str) -> bool {
         self.steps.iter().any(|s| s.name == name)
     }
-    fn push(&mut self, step: Step) -> Result<()> {
+    pub(super) fn push(&mut self, step: Step) -> Result<()> {
         if self.has(&step.name) {
             return Err(CampaignError::Plan(format!("two steps are named {}", step.name)));
         }
@@ -371,126 +372,6 @@ pub fn expand(
         })?;
     }
     Ok(Plan { about: spec.campaign.about.clone(), state: spec.campaign.state.clone(), steps: b.steps })
-}
-
-/// Evaluation `i` of a run: one step, or `shards` shard steps and their merge.
-fn eval_steps(
-    b: &mut Builder,
-    run: &Run,
-    i: usize,
-    e: &Evaluation,
-    shards: usize,
-    ckpt: &Path,
-    ckpt_step: &str,
-) -> Result<()> {
-    let (dir, name) = eval_of(run, i, e);
-    let mut base = vec!["eval".into(), "--checkpoint".into(), s(ckpt)];
-    let mut protocol = Vec::new();
-    if let Some(t) = &e.tasks {
-        protocol.extend(["--tasks".into(), t.clone()]);
-    }
-    protocol.extend(["--episodes".into(), e.episodes.to_string(), "--seeds".into(), e.seeds.clone()]);
-    if let Some(m) = e.max_steps {
-        protocol.extend(["--max-steps".into(), m.to_string()]);
-    }
-    protocol.extend(e.args.iter().cloned());
-    let cpus = e.cpus.or(workers(&e.args)).unwrap_or(1);
-    if shards == 1 {
-        base.extend(["--out".into(), s(&dir)]);
-        base.extend(protocol);
-        return b.push(Step {
-            name,
-            kind: StepKind::Eval,
-            args: base,
-            resume_if: None,
-            needs: vec![ckpt_step.into()],
-            cpus,
-            minutes: e.minutes,
-            check: Check::File { path: dir.join("eval.json") },
-        });
-    }
-    let mut dirs = Vec::new();
-    for k in 1..=shards {
-        let d = PathBuf::from(format!("{}-shard{k}of{shards}", dir.display()));
-        let mut args = base.clone();
-        args.extend(["--out".into(), s(&d)]);
-        args.extend(protocol.iter().cloned());
-        args.extend(["--shard".into(), format!("{k}/{shards}")]);
-        b.push(Step {
-            name: format!("{name}#{k}/{shards}"),
-            kind: StepKind::EvalShard,
-            args,
-            resume_if: None,
-            needs: vec![ckpt_step.into()],
-            cpus,
-            minutes: e.minutes.map(|m| m / shards as f64),
-            check: Check::File { path: d.join("eval.json") },
-        })?;
-        dirs.push(d);
-    }
-    let mut args = base;
-    args.extend(["--out".into(), s(&dir)]);
-    args.extend(protocol);
-    let list: Vec<String> = dirs.iter().map(|d| s(d)).collect();
-    args.extend(["--merge".into(), list.join(",")]);
-    b.push(Step {
-        needs: (1..=shards).map(|k| format!("{name}#{k}/{shards}")).collect(),
-        name,
-        kind: StepKind::Merge,
-        args,
-        resume_if: None,
-        cpus: 1,
-        minutes: Some(0.1),
-        check: Check::File { path: dir.join("eval.json") },
-    })
-}
-
-/// Every comparison's steps (one per seed of the exposed condition), not yet placed.
-fn compare_steps(spec: &Spec, bases: &[RunPaths]) -> Result<Vec<Step>> {
-    let mut out = Vec::new();
-    let cond = |n: &str| spec.condition.iter().position(|c| c.name == n);
-    for c in &spec.compare {
-        let ei = c.evaluation.as_ref().and_then(|n| spec.evaluation.iter().position(|e| &e.name == n)).unwrap_or(0);
-        let e = &spec.evaluation[ei];
-        let xi = cond(&c.exposed).expect("checked");
-        let x = &spec.condition[xi];
-        for &seed in spec.seeds_of(x) {
-            let xr = run_of(x, &bases[xi].out, seed);
-            let (xdir, xstep) = eval_of(&xr, ei, e);
-            let (rdir, rstep, rlabel) = match cond(&c.reference) {
-                Some(ri) => {
-                    let r = &spec.condition[ri];
-                    // Compared on the seeds both conditions train.
-                    if !spec.seeds_of(r).contains(&seed) {
-                        continue;
-                    }
-                    let (d, st) = eval_of(&run_of(r, &bases[ri].out, seed), ei, e);
-                    (d, Some(st), r.name.clone())
-                }
-                None => (PathBuf::from(&c.reference), None, "ref".to_string()),
-            };
-            let sx = if seed == 0 { String::new() } else { format!("_s{seed}") };
-            let (ex, edir) =
-                if ei == 0 { (String::new(), String::new()) } else { (format!("@{}", e.name), format!("-{}", e.name)) };
-            let name = c.name.clone().unwrap_or_else(|| c.exposed.clone());
-            let out_dir = spec.campaign.state.join(format!("compare_{}_vs_{rlabel}{sx}{edir}", c.exposed));
-            let mut args = vec!["compare".into(), "--exposed".into(), s(&xdir), "--reference".into(), s(&rdir)];
-            args.extend(["--out".into(), s(&out_dir)]);
-            let mut needs = vec![xstep];
-            needs.extend(rstep);
-            out.push(Step {
-                name: format!("compare:{name}{sx}{ex}"),
-                kind: StepKind::Compare,
-                args,
-                resume_if: None,
-                needs,
-                cpus: 1,
-                minutes: Some(0.1),
-                check: Check::File { path: out_dir.join("compare.md") },
-            });
-        }
-    }
-    Ok(out)
 }
 
 #[cfg(test)]

@@ -11,6 +11,7 @@
 //! [`machine`] (the label every timings line carries).
 pub mod complete;
 pub mod estimate;
+mod evals;
 pub mod expand;
 pub mod machine;
 pub mod spec;
