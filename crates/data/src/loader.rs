@@ -29,7 +29,7 @@
 //! augmentation draws, which depend on stream positions only).
 use crate::augment::{Augment, Camera};
 use crate::error::{DataError, Result};
-use crate::format::{names, Image};
+use crate::format::Image;
 use crate::stats::ACTION_DIM;
 use crate::stream::{Sample, SampleStream, StreamState};
 use crate::training_set::{DemoData, TrainingSet, PROPRIO_DIM};
@@ -151,19 +151,12 @@ struct Item<'a> {
 /// Decodes the frame of one item and camera at model size, augmented.
 fn decode_frame(set: &TrainingSet, it: &Item<'_>, o: &LoaderOptions, camera: Camera) -> Result<Vec<u8>> {
     let d = it.demo;
-    let (path, reader) = &set.files[d.file];
-    let err = |e: crate::format::FormatError| DataError::Stream { reason: format!("{}: {e}", path.display()) };
+    let (path, source) = &set.files[d.file];
     let img: Image = match camera {
-        Camera::Agentview => reader.frame(d.demo, it.frame).map_err(err)?,
-        Camera::Wrist => reader.wrist_frame(d.demo, it.frame).map_err(err)?.ok_or_else(|| DataError::MissingWrist {
-            path: path.clone(),
-            dataset: format!(
-                "{}/{}/{}",
-                names::DATA,
-                reader.demo_names().get(d.demo).copied().unwrap_or("?"),
-                names::EYE_IN_HAND
-            ),
-        })?,
+        Camera::Agentview => source.frame(path, d.demo, it.frame)?,
+        Camera::Wrist => source
+            .wrist_frame(path, d.demo, it.frame)?
+            .ok_or_else(|| DataError::MissingWrist { path: path.clone(), dataset: source.wrist_location(d.demo) })?,
     };
     let mut out = resize(&img, o.image_size);
     if !o.augment.is_off() {

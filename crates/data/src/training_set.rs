@@ -12,10 +12,13 @@ use crate::error::{DataError, Result};
 use crate::format::DatasetReader;
 use crate::holdout::hold_out;
 use crate::instruction::format_original;
+use crate::lerobot::{self, Mapping};
+use crate::source::{lerobot_label, matches_instruction, DemoSource};
 use crate::stream::DemoEntry;
 use crate::task_set::DemoCount;
 use crate::tasks::Task;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Proprioception per frame: ee position (3), ee axis-angle (3), gripper qpos (2).
 pub const PROPRIO_DIM: usize = 8;
@@ -55,7 +58,9 @@ pub struct DemoData {
 }
 
 pub struct TrainingSet {
-    pub files: Vec<(PathBuf, DatasetReader)>,
+    /// One source per task (then one per augmented file), with the path messages name: the HDF5
+    /// file, or `<root>/#<task id>` for a task's episodes of a LeRobot dataset.
+    pub files: Vec<(PathBuf, DemoSource)>,
     pub demos: Vec<DemoData>,
     /// The held-out validation demos (original demos only, task order then file order).
     pub val: Vec<DemoData>,
@@ -70,8 +75,21 @@ fn io(path: &Path, e: impl std::fmt::Display) -> DataError {
     DataError::Stream { reason: format!("{}: {e}", path.display()) }
 }
 
-/// The file holding a task's demos under `root`.
+/// The file holding a task's demos under `root`. A LeRobot root is refused here: the commands
+/// that need HDF5 files (APA's `vla augment`, which replays demos from their simulator states)
+/// cannot use it.
 pub fn task_file(root: &Path, task: &Task) -> Result<PathBuf> {
+    if lerobot::is_lerobot(root) {
+        return Err(DataError::Stream {
+            reason: format!(
+                "{} is a LeRobot dataset: it has no simulator states, init states or scene MJCF, which this \
+                 command needs for {} (APA grafts head-demo segments by replaying them in the simulator); \
+                 training reads it directly (data.root), APA needs HDF5 demos from `vla datagen`",
+                root.display(),
+                task.id()
+            ),
+        });
+    }
     let candidates = [root.join(format!("{}_demo.hdf5", task.name)), root.join(format!("{}.hdf5", task.name))];
     candidates.iter().find(|p| p.is_file()).cloned().ok_or_else(|| DataError::Stream {
         reason: format!(
@@ -94,7 +112,17 @@ fn intern(list: &mut Vec<String>, s: String) -> usize {
 /// One demo's actions and proprio rows.
 type DemoSeries = (Vec<[f32; 7]>, Vec<[f32; PROPRIO_DIM]>);
 
-fn load_demo(reader: &DatasetReader, path: &Path, i: usize) -> Result<DemoSeries> {
+fn load_demo(source: &DemoSource, path: &Path, i: usize) -> Result<DemoSeries> {
+    match source {
+        DemoSource::Hdf5(r) => load_hdf5_demo(r, path, i),
+        DemoSource::LeRobot { dataset, episodes } => {
+            let e = *episodes.get(i).ok_or_else(|| io(path, format!("no demo {i}")))?;
+            Ok((dataset.actions(e).to_vec(), dataset.states(e).to_vec()))
+        }
+    }
+}
+
+fn load_hdf5_demo(reader: &DatasetReader, path: &Path, i: usize) -> Result<DemoSeries> {
     let actions = reader.actions(i).map_err(|e| io(path, e))?;
     let p = reader.proprio(i).map_err(|e| io(path, e))?;
     let proprio = p
@@ -115,7 +143,7 @@ fn load_demo(reader: &DatasetReader, path: &Path, i: usize) -> Result<DemoSeries
 fn load_augmented(
     s: &SetSpec<'_>,
     dir: &Path,
-    files: &mut Vec<(PathBuf, DatasetReader)>,
+    files: &mut Vec<(PathBuf, DemoSource)>,
     demos: &mut Vec<DemoData>,
     instructions: &mut Vec<String>,
 ) -> Result<()> {
@@ -143,24 +171,78 @@ fn load_augmented(
             let short = reader.header().language_instruction().unwrap_or_default().to_string();
             let text = if s.format_instructions { short } else { s.tasks[ti].instruction.to_string() };
             let instr = intern(instructions, text);
-            let (actions, proprio) = load_demo(&reader, &path, i)?;
+            let (actions, proprio) = load_hdf5_demo(&reader, &path, i)?;
             demos.push(DemoData { file: fi, demo: i, task: ti, augmented: true, instruction: instr, actions, proprio });
         }
-        files.push((path, reader));
+        files.push((path, DemoSource::Hdf5(reader)));
     }
     Ok(())
 }
 
-impl TrainingSet {
-    pub fn build(s: &SetSpec<'_>) -> Result<Self> {
+/// One source per task of `s`: a LeRobot dataset's episodes of that task (matched by
+/// instruction), or the task's HDF5 file.
+fn task_sources(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Vec<(PathBuf, DemoSource)>> {
+    if !lerobot::is_lerobot(s.root) {
         let mut files = Vec::new();
-        let mut available = Vec::new();
         for task in s.tasks {
             let path = task_file(s.root, task)?;
             let reader = DatasetReader::open(&path).map_err(|e| io(&path, e))?;
-            let demos = reader.demo_names().iter().map(|n| n.to_string()).collect();
-            available.push(AvailableDemos { task: task.id(), demos });
-            files.push((path, reader));
+            files.push((path, DemoSource::Hdf5(reader)));
+        }
+        return Ok(files);
+    }
+    let dataset = Arc::new(lerobot::Dataset::open(s.root, mapping).map_err(|e| DataError::Stream { reason: e.to_string() })?);
+    let registry: Vec<&Task> = crate::tasks::all_tasks().collect();
+    let unmatched: Vec<&str> = dataset
+        .tasks()
+        .into_iter()
+        .filter(|t| !registry.iter().any(|r| matches_instruction(t, r.instruction)))
+        .collect();
+    if !unmatched.is_empty() {
+        tracing::warn!(
+            "{}: {} of its tasks match no registry task and are not used: {:?}",
+            s.root.display(),
+            unmatched.len(),
+            unmatched
+        );
+    }
+    let mut files = Vec::new();
+    for task in s.tasks {
+        let episodes: Vec<usize> = dataset
+            .episodes()
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| matches_instruction(&e.task, task.instruction))
+            .map(|(i, _)| i)
+            .collect();
+        if episodes.is_empty() {
+            return Err(DataError::Stream {
+                reason: format!(
+                    "LeRobot dataset {} has no episodes of task {} (instruction '{}'); its tasks are {:?}",
+                    s.root.display(),
+                    task.id(),
+                    task.instruction,
+                    dataset.tasks()
+                ),
+            });
+        }
+        files.push((lerobot_label(s.root, &task.id()), DemoSource::LeRobot { dataset: dataset.clone(), episodes }));
+    }
+    Ok(files)
+}
+
+impl TrainingSet {
+    /// `build_with` with the default LeRobot feature mapping.
+    pub fn build(s: &SetSpec<'_>) -> Result<Self> {
+        Self::build_with(s, &Mapping::default())
+    }
+
+    /// Builds the set; `mapping` applies when `s.root` is a LeRobot dataset.
+    pub fn build_with(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Self> {
+        let files = task_sources(s, mapping)?;
+        let mut available = Vec::new();
+        for (task, (_, src)) in s.tasks.iter().zip(&files) {
+            available.push(AvailableDemos { task: task.id(), demos: src.demo_names() });
         }
         let spec = hold_out(select_demos(&available, s.counts, s.subset_seed)?, s.val_demos, s.subset_seed)?;
         let mut instructions = Vec::new();
@@ -169,15 +251,15 @@ impl TrainingSet {
         let mut image_size = None;
         for (ti, (task, sel)) in s.tasks.iter().zip(&spec.tasks).enumerate() {
             let (path, reader) = &files[ti];
+            let names = reader.demo_names();
             let text =
                 if s.format_instructions { format_original(task.instruction)? } else { task.instruction.to_string() };
             let instr = intern(&mut instructions, text);
-            let names = reader.demo_names();
             for (list, out) in [(&sel.demos, &mut demos), (&sel.val_demos, &mut val)] {
                 for name in list {
                     let i = names.iter().position(|n| n == name).ok_or_else(|| io(path, format!("no demo {name}")))?;
                     let (actions, proprio) = load_demo(reader, path, i)?;
-                    let size = reader.image_size(i).map_err(|e| io(path, e))?;
+                    let size = reader.image_size(path, i)?;
                     if *image_size.get_or_insert(size) != size {
                         return Err(io(path, format!("{name}: frames are {size:?}, other files {:?}", image_size)));
                     }
@@ -232,13 +314,8 @@ impl TrainingSet {
     pub fn require_wrist(&self) -> Result<()> {
         for d in self.demos.iter().chain(&self.val) {
             let (path, reader) = &self.files[d.file];
-            if reader.wrist_size(d.demo).map_err(|e| io(path, e))?.is_none() {
-                let name =
-                    reader.demo_names().get(d.demo).map_or_else(|| format!("demo {}", d.demo), |n| n.to_string());
-                return Err(DataError::MissingWrist {
-                    path: path.clone(),
-                    dataset: format!("{}/{name}/{}", crate::format::names::DATA, crate::format::names::EYE_IN_HAND),
-                });
+            if !reader.has_wrist(path, d.demo)? {
+                return Err(DataError::MissingWrist { path: path.clone(), dataset: reader.wrist_location(d.demo) });
             }
         }
         Ok(())

@@ -22,6 +22,8 @@ enum Cmd {
     Datagen(crate::cmd::datagen::Args),
     /// APA (paper §IV): graft tail objects into head-demo approach segments: `vla augment --config configs/apa.toml`.
     Augment(crate::cmd::augment::Args),
+    /// Convert datasets: `vla convert --from libero-hdf5 DIR --to lerobot OUT` (LeRobot v3.0).
+    Convert(crate::cmd::convert::Args),
     /// Validate LIBERO-layout HDF5 files and print what they hold.
     Inspect(crate::cmd::inspect::Args),
     /// Run the scripted experts from official init states and print a per-task success table.
@@ -59,6 +61,7 @@ fn dispatch(cli: Cli) -> ExitCode {
         Cmd::SimCheck(a) => crate::cmd::sim_check::run(a),
         Cmd::Datagen(a) => crate::cmd::datagen::run(a),
         Cmd::Augment(a) => crate::cmd::augment::run(a),
+        Cmd::Convert(a) => crate::cmd::convert::run(a),
         Cmd::Inspect(a) => crate::cmd::inspect::run(a),
         Cmd::ExpertCheck(a) => crate::cmd::expert_check::run(a),
         Cmd::Train(a) => crate::cmd::train::run(a),

@@ -3,6 +3,7 @@ pub mod augment;
 pub mod bench_loader;
 pub mod compare;
 pub mod config_args;
+pub mod convert;
 pub mod datagen;
 pub mod eval;
 pub mod expert_check;

@@ -1,0 +1,292 @@
+//! Parquet access for LeRobot tables through arrow-rs: a file's metadata read once, then column
+//! projections (optionally of a few rows of one row group), and typed column extraction that
+//! accepts what pyarrow / HF `datasets` write (int32 or int64 indices, float32 or float64 values,
+//! list / large list / fixed-size list vectors, `struct<bytes, path>` images).
+
+use std::fs::File;
+use std::path::Path;
+use std::sync::Arc;
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, Float64Type, Int32Type, Int64Type};
+use arrow_array::{Array, ArrayRef, RecordBatch};
+use parquet::arrow::arrow_reader::{
+    ArrowReaderMetadata, ArrowReaderOptions, ParquetRecordBatchReaderBuilder, RowSelection, RowSelector,
+};
+use parquet::arrow::ProjectionMask;
+
+use super::error::{LeRobotError, Result};
+
+/// An open parquet file: its path and metadata (schema, row groups), parsed once.
+#[derive(Clone)]
+pub struct Table {
+    pub path: Arc<Path>,
+    meta: ArrowReaderMetadata,
+}
+
+impl Table {
+    /// Opens `path` and parses its footer. A truncated or non-parquet file fails here, naming it.
+    pub fn open(path: &Path) -> Result<Self> {
+        if !path.is_file() {
+            return Err(LeRobotError::Missing { path: path.into(), what: "parquet file".into() });
+        }
+        let f = File::open(path).map_err(|e| LeRobotError::io(path, e))?;
+        let meta = ArrowReaderMetadata::load(&f, ArrowReaderOptions::new())
+            .map_err(|e| LeRobotError::parquet(path, format!("not a readable parquet file (truncated?): {e}")))?;
+        Ok(Self { path: path.into(), meta })
+    }
+
+    pub fn num_rows(&self) -> usize {
+        usize::try_from(self.meta.metadata().file_metadata().num_rows()).unwrap_or(0)
+    }
+
+    pub fn has_column(&self, name: &str) -> bool {
+        self.meta.schema().index_of(name).is_ok()
+    }
+
+    /// Root column names, in file order.
+    pub fn columns(&self) -> Vec<String> {
+        self.meta.schema().fields().iter().map(|f| f.name().clone()).collect()
+    }
+
+    fn mask(&self, columns: &[&str]) -> Result<ProjectionMask> {
+        let mut idx = Vec::with_capacity(columns.len());
+        for c in columns {
+            let i = self
+                .meta
+                .schema()
+                .index_of(c)
+                .map_err(|_| LeRobotError::column(&self.path, c, format!("not in the file (columns: {})", self.columns().join(", "))))?;
+            idx.push(i);
+        }
+        Ok(ProjectionMask::roots(self.meta.parquet_schema(), idx))
+    }
+
+    fn run(&self, b: ParquetRecordBatchReaderBuilder<File>) -> Result<Vec<RecordBatch>> {
+        let reader = b.build().map_err(|e| LeRobotError::parquet(&self.path, e))?;
+        reader
+            .collect::<std::result::Result<Vec<_>, _>>()
+            .map_err(|e| LeRobotError::parquet(&self.path, format!("cannot decode (truncated or corrupt?): {e}")))
+    }
+
+    fn builder(&self) -> Result<ParquetRecordBatchReaderBuilder<File>> {
+        let f = File::open(&*self.path).map_err(|e| LeRobotError::io(&self.path, e))?;
+        Ok(ParquetRecordBatchReaderBuilder::new_with_metadata(f, self.meta.clone()))
+    }
+
+    /// Every row of `columns`.
+    pub fn read(&self, columns: &[&str]) -> Result<Vec<RecordBatch>> {
+        let mask = self.mask(columns)?;
+        self.run(self.builder()?.with_projection(mask).with_batch_size(8192))
+    }
+
+    /// Rows `start..start + len` (file row numbers) of `columns`, reading only the row groups
+    /// that hold them and, inside those, only the pages that do.
+    pub fn read_rows(&self, columns: &[&str], start: usize, len: usize) -> Result<Vec<RecordBatch>> {
+        let mask = self.mask(columns)?;
+        let mut groups = Vec::new();
+        let mut selectors = Vec::new();
+        let mut first = 0usize;
+        let end = start + len;
+        for (g, rg) in self.meta.metadata().row_groups().iter().enumerate() {
+            let n = usize::try_from(rg.num_rows()).unwrap_or(0);
+            let (lo, hi) = (first, first + n);
+            first = hi;
+            if hi <= start || lo >= end {
+                continue;
+            }
+            groups.push(g);
+            let s = start.max(lo) - lo;
+            let e = end.min(hi) - lo;
+            if s > 0 {
+                selectors.push(RowSelector::skip(s));
+            }
+            selectors.push(RowSelector::select(e - s));
+            if e < n {
+                selectors.push(RowSelector::skip(n - e));
+            }
+        }
+        if end > first {
+            return Err(LeRobotError::parquet(&self.path, format!("rows {start}..{end} asked, the file has {first}")));
+        }
+        self.run(
+            self.builder()?
+                .with_projection(mask)
+                .with_row_groups(groups)
+                .with_row_selection(RowSelection::from(selectors))
+                .with_batch_size(len.max(1)),
+        )
+    }
+}
+
+fn column<'a>(path: &Path, b: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
+    b.column_by_name(name).ok_or_else(|| LeRobotError::column(path, name, "missing"))
+}
+
+/// Integer column (int64 or int32) as i64, nulls refused.
+pub fn i64s(path: &Path, batches: &[RecordBatch], name: &str) -> Result<Vec<i64>> {
+    let mut out = Vec::new();
+    for b in batches {
+        let a = column(path, b, name)?;
+        if a.null_count() > 0 {
+            return Err(LeRobotError::column(path, name, "has null values"));
+        }
+        if let Some(p) = a.as_primitive_opt::<Int64Type>() {
+            out.extend(p.values().iter().copied());
+        } else if let Some(p) = a.as_primitive_opt::<Int32Type>() {
+            out.extend(p.values().iter().map(|&v| i64::from(v)));
+        } else {
+            return Err(LeRobotError::column(path, name, format!("expected integers, found {}", a.data_type())));
+        }
+    }
+    Ok(out)
+}
+
+/// Non-negative integer column as usize.
+pub fn usizes(path: &Path, batches: &[RecordBatch], name: &str) -> Result<Vec<usize>> {
+    i64s(path, batches, name)?
+        .into_iter()
+        .map(|v| usize::try_from(v).map_err(|_| LeRobotError::column(path, name, format!("negative value {v}"))))
+        .collect()
+}
+
+/// Float column (float32 or float64) as f64.
+pub fn f64s(path: &Path, batches: &[RecordBatch], name: &str) -> Result<Vec<f64>> {
+    let mut out = Vec::new();
+    for b in batches {
+        let a = column(path, b, name)?;
+        push_floats(path, name, a.as_ref(), &mut out)?;
+    }
+    Ok(out)
+}
+
+fn push_floats(path: &Path, name: &str, a: &dyn Array, out: &mut Vec<f64>) -> Result<()> {
+    if a.null_count() > 0 {
+        return Err(LeRobotError::column(path, name, "has null values"));
+    }
+    if let Some(p) = a.as_primitive_opt::<Float32Type>() {
+        out.extend(p.values().iter().map(|&v| f64::from(v)));
+    } else if let Some(p) = a.as_primitive_opt::<Float64Type>() {
+        out.extend(p.values().iter().copied());
+    } else {
+        return Err(LeRobotError::column(path, name, format!("expected floats, found {}", a.data_type())));
+    }
+    Ok(())
+}
+
+/// Vector column (list, large list or fixed-size list of floats), every row of `width` values,
+/// flattened row-major.
+pub fn float_rows(path: &Path, batches: &[RecordBatch], name: &str, width: usize) -> Result<Vec<f64>> {
+    let mut out = Vec::new();
+    for b in batches {
+        let a = column(path, b, name)?;
+        if a.null_count() > 0 {
+            return Err(LeRobotError::column(path, name, "has null rows"));
+        }
+        let before = out.len();
+        let rows = a.len();
+        if let Some(l) = a.as_fixed_size_list_opt() {
+            for i in 0..rows {
+                push_floats(path, name, l.value(i).as_ref(), &mut out)?;
+            }
+        } else if let Some(l) = a.as_list_opt::<i32>() {
+            for i in 0..rows {
+                push_floats(path, name, l.value(i).as_ref(), &mut out)?;
+            }
+        } else if let Some(l) = a.as_list_opt::<i64>() {
+            for i in 0..rows {
+                push_floats(path, name, l.value(i).as_ref(), &mut out)?;
+            }
+        } else {
+            return Err(LeRobotError::column(path, name, format!("expected a list of floats, found {}", a.data_type())));
+        }
+        if out.len() - before != rows * width {
+            return Err(LeRobotError::column(
+                path,
+                name,
+                format!("expected {width} values per row, found {} values in {rows} rows", out.len() - before),
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// String column (utf8 or large utf8).
+pub fn strings(path: &Path, batches: &[RecordBatch], name: &str) -> Result<Vec<String>> {
+    let mut out = Vec::new();
+    for b in batches {
+        let a = column(path, b, name)?;
+        push_strings(path, name, a.as_ref(), &mut out)?;
+    }
+    Ok(out)
+}
+
+fn push_strings(path: &Path, name: &str, a: &dyn Array, out: &mut Vec<String>) -> Result<()> {
+    if a.null_count() > 0 {
+        return Err(LeRobotError::column(path, name, "has null values"));
+    }
+    if let Some(s) = a.as_string_opt::<i32>() {
+        out.extend(s.iter().map(|v| v.unwrap_or_default().to_string()));
+    } else if let Some(s) = a.as_string_opt::<i64>() {
+        out.extend(s.iter().map(|v| v.unwrap_or_default().to_string()));
+    } else if let Some(s) = a.as_string_view_opt() {
+        out.extend(s.iter().map(|v| v.unwrap_or_default().to_string()));
+    } else {
+        return Err(LeRobotError::column(path, name, format!("expected strings, found {}", a.data_type())));
+    }
+    Ok(())
+}
+
+/// List-of-strings column (an episode's `tasks`).
+pub fn string_lists(path: &Path, batches: &[RecordBatch], name: &str) -> Result<Vec<Vec<String>>> {
+    let mut out = Vec::new();
+    for b in batches {
+        let a = column(path, b, name)?;
+        let n = a.len();
+        for i in 0..n {
+            let mut row = Vec::new();
+            if let Some(l) = a.as_list_opt::<i32>() {
+                push_strings(path, name, l.value(i).as_ref(), &mut row)?;
+            } else if let Some(l) = a.as_list_opt::<i64>() {
+                push_strings(path, name, l.value(i).as_ref(), &mut row)?;
+            } else {
+                return Err(LeRobotError::column(path, name, format!("expected a list of strings, found {}", a.data_type())));
+            }
+            out.push(row);
+        }
+    }
+    Ok(out)
+}
+
+/// Encoded frames of an image column (`struct<bytes: binary, path: string>`, HF `Image`), or of a
+/// plain binary column.
+pub fn image_bytes(path: &Path, batches: &[RecordBatch], name: &str) -> Result<Vec<Vec<u8>>> {
+    let mut out = Vec::new();
+    for b in batches {
+        let a = column(path, b, name)?;
+        let bytes: &dyn Array = match a.as_struct_opt() {
+            Some(s) => s
+                .column_by_name("bytes")
+                .ok_or_else(|| LeRobotError::column(path, name, "image struct has no 'bytes' field"))?
+                .as_ref(),
+            None => a.as_ref(),
+        };
+        if bytes.null_count() > 0 {
+            return Err(LeRobotError::column(
+                path,
+                name,
+                "has frames without embedded bytes (frames stored as separate files are not read)",
+            ));
+        }
+        if let Some(v) = bytes.as_binary_opt::<i32>() {
+            out.extend(v.iter().map(|x| x.unwrap_or_default().to_vec()));
+        } else if let Some(v) = bytes.as_binary_opt::<i64>() {
+            out.extend(v.iter().map(|x| x.unwrap_or_default().to_vec()));
+        } else if let Some(v) = bytes.as_binary_view_opt() {
+            out.extend(v.iter().map(|x| x.unwrap_or_default().to_vec()));
+        } else {
+            return Err(LeRobotError::column(path, name, format!("expected image bytes, found {}", bytes.data_type())));
+        }
+    }
+    Ok(out)
+}

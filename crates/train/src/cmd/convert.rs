@@ -1,0 +1,68 @@
+//! `vla convert --from FORMAT SRC --to FORMAT OUT`: datasets between our LIBERO HDF5 layout and
+//! LeRobot v3.0. `--from libero-hdf5 DIR --to lerobot OUT` writes every demo of DIR's `*.hdf5`
+//! files as one LeRobot dataset (frames as PNG inside parquet, `meta/stats.json`), which
+//! LeRobot's `LeRobotDataset` opens. The other way is refused with the reason: a LeRobot dataset
+//! has no simulator states, init states or scene MJCF, so an HDF5 file made from it would lack
+//! what the HDF5-only commands use them for; `vla train` reads a LeRobot dataset directly.
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// LeRobot dataset format v3.0 (a directory with meta/info.json).
+    Lerobot,
+    /// LIBERO / robomimic HDF5, one `<task>_demo.hdf5` file per task in a directory.
+    LiberoHdf5,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Format of SRC.
+    #[arg(long = "from", value_enum)]
+    pub from: Format,
+    /// Source dataset directory.
+    pub src: PathBuf,
+    /// Format to write.
+    #[arg(long = "to", value_enum)]
+    pub to: Format,
+    /// Output directory (must not exist; written as OUT.tmp, then renamed).
+    pub out: PathBuf,
+    /// Frames per second recorded in the LeRobot metadata (LIBERO's control rate is 20 Hz).
+    #[arg(long, default_value_t = 20.0)]
+    pub fps: f64,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    match (a.from, a.to) {
+        (Format::LiberoHdf5, Format::Lerobot) => {
+            let files = data::lerobot::convert::hdf5_files(&a.src)?;
+            let bar = ProgressBar::new(0);
+            bar.set_style(ProgressStyle::with_template("convert {bar:30} {pos}/{len} episodes {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+            let s = data::lerobot::convert::hdf5_to_lerobot(&files, &a.out, a.fps, &mut |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })
+            .with_context(|| format!("converting {} to LeRobot", a.src.display()))?;
+            bar.finish_and_clear();
+            println!(
+                "wrote {}: LeRobot {}, {} episodes, {} frames, {} tasks, cameras: agentview{} (PNG in parquet)",
+                s.out.display(),
+                data::lerobot::CODEBASE_VERSION,
+                s.episodes,
+                s.frames,
+                s.tasks,
+                if s.wrist { " + wrist" } else { "" }
+            );
+            Ok(())
+        }
+        (Format::Lerobot, Format::LiberoHdf5) => bail!(
+            "converting a LeRobot dataset to LIBERO HDF5 is not offered: {} has no simulator states, init states or \
+             scene MJCF, which the HDF5 layout holds and the HDF5-only commands (vla augment) need; train on it \
+             directly with --set data.root={}",
+            a.src.display(),
+            a.src.display()
+        ),
+        (f, t) => bail!("nothing to convert: --from {f:?} and --to {t:?} are the same format"),
+    }
+}
