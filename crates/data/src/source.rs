@@ -15,7 +15,10 @@ pub enum DemoSource {
     Hdf5(DatasetReader),
     /// Episodes of a LeRobot dataset (positions in [`Dataset::episodes`]); demo `i` of this
     /// source is episode `episodes[i]`.
-    LeRobot { dataset: Arc<Dataset>, episodes: Vec<usize> },
+    LeRobot {
+        dataset: Arc<Dataset>,
+        episodes: Vec<usize>,
+    },
 }
 
 fn stream(path: &Path, e: impl std::fmt::Display) -> DataError {
@@ -113,7 +116,8 @@ impl DemoSource {
 /// (compared after lower-casing, trimming and dropping a final period, as LIBERO's language
 /// reads). Pure over the dataset's task strings.
 pub fn matches_instruction(lerobot_task: &str, instruction: &str) -> bool {
-    let norm = |s: &str| s.trim().trim_end_matches('.').trim().to_lowercase().split_whitespace().collect::<Vec<_>>().join(" ");
+    let norm =
+        |s: &str| s.trim().trim_end_matches('.').trim().to_lowercase().split_whitespace().collect::<Vec<_>>().join(" ");
     norm(lerobot_task) == norm(instruction)
 }
 
@@ -128,7 +132,10 @@ mod tests {
 
     #[test]
     fn instructions_match_case_and_space_insensitively() {
-        assert!(matches_instruction("Pick up the ketchup and place it in the basket.", "pick up the ketchup and place it in the basket"));
+        assert!(matches_instruction(
+            "Pick up the ketchup and place it in the basket.",
+            "pick up the ketchup and place it in the basket"
+        ));
         assert!(matches_instruction("  put the bowl  on the plate ", "put the bowl on the plate"));
         assert!(!matches_instruction("put the bowl on the stove", "put the bowl on the plate"));
     }

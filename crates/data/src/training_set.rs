@@ -191,7 +191,8 @@ fn task_sources(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Vec<(PathBuf, Demo
         }
         return Ok(files);
     }
-    let dataset = Arc::new(lerobot::Dataset::open(s.root, mapping).map_err(|e| DataError::Stream { reason: e.to_string() })?);
+    let dataset =
+        Arc::new(lerobot::Dataset::open(s.root, mapping).map_err(|e| DataError::Stream { reason: e.to_string() })?);
     let registry: Vec<&Task> = crate::tasks::all_tasks().collect();
     let unmatched: Vec<&str> = dataset
         .tasks()
@@ -239,7 +240,7 @@ impl TrainingSet {
 
     /// Builds the set; `mapping` applies when `s.root` is a LeRobot dataset.
     pub fn build_with(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Self> {
-        let files = task_sources(s, mapping)?;
+        let mut files = task_sources(s, mapping)?;
         let mut available = Vec::new();
         for (task, (_, src)) in s.tasks.iter().zip(&files) {
             available.push(AvailableDemos { task: task.id(), demos: src.demo_names() });

@@ -42,10 +42,12 @@ fn our_dataset_reads_back_exactly() {
     up.rotate_180();
     assert_eq!(r.frame(2, 1, Camera::Agentview).unwrap(), up);
     // the metadata files exist and info.json says v3.0
-    let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(root.join("meta/info.json")).unwrap()).unwrap();
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("meta/info.json")).unwrap()).unwrap();
     assert_eq!(info["codebase_version"], "v3.0");
     assert_eq!(info["total_frames"], (0..5).map(len).sum::<usize>());
-    let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(root.join("meta/stats.json")).unwrap()).unwrap();
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("meta/stats.json")).unwrap()).unwrap();
     assert_eq!(stats["action"]["mean"].as_array().unwrap().len(), 7);
     assert_eq!(stats["observation.images.image"]["mean"].as_array().unwrap().len(), 3);
 }
@@ -141,8 +143,12 @@ fn point_at_missing_video(root: &std::path::Path) {
     std::fs::write(&p, info.to_string()).unwrap();
     let ep = root.join("meta/episodes/chunk-000/file-000.parquet");
     let f = std::fs::File::open(&ep).unwrap();
-    let batches: Vec<RecordBatch> =
-        parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f).unwrap().build().unwrap().map(|b| b.unwrap()).collect();
+    let batches: Vec<RecordBatch> = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f)
+        .unwrap()
+        .build()
+        .unwrap()
+        .map(|b| b.unwrap())
+        .collect();
     let b = &batches[0];
     let n = b.num_rows();
     let mut cols: Vec<(String, ArrayRef)> =

@@ -48,7 +48,8 @@ fn records(dir: &Path) -> BTreeMap<(String, u64, u64), Value> {
     text.lines()
         .map(|l| {
             let mut v: Value = serde_json::from_str(l).unwrap();
-            let key = (v["task"].as_str().unwrap().to_string(), v["seed"].as_u64().unwrap(), v["episode"].as_u64().unwrap());
+            let key =
+                (v["task"].as_str().unwrap().to_string(), v["seed"].as_u64().unwrap(), v["episode"].as_u64().unwrap());
             for f in CLOCK_FIELDS {
                 v.as_object_mut().unwrap().remove(f);
             }

@@ -41,7 +41,12 @@ fn src(path: &Path, e: impl std::fmt::Display) -> LeRobotError {
 
 /// Converts every demo of `files` into a new dataset at `out`; `on_episode` is called after
 /// each episode with (done, total).
-pub fn hdf5_to_lerobot(files: &[PathBuf], out: &Path, fps: f64, on_episode: &mut dyn FnMut(usize, usize)) -> Result<Summary> {
+pub fn hdf5_to_lerobot(
+    files: &[PathBuf],
+    out: &Path,
+    fps: f64,
+    on_episode: &mut dyn FnMut(usize, usize),
+) -> Result<Summary> {
     let readers = files
         .iter()
         .map(|p| DatasetReader::open(p).map(|r| (p.clone(), r)).map_err(|e| src(p, e)))
@@ -77,7 +82,11 @@ pub fn hdf5_to_lerobot(files: &[PathBuf], out: &Path, fps: f64, on_episode: &mut
             if wrist != d.eye_in_hand.is_some() {
                 return Err(src(
                     path,
-                    format!("demo {i}: wrist frames {} but the first demo's {}", if wrist { "absent" } else { "present" }, if wrist { "are present" } else { "are absent" }),
+                    format!(
+                        "demo {i}: wrist frames {} but the first demo's {}",
+                        if wrist { "absent" } else { "present" },
+                        if wrist { "are present" } else { "are absent" }
+                    ),
                 ));
             }
             w.add_episode(&EpisodeIn {

@@ -68,7 +68,9 @@ fn episode_files(root: &Path) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for chunk in rd.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.is_dir()) {
         let rd = std::fs::read_dir(&chunk).map_err(|e| LeRobotError::io(&chunk, e))?;
-        out.extend(rd.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "parquet")));
+        out.extend(
+            rd.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "parquet")),
+        );
     }
     out.sort();
     if out.is_empty() {
@@ -81,9 +83,10 @@ fn episode_files(root: &Path) -> Result<Vec<PathBuf>> {
 fn read_tasks(root: &Path) -> Result<BTreeMap<usize, String>> {
     let path = root.join(TASKS_PATH);
     let t = Table::open(&path)?;
-    let text_col = ["task", "__index_level_0__"].into_iter().find(|c| t.has_column(c)).ok_or_else(|| {
-        LeRobotError::column(&path, "task", format!("missing (columns: {})", t.columns().join(", ")))
-    })?;
+    let text_col = ["task", "__index_level_0__"]
+        .into_iter()
+        .find(|c| t.has_column(c))
+        .ok_or_else(|| LeRobotError::column(&path, "task", format!("missing (columns: {})", t.columns().join(", "))))?;
     let b = t.read(&[text_col, "task_index"])?;
     let texts = table::strings(&path, &b, text_col)?;
     let idx = table::usizes(&path, &b, "task_index")?;
@@ -118,7 +121,13 @@ impl Dataset {
                 .iter()
                 .flatten()
                 .filter(|k| is_video(k))
-                .map(|k| [format!("videos/{k}/chunk_index"), format!("videos/{k}/file_index"), format!("videos/{k}/from_timestamp")])
+                .map(|k| {
+                    [
+                        format!("videos/{k}/chunk_index"),
+                        format!("videos/{k}/file_index"),
+                        format!("videos/{k}/from_timestamp"),
+                    ]
+                })
                 .collect();
             let vrefs: Vec<&str> = vcols.iter().flatten().map(String::as_str).collect();
             cols.extend(&vrefs);
@@ -165,7 +174,10 @@ impl Dataset {
                     videos[slot] = Some(VideoRef { file, from_timestamp: ts[r] });
                 }
                 // `dataset_from_index` is global; the row inside the file is found below.
-                episodes.push((Episode { index: index[r], task, len: length[r], table: ti, row: from[r], videos }, from[r]));
+                episodes.push((
+                    Episode { index: index[r], task, len: length[r], table: ti, row: from[r], videos },
+                    from[r],
+                ));
             }
         }
         episodes.sort_by_key(|(e, _)| e.index);
@@ -186,7 +198,10 @@ impl Dataset {
             for &i in eps {
                 let e = &mut episodes[i].0;
                 let start = ep_col.iter().position(|&x| x == e.index).ok_or_else(|| {
-                    LeRobotError::parquet(&t.path, format!("no rows of episode {} (the episode metadata points here)", e.index))
+                    LeRobotError::parquet(
+                        &t.path,
+                        format!("no rows of episode {} (the episode metadata points here)", e.index),
+                    )
                 })?;
                 let n = ep_col[start..].iter().take_while(|&&x| x == e.index).count();
                 if n != e.len {
@@ -214,7 +229,16 @@ impl Dataset {
                 }
             }
         }
-        Ok(Self { root: root.into(), info, map, episodes, tables, actions, states, tracks: Mutex::new(BTreeMap::new()) })
+        Ok(Self {
+            root: root.into(),
+            info,
+            map,
+            episodes,
+            tables,
+            actions,
+            states,
+            tracks: Mutex::new(BTreeMap::new()),
+        })
     }
 
     pub fn root(&self) -> &Path {
@@ -264,12 +288,17 @@ impl Dataset {
     /// (H, W) of a camera's frames as `info.json` declares them.
     pub fn frame_size(&self, camera: Camera) -> Result<(usize, usize)> {
         let key = self.key(camera)?;
-        let f = self.info.feature(key).ok_or_else(|| LeRobotError::unsupported(&self.root, format!("no feature {key}")))?;
+        let f =
+            self.info.feature(key).ok_or_else(|| LeRobotError::unsupported(&self.root, format!("no feature {key}")))?;
         let chw = f.names.get(0).and_then(|n| n.as_str()).is_some_and(|n| n.starts_with("chan"));
         match (f.shape.as_slice(), chw) {
             ([_, h, w], true) => Ok((*h, *w)),
             ([h, w, _], false) => Ok((*h, *w)),
-            _ => Err(LeRobotError::field(&self.root.join(super::info::INFO_PATH), key, format!("shape {:?} is not an image", f.shape))),
+            _ => Err(LeRobotError::field(
+                &self.root.join(super::info::INFO_PATH),
+                key,
+                format!("shape {:?} is not an image", f.shape),
+            )),
         }
     }
 
@@ -286,9 +315,15 @@ impl Dataset {
 
     /// Frame `t` of episode `i` from `camera`, upright (see `mapping.rs` on orientation).
     pub fn frame(&self, i: usize, t: usize, camera: Camera) -> Result<Image> {
-        let e = self.episodes.get(i).ok_or_else(|| LeRobotError::unsupported(&self.root, format!("no episode at position {i}")))?;
+        let e = self
+            .episodes
+            .get(i)
+            .ok_or_else(|| LeRobotError::unsupported(&self.root, format!("no episode at position {i}")))?;
         if t >= e.len {
-            return Err(LeRobotError::unsupported(&self.root, format!("episode {} has {} frames, frame {t} asked", e.index, e.len)));
+            return Err(LeRobotError::unsupported(
+                &self.root,
+                format!("episode {} has {} frames, frame {t} asked", e.index, e.len),
+            ));
         }
         let key = self.key(camera)?;
         let slot = usize::from(camera == Camera::Wrist);
@@ -307,7 +342,9 @@ impl Dataset {
                 let row = e.row + t;
                 let b = table.read_rows(&[key], row, 1)?;
                 let bytes = table::image_bytes(&table.path, &b, key)?;
-                let first = bytes.first().ok_or_else(|| LeRobotError::parquet(&table.path, format!("row {row} of {key} is missing")))?;
+                let first = bytes
+                    .first()
+                    .ok_or_else(|| LeRobotError::parquet(&table.path, format!("row {row} of {key} is missing")))?;
                 frames::decode(first).map_err(|reason| LeRobotError::Frame {
                     path: table.path.to_path_buf(),
                     column: key.into(),

@@ -102,8 +102,8 @@ impl Info {
     pub fn load(root: &Path) -> Result<Self> {
         let path = root.join(INFO_PATH);
         let text = std::fs::read_to_string(&path).map_err(|e| LeRobotError::io(&path, e))?;
-        let raw: Value =
-            serde_json::from_str(&text).map_err(|e| LeRobotError::field(&path, "(file)", format!("not valid JSON: {e}")))?;
+        let raw: Value = serde_json::from_str(&text)
+            .map_err(|e| LeRobotError::field(&path, "(file)", format!("not valid JSON: {e}")))?;
         let version = raw.get("codebase_version").and_then(Value::as_str).ok_or_else(|| {
             LeRobotError::field(&path, "codebase_version", "missing or not a string (not a LeRobot dataset?)")
         })?;
@@ -141,13 +141,10 @@ fn check_version(path: &Path, found: &str) -> Result<()> {
         Some(2) => Err(LeRobotError::Version {
             path: path.into(),
             found: found.into(),
-            hint: "convert it with LeRobot's `python -m lerobot.datasets.v30.convert_dataset_v21_to_v30 --repo-id=...`".into(),
+            hint: "convert it with LeRobot's `python -m lerobot.datasets.v30.convert_dataset_v21_to_v30 --repo-id=...`"
+                .into(),
         }),
-        _ => Err(LeRobotError::Version {
-            path: path.into(),
-            found: found.into(),
-            hint: "expected 'v3.0'".into(),
-        }),
+        _ => Err(LeRobotError::Version { path: path.into(), found: found.into(), hint: "expected 'v3.0'".into() }),
     }
 }
 
@@ -173,7 +170,10 @@ mod tests {
         let p = Path::new("/d/meta/info.json");
         assert!(check_version(p, "v3.0").is_ok());
         let e = check_version(p, "v2.1").unwrap_err().to_string();
-        assert!(e.contains("/d/meta/info.json") && e.contains("v2.1") && e.contains("convert_dataset_v21_to_v30"), "{e}");
+        assert!(
+            e.contains("/d/meta/info.json") && e.contains("v2.1") && e.contains("convert_dataset_v21_to_v30"),
+            "{e}"
+        );
         let e = check_version(p, "v9").unwrap_err().to_string();
         assert!(e.contains("'v9'"), "{e}");
     }

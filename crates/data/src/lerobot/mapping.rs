@@ -71,15 +71,28 @@ impl Mapping {
         let visual = |k: &str| info.feature(k).is_some_and(|f| f.is_visual());
         let agentview = match &self.agentview {
             Some(k) if visual(k) => k.clone(),
-            Some(k) => return Err(format!("data.lerobot.agentview = '{k}' is not an image or video feature (features: {})", list())),
+            Some(k) => {
+                return Err(format!(
+                    "data.lerobot.agentview = '{k}' is not an image or video feature (features: {})",
+                    list()
+                ))
+            }
             None => AGENTVIEW_KEYS.iter().find(|k| visual(k)).map(|k| k.to_string()).ok_or_else(|| {
-                format!("no agentview camera among {AGENTVIEW_KEYS:?}; name it with data.lerobot.agentview (features: {})", list())
+                format!(
+                    "no agentview camera among {AGENTVIEW_KEYS:?}; name it with data.lerobot.agentview (features: {})",
+                    list()
+                )
             })?,
         };
         let wrist = match &self.wrist {
             Some(k) if k.is_empty() => None,
             Some(k) if visual(k) => Some(k.clone()),
-            Some(k) => return Err(format!("data.lerobot.wrist = '{k}' is not an image or video feature (features: {})", list())),
+            Some(k) => {
+                return Err(format!(
+                    "data.lerobot.wrist = '{k}' is not an image or video feature (features: {})",
+                    list()
+                ))
+            }
             None => WRIST_KEYS.iter().find(|k| visual(k)).map(|k| k.to_string()),
         };
         let vector = |field: &str, given: &Option<String>, default: &str, dim: usize| -> Result<String, String> {
@@ -87,7 +100,10 @@ impl Mapping {
             match info.feature(&k) {
                 Some(f) if f.width() == dim && !f.is_visual() => Ok(k),
                 Some(f) => Err(format!("feature '{k}' has shape {:?}, {field} needs {dim} values", f.shape)),
-                None => Err(format!("no feature '{k}' for the {field}; name it with data.lerobot.{field} (features: {})", list())),
+                None => Err(format!(
+                    "no feature '{k}' for the {field}; name it with data.lerobot.{field} (features: {})",
+                    list()
+                )),
             }
         };
         Ok(Resolved {

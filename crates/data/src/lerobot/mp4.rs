@@ -123,7 +123,10 @@ fn read_moov(path: &Path, f: &mut File) -> Result<Vec<u8>> {
             size = len - pos;
         }
         if size < header || pos + size > len {
-            return Err(LeRobotError::video(path, format!("box at byte {pos} runs past the end of the file (truncated?)")));
+            return Err(LeRobotError::video(
+                path,
+                format!("box at byte {pos} runs past the end of the file (truncated?)"),
+            ));
         }
         if &h[4..8] == b"moov" {
             let mut body = vec![0u8; (size - header) as usize];
@@ -355,8 +358,9 @@ impl VideoTrack {
     pub fn read_sample(&self, path: &Path, f: &File, i: usize) -> Result<Vec<u8>> {
         let s = self.samples.get(i).ok_or_else(|| LeRobotError::video(path, format!("no sample {i}")))?;
         let mut buf = vec![0u8; s.size as usize];
-        f.read_exact_at(&mut buf, s.offset)
-            .map_err(|e| LeRobotError::video(path, format!("sample {i} at byte {} ({} bytes): {e} (truncated?)", s.offset, s.size)))?;
+        f.read_exact_at(&mut buf, s.offset).map_err(|e| {
+            LeRobotError::video(path, format!("sample {i} at byte {} ({} bytes): {e} (truncated?)", s.offset, s.size))
+        })?;
         Ok(buf)
     }
 }
@@ -388,9 +392,7 @@ mod tests {
 
     #[test]
     fn sample_lookup_by_time() {
-        let samples = (0..10)
-            .map(|i| Sample { offset: 0, size: 1, pts: i * 512, sync: i % 2 == 0 })
-            .collect();
+        let samples = (0..10).map(|i| Sample { offset: 0, size: 1, pts: i * 512, sync: i % 2 == 0 }).collect();
         let t = VideoTrack { timescale: 10240, width: 4, height: 4, codec: Codec::Other("x".into()), samples };
         // 20 fps: frame 3 at 0.15 s.
         assert_eq!(t.sample_at(0.15), Some(3));

@@ -65,10 +65,16 @@ impl FeatureStats {
 }
 
 /// Per-channel statistics of frames, values in [0, 1].
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct ImageStats {
     hist: [[u64; 256]; 3],
     frames: u64,
+}
+
+impl Default for ImageStats {
+    fn default() -> Self {
+        Self { hist: [[0; 256]; 3], frames: 0 }
+    }
 }
 
 impl ImageStats {
@@ -107,12 +113,18 @@ impl ImageStats {
             }
             1.0
         };
-        let mean = |h: &[u64; 256], n: u64| h.iter().enumerate().map(|(v, &k)| v as f64 * k as f64).sum::<f64>() / (255.0 * n.max(1) as f64);
+        let mean = |h: &[u64; 256], n: u64| {
+            h.iter().enumerate().map(|(v, &k)| v as f64 * k as f64).sum::<f64>() / (255.0 * n.max(1) as f64)
+        };
         let std = |h: &[u64; 256], n: u64| {
             let m = mean(h, n);
-            (h.iter().enumerate().map(|(v, &k)| (v as f64 / 255.0 - m).powi(2) * k as f64).sum::<f64>() / n.max(1) as f64).sqrt()
+            (h.iter().enumerate().map(|(v, &k)| (v as f64 / 255.0 - m).powi(2) * k as f64).sum::<f64>()
+                / n.max(1) as f64)
+                .sqrt()
         };
-        let ch = |f: &dyn Fn(&[u64; 256], u64) -> f64| -> Value { Value::Array((0..3).map(|c| self.channel(c, f)).collect()) };
+        let ch = |f: &dyn Fn(&[u64; 256], u64) -> f64| -> Value {
+            Value::Array((0..3).map(|c| self.channel(c, f)).collect())
+        };
         let mut o = serde_json::Map::new();
         o.insert("min".into(), ch(&|h, _| h.iter().position(|&k| k > 0).unwrap_or(0) as f64 / 255.0));
         o.insert("max".into(), ch(&|h, _| h.iter().rposition(|&k| k > 0).unwrap_or(0) as f64 / 255.0));

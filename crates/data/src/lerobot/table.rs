@@ -52,11 +52,9 @@ impl Table {
     fn mask(&self, columns: &[&str]) -> Result<ProjectionMask> {
         let mut idx = Vec::with_capacity(columns.len());
         for c in columns {
-            let i = self
-                .meta
-                .schema()
-                .index_of(c)
-                .map_err(|_| LeRobotError::column(&self.path, c, format!("not in the file (columns: {})", self.columns().join(", "))))?;
+            let i = self.meta.schema().index_of(c).map_err(|_| {
+                LeRobotError::column(&self.path, c, format!("not in the file (columns: {})", self.columns().join(", ")))
+            })?;
             idx.push(i);
         }
         Ok(ProjectionMask::roots(self.meta.parquet_schema(), idx))
@@ -198,7 +196,11 @@ pub fn float_rows(path: &Path, batches: &[RecordBatch], name: &str, width: usize
                 push_floats(path, name, l.value(i).as_ref(), &mut out)?;
             }
         } else {
-            return Err(LeRobotError::column(path, name, format!("expected a list of floats, found {}", a.data_type())));
+            return Err(LeRobotError::column(
+                path,
+                name,
+                format!("expected a list of floats, found {}", a.data_type()),
+            ));
         }
         if out.len() - before != rows * width {
             return Err(LeRobotError::column(
@@ -250,7 +252,11 @@ pub fn string_lists(path: &Path, batches: &[RecordBatch], name: &str) -> Result<
             } else if let Some(l) = a.as_list_opt::<i64>() {
                 push_strings(path, name, l.value(i).as_ref(), &mut row)?;
             } else {
-                return Err(LeRobotError::column(path, name, format!("expected a list of strings, found {}", a.data_type())));
+                return Err(LeRobotError::column(
+                    path,
+                    name,
+                    format!("expected a list of strings, found {}", a.data_type()),
+                ));
             }
             out.push(row);
         }

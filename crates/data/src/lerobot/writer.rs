@@ -70,7 +70,10 @@ pub struct Writer {
 }
 
 fn image_type() -> DataType {
-    DataType::Struct(Fields::from(vec![Field::new("bytes", DataType::Binary, true), Field::new("path", DataType::Utf8, true)]))
+    DataType::Struct(Fields::from(vec![
+        Field::new("bytes", DataType::Binary, true),
+        Field::new("path", DataType::Utf8, true),
+    ]))
 }
 
 fn vector_type(n: usize) -> DataType {
@@ -160,7 +163,13 @@ impl Writer {
             if (img.h, img.w) != self.size {
                 return Err(LeRobotError::unsupported(
                     &self.out,
-                    format!("episode {} frame {t} is {}x{}, the dataset's frames are {:?}", self.episodes.len(), img.h, img.w, self.size),
+                    format!(
+                        "episode {} frame {t} is {}x{}, the dataset's frames are {:?}",
+                        self.episodes.len(),
+                        img.h,
+                        img.w,
+                        self.size
+                    ),
                 ));
             }
             // Colour statistics from every 10th frame: LeRobot too estimates image stats from a sample.
@@ -185,7 +194,8 @@ impl Writer {
     /// Appends one episode (one row group of the data file).
     pub fn add_episode(&mut self, ep: &EpisodeIn<'_>) -> Result<()> {
         let n = ep.actions.len();
-        let bad = |what: String| LeRobotError::unsupported(&self.out, format!("episode {}: {what}", self.episodes.len()));
+        let bad =
+            |what: String| LeRobotError::unsupported(&self.out, format!("episode {}: {what}", self.episodes.len()));
         if n == 0 {
             return Err(bad("no frames".into()));
         }
@@ -211,15 +221,16 @@ impl Writer {
             self.image_stats[1].merge(&wr_stats);
             cols.push(wr);
         }
-        let vectors = |rows: &mut dyn Iterator<Item = &[f32]>, dim: usize| -> ArrayRef {
-            let mut b = FixedSizeListBuilder::new(Float32Builder::new(), dim as i32)
-                .with_field(Arc::new(Field::new("element", DataType::Float32, true)));
-            for r in rows {
-                b.values().append_slice(r);
-                b.append(true);
-            }
-            Arc::new(b.finish())
-        };
+        let vectors =
+            |rows: &mut dyn Iterator<Item = &[f32]>, dim: usize| -> ArrayRef {
+                let mut b = FixedSizeListBuilder::new(Float32Builder::new(), dim as i32)
+                    .with_field(Arc::new(Field::new("element", DataType::Float32, true)));
+                for r in rows {
+                    b.values().append_slice(r);
+                    b.append(true);
+                }
+                Arc::new(b.finish())
+            };
         cols.push(vectors(&mut ep.states.iter().map(|r| r.as_slice()), STATE_DIM));
         cols.push(vectors(&mut ep.actions.iter().map(|r| r.as_slice()), ACTION_DIM));
         for s in ep.states {
@@ -273,8 +284,11 @@ impl Writer {
 
     fn write_tasks(&self) -> Result<()> {
         let path = self.tmp.join("meta/tasks.parquet");
-        let schema = Schema::new(vec![Field::new("task_index", DataType::Int64, true), Field::new(TASK_INDEX_COLUMN, DataType::Utf8, true)])
-            .with_metadata([("pandas".to_string(), pandas_index_metadata())].into());
+        let schema = Schema::new(vec![
+            Field::new("task_index", DataType::Int64, true),
+            Field::new(TASK_INDEX_COLUMN, DataType::Utf8, true),
+        ])
+        .with_metadata(std::collections::HashMap::from([("pandas".to_string(), pandas_index_metadata())]));
         let batch = RecordBatch::try_new(
             Arc::new(schema),
             vec![

@@ -10,8 +10,10 @@ use data::lerobot::writer::{EpisodeIn, Writer};
 
 pub const H: usize = 24;
 pub const W: usize = 40;
-pub const TASKS: [&str; 2] =
-    ["pick up the black bowl next to the plate and place it on the plate", "pick up the ketchup and place it in the basket"];
+pub const TASKS: [&str; 2] = [
+    "pick up the black bowl next to the plate and place it on the plate",
+    "pick up the ketchup and place it in the basket",
+];
 
 pub fn pixel(cam: usize, ep: usize, t: usize, y: usize, x: usize, c: usize) -> u8 {
     ((y * 7 + x * 3 + c * 50 + ep * 13 + t * 5 + cam * 101) % 256) as u8
@@ -50,8 +52,14 @@ pub fn write(out: &Path, n: usize) {
         let wr: Vec<Image> = (0..t_len).map(|t| frame(1, ep, t)).collect();
         let states: Vec<[f32; 8]> = (0..t_len).map(|t| std::array::from_fn(|j| state(ep, t, j))).collect();
         let actions: Vec<[f32; 7]> = (0..t_len).map(|t| std::array::from_fn(|j| action(ep, t, j))).collect();
-        w.add_episode(&EpisodeIn { task: TASKS[ep % 2], agentview: &av, wrist: Some(&wr), states: &states, actions: &actions })
-            .unwrap();
+        w.add_episode(&EpisodeIn {
+            task: TASKS[ep % 2],
+            agentview: &av,
+            wrist: Some(&wr),
+            states: &states,
+            actions: &actions,
+        })
+        .unwrap();
     }
     w.finish().unwrap();
 }

@@ -38,7 +38,10 @@ pub fn run(a: Args) -> Result<()> {
         (Format::LiberoHdf5, Format::Lerobot) => {
             let files = data::lerobot::convert::hdf5_files(&a.src)?;
             let bar = ProgressBar::new(0);
-            bar.set_style(ProgressStyle::with_template("convert {bar:30} {pos}/{len} episodes {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+            bar.set_style(
+                ProgressStyle::with_template("convert {bar:30} {pos}/{len} episodes {elapsed}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
             let s = data::lerobot::convert::hdf5_to_lerobot(&files, &a.out, a.fps, &mut |done, total| {
                 bar.set_length(total as u64);
                 bar.set_position(done as u64);

@@ -38,7 +38,8 @@ impl Shard {
     pub fn parse(s: &str) -> Result<Self> {
         let bad = || EvalError::Plan(format!("--shard {s:?}: give i/N with 1 <= i <= N, e.g. 1/2"));
         let (i, n) = s.trim().split_once('/').ok_or_else(bad)?;
-        let (index, count) = (i.trim().parse::<usize>().map_err(|_| bad())?, n.trim().parse::<usize>().map_err(|_| bad())?);
+        let (index, count) =
+            (i.trim().parse::<usize>().map_err(|_| bad())?, n.trim().parse::<usize>().map_err(|_| bad())?);
         if index == 0 || count == 0 || index > count {
             return Err(bad());
         }
@@ -80,7 +81,10 @@ fn read_shard(dir: &Path, unsharded: &Manifest) -> Result<ShardDir> {
         message: format!("{e} (not an evaluation directory written by `vla eval --shard`?)"),
     })?;
     let label = m.shard.clone().ok_or_else(|| {
-        EvalError::Plan(format!("{}: not a shard (its eval_config.json has no shard; was it run with --shard i/N?)", dir.display()))
+        EvalError::Plan(format!(
+            "{}: not a shard (its eval_config.json has no shard; was it run with --shard i/N?)",
+            dir.display()
+        ))
     })?;
     let shard = Shard::parse(&label).map_err(|_| EvalError::Parse {
         path: mpath.clone(),
@@ -100,7 +104,8 @@ fn read_shard(dir: &Path, unsharded: &Manifest) -> Result<ShardDir> {
 
 /// Checks the shard directories are `1/N` ... `N/N`, each once.
 fn check_cover(shards: &[ShardDir]) -> Result<()> {
-    let n = shards.first().map(|s| s.shard.count).ok_or_else(|| EvalError::Plan("--merge: no shard directories".into()))?;
+    let n =
+        shards.first().map(|s| s.shard.count).ok_or_else(|| EvalError::Plan("--merge: no shard directories".into()))?;
     let mut seen: BTreeMap<usize, &Path> = BTreeMap::new();
     for s in shards {
         if s.shard.count != n {
