@@ -12,6 +12,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+# LeRobot's own library in a venv of its own (.venv-lerobot) for the interop tests
+# (crates/data/tests/lerobot_interop.rs), which fail, never skip, without it.
+bash scripts/setup_lerobot.sh
 export RUST_BACKTRACE=1
 # Format and lint first (fails fast, before the long tests): rustfmt.toml's style, clippy's
 # default lints as errors.
