@@ -46,6 +46,7 @@ fn settings(out: &Path, policy: &str, tasks: &str, episodes: usize, max_steps: u
         action_execution: None,
         starts: None,
         weights_sha256: None,
+        shard: None,
     };
     EvalSettings {
         plan,

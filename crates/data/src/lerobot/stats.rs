@@ -80,17 +80,17 @@ impl Default for ImageStats {
 impl ImageStats {
     pub fn push(&mut self, img: &Image) {
         for px in img.data.chunks_exact(3) {
-            for c in 0..3 {
-                self.hist[c][px[c] as usize] += 1;
+            for (h, &v) in self.hist.iter_mut().zip(px) {
+                h[v as usize] += 1;
             }
         }
         self.frames += 1;
     }
 
     pub fn merge(&mut self, o: &ImageStats) {
-        for c in 0..3 {
-            for v in 0..256 {
-                self.hist[c][v] += o.hist[c][v];
+        for (h, oh) in self.hist.iter_mut().zip(&o.hist) {
+            for (a, b) in h.iter_mut().zip(oh) {
+                *a += b;
             }
         }
         self.frames += o.frames;
