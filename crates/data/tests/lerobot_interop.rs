@@ -24,7 +24,7 @@ const CAMS: [&str; 2] = ["observation.images.image", "observation.images.image2"
 fn venv() -> PathBuf {
     let v = std::env::var_os("VLA_LEROBOT_VENV")
         .map(PathBuf::from)
-        .unwrap_or_else(|| test_support::venv::workspace_root().join(".venv-lerobot"));
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv-lerobot"));
     assert!(
         v.join("bin/python").exists(),
         "no LeRobot venv at {} (bin/python missing): run scripts/setup_lerobot.sh, or set VLA_LEROBOT_VENV",
@@ -153,7 +153,7 @@ fn lerobot_av1_video_dataset_reads_like_lerobot_dataset() {
     let dump = load_dump(&dump);
     // Both decode the same AV1 bitstream; only the YUV→RGB conversion (and chroma upsampling)
     // differ between dav1d + ours and PyAV's swscale.
-    let worst = compare(&root, &dump, 12, 1.5);
+    let worst = compare(&root, &dump, 6, 1.5);
     println!("AV1 variant: {} items, worst frame difference max {} mean {:.3}", dump.frames.len(), worst.0, worst.1);
 }
 
