@@ -179,6 +179,13 @@ fn load_augmented(
     Ok(())
 }
 
+/// A LeRobot episode's task string names `task` when it reads as LIBERO's language of it
+/// (`Task.language`, what the published LeRobot LIBERO datasets hold) or as its BDDL
+/// `:language` line (what LIBERO's HDF5 files, and so our exports of them, hold).
+fn is_task(lerobot_task: &str, task: &Task) -> bool {
+    matches_instruction(lerobot_task, task.instruction) || matches_instruction(lerobot_task, task.bddl_language)
+}
+
 /// One source per task of `s`: a LeRobot dataset's episodes of that task (matched by
 /// instruction), or the task's HDF5 file.
 fn task_sources(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Vec<(PathBuf, DemoSource)>> {
@@ -197,7 +204,7 @@ fn task_sources(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Vec<(PathBuf, Demo
     let unmatched: Vec<&str> = dataset
         .tasks()
         .into_iter()
-        .filter(|t| !registry.iter().any(|r| matches_instruction(t, r.instruction)))
+        .filter(|t| !registry.iter().any(|r| is_task(t, r)))
         .collect();
     if !unmatched.is_empty() {
         tracing::warn!(
@@ -213,7 +220,7 @@ fn task_sources(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Vec<(PathBuf, Demo
             .episodes()
             .iter()
             .enumerate()
-            .filter(|(_, e)| matches_instruction(&e.task, task.instruction))
+            .filter(|(_, e)| is_task(&e.task, task))
             .map(|(i, _)| i)
             .collect();
         if episodes.is_empty() {

@@ -77,6 +77,11 @@ pub struct DataSection {
     pub val_demos: usize,
     /// At most this many validation frames are scored (every k-th frame of the held-out demos).
     pub val_max_frames: usize,
+    /// When `root` is a LeRobot v3.0 dataset (it has `meta/info.json`): which of its features
+    /// are the agentview / wrist cameras, the 8-d state and the 7-d action, and whether frames
+    /// need a 180-degree turn. Unset keys take the defaults that fit the published LIBERO
+    /// datasets (crates/data/src/lerobot/mapping.rs); ignored for HDF5 roots.
+    pub lerobot: data::lerobot::Mapping,
 }
 
 impl Default for DataSection {
@@ -96,6 +101,7 @@ impl Default for DataSection {
             augment_color_jitter: 0.0,
             val_demos: 0,
             val_max_frames: 256,
+            lerobot: data::lerobot::Mapping::default(),
         }
     }
 }

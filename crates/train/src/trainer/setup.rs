@@ -156,15 +156,18 @@ fn training_set(cfg: &Config) -> Result<(TrainingSet, NormStats)> {
     }
     let tasks = parse_task_set(&cfg.data.tasks).context("data.tasks")?;
     let counts = parse_counts(&cfg.data.counts, &tasks).context("data.counts")?;
-    let set = TrainingSet::build(&SetSpec {
-        root: &cfg.data.root,
-        tasks: &tasks,
-        counts: &counts,
-        subset_seed: cfg.data.subset_seed,
-        augmented_dir: cfg.data.augmented.as_deref(),
-        format_instructions: cfg.data.format_instructions,
-        val_demos: cfg.data.val_demos,
-    })?;
+    let set = TrainingSet::build_with(
+        &SetSpec {
+            root: &cfg.data.root,
+            tasks: &tasks,
+            counts: &counts,
+            subset_seed: cfg.data.subset_seed,
+            augmented_dir: cfg.data.augmented.as_deref(),
+            format_instructions: cfg.data.format_instructions,
+            val_demos: cfg.data.val_demos,
+        },
+        &cfg.data.lerobot,
+    )?;
     let mut nb = NormStatsBuilder::new(7);
     for d in &set.demos {
         let flat: Vec<f32> = d.actions.iter().flatten().copied().collect();
