@@ -201,11 +201,8 @@ fn task_sources(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Vec<(PathBuf, Demo
     let dataset =
         Arc::new(lerobot::Dataset::open(s.root, mapping).map_err(|e| DataError::Stream { reason: e.to_string() })?);
     let registry: Vec<&Task> = crate::tasks::all_tasks().collect();
-    let unmatched: Vec<&str> = dataset
-        .tasks()
-        .into_iter()
-        .filter(|t| !registry.iter().any(|r| is_task(t, r)))
-        .collect();
+    let unmatched: Vec<&str> =
+        dataset.tasks().into_iter().filter(|t| !registry.iter().any(|r| is_task(t, r))).collect();
     if !unmatched.is_empty() {
         tracing::warn!(
             "{}: {} of its tasks match no registry task and are not used: {:?}",
@@ -216,13 +213,8 @@ fn task_sources(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Vec<(PathBuf, Demo
     }
     let mut files = Vec::new();
     for task in s.tasks {
-        let episodes: Vec<usize> = dataset
-            .episodes()
-            .iter()
-            .enumerate()
-            .filter(|(_, e)| is_task(&e.task, task))
-            .map(|(i, _)| i)
-            .collect();
+        let episodes: Vec<usize> =
+            dataset.episodes().iter().enumerate().filter(|(_, e)| is_task(&e.task, task)).map(|(i, _)| i).collect();
         if episodes.is_empty() {
             return Err(DataError::Stream {
                 reason: format!(

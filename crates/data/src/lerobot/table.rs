@@ -25,14 +25,18 @@ pub struct Table {
 }
 
 impl Table {
-    /// Opens `path` and parses its footer. A truncated or non-parquet file fails here, naming it.
+    /// Opens `path` and parses its footer and page index (where the file has one, single-row
+    /// reads skip the pages before the row). A truncated or non-parquet file fails here, naming it.
     pub fn open(path: &Path) -> Result<Self> {
         if !path.is_file() {
             return Err(LeRobotError::Missing { path: path.into(), what: "parquet file".into() });
         }
         let f = File::open(path).map_err(|e| LeRobotError::io(path, e))?;
-        let meta = ArrowReaderMetadata::load(&f, ArrowReaderOptions::new())
-            .map_err(|e| LeRobotError::parquet(path, format!("not a readable parquet file (truncated?): {e}")))?;
+        let meta = ArrowReaderMetadata::load(
+            &f,
+            ArrowReaderOptions::new().with_page_index_policy(parquet::file::metadata::PageIndexPolicy::Optional),
+        )
+        .map_err(|e| LeRobotError::parquet(path, format!("not a readable parquet file (truncated?): {e}")))?;
         Ok(Self { path: path.into(), meta })
     }
 

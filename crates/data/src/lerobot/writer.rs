@@ -88,8 +88,14 @@ fn pq(path: &Path) -> impl Fn(parquet::errors::ParquetError) -> LeRobotError + '
     move |e| LeRobotError::parquet(path, e)
 }
 
+/// Snappy as LeRobot; pages of at most 64 KiB, split row by row (write batch 1), so a reader with
+/// the page index decodes the few frames of one page, not a whole episode's PNGs, per frame.
 fn props() -> WriterProperties {
-    WriterProperties::builder().set_compression(Compression::SNAPPY).build()
+    WriterProperties::builder()
+        .set_compression(Compression::SNAPPY)
+        .set_data_page_size_limit(64 * 1024)
+        .set_write_batch_size(1)
+        .build()
 }
 
 /// Writes `batch` as the single row group of a new parquet file at `path`, with the schema

@@ -20,7 +20,9 @@ import torch  # noqa: E402
 torch.set_num_threads(1)
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
-H, W = 64, 96
+# Frame size; VLA_INTEROP_HW=256x256 makes LIBERO-sized frames for the reader benchmark.
+H, W = (int(v) for v in os.environ.get("VLA_INTEROP_HW", "64x96").split("x"))
+EPISODES = int(os.environ.get("VLA_INTEROP_EPISODES", "3"))
 TASKS = [
     "pick up the black bowl next to the plate and place it on the plate",
     "pick up the ketchup and place it in the basket",
@@ -63,7 +65,7 @@ def write(out, kind):
     ds = LeRobotDataset.create(
         repo_id="vla/interop", fps=20, features=features, root=out, robot_type="panda", use_videos=kind == "video"
     )
-    for ep in range(3):
+    for ep in range(EPISODES):
         for t in range(length(ep)):
             ds.add_frame(
                 {
