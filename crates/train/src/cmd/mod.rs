@@ -4,6 +4,7 @@ pub mod bench_loader;
 pub mod campaign;
 pub mod compare;
 pub mod config_args;
+pub mod convert;
 pub mod datagen;
 pub mod eval;
 pub mod expert_check;
