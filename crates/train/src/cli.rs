@@ -54,6 +54,7 @@ enum Cmd {
 }
 
 pub fn main() -> ExitCode {
+    no_hdf5_file_locks();
     crate::logging::init();
     dispatch(Cli::parse())
 }
@@ -87,11 +88,25 @@ fn dispatch(cli: Cli) -> ExitCode {
     }
 }
 
+/// Turns libhdf5's own file locks off for this process and its children (the sim workers' h5py
+/// included), unless the user set `HDF5_USE_FILE_LOCKING`. libhdf5 opens files without
+/// O_CLOEXEC and flocks them; a child spawned by another thread in the instant between an open
+/// and our close-on-exec (`format::h5io::set_cloexec`) inherits the descriptor and keeps the lock
+/// for its whole life, and every later open of that file then fails with "unable to lock file".
+/// One writer per output is already ours to guarantee (`outlock.rs`, write-then-rename), so the
+/// library's lock adds nothing but that failure. Called first in `main`, before any thread.
+fn no_hdf5_file_locks() {
+    if std::env::var_os("HDF5_USE_FILE_LOCKING").is_none() {
+        std::env::set_var("HDF5_USE_FILE_LOCKING", "FALSE");
+    }
+}
+
 /// Entry point of the `train` binary: `train ARGS` is `vla train ARGS`.
 pub fn main_train() -> ExitCode {
     let mut args: Vec<std::ffi::OsString> = std::env::args_os().collect();
     args.insert(1, "train".into());
     args[0] = "vla".into();
+    no_hdf5_file_locks();
     crate::logging::init();
     match Cli::try_parse_from(args) {
         Ok(cli) => dispatch(cli),
