@@ -27,10 +27,11 @@ import time
 # Wall seconds of the slowest binaries in two lanes on 2 cores (docs/measured.md): the order of a run
 # that has no test-times.tsv yet. Binaries not named here run first.
 HINT_S = {
-    "apa_pipeline": 435, "campaign": 400, "datagen_e2e": 408, "sim_bridge": 267, "select_checkpoints": 209,
-    "expert_core": 169, "train_e2e": 147, "input_alignment": 122, "pipeline": 95,
-    "frames_on_demand": 75, "eval_harness": 74, "eval_errors": 54, "other_suites": 32,
-    "sim_workers": 25,
+    "apa_pipeline": 505, "sim_loop_equivalence": 391, "campaign": 353, "datagen_e2e": 307,
+    "python_policy": 188, "sim_bridge": 185, "expert_core": 107, "faults": 104,
+    "select_checkpoints": 94, "input_alignment": 76, "pipeline": 62, "eval_shards": 59,
+    "frames_on_demand": 59, "train_e2e": 56, "eval_harness": 43, "eval_errors": 37,
+    "perturbed_scenes": 30, "lerobot_interop": 23, "other_suites": 20, "sim_workers": 16,
 }
 
 
