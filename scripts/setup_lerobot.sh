@@ -10,20 +10,8 @@ cd "$(dirname "$0")/.."
 ROOT=$(pwd)
 log() { printf '[setup_lerobot] %s\n' "$*" >&2; }
 
-VENV="${VLA_LEROBOT_VENV:-$ROOT/.venv-lerobot}"
-REQ="$ROOT/scripts/requirements-lerobot.txt"
-STAMP="$VENV/.vla-requirements.sha256"
-want=$(sha256sum "$REQ" | cut -d' ' -f1)
-if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] && [ -x "$VENV/bin/python" ]; then
-  log "venv up to date ($VENV)"
-  exit 0
-fi
-PY=${PYTHON:-python3}
-log "creating $VENV with $($PY --version)"
-if ! { [ -x "$VENV/bin/python" ] && "$VENV/bin/python" -m pip --version >/dev/null 2>&1; }; then
-  "$PY" -m venv --clear "$VENV"
-fi
-"$VENV/bin/python" -m pip install -q --disable-pip-version-check -r "$REQ"
-"$VENV/bin/python" -c "from lerobot.datasets.lerobot_dataset import LeRobotDataset" >/dev/null
-echo "$want" > "$STAMP"
-log "venv ready: $("$VENV/bin/python" -c 'import lerobot, importlib.metadata as m; print("lerobot", m.version("lerobot"))')"
+# shellcheck source=scripts/pinned_venv.sh
+. "$ROOT/scripts/pinned_venv.sh"
+pinned_venv "${VLA_LEROBOT_VENV:-$ROOT/.venv-lerobot}" "$ROOT/scripts/requirements-lerobot.txt" .vla-requirements.sha256 \
+  "from lerobot.datasets.lerobot_dataset import LeRobotDataset" \
+  'import lerobot, importlib.metadata as m; print("lerobot", m.version("lerobot"))'

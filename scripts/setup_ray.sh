@@ -7,22 +7,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
-VENV="${VLA_RAY_VENV:-$ROOT/.venv-ray}"
-REQ="$ROOT/scripts/requirements-ray.txt"
-STAMP="$VENV/.vla-ray-requirements.sha256"
 log() { printf '[setup-ray] %s\n' "$*" >&2; }
-want=$(sha256sum "$REQ" | cut -d' ' -f1)
-if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] && [ -x "$VENV/bin/python" ]; then
-  log "ray venv up to date ($VENV)"
-  exit 0
-fi
-PY=${PYTHON:-python3}
-log "creating $VENV with $($PY --version)"
-# A venv whose creation was cut short (python linked, pip not yet installed) is made again.
-if ! { [ -x "$VENV/bin/python" ] && "$VENV/bin/python" -m pip --version >/dev/null 2>&1; }; then
-  "$PY" -m venv --clear "$VENV"
-fi
-"$VENV/bin/python" -m pip install -q --disable-pip-version-check -r "$REQ"
-"$VENV/bin/python" -c "import ray" >/dev/null
-echo "$want" > "$STAMP"
-log "ray venv ready ($("$VENV/bin/python" -c 'import ray; print("ray", ray.__version__)'))"
+# shellcheck source=scripts/pinned_venv.sh
+. "$ROOT/scripts/pinned_venv.sh"
+pinned_venv "${VLA_RAY_VENV:-$ROOT/.venv-ray}" "$ROOT/scripts/requirements-ray.txt" .vla-ray-requirements.sha256 \
+  "import ray" 'import ray; print("ray", ray.__version__)'
