@@ -6,17 +6,12 @@
 //! policies seldom have any, under perturbed ones they do, so the table shows where the question
 //! can be asked at all. Every value pools a condition's training seeds; its interval is the
 //! two-level bootstrap of `seeded`.
-use super::seeded::{self, Frame};
+use super::seeded::{self, frame_of};
 use super::verdict::layout_title;
-use super::{Run, Runs, Section};
+use super::{Runs, Section};
 use data::analysis::bootstrap::Estimate;
 use data::analysis::groups::Group;
 use data::analysis::stats::{Phase, PhaseCounts};
-
-fn frame(runs: &Runs, names: &[&str]) -> Option<Frame> {
-    let rs: Option<Vec<&Run>> = names.iter().map(|n| runs.get(n)).collect();
-    seeded::frame(&rs?)
-}
 
 /// `12.3 (8.0–17.1)`: an estimate and its interval in % (a ratio of 1.23 reads 123.0).
 fn cell(e: Option<Estimate>) -> String {
@@ -25,13 +20,13 @@ fn cell(e: Option<Estimate>) -> String {
 
 /// A condition's success over all tasks.
 fn success(runs: &Runs, name: &str) -> String {
-    let Some(f) = frame(runs, &[name]) else { return "-".into() };
+    let Some(f) = frame_of(runs, &[name]) else { return "-".into() };
     cell(seeded::estimate(&f, |c, g| seeded::success(&c[0], g, None)))
 }
 
 /// The tail's p_appr and p_exec of `name`, pooled over its seeds: `4.0 / 20.8`.
 fn tail_phases(runs: &Runs, name: &str) -> String {
-    let Some(f) = frame(runs, &[name]) else { return "-".into() };
+    let Some(f) = frame_of(runs, &[name]) else { return "-".into() };
     let c: PhaseCounts =
         seeded::group_counts(&data::analysis::bootstrap::pooled(&f.tables[0]), &f.groups, Some(Group::Tail));
     let pct = |x: Option<f64>| x.map_or("-".into(), |x| format!("{:.1}", 100.0 * x));
@@ -39,7 +34,7 @@ fn tail_phases(runs: &Runs, name: &str) -> String {
 }
 
 fn rr(runs: &Runs, phase: Phase) -> String {
-    let Some(f) = frame(runs, &["full", "lt"]) else { return "-".into() };
+    let Some(f) = frame_of(runs, &["full", "lt"]) else { return "-".into() };
     if seeded::no_tail_failures(&f, phase) {
         return "no tail failures".into();
     }
@@ -47,8 +42,8 @@ fn rr(runs: &Runs, phase: Phase) -> String {
 }
 
 fn apa_gain(runs: &Runs) -> String {
-    let Some(f) = frame(runs, &["lt", "apa"]) else { return "-".into() };
-    cell(seeded::estimate(&f, |c, g| Some(seeded::success(&c[1], g, None)? - seeded::success(&c[0], g, None)?)))
+    let Some(f) = frame_of(runs, &["lt", "apa"]) else { return "-".into() };
+    cell(super::verdict::apa_gain(&f, None))
 }
 
 /// One row per layout given.

@@ -46,6 +46,13 @@ pub fn frame(runs: &[&Run]) -> Option<Frame> {
     (!labels.is_empty()).then_some(Frame { labels, groups, tables })
 }
 
+/// The frame of the runs named `names` (in that order); `None` when one was not given or they
+/// share no task.
+pub fn frame_of(runs: &super::Runs, names: &[&str]) -> Option<Frame> {
+    let rs: Option<Vec<&Run>> = names.iter().map(|n| runs.get(n)).collect();
+    frame(&rs?)
+}
+
 /// Counts of the tasks in `g` (`None`: all) summed.
 pub fn group_counts(counts: &[PhaseCounts], groups: &[Group], g: Option<Group>) -> PhaseCounts {
     let mut c = PhaseCounts::default();

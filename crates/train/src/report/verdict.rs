@@ -23,8 +23,8 @@
 //! Anything else is inconclusive; a finding whose runs were not given is "not run". Finding 1
 //! compares two intervals by non-overlap, a conservative rule (it misses some real differences,
 //! never the reverse).
-use super::seeded::{self, Frame};
-use super::{Run, Runs, Section};
+use super::seeded::{self, frame_of, Frame};
+use super::{Runs, Section};
 use data::analysis::bootstrap::Estimate;
 use data::analysis::groups::Group;
 use data::analysis::stats::{Phase, PhaseCounts};
@@ -96,11 +96,6 @@ fn fmt(x: Ci, unit: &str) -> String {
 }
 
 type Stat = fn(&[Vec<PhaseCounts>], &[Group]) -> Option<f64>;
-
-fn frame_of(runs: &Runs, names: &[&str]) -> Option<Frame> {
-    let rs: Option<Vec<&Run>> = names.iter().map(|n| runs.get(n)).collect();
-    seeded::frame(&rs?)
-}
 
 /// `name: a / b` for each condition of the frame, `stat` per training seed.
 fn seeds_of(f: &Frame, names: &[&str], stat: impl Fn(&[Vec<PhaseCounts>], &[Group]) -> Option<f64> + Copy) -> String {
@@ -186,8 +181,14 @@ fn finding_rr(runs: &Runs, ratio: bool) -> Finding {
     Finding { claim, paper, ours, per_seed: seeds_of(&f, &FL, stat), verdict: above_value(ci(e), 1.0) }
 }
 
-fn apa_gain(f: &Frame, g: Option<Group>) -> Option<Estimate> {
-    seeded::estimate(f, move |c, gr| Some(seeded::success(&c[1], gr, g)? - seeded::success(&c[0], gr, g)?))
+/// APA − LT success of group `g` (`None`: all tasks) on counts of [`LA`] (`c[0]` LT, `c[1]` APA).
+fn gain(c: &[Vec<PhaseCounts>], groups: &[Group], g: Option<Group>) -> Option<f64> {
+    Some(seeded::success(&c[1], groups, g)? - seeded::success(&c[0], groups, g)?)
+}
+
+/// APA − LT success of group `g` (`None`: all tasks) on a frame of [`LA`].
+pub(super) fn apa_gain(f: &Frame, g: Option<Group>) -> Option<Estimate> {
+    seeded::estimate(f, move |c, gr| gain(c, gr, g))
 }
 
 fn findings_apa(runs: &Runs) -> [Finding; 2] {
@@ -206,10 +207,7 @@ fn findings_apa(runs: &Runs) -> [Finding; 2] {
             not_run(claim_groups, paper_groups, "`lt` and `apa`"),
         ];
     };
-    let per_seed = format!(
-        "APA − LT {}",
-        seeds_of(&f, &LA, |c, g| Some(seeded::success(&c[1], g, None)? - seeded::success(&c[0], g, None)?))
-    );
+    let per_seed = format!("APA − LT {}", seeds_of(&f, &LA, |c, g| gain(c, g, None)));
     let first = match apa_gain(&f, None) {
         Some(d) => Finding {
             claim: claim_all,
