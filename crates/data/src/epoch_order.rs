@@ -25,7 +25,8 @@ pub struct DemoEntry {
     pub task: usize,
     /// Instruction id (into the caller's instruction table; augmented demos have their own).
     pub instruction: usize,
-    /// Number of frames.
+    /// Number of frames that start samples: the demo's frames, or its first ones only for an
+    /// augmented demo under [`crate::chunk_starts::AugmentedChunks::Inside`].
     pub len: usize,
     /// Source file index (into the caller's file list).
     pub file: usize,

@@ -9,6 +9,7 @@
 pub mod analysis;
 pub mod apa;
 pub mod augment;
+pub mod chunk_starts;
 pub mod construct;
 pub mod epoch_order;
 pub mod error;

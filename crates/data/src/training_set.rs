@@ -7,6 +7,7 @@
 //!
 //! Actions and proprioception of every kept demo are held in memory (a few MB for the whole
 //! LIBERO-Core-FULL set); images stay on disk and are read frame by frame by the loader.
+use crate::chunk_starts::{sample_frames, AugmentedChunks};
 use crate::construct::{select_demos, AvailableDemos, DatasetSpec};
 use crate::error::{DataError, Result};
 use crate::format::DatasetReader;
@@ -295,12 +296,19 @@ impl TrainingSet {
     /// Stream entries, one per demo in `demos` order (originals first, then augmented), so a
     /// sample's `entry` indexes `demos` directly.
     pub fn entries(&self) -> Vec<DemoEntry> {
+        self.entries_with(1, AugmentedChunks::Pad)
+    }
+
+    /// [`Self::entries`] with each augmented demo's sampled frames limited by `rule` for chunks
+    /// of `chunk` actions ([`sample_frames`]); an entry's `len` is then the number of frames that
+    /// start samples, while the loader still reads the demo's whole action sequence.
+    pub fn entries_with(&self, chunk: usize, rule: AugmentedChunks) -> Vec<DemoEntry> {
         self.demos
             .iter()
             .map(|d| DemoEntry {
                 task: d.task,
                 instruction: d.instruction,
-                len: d.actions.len(),
+                len: sample_frames(d.actions.len(), chunk, d.augmented, rule),
                 file: d.file,
                 demo: d.demo,
                 augmented: d.augmented,

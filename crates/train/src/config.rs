@@ -59,6 +59,10 @@ pub struct DataSection {
     pub augmented: Option<PathBuf>,
     /// APA Step 3: rewrite original instructions as "approach the X then ... and ...".
     pub format_instructions: bool,
+    /// Where the samples of an augmented (approach-only) demo start: `"pad"` (every frame, chunks
+    /// past the segment's end repeat its last action: the paper's recipe) or `"inside"` (only
+    /// frames whose whole action chunk lies inside the segment; data::chunk_starts says why).
+    pub augmented_chunks: data::chunk_starts::AugmentedChunks,
     /// Loader threads decoding frames ahead of the training step. They idle once `prefetch`
     /// batches are ready, so decoding costs training roughly 1/(loader/training ratio) of the CPU.
     pub loader_threads: usize,
@@ -95,6 +99,7 @@ impl Default for DataSection {
             q: 1.0,
             augmented: None,
             format_instructions: false,
+            augmented_chunks: data::chunk_starts::AugmentedChunks::Pad,
             loader_threads: 2,
             prefetch: 4,
             augment_shift_px: 0,

@@ -345,13 +345,22 @@ pub fn expand(
             Some(v) => v.iter().filter_map(|n| spec.condition.iter().find(|c| &c.name == n)).collect(),
             None => spec.condition.iter().collect(),
         };
-        for c in order {
-            let p = &bases[spec.condition.iter().position(|x| x.name == c.name).expect("listed")];
-            for &seed in spec.seeds_of(c) {
-                let run = run_of(c, &p.out, seed);
-                let (dir, step) = eval_of(&run, ei, &spec.evaluation[ei]);
-                args.extend(["--run".into(), format!("{}={}", c.name, dir.display())]);
-                needs.push(step);
+        // The clean evaluation under each condition's name, then every listed layout under
+        // `NAME@LAYOUT`.
+        let layouts = r.layouts.iter().filter_map(|l| spec.evaluation.iter().position(|e| &e.name == l));
+        for (i, tag) in std::iter::once((ei, None)).chain(layouts.map(|i| (i, Some(&spec.evaluation[i].name)))) {
+            for c in &order {
+                let p = &bases[spec.condition.iter().position(|x| x.name == c.name).expect("listed")];
+                let name = match tag {
+                    Some(t) => format!("{}@{t}", c.name),
+                    None => c.name.clone(),
+                };
+                for &seed in spec.seeds_of(c) {
+                    let run = run_of(c, &p.out, seed);
+                    let (dir, step) = eval_of(&run, i, &spec.evaluation[i]);
+                    args.extend(["--run".into(), format!("{name}={}", dir.display())]);
+                    needs.push(step);
+                }
             }
         }
         needs.extend(b.steps.iter().filter(|s| s.kind == StepKind::Compare).map(|s| s.name.clone()));

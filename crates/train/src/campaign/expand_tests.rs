@@ -185,3 +185,21 @@ fn train_resumes_once_the_run_has_a_checkpoint() {
     std::fs::write(d.path().join("last"), "ckpt-00000010").unwrap();
     assert_eq!(s.args_now().last().unwrap(), "--resume");
 }
+
+#[test]
+fn the_report_names_each_perturbed_evaluation_by_its_layout() {
+    let text =
+        HEADLINE.replace("runs = [\"full\", \"lt\", \"apa\"]\n", "runs = [\"full\", \"lt\"]\nlayouts = [\"swap\"]\n");
+    let p = plan(&text, None).unwrap();
+    let report = p.step("report").unwrap();
+    assert_eq!(
+        report.args.join(" "),
+        "report --run full=runs/full/eval --run lt=runs/lt/eval --run lt=runs/lt_s1/eval \
+         --run full@swap=runs/full/eval-swap --run lt@swap=runs/lt/eval-swap --run lt@swap=runs/lt_s1/eval-swap \
+         --timings runs/headline/timings.jsonl --out docs/results"
+    );
+    assert!(report.needs.iter().any(|n| n == "eval:lt_s1@swap"), "{:?}", report.needs);
+    let spec: Spec = toml::from_str(&text.replace("layouts = [\"swap\"]", "layouts = [\"core\"]")).unwrap();
+    let e = spec.check().unwrap_err();
+    assert!(e.contains("report.layouts") && e.contains("clean tasks"), "{e}");
+}

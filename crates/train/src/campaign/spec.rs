@@ -186,6 +186,11 @@ pub struct Report {
     pub extra: Vec<String>,
     #[serde(default)]
     pub evaluation: Option<String>,
+    /// Evaluations on perturbed task sets reported beside the clean one, each condition's under
+    /// `NAME@EVALUATION` (`vla report` gives every layout its own verdicts and sets them side by
+    /// side).
+    #[serde(default)]
+    pub layouts: Vec<String>,
 }
 
 /// `vla export --checkpoint RUN/last --out OUT --eval RUN/eval ARGS...` of a condition's seed-0 run.
@@ -312,6 +317,18 @@ impl Spec {
                 }
             }
             eval_ok(&r.evaluation, "report".into())?;
+            for l in &r.layouts {
+                match self.evaluation.iter().find(|e| &e.name == l) {
+                    None => return Err(format!("report.layouts: {l:?} names no evaluation")),
+                    Some(e) if !e.tasks.as_deref().is_some_and(|t| t.contains('@')) => {
+                        return Err(format!(
+                            "report.layouts: evaluation {l:?} runs the clean tasks {}; list only perturbed ones (e.g. core@swap)",
+                            e.tasks.as_deref().unwrap_or("of each checkpoint's [eval]")
+                        ))
+                    }
+                    Some(_) => {}
+                }
+            }
         }
         for x in &self.export {
             if !has("condition", &x.condition) {
@@ -380,6 +397,8 @@ max_steps = 350
         assert!(e.contains("letters, digits"), "{e}");
         let e = parse("[report]\nout = \"r\"\nevaluation = \"swap\"\n").unwrap_err();
         assert!(e.contains("names no evaluation"), "{e}");
+        let e = parse("[report]\nout = \"r\"\nlayouts = [\"swop\"]\n").unwrap_err();
+        assert!(e.contains("report.layouts") && e.contains("names no evaluation"), "{e}");
     }
 
     #[test]

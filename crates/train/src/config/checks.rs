@@ -101,6 +101,12 @@ impl DataSection {
             return Err(("train.val_every/data.val_max_frames", "must be at least 1".into()));
         }
         self.val_demos_leave_training_demos()?;
+        if self.augmented_chunks != data::chunk_starts::AugmentedChunks::Pad && self.augmented.is_none() {
+            return Err((
+                "data.augmented_chunks",
+                "only changes augmented demos, and data.augmented is not set".into(),
+            ));
+        }
         if !self.root.is_dir() {
             return Err((
                 "data.root",

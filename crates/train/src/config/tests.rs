@@ -107,6 +107,18 @@ fn bad_values_are_rejected_before_work() {
 }
 
 #[test]
+fn augmented_chunks_reads_its_two_rules_and_needs_augmented_demos() {
+    let c = parse("[data]\nroot = \"ROOT\"\n", &[]).unwrap();
+    assert_eq!(c.data.augmented_chunks, data::chunk_starts::AugmentedChunks::Pad);
+    let e = parse("[data]\nroot = \"ROOT\"\naugmented_chunks = \"inside\"\n", &[]).unwrap_err().to_string();
+    assert!(e.contains("data.augmented_chunks") && e.contains("data.augmented is not set"), "{e}");
+    let e = parse("[data]\nroot = \"ROOT\"\naugmented_chunks = \"mask\"\n", &[]).unwrap_err().to_string();
+    assert!(e.contains("mask"), "{e}");
+    let c = parse("[data]\nroot = \"ROOT\"\naugmented = \"ROOT\"\naugmented_chunks = \"inside\"\n", &[]).unwrap();
+    assert_eq!(c.data.augmented_chunks, data::chunk_starts::AugmentedChunks::Inside);
+}
+
+#[test]
 fn the_training_engine_is_train_engine_and_the_old_model_key_is_refused_naming_it() {
     let c = parse("[data]\nroot = \"ROOT\"\n", &[]).unwrap();
     assert_eq!(c.train.engine, model::TrainEngine::Fused);

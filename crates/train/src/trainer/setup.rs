@@ -126,7 +126,7 @@ pub fn prepare(cfg: &Config, resume_from: Option<&Path>) -> Result<Setup> {
         );
     }
     let text = encode_instructions(&set.instructions, &tokenizer, &model_config)?;
-    let (stream, total_steps) = sample_stream(cfg, &set, resume_from)?;
+    let (stream, total_steps) = sample_stream(cfg, &set, model_config.chunk, resume_from)?;
 
     let varmap = VarMap::new();
     let model = Vla::new(&model_config, model::seeded_var_builder(&varmap, cfg.train.seed))?;
@@ -259,13 +259,19 @@ fn encode_instructions(
 }
 
 /// The sample stream (natural or re-sampled, Eq. 2; resumed from the checkpoint's position) and
-/// the run's length in steps.
-fn sample_stream(cfg: &Config, set: &TrainingSet, resume_from: Option<&Path>) -> Result<(SampleStream, usize)> {
+/// the run's length in steps. Augmented demos start samples where `data.augmented_chunks` allows
+/// for the model's chunks of `chunk` actions.
+fn sample_stream(
+    cfg: &Config,
+    set: &TrainingSet,
+    chunk: usize,
+    resume_from: Option<&Path>,
+) -> Result<(SampleStream, usize)> {
     let sampling = match cfg.data.stream {
         StreamKind::Natural => Sampling::Natural,
         StreamKind::Resample => Sampling::Resampled { q: cfg.data.q },
     };
-    let entries = set.entries();
+    let entries = set.entries_with(chunk, cfg.data.augmented_chunks);
     let stream = match resume_from {
         Some(ck) => {
             let st: TrainState = read_json(&ck.join("state.json"))?;
