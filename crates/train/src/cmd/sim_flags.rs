@@ -11,11 +11,11 @@ use sim::SimLoop;
 pub struct SimLoopArgs {
     /// Who runs the 25 substeps of a control step: `rust` (robosuite's OSC_POSE controller and
     /// libmujoco called from Rust on robosuite's own simulation, equal to robosuite's step within
-    /// round-off; docs/evalspeed.md) or `python` (robosuite's own `env.step`, the reference).
-    /// Rendering, observations and the goal check are robosuite's either way. `python` stays the
-    /// default until the Rust loop's whole-benchmark checks (the experts over every official init
-    /// state, a shipped policy's 500 episodes) have been measured with it.
-    #[arg(long, value_name = "rust|python", default_value = "python")]
+    /// round-off; the default) or `python` (robosuite's own `env.step`, the reference).
+    /// Rendering, observations and the goal check are robosuite's either way. The experts over
+    /// every official init state and a shipped policy's 500 episodes score the same with both
+    /// (docs/evalspeed.md). Records written before the switch existed read as `python`.
+    #[arg(long, value_name = "rust|python", default_value = "rust")]
     pub sim_loop: SimLoop,
 }
 
@@ -56,11 +56,11 @@ mod tests {
     }
 
     #[test]
-    fn the_loop_defaults_to_python_and_parses_both_names() {
+    fn the_loop_defaults_to_rust_and_parses_both_names() {
         let c = Cli::try_parse_from(["x"]).unwrap();
-        assert_eq!(c.sim.sim_loop, SimLoop::Python);
-        let c = Cli::try_parse_from(["x", "--sim-loop", "rust", "--fast-render", "--image-size", "64"]).unwrap();
         assert_eq!(c.sim.sim_loop, SimLoop::Rust);
+        let c = Cli::try_parse_from(["x", "--sim-loop", "python", "--fast-render", "--image-size", "64"]).unwrap();
+        assert_eq!(c.sim.sim_loop, SimLoop::Python);
         assert!(c.render.fast_render && !c.render.no_fast_render);
         assert_eq!(c.render.image_size, Some(64));
         let e = Cli::try_parse_from(["x", "--sim-loop", "numpy"]).err().map(|e| e.to_string()).unwrap_or_default();
