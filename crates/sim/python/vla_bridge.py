@@ -24,6 +24,8 @@ import numpy as np
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
 _tls = threading.local()  # a weak reference to the GL context last made current on this OS thread
 SETTLE_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
+# Widest `reset_sampled` margin (m): beyond it regions reach the table's edge or the robot's base.
+MAX_LAYOUT_MARGIN = 0.25
 
 
 def _quat_xyzw_to_axis_angle(q):
@@ -323,12 +325,18 @@ class Bridge:
         self._settle(settle, render)
         return self._pack(self._last_obs, render)
 
-    def reset_sampled(self, seed, settle, render=True):
-        """A fresh layout from LIBERO's own placement sampler (which draws from numpy's global RNG)."""
+    def reset_sampled(self, seed, settle, render=True, margin=0.0):
+        """A fresh layout from LIBERO's own placement sampler (which draws from numpy's global RNG).
+
+        `margin` (m) widens, for this reset only, every table region a movable object is placed
+        in by that much on each side (`_widened_placement`); 0 is LIBERO's own regions."""
+        margin = float(margin)
+        if not (0.0 <= margin <= MAX_LAYOUT_MARGIN):
+            raise ValueError(f"layout margin {margin} m is outside [0, {MAX_LAYOUT_MARGIN}]")
         np.random.seed(int(seed) % (2**32))
         self._activate()
         self._before_reset()
-        with self._frames(render and int(settle) == 0):
+        with self._frames(render and int(settle) == 0), self._widened_placement(margin):
             self._last_obs = self.env.reset()
         _tls.ctx = None
         self._configure_render()
@@ -336,6 +344,42 @@ class Bridge:
         self._fresh_controller_state()
         self._settle(settle, render)
         return self._pack(self._last_obs, render)
+
+    @contextlib.contextmanager
+    def _widened_placement(self, margin):
+        """LIBERO samples each movable object uniformly inside its BDDL region (a few cm wide),
+        so every layout of a task looks alike and a policy never sees the object elsewhere. Here
+        each movable object's region sampler draws from its rectangles grown by `margin` on every
+        side; fixtures and objects placed on other objects (relative to them) are unchanged. A hard
+        reset (default render) rebuilds the samplers inside `env.reset()`, so the widening is
+        applied in `_reset_internal`, right before LIBERO samples, and the original ranges are
+        restored afterwards: resets to official or recorded states draw exactly as before."""
+        e = self.env.env
+        if margin <= 0.0:
+            yield
+            return
+        original = e._reset_internal
+
+        def widened():
+            saved = []
+            for sampler in e.placement_initializer.samplers.values():
+                names = [o.name for o in getattr(sampler, "mujoco_objects", [])]
+                if not names or any(n in e.fixtures_dict for n in names):
+                    continue
+                saved.append((sampler, sampler.x_ranges, sampler.y_ranges))
+                sampler.x_ranges = [(lo - margin, hi + margin) for lo, hi in sampler.x_ranges]
+                sampler.y_ranges = [(lo - margin, hi + margin) for lo, hi in sampler.y_ranges]
+            try:
+                original()
+            finally:
+                for sampler, xr, yr in saved:
+                    sampler.x_ranges, sampler.y_ranges = xr, yr
+
+        e._reset_internal = widened
+        try:
+            yield
+        finally:
+            del e._reset_internal
 
     # ---------------------------------------------------------------- step
     def step(self, action, render=True):

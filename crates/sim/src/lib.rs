@@ -24,7 +24,7 @@ pub use env::{list_tasks, Env, LocalEnv};
 pub use error::{Result, SimError};
 pub use obs::{
     EnvOptions, Extent, Frames, JointKind, JointSlot, Observation, Pose, Reset, SceneLayout, SceneObject, SimLoop,
-    StepOutput, TaskInfo,
+    StepOutput, TaskInfo, MAX_LAYOUT_MARGIN_M,
 };
 pub use pool::{Finished, InProcess, Pool, Processes, Scene, Seat};
 pub use worker::{serve_stdio, RemoteEnv};

@@ -76,6 +76,25 @@ pub enum Reset {
     State(Vec<f64>),
     /// A fresh layout from LIBERO's own placement sampler, seeded.
     Sampled(u64),
+    /// A fresh layout from LIBERO's placement sampler with every movable object's table region
+    /// grown by `margin_m` metres on each side (at most [`MAX_LAYOUT_MARGIN_M`]), seeded: objects
+    /// where LIBERO never puts them. `margin_m = 0` is [`Reset::Sampled`].
+    Widened { seed: u64, margin_m: f64 },
+}
+
+/// The widest [`Reset::Widened`] margin (m); the bridge refuses more (beyond it regions reach the
+/// table's edge or the robot's base).
+pub const MAX_LAYOUT_MARGIN_M: f64 = 0.25;
+
+impl Reset {
+    /// The sampled layout of `seed` under `margin_m` (0: LIBERO's own regions).
+    pub fn sampled(seed: u64, margin_m: f64) -> Self {
+        if margin_m > 0.0 {
+            Self::Widened { seed, margin_m }
+        } else {
+            Self::Sampled(seed)
+        }
+    }
 }
 
 /// Whether a call's observation carries camera frames. `Skip` draws nothing but leaves the

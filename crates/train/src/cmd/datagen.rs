@@ -90,7 +90,17 @@ pub struct Args {
     /// (`sim::expert::dart`). 0 = off. Recorded per demo as the `dart_sigma` attribute.
     #[arg(long, default_value_t = 0.0)]
     pub dart: f64,
+    /// Widen where objects are placed: every movable object's table region grows by this many
+    /// metres on each side (LIBERO's own regions are about a centimetre wide, so every layout of
+    /// a task puts its objects in nearly the same place). 0 = LIBERO's regions. Recorded per demo
+    /// as the `layout_margin_m` attribute; a demo that still lands within `--official-tolerance`
+    /// of an official init state is refused as before.
+    #[arg(long, default_value_t = 0.0)]
+    pub layout_margin: f64,
 }
+
+/// The demo attribute that records `--layout-margin` (absent: 0).
+pub const LAYOUT_MARGIN_ATTR: &str = "layout_margin_m";
 
 /// Demo file name LIBERO uses for a task.
 pub fn task_file(out: &Path, task: &Task) -> PathBuf {
@@ -156,6 +166,13 @@ fn tasks_and_counts(a: &Args) -> Result<(Vec<&'static Task>, Vec<usize>)> {
             DemoCount::All => bail!("--counts all has no meaning for datagen ({}): give a number", t.id()),
         })
         .collect::<Result<_>>()?;
+    if !(a.layout_margin.is_finite() && (0.0..=sim::MAX_LAYOUT_MARGIN_M).contains(&a.layout_margin)) {
+        bail!(
+            "--layout-margin {} must be between 0 and {} m (how far each object's region grows on every side)",
+            a.layout_margin,
+            sim::MAX_LAYOUT_MARGIN_M
+        );
+    }
     if !(a.dart.is_finite() && (0.0..=1.0).contains(&a.dart)) {
         bail!("--dart {} must be a standard deviation in action units between 0 and 1 (e.g. 0.2)", a.dart);
     }

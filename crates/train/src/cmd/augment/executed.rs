@@ -138,7 +138,7 @@ mod tests {
     fn augment_executed_actions_round_trip_exactly_and_stale_ones_are_redone() {
         let dir = tempfile::tempdir().unwrap();
         let task = &data::tasks::CORE_TASKS[0].task;
-        let rs = RolloutSeed { seed: 11, dart_sigma: 0.25, joint_noise: 0.02 };
+        let rs = RolloutSeed { seed: 11, dart_sigma: 0.25, joint_noise: 0.02, layout_margin_m: 0.0 };
         let seg = segment(40);
         assert_eq!(load(dir.path(), task, &seg, rs).unwrap(), None, "nothing stored yet");
         // Values whose shortest decimal forms are long: they must come back bit for bit.

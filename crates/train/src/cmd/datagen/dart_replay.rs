@@ -35,6 +35,8 @@ pub struct RolloutSeed {
     pub seed: u64,
     pub dart_sigma: f64,
     pub joint_noise: f64,
+    /// `vla datagen --layout-margin` of the run that recorded it (0: LIBERO's own regions).
+    pub layout_margin_m: f64,
 }
 
 impl RolloutSeed {
@@ -53,7 +55,11 @@ impl RolloutSeed {
             Some(AttrValue::Float(v)) => *v,
             _ => DEFAULT_JOINT_NOISE,
         };
-        Some(Self { seed, dart_sigma, joint_noise })
+        let layout_margin_m = match extra.get(super::LAYOUT_MARGIN_ATTR) {
+            Some(AttrValue::Float(v)) => *v,
+            _ => 0.0,
+        };
+        Some(Self { seed, dart_sigma, joint_noise, layout_margin_m })
     }
 }
 
@@ -91,7 +97,7 @@ pub fn executed_actions(
     what: &str,
 ) -> Result<Rederived> {
     let mut rng = ChaCha8Rng::seed_from_u64(rs.seed);
-    env.reset_with(&Reset::Sampled(rs.seed), Frames::Skip)
+    env.reset_with(&Reset::sampled(rs.seed, rs.layout_margin_m), Frames::Skip)
         .with_context(|| format!("{what}: resetting to its sampled layout (seed {})", rs.seed))?;
     let mut obs = perturb_and_settle(env, rs.joint_noise, &mut rng, Frames::Skip)?;
     let mut expert = sim::expert::expert_for(task.suite.as_str(), task.name, rs.seed)?;
@@ -125,7 +131,7 @@ mod tests {
         let dart = attrs(&[("dart_sigma", AttrValue::Float(0.25)), ("source_seed", AttrValue::Int(7))]);
         assert_eq!(
             RolloutSeed::of(&dart),
-            Some(RolloutSeed { seed: 7, dart_sigma: 0.25, joint_noise: DEFAULT_JOINT_NOISE })
+            Some(RolloutSeed { seed: 7, dart_sigma: 0.25, joint_noise: DEFAULT_JOINT_NOISE, layout_margin_m: 0.0 })
         );
         let mut with_noise = dart.clone();
         with_noise.insert("joint_noise".into(), AttrValue::Float(0.05));

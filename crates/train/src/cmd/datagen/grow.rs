@@ -49,7 +49,7 @@ pub(super) fn unpack_for_growth(a: &Args, task: &Task, r: &DatasetReader, want: 
             );
         }
     }
-    check_settings(r, file, !a.no_wrist, a.dart)?;
+    check_settings(r, file, a)?;
     let parts = PartDir::create(part_dir(&a.out, task))?;
     for i in 0..k {
         if !parts.is_finished(i) {

@@ -68,7 +68,7 @@ pub(super) fn plan(a: &Args, tasks: &[&'static Task], counts: &[usize]) -> Resul
         }
         let parts = PartDir::create(part_dir(&a.out, task))?;
         parts.remove_stale_tmp()?;
-        check_resume_settings(&parts, !a.no_wrist, a.dart)?;
+        check_resume_settings(&parts, a)?;
         for slot in 0..n {
             if parts.is_finished(slot) {
                 done_already += 1;
@@ -172,14 +172,15 @@ fn demo(
 /// Refuses to resume a part directory whose demos were recorded with another wrist setting or
 /// another `--dart` sigma (the merged file would mix demos with and without
 /// `obs/eye_in_hand_rgb`, or noise levels; each DART demo records its `dart_sigma`).
-fn check_resume_settings(parts: &PartDir, wrist: bool, sigma: f64) -> Result<()> {
+fn check_resume_settings(parts: &PartDir, a: &Args) -> Result<()> {
     let Some(&first) = parts.finished()?.first() else { return Ok(()) };
-    check_settings(&parts.open(first)?, parts.dir(), wrist, sigma)
+    check_settings(&parts.open(first)?, parts.dir(), a)
 }
 
 /// Refuses demos (the first of `r`, stored under `what`) recorded with another wrist setting or
-/// `--dart` sigma than this run's.
-pub(super) fn check_settings(r: &DatasetReader, what: &Path, wrist: bool, sigma: f64) -> Result<()> {
+/// `--dart` sigma or `--layout-margin` than this run's.
+pub(super) fn check_settings(r: &DatasetReader, what: &Path, a: &Args) -> Result<()> {
+    let (wrist, sigma) = (!a.no_wrist, a.dart);
     let had = r.wrist_size(0)?.is_some();
     if had != wrist {
         bail!(
@@ -195,6 +196,16 @@ pub(super) fn check_settings(r: &DatasetReader, what: &Path, wrist: bool, sigma:
     };
     if (had - sigma).abs() > 1e-12 {
         bail!("{} holds demos recorded with --dart {had}; resume with --dart {had}, or remove it", what.display());
+    }
+    let had = match r.demo_extra(0)?.get(super::LAYOUT_MARGIN_ATTR) {
+        Some(AttrValue::Float(v)) => *v,
+        _ => 0.0,
+    };
+    if (had - a.layout_margin).abs() > 1e-12 {
+        bail!(
+            "{} holds demos recorded with --layout-margin {had}; use --layout-margin {had}, or another --out",
+            what.display()
+        );
     }
     Ok(())
 }

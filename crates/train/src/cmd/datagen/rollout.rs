@@ -74,7 +74,7 @@ pub(super) fn rollout(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // Frames nobody stores are not drawn (`Frames::Skip` leaves the simulation and every later
     // frame as they were): the reset, the perturbed state, 4 of the 5 no-op steps, the final hold.
-    env.reset_with(&Reset::Sampled(seed), Frames::Skip)?;
+    env.reset_with(&Reset::sampled(seed, a.layout_margin), Frames::Skip)?;
     let layout = object_xy(env)?;
     let nearest = distance_to_official(&layout, official);
     if nearest < a.official_tolerance {
@@ -167,4 +167,7 @@ fn finish_demo(d: &mut Demo, wrist: Vec<Image>, task: &Task, seed: u64, nearest:
         d.extra.insert("dart_sigma".into(), AttrValue::Float(a.dart));
     }
     d.extra.insert("joint_noise".into(), AttrValue::Float(a.joint_noise));
+    if a.layout_margin > 0.0 {
+        d.extra.insert(super::LAYOUT_MARGIN_ATTR.into(), AttrValue::Float(a.layout_margin));
+    }
 }
