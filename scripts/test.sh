@@ -39,5 +39,7 @@ SEL=("$@"); [ $# -gt 0 ] || SEL=(--workspace)
 "${VLA_VENV:-.venv}/bin/python" scripts/test_lanes.py --release "${SEL[@]}" -- --include-ignored
 # The doc tests with the whole workspace only (`--doc` refuses a package without a library, e2e).
 [ $# -gt 0 ] || cargo test --release --workspace --doc
+# The data crate as `policy` and the Python wheel build it: without the `lerobot` feature.
+[ $# -gt 0 ] || cargo test --release -p data --no-default-features --lib
 bash scripts/experiments/test_headline.sh
 bash scripts/experiments/test_pretrain.sh

@@ -4,17 +4,20 @@
 //! The loader reads frames through this type and never needs to know which it is.
 
 use std::path::{Path, PathBuf};
+#[cfg(feature = "lerobot")]
 use std::sync::Arc;
 
 use crate::error::{DataError, Result};
 use crate::format::{DatasetReader, Image};
+#[cfg(feature = "lerobot")]
 use crate::lerobot::{Camera, Dataset};
 
 /// The demos of one task (or one augmented-demo file).
 pub enum DemoSource {
     Hdf5(DatasetReader),
-    /// Episodes of a LeRobot dataset (positions in [`Dataset::episodes`]); demo `i` of this
+    /// Episodes of a LeRobot dataset (built with the `lerobot` feature only) (positions in [`Dataset::episodes`]); demo `i` of this
     /// source is episode `episodes[i]`.
+    #[cfg(feature = "lerobot")]
     LeRobot {
         dataset: Arc<Dataset>,
         episodes: Vec<usize>,
@@ -25,11 +28,13 @@ fn stream(path: &Path, e: impl std::fmt::Display) -> DataError {
     DataError::Stream { reason: format!("{}: {e}", path.display()) }
 }
 
+#[cfg(feature = "lerobot")]
 fn lr(e: crate::lerobot::LeRobotError) -> DataError {
     DataError::Stream { reason: e.to_string() }
 }
 
 impl DemoSource {
+    #[cfg(feature = "lerobot")]
     fn episode(&self, i: usize, path: &Path) -> Result<(&Arc<Dataset>, usize)> {
         match self {
             Self::LeRobot { dataset, episodes } => {
@@ -43,6 +48,7 @@ impl DemoSource {
     pub fn demo_names(&self) -> Vec<String> {
         match self {
             Self::Hdf5(r) => r.demo_names().iter().map(|s| s.to_string()).collect(),
+            #[cfg(feature = "lerobot")]
             Self::LeRobot { dataset, episodes } => {
                 episodes.iter().map(|&e| format!("episode_{}", dataset.episodes()[e].index)).collect()
             }
@@ -53,6 +59,7 @@ impl DemoSource {
     pub fn frame(&self, path: &Path, i: usize, t: usize) -> Result<Image> {
         match self {
             Self::Hdf5(r) => r.frame(i, t).map_err(|e| stream(path, e)),
+            #[cfg(feature = "lerobot")]
             Self::LeRobot { .. } => {
                 let (d, e) = self.episode(i, path)?;
                 d.frame(e, t, Camera::Agentview).map_err(lr)
@@ -64,6 +71,7 @@ impl DemoSource {
     pub fn wrist_frame(&self, path: &Path, i: usize, t: usize) -> Result<Option<Image>> {
         match self {
             Self::Hdf5(r) => r.wrist_frame(i, t).map_err(|e| stream(path, e)),
+            #[cfg(feature = "lerobot")]
             Self::LeRobot { .. } => {
                 let (d, e) = self.episode(i, path)?;
                 if !d.has_wrist() {
@@ -78,6 +86,7 @@ impl DemoSource {
     pub fn image_size(&self, path: &Path, i: usize) -> Result<(usize, usize)> {
         match self {
             Self::Hdf5(r) => r.image_size(i).map_err(|e| stream(path, e)),
+            #[cfg(feature = "lerobot")]
             Self::LeRobot { dataset, .. } => dataset.frame_size(Camera::Agentview).map_err(lr),
         }
     }
@@ -86,6 +95,7 @@ impl DemoSource {
     pub fn has_wrist(&self, path: &Path, i: usize) -> Result<bool> {
         match self {
             Self::Hdf5(r) => Ok(r.wrist_size(i).map_err(|e| stream(path, e))?.is_some()),
+            #[cfg(feature = "lerobot")]
             Self::LeRobot { dataset, .. } => Ok(dataset.has_wrist()),
         }
     }
@@ -99,6 +109,7 @@ impl DemoSource {
                 r.demo_names().get(i).copied().unwrap_or("?"),
                 crate::format::names::EYE_IN_HAND
             ),
+            #[cfg(feature = "lerobot")]
             Self::LeRobot { .. } => "the wrist camera feature (data.lerobot.wrist)".into(),
         }
     }
@@ -107,6 +118,7 @@ impl DemoSource {
     pub fn hdf5(&self) -> Option<&DatasetReader> {
         match self {
             Self::Hdf5(r) => Some(r),
+            #[cfg(feature = "lerobot")]
             Self::LeRobot { .. } => None,
         }
     }

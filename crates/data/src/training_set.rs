@@ -13,12 +13,13 @@ use crate::format::DatasetReader;
 use crate::holdout::hold_out;
 use crate::instruction::format_original;
 use crate::lerobot::{self, Mapping};
-use crate::source::{lerobot_label, matches_instruction, DemoSource};
+use crate::source::DemoSource;
+#[cfg(feature = "lerobot")]
+use crate::source::{lerobot_label, matches_instruction};
 use crate::stream::DemoEntry;
 use crate::task_set::DemoCount;
 use crate::tasks::Task;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 /// Proprioception per frame: ee position (3), ee axis-angle (3), gripper qpos (2).
 pub const PROPRIO_DIM: usize = 8;
@@ -115,6 +116,7 @@ type DemoSeries = (Vec<[f32; 7]>, Vec<[f32; PROPRIO_DIM]>);
 fn load_demo(source: &DemoSource, path: &Path, i: usize) -> Result<DemoSeries> {
     match source {
         DemoSource::Hdf5(r) => load_hdf5_demo(r, path, i),
+        #[cfg(feature = "lerobot")]
         DemoSource::LeRobot { dataset, episodes } => {
             let e = *episodes.get(i).ok_or_else(|| io(path, format!("no demo {i}")))?;
             Ok((dataset.actions(e).to_vec(), dataset.states(e).to_vec()))
@@ -182,6 +184,7 @@ fn load_augmented(
 /// A LeRobot episode's task string names `task` when it reads as LIBERO's language of it
 /// (`Task.language`, what the published LeRobot LIBERO datasets hold) or as its BDDL
 /// `:language` line (what LIBERO's HDF5 files, and so our exports of them, hold).
+#[cfg(feature = "lerobot")]
 fn is_task(lerobot_task: &str, task: &Task) -> bool {
     matches_instruction(lerobot_task, task.instruction) || matches_instruction(lerobot_task, task.bddl_language)
 }
@@ -198,8 +201,21 @@ fn task_sources(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Vec<(PathBuf, Demo
         }
         return Ok(files);
     }
-    let dataset =
-        Arc::new(lerobot::Dataset::open(s.root, mapping).map_err(|e| DataError::Stream { reason: e.to_string() })?);
+    lerobot_sources(s, mapping)
+}
+
+/// The LeRobot case of [`task_sources`]; a build without the `lerobot` feature says so.
+#[cfg(not(feature = "lerobot"))]
+fn lerobot_sources(s: &SetSpec<'_>, _mapping: &Mapping) -> Result<Vec<(PathBuf, DemoSource)>> {
+    Err(DataError::Stream { reason: lerobot::unsupported_build(s.root) })
+}
+
+/// The LeRobot case of [`task_sources`]: one dataset shared by every task's source.
+#[cfg(feature = "lerobot")]
+fn lerobot_sources(s: &SetSpec<'_>, mapping: &Mapping) -> Result<Vec<(PathBuf, DemoSource)>> {
+    let dataset = std::sync::Arc::new(
+        lerobot::Dataset::open(s.root, mapping).map_err(|e| DataError::Stream { reason: e.to_string() })?,
+    );
     let registry: Vec<&Task> = crate::tasks::all_tasks().collect();
     let unmatched: Vec<&str> =
         dataset.tasks().into_iter().filter(|t| !registry.iter().any(|r| is_task(t, r))).collect();
@@ -328,5 +344,48 @@ impl TrainingSet {
     /// Every action of the training set (for normalization statistics).
     pub fn all_actions(&self) -> impl Iterator<Item = &[f32; 7]> {
         self.demos.iter().flat_map(|d| d.actions.iter())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The error of building core:1 from a root holding only `meta/info.json` (v3.0).
+    fn build_on_bare_info(root: &Path) -> String {
+        std::fs::create_dir_all(root.join("meta")).unwrap();
+        std::fs::write(root.join("meta/info.json"), r#"{"codebase_version": "v3.0"}"#).unwrap();
+        let tasks = crate::task_set::parse_task_set("core:1").unwrap();
+        let counts = crate::task_set::parse_counts("all", &tasks).unwrap();
+        let spec = SetSpec {
+            root,
+            tasks: &tasks,
+            counts: &counts,
+            subset_seed: 0,
+            augmented_dir: None,
+            format_instructions: false,
+            val_demos: 0,
+        };
+        TrainingSet::build(&spec).err().map(|e| e.to_string()).unwrap_or_default()
+    }
+
+    /// A LeRobot root met by a build without the `lerobot` feature (what `policy` and the Python
+    /// wheel compile) is refused as such, not opened as HDF5 files.
+    #[cfg(not(feature = "lerobot"))]
+    #[test]
+    fn a_lerobot_root_without_the_feature_says_the_build_lacks_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = build_on_bare_info(dir.path());
+        assert!(e.contains(&dir.path().display().to_string()) && e.contains("no LeRobot support"), "{e}");
+        assert!(!e.contains("hdf5"), "{e}");
+    }
+
+    /// With the feature, the same root is opened as LeRobot: the error is about its contents.
+    #[cfg(feature = "lerobot")]
+    #[test]
+    fn a_lerobot_root_with_the_feature_is_read_as_lerobot() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = build_on_bare_info(dir.path());
+        assert!(e.contains("meta/info.json") && !e.contains("no LeRobot support"), "{e}");
     }
 }
