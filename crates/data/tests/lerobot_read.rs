@@ -52,6 +52,35 @@ fn our_dataset_reads_back_exactly() {
     assert_eq!(stats["observation.images.image"]["mean"].as_array().unwrap().len(), 3);
 }
 
+/// The cache of decoded row groups changes no frame: without one, with one so small it evicts
+/// on every other read, and with the default, frames read in a scattered order (both cameras
+/// interleaved, revisits included) equal what was written.
+#[test]
+fn frames_are_the_same_whatever_the_cache_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    write(&root, 4);
+    // one row group of one camera is a few KB of PNG: 6 KB holds about one
+    for budget in [Some(0), Some(6 << 10), None] {
+        let mut d = Dataset::open(&root, &Mapping::default()).unwrap();
+        if let Some(b) = budget {
+            d.set_cache_budget(b);
+        }
+        for k in 0..60usize {
+            let i = (k * 7) % 4;
+            let t = (k * 5) % len(i);
+            let (cam, c) = if k % 3 == 0 { (Camera::Wrist, 1) } else { (Camera::Agentview, 0) };
+            assert_eq!(d.frame(i, t, cam).unwrap(), frame(c, i, t), "budget {budget:?}: episode {i} frame {t}");
+        }
+        let (entries, bytes) = d.cache_usage();
+        match budget {
+            Some(0) => assert_eq!((entries, bytes), (0, 0)),
+            Some(b) => assert!(bytes <= b, "{bytes} > {b}"),
+            None => assert_eq!(entries, 8, "4 episodes' row groups × 2 cameras"),
+        }
+    }
+}
+
 #[test]
 fn a_training_set_builds_from_a_lerobot_root_by_instruction() {
     let dir = tempfile::tempdir().unwrap();

@@ -3,22 +3,21 @@
 //! `open` reads `meta/info.json`, `meta/tasks.parquet`, every `meta/episodes/*/*.parquet` and the
 //! non-image columns of the data files the episodes point at (actions and states of the whole
 //! dataset: a few tens of MB for all of LIBERO), and checks that each episode's rows are where
-//! its metadata says. Frames are read one at a time: from parquet (only the pages holding that
-//! row, then PNG / JPEG decoding) or from MP4 (the file's sample table parsed once, then AV1
-//! decoding from the last keyframe). `Dataset` is `Send + Sync`; loader threads share it.
+//! its metadata says. Frames are read one at a time (`access.rs`): from parquet (the row group
+//! holding that row, then PNG / JPEG decoding) or from MP4 (the file's sample table parsed once,
+//! then decoding from the last keyframe), through a cache of decoded row groups and frames.
+//! `Dataset` is `Send + Sync`; loader threads share it.
 
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use super::error::{LeRobotError, Result};
 use super::info::Info;
 use super::mapping::{Mapping, Resolved, ACTION_DIM, STATE_DIM};
+use super::access::{FrameCache, DEFAULT_CACHE_BYTES};
 use super::mp4::VideoTrack;
 use super::table::{self, Table};
-use super::{av1, frames};
-use crate::format::Image;
 
 /// One of the two cameras the model reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -28,9 +27,9 @@ pub enum Camera {
 }
 
 #[derive(Debug, Clone)]
-struct VideoRef {
-    file: PathBuf,
-    from_timestamp: f64,
+pub(super) struct VideoRef {
+    pub(super) file: PathBuf,
+    pub(super) from_timestamp: f64,
 }
 
 /// One episode as the metadata describes it.
@@ -41,21 +40,23 @@ pub struct Episode {
     /// Its task (the first of `tasks`; LIBERO episodes have one).
     pub task: String,
     pub len: usize,
-    table: usize,
+    pub(super) table: usize,
     /// First row of the episode in its data file.
-    row: usize,
-    videos: [Option<VideoRef>; 2],
+    pub(super) row: usize,
+    pub(super) videos: [Option<VideoRef>; 2],
 }
 
 pub struct Dataset {
-    root: PathBuf,
+    pub(super) root: PathBuf,
     info: Info,
-    map: Resolved,
-    episodes: Vec<Episode>,
-    tables: Vec<Table>,
+    pub(super) map: Resolved,
+    pub(super) episodes: Vec<Episode>,
+    pub(super) tables: Vec<Table>,
     actions: Vec<Vec<[f32; ACTION_DIM]>>,
     states: Vec<Vec<[f32; STATE_DIM]>>,
-    tracks: Mutex<BTreeMap<PathBuf, Arc<VideoTrack>>>,
+    pub(super) tracks: Mutex<BTreeMap<PathBuf, Arc<VideoTrack>>>,
+    /// Decoded row groups and video frames (`access.rs`).
+    pub(super) cache: FrameCache,
 }
 
 const EPISODES_DIR: &str = "meta/episodes";
@@ -238,6 +239,7 @@ impl Dataset {
             actions,
             states,
             tracks: Mutex::new(BTreeMap::new()),
+            cache: FrameCache::new(DEFAULT_CACHE_BYTES),
         })
     }
 
@@ -276,7 +278,7 @@ impl Dataset {
         self.map.wrist.is_some()
     }
 
-    fn key(&self, camera: Camera) -> Result<&str> {
+    pub(super) fn key(&self, camera: Camera) -> Result<&str> {
         match camera {
             Camera::Agentview => Ok(&self.map.agentview),
             Camera::Wrist => self.map.wrist.as_deref().ok_or_else(|| {
@@ -300,63 +302,6 @@ impl Dataset {
                 format!("shape {:?} is not an image", f.shape),
             )),
         }
-    }
-
-    fn track(&self, file: &Path) -> Result<Arc<VideoTrack>> {
-        if let Some(t) = self.tracks.lock().ok().and_then(|m| m.get(file).cloned()) {
-            return Ok(t);
-        }
-        let t = Arc::new(super::mp4::open(file)?);
-        if let Ok(mut m) = self.tracks.lock() {
-            m.insert(file.to_path_buf(), t.clone());
-        }
-        Ok(t)
-    }
-
-    /// Frame `t` of episode `i` from `camera`, upright (see `mapping.rs` on orientation).
-    pub fn frame(&self, i: usize, t: usize, camera: Camera) -> Result<Image> {
-        let e = self
-            .episodes
-            .get(i)
-            .ok_or_else(|| LeRobotError::unsupported(&self.root, format!("no episode at position {i}")))?;
-        if t >= e.len {
-            return Err(LeRobotError::unsupported(
-                &self.root,
-                format!("episode {} has {} frames, frame {t} asked", e.index, e.len),
-            ));
-        }
-        let key = self.key(camera)?;
-        let slot = usize::from(camera == Camera::Wrist);
-        let mut img = match &e.videos[slot] {
-            Some(v) => {
-                let track = self.track(&v.file)?;
-                let ts = v.from_timestamp + t as f64 / self.info.fps;
-                let s = track.sample_at(ts).ok_or_else(|| {
-                    LeRobotError::video(&v.file, format!("no frame at {ts:.4} s (episode {}, frame {t})", e.index))
-                })?;
-                let f = File::open(&v.file).map_err(|err| LeRobotError::io(&v.file, err))?;
-                av1::decode_frame(&v.file, &f, &track, s)?
-            }
-            None => {
-                let table = &self.tables[e.table];
-                let row = e.row + t;
-                let b = table.read_rows(&[key], row, 1)?;
-                let bytes = table::image_bytes(&table.path, &b, key)?;
-                let first = bytes
-                    .first()
-                    .ok_or_else(|| LeRobotError::parquet(&table.path, format!("row {row} of {key} is missing")))?;
-                frames::decode(first).map_err(|reason| LeRobotError::Frame {
-                    path: table.path.to_path_buf(),
-                    column: key.into(),
-                    row,
-                    reason,
-                })?
-            }
-        };
-        if self.map.rotate_180 {
-            img.rotate_180();
-        }
-        Ok(img)
     }
 }
 

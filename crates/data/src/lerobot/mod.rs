@@ -15,7 +15,11 @@
 //! ([`unsupported_build`]) instead of failing on it as HDF5.
 
 #[cfg(feature = "lerobot")]
+mod access;
+#[cfg(feature = "lerobot")]
 pub mod av1;
+#[cfg(feature = "lerobot")]
+pub mod cache;
 #[cfg(feature = "lerobot")]
 pub mod convert;
 #[cfg(feature = "lerobot")]

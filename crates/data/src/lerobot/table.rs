@@ -1,5 +1,5 @@
 //! Parquet access for LeRobot tables through arrow-rs: a file's metadata read once, then column
-//! projections (optionally of a few rows of one row group), and typed column extraction that
+//! projections (of the whole file or of one row group), and typed column extraction that
 //! accepts what pyarrow / HF `datasets` write (int32 or int64 indices, float32 or float64 values,
 //! list / large list / fixed-size list vectors, `struct<bytes, path>` images).
 
@@ -10,9 +10,7 @@ use std::sync::Arc;
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type, Int32Type, Int64Type};
 use arrow_array::{Array, ArrayRef, RecordBatch};
-use parquet::arrow::arrow_reader::{
-    ArrowReaderMetadata, ArrowReaderOptions, ParquetRecordBatchReaderBuilder, RowSelection, RowSelector,
-};
+use parquet::arrow::arrow_reader::{ArrowReaderMetadata, ArrowReaderOptions, ParquetRecordBatchReaderBuilder};
 use parquet::arrow::ProjectionMask;
 
 use super::error::{LeRobotError, Result};
@@ -25,18 +23,14 @@ pub struct Table {
 }
 
 impl Table {
-    /// Opens `path` and parses its footer and page index (where the file has one, single-row
-    /// reads skip the pages before the row). A truncated or non-parquet file fails here, naming it.
+    /// Opens `path` and parses its footer. A truncated or non-parquet file fails here, naming it.
     pub fn open(path: &Path) -> Result<Self> {
         if !path.is_file() {
             return Err(LeRobotError::Missing { path: path.into(), what: "parquet file".into() });
         }
         let f = File::open(path).map_err(|e| LeRobotError::io(path, e))?;
-        let meta = ArrowReaderMetadata::load(
-            &f,
-            ArrowReaderOptions::new().with_page_index_policy(parquet::file::metadata::PageIndexPolicy::Optional),
-        )
-        .map_err(|e| LeRobotError::parquet(path, format!("not a readable parquet file (truncated?): {e}")))?;
+        let meta = ArrowReaderMetadata::load(&f, ArrowReaderOptions::new())
+            .map_err(|e| LeRobotError::parquet(path, format!("not a readable parquet file (truncated?): {e}")))?;
         Ok(Self { path: path.into(), meta })
     }
 
@@ -82,42 +76,23 @@ impl Table {
         self.run(self.builder()?.with_projection(mask).with_batch_size(8192))
     }
 
-    /// Rows `start..start + len` (file row numbers) of `columns`, reading only the row groups
-    /// that hold them and, inside those, only the pages that do.
-    pub fn read_rows(&self, columns: &[&str], start: usize, len: usize) -> Result<Vec<RecordBatch>> {
-        let mask = self.mask(columns)?;
-        let mut groups = Vec::new();
-        let mut selectors = Vec::new();
+    /// The row group holding file row `row`: (group, its first file row, its row count).
+    pub fn row_group_of(&self, row: usize) -> Result<(usize, usize, usize)> {
         let mut first = 0usize;
-        let end = start + len;
         for (g, rg) in self.meta.metadata().row_groups().iter().enumerate() {
             let n = usize::try_from(rg.num_rows()).unwrap_or(0);
-            let (lo, hi) = (first, first + n);
-            first = hi;
-            if hi <= start || lo >= end {
-                continue;
+            if row < first + n {
+                return Ok((g, first, n));
             }
-            groups.push(g);
-            let s = start.max(lo) - lo;
-            let e = end.min(hi) - lo;
-            if s > 0 {
-                selectors.push(RowSelector::skip(s));
-            }
-            selectors.push(RowSelector::select(e - s));
-            if e < n {
-                selectors.push(RowSelector::skip(n - e));
-            }
+            first += n;
         }
-        if end > first {
-            return Err(LeRobotError::parquet(&self.path, format!("rows {start}..{end} asked, the file has {first}")));
-        }
-        self.run(
-            self.builder()?
-                .with_projection(mask)
-                .with_row_groups(groups)
-                .with_row_selection(RowSelection::from(selectors))
-                .with_batch_size(len.max(1)),
-        )
+        Err(LeRobotError::parquet(&self.path, format!("row {row} asked, the file has {first}")))
+    }
+
+    /// Every row of row group `group` of `columns`.
+    pub fn read_group(&self, columns: &[&str], group: usize) -> Result<Vec<RecordBatch>> {
+        let mask = self.mask(columns)?;
+        self.run(self.builder()?.with_projection(mask).with_row_groups(vec![group]).with_batch_size(8192))
     }
 }
 

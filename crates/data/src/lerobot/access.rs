@@ -1,0 +1,132 @@
+//! Frame reads of a [`Dataset`]: frame `t` of an episode from a camera, out of the parquet row
+//! group that holds it (PNG / JPEG bytes) or the MP4 track (decoded from the last keyframe).
+//!
+//! Why a cache: arrow-rs's synchronous reader fetches and decompresses a row's whole column
+//! chunk (a row group's frames of one camera, up to megabytes) to return that one row, so a
+//! random read used to cost a chunk read however small the frame. The decoded rows of a row
+//! group are kept (and decoded video frames), bounded in bytes, so further reads of the same
+//! row group only decode their PNG. On a dataset far larger than the budget (all of LIBERO),
+//! random reads mostly miss and cost what they did before; the loader benchmark
+//! (`examples/bench_lerobot.rs`) prints both figures.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use super::cache::Cache;
+use super::dataset::{Camera, Dataset};
+use super::error::{LeRobotError, Result};
+use super::mp4::VideoTrack;
+use super::{av1, frames, table};
+use crate::format::Image;
+
+/// Default budget of a dataset's cache (a few hundred decoded 256×256 row groups or frames).
+pub const DEFAULT_CACHE_BYTES: usize = 256 << 20;
+
+#[derive(Clone, PartialEq, Eq, Hash)]
+pub enum Key {
+    /// A row group of one camera's column: (table, camera slot, row group).
+    Rows(usize, usize, usize),
+    /// A decoded video frame: (MP4 file, sample).
+    Frame(PathBuf, usize),
+}
+
+pub enum Cached {
+    /// The encoded frames of a row group, in row order.
+    Rows(Vec<Vec<u8>>),
+    Frame(Image),
+}
+
+pub type FrameCache = Cache<Key, Cached>;
+
+impl Dataset {
+    /// Replaces the cache of decoded row groups and frames by an empty one of `bytes` (0: none).
+    pub fn set_cache_budget(&mut self, bytes: usize) {
+        self.cache = FrameCache::new(bytes);
+    }
+
+    /// (entries, bytes) the cache holds now.
+    pub fn cache_usage(&self) -> (usize, usize) {
+        self.cache.usage()
+    }
+
+    fn track(&self, file: &Path) -> Result<Arc<VideoTrack>> {
+        if let Some(t) = self.tracks.lock().ok().and_then(|m| m.get(file).cloned()) {
+            return Ok(t);
+        }
+        let t = Arc::new(super::mp4::open(file)?);
+        if let Ok(mut m) = self.tracks.lock() {
+            m.insert(file.to_path_buf(), t.clone());
+        }
+        Ok(t)
+    }
+
+    /// Frame `t` of episode `i` from `camera`, upright (see `mapping.rs` on orientation).
+    pub fn frame(&self, i: usize, t: usize, camera: Camera) -> Result<Image> {
+        let e = self
+            .episodes
+            .get(i)
+            .ok_or_else(|| LeRobotError::unsupported(&self.root, format!("no episode at position {i}")))?;
+        if t >= e.len {
+            return Err(LeRobotError::unsupported(
+                &self.root,
+                format!("episode {} has {} frames, frame {t} asked", e.index, e.len),
+            ));
+        }
+        let key = self.key(camera)?;
+        let slot = usize::from(camera == Camera::Wrist);
+        let mut img = match &e.videos[slot] {
+            Some(v) => {
+                let track = self.track(&v.file)?;
+                let ts = v.from_timestamp + t as f64 / self.info().fps;
+                let s = track.sample_at(ts).ok_or_else(|| {
+                    LeRobotError::video(&v.file, format!("no frame at {ts:.4} s (episode {}, frame {t})", e.index))
+                })?;
+                let ck = Key::Frame(v.file.clone(), s);
+                match self.cache.get(&ck).as_deref() {
+                    Some(Cached::Frame(img)) => img.clone(),
+                    _ => {
+                        let f = File::open(&v.file).map_err(|err| LeRobotError::io(&v.file, err))?;
+                        let img = av1::decode_frame(&v.file, &f, &track, s)?;
+                        let bytes = img.data.len();
+                        self.cache.insert(ck, Arc::new(Cached::Frame(img.clone())), bytes);
+                        img
+                    }
+                }
+            }
+            None => {
+                let tbl = &self.tables[e.table];
+                let row = e.row + t;
+                let (group, first, _) = tbl.row_group_of(row)?;
+                let ck = Key::Rows(e.table, slot, group);
+                let rows = match self.cache.get(&ck) {
+                    Some(c) => c,
+                    None => {
+                        let b = tbl.read_group(&[key], group)?;
+                        let rows = table::image_bytes(&tbl.path, &b, key)?;
+                        let bytes = rows.iter().map(Vec::len).sum();
+                        let c = Arc::new(Cached::Rows(rows));
+                        self.cache.insert(ck, c.clone(), bytes);
+                        c
+                    }
+                };
+                let Cached::Rows(rows) = &*rows else {
+                    return Err(LeRobotError::parquet(&tbl.path, "cache entry of another kind"));
+                };
+                let bytes = rows
+                    .get(row - first)
+                    .ok_or_else(|| LeRobotError::parquet(&tbl.path, format!("row {row} of {key} is missing")))?;
+                frames::decode(bytes).map_err(|reason| LeRobotError::Frame {
+                    path: tbl.path.to_path_buf(),
+                    column: key.into(),
+                    row,
+                    reason,
+                })?
+            }
+        };
+        if self.map.rotate_180 {
+            img.rotate_180();
+        }
+        Ok(img)
+    }
+}
