@@ -64,7 +64,11 @@ fn main() -> Res<()> {
                 path.display(),
                 if cached { "cache" } else { "no cache" },
                 rayon::current_num_threads(),
-                if cached { format!(" (cache holds {n} entries, {:.1} MiB)", bytes as f64 / 1048576.0) } else { String::new() }
+                if cached {
+                    format!(" (cache holds {n} entries, {:.1} MiB)", bytes as f64 / 1048576.0)
+                } else {
+                    String::new()
+                }
             );
         }
     } else {

@@ -1,9 +1,9 @@
 //! Interop with the real LeRobot library (`lerobot` from PyPI in `.venv-lerobot`, made by
 //! scripts/setup_lerobot.sh, which scripts/test.sh runs). Both directions:
 //! - LeRobot's own writer (`LeRobotDataset.create` / `add_frame` / `save_episode`) makes a small
-//!   dataset, PNG frames in parquet or AV1 MP4 video; our reader opens it and must give the
-//!   frames, actions, states and tasks LeRobot itself decodes (python/lerobot_interop.py dumps
-//!   them).
+//!   dataset, PNG frames in parquet, AV1 MP4 video (its default) or H.264 MP4; our reader opens
+//!   it and must give the frames, actions, states and tasks LeRobot itself decodes
+//!   (python/lerobot_interop.py dumps them).
 //! - Our writer's export is opened by `LeRobotDataset`; what LeRobot reads must equal what we
 //!   wrote (frames exactly: PNG is lossless), and its `meta/stats.json` must load.
 //!
@@ -155,6 +155,22 @@ fn lerobot_av1_video_dataset_reads_like_lerobot_dataset() {
     // differ between dav1d + ours and PyAV's swscale.
     let worst = compare(&root, &dump, 6, 1.5);
     println!("AV1 variant: {} items, worst frame difference max {} mean {:.3}", dump.frames.len(), worst.0, worst.1);
+}
+
+#[test]
+#[ignore = "needs scripts/setup_lerobot.sh (LeRobot venv)"]
+fn lerobot_h264_video_dataset_reads_like_lerobot_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    let dump = dir.path().join("dump");
+    lerobot(&["write", root.to_str().unwrap(), dump.to_str().unwrap(), "h264"]);
+    let info: Value = serde_json::from_str(&std::fs::read_to_string(root.join("meta/info.json")).unwrap()).unwrap();
+    assert_eq!(info["features"][CAMS[0]]["info"]["video.codec"], "h264", "{}", info["features"][CAMS[0]]);
+    let dump = load_dump(&dump);
+    // OpenH264 and PyAV's FFmpeg decode the same bitstream (H.264 decoding is bit-exact by the
+    // standard); the YUV→RGB conversion differs as for AV1.
+    let worst = compare(&root, &dump, 6, 1.5);
+    println!("H.264 variant: {} items, worst frame difference max {} mean {:.3}", dump.frames.len(), worst.0, worst.1);
 }
 
 #[test]

@@ -16,8 +16,8 @@ use std::sync::Arc;
 use super::cache::Cache;
 use super::dataset::{Camera, Dataset};
 use super::error::{LeRobotError, Result};
-use super::mp4::VideoTrack;
-use super::{av1, frames, table};
+use super::mp4::{Codec, VideoTrack};
+use super::{av1, frames, h264, table};
 use crate::format::Image;
 
 /// Default budget of a dataset's cache (a few hundred decoded 256×256 row groups or frames).
@@ -38,6 +38,21 @@ pub enum Cached {
 }
 
 pub type FrameCache = Cache<Key, Cached>;
+
+/// Sample `s` of a video track, by its codec; other codecs are refused naming file and codec.
+fn decode_video(path: &Path, f: &File, track: &VideoTrack, s: usize) -> Result<Image> {
+    match &track.codec {
+        Codec::Av1 { .. } => av1::decode_frame(path, f, track, s),
+        Codec::H264 { .. } => h264::decode_frame(path, f, track, s),
+        Codec::Other(fourcc) => Err(LeRobotError::video(
+            path,
+            format!(
+                "codec '{fourcc}' is not decoded here (AV1 and H.264 only); re-encode with LeRobot's default \
+                 vcodec (libsvtav1) or h264, or store the frames as images"
+            ),
+        )),
+    }
+}
 
 impl Dataset {
     /// Replaces the cache of decoded row groups and frames by an empty one of `bytes` (0: none).
@@ -87,7 +102,7 @@ impl Dataset {
                     Some(Cached::Frame(img)) => img.clone(),
                     _ => {
                         let f = File::open(&v.file).map_err(|err| LeRobotError::io(&v.file, err))?;
-                        let img = av1::decode_frame(&v.file, &f, &track, s)?;
+                        let img = decode_video(&v.file, &f, &track, s)?;
                         let bytes = img.data.len();
                         self.cache.insert(ck, Arc::new(Cached::Frame(img.clone())), bytes);
                         img
@@ -128,5 +143,22 @@ impl Dataset {
             img.rotate_180();
         }
         Ok(img)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_codec_other_than_av1_and_h264_is_refused_naming_file_and_codec() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("file-000.mp4");
+        std::fs::write(&path, b"").unwrap();
+        let track =
+            VideoTrack { timescale: 1, width: 4, height: 4, codec: Codec::Other("hvc1".into()), samples: vec![] };
+        let f = File::open(&path).unwrap();
+        let e = decode_video(&path, &f, &track, 0).unwrap_err().to_string();
+        assert!(e.contains(&path.display().to_string()) && e.contains("'hvc1'") && e.contains("AV1 and H.264"), "{e}");
     }
 }

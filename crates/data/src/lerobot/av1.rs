@@ -67,11 +67,7 @@ fn picture_to_rgb(path: &Path, pic: &dav1d::Picture) -> Result<Image> {
 /// Decodes sample `target` of an AV1 track (upright as stored).
 pub fn decode_frame(path: &Path, file: &File, track: &VideoTrack, target: usize) -> Result<Image> {
     let Codec::Av1 { config_obus } = &track.codec else {
-        let Codec::Other(fourcc) = &track.codec else { unreachable!() };
-        return Err(LeRobotError::video(
-            path,
-            format!("codec '{fourcc}' is not decoded here (AV1 only); re-encode with LeRobot's default vcodec (libsvtav1) or convert to images"),
-        ));
+        return Err(LeRobotError::video(path, "not an AV1 track"));
     };
     let mut s = Settings::new();
     s.set_n_threads(1);

@@ -12,10 +12,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
+use super::access::{FrameCache, DEFAULT_CACHE_BYTES};
 use super::error::{LeRobotError, Result};
 use super::info::Info;
 use super::mapping::{Mapping, Resolved, ACTION_DIM, STATE_DIM};
-use super::access::{FrameCache, DEFAULT_CACHE_BYTES};
 use super::mp4::VideoTrack;
 use super::table::{self, Table};
 

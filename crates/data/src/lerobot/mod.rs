@@ -1,8 +1,9 @@
 //! LeRobot datasets (format v3.0), read and written in Rust: `meta/info.json` ([`info`]), the
 //! episode and task tables and the data parquet files ([`table`], arrow-rs), frames as PNG /
-//! JPEG inside parquet ([`frames`]) or as AV1 MP4 video ([`mp4`] demuxing, [`av1`] decoding
-//! through libdav1d), the mapping of LeRobot features to our cameras, proprio and actions
-//! ([`mapping`], with the orientation convention), random access for the loader ([`dataset`]),
+//! JPEG inside parquet ([`frames`]) or as MP4 video ([`mp4`] demuxing, [`track`] sample lookup;
+//! AV1 decoded by [`av1`] through libdav1d, H.264 by [`h264`] through OpenH264), the mapping of
+//! LeRobot features to our cameras, proprio and actions ([`mapping`], with the orientation
+//! convention), random access for the loader ([`dataset`], frames through a [`cache`]),
 //! and a writer of our demos ([`writer`], images inside parquet, with `meta/stats.json`).
 //!
 //! What a LeRobot dataset lacks for this project: the simulator states, each demo's init state
@@ -27,6 +28,8 @@ pub mod dataset;
 pub mod error;
 #[cfg(feature = "lerobot")]
 pub mod frames;
+#[cfg(feature = "lerobot")]
+pub mod h264;
 pub mod info;
 pub mod mapping;
 #[cfg(feature = "lerobot")]
@@ -35,6 +38,8 @@ pub mod mp4;
 pub mod stats;
 #[cfg(feature = "lerobot")]
 pub mod table;
+#[cfg(feature = "lerobot")]
+pub mod track;
 #[cfg(feature = "lerobot")]
 pub mod writer;
 

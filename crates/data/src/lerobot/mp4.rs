@@ -1,14 +1,14 @@
 //! A minimal MP4 (ISO BMFF) demuxer: the first video track's codec configuration and its sample
 //! table (file offset, size, presentation time, sync flag of every sample), so one frame can be
 //! read without touching the rest of the file. LeRobot's MP4s are written by ffmpeg / PyAV:
-//! non-fragmented, `moov` with one video track, AV1 (`av01` + `av1C`) by default or H.264.
+//! non-fragmented, `moov` with one video track, AV1 (`av01` + `av1C`) by default or H.264
+//! (`avc1` + `avcC`).
 //!
 //! Boxes read: `moov/trak/mdia/{mdhd,hdlr,minf/stbl/{stsd,stts,ctts,stss,stsz,stsc,stco,co64}}`
 //! and `trak/edts/elst` (its first media time shifts presentation times, as players do).
 
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
-use std::os::unix::fs::FileExt;
 use std::path::Path;
 
 use super::error::{LeRobotError, Result};
@@ -18,6 +18,8 @@ use super::error::{LeRobotError, Result};
 pub enum Codec {
     /// AV1 with the configuration OBUs of its `av1C` box (usually the sequence header).
     Av1 { config_obus: Vec<u8> },
+    /// H.264 (`avc1` / `avc3`): NAL length size and the `avcC` parameter sets as Annex B.
+    H264 { nal_length_size: usize, parameter_sets: Vec<u8> },
     /// Any other sample entry (fourcc), which this reader cannot decode.
     Other(String),
 }
@@ -320,49 +322,24 @@ fn sample_entry(path: &Path, stsd: &[u8]) -> Result<(Codec, u16, u16)> {
     c.at = 24;
     let width = c.u16().ok_or_else(|| bad(path, "sample entry"))?;
     let height = c.u16().ok_or_else(|| bad(path, "sample entry"))?;
-    let fourcc = String::from_utf8_lossy(&kind).to_string();
-    if &kind == b"av01" {
-        let config = body.get(78..).and_then(|b| child(b, b"av1C")).ok_or_else(|| bad(path, "av01 without av1C"))?;
+    let boxes = body.get(78..).unwrap_or_default();
+    let codec = match &kind {
         // av1C: 4 bytes of fields, then the configuration OBUs.
-        let config_obus = config.get(4..).unwrap_or_default().to_vec();
-        return Ok((Codec::Av1 { config_obus }, width, height));
-    }
-    Ok((Codec::Other(fourcc), width, height))
-}
-
-impl VideoTrack {
-    /// The sample presented at `seconds` (the nearest presentation time, within half a frame).
-    pub fn sample_at(&self, seconds: f64) -> Option<usize> {
-        let target = (seconds * f64::from(self.timescale)).round() as i64;
-        // Presentation order equals decode order for the AV1 files LeRobot writes; search all
-        // samples so files with reordering still resolve.
-        let (i, best) = self.samples.iter().enumerate().min_by_key(|(_, s)| (s.pts - target).abs())?;
-        let frame = self.frame_duration().max(1);
-        ((best.pts - target).abs() * 2 <= frame).then_some(i)
-    }
-
-    /// Typical frame duration in timescale units (from the first two samples).
-    pub fn frame_duration(&self) -> i64 {
-        match self.samples.as_slice() {
-            [a, b, ..] => (b.pts - a.pts).abs(),
-            _ => i64::from(self.timescale),
+        b"av01" => Codec::Av1 {
+            config_obus: child(boxes, b"av1C")
+                .ok_or_else(|| bad(path, "av01 without av1C"))?
+                .get(4..)
+                .unwrap_or_default()
+                .to_vec(),
+        },
+        b"avc1" | b"avc3" => {
+            let config = child(boxes, b"avcC").ok_or_else(|| bad(path, "avc1 without avcC"))?;
+            let (nal_length_size, parameter_sets) = super::h264::parse_avcc(config).ok_or_else(|| bad(path, "avcC"))?;
+            Codec::H264 { nal_length_size, parameter_sets }
         }
-    }
-
-    /// The last sync sample at or before sample `i`.
-    pub fn keyframe_before(&self, i: usize) -> usize {
-        (0..=i).rev().find(|&k| self.samples[k].sync).unwrap_or(0)
-    }
-
-    /// The coded bytes of sample `i`, read with one positioned read.
-    pub fn read_sample(&self, path: &Path, f: &File, i: usize) -> Result<Vec<u8>> {
-        let s = self.samples.get(i).ok_or_else(|| LeRobotError::video(path, format!("no sample {i}")))?;
-        let mut buf = vec![0u8; s.size as usize];
-        f.read_exact_at(&mut buf, s.offset).map_err(|e| {
-            LeRobotError::video(path, format!("sample {i} at byte {} ({} bytes): {e} (truncated?)", s.offset, s.size))
-        })?;
-        Ok(buf)
-    }
+        _ => Codec::Other(String::from_utf8_lossy(&kind).to_string()),
+    };
+    Ok((codec, width, height))
 }
 
 #[cfg(test)]
@@ -388,17 +365,5 @@ mod tests {
         let mut t = d.clone();
         t.extend_from_slice(&[0, 0, 1, 0, b'm', b'd', b'a', b't', 9]);
         assert_eq!(children(&t).len(), 2);
-    }
-
-    #[test]
-    fn sample_lookup_by_time() {
-        let samples = (0..10).map(|i| Sample { offset: 0, size: 1, pts: i * 512, sync: i % 2 == 0 }).collect();
-        let t = VideoTrack { timescale: 10240, width: 4, height: 4, codec: Codec::Other("x".into()), samples };
-        // 20 fps: frame 3 at 0.15 s.
-        assert_eq!(t.sample_at(0.15), Some(3));
-        assert_eq!(t.sample_at(0.151), Some(3));
-        assert_eq!(t.sample_at(5.0), None);
-        assert_eq!(t.keyframe_before(3), 2);
-        assert_eq!(t.keyframe_before(0), 0);
     }
 }

@@ -1,9 +1,10 @@
 """LeRobot's side of the interop tests (crates/data/tests/lerobot_interop.rs), run by the LeRobot
 venv (scripts/setup_lerobot.sh), never by the project's own code.
 
-write OUT DUMP image|video   LeRobot's own writer makes a small dataset at OUT (frames from the
-                             formula below, as PNG in parquet or AV1 MP4 with LeRobot's default
-                             codec); then LeRobotDataset reads it back and DUMP gets what LeRobot
+write OUT DUMP image|video|h264
+                             LeRobot's own writer makes a small dataset at OUT (frames from the
+                             formula below, as PNG in parquet, AV1 MP4 with LeRobot's default
+                             codec, or H.264 MP4 with vcodec="h264", PyAV's libx264); then LeRobotDataset reads it back and DUMP gets what LeRobot
                              decodes (frames as raw uint8 HWC, in index order) plus a JSON index.
 dump ROOT DUMP               LeRobotDataset opens ROOT (our export) and DUMP gets the same.
 """
@@ -55,7 +56,7 @@ def state(ep, t):
 
 
 def write(out, kind):
-    dtype = "video" if kind == "video" else "image"
+    dtype = "image" if kind == "image" else "video"
     features = {
         CAMS[0]: {"dtype": dtype, "shape": (H, W, 3), "names": ["height", "width", "channel"]},
         CAMS[1]: {"dtype": dtype, "shape": (H, W, 3), "names": ["height", "width", "channel"]},
@@ -63,7 +64,8 @@ def write(out, kind):
         "action": {"dtype": "float32", "shape": (7,), "names": None},
     }
     ds = LeRobotDataset.create(
-        repo_id="vla/interop", fps=20, features=features, root=out, robot_type="panda", use_videos=kind == "video"
+        repo_id="vla/interop", fps=20, features=features, root=out, robot_type="panda", use_videos=dtype == "video",
+        **({"vcodec": "h264"} if kind == "h264" else {}),
     )
     for ep in range(EPISODES):
         for t in range(length(ep)):
