@@ -59,6 +59,9 @@ pub mod names {
     pub const EE_POS: &str = "obs/ee_pos";
     pub const EE_ORI: &str = "obs/ee_ori";
 
+    /// Marks a demo without simulator state (format/absent.rs); its value says where it came from.
+    pub const SIM_STATE_ABSENT: &str = "sim_state_absent";
+
     /// Demo-group attributes of the official layout (everything else is `Demo::extra`).
     pub const DEMO_ATTRS: [&str; 3] = [NUM_SAMPLES, INIT_STATE, MODEL_FILE];
 
@@ -191,6 +194,7 @@ impl Demo {
         if t == 0 {
             return Err("demo has no steps (actions is empty)".into());
         }
+        let absent = self.extra.contains_key(names::SIM_STATE_ABSENT);
         let lens = [
             ("states", self.states.len()),
             ("robot_states", self.robot_states.len()),
@@ -202,20 +206,15 @@ impl Demo {
             ("obs/ee_states", self.ee_states.len()),
         ];
         for (name, n) in lens {
-            if n != t {
+            if absent && super::absent::ABSENT_FIELDS.contains(&name) {
+                if n != 0 {
+                    return Err(format!("{name} has {n} steps in a demo marked {}", names::SIM_STATE_ABSENT));
+                }
+            } else if n != t {
                 return Err(format!("{name} has {n} steps but actions has {t}"));
             }
         }
-        let d = self.state_dim();
-        if d == 0 {
-            return Err("states rows are empty".into());
-        }
-        if let Some(r) = self.states.iter().position(|row| row.len() != d) {
-            return Err(format!("states row {r} has width {} but row 0 has {d}", self.states[r].len()));
-        }
-        if self.init_state.len() != d {
-            return Err(format!("init_state has length {} but states rows have width {d}", self.init_state.len()));
-        }
+        self.check_state_widths(absent)?;
         check_frames("obs/agentview_rgb", &self.agentview)?;
         if let Some(w) = &self.eye_in_hand {
             if w.len() != t {
@@ -234,6 +233,28 @@ impl Demo {
             if names::DEMO_ATTRS.contains(&k.as_str()) || k.is_empty() {
                 return Err(format!("extra attribute name '{k}' is reserved or empty"));
             }
+        }
+        Ok(())
+    }
+
+    /// States rows of one width D and an init state of length D; a demo without simulator
+    /// state has neither.
+    fn check_state_widths(&self, absent: bool) -> Result<(), String> {
+        if absent {
+            return match (self.init_state.is_empty(), self.model_file.is_empty()) {
+                (true, true) => Ok(()),
+                _ => Err(format!("init_state / model_file set in a demo marked {}", names::SIM_STATE_ABSENT)),
+            };
+        }
+        let d = self.state_dim();
+        if d == 0 {
+            return Err("states rows are empty".into());
+        }
+        if let Some(r) = self.states.iter().position(|row| row.len() != d) {
+            return Err(format!("states row {r} has width {} but row 0 has {d}", self.states[r].len()));
+        }
+        if self.init_state.len() != d {
+            return Err(format!("init_state has length {} but states rows have width {d}", self.init_state.len()));
         }
         Ok(())
     }

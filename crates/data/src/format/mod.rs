@@ -11,6 +11,7 @@
 //!   storage layout allows, `direct.rs`).
 //! - `validate` → `Report` — what `vla inspect` prints.
 
+pub mod absent;
 mod attrs;
 mod direct;
 pub mod error;

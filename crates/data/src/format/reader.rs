@@ -298,28 +298,36 @@ impl DatasetReader {
     }
 
     /// ee_states / gripper_states / joint_states of demo `i` as f32.
+    /// (`joint_states` is empty for a demo without simulator state, format/absent.rs.)
     pub fn proprio(&self, i: usize) -> Result<Proprio> {
+        let joint_states = match self.sim_state_absent(i)? {
+            None => self.float_rows(i, &schema::JOINT_STATES)?,
+            Some(_) => Vec::new(),
+        };
         Ok(Proprio {
             ee_states: self.float_rows(i, &schema::EE_STATES)?,
             gripper_states: self.float_rows(i, &schema::GRIPPER_STATES)?,
-            joint_states: self.float_rows(i, &schema::JOINT_STATES)?,
+            joint_states,
         })
     }
 
     /// `init_state` attribute of demo `i` (flattened MuJoCo state at t=0).
     pub fn init_state(&self, i: usize) -> Result<Vec<f64>> {
+        self.require_sim_state(i, names::INIT_STATE)?;
         let e = self.entry(i)?;
         attrs::read_f64s_attr(&self.path, &e.group, &self.gname(i)?, names::INIT_STATE)
     }
 
     /// `model_file` attribute of demo `i` (MJCF xml).
     pub fn model_file(&self, i: usize) -> Result<String> {
+        self.require_sim_state(i, names::MODEL_FILE)?;
         let e = self.entry(i)?;
         attrs::read_str_attr(&self.path, &e.group, &self.gname(i)?, names::MODEL_FILE)
     }
 
     /// States `[T,D]` of demo `i`, one Vec per step.
     pub fn states(&self, i: usize) -> Result<Vec<Vec<f64>>> {
+        self.require_sim_state(i, names::STATES)?;
         let c = self.checked(i, &schema::STATES)?;
         let flat = h5io::read_all::<f64>(&self.path, &c.ds, &c.obj)?;
         Ok(flat.chunks_exact(c.shape[1]).map(<[f64]>::to_vec).collect())
@@ -370,8 +378,12 @@ impl DatasetReader {
             .collect())
     }
 
-    /// Everything of demo `i`, frames upright. Loads the whole demo.
+    /// Everything of demo `i`, frames upright. Loads the whole demo (without the fields a demo
+    /// without simulator state leaves out).
     pub fn read_demo(&self, i: usize) -> Result<Demo> {
+        if self.sim_state_absent(i)?.is_some() {
+            return self.read_demo_without_sim_state(i);
+        }
         let e = self.entry(i)?;
         let eye_in_hand = match e.wrist {
             Some(_) => Some(self.all_frames(i, &schema::EYE_IN_HAND)?),
@@ -391,6 +403,22 @@ impl DatasetReader {
             init_state: self.init_state(i)?,
             model_file: self.model_file(i)?,
             extra: self.demo_extra(i)?,
+        })
+    }
+
+    fn read_demo_without_sim_state(&self, i: usize) -> Result<Demo> {
+        let eye_in_hand = match self.entry(i)?.wrist {
+            Some(_) => Some(self.all_frames(i, &schema::EYE_IN_HAND)?),
+            None => None,
+        };
+        Ok(Demo {
+            actions: self.float_rows_f64(i, &schema::ACTIONS)?,
+            agentview: self.all_frames(i, &schema::AGENTVIEW)?,
+            eye_in_hand,
+            gripper_states: self.float_rows_f64(i, &schema::GRIPPER_STATES)?,
+            ee_states: self.float_rows_f64(i, &schema::EE_STATES)?,
+            extra: self.demo_extra(i)?,
+            ..Demo::default()
         })
     }
 

@@ -229,20 +229,23 @@ pub(crate) fn write_demo_group(
     let o = |n: &str| format!("{gname}/{n}");
 
     let flat = |rows: &[&[f64]]| rows.iter().flat_map(|r| r.iter().copied()).collect::<Vec<f64>>();
+    // A demo without simulator state (format/absent.rs) leaves those fields out.
+    let sim = !demo.extra.contains_key(names::SIM_STATE_ABSENT);
     let actions: Vec<&[f64]> = demo.actions.iter().map(|r| &r[..]).collect();
     h5io::write_matrix(path, &g, names::ACTIONS, &o(names::ACTIONS), t, 7, &flat(&actions))?;
-    let states: Vec<&[f64]> = demo.states.iter().map(|r| &r[..]).collect();
-    h5io::write_matrix(path, &g, names::STATES, &o(names::STATES), t, demo.state_dim(), &flat(&states))?;
-    let robot: Vec<&[f64]> = demo.robot_states.iter().map(|r| &r[..]).collect();
-    h5io::write_matrix(path, &g, names::ROBOT_STATES, &o(names::ROBOT_STATES), t, 9, &flat(&robot))?;
-    h5io::write_u8_vec(path, &g, names::REWARDS, &o(names::REWARDS), &demo.rewards)?;
-    h5io::write_u8_vec(path, &g, names::DONES, &o(names::DONES), &demo.dones)?;
-
     let leaf = |n: &'static str| n.trim_start_matches("obs/");
+    if sim {
+        let states: Vec<&[f64]> = demo.states.iter().map(|r| &r[..]).collect();
+        h5io::write_matrix(path, &g, names::STATES, &o(names::STATES), t, demo.state_dim(), &flat(&states))?;
+        let robot: Vec<&[f64]> = demo.robot_states.iter().map(|r| &r[..]).collect();
+        h5io::write_matrix(path, &g, names::ROBOT_STATES, &o(names::ROBOT_STATES), t, 9, &flat(&robot))?;
+        h5io::write_u8_vec(path, &g, names::REWARDS, &o(names::REWARDS), &demo.rewards)?;
+        h5io::write_u8_vec(path, &g, names::DONES, &o(names::DONES), &demo.dones)?;
+        let joints: Vec<&[f64]> = demo.joint_states.iter().map(|r| &r[..]).collect();
+        h5io::write_matrix(path, &obs, leaf(names::JOINT_STATES), &o(names::JOINT_STATES), t, 7, &flat(&joints))?;
+    }
     let gripper: Vec<&[f64]> = demo.gripper_states.iter().map(|r| &r[..]).collect();
     h5io::write_matrix(path, &obs, leaf(names::GRIPPER_STATES), &o(names::GRIPPER_STATES), t, 2, &flat(&gripper))?;
-    let joints: Vec<&[f64]> = demo.joint_states.iter().map(|r| &r[..]).collect();
-    h5io::write_matrix(path, &obs, leaf(names::JOINT_STATES), &o(names::JOINT_STATES), t, 7, &flat(&joints))?;
     let ee: Vec<&[f64]> = demo.ee_states.iter().map(|r| &r[..]).collect();
     h5io::write_matrix(path, &obs, leaf(names::EE_STATES), &o(names::EE_STATES), t, 6, &flat(&ee))?;
     let pos: Vec<&[f64]> = demo.ee_states.iter().map(|r| &r[..3]).collect();
@@ -256,8 +259,10 @@ pub(crate) fn write_demo_group(
     }
 
     attrs::write_int_attr(path, &g, &gname, names::NUM_SAMPLES, t as i64)?;
-    attrs::write_f64s_attr(path, &g, &gname, names::INIT_STATE, &demo.init_state)?;
-    attrs::write_str_attr(path, &g, &gname, names::MODEL_FILE, &demo.model_file)?;
+    if sim {
+        attrs::write_f64s_attr(path, &g, &gname, names::INIT_STATE, &demo.init_state)?;
+        attrs::write_str_attr(path, &g, &gname, names::MODEL_FILE, &demo.model_file)?;
+    }
     for (k, v) in &demo.extra {
         attrs::write_attr_value(path, &g, &gname, k, v)?;
     }

@@ -3,9 +3,8 @@
 //! file's `language_instruction`, the state our proprio (`ee_states` then `gripper_states`),
 //! frames upright as the HDF5 reader returns them.
 //!
-//! The other direction is not offered: a LeRobot dataset has no simulator states, init states
-//! or scene MJCF, which is what a LIBERO HDF5 file adds over it, so training reads LeRobot
-//! datasets directly instead (`data.root`).
+//! The other direction is [`super::to_hdf5`]: HDF5 files without simulator state (a LeRobot
+//! dataset has no MuJoCo states, init states or scene MJCF), which training reads and APA refuses.
 
 use std::path::{Path, PathBuf};
 

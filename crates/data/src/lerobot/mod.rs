@@ -4,7 +4,8 @@
 //! AV1 decoded by [`av1`] through libdav1d, H.264 by [`h264`] through OpenH264), the mapping of
 //! LeRobot features to our cameras, proprio and actions ([`mapping`], with the orientation
 //! convention), random access for the loader ([`dataset`], frames through a [`cache`]),
-//! and a writer of our demos ([`writer`], images inside parquet, with `meta/stats.json`).
+//! a writer of our demos ([`writer`], images inside parquet, with `meta/stats.json`), and the
+//! way back to LIBERO HDF5 without simulator state ([`to_hdf5`]).
 //!
 //! What a LeRobot dataset lacks for this project: the simulator states, each demo's init state
 //! and scene MJCF. Training (FULL / LT / counts / streams) needs none of them; APA grafting
@@ -38,6 +39,8 @@ pub mod mp4;
 pub mod stats;
 #[cfg(feature = "lerobot")]
 pub mod table;
+#[cfg(feature = "lerobot")]
+pub mod to_hdf5;
 #[cfg(feature = "lerobot")]
 pub mod track;
 #[cfg(feature = "lerobot")]
