@@ -22,7 +22,8 @@ enum Cmd {
     Datagen(crate::cmd::datagen::Args),
     /// APA (paper §IV): graft tail objects into head-demo approach segments: `vla augment --config configs/apa.toml`.
     Augment(crate::cmd::augment::Args),
-    /// Convert datasets: `vla convert --from libero-hdf5 DIR --to lerobot OUT` (LeRobot v3.0).
+    /// Convert datasets: `vla convert --from libero-hdf5 DIR --to lerobot OUT` (LeRobot v3.0), or
+    /// `--from lerobot DIR --to libero-hdf5 OUT` (HDF5 without simulator state).
     Convert(crate::cmd::convert::Args),
     /// Validate LIBERO-layout HDF5 files and print what they hold.
     Inspect(crate::cmd::inspect::Args),

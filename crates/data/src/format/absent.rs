@@ -15,7 +15,8 @@ use super::layout::{names, AttrValue};
 use super::reader::DatasetReader;
 
 /// The per-step fields a demo marked [`names::SIM_STATE_ABSENT`] leaves out.
-pub const ABSENT_FIELDS: [&str; 5] = [names::STATES, names::ROBOT_STATES, names::REWARDS, names::DONES, names::JOINT_STATES];
+pub const ABSENT_FIELDS: [&str; 5] =
+    [names::STATES, names::ROBOT_STATES, names::REWARDS, names::DONES, names::JOINT_STATES];
 
 impl DatasetReader {
     /// Where demo `i` came from when it has no simulator state (its

@@ -1,9 +1,10 @@
 //! `vla convert --from FORMAT SRC --to FORMAT OUT`: datasets between our LIBERO HDF5 layout and
 //! LeRobot v3.0. `--from libero-hdf5 DIR --to lerobot OUT` writes every demo of DIR's `*.hdf5`
 //! files as one LeRobot dataset (frames as PNG inside parquet, `meta/stats.json`), which
-//! LeRobot's `LeRobotDataset` opens. The other way is refused with the reason: a LeRobot dataset
-//! has no simulator states, init states or scene MJCF, so an HDF5 file made from it would lack
-//! what the HDF5-only commands use them for; `vla train` reads a LeRobot dataset directly.
+//! LeRobot's `LeRobotDataset` opens. `--from lerobot DIR --to libero-hdf5 OUT` writes one
+//! `<task>_demo.hdf5` per registry task without simulator state (a LeRobot dataset has no MuJoCo
+//! states, init states or scene MJCF; the demos say so, `data::format::absent`): training reads
+//! them, `vla augment` refuses them by name. `vla train` also reads a LeRobot dataset directly.
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -59,13 +60,32 @@ pub fn run(a: Args) -> Result<()> {
             );
             Ok(())
         }
-        (Format::Lerobot, Format::LiberoHdf5) => bail!(
-            "converting a LeRobot dataset to LIBERO HDF5 is not offered: {} has no simulator states, init states or \
-             scene MJCF, which the HDF5 layout holds and the HDF5-only commands (vla augment) need; train on it \
-             directly with --set data.root={}",
-            a.src.display(),
-            a.src.display()
-        ),
+        (Format::Lerobot, Format::LiberoHdf5) => {
+            let bar = ProgressBar::new(0);
+            bar.set_style(
+                ProgressStyle::with_template("convert {bar:30} {pos}/{len} demos {elapsed}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            let mapping = data::lerobot::Mapping::default();
+            let s = data::lerobot::to_hdf5::lerobot_to_hdf5(&a.src, &a.out, &mapping, &mut |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })
+            .with_context(|| format!("converting {} to LIBERO HDF5", a.src.display()))?;
+            bar.finish_and_clear();
+            let demos: usize = s.files.iter().map(|(_, n)| n).sum();
+            println!(
+                "wrote {}: {} LIBERO HDF5 files, {demos} demos, {} frames, without simulator state (demos marked \
+                 sim_state_absent: training reads them, vla augment refuses them)",
+                s.out.display(),
+                s.files.len(),
+                s.frames
+            );
+            if !s.unmatched.is_empty() {
+                println!("skipped the episodes of tasks that match no registry task: {:?}", s.unmatched);
+            }
+            Ok(())
+        }
         (f, t) => bail!("nothing to convert: --from {f:?} and --to {t:?} are the same format"),
     }
 }

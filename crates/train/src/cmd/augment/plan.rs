@@ -119,6 +119,17 @@ impl Settings {
 fn open(task: &Task, root: &std::path::Path) -> Result<(PathBuf, DatasetReader)> {
     let path = data::training_set::task_file(root, task)?;
     let r = DatasetReader::open(&path).with_context(|| format!("opening {}", path.display()))?;
+    // APA replays demos from their simulator states; a file converted from LeRobot has none.
+    if r.num_demos() > 0 {
+        if let Some(from) = r.sim_state_absent(0).with_context(|| format!("reading {}", path.display()))? {
+            bail!(
+                "{}: its demos have no simulator states, init states or scene MJCF ({from}; attribute {}), \
+                 which APA needs to replay head demos; augment demos recorded in the simulator (`vla datagen`)",
+                path.display(),
+                data::format::names::SIM_STATE_ABSENT
+            );
+        }
+    }
     Ok((path, r))
 }
 
@@ -129,9 +140,10 @@ pub fn build(cfg: &Config) -> Result<Plan> {
     let counts = parse_counts(&cfg.data.counts, &tasks).context("data.counts")?;
     let mut n: Vec<usize> = Vec::with_capacity(tasks.len());
     for (t, c) in tasks.iter().zip(&counts) {
+        let all = open(t, &cfg.data.root)?.1.num_demos();
         n.push(match c {
             DemoCount::Exactly(k) => *k,
-            DemoCount::All => open(t, &cfg.data.root)?.1.num_demos(),
+            DemoCount::All => all,
         });
     }
     let split = split_head_tail(&n, HEAD_FRACTION);
