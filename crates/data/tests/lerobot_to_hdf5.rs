@@ -65,6 +65,10 @@ fn a_lerobot_dataset_converts_to_hdf5_without_simulator_state() {
     assert!(r.proprio(0).unwrap().joint_states.is_empty());
     assert_eq!(r.read_demo(1).unwrap().actions.len(), len(2));
 
+    // `vla inspect`'s validation accepts the files.
+    let report = data::format::validate(file).unwrap();
+    assert_eq!(report.num_demos, 2);
+
     // An existing output is never overwritten.
     let e = lerobot_to_hdf5(&root, &out, &Mapping::default(), &mut |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("already exists"), "{e}");

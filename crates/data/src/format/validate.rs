@@ -4,7 +4,8 @@
 //! Checked: the header attributes parse; every demo has every required dataset with the right
 //! rank, fixed dimensions and dtype (actions `[T,7]`, images `[T,H,W,3]` u8, ...); T agrees
 //! across a demo's datasets and with `num_samples`; float datasets and `init_state` hold no
-//! NaN/inf; `init_state` has the width of `states`; `model_file` is present; frame sizes agree
+//! NaN/inf; `init_state` has the width of `states`; `model_file` is present (except in a demo
+//! marked `sim_state_absent`, `absent.rs`, which has none of them); frame sizes agree
 //! across demos; `num_demos` / `total` agree with the groups. Images are shape-checked only,
 //! never decompressed, so validating a file costs about one read of its small arrays.
 
@@ -130,7 +131,13 @@ pub fn validate(path: impl AsRef<Path>) -> Result<Report> {
 /// All datasets and attributes of one demo group with T steps.
 fn check_demo(path: &Path, g: &hdf5::Group, gname: &str, t: usize) -> Result<()> {
     let mut state_dim = 0;
+    // A demo without simulator state (absent.rs) has neither those datasets nor the attributes.
+    let absent =
+        g.attr_names().map_err(|e| FormatError::hdf5(path, gname, e))?.iter().any(|n| n == names::SIM_STATE_ABSENT);
     for spec in &schema::ALL {
+        if absent && super::absent::ABSENT_FIELDS.contains(&spec.name) {
+            continue;
+        }
         let Some(c) = schema::check(path, g, gname, spec, Some(t))? else { continue };
         if spec.name == names::STATES {
             state_dim = c.shape[1];
@@ -156,6 +163,9 @@ fn check_demo(path: &Path, g: &hdf5::Group, gname: &str, t: usize) -> Result<()>
             &attrs::attr_obj(gname, names::NUM_SAMPLES),
             format!("says {num_samples} but {gname}/actions has {t} steps"),
         ));
+    }
+    if absent {
+        return Ok(());
     }
     let init = attrs::read_f64s_attr(path, g, gname, names::INIT_STATE)?;
     let init_obj = attrs::attr_obj(gname, names::INIT_STATE);
