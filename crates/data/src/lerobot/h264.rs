@@ -59,11 +59,15 @@ fn to_rgb(yuv: &impl YUVSource) -> Image {
     let (w, h) = yuv.dimensions();
     let (ys, us, vs) = yuv.strides();
     let (yp, up, vp) = (yuv.y(), yuv.u(), yuv.v());
+    let cw = w.div_ceil(2);
     let mut data = vec![0u8; w * h * 3];
     for (row, out) in data.chunks_exact_mut(w * 3).enumerate() {
+        // Row slices of known length let the inner loop run without per-pixel bounds checks.
+        let yr = &yp[row * ys..row * ys + w];
+        let ur = &up[(row / 2) * us..(row / 2) * us + cw];
+        let vr = &vp[(row / 2) * vs..(row / 2) * vs + cw];
         for (x, px) in out.chunks_exact_mut(3).enumerate() {
-            let (u, v) = (up[(row / 2) * us + x / 2], vp[(row / 2) * vs + x / 2]);
-            px.copy_from_slice(&yuv_to_rgb(yp[row * ys + x], u, v));
+            px.copy_from_slice(&yuv_to_rgb(yr[x], ur[x >> 1], vr[x >> 1]));
         }
     }
     Image { h, w, data }
@@ -71,9 +75,6 @@ fn to_rgb(yuv: &impl YUVSource) -> Image {
 
 /// Decodes sample `target` of an H.264 track (upright as stored).
 pub fn decode_frame(path: &Path, file: &File, track: &VideoTrack, target: usize) -> Result<Image> {
-    let Codec::H264 { nal_length_size, parameter_sets } = &track.codec else {
-        return Err(LeRobotError::video(path, "not an H.264 track"));
-    };
     let key = track.keyframe_before(target);
     let pts = |i: usize| track.samples[i].pts;
     // The target's place in presentation order among the samples from the keyframe on.
@@ -81,7 +82,25 @@ pub fn decode_frame(path: &Path, file: &File, track: &VideoTrack, target: usize)
         .take_while(|&i| i == key || !track.samples[i].sync)
         .filter(|&i| pts(i) < pts(target))
         .count();
+    // A new decoder per read: reusing one across reads (even after draining it) made OpenH264
+    // fail on a later keyframe of LeRobot's files, so its set-up cost is paid each time.
     let mut dec = Decoder::new().map_err(|e| LeRobotError::video(path, format!("OpenH264: {e}")))?;
+    decode_with(&mut dec, path, file, track, key, target, rank)
+}
+
+/// Decodes from keyframe `key` until the picture of rank `rank` (sample `target`) comes out.
+fn decode_with(
+    dec: &mut Decoder,
+    path: &Path,
+    file: &File,
+    track: &VideoTrack,
+    key: usize,
+    target: usize,
+    rank: usize,
+) -> Result<Image> {
+    let Codec::H264 { nal_length_size, parameter_sets } = &track.codec else {
+        return Err(LeRobotError::video(path, "not an H.264 track"));
+    };
     let mut shown = 0usize;
     let mut stream = Vec::new();
     let end = track.samples.len();
