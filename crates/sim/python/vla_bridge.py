@@ -68,7 +68,7 @@ def _perturbed_task(suite, task):
 
 class Bridge:
     def __init__(self, suite, task, image_size=128, wrist=False, fast_render=False, bddl_override=None,
-                 segmentation=False):
+                 segmentation=False, lean_render=False, rebuild_scene=False):
         from libero.libero import benchmark, get_libero_path
         from libero.libero.envs import OffScreenRenderEnv
 
@@ -90,7 +90,12 @@ class Bridge:
             self.bddl_content = f.read()
         self.image_size = int(image_size)
         self.wrist = bool(wrist)
-        self.fast_render = bool(fast_render)
+        self.lean_render = bool(lean_render)
+        self.fast_render = bool(fast_render) or self.lean_render
+        # LIBERO's hard reset recompiles the scene and its render context at every reset (seconds);
+        # keeping them gives the same states and pixels (`tests/render_profiles.rs`), so only the
+        # reference path asks for it.
+        self.keep_scene = self.fast_render or not bool(rebuild_scene)
         cams = ["agentview"] + (["robot0_eye_in_hand"] if self.wrist else [])
         kwargs = dict(
             bddl_file_name=self.bddl_file,
@@ -100,14 +105,14 @@ class Bridge:
         )
         if segmentation:
             kwargs["camera_segmentations"] = "instance"
-        if self.fast_render:
+        if self.keep_scene:
             kwargs["hard_reset"] = False
         self.env_args = {"type": 1, "env_name": type(self).__name__, "env_kwargs": {
             "bddl_file_name": self.bddl_file, "camera_heights": self.image_size,
             "camera_widths": self.image_size, "camera_names": cams, "control_freq": 20,
             "controller": "OSC_POSE"}}
         self.env = OffScreenRenderEnv(**kwargs)
-        self._fixture_poses = self._fixture_default_poses() if self.fast_render else []
+        self._fixture_poses = self._fixture_default_poses() if self.keep_scene else []
         # The benchmark's instruction (from the task name, as in the paper's Table 1 and LIBERO's
         # evaluation); the BDDL file's own `:language` line sometimes words it differently.
         self.language = self.task.language
@@ -155,9 +160,14 @@ class Bridge:
         _tls.ctx = None  # no context is current on this thread now
 
     def _configure_render(self):
-        """Fast render: reflections off, a small offscreen buffer without multisampling.
-        Changes the look (the stove and table lose their reflections); off by default."""
-        if not self.fast_render:
+        """The render context's settings, once per context.
+
+        Every mode with a kept scene: an offscreen buffer of the camera's size instead of the
+        model's 640x480 (the same pixels, measured: the viewport is drawn and resolved alike; less
+        to clear and resolve). Fast render also turns reflections and multisampling off, which
+        changes the look (the stove and table lose their reflections); lean render on top of that
+        turns off every light but the first (`light2`, far behind the robot, adds little light)."""
+        if not self.keep_scene:
             return
         import mujoco
 
@@ -169,10 +179,14 @@ class Bridge:
         m = sim.model
         m.vis.global_.offwidth = self.image_size
         m.vis.global_.offheight = self.image_size
-        m.vis.quality.offsamples = 0
+        if self.fast_render:
+            m.vis.quality.offsamples = 0
+        if self.lean_render:
+            m._model.light_active[1:] = 0
         ctx.con.free()
         ctx._set_mujoco_context_and_buffers()
-        ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        if self.fast_render:
+            ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._ctx_configured = ctx
 
     # ---------------------------------------------------------------- observation
@@ -262,16 +276,16 @@ class Bridge:
         return poses
 
     def _before_reset(self):
-        """A hard reset (the default render mode) replaces the sim and its render context.
+        """A hard reset (`rebuild_scene`, LIBERO's own path) replaces the sim and its render context.
 
-        A soft reset (fast render) keeps the model, and with it the fixture poses (cabinet,
+        A soft reset (the kept scene, every other mode) keeps the model, and with it the fixture poses (cabinet,
         stove, rack) the previous reset placed. LIBERO's `_reset_internal` samples the objects
         that stand on regions (its `SiteSequentialCompositeSampler`) from site positions computed
         *before* it re-places the fixtures, so a sampled layout depended on the reset before it:
         measured on T3, the same seed put an object up to 1.1 cm apart after another seed, and
         APA could not re-run 21 of 45 DART demos. Restoring the fixtures' XML poses first gives
         the soft reset what a hard reset starts from: the same layout per seed after any history,
-        identical to the default render mode's (checked on T3 and T8, seeds 5, 9, 31)."""
+        identical to the hard reset's (checked on T3 and T8, seeds 5, 9, 31)."""
         e = self.env.env
         if getattr(e, "hard_reset", False) and not getattr(e, "deterministic_reset", False):
             self._release_render_context()

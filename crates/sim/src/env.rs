@@ -107,7 +107,13 @@ impl LocalEnv {
         let what = format!("opening {suite}/{task}");
         with_bridge(|py, m| {
             let args = (suite, task, opts.image_size, opts.wrist, opts.fast_render, opts.bddl_override.clone());
-            let obj = ctx(py, m.getattr("Bridge").and_then(|c| c.call1(args)), &what)?;
+            let kwargs = pyo3::types::PyDict::new(py);
+            let open = kwargs
+                .set_item("lean_render", opts.lean_render)
+                .and_then(|_| kwargs.set_item("rebuild_scene", opts.rebuild_scene))
+                .and_then(|_| m.getattr("Bridge"))
+                .and_then(|c| c.call(args, Some(&kwargs)));
+            let obj = ctx(py, open, &what)?;
             let info = ctx(py, read_info(&obj, suite, task, opts), &what)?;
             Ok(Self {
                 obj: obj.unbind(),

@@ -13,6 +13,18 @@ pub struct EnvOptions {
     /// 2-4x faster per step but it changes the look (stove and table lose their reflections), so
     /// the default is the official look.
     pub fast_render: bool,
+    /// Fast render and, on top of it, every light but the scene's first off (LIBERO's `light2`,
+    /// behind the robot, adds little light). Faster still, a slightly different look again; a
+    /// policy sees the profile its training data was drawn with (recorded like fast render).
+    #[serde(default)]
+    pub lean_render: bool,
+    /// LIBERO's own hard reset: recompile the scene and its render context at every reset, with
+    /// the model's 640x480 offscreen buffer. Off, the scene and context are kept across resets and
+    /// the buffer is the camera's size, which gives the same states and the same pixels
+    /// (`tests/render_profiles.rs`) for a fraction of the reset's time; this is the reference
+    /// path that equality is checked against.
+    #[serde(default)]
+    pub rebuild_scene: bool,
     /// No-op steps `[0,0,0,0,0,0,-1]` after every reset; LIBERO's evaluation uses 10.
     pub settle_steps: usize,
     /// Use this BDDL file instead of the task's own (APA grafting builds edited scenes).
@@ -28,6 +40,8 @@ impl Default for EnvOptions {
             image_size: 128,
             wrist: false,
             fast_render: false,
+            lean_render: false,
+            rebuild_scene: false,
             settle_steps: 10,
             bddl_override: None,
             sim_loop: SimLoop::default(),

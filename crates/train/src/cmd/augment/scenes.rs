@@ -37,6 +37,7 @@ pub fn graft_scene(pair: &Pair, wrist: bool, s: &Settings) -> Scene {
         settle_steps: 0,
         bddl_override: Some(pair.bddl_path.display().to_string()),
         sim_loop: s.sim_loop,
+        ..EnvOptions::default()
     };
     Scene::new(pair.head_task.suite.as_str(), pair.head_task.name, opts)
 }
