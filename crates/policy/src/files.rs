@@ -52,6 +52,7 @@ pub fn resolve(p: &Path) -> Result<PathBuf> {
 #[serde(default)]
 pub struct EvalKeys {
     pub fast_render: bool,
+    pub lean_render: bool,
     pub image_size: Option<usize>,
     pub action_horizon: Option<usize>,
     pub ensemble: bool,
@@ -64,6 +65,7 @@ impl Default for EvalKeys {
     fn default() -> Self {
         Self {
             fast_render: false,
+            lean_render: false,
             image_size: None,
             action_horizon: None,
             ensemble: false,

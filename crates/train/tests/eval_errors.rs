@@ -40,6 +40,7 @@ fn settings(out: &Path, policy: &str, tasks: &str, episodes: usize, max_steps: u
         step_limit: max_steps.to_string(),
         render_size: 64,
         fast_render: true,
+        lean_render: false,
         sim_loop: Some(env.sim_loop.name().to_string()),
         settle_steps: env.settle_steps,
         approach_rule: ApproachRule::default(),

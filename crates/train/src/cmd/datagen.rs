@@ -69,6 +69,10 @@ pub struct Args {
     /// Faster rendering that changes the look (reflections off).
     #[arg(long)]
     pub fast_render: bool,
+    /// The lean render profile: fast render with the scene's second light off (implies
+    /// --fast-render; recorded in datagen-last-run.json, which evaluations follow).
+    #[arg(long)]
+    pub lean_render: bool,
     #[command(flatten)]
     pub sim: super::sim_flags::SimLoopArgs,
     /// Step limit of one expert rollout.
@@ -118,7 +122,8 @@ pub fn run(a: Args) -> Result<()> {
     let opts = EnvOptions {
         image_size: a.image_size,
         wrist: !a.no_wrist,
-        fast_render: a.fast_render,
+        fast_render: a.fast_render || a.lean_render,
+        lean_render: a.lean_render,
         sim_loop: a.sim.sim_loop,
         ..Default::default()
     };

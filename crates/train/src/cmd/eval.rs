@@ -176,8 +176,7 @@ struct Protocol {
     tasks: Vec<&'static Task>,
     plan: Plan,
     workers: usize,
-    fast_render: bool,
-    render_size: usize,
+    render: defaults::Render,
 }
 
 impl Protocol {
@@ -198,8 +197,8 @@ impl Protocol {
         if workers == 0 {
             bail!("--workers must be at least 1");
         }
-        let (fast_render, render_size) = a.render.resolve(run);
-        Ok(Self { section, tasks, plan, workers, fast_render, render_size })
+        let render = a.render.resolve(run);
+        Ok(Self { section, tasks, plan, workers, render })
     }
 }
 
@@ -243,8 +242,9 @@ fn settings(
         checkpoint: ckpt.map(|c| (c.dir.as_path(), &c.run)),
         plan: p.plan,
         workers: p.workers,
-        fast_render: p.fast_render,
-        render_size: p.render_size,
+        fast_render: p.render.fast,
+        lean_render: p.render.lean,
+        render_size: p.render.size,
         sim_loop: a.sim.sim_loop,
         execution,
         starts: None,

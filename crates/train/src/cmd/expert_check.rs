@@ -31,6 +31,9 @@ pub struct Args {
     /// Faster rendering that changes the look (reflections off).
     #[arg(long)]
     pub fast_render: bool,
+    /// The lean render profile (fast render with the scene's second light off).
+    #[arg(long)]
+    pub lean_render: bool,
     #[arg(long, default_value_t = 128)]
     pub image_size: usize,
     #[command(flatten)]
@@ -281,7 +284,8 @@ pub fn run(a: Args) -> Result<()> {
     }
     let opts = EnvOptions {
         image_size: a.image_size,
-        fast_render: a.fast_render,
+        fast_render: a.fast_render || a.lean_render,
+        lean_render: a.lean_render,
         sim_loop: a.sim.sim_loop,
         ..Default::default()
     };

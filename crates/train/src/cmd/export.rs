@@ -3,7 +3,7 @@
 //!
 //! The export holds what inference needs and nothing for training: the weights (checked against
 //! the model config, every value finite), model config, tokenizer, action and proprio statistics,
-//! and the run config with its render protocol resolved (`[eval] fast_render`, `image_size`), so
+//! and the run config with its render protocol resolved (`[eval] fast_render`, `lean_render`, `image_size`), so
 //! `vla eval --checkpoint models/core-full` reproduces the training data's pixels on a machine
 //! that does not have the data. The optimizer state stays behind (it doubles the size). Beside
 //! them: the run's `dataset_spec.json`, its `training.png` and `selection.md` when present, the
@@ -73,8 +73,10 @@ pub fn run(a: Args) -> Result<()> {
     let weights = ck.join(WEIGHTS);
     let params = check_weights(&files.model_config, &weights)?;
     // Resolve the render protocol now, while the training data may still be on this machine.
-    let (fast, size) = render_for(Some(&files.run_config), None, None);
+    let render = render_for(Some(&files.run_config), None, None, None);
+    let (fast, size) = (render.fast, render.size);
     files.run_config.eval.fast_render = fast;
+    files.run_config.eval.lean_render = render.lean;
     files.run_config.eval.image_size = Some(size);
 
     std::fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
@@ -113,6 +115,7 @@ pub fn run(a: Args) -> Result<()> {
         weights_sha256,
         weights_bytes: std::fs::metadata(&weights).map(|m| m.len()).unwrap_or(0),
         fast_render: fast,
+        lean_render: render.lean,
         image_size: size,
         training: training_facts(&run_dir.join("metrics.jsonl"), step),
     };
@@ -266,6 +269,7 @@ struct Provenance {
     weights_sha256: String,
     weights_bytes: u64,
     fast_render: bool,
+    lean_render: bool,
     image_size: usize,
     training: TrainingFacts,
 }
@@ -481,7 +485,10 @@ fn readme(notes: Option<&str>, p: &Provenance) -> String {
     s.push_str(&format!("| commit | `{}` |\n", p.commit));
     s.push_str(&format!("| parameters | {} |\n", p.parameters));
     s.push_str(&format!("| weights | {} bytes, sha256 `{}` |\n", p.weights_bytes, p.weights_sha256));
-    s.push_str(&format!("| render protocol | fast_render = {}, {} px |\n", p.fast_render, p.image_size));
+    s.push_str(&format!(
+        "| render protocol | fast_render = {}, lean_render = {}, {} px |\n",
+        p.fast_render, p.lean_render, p.image_size
+    ));
     s.push_str(&format!(
         "| training wall time | {} |\n",
         opt(t.wall_s, &|w| format!("{:.0} s ({:.2} h)", w, w / 3600.0))

@@ -143,7 +143,7 @@ impl Protocol {
 /// `RUN/selection/ckpt-<step>/`, with its own render mode, size and chunk execution.
 fn evaluate_checkpoint(a: &Args, p: &Protocol, step: usize, dir: &Path, threads: usize) -> Result<CheckpointResult> {
     let run = crate::trainer::checkpoint::read_policy_files(dir)?.run_config;
-    let (fast_render, render_size) = a.render.resolve(Some(&run));
+    let render = a.render.resolve(Some(&run));
     let (source, exec) = defaults::load_policy(dir, &p.tasks, &run.eval, &a.execution)?;
     tracing::info!("checkpoint {} ({}, {threads} inference threads)", dir.display(), exec.describe());
     let out = a.run.join("selection").join(ckpt_name(step));
@@ -153,8 +153,9 @@ fn evaluate_checkpoint(a: &Args, p: &Protocol, step: usize, dir: &Path, threads:
         checkpoint: Some((dir, &run)),
         plan: p.plan.clone(),
         workers: p.workers,
-        fast_render,
-        render_size,
+        fast_render: render.fast,
+        lean_render: render.lean,
+        render_size: render.size,
         sim_loop: a.sim.sim_loop,
         execution: Some(exec),
         starts: Some(format!("sampled (seed {})", a.seed)),

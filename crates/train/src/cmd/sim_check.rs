@@ -21,6 +21,9 @@ pub struct Args {
     /// Faster rendering that changes the look (see `EnvOptions::fast_render`).
     #[arg(long)]
     pub fast_render: bool,
+    /// The lean render profile (see `EnvOptions::lean_render`).
+    #[arg(long)]
+    pub lean_render: bool,
     #[arg(long, default_value_t = 0)]
     pub init_state: usize,
     /// Constant action to step with (7 comma-separated values); default the no-op with gripper open.
@@ -74,8 +77,13 @@ fn image_stats(img: &[u8]) -> (u8, u8, f64) {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let opts =
-        EnvOptions { image_size: a.image_size, wrist: a.wrist, fast_render: a.fast_render, ..Default::default() };
+    let opts = EnvOptions {
+        image_size: a.image_size,
+        wrist: a.wrist,
+        fast_render: a.fast_render || a.lean_render,
+        lean_render: a.lean_render,
+        ..Default::default()
+    };
     let outcomes: Vec<Outcome> = if a.workers == 0 {
         let t = Instant::now();
         let mut env =

@@ -24,11 +24,20 @@ pub struct SimLoopArgs {
 pub struct RenderArgs {
     /// Faster rendering that changes the look (reflections off). Default: the checkpoint's
     /// `[eval] fast_render`, else the render mode its training data recorded.
-    #[arg(long, conflicts_with = "no_fast_render")]
+    #[arg(long, conflicts_with_all = ["no_fast_render", "lean_render"])]
     pub fast_render: bool,
     /// LIBERO's default rendering even when the checkpoint or its training data used fast rendering.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "lean_render")]
     pub no_fast_render: bool,
+    /// The lean render profile: fast render with the scene's second light off (faster again, a
+    /// slightly different look; docs/evalspeed.md). Default: the checkpoint's `[eval]
+    /// lean_render`, else what its training data recorded.
+    #[arg(long, conflicts_with = "no_lean_render")]
+    pub lean_render: bool,
+    /// Not the lean profile even when the checkpoint or its training data used it (fast render
+    /// then still follows them).
+    #[arg(long)]
+    pub no_lean_render: bool,
     /// Simulator render size (default: the checkpoint's `[eval] image_size`, else the training
     /// data's frame size, else 128).
     #[arg(long)]
@@ -36,9 +45,11 @@ pub struct RenderArgs {
 }
 
 impl RenderArgs {
-    /// (fast render, render size) for a checkpoint's run config (`None`: the scripted policies).
-    pub fn resolve(&self, run: Option<&Config>) -> (bool, usize) {
-        defaults::render_for(run, defaults::fast_render_flag(self.fast_render, self.no_fast_render), self.image_size)
+    /// The render profile and size for a checkpoint's run config (`None`: the scripted policies).
+    pub fn resolve(&self, run: Option<&Config>) -> defaults::Render {
+        let fast = defaults::fast_render_flag(self.fast_render, self.no_fast_render);
+        let lean = defaults::lean_render_flag(self.lean_render, self.no_lean_render, fast);
+        defaults::render_for(run, fast, lean, self.image_size)
     }
 }
 
@@ -66,5 +77,10 @@ mod tests {
         let e = Cli::try_parse_from(["x", "--sim-loop", "numpy"]).err().map(|e| e.to_string()).unwrap_or_default();
         assert!(e.contains("expected rust or python"), "{e}");
         assert!(Cli::try_parse_from(["x", "--fast-render", "--no-fast-render"]).is_err());
+        assert!(Cli::try_parse_from(["x", "--fast-render", "--lean-render"]).is_err());
+        let c = Cli::try_parse_from(["x", "--lean-render"]).unwrap();
+        assert_eq!(c.render.resolve(None), defaults::Render { fast: true, lean: true, size: 128 });
+        let c = Cli::try_parse_from(["x", "--fast-render"]).unwrap();
+        assert_eq!(c.render.resolve(None), defaults::Render { fast: true, lean: false, size: 128 });
     }
 }

@@ -18,6 +18,8 @@ pub struct ApaSection {
     /// Render size of the grafted rollouts (match the datagen size).
     pub image_size: usize,
     pub fast_render: bool,
+    /// The lean render profile (implies fast render); match the head data's profile.
+    pub lean_render: bool,
     pub workers: usize,
     /// Step 1: where the approach ends — the first closing gripper command (`gripper_action`) or
     /// the first step from which the fingers close for 3 steps by more than `qpos_min_drop` m
@@ -51,6 +53,7 @@ impl Default for ApaSection {
             head_pool: 0,
             image_size: 128,
             fast_render: false,
+            lean_render: false,
             workers: 2,
             cut: ApaCut::GripperAction,
             qpos_min_drop: 5e-3,

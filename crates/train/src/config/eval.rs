@@ -22,6 +22,9 @@ pub struct EvalSection {
     /// Fast rendering. `false` also means "as the training data was rendered": `vla eval` then
     /// takes the render mode the data's `datagen-last-run.json` records.
     pub fast_render: bool,
+    /// The lean render profile (fast render with the scene's second light off; implies fast
+    /// render). `false` also means "as the training data was rendered", like `fast_render`.
+    pub lean_render: bool,
     /// Simulator render size; unset = the training data's frame size (else 128).
     pub image_size: Option<usize>,
     /// H, actions executed per query (1..=K); unset = K, the whole chunk.
@@ -46,6 +49,7 @@ impl Default for EvalSection {
             max_steps: 350,
             workers: 2,
             fast_render: false,
+            lean_render: false,
             image_size: None,
             action_horizon: None,
             ensemble: false,
@@ -124,6 +128,7 @@ mod tests {
         assert_eq!(k, want, "the defaults agree");
         let e = EvalSection {
             fast_render: true,
+            lean_render: true,
             image_size: Some(64),
             ensemble: true,
             ensemble_decay: 0.2,
@@ -144,6 +149,7 @@ mod tests {
             ),
             (true, Some(64), None, true, 0.2, 3, true)
         );
+        assert!(k.lean_render);
         let k = read(&EvalSection { action_horizon: Some(4), ..EvalSection::default() });
         assert_eq!(k.action_horizon, Some(4));
     }

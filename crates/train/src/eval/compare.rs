@@ -99,6 +99,7 @@ pub fn protocol_differences(a: &EvalSummary, b: &EvalSummary) -> Vec<String> {
     check("step_limit", ma.step_limit.clone(), mb.step_limit.clone());
     check("render_size", ma.render_size.to_string(), mb.render_size.to_string());
     check("fast_render", ma.fast_render.to_string(), mb.fast_render.to_string());
+    check("lean_render", ma.lean_render.to_string(), mb.lean_render.to_string());
     check("settle_steps", ma.settle_steps.to_string(), mb.settle_steps.to_string());
     check("approach_rule", format!("{:?}", ma.approach_rule), format!("{:?}", mb.approach_rule));
     let exec = |m: &crate::eval::record::Manifest| m.execution().map(|e| e.describe()).unwrap_or_else(|| "-".into());

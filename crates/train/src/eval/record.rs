@@ -167,6 +167,10 @@ pub struct Manifest {
     /// Simulator render size (square); frames are resized to the model's input size.
     pub render_size: usize,
     pub fast_render: bool,
+    /// The lean render profile (fast render with fewer lights; absent = false in manifests
+    /// written before it existed). Part of what a resume must match, like `fast_render`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub lean_render: bool,
     /// The control loop that ran the episodes (`rust` or `python`; absent in manifests written
     /// before the Rust loop existed, which ran robosuite's). Not held to on resume: the two loops
     /// end each step within round-off of each other, so a resumed evaluation may continue with
@@ -277,6 +281,7 @@ pub(crate) fn test_manifest(policy: &str) -> Manifest {
         step_limit: "350".into(),
         render_size: 128,
         fast_render: false,
+        lean_render: false,
         sim_loop: None,
         settle_steps: 10,
         approach_rule: Default::default(),

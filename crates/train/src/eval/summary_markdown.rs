@@ -65,7 +65,13 @@ impl EvalSummary {
             self.episodes_per_seed,
             m.step_limit,
             m.render_size,
-            if m.fast_render { " (fast render)" } else { "" },
+            if m.lean_render {
+                " (lean render)"
+            } else if m.fast_render {
+                " (fast render)"
+            } else {
+                ""
+            },
             m.settle_steps
         );
         o += &self.task_table();

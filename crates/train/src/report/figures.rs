@@ -67,7 +67,13 @@ pub fn overview(runs: &Runs) -> Section {
             s.init_states,
             m.step_limit,
             m.render_size,
-            if m.fast_render { " (fast)" } else { "" },
+            if m.lean_render {
+                " (lean)"
+            } else if m.fast_render {
+                " (fast)"
+            } else {
+                ""
+            },
             m.execution().map(|e| e.describe()).unwrap_or_else(|| "single-step".into()),
             m.checkpoint.as_ref().map(|c| format!("; checkpoint `{c}`")).unwrap_or_default()
         );

@@ -64,6 +64,9 @@ pub struct Settings {
     pub head_pool: usize,
     pub image_size: usize,
     pub fast_render: bool,
+    /// Absent (false) in manifests written before the lean profile existed.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub lean_render: bool,
     pub cut: ApaCut,
     pub qpos_min_drop: f64,
     pub disturbance: data::apa::DisturbanceRule,
@@ -98,6 +101,7 @@ impl Settings {
             head_pool: a.head_pool,
             image_size: a.image_size,
             fast_render: a.fast_render,
+            lean_render: a.lean_render,
             cut: a.cut,
             qpos_min_drop: a.qpos_min_drop,
             disturbance: a.disturbance,

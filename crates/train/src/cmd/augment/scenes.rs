@@ -21,6 +21,7 @@ pub fn head_scene(task: &Task, wrist: bool, s: &Settings) -> Scene {
         image_size: s.image_size,
         wrist,
         fast_render: s.fast_render,
+        lean_render: s.lean_render,
         sim_loop: s.sim_loop,
         ..EnvOptions::default()
     };
@@ -34,6 +35,7 @@ pub fn graft_scene(pair: &Pair, wrist: bool, s: &Settings) -> Scene {
         image_size: s.image_size,
         wrist,
         fast_render: s.fast_render,
+        lean_render: s.lean_render,
         settle_steps: 0,
         bddl_override: Some(pair.bddl_path.display().to_string()),
         sim_loop: s.sim_loop,

@@ -45,7 +45,8 @@ pub(super) fn report(a: &Args, tallies: &[TaskTally], made: usize, secs: f64) ->
         &a.out.join("datagen-last-run.json"),
         &serde_json::json!({
             "tasks": tallies, "new_demos": made, "seconds": secs, "workers": a.workers, "seed": a.seed,
-            "image_size": a.image_size, "fast_render": a.fast_render, "wrist": !a.no_wrist, "dart_sigma": a.dart,
+            "image_size": a.image_size, "fast_render": a.fast_render || a.lean_render, "lean_render": a.lean_render,
+            "wrist": !a.no_wrist, "dart_sigma": a.dart,
             "sim_loop": a.sim.sim_loop.name(),
         }),
     )

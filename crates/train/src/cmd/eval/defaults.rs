@@ -2,9 +2,10 @@
 //! by `vla eval` and `vla select`, so `vla eval --checkpoint DIR --out OUT` reproduces the
 //! checkpoint's protocol:
 //!
-//! - **Render mode**: `--fast-render` / `--no-fast-render`, else fast when the run config's
-//!   `[eval] fast_render` is true or the training data's `datagen-last-run.json` recorded
-//!   `fast_render = true` (the frames then look like the training frames), else LIBERO's default.
+//! - **Render mode**: `--fast-render` / `--no-fast-render` / `--lean-render` /
+//!   `--no-lean-render`, else fast (or lean) when the run config's `[eval] fast_render` (or
+//!   `lean_render`) is true or the training data's `datagen-last-run.json` recorded it (the
+//!   frames then look like the training frames), else LIBERO's default.
 //! - **Render size**: `--image-size`, else `[eval] image_size`, else the training data's frame
 //!   size (frames are then resized to the model input exactly as in training), else 128.
 //! - **Chunk execution**: `--action-horizon` / `--ensemble` / `--ensemble-decay` /
@@ -29,12 +30,33 @@ pub fn training_frame_size(run: &Config) -> Option<usize> {
     })
 }
 
-/// The render mode the datagen run that wrote the training data recorded, with its file.
-pub fn recorded_fast_render(run: &Config) -> Option<(bool, PathBuf)> {
+/// How an evaluation draws its frames: fast render, the lean profile on top of it (`lean`
+/// implies `fast`), and the square render size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Render {
+    pub fast: bool,
+    pub lean: bool,
+    pub size: usize,
+}
+
+/// The profile's name as logs and warnings print it.
+pub fn profile_name(fast: bool, lean: bool) -> &'static str {
+    match (fast, lean) {
+        (_, true) => "lean",
+        (true, false) => "fast",
+        (false, false) => "default",
+    }
+}
+
+/// The render mode the datagen run that wrote the training data recorded, `(fast, lean)`, with
+/// its file (records older than the lean profile have no `lean_render`: false).
+pub fn recorded_render_mode(run: &Config) -> Option<((bool, bool), PathBuf)> {
     let p = run.data.root.join("datagen-last-run.json");
     let text = std::fs::read_to_string(&p).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    v.get("fast_render").and_then(|f| f.as_bool()).map(|f| (f, p))
+    let fast = v.get("fast_render").and_then(|f| f.as_bool())?;
+    let lean = v.get("lean_render").and_then(|f| f.as_bool()).unwrap_or(false);
+    Some(((fast || lean, lean), p))
 }
 
 /// The render mode: the flag, else fast when the config or the training data says so.
@@ -56,21 +78,45 @@ pub fn fast_render_flag(fast: bool, no_fast: bool) -> Option<bool> {
     }
 }
 
+/// The lean profile asked for on the command line: `--lean-render` → `Some(true)`; any other
+/// render flag (`--fast-render`, `--no-fast-render`, `--no-lean-render`) pins it off; none →
+/// `None` (the checkpoint's or its data's).
+pub fn lean_render_flag(lean: bool, no_lean: bool, fast_flag: Option<bool>) -> Option<bool> {
+    if lean {
+        Some(true)
+    } else if no_lean || fast_flag.is_some() {
+        Some(false)
+    } else {
+        None
+    }
+}
+
 /// Render mode and size for a policy of `run` (`None`: the scripted policies, which have no
 /// training data), with a warning when the frames will not look like the training frames.
-pub fn render_for(run: Option<&Config>, fast_flag: Option<bool>, size_flag: Option<usize>) -> (bool, usize) {
+pub fn render_for(
+    run: Option<&Config>,
+    fast_flag: Option<bool>,
+    lean_flag: Option<bool>,
+    size_flag: Option<usize>,
+) -> Render {
     let section = run.map(|r| r.eval.clone()).unwrap_or_default();
-    let recorded = run.and_then(recorded_fast_render);
-    let fast = choose_fast_render(fast_flag, section.fast_render, recorded.as_ref().map(|r| r.0));
+    let recorded = run.and_then(recorded_render_mode);
+    let lean = choose_fast_render(lean_flag, section.lean_render, recorded.as_ref().map(|r| r.0 .1));
+    let fast = lean
+        || choose_fast_render(fast_flag, section.fast_render || section.lean_render, recorded.as_ref().map(|r| r.0 .0));
+    let now = profile_name(fast, lean);
     match (&recorded, run) {
-        (Some((f, p)), _) if *f != fast => tracing::warn!(
-            "the training data was rendered with fast_render = {f} ({}), this evaluation uses {fast}: the images will look different",
+        (Some(((f, l), p)), _) if (*f, *l) != (fast, lean) => tracing::warn!(
+            "the training data was rendered with the {} render profile ({}), this evaluation uses {now}: the images will look different",
+            profile_name(*f, *l),
             p.display()
         ),
-        (None, Some(r)) if fast_flag.is_none() && !section.fast_render => tracing::warn!(
-            "no render mode recorded under {} (datagen-last-run.json) and none in the checkpoint's [eval] fast_render; rendering with fast_render = false (set --fast-render if the training data used it)",
-            r.data.root.display()
-        ),
+        (None, Some(r)) if fast_flag.is_none() && lean_flag.is_none() && !section.fast_render && !section.lean_render => {
+            tracing::warn!(
+                "no render mode recorded under {} (datagen-last-run.json) and none in the checkpoint's [eval] fast_render / lean_render; rendering with the default profile (set --fast-render or --lean-render if the training data used one)",
+                r.data.root.display()
+            )
+        }
         _ => {}
     }
     let data_size = if size_flag.or(section.image_size).is_none() { run.and_then(training_frame_size) } else { None };
@@ -80,7 +126,7 @@ pub fn render_for(run: Option<&Config>, fast_flag: Option<bool>, size_flag: Opti
             r.data.root.display()
         );
     }
-    (fast, choose_render_size(size_flag, section.image_size, data_size))
+    Render { fast, lean, size: choose_render_size(size_flag, section.image_size, data_size) }
 }
 
 /// How predicted action chunks are executed (`eval/chunking.rs`); unset flags take the
@@ -157,6 +203,19 @@ mod tests {
         assert_eq!(fast_render_flag(false, false), None);
         assert_eq!(fast_render_flag(true, false), Some(true));
         assert_eq!(fast_render_flag(false, true), Some(false));
+    }
+
+    #[test]
+    fn any_render_flag_pins_the_lean_profile() {
+        assert_eq!(lean_render_flag(false, false, None), None);
+        assert_eq!(lean_render_flag(true, false, None), Some(true));
+        assert_eq!(lean_render_flag(false, true, None), Some(false));
+        assert_eq!(lean_render_flag(false, false, Some(true)), Some(false));
+        assert_eq!(lean_render_flag(false, false, Some(false)), Some(false));
+        assert_eq!(
+            (profile_name(false, false), profile_name(true, false), profile_name(true, true)),
+            ("default", "fast", "lean")
+        );
     }
 
     #[test]

@@ -24,6 +24,7 @@ pub struct Launch<'a> {
     pub plan: Plan,
     pub workers: usize,
     pub fast_render: bool,
+    pub lean_render: bool,
     pub render_size: usize,
     pub sim_loop: sim::SimLoop,
     pub execution: Option<Execution>,
@@ -42,6 +43,7 @@ impl Launch<'_> {
             image_size: self.render_size,
             wrist: self.source.needs_wrist(),
             fast_render: self.fast_render,
+            lean_render: self.lean_render,
             sim_loop: self.sim_loop,
             ..Default::default()
         };
@@ -59,6 +61,7 @@ impl Launch<'_> {
             step_limit: self.plan.step_limit.to_string(),
             render_size: self.render_size,
             fast_render: self.fast_render,
+            lean_render: self.lean_render,
             sim_loop: Some(self.sim_loop.name().to_string()),
             settle_steps: env.settle_steps,
             approach_rule: rule,
