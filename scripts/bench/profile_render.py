@@ -1,26 +1,32 @@
 """Fixed costs of one LIBERO episode and the parts of one drawn frame, per render profile.
 
 The per-step profile (`profile_step.py`) shows that drawing is most of what a rendered step
-costs; this script splits what is left: per episode, the interpreter start and the LIBERO import
-(each in a fresh child process), the scene's construction (MJCF compile, render context), the
-reset (a hard reset in the default render mode, a soft one in fast render), `set_init_state` and
-the 10 settle steps; per drawn frame, `mjv_updateScene`, `mjr_render` and `mjr_readPixels` for
+costs; this script splits what is left: per worker, a `vla sim-worker` process's start up to its
+first answer (the embedded interpreter and the LIBERO import), its scene open and its first
+resets, timed through the worker protocol with the child's CPU time from /proc; per scene and
+episode in this process, the interpreter start and the LIBERO import (each in a fresh child), the
+scene's construction (MJCF compile, sim, render context), the reset (LIBERO's hard reset with
+`rebuild_scene`, the kept scene's soft reset otherwise, `set_init_state` included) and the 10
+settle steps; per drawn frame, `mjv_updateScene`, `mjr_render` and `mjr_readPixels` for
 each camera, under each render profile applied to the same scene and state, with each profile's
 pixel difference from the first one (max and mean absolute difference, PSNR). Every figure is
 wall time and the process's CPU time (all threads, llvmpipe's rasteriser included), since a
 loaded machine inflates the first far more than the second.
 
 Profiles (`--profiles`, comma-separated; the first is the reference for the pixel comparison):
-  default      the model's own settings (640x480 offscreen buffer, 4x MSAA, reflections, 4096^2 shadow map)
-  default-vp   the same with a viewport-sized offscreen buffer (the candidate for a pixel-identical speed-up)
-  fast         the bridge's fast render: reflections off, viewport-sized buffer, no MSAA
-  lean         fast render with a 1024^2 shadow map (the bridge's lean render profile)
+  default      the model's own settings, the bridge's default (640x480 offscreen buffer, 4x MSAA,
+               reflections, 4096^2 shadow map)
+  default-vp   the same with a camera-sized offscreen buffer (same pixels; not measurably faster)
+  fast         the bridge's fast render: reflections off, camera-sized buffer, no MSAA
+  lean         the bridge's lean render: fast render with every light but the first off
   shadowN      fast render with an N^2 shadow map (e.g. shadow512)
   noshadow     fast render without shadows
 
 Usage: .venv/bin/python scripts/bench/profile_render.py [--suite S --task T] [--init 0,1,2]
-         [--frames 20] [--profiles default,default-vp,fast,lean] [--no-fixed]
+         [--frames 20] [--profiles default,fast,lean] [--no-fixed] [--vla target/release/vla]
 """
+import json
+import struct
 import argparse
 import os
 import statistics
@@ -56,6 +62,46 @@ def child_ms(code):
     return (time.perf_counter() - t) * 1e3, float(out.strip().splitlines()[-1] or 0.0)
 
 
+def child_cpu_ms(pid):
+    """utime + stime of a child process so far, from /proc (clock ticks)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) * 1e3 / os.sysconf("SC_CLK_TCK")
+
+
+def worker_costs(vla, suite, task, init, row):
+    """A `vla sim-worker`'s own fixed costs, through its protocol (`crates/sim/src/worker/protocol.rs`)."""
+    for label, opts in (("default", {}), ("fast", {"fast_render": True})):
+        child = subprocess.Popen([vla, "sim-worker"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                 stderr=subprocess.DEVNULL)
+
+        def ask(req):
+            head = json.dumps(req).encode()
+            child.stdin.write(struct.pack("<I", len(head)) + head + struct.pack("<I", 0))
+            child.stdin.flush()
+            n = struct.unpack("<I", child.stdout.read(4))[0]
+            reply = json.loads(child.stdout.read(n))
+            n = struct.unpack("<I", child.stdout.read(4))[0]
+            child.stdout.read(n)  # the raw part: an observation's pixels
+            if "Error" in reply:
+                raise SystemExit(f"vla sim-worker: {reply['Error']['message']}")
+
+        env = {"image_size": 128, "wrist": True, "fast_render": False, "settle_steps": 10, "bddl_override": None}
+        env.update(opts)
+        steps = [("process start + LIBERO import (first answer: a BDDL read)", {"TaskBddl": {"suite": suite, "task": task}}),
+                 ("scene open", {"Open": {"suite": suite, "task": task, "opts": env}})]
+        steps += [(f"reset {k + 1} (init {i}, 10 settle steps, last drawn)", {"Reset": [{"Init": i}, "Render"]})
+                  for k, i in enumerate(init[k % len(init)] for k in range(2))]
+        t, c = time.perf_counter(), 0.0
+        for what, req in steps:
+            ask(req)
+            now, cpu = time.perf_counter(), child_cpu_ms(child.pid)
+            row(f"worker, {label}: {what}", (now - t) * 1e3, cpu - c)
+            t, c = now, cpu
+        child.stdin.close()
+        child.wait()
+
+
 def fixed_costs(suite, task, init, row):
     """The per-episode and per-scene costs, in the order a worker pays them."""
     import vla_bridge
@@ -67,36 +113,37 @@ def fixed_costs(suite, task, init, row):
             "print((time.process_time() - t) * 1e3)")
     wall, cpu = child_ms(code)
     row("LIBERO import (child, incl. its interpreter start)", wall, cpu)
-    for fast in (False, True):
-        mode = "fast" if fast else "default"
+    for mode, kw in (("libero (hard reset)", {"rebuild_scene": True}), ("default", {}), ("fast", {"fast_render": True})):
         with Clock() as c:
-            b = vla_bridge.Bridge(suite, task, 128, True, fast_render=fast)
+            b = vla_bridge.Bridge(suite, task, 128, True, **kw)
         row(f"{mode}: scene construction (MJCF compile, sim, GL context)", c.wall, c.cpu)
         for k in range(2):
             state = b._init_states[init[k % len(init)]]
             with Clock() as c:
                 b.reset_state(state, 0, render=False)
-            row(f"{mode}: reset {k + 1} ({'hard' if not fast else 'soft'}, incl. set_init_state)", c.wall, c.cpu)
+            kind = "soft" if b.keep_scene else "hard"
+            row(f"{mode}: reset {k + 1} ({kind}, incl. set_init_state{', buffer set up' if k == 0 and b.keep_scene else ''})", c.wall, c.cpu)
             with Clock() as c:
                 b._settle(10, True)
             row(f"{mode}: 10 settle steps (last one drawn)", c.wall, c.cpu)
         b.close()
 
 
-# name -> (viewport-sized buffer, MSAA samples or None for the model's, reflections, shadow size or None, shadows)
+# name -> (camera-sized buffer, MSAA samples or None for the model's, reflections, shadow size or
+# None for the model's, shadows, only the first light)
 def profile_settings(name):
     if name == "default":
-        return (False, None, True, None, True)
+        return (False, None, True, None, True, False)
     if name == "default-vp":
-        return (True, None, True, None, True)
+        return (True, None, True, None, True, False)
     if name == "fast":
-        return (True, 0, False, None, True)
+        return (True, 0, False, None, True, False)
     if name == "lean":
-        return (True, 0, False, 1024, True)
+        return (True, 0, False, None, True, True)
     if name.startswith("shadow") and name[6:].isdigit():
-        return (True, 0, False, int(name[6:]), True)
+        return (True, 0, False, int(name[6:]), True, False)
     if name == "noshadow":
-        return (True, 0, False, None, False)
+        return (True, 0, False, None, False, False)
     raise SystemExit(f"unknown profile {name!r}")
 
 
@@ -104,13 +151,16 @@ def apply(b, name, base):
     """Reconfigures the scene's render context for a profile (from the model's own settings)."""
     import mujoco
 
-    vp, samples, refl, shadow, shadows = profile_settings(name)
+    vp, samples, refl, shadow, shadows, one_light = profile_settings(name)
     sim = b.env.env.sim
     ctx, m = sim._render_context_offscreen, sim.model
     b._activate()
     m.vis.global_.offwidth, m.vis.global_.offheight = (b.image_size, b.image_size) if vp else base[:2]
     m.vis.quality.offsamples = base[2] if samples is None else samples
     m.vis.quality.shadowsize = base[3] if shadow is None else shadow
+    m._model.light_active[:] = base[4]
+    if one_light:
+        m._model.light_active[1:] = 0
     ctx.con.free()
     ctx._set_mujoco_context_and_buffers()
     ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(refl)
@@ -149,10 +199,12 @@ def diff(a, b):
 def frames(suite, task, init, profiles, n, row):
     import vla_bridge
 
-    b = vla_bridge.Bridge(suite, task, 128, True, fast_render=False)
+    b = vla_bridge.Bridge(suite, task, 128, True, rebuild_scene=True)
     m = b.env.env.sim.model
-    base = (m.vis.global_.offwidth, m.vis.global_.offheight, m.vis.quality.offsamples, m.vis.quality.shadowsize)
-    print(f"model's render settings: offscreen {base[0]}x{base[1]}, {base[2]}x MSAA, shadow map {base[3]}^2")
+    base = (m.vis.global_.offwidth, m.vis.global_.offheight, m.vis.quality.offsamples, m.vis.quality.shadowsize,
+            m._model.light_active.copy())
+    print(f"model's render settings: offscreen {base[0]}x{base[1]}, {base[2]}x MSAA, shadow map {base[3]}^2, "
+          f"{m._model.nlight} lights (cast shadows: {list(m._model.light_castshadow)})")
     ref = {}
     for i in init:
         b.reset_init(i, 10, render=False)
@@ -184,14 +236,18 @@ def main():
     p.add_argument("--task", default=T1[1])
     p.add_argument("--init", default="0,1,2", help="official init states (comma-separated)")
     p.add_argument("--frames", type=int, default=20, help="timed draws per camera, profile and state")
-    p.add_argument("--profiles", default="default,default-vp,fast,lean")
+    p.add_argument("--profiles", default="default,fast,lean")
     p.add_argument("--no-fixed", action="store_true", help="skip the per-episode fixed costs")
+    p.add_argument("--vla", default=os.path.join(HERE, "..", "..", "target", "release", "vla"),
+                   help="the vla binary whose sim-worker is timed (skipped when missing)")
     a = p.parse_args()
     init = [int(v) for v in a.init.split(",")]
     profiles = a.profiles.split(",")
     print(f"{a.suite}/{a.task}, 128 px, agentview + wrist, load {os.getloadavg()[0]:.2f}; ms wall / ms CPU")
     if not a.no_fixed:
-        print("per episode and per scene:")
+        print("per worker, per scene and per episode:")
+        if os.path.exists(a.vla):
+            worker_costs(a.vla, a.suite, a.task, init, lambda k, w, c: print(f"  {k:<62} {w:8.1f} / {c:8.1f}", flush=True))
         fixed_costs(a.suite, a.task, init, lambda k, w, c: print(f"  {k:<62} {w:8.1f} / {c:8.1f}"))
     print("per drawn frame (medians; update scene, render, read-back):")
     acc = {}

@@ -111,7 +111,8 @@ class Bridge:
             "bddl_file_name": self.bddl_file, "camera_heights": self.image_size,
             "camera_widths": self.image_size, "camera_names": cams, "control_freq": 20,
             "controller": "OSC_POSE"}}
-        self.env = OffScreenRenderEnv(**kwargs)
+        with self._sized_render_context():
+            self.env = OffScreenRenderEnv(**kwargs)
         self._fixture_poses = self._fixture_default_poses() if self.keep_scene else []
         # The benchmark's instruction (from the task name, as in the paper's Table 1 and LIBERO's
         # evaluation); the BDDL file's own `:language` line sometimes words it differently.
@@ -159,15 +160,47 @@ class Bridge:
         ctx._vla_released = True
         _tls.ctx = None  # no context is current on this thread now
 
-    def _configure_render(self):
-        """The render context's settings, once per context.
-
-        Every mode with a kept scene: an offscreen buffer of the camera's size instead of the
-        model's 640x480 (the same pixels, measured: the viewport is drawn and resolved alike; less
-        to clear and resolve). Fast render also turns reflections and multisampling off, which
+    def _render_settings(self, m):
+        """What a fast-render context is made with: an offscreen buffer of the camera's size
+        without multisampling (and reflections off, a scene flag, in `_configure_render`), which
         changes the look (the stove and table lose their reflections); lean render on top of that
-        turns off every light but the first (`light2`, far behind the robot, adds little light)."""
-        if not self.keep_scene:
+        turns off every light but the first (`light2`, far behind the robot, adds little light).
+        The default mode keeps the model's 640x480 multisampled buffer: a camera-sized one gives
+        the same pixels but was not measurably faster (docs/evalspeed.md)."""
+        if not self.fast_render:
+            return
+        m.vis.global_.offwidth = self.image_size
+        m.vis.global_.offheight = self.image_size
+        m.vis.quality.offsamples = 0
+        if self.lean_render:
+            m._model.light_active[1:] = 0
+
+    @contextlib.contextmanager
+    def _sized_render_context(self):
+        """robosuite makes the scene's render context while the env is constructed; making
+        MuJoCo's context again afterwards, with the settings above, costs ~1 s (it uploads every
+        mesh and texture), so the settings go into the model just before robosuite makes it."""
+        if not self.fast_render:
+            yield
+            return
+        import robosuite.environments.base as base
+
+        made = base.MjRenderContextOffscreen
+
+        def sized(sim, *args, **kwargs):
+            self._render_settings(sim.model)
+            return made(sim, *args, **kwargs)
+
+        base.MjRenderContextOffscreen = sized
+        try:
+            yield
+        finally:
+            base.MjRenderContextOffscreen = made
+
+    def _configure_render(self):
+        """Fast render's settings (`_render_settings`), once per render context: its buffers are
+        made again only if the context was made without them."""
+        if not self.fast_render:
             return
         import mujoco
 
@@ -177,14 +210,11 @@ class Bridge:
             return
         self._activate()
         m = sim.model
-        m.vis.global_.offwidth = self.image_size
-        m.vis.global_.offheight = self.image_size
-        if self.fast_render:
-            m.vis.quality.offsamples = 0
-        if self.lean_render:
-            m._model.light_active[1:] = 0
-        ctx.con.free()
-        ctx._set_mujoco_context_and_buffers()
+        self._render_settings(m)
+        con = ctx.con
+        if (con.offWidth, con.offHeight, con.offSamples) != (self.image_size, self.image_size, m.vis.quality.offsamples):
+            ctx.con.free()
+            ctx._set_mujoco_context_and_buffers()
         if self.fast_render:
             ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._ctx_configured = ctx

@@ -18,9 +18,9 @@ pub struct EnvOptions {
     /// policy sees the profile its training data was drawn with (recorded like fast render).
     #[serde(default)]
     pub lean_render: bool,
-    /// LIBERO's own hard reset: recompile the scene and its render context at every reset, with
-    /// the model's 640x480 offscreen buffer. Off, the scene and context are kept across resets and
-    /// the buffer is the camera's size, which gives the same states and the same pixels
+    /// LIBERO's own hard reset in the default render mode: recompile the scene and its render
+    /// context at every reset. Off (and always with fast render), the scene and context are kept
+    /// across resets, which gives the same states and the same pixels
     /// (`tests/render_profiles.rs`) for a fraction of the reset's time; this is the reference
     /// path that equality is checked against.
     #[serde(default)]

@@ -1,7 +1,7 @@
 //! Render profiles in the real simulator. The default mode keeps its scene and render context
-//! across resets and draws into a camera-sized offscreen buffer; both are speed-ups only if the
-//! states and pixels stay exactly those of LIBERO's own path (`EnvOptions::rebuild_scene`: a hard
-//! reset recompiling the scene at every reset, the model's 640x480 buffer), which the first test
+//! across resets; that is a speed-up only if the states and pixels stay exactly those of LIBERO's
+//! own path (`EnvOptions::rebuild_scene`: a hard reset recompiling the scene and making a new
+//! render context at every reset), which the first test
 //! checks over two official init states of a plain scene and of one with fixtures (the cabinet,
 //! stove and rack LIBERO re-places at every reset), each followed by steps that move the arm and
 //! close the gripper. The lean profile (`EnvOptions::lean_render`) may change the look, and only
