@@ -113,10 +113,30 @@ def fixed_costs(suite, task, init, row):
             "print((time.process_time() - t) * 1e3)")
     wall, cpu = child_ms(code)
     row("LIBERO import (child, incl. its interpreter start)", wall, cpu)
+    import robosuite.environments.base as base
+    from robosuite.utils.binding_utils import MjSim
+
+    parts = {}
+
+    def timed(key, fn):
+        def wrapper(*args, **kwargs):
+            with Clock() as c:
+                out = fn(*args, **kwargs)
+            w, u = parts.get(key, (0.0, 0.0))
+            parts[key] = (w + c.wall, u + c.cpu)
+            return out
+        return wrapper
+
+    compile_, context = MjSim.__dict__["from_xml_string"], base.MjRenderContextOffscreen
+    MjSim.from_xml_string = staticmethod(timed("MJCF compile (MjSim.from_xml_string)", MjSim.from_xml_string))
+    base.MjRenderContextOffscreen = timed("render context (EGL + mjr_makeContext)", context)
     for mode, kw in (("libero (hard reset)", {"rebuild_scene": True}), ("default", {}), ("fast", {"fast_render": True})):
+        parts.clear()
         with Clock() as c:
             b = vla_bridge.Bridge(suite, task, 128, True, **kw)
-        row(f"{mode}: scene construction (MJCF compile, sim, GL context)", c.wall, c.cpu)
+        row(f"{mode}: scene construction", c.wall, c.cpu)
+        for k, (w, u) in parts.items():
+            row(f"  of which {k}", w, u)
         for k in range(2):
             state = b._init_states[init[k % len(init)]]
             with Clock() as c:
@@ -127,6 +147,7 @@ def fixed_costs(suite, task, init, row):
                 b._settle(10, True)
             row(f"{mode}: 10 settle steps (last one drawn)", c.wall, c.cpu)
         b.close()
+    MjSim.from_xml_string, base.MjRenderContextOffscreen = compile_, context
 
 
 # name -> (camera-sized buffer, MSAA samples or None for the model's, reflections, shadow size or
