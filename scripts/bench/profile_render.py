@@ -142,7 +142,7 @@ def fixed_costs(suite, task, init, row):
             with Clock() as c:
                 b.reset_state(state, 0, render=False)
             kind = "soft" if b.keep_scene else "hard"
-            row(f"{mode}: reset {k + 1} ({kind}, incl. set_init_state{', buffer set up' if k == 0 and b.keep_scene else ''})", c.wall, c.cpu)
+            row(f"{mode}: reset {k + 1} ({kind}, incl. set_init_state)", c.wall, c.cpu)
             with Clock() as c:
                 b._settle(10, True)
             row(f"{mode}: 10 settle steps (last one drawn)", c.wall, c.cpu)
