@@ -218,6 +218,35 @@ mod tests {
         );
     }
 
+    /// A training set generated with `--lean-render` is evaluated lean; any render flag pins the
+    /// profile; a record older than the lean profile means fast render alone.
+    #[test]
+    fn the_lean_profile_follows_the_training_data_unless_a_flag_is_given() {
+        let d = tempfile::tempdir().unwrap();
+        let record = |text: &str| std::fs::write(d.path().join("datagen-last-run.json"), text).unwrap();
+        let mut run = Config::default();
+        run.data.root = d.path().to_path_buf();
+        let at = |fast, lean| render_for(Some(&run), fast, lean, Some(64));
+        record(r#"{"fast_render": true, "lean_render": true}"#);
+        assert_eq!(at(None, None), Render { fast: true, lean: true, size: 64 });
+        assert_eq!(
+            at(Some(true), lean_render_flag(false, false, Some(true))),
+            Render { fast: true, lean: false, size: 64 }
+        );
+        assert_eq!(
+            at(Some(false), lean_render_flag(false, false, Some(false))),
+            Render { fast: false, lean: false, size: 64 }
+        );
+        assert_eq!(at(None, lean_render_flag(false, true, None)), Render { fast: true, lean: false, size: 64 });
+        record(r#"{"fast_render": true}"#);
+        assert_eq!(at(None, None), Render { fast: true, lean: false, size: 64 });
+        assert_eq!(at(None, Some(true)), Render { fast: true, lean: true, size: 64 });
+        record(r#"{"fast_render": false}"#);
+        assert_eq!(at(None, None), Render { fast: false, lean: false, size: 64 });
+        run.eval.lean_render = true;
+        assert_eq!(render_for(Some(&run), None, None, Some(64)), Render { fast: true, lean: true, size: 64 });
+    }
+
     #[test]
     fn the_render_size_follows_flag_config_data() {
         assert_eq!(choose_render_size(Some(96), Some(64), Some(128)), 96);
