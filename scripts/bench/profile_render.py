@@ -6,7 +6,7 @@ first answer (the embedded interpreter and the LIBERO import), its scene open an
 resets, timed through the worker protocol with the child's CPU time from /proc; per scene and
 episode in this process, the interpreter start and the LIBERO import (each in a fresh child), the
 scene's construction (MJCF compile, sim, render context), the reset (LIBERO's hard reset with
-`rebuild_scene`, the kept scene's soft reset otherwise, `set_init_state` included) and the 10
+`reference_render`, the kept scene's soft reset otherwise, `set_init_state` included) and the 10
 settle steps; per drawn frame, `mjv_updateScene`, `mjr_render` and `mjr_readPixels` for
 each camera, under each render profile applied to the same scene and state, with each profile's
 pixel difference from the first one (max and mean absolute difference, PSNR). Every figure is
@@ -21,9 +21,11 @@ Profiles (`--profiles`, comma-separated; the first is the reference for the pixe
   lean         the bridge's lean render: fast render with every light but the first off
   shadowN      fast render with an N^2 shadow map (e.g. shadow512)
   noshadow     fast render without shadows
+  NAME+cull    a profile with the geoms outside the camera's view left out (the bridge's fast and
+               lean render do this; the plain names draw every geom)
 
 Usage: .venv/bin/python scripts/bench/profile_render.py [--suite S --task T] [--init 0,1,2]
-         [--frames 20] [--profiles default,fast,lean] [--no-fixed] [--vla target/release/vla]
+         [--frames 20] [--profiles default,fast,fast+cull,lean+cull] [--no-fixed] [--vla target/release/vla]
 """
 import json
 import struct
@@ -130,7 +132,7 @@ def fixed_costs(suite, task, init, row):
     compile_, context = MjSim.__dict__["from_xml_string"], base.MjRenderContextOffscreen
     MjSim.from_xml_string = staticmethod(timed("MJCF compile (MjSim.from_xml_string)", MjSim.from_xml_string))
     base.MjRenderContextOffscreen = timed("render context (EGL + mjr_makeContext)", context)
-    for mode, kw in (("libero (hard reset)", {"rebuild_scene": True}), ("default", {}), ("fast", {"fast_render": True})):
+    for mode, kw in (("libero (hard reset)", {"reference_render": True}), ("default", {}), ("fast", {"fast_render": True})):
         parts.clear()
         with Clock() as c:
             b = vla_bridge.Bridge(suite, task, 128, True, **kw)
@@ -153,6 +155,7 @@ def fixed_costs(suite, task, init, row):
 # name -> (camera-sized buffer, MSAA samples or None for the model's, reflections, shadow size or
 # None for the model's, shadows, only the first light)
 def profile_settings(name):
+    name = name.removesuffix("+cull")
     if name == "default":
         return (False, None, True, None, True, False)
     if name == "default-vp":
@@ -186,24 +189,23 @@ def apply(b, name, base):
     ctx._set_mujoco_context_and_buffers()
     ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(refl)
     ctx.scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(shadows)
+    ctx.__dict__.pop("render", None)  # robosuite's own render method again
+    if name.endswith("+cull"):
+        b._cull_outside_view(ctx)
 
 
 def draw(b, cam, size, parts):
-    """One frame the way robosuite's `MjRenderContext.render` + `read_pixels` draw it, timed by part."""
+    """One frame the way robosuite's camera sensor draws it (`MjRenderContext.render`, i.e.
+    `mjv_updateScene` + `mjr_render`, then `read_pixels`), timed by part."""
     import mujoco
 
     sim = b.env.env.sim
     ctx = sim._render_context_offscreen
-    ctx.cam.type, ctx.cam.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, sim.model.camera_name2id(cam)
     rect = mujoco.MjrRect(0, 0, size, size)
     rgb = np.empty((size, size, 3), dtype=np.uint8)
     with Clock() as c:
-        mujoco.mjv_updateScene(sim.model._model, sim.data._data, ctx.vopt, ctx.pert, ctx.cam,
-                               mujoco.mjtCatBit.mjCAT_ALL, ctx.scn)
-    parts["update scene"].append((c.wall, c.cpu))
-    with Clock() as c:
-        mujoco.mjr_render(rect, ctx.scn, ctx.con)
-    parts["render"].append((c.wall, c.cpu))
+        ctx.render(size, size, camera_id=sim.model.camera_name2id(cam))
+    parts["scene + render"].append((c.wall, c.cpu))
     with Clock() as c:
         mujoco.mjr_readPixels(rgb, None, rect, ctx.con)
     parts["read-back"].append((c.wall, c.cpu))
@@ -220,7 +222,7 @@ def diff(a, b):
 def frames(suite, task, init, profiles, n, row):
     import vla_bridge
 
-    b = vla_bridge.Bridge(suite, task, 128, True, rebuild_scene=True)
+    b = vla_bridge.Bridge(suite, task, 128, True, reference_render=True)
     m = b.env.env.sim.model
     base = (m.vis.global_.offwidth, m.vis.global_.offheight, m.vis.quality.offsamples, m.vis.quality.shadowsize,
             m._model.light_active.copy())
@@ -232,7 +234,7 @@ def frames(suite, task, init, profiles, n, row):
         for name in profiles:
             apply(b, name, base)
             for cam in ("agentview", "robot0_eye_in_hand"):
-                parts = {"update scene": [], "render": [], "read-back": []}
+                parts = {"scene + render": [], "read-back": []}
                 img = draw(b, cam, 128, {k: [] for k in parts})  # warm-up (texture upload, buffers)
                 for _ in range(n):
                     img2 = draw(b, cam, 128, parts)
@@ -257,7 +259,7 @@ def main():
     p.add_argument("--task", default=T1[1])
     p.add_argument("--init", default="0,1,2", help="official init states (comma-separated)")
     p.add_argument("--frames", type=int, default=20, help="timed draws per camera, profile and state")
-    p.add_argument("--profiles", default="default,fast,lean")
+    p.add_argument("--profiles", default="default,fast,fast+cull,lean+cull")
     p.add_argument("--no-fixed", action="store_true", help="skip the per-episode fixed costs")
     p.add_argument("--vla", default=os.path.join(HERE, "..", "..", "target", "release", "vla"),
                    help="the vla binary whose sim-worker is timed (skipped when missing)")
@@ -270,7 +272,7 @@ def main():
         if os.path.exists(a.vla):
             worker_costs(a.vla, a.suite, a.task, init, lambda k, w, c: print(f"  {k:<62} {w:8.1f} / {c:8.1f}", flush=True))
         fixed_costs(a.suite, a.task, init, lambda k, w, c: print(f"  {k:<62} {w:8.1f} / {c:8.1f}"))
-    print("per drawn frame (medians; update scene, render, read-back):")
+    print("per drawn frame (medians; mjv_updateScene + mjr_render, mjr_readPixels):")
     acc = {}
 
     def keep(k, w, c, extra):

@@ -110,7 +110,7 @@ impl LocalEnv {
             let kwargs = pyo3::types::PyDict::new(py);
             let open = kwargs
                 .set_item("lean_render", opts.lean_render)
-                .and_then(|_| kwargs.set_item("rebuild_scene", opts.rebuild_scene))
+                .and_then(|_| kwargs.set_item("reference_render", opts.reference_render))
                 .and_then(|_| m.getattr("Bridge"))
                 .and_then(|c| c.call(args, Some(&kwargs)));
             let obj = ctx(py, open, &what)?;

@@ -24,7 +24,7 @@ pub struct EnvOptions {
     /// (`tests/render_profiles.rs`) for a fraction of the reset's time; this is the reference
     /// path that equality is checked against.
     #[serde(default)]
-    pub rebuild_scene: bool,
+    pub reference_render: bool,
     /// No-op steps `[0,0,0,0,0,0,-1]` after every reset; LIBERO's evaluation uses 10.
     pub settle_steps: usize,
     /// Use this BDDL file instead of the task's own (APA grafting builds edited scenes).
@@ -41,7 +41,7 @@ impl Default for EnvOptions {
             wrist: false,
             fast_render: false,
             lean_render: false,
-            rebuild_scene: false,
+            reference_render: false,
             settle_steps: 10,
             bddl_override: None,
             sim_loop: SimLoop::default(),

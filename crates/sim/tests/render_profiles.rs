@@ -1,8 +1,9 @@
-//! Render profiles in the real simulator. The default mode keeps its scene and render context
-//! across resets; that is a speed-up only if the states and pixels stay exactly those of LIBERO's
-//! own path (`EnvOptions::rebuild_scene`: a hard reset recompiling the scene and making a new
-//! render context at every reset), which the first test
-//! checks over two official init states of a plain scene and of one with fixtures (the cabinet,
+//! Render profiles in the real simulator. Every mode keeps its scene and render context across
+//! resets, and fast render leaves out of each camera's scene the geoms outside its view; these are
+//! speed-ups only if the states and pixels stay exactly those of the reference path
+//! (`EnvOptions::reference_render`: LIBERO's hard reset, recompiling the scene and making a new
+//! render context at every reset, and every geom drawn), which the first test checks in both
+//! modes over two official init states of a plain scene and of one with fixtures (the cabinet,
 //! stove and rack LIBERO re-places at every reset), each followed by steps that move the arm and
 //! close the gripper. The lean profile (`EnvOptions::lean_render`) may change the look, and only
 //! the look: the second test checks the simulation is untouched and measures how far its frames
@@ -45,21 +46,28 @@ fn difference(a: &[u8], b: &[u8]) -> (u8, f64, f64) {
 /// from, so tests side by side would perturb each other's fixtures.
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
-fn the_kept_scene_gives_the_hard_resets_states_and_pixels() {
+fn the_speed_ups_keep_the_reference_paths_states_and_pixels() {
     venv::require();
-    for (suite, task) in [T1, T10] {
-        let mut kept = LocalEnv::open(suite, task, &opts(|_| {})).unwrap();
-        let mut rebuilt = LocalEnv::open(suite, task, &opts(|o| o.rebuild_scene = true)).unwrap();
-        for i in [0, 7] {
-            let (a, sa) = episode(&mut rebuilt, i);
-            let (b, sb) = episode(&mut kept, i);
-            assert_eq!(sa, sb, "{task}, init {i}: keeping the scene changed the simulation");
-            for (t, (x, y)) in a.iter().zip(&b).enumerate() {
-                assert!(x.agentview == y.agentview, "{task}, init {i}, call {t}: agentview pixels differ");
-                assert!(x.wrist == y.wrist, "{task}, init {i}, call {t}: wrist pixels differ");
-                assert_eq!(x.joint_pos, y.joint_pos, "{task}, init {i}, call {t}: proprio differs");
+    for fast_render in [false, true] {
+        let mode = if fast_render { "fast render" } else { "default render" };
+        for (suite, task) in [T1, T10] {
+            let mut kept = LocalEnv::open(suite, task, &opts(|o| o.fast_render = fast_render)).unwrap();
+            let reference = opts(|o| {
+                o.fast_render = fast_render;
+                o.reference_render = true;
+            });
+            let mut reference = LocalEnv::open(suite, task, &reference).unwrap();
+            for i in [0, 7] {
+                let (a, sa) = episode(&mut reference, i);
+                let (b, sb) = episode(&mut kept, i);
+                assert_eq!(sa, sb, "{mode}, {task}, init {i}: the speed-ups changed the simulation");
+                for (t, (x, y)) in a.iter().zip(&b).enumerate() {
+                    assert!(x.agentview == y.agentview, "{mode}, {task}, init {i}, call {t}: agentview pixels differ");
+                    assert!(x.wrist == y.wrist, "{mode}, {task}, init {i}, call {t}: wrist pixels differ");
+                    assert_eq!(x.joint_pos, y.joint_pos, "{mode}, {task}, init {i}, call {t}: proprio differs");
+                }
+                assert!(a[0].agentview != a[STEPS].agentview, "{task}: the arm did not move in view");
             }
-            assert!(a[0].agentview != a[STEPS].agentview, "{task}: the arm did not move in view");
         }
     }
 }

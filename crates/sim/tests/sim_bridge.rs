@@ -237,7 +237,7 @@ fn an_official_init_state_looks_the_same_after_any_history() {
 }
 
 /// A sampled layout is a function of its seed alone, after any history, and the same after a soft
-/// reset (fast render) as after LIBERO's hard reset (`rebuild_scene`).
+/// reset (fast render) as after LIBERO's hard reset (`reference_render`).
 /// LIBERO places the objects that stand on regions from site positions computed before it
 /// re-places the fixtures; a soft reset (the kept scene) kept the previous reset's fixtures, so on
 /// T3 the same seed put an object up to 1.1 cm apart depending on the reset before it (and APA
@@ -259,7 +259,7 @@ fn a_sampled_layout_is_the_same_after_any_history_and_in_both_render_modes() {
         assert!(moved < 1e-9, "{task}: seed 5's layout moved by {moved:.3e} after {other:?}");
     }
     drop(fast);
-    let opts = EnvOptions { image_size: 64, fast_render: false, rebuild_scene: true, ..Default::default() };
+    let opts = EnvOptions { image_size: 64, fast_render: false, reference_render: true, ..Default::default() };
     let mut default = LocalEnv::open(suite, task, &opts).unwrap();
     default.reset(&Reset::Sampled(5)).unwrap();
     let hard = default.get_state().unwrap();
@@ -267,7 +267,7 @@ fn a_sampled_layout_is_the_same_after_any_history_and_in_both_render_modes() {
     assert!(apart < 1e-9, "{task}: seed 5's layout differs by {apart:.3e} between the render modes");
 }
 
-/// LIBERO's hard reset (`rebuild_scene`: the sim and its render context rebuilt on every reset)
+/// LIBERO's hard reset (`reference_render`: the sim and its render context rebuilt on every reset)
 /// with scenes opened one after another in one process: every frame is a real, upright picture,
 /// and an init state draws the same pixels on its second reset. robosuite used to free a replaced
 /// render context whenever the garbage collector got to it, deleting GL objects by id in the next
@@ -279,7 +279,7 @@ fn default_render_frames_stay_real_across_hard_resets_and_scenes() {
     let _serial = serial();
     venv::require();
     // LIBERO's own hard reset (the default mode keeps its scene, `tests/render_profiles.rs`).
-    let opts = EnvOptions { image_size: 64, fast_render: false, rebuild_scene: true, ..Default::default() };
+    let opts = EnvOptions { image_size: 64, fast_render: false, reference_render: true, ..Default::default() };
     for (suite, task) in [CORE[0], CORE[1], CORE[0]] {
         let mut env = LocalEnv::open(suite, task, &opts).unwrap_or_else(|e| panic!("{task}: {e}"));
         let first = env.reset(&Reset::Init(0)).unwrap().agentview;
