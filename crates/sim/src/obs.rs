@@ -9,9 +9,10 @@ pub struct EnvOptions {
     pub image_size: usize,
     /// Also render the wrist (eye-in-hand) camera.
     pub wrist: bool,
-    /// `hard_reset=False`, reflections off, a small offscreen buffer without multisampling. About
-    /// 2-4x faster per step but it changes the look (stove and table lose their reflections), so
-    /// the default is the official look.
+    /// Reflections off, a camera-sized offscreen buffer without multisampling (and the geoms
+    /// outside each camera's view left out, which keeps the pixels). About 3x faster per drawn
+    /// frame but it changes the look (stove and table lose their reflections), so the default is
+    /// the official look.
     pub fast_render: bool,
     /// Fast render and, on top of it, every light but the scene's first off (LIBERO's `light2`,
     /// behind the robot, adds little light). Faster still, a slightly different look again; a
