@@ -70,7 +70,7 @@ def _perturbed_task(suite, task):
 
 class Bridge:
     def __init__(self, suite, task, image_size=128, wrist=False, fast_render=False, bddl_override=None,
-                 segmentation=False):
+                 segmentation=False, lean_render=False, reference_render=False):
         from libero.libero import benchmark, get_libero_path
         from libero.libero.envs import OffScreenRenderEnv
 
@@ -92,7 +92,14 @@ class Bridge:
             self.bddl_content = f.read()
         self.image_size = int(image_size)
         self.wrist = bool(wrist)
-        self.fast_render = bool(fast_render)
+        self.lean_render = bool(lean_render)
+        self.fast_render = bool(fast_render) or self.lean_render
+        # LIBERO's hard reset recompiles the scene and its render context at every reset (seconds),
+        # and MuJoCo draws every geom; keeping the scene and culling what no camera ray can reach
+        # give the same states and pixels (`tests/render_profiles.rs`), so only the reference
+        # path does without them.
+        self.reference = bool(reference_render)
+        self.keep_scene = not self.reference
         cams = ["agentview"] + (["robot0_eye_in_hand"] if self.wrist else [])
         kwargs = dict(
             bddl_file_name=self.bddl_file,
@@ -102,14 +109,15 @@ class Bridge:
         )
         if segmentation:
             kwargs["camera_segmentations"] = "instance"
-        if self.fast_render:
+        if self.keep_scene:
             kwargs["hard_reset"] = False
         self.env_args = {"type": 1, "env_name": type(self).__name__, "env_kwargs": {
             "bddl_file_name": self.bddl_file, "camera_heights": self.image_size,
             "camera_widths": self.image_size, "camera_names": cams, "control_freq": 20,
             "controller": "OSC_POSE"}}
-        self.env = OffScreenRenderEnv(**kwargs)
-        self._fixture_poses = self._fixture_default_poses() if self.fast_render else []
+        with self._sized_render_context():
+            self.env = OffScreenRenderEnv(**kwargs)
+        self._fixture_poses = self._fixture_default_poses() if self.keep_scene else []
         # The benchmark's instruction (from the task name, as in the paper's Table 1 and LIBERO's
         # evaluation); the BDDL file's own `:language` line sometimes words it differently.
         self.language = self.task.language
@@ -156,9 +164,46 @@ class Bridge:
         ctx._vla_released = True
         _tls.ctx = None  # no context is current on this thread now
 
+    def _render_settings(self, m):
+        """What a fast-render context is made with: an offscreen buffer of the camera's size
+        without multisampling (and reflections off, a scene flag, in `_configure_render`), which
+        changes the look (the stove and table lose their reflections); lean render on top of that
+        turns off every light but the first (`light2`, far behind the robot, adds little light).
+        The default mode keeps the model's 640x480 multisampled buffer: a camera-sized one gives
+        the same pixels but was not measurably faster (docs/evalspeed.md)."""
+        if not self.fast_render:
+            return
+        m.vis.global_.offwidth = self.image_size
+        m.vis.global_.offheight = self.image_size
+        m.vis.quality.offsamples = 0
+        if self.lean_render:
+            m._model.light_active[1:] = 0
+
+    @contextlib.contextmanager
+    def _sized_render_context(self):
+        """robosuite makes the scene's render context while the env is constructed; making
+        MuJoCo's context again afterwards, with the settings above, costs ~1 s (it uploads every
+        mesh and texture), so the settings go into the model just before robosuite makes it."""
+        if not self.fast_render:
+            yield
+            return
+        import robosuite.environments.base as base
+
+        made = base.MjRenderContextOffscreen
+
+        def sized(sim, *args, **kwargs):
+            self._render_settings(sim.model)
+            return made(sim, *args, **kwargs)
+
+        base.MjRenderContextOffscreen = sized
+        try:
+            yield
+        finally:
+            base.MjRenderContextOffscreen = made
+
     def _configure_render(self):
-        """Fast render: reflections off, a small offscreen buffer without multisampling.
-        Changes the look (the stove and table lose their reflections); off by default."""
+        """Fast render's settings (`_render_settings`), once per render context: its buffers are
+        made again only if the context was made without them."""
         if not self.fast_render:
             return
         import mujoco
@@ -169,13 +214,54 @@ class Bridge:
             return
         self._activate()
         m = sim.model
-        m.vis.global_.offwidth = self.image_size
-        m.vis.global_.offheight = self.image_size
-        m.vis.quality.offsamples = 0
-        ctx.con.free()
-        ctx._set_mujoco_context_and_buffers()
-        ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        self._render_settings(m)
+        con = ctx.con
+        if (con.offWidth, con.offHeight, con.offSamples) != (self.image_size, self.image_size, m.vis.quality.offsamples):
+            ctx.con.free()
+            ctx._set_mujoco_context_and_buffers()
+        if self.fast_render:
+            ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            if not self.reference:
+                self._cull_outside_view(ctx)
         self._ctx_configured = ctx
+
+    def _cull_outside_view(self, ctx):
+        """Leaves out of each camera's scene the geoms whose bounding sphere lies wholly outside
+        its view cone, through robosuite's own render call. Without reflections nothing outside
+        the cone can reach a pixel (LIBERO's lights cast no shadows either; the scene flag is
+        checked), and the geoms left keep their order, so the frame is the same (measured: the
+        wrist view drops 54 of 82 visual geoms, ~30% of its draw). The hidden geoms go to a geom
+        group the scene does not draw, for the `mjv_updateScene` call only."""
+        import mujoco
+
+        m, d = self.env.env.sim.model._model, self.env.env.sim.data._data
+        off = [g for g in range(len(ctx.vopt.geomgroup)) if not ctx.vopt.geomgroup[g]]
+        shadows = ctx.scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] and m.light_castshadow[m.light_active.astype(bool)].any()
+        if not off or shadows:
+            return
+        drawn = np.where(np.isin(m.geom_group, [g for g in range(len(ctx.vopt.geomgroup)) if ctx.vopt.geomgroup[g]]))[0]
+        drawn = drawn[m.geom_rbound[drawn] > 0]  # rbound 0: an infinite plane
+        render = ctx.render
+
+        def culled(width, height, camera_id=None, segmentation=False):
+            if camera_id is None or camera_id < 0 or segmentation or m.cam_mode[camera_id] != 0:
+                return render(width, height, camera_id=camera_id, segmentation=segmentation)
+            # The camera frame looks along -z with y up; fovy is the vertical field of view.
+            rel = (d.geom_xpos[drawn] - d.cam_xpos[camera_id]) @ d.cam_xmat[camera_id].reshape(3, 3)
+            ty = np.tan(np.deg2rad(m.cam_fovy[camera_id]) / 2)
+            tx = ty * width / height
+            depth, r = -rel[:, 2], m.geom_rbound[drawn]
+            # Distance beyond each side plane, the plane normal (cos a, 0, -sin a) for tan a = t.
+            side = lambda v, t: (np.abs(v) - depth * t) / np.sqrt(1 + t * t)  # noqa: E731
+            hidden = drawn[(depth < -r) | (side(rel[:, 0], tx) > r) | (side(rel[:, 1], ty) > r)]
+            groups = m.geom_group[hidden].copy()
+            m.geom_group[hidden] = off[-1]
+            try:
+                return render(width, height, camera_id=camera_id, segmentation=segmentation)
+            finally:
+                m.geom_group[hidden] = groups
+
+        ctx.render = culled
 
     # ---------------------------------------------------------------- observation
     def _camera_observables(self):
@@ -264,16 +350,16 @@ class Bridge:
         return poses
 
     def _before_reset(self):
-        """A hard reset (the default render mode) replaces the sim and its render context.
+        """A hard reset (`reference_render`, LIBERO's own path) replaces the sim and its render context.
 
-        A soft reset (fast render) keeps the model, and with it the fixture poses (cabinet,
+        A soft reset (the kept scene, every other mode) keeps the model, and with it the fixture poses (cabinet,
         stove, rack) the previous reset placed. LIBERO's `_reset_internal` samples the objects
         that stand on regions (its `SiteSequentialCompositeSampler`) from site positions computed
         *before* it re-places the fixtures, so a sampled layout depended on the reset before it:
         measured on T3, the same seed put an object up to 1.1 cm apart after another seed, and
         APA could not re-run 21 of 45 DART demos. Restoring the fixtures' XML poses first gives
         the soft reset what a hard reset starts from: the same layout per seed after any history,
-        identical to the default render mode's (checked on T3 and T8, seeds 5, 9, 31)."""
+        identical to the hard reset's (checked on T3 and T8, seeds 5, 9, 31)."""
         e = self.env.env
         if getattr(e, "hard_reset", False) and not getattr(e, "deterministic_reset", False):
             self._release_render_context()
@@ -351,7 +437,7 @@ class Bridge:
         so every layout of a task looks alike and a policy never sees the object elsewhere. Here
         each movable object's region sampler draws from its rectangles grown by `margin` on every
         side; fixtures and objects placed on other objects (relative to them) are unchanged. A hard
-        reset (default render) rebuilds the samplers inside `env.reset()`, so the widening is
+        reset (`reference_render`) rebuilds the samplers inside `env.reset()`, so the widening is
         applied in `_reset_internal`, right before LIBERO samples, and the original ranges are
         restored afterwards: resets to official or recorded states draw exactly as before."""
         e = self.env.env

@@ -9,10 +9,23 @@ pub struct EnvOptions {
     pub image_size: usize,
     /// Also render the wrist (eye-in-hand) camera.
     pub wrist: bool,
-    /// `hard_reset=False`, reflections off, a small offscreen buffer without multisampling. About
-    /// 2-4x faster per step but it changes the look (stove and table lose their reflections), so
-    /// the default is the official look.
+    /// Reflections off, a camera-sized offscreen buffer without multisampling (and the geoms
+    /// outside each camera's view left out, which keeps the pixels). About 3x faster per drawn
+    /// frame but it changes the look (stove and table lose their reflections), so the default is
+    /// the official look.
     pub fast_render: bool,
+    /// Fast render and, on top of it, every light but the scene's first off (LIBERO's `light2`,
+    /// behind the robot, adds little light). Faster still, a slightly different look again; a
+    /// policy sees the profile its training data was drawn with (recorded like fast render).
+    #[serde(default)]
+    pub lean_render: bool,
+    /// LIBERO's own hard reset in the default render mode: recompile the scene and its render
+    /// context at every reset. Off (and always with fast render), the scene and context are kept
+    /// across resets, which gives the same states and the same pixels
+    /// (`tests/render_profiles.rs`) for a fraction of the reset's time; this is the reference
+    /// path that equality is checked against.
+    #[serde(default)]
+    pub reference_render: bool,
     /// No-op steps `[0,0,0,0,0,0,-1]` after every reset; LIBERO's evaluation uses 10.
     pub settle_steps: usize,
     /// Use this BDDL file instead of the task's own (APA grafting builds edited scenes).
@@ -28,6 +41,8 @@ impl Default for EnvOptions {
             image_size: 128,
             wrist: false,
             fast_render: false,
+            lean_render: false,
+            reference_render: false,
             settle_steps: 10,
             bddl_override: None,
             sim_loop: SimLoop::default(),
