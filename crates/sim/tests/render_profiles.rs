@@ -42,12 +42,17 @@ fn difference(a: &[u8], b: &[u8]) -> (u8, f64, f64) {
     (d.iter().copied().max().unwrap_or(0), mean, 10.0 * (255.0f64.powi(2) / mse).log10())
 }
 
-/// One test for both scenes: scenes in one process share numpy's global RNG, which resets draw
-/// from, so tests side by side would perturb each other's fixtures.
+/// Scenes in one process share numpy's global RNG, which resets draw from (the bridge seeds it
+/// just before each reset), so two tests resetting side by side would perturb each other's
+/// fixtures: each test holds this for its whole run. One test covers both scenes for the same
+/// reason.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn the_speed_ups_keep_the_reference_paths_states_and_pixels() {
     venv::require();
+    let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     for fast_render in [false, true] {
         let mode = if fast_render { "fast render" } else { "default render" };
         for (suite, task) in [T1, T10] {
@@ -76,6 +81,7 @@ fn the_speed_ups_keep_the_reference_paths_states_and_pixels() {
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn lean_render_changes_only_the_look_and_little_of_it() {
     venv::require();
+    let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     let (suite, task) = T1;
     let mut fast = LocalEnv::open(suite, task, &opts(|o| o.fast_render = true)).unwrap();
     let mut lean = LocalEnv::open(suite, task, &opts(|o| o.lean_render = true)).unwrap();

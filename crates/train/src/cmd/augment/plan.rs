@@ -144,10 +144,11 @@ pub fn build(cfg: &Config) -> Result<Plan> {
     let counts = parse_counts(&cfg.data.counts, &tasks).context("data.counts")?;
     let mut n: Vec<usize> = Vec::with_capacity(tasks.len());
     for (t, c) in tasks.iter().zip(&counts) {
-        let all = open(t, &cfg.data.root)?.1.num_demos();
+        // Tail tasks need no file of their own (their demos come from the head tasks), so a
+        // file is opened only where its count is asked for.
         n.push(match c {
             DemoCount::Exactly(k) => *k,
-            DemoCount::All => all,
+            DemoCount::All => open(t, &cfg.data.root)?.1.num_demos(),
         });
     }
     let split = split_head_tail(&n, HEAD_FRACTION);
