@@ -90,6 +90,9 @@ fn eval_and_training_hand_the_model_the_same_input() {
     let d = tempfile::tempdir().unwrap();
     let out = venv::command(vla_exe())
         .args(["datagen", "--tasks", "core:1", "--counts", "1", "--workers", "1", "--fast-render"])
+        // The replay below steps robosuite's own loop (`EnvOptions`' default) and must land on
+        // the recorded states bit for bit, so the demo is recorded with that loop too.
+        .args(["--sim-loop", "python"])
         .args(["--image-size", &RENDER.to_string(), "--joint-noise", "0", "--seed", "7", "--out"])
         .arg(d.path())
         .output()

@@ -96,6 +96,9 @@ fn reference() -> &'static Vec<Episode> {
         let o = venv::command(vla_exe())
             .args(["eval", "--checkpoint"])
             .arg(policy_dir())
+            // The wheel and `vla serve` are driven by LIBERO's own loop (robosuite's `env.step`),
+            // and the actions must match step for step, so the reference runs that loop too.
+            .args(["--sim-loop", "python"])
             .args(["--tasks", TASKS, "--episodes", &EPISODES.to_string(), "--workers", "1", "--out"])
             .arg(&out)
             .env("RUST_LOG", "info,train::eval::rollout=debug")
