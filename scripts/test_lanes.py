@@ -27,11 +27,13 @@ import time
 # Wall seconds of the slowest binaries in two lanes on 2 cores (docs/measured.md): the order of a run
 # that has no test-times.tsv yet. Binaries not named here run first.
 HINT_S = {
-    "apa_pipeline": 505, "sim_loop_equivalence": 391, "campaign": 353, "datagen_e2e": 307,
-    "python_policy": 188, "sim_bridge": 185, "expert_core": 107, "faults": 104,
-    "select_checkpoints": 94, "input_alignment": 76, "pipeline": 62, "eval_shards": 59,
-    "frames_on_demand": 59, "train_e2e": 56, "eval_harness": 43, "eval_errors": 37,
-    "perturbed_scenes": 30, "lerobot_interop": 23, "other_suites": 20, "sim_workers": 16,
+    "sim_loop_equivalence": 250, "apa_pipeline": 213, "datagen_e2e": 204, "sim_bridge": 191,
+    "python_policy": 154, "campaign": 144, "render_profiles": 123, "faults": 110,
+    "input_alignment": 79, "select_checkpoints": 63, "expert_core": 62, "pipeline": 47,
+    "train_e2e": 47, "eval_shards": 40, "frames_on_demand": 33, "eval_harness": 32,
+    "perturbed_scenes": 27, "eval_errors": 27, "lerobot_interop": 25, "other_suites": 20,
+    "sim_workers": 20, "widened_layouts": 20, "kv_cache": 12, "export_policy": 5, "overfit": 5,
+    "format_python": 2, "gradients": 2,
 }
 
 
