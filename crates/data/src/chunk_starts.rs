@@ -72,14 +72,9 @@ mod tests {
         struct W {
             r: AugmentedChunks,
         }
-        let w: W = toml_like("inside");
-        assert_eq!(w.r, AugmentedChunks::Inside);
-        let w: W = toml_like("pad");
-        assert_eq!(w.r, AugmentedChunks::Pad);
-        assert!(serde_json::from_str::<W>(r#"{"r": "mask"}"#).is_err());
-
-        fn toml_like<T: for<'de> Deserialize<'de>>(v: &str) -> T {
-            serde_json::from_str(&format!(r#"{{"r": "{v}"}}"#)).unwrap()
-        }
+        let read = |v: &str| serde_json::from_str::<W>(&format!(r#"{{"r": "{v}"}}"#)).map(|w| w.r);
+        assert_eq!(read("inside").unwrap(), AugmentedChunks::Inside);
+        assert_eq!(read("pad").unwrap(), AugmentedChunks::Pad);
+        assert!(read("mask").is_err());
     }
 }

@@ -46,6 +46,14 @@ pub struct SetSpec<'a> {
     pub val_demos: usize,
 }
 
+impl<'a> SetSpec<'a> {
+    /// The demos `counts` picks of `tasks` under `root` (subset seed 0), as they are: no
+    /// augmented demos, original instructions, nothing held out.
+    pub fn new(root: &'a Path, tasks: &'a [&'static Task], counts: &'a [DemoCount]) -> Self {
+        Self { root, tasks, counts, subset_seed: 0, augmented_dir: None, format_instructions: false, val_demos: 0 }
+    }
+}
+
 /// One demo of the run.
 #[derive(Debug, Clone)]
 pub struct DemoData {
@@ -365,16 +373,7 @@ mod tests {
         std::fs::write(root.join("meta/info.json"), r#"{"codebase_version": "v3.0"}"#).unwrap();
         let tasks = crate::task_set::parse_task_set("core:1").unwrap();
         let counts = crate::task_set::parse_counts("all", &tasks).unwrap();
-        let spec = SetSpec {
-            root,
-            tasks: &tasks,
-            counts: &counts,
-            subset_seed: 0,
-            augmented_dir: None,
-            format_instructions: false,
-            val_demos: 0,
-        };
-        TrainingSet::build(&spec).err().map(|e| e.to_string()).unwrap_or_default()
+        TrainingSet::build(&SetSpec::new(root, &tasks, &counts)).err().map(|e| e.to_string()).unwrap_or_default()
     }
 
     /// A LeRobot root met by a build without the `lerobot` feature (what `policy` and the Python

@@ -88,15 +88,7 @@ fn a_training_set_builds_from_a_lerobot_root_by_instruction() {
     write(&root, 6);
     let tasks = parse_task_set("core:1,4").unwrap();
     let counts = parse_counts("all", &tasks).unwrap();
-    let spec = SetSpec {
-        root: &root,
-        tasks: &tasks,
-        counts: &counts,
-        subset_seed: 0,
-        augmented_dir: None,
-        format_instructions: false,
-        val_demos: 0,
-    };
+    let spec = SetSpec::new(&root, &tasks, &counts);
     let set = TrainingSet::build(&spec).unwrap();
     assert_eq!(set.demos.len(), 6);
     assert_eq!(set.image_size, (H, W));

@@ -29,16 +29,7 @@ fn a_lerobot_dataset_converts_to_hdf5_without_simulator_state() {
     // Trained from as an HDF5 root: task core:1 holds the even episodes, core:4 the odd ones.
     let tasks = parse_task_set("core:1,4").unwrap();
     let counts = parse_counts("all", &tasks).unwrap();
-    let spec = SetSpec {
-        root: &out,
-        tasks: &tasks,
-        counts: &counts,
-        subset_seed: 0,
-        augmented_dir: None,
-        format_instructions: false,
-        val_demos: 0,
-    };
-    let set = TrainingSet::build(&spec).unwrap();
+    let set = TrainingSet::build(&SetSpec::new(&out, &tasks, &counts)).unwrap();
     assert_eq!(set.demos.len(), 4);
     set.require_wrist().unwrap();
     for d in &set.demos {

@@ -29,16 +29,7 @@ fn training_set(root: &Path, wrist: bool) -> TrainingSet {
     w.finish().unwrap();
     let tasks = [task];
     let counts = parse_counts("2", &tasks).unwrap();
-    TrainingSet::build(&SetSpec {
-        root,
-        tasks: &tasks,
-        counts: &counts,
-        subset_seed: 0,
-        augmented_dir: None,
-        format_instructions: false,
-        val_demos: 0,
-    })
-    .unwrap()
+    TrainingSet::build(&SetSpec::new(root, &tasks, &counts)).unwrap()
 }
 
 fn options(chunk: usize, wrist: bool, augment: Augment, threads: usize) -> LoaderOptions {

@@ -169,17 +169,10 @@ impl LocalEnv {
             Reset::Sampled(seed) => {
                 self.call_obs("reset to a sampled layout", |o| o.call_method1("reset_sampled", (*seed, settle, r)))
             }
-            Reset::Widened { seed, margin_m } => {
-                if !(0.0..=crate::obs::MAX_LAYOUT_MARGIN_M).contains(margin_m) {
-                    return Err(SimError::Invalid(format!(
-                        "layout margin {margin_m} m is outside [0, {}]",
-                        crate::obs::MAX_LAYOUT_MARGIN_M
-                    )));
-                }
-                self.call_obs("reset to a widened sampled layout", |o| {
-                    o.call_method1("reset_sampled", (*seed, settle, r, *margin_m))
-                })
-            }
+            // The bridge refuses a margin outside [0, MAX_LAYOUT_MARGIN_M], naming it.
+            Reset::Widened { seed, margin_m } => self.call_obs("reset to a widened sampled layout", |o| {
+                o.call_method1("reset_sampled", (*seed, settle, r, *margin_m))
+            }),
         }
     }
 

@@ -97,8 +97,8 @@ pub enum Reset {
     Widened { seed: u64, margin_m: f64 },
 }
 
-/// The widest [`Reset::Widened`] margin (m); the bridge refuses more (beyond it regions reach the
-/// table's edge or the robot's base).
+/// The widest [`Reset::Widened`] margin (m): the bridge's `MAX_LAYOUT_MARGIN`, which refuses
+/// more (beyond it regions reach the table's edge or the robot's base).
 pub const MAX_LAYOUT_MARGIN_M: f64 = 0.25;
 
 impl Reset {

@@ -228,15 +228,8 @@ fn augment_grafts_the_tail_object_into_the_head_scene() {
     let tasks = data::task_set::parse_task_set("core:1,8").unwrap();
     let counts = [DemoCount::Exactly(2), DemoCount::Exactly(1)];
     for (format, want) in [(true, "approach the cream cheese"), (false, "put the cream cheese in the bowl")] {
-        let spec = SetSpec {
-            root,
-            tasks: &tasks,
-            counts: &counts,
-            subset_seed: 0,
-            augmented_dir: Some(&out),
-            format_instructions: format,
-            val_demos: 0,
-        };
+        let spec =
+            SetSpec { augmented_dir: Some(&out), format_instructions: format, ..SetSpec::new(root, &tasks, &counts) };
         let set = TrainingSet::build(&spec).unwrap();
         let aug: Vec<_> = set.demos.iter().filter(|d| d.augmented).collect();
         assert!(!aug.is_empty());

@@ -51,15 +51,18 @@ impl RolloutSeed {
             Some(AttrValue::Int(v)) => *v as u64,
             _ => return None,
         };
-        let joint_noise = match extra.get("joint_noise") {
-            Some(AttrValue::Float(v)) => *v,
-            _ => DEFAULT_JOINT_NOISE,
-        };
-        let layout_margin_m = match extra.get(super::LAYOUT_MARGIN_ATTR) {
-            Some(AttrValue::Float(v)) => *v,
-            _ => 0.0,
-        };
+        let joint_noise = float_attr(extra, "joint_noise", DEFAULT_JOINT_NOISE);
+        let layout_margin_m = float_attr(extra, super::LAYOUT_MARGIN_ATTR, 0.0);
         Some(Self { seed, dart_sigma, joint_noise, layout_margin_m })
+    }
+}
+
+/// A demo's float attribute `key`, or `default` where it is absent (demos recorded before the
+/// attribute existed were made with the default).
+pub(super) fn float_attr(extra: &BTreeMap<String, AttrValue>, key: &str, default: f64) -> f64 {
+    match extra.get(key) {
+        Some(AttrValue::Float(v)) => *v,
+        _ => default,
     }
 }
 

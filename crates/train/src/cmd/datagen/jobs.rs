@@ -6,7 +6,7 @@
 use super::rollout::{header_for, rollout, Attempt};
 use super::{attempt_seed, part_dir, task_file, Args};
 use anyhow::{bail, Context, Result};
-use data::format::{AttrValue, DatasetReader, PartDir};
+use data::format::{DatasetReader, PartDir};
 use data::tasks::Task;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -190,17 +190,12 @@ pub(super) fn check_settings(r: &DatasetReader, what: &Path, a: &Args) -> Result
             if had { "out" } else { "" }
         );
     }
-    let had = match r.demo_extra(0)?.get("dart_sigma") {
-        Some(AttrValue::Float(v)) => *v,
-        _ => 0.0,
-    };
+    let extra = r.demo_extra(0)?;
+    let had = super::dart_replay::float_attr(&extra, "dart_sigma", 0.0);
     if (had - sigma).abs() > 1e-12 {
         bail!("{} holds demos recorded with --dart {had}; resume with --dart {had}, or remove it", what.display());
     }
-    let had = match r.demo_extra(0)?.get(super::LAYOUT_MARGIN_ATTR) {
-        Some(AttrValue::Float(v)) => *v,
-        _ => 0.0,
-    };
+    let had = super::dart_replay::float_attr(&extra, super::LAYOUT_MARGIN_ATTR, 0.0);
     if (had - a.layout_margin).abs() > 1e-12 {
         bail!(
             "{} holds demos recorded with --layout-margin {had}; use --layout-margin {had}, or another --out",
