@@ -24,7 +24,8 @@ import numpy as np
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
 _tls = threading.local()  # a weak reference to the GL context last made current on this OS thread
 SETTLE_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
-# Widest `reset_sampled` margin (m): beyond it regions reach the table's edge or the robot's base.
+# Widest `reset_sampled` margin (m), sim::MAX_LAYOUT_MARGIN_M on the Rust side: beyond it regions
+# reach the table's edge or the robot's base.
 MAX_LAYOUT_MARGIN = 0.25
 
 
