@@ -21,6 +21,8 @@ import zlib
 
 import numpy as np
 
+import vla_scene_cache
+
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
 _tls = threading.local()  # a weak reference to the GL context last made current on this OS thread
 SETTLE_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
@@ -116,6 +118,7 @@ class Bridge:
             "bddl_file_name": self.bddl_file, "camera_heights": self.image_size,
             "camera_widths": self.image_size, "camera_names": cams, "control_freq": 20,
             "controller": "OSC_POSE"}}
+        vla_scene_cache.install()
         with self._sized_render_context():
             self.env = OffScreenRenderEnv(**kwargs)
         self._fixture_poses = self._fixture_default_poses() if self.keep_scene else []
@@ -528,6 +531,7 @@ class Bridge:
             model=int(m._address), data=int(d._address),
             qpos=ptr(d.qpos), qvel=ptr(d.qvel), ctrl=ptr(d.ctrl), qfrc_bias=ptr(d.qfrc_bias),
             site_xpos=ptr(d.site_xpos), site_xmat=ptr(d.site_xmat), qM=ptr(d.qM), sensordata=ptr(d.sensordata),
+            integrator=int(m.opt.integrator), enableflags=int(m.opt.enableflags),
             nq=int(m.nq), nv=int(m.nv), nu=int(m.nu), nsite=int(m.nsite), nM=int(m.nM), nsensordata=int(m.nsensordata),
             substeps=int(e.control_timestep / e.model_timestep), dt=float(e.model_timestep),
             site=int(sim.model.site_name2id(c.eef_name)),

@@ -10,6 +10,8 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 const BRIDGE_SRC: &str = include_str!("../python/vla_bridge.py");
+/// Compiled scenes kept on disk (`python/vla_scene_cache.py`), imported by the bridge.
+const SCENE_CACHE_SRC: &str = include_str!("../python/vla_scene_cache.py");
 /// Environment variable that overrides the venv location.
 pub const VENV_ENV: &str = "VLA_VENV";
 
@@ -97,8 +99,10 @@ fn init_bridge() -> std::result::Result<Py<PyModule>, String> {
             let logging = py.import("logging")?;
             let logger = logging.call_method1("getLogger", ("robosuite_logs",))?;
             logger.call_method1("setLevel", (40,))?;
-            let code = CString::new(BRIDGE_SRC).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-            let m = PyModule::from_code(py, &code, c"vla_bridge.py", c"vla_bridge")?;
+            let source = |s: &str| CString::new(s).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()));
+            // Made first, so that the bridge's `import vla_scene_cache` finds it in sys.modules.
+            PyModule::from_code(py, &source(SCENE_CACHE_SRC)?, c"vla_scene_cache.py", c"vla_scene_cache")?;
+            let m = PyModule::from_code(py, &source(BRIDGE_SRC)?, c"vla_bridge.py", c"vla_bridge")?;
             // Fail early and clearly if LIBERO itself is missing.
             py.import("libero.libero.envs")?;
             Ok(m.unbind())

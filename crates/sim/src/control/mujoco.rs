@@ -7,10 +7,14 @@ use std::ffi::{c_int, c_void, CString};
 use std::path::Path;
 use std::sync::OnceLock;
 
+/// `mjtStage::mjSTAGE_VEL`: skip the position and velocity stages.
+const MJ_STAGE_VEL: c_int = 2;
+
 /// The MuJoCo version the loop was written and checked against (`mj_version()`).
 pub const MUJOCO_VERSION: c_int = 237;
 
 type ModelData = unsafe extern "C" fn(*const c_void, *mut c_void);
+type ForwardSkip = unsafe extern "C" fn(*const c_void, *mut c_void, c_int, c_int);
 type FullM = unsafe extern "C" fn(*const c_void, *mut f64, *const f64);
 type JacSite = unsafe extern "C" fn(*const c_void, *const c_void, *mut f64, *mut f64, c_int);
 type Version = unsafe extern "C" fn() -> c_int;
@@ -19,6 +23,9 @@ type Version = unsafe extern "C" fn() -> c_int;
 pub struct Mujoco {
     forward: ModelData,
     step: ModelData,
+    forward_skip: ForwardSkip,
+    check_acc: ModelData,
+    euler: ModelData,
     full_m: FullM,
     jac_site: JacSite,
 }
@@ -66,6 +73,9 @@ fn open(path: &Path) -> std::result::Result<Mujoco, String> {
     Ok(Mujoco {
         forward: sym(handle, "mj_forward", path)?,
         step: sym(handle, "mj_step", path)?,
+        forward_skip: sym(handle, "mj_forwardSkip", path)?,
+        check_acc: sym(handle, "mj_checkAcc", path)?,
+        euler: sym(handle, "mj_Euler", path)?,
         full_m: sym(handle, "mj_fullM", path)?,
         jac_site: sym(handle, "mj_jacSite", path)?,
     })
@@ -94,6 +104,24 @@ impl Mujoco {
     /// As [`Mujoco::forward`].
     pub unsafe fn step(&self, sim: Sim) {
         (self.step)(sim.model, sim.data)
+    }
+    /// `mj_forward` without its position and velocity stages (`mj_forwardSkip(m, d,
+    /// mjSTAGE_VEL, 0)`): what `mj_forward` computes when only the controls, or only the
+    /// constraint solver's warm start, changed since the last one.
+    /// # Safety
+    /// As [`Mujoco::forward`].
+    pub unsafe fn forward_from_velocity(&self, sim: Sim) {
+        (self.forward_skip)(sim.model, sim.data, MJ_STAGE_VEL, 0)
+    }
+    /// `mj_step` for the Euler integrator when the position and velocity stages in mjData are
+    /// current and qpos / qvel are finite (so `mj_checkPos` / `mj_checkVel` would do nothing):
+    /// `mj_step`'s own calls after them, with its `mj_forward` started at the acceleration stage.
+    /// # Safety
+    /// As [`Mujoco::forward`].
+    pub unsafe fn step_from_velocity(&self, sim: Sim) {
+        (self.forward_skip)(sim.model, sim.data, MJ_STAGE_VEL, 0);
+        (self.check_acc)(sim.model, sim.data);
+        (self.euler)(sim.model, sim.data)
     }
     /// The dense nv x nv mass matrix from `qM` (`mj_fullM`).
     /// # Safety

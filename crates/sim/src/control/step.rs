@@ -5,6 +5,14 @@
 //! (`Bridge.rust_begin`, `rust_sample` at the substep where robosuite samples its observables,
 //! `rust_end`), so its side of the simulation (controller goal, gripper state, robot buffers,
 //! clocks, time, reward, goal check, observation) is what `env.step` would have left.
+//!
+//! robosuite computes each substep's dynamics three times: `sim.forward()`, the controller's
+//! `mj_forward`, and the one inside `mj_step`. Between them only the controls change (and the
+//! constraint solver's warm start, which each solve leaves for the next), so the position and
+//! velocity stages (kinematics, collisions, mass matrix, bias forces) come out the same each time
+//! and are computed once; the later two start at the acceleration stage (`mj_forwardSkip` from
+//! `mjSTAGE_VEL`), on the same inputs, warm start included. `sim_loop_equivalence` holds the
+//! result to robosuite's own loop.
 use super::clock::Clock;
 use super::mujoco::{self, Mujoco, Sim};
 use super::osc::{self, ArmState, Jac3, JointMat, JointVec, OscGains};
@@ -14,6 +22,13 @@ use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use std::path::Path;
+
+/// `mjtIntegrator::mjINT_EULER`.
+const MJ_INT_EULER: i32 = 0;
+/// `mjtEnableBit::mjENBL_FWDINV`.
+const MJ_ENBL_FWDINV: i32 = 1 << 2;
+/// `mjMAXVAL`: `mj_checkPos` / `mj_checkVel` reset the simulation past it.
+const MJ_MAXVAL: f64 = 1e10;
 
 /// What stays fixed for one robosuite sim (`Bridge._rust_static_config`).
 #[derive(Clone)]
@@ -35,6 +50,9 @@ pub struct Static {
     grip_speed: f64,
     force_adr: usize,
     torque_adr: usize,
+    /// The model integrates with Euler and does not compare forward and inverse dynamics, so
+    /// `mj_step` is `mj_checkPos`, `mj_checkVel`, `mj_forward`, `mj_checkAcc`, `mj_Euler`.
+    euler: bool,
     gains: OscGains,
     lib: &'static Mujoco,
 }
@@ -69,7 +87,7 @@ pub struct Timings {
     pub steps: u64,
     /// `Bridge.rust_begin` and reading its answer.
     pub begin: std::time::Duration,
-    /// The substeps: controller, `mj_forward` x 2 and `mj_step` x 25, without the observables.
+    /// The substeps: controller, libmujoco's stages and integration, without the observables.
     pub substeps: std::time::Duration,
     /// `Bridge.rust_sample`: the observables robosuite samples (and the cameras, when drawn).
     pub sample: std::time::Duration,
@@ -136,6 +154,7 @@ fn parse_static(d: &Bound<'_, PyDict>) -> PyResult<Static> {
         grip_speed: read(d, "grip_speed")?,
         force_adr: read(d, "force_adr")?,
         torque_adr: read(d, "torque_adr")?,
+        euler: read::<i32>(d, "integrator")? == MJ_INT_EULER && read::<i32>(d, "enableflags")? & MJ_ENBL_FWDINV == 0,
         gains: OscGains {
             kp: vec6(read(d, "kp")?, "kp")?,
             kd: vec6(read(d, "kd")?, "kd")?,
@@ -173,6 +192,12 @@ impl Static {
     fn slice_mut(&self, p: (*mut f64, usize)) -> &mut [f64] {
         // SAFETY: as `slice`; the only live view of that array while it is written.
         unsafe { std::slice::from_raw_parts_mut(p.0, p.1) }
+    }
+
+    /// No qpos or qvel value that `mj_checkPos` / `mj_checkVel` would call bad (`mju_isBad`).
+    fn finite_state(&self) -> bool {
+        let ok = |v: &f64| !v.is_nan() && v.abs() <= MJ_MAXVAL;
+        self.slice(self.ptr.qpos).iter().all(ok) && self.slice(self.ptr.qvel).iter().all(ok)
     }
 
     /// `Controller.update`'s reads after its `mj_forward`.
@@ -335,7 +360,6 @@ fn begin(bridge: &Bound<'_, PyAny>, cache: &mut Cache) -> PyResult<Begun> {
 /// (a fresh controller state), torques, gripper, `mj_step`, and the observables whose clocks fire.
 fn substeps(bridge: &Bound<'_, PyAny>, b: Begun, action: &[f64; 7], render: bool) -> PyResult<Substepped> {
     let Begun { s, mut goal_pos, mut goal_ori, initial_joint, mut grip, mut clocks, mut arm } = b;
-    let mut new_update = arm.is_none();
     let mut sampling = std::time::Duration::ZERO;
     let (nv, lib, sim) = (s.nv, s.lib, s.sim);
     let (mut jacp, mut jacr, mut full) = (vec![0.0; 3 * nv], vec![0.0; 3 * nv], vec![0.0; nv * nv]);
@@ -343,29 +367,25 @@ fn substeps(bridge: &Bound<'_, PyAny>, b: Begun, action: &[f64; 7], render: bool
     let mut torques = JointVec::zeros();
     let mut clipped = JointVec::zeros();
     let mut first: Option<FirstSubstep> = None;
-    let mut update = |arm: &mut Option<ArmState>, new_update: &mut bool| {
-        if *new_update {
-            // SAFETY: the sim is live (see `Pointers`).
-            unsafe { lib.forward(sim) };
-            *arm = Some(s.read_arm(&mut jacp, &mut jacr, &mut full));
-            *new_update = false;
-        }
-    };
     for k in 0..s.substeps {
         // SAFETY: the sim is live (see `Pointers`).
         unsafe { lib.forward(sim) };
+        // `Controller.update` (at every substep but a policy substep that finds its state fresh
+        // from the last step) runs `mj_forward` again on the same state: only its acceleration
+        // stage can differ, through the warm start the first one left.
+        if k > 0 || arm.is_none() {
+            // SAFETY: as above.
+            unsafe { lib.forward_from_velocity(sim) };
+            arm = Some(s.read_arm(&mut jacp, &mut jacr, &mut full));
+        }
+        let a = arm.as_mut().ok_or_else(|| err("no controller state"))?;
         if k == 0 {
-            update(&mut arm, &mut new_update);
-            let a = arm.as_ref().ok_or_else(|| err("no controller state"))?;
             (goal_pos, goal_ori) = osc::set_goal(&s.gains, a, &arm_action, &goal_ori);
         }
-        update(&mut arm, &mut new_update);
-        let a = arm.as_mut().ok_or_else(|| err("no controller state"))?;
         let bias = s.slice(s.ptr.qfrc_bias);
         a.bias = JointVec::from_fn(|i, _| bias[s.qvel_index[i]]);
         torques = osc::torques(&s.gains, a, &goal_pos, &goal_ori, &initial_joint)
             .ok_or_else(|| err("the arm's mass matrix is singular (robosuite's OSC would raise LinAlgError)"))?;
-        new_update = true;
         clipped = osc::clip(&torques, &s.torque_low, &s.torque_high);
         grip = osc::gripper_command(&grip, action[6], s.grip_speed);
         let grip_ctrl = osc::gripper_ctrl(&grip, &s.grip_ranges);
@@ -380,7 +400,13 @@ fn substeps(bridge: &Bound<'_, PyAny>, b: Begun, action: &[f64; 7], render: bool
             first = Some(first_substep(&s, a, &clipped));
         }
         // SAFETY: the sim is live (see `Pointers`).
-        unsafe { lib.step(sim) };
+        unsafe {
+            if s.euler && s.finite_state() {
+                lib.step_from_velocity(sim)
+            } else {
+                lib.step(sim)
+            }
+        };
         let fire: Vec<usize> = clocks.iter_mut().enumerate().filter_map(|(i, c)| c.tick(s.dt).then_some(i)).collect();
         if !fire.is_empty() {
             let ts = std::time::Instant::now();

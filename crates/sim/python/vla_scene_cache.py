@@ -1,0 +1,141 @@
+"""Compiled LIBERO scenes kept on disk, so that a scene compiles once per machine, not once per open.
+
+robosuite turns a task's MJCF text into an mjModel (`MjSim.from_xml_string`) every time a scene
+opens: meshes and textures are read and processed, seconds per scene, in every worker process and
+every test. The same text always compiles into the same model, so the model is saved in MuJoCo's
+binary format (mjb) under a key made of the XML text, the MuJoCo version and the size and mtime
+of every file the XML names; a later open with the same key loads the file instead (a fraction of
+the time). `mj_saveModel` writes every array and option of an mjModel, and the model read back
+saves to the same bytes (`crates/sim/tests/scene_cache.rs`), so states and frames do not change.
+
+Where: `$VLA_SCENE_CACHE` (a directory, or `off`), else `$XDG_CACHE_HOME/vla-lt/scenes`, else
+`~/.cache/vla-lt/scenes`. Size: at most `$VLA_SCENE_CACHE_GB` GiB (default 4; a Core scene is
+about 250 MB), the least recently used files removed first. Files are written under a temporary
+name and renamed, so concurrent workers never read a partial one; a file that fails to load is
+removed and the scene compiled. Any cache error falls back to compiling: the cache can make an
+open faster, never make it fail.
+"""
+import hashlib
+import os
+import re
+import sys
+import tempfile
+
+_FILE_ATTR = re.compile(r'\bfile="([^"]*)"')
+DEFAULT_GB = 4.0
+stats = {"hits": 0, "misses": 0, "errors": 0}
+
+
+def directory():
+    """The cache directory, or None when the cache is off."""
+    d = os.environ.get("VLA_SCENE_CACHE")
+    if d is not None:
+        return None if d.strip().lower() in ("off", "0", "") else d
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "vla-lt", "scenes")
+
+
+def _limit_bytes():
+    try:
+        gb = float(os.environ.get("VLA_SCENE_CACHE_GB", DEFAULT_GB))
+    except ValueError:
+        gb = DEFAULT_GB
+    return int(max(gb, 0.0) * (1 << 30))
+
+
+def key(xml, version):
+    """What the compiled model depends on: the text, MuJoCo's version, and each named file."""
+    h = hashlib.sha256()
+    h.update(version.encode())
+    h.update(b"\0")
+    h.update(xml.encode())
+    for path in sorted(set(_FILE_ATTR.findall(xml))):
+        try:
+            st = os.stat(path)
+            h.update(f"\0{path}\0{st.st_size}\0{st.st_mtime_ns}".encode())
+        except OSError:
+            h.update(f"\0{path}\0missing".encode())
+    return h.hexdigest()
+
+
+def _warn(msg):
+    stats["errors"] += 1
+    if stats["errors"] == 1:
+        print(f"[vla scene cache] {msg}; compiling instead", file=sys.stderr)
+
+
+def _evict(d, keep):
+    """Removes the least recently used files until the directory fits its bound."""
+    limit = _limit_bytes()
+    files = []
+    for name in os.listdir(d):
+        if name.endswith(".mjb"):
+            p = os.path.join(d, name)
+            try:
+                st = os.stat(p)
+            except OSError:
+                continue
+            files.append((st.st_mtime, st.st_size, p))
+    total = sum(size for _, size, _ in files)
+    for _, size, p in sorted(files):
+        if total <= limit:
+            break
+        if p != keep:
+            try:
+                os.remove(p)
+                total -= size
+            except OSError:
+                pass
+
+
+def compile_model(xml):
+    """The mjModel of `xml`: loaded from the cache when it holds this key, else compiled (and kept)."""
+    import mujoco
+
+    d = directory()
+    if d is None or _limit_bytes() == 0:
+        return mujoco.MjModel.from_xml_string(xml)
+    path = os.path.join(d, key(xml, mujoco.__version__) + ".mjb")
+    if os.path.exists(path):
+        try:
+            model = mujoco.MjModel.from_binary_path(path)
+            os.utime(path)
+            stats["hits"] += 1
+            return model
+        except Exception as e:  # a damaged file: drop it and compile
+            _warn(f"cannot load {path} ({e})")
+            try:
+                os.remove(path)
+            except OSError:
+                pass
+    model = mujoco.MjModel.from_xml_string(xml)
+    stats["misses"] += 1
+    try:
+        os.makedirs(d, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=d, suffix=".mjb.part")
+        os.close(fd)
+        try:
+            mujoco.mj_saveModel(model, tmp, None)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+        _evict(d, keep=path)
+    except Exception as e:
+        _warn(f"cannot write {path} ({e})")
+    return model
+
+
+def install():
+    """Routes robosuite's scene compilation through the cache (idempotent)."""
+    from robosuite.utils import binding_utils
+
+    sim_cls = binding_utils.MjSim
+    if getattr(sim_cls.from_xml_string, "_vla_scene_cache", False):
+        return
+
+    def from_xml_string(cls, xml):
+        return cls(compile_model(xml))
+
+    from_xml_string._vla_scene_cache = True
+    sim_cls.from_xml_string = classmethod(from_xml_string)
