@@ -1,7 +1,8 @@
 //! The `vla` and `train` programs as a user first meets them, without the venv or the simulator:
 //! the help lists every subcommand, and mistakes are refused with a message that names what is
 //! wrong, before anything is written (a config key that does not exist, a data directory that
-//! does not, a demo count of 0, an evaluation directory without its report).
+//! does not, a demo count of 0, an evaluation directory without its report, a LeRobot feature
+//! mapping given for an HDF5 source).
 #[path = "support/programs.rs"]
 mod programs;
 
@@ -150,4 +151,26 @@ fn inspect_and_compare_name_the_directory_they_cannot_use() {
     ));
     assert!(e.contains(&empty.display().to_string()), "{e}");
     assert_eq!(std::fs::read_dir(&empty).unwrap().count(), 0, "compare wrote into a directory it refused");
+}
+
+#[test]
+fn convert_refuses_feature_flags_without_a_lerobot_source_before_writing_anything() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    let e = refused(&run(
+        &programs::vla(),
+        &[
+            "convert",
+            "--from",
+            "libero-hdf5",
+            &d.path().display().to_string(),
+            "--to",
+            "lerobot",
+            &out.display().to_string(),
+            "--wrist",
+            "",
+        ],
+    ));
+    assert!(e.contains("--from lerobot"), "{e}");
+    assert!(!out.exists(), "convert wrote {} after refusing", out.display());
 }

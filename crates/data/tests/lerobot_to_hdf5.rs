@@ -64,3 +64,41 @@ fn a_lerobot_dataset_converts_to_hdf5_without_simulator_state() {
     let e = lerobot_to_hdf5(&root, &out, &Mapping::default(), &mut |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("already exists"), "{e}");
 }
+
+#[test]
+fn the_feature_mapping_picks_what_is_converted() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("lr");
+    write(&root, 2);
+
+    // No wrist camera: the demos carry the agentview only.
+    let out = dir.path().join("no-wrist");
+    let no_wrist = Mapping { wrist: Some(String::new()), ..Mapping::default() };
+    lerobot_to_hdf5(&root, &out, &no_wrist, &mut |_, _| {}).unwrap();
+    let tasks = parse_task_set("core:1,4").unwrap();
+    let counts = parse_counts("all", &tasks).unwrap();
+    let set = TrainingSet::build(&SetSpec::new(&out, &tasks, &counts)).unwrap();
+    assert!(set.require_wrist().is_err(), "a wrist camera was written although the mapping has none");
+    let d = &set.demos[0];
+    let (path, src) = &set.files[d.file];
+    assert_eq!(src.frame(path, d.demo, 1).unwrap(), frame(0, 2 * d.demo + d.task, 1));
+    assert_eq!(src.wrist_frame(path, d.demo, 1).unwrap(), None);
+
+    // The wrist feature as the agentview camera: the mapping, not the name, decides.
+    let out = dir.path().join("swapped");
+    let swapped = Mapping {
+        agentview: Some(data::lerobot::writer::WRIST.into()),
+        wrist: Some(String::new()),
+        ..Mapping::default()
+    };
+    lerobot_to_hdf5(&root, &out, &swapped, &mut |_, _| {}).unwrap();
+    let set = TrainingSet::build(&SetSpec::new(&out, &tasks, &counts)).unwrap();
+    let d = &set.demos[0];
+    let (path, src) = &set.files[d.file];
+    assert_eq!(src.frame(path, d.demo, 1).unwrap(), frame(1, 2 * d.demo + d.task, 1));
+
+    // A feature the dataset lacks is named.
+    let bad = Mapping { state: Some("observation.nothing".into()), ..Mapping::default() };
+    let e = lerobot_to_hdf5(&root, &dir.path().join("bad"), &bad, &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("observation.nothing"), "{e}");
+}

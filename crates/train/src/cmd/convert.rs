@@ -5,6 +5,8 @@
 //! `<task>_demo.hdf5` per registry task without simulator state (a LeRobot dataset has no MuJoCo
 //! states, init states or scene MJCF; the demos say so, `data::format::absent`): training reads
 //! them, `vla augment` refuses them by name. `vla train` also reads a LeRobot dataset directly.
+//! Which LeRobot features are the cameras, the state and the action follows
+//! `data::lerobot::Mapping`'s table, each overridable here as `[data.lerobot]` is in training.
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -32,9 +34,45 @@ pub struct Args {
     /// Frames per second recorded in the LeRobot metadata (LIBERO's control rate is 20 Hz).
     #[arg(long, default_value_t = 20.0)]
     pub fps: f64,
+    /// With `--from lerobot`: the feature holding the agentview (third-person) camera
+    /// (default: the first of `observation.images.image`, `.agentview_image`, `.agentview`).
+    #[arg(long, value_name = "FEATURE")]
+    pub agentview: Option<String>,
+    /// With `--from lerobot`: the wrist camera's feature; "" for none (default: the first of
+    /// `observation.images.image2`, `.wrist_image`, `.eye_in_hand_image`, `.wrist`, if any).
+    #[arg(long, value_name = "FEATURE")]
+    pub wrist: Option<String>,
+    /// With `--from lerobot`: the feature holding the 8-d state (default `observation.state`).
+    #[arg(long, value_name = "FEATURE")]
+    pub state: Option<String>,
+    /// With `--from lerobot`: the feature holding the 7-d action (default `action`).
+    #[arg(long, value_name = "FEATURE")]
+    pub action: Option<String>,
+    /// With `--from lerobot`: turn frames by 180 degrees (a dataset of raw robosuite renders).
+    #[arg(long)]
+    pub rotate_180: bool,
+}
+
+impl Args {
+    /// The feature mapping the flags ask for; refused when converting from HDF5, where there is
+    /// nothing to map.
+    fn mapping(&self) -> Result<data::lerobot::Mapping> {
+        let m = data::lerobot::Mapping {
+            agentview: self.agentview.clone(),
+            wrist: self.wrist.clone(),
+            state: self.state.clone(),
+            action: self.action.clone(),
+            rotate_180: self.rotate_180,
+        };
+        if self.from != Format::Lerobot && m != data::lerobot::Mapping::default() {
+            bail!("--agentview, --wrist, --state, --action and --rotate-180 map a LeRobot source's features: use them with --from lerobot");
+        }
+        Ok(m)
+    }
 }
 
 pub fn run(a: Args) -> Result<()> {
+    let mapping = a.mapping()?;
     match (a.from, a.to) {
         (Format::LiberoHdf5, Format::Lerobot) => {
             let files = data::lerobot::convert::hdf5_files(&a.src)?;
@@ -66,7 +104,6 @@ pub fn run(a: Args) -> Result<()> {
                 ProgressStyle::with_template("convert {bar:30} {pos}/{len} demos {elapsed}")
                     .unwrap_or_else(|_| ProgressStyle::default_bar()),
             );
-            let mapping = data::lerobot::Mapping::default();
             let s = data::lerobot::to_hdf5::lerobot_to_hdf5(&a.src, &a.out, &mapping, &mut |done, total| {
                 bar.set_length(total as u64);
                 bar.set_position(done as u64);
