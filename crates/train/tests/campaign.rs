@@ -4,7 +4,9 @@
 //! one-node Ray cluster (scripts/setup_ray.sh's venv): a tiny campaign (two Core tasks, two
 //! demos, 20 training steps, one evaluation in two shards merged, the report) run here step by
 //! step and again through Ray, in two directories, leaves the same files; a rerun skips every
-//! complete step.
+//! complete step. Without the simulator too: a condition restored from committed records
+//! (`--set condition.lt.from_records=rec`) has every step done, copies its record in (never over
+//! an evaluation there), starts the timings log with the record's lines; a missing one is named.
 mod common;
 use common::{text, venv};
 use std::collections::BTreeSet;
@@ -162,4 +164,58 @@ fn a_tiny_campaign_leaves_the_same_files_here_and_on_a_local_ray_cluster() {
     let out = String::from_utf8_lossy(&o.stdout).to_string();
     assert_eq!(out.lines().filter(|l| l.starts_with("skip  ")).count(), 5, "{out}");
     assert!(out.contains("campaign complete: 1 steps run, 5 complete already"), "{out}");
+}
+
+#[test]
+fn a_restored_run_is_done_from_its_record_and_a_missing_record_is_named() {
+    let d = tempfile::tempdir().unwrap();
+    tiny(d.path(), "");
+    // The same campaign without its report (which would read the record as a real evaluation).
+    let text = std::fs::read_to_string(d.path().join("campaign.toml")).unwrap();
+    std::fs::write(d.path().join("campaign.toml"), &text[..text.find("[report]").unwrap()]).unwrap();
+    let set = ["--set", "condition.lt.from_records=rec"];
+    let o = vla(d.path(), &[&["campaign", "run", "campaign.toml", "--dry-run"][..], &set].concat());
+    assert!(!o.status.success(), "a missing record must be refused");
+    assert!(text_has(&o, "condition \"lt\"") && text_has(&o, "no record rec/lt/eval.json"), "{}", text(&o));
+
+    std::fs::create_dir_all(d.path().join("rec/lt")).unwrap();
+    std::fs::write(d.path().join("rec/lt/eval.json"), "{\"record\": 1}").unwrap();
+    std::fs::write(
+        d.path().join("rec/timings.jsonl"),
+        "{\"step\":\"train:lt\",\"status\":\"done\",\"wall_s\":60,\"started\":\"a\",\"finished\":\"b\"}\n\
+         {\"step\":\"compare:lt\",\"status\":\"done\",\"wall_s\":1,\"started\":\"a\",\"finished\":\"b\"}\n",
+    )
+    .unwrap();
+    let o = vla(d.path(), &[&["campaign", "run", "campaign.toml", "--dry-run"][..], &set].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    println!("{out}");
+    assert_eq!(out.matches("(restored from rec)").count(), 5, "datagen, train and the three eval steps: {out}");
+    assert!(out.contains("5 of 5 steps done"), "{out}");
+    assert!(!d.path().join("runs").exists(), "a dry run wrote something");
+
+    let o = vla(d.path(), &[&["campaign", "run", "campaign.toml"][..], &set].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        out.contains("skip  train:lt (restored from rec)") && out.contains("campaign complete: 0 steps run"),
+        "{out}"
+    );
+    let eval = d.path().join("runs/tiny/eval/eval.json");
+    assert_eq!(std::fs::read_to_string(&eval).unwrap(), "{\"record\": 1}");
+    let log = std::fs::read_to_string(d.path().join("runs/campaign/timings.jsonl")).unwrap();
+    assert!(
+        log.contains("\"step\":\"train:lt\"") && !log.contains("compare:lt"),
+        "the restored steps' lines only: {log}"
+    );
+    assert!(!d.path().join("data").exists(), "the datagen only the restored run needed ran");
+    // An evaluation already there is never overwritten.
+    std::fs::write(&eval, "mine").unwrap();
+    let o = vla(d.path(), &[&["campaign", "run", "campaign.toml"][..], &set].concat());
+    assert!(o.status.success() && text_has(&o, "keep"), "{}", text(&o));
+    assert_eq!(std::fs::read_to_string(&eval).unwrap(), "mine");
+}
+
+fn text_has(o: &Output, s: &str) -> bool {
+    text(o).contains(s)
 }

@@ -27,17 +27,20 @@ pub enum Status {
     Missing,
     /// Runs every time.
     Always,
+    /// Done: committed records in this directory stand for the output.
+    Restored(std::path::PathBuf),
 }
 
 impl Status {
     pub fn is_complete(&self) -> bool {
-        *self == Status::Complete
+        matches!(self, Status::Complete | Status::Restored(_))
     }
 }
 
 pub fn status(check: &Check) -> Status {
     match check {
         Check::Always => Status::Always,
+        Check::Restored { from } => Status::Restored(from.clone()),
         Check::File { path } => {
             if path.exists() {
                 Status::Complete

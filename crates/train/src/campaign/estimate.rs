@@ -86,6 +86,8 @@ mod tests {
             about: String::new(),
             state: "s".into(),
             steps: vec![step("a", Some(60.0), 2), step("b", Some(30.0), 1), step("c", None, 1), step("d", None, 1)],
+            restores: vec![],
+            grows: vec![],
         };
         let st = [Status::Complete, Status::Missing, Status::Missing, Status::Partial("x".into())];
         // b ran once for 20 min (since removed); d was stopped after 5 min with nothing to go by.
@@ -99,7 +101,13 @@ mod tests {
 
     #[test]
     fn a_partial_step_is_charged_what_is_left() {
-        let plan = Plan { about: String::new(), state: "s".into(), steps: vec![step("t", Some(100.0), 2)] };
+        let plan = Plan {
+            about: String::new(),
+            state: "s".into(),
+            steps: vec![step("t", Some(100.0), 2)],
+            restores: vec![],
+            grows: vec![],
+        };
         let log = [rec("t", "interrupted", 40.0 * 60.0)];
         let e = estimate(&plan, &[Status::Partial("step 4 of 10".into())], &log);
         assert!((e.wall_min - 60.0).abs() < 1e-9, "{e:?}");

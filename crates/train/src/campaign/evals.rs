@@ -106,6 +106,7 @@ pub(super) fn compare_steps(spec: &Spec, bases: &[RunPaths]) -> Result<Vec<Step>
             let (ex, edir) =
                 if ei == 0 { (String::new(), String::new()) } else { (format!("@{}", e.name), format!("-{}", e.name)) };
             let name = c.name.clone().unwrap_or_else(|| c.exposed.clone());
+            let rlabel = c.label.clone().unwrap_or(rlabel);
             let out_dir = spec.campaign.state.join(format!("compare_{}_vs_{rlabel}{sx}{edir}", c.exposed));
             let mut args = vec!["compare".into(), "--exposed".into(), s(&xdir), "--reference".into(), s(&rdir)];
             args.extend(["--out".into(), s(&out_dir)]);

@@ -3,12 +3,15 @@
 //! minutes. Pure: the configs' paths come from a `resolve` function (the command reads the
 //! config files; the tests give fixed paths), and nothing is run or read here.
 //!
-//! Naming follows `scripts/experiments/headline.sh`, so old timings logs keep meaning the same
-//! steps: `datagen:<name>`, `augment:<name>`, `train:<run>`, `select:<run>`, `eval:<run>`
-//! (the first evaluation; others `eval:<run>@<evaluation>`), `compare:<name>`, `report`, where
-//! a run is a condition's name, with `_s<seed>` for seeds other than 0. A sharded evaluation is
-//! `eval:<run>#<i>/<N>` per shard and its merge is `eval:<run>`.
+//! Naming follows the headline runs' older step logs (docs/results/ltdata/timings.jsonl), so
+//! they keep meaning the same steps: `datagen:<name>`, `augment:<name>`, `train:<run>`,
+//! `select:<run>`, `eval:<run>` (the first evaluation; others `eval:<run>@<evaluation>`),
+//! `compare:<name>`, `report`, `records`, where a run is a condition's name, with `_s<seed>` for
+//! seeds other than 0. A sharded evaluation is `eval:<run>#<i>/<N>` per shard and its merge is
+//! `eval:<run>`. Restored runs (`from_records`) keep their steps, marked done ([`super::restore`]).
 use super::evals::{compare_steps, eval_steps};
+use super::report_step::{records_step, report_step};
+use super::restore::{mark_inputs, records_of, Restore};
 use super::spec::{Condition, Evaluation, Spec};
 use super::{CampaignError, Result};
 use serde::{Deserialize, Serialize};
@@ -27,6 +30,7 @@ pub enum StepKind {
     Compare,
     Export,
     Report,
+    Records,
 }
 
 /// How a step's output is known complete ([`super::complete`]).
@@ -43,6 +47,8 @@ pub enum Check {
     File { path: PathBuf },
     /// Never skipped (the report: seconds, and it reads everything else).
     Always,
+    /// Done: committed records stand for its output ([`super::restore`]).
+    Restored { from: PathBuf },
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -76,6 +82,22 @@ pub struct Plan {
     pub about: String,
     pub state: PathBuf,
     pub steps: Vec<Step>,
+    /// The records copied into restored runs before any step runs.
+    #[serde(default)]
+    pub restores: Vec<Restore>,
+    /// Datagens that start from another's task files (`after`).
+    #[serde(default)]
+    pub grows: Vec<Grow>,
+}
+
+/// A datagen into a directory that does not exist yet starts from the task files of the
+/// datagen it comes after (`vla datagen` grows each to its count, after checking that every
+/// stored demo is its slot's under the same `--seed`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Grow {
+    pub step: String,
+    pub from: PathBuf,
+    pub out: PathBuf,
 }
 
 impl Plan {
@@ -147,6 +169,18 @@ impl Builder {
         self.steps.push(step);
         Ok(())
     }
+    /// Datagen `name`'s step (after the one whose files it grows), unless placed already: each
+    /// goes just before its first user, so a datagen only later runs need waits for them.
+    fn place_datagen(&mut self, pending: &mut [Option<Step>], spec: &Spec, name: &str) -> Result<()> {
+        let Some(i) = spec.datagen.iter().position(|d| d.name == name) else { return Ok(()) };
+        if let Some(a) = &spec.datagen[i].after {
+            self.place_datagen(pending, spec, a)?;
+        }
+        match pending[i].take() {
+            Some(st) => self.push(st),
+            None => Ok(()),
+        }
+    }
 }
 
 /// The campaign's steps in an order that runs each after what it needs. `eval_shards`
@@ -158,11 +192,16 @@ pub fn expand(
 ) -> Result<Plan> {
     let mut b = Builder { steps: Vec::new() };
     let plan_err = |m: String| CampaignError::Plan(m);
+    let mut datagens = Vec::new();
+    let mut grows = Vec::new();
     for d in &spec.datagen {
         let mut args = vec!["datagen".into(), "--tasks".into(), d.tasks.clone(), "--counts".into(), d.counts.clone()];
         args.extend(["--out".into(), s(&d.out)]);
         args.extend(d.args.iter().cloned());
-        b.push(Step {
+        if let Some(from) = d.after.as_ref().and_then(|a| spec.datagen.iter().find(|x| &x.name == a)) {
+            grows.push(Grow { step: format!("datagen:{}", d.name), from: from.out.clone(), out: d.out.clone() });
+        }
+        datagens.push(Some(Step {
             name: format!("datagen:{}", d.name),
             kind: StepKind::Datagen,
             cpus: d.cpus.or(workers(&d.args)).unwrap_or(1),
@@ -171,7 +210,7 @@ pub fn expand(
             needs: d.after.iter().map(|a| format!("datagen:{a}")).collect(),
             resume_if: None,
             args,
-        })?;
+        }));
     }
     let datagen_out = |name: &str| spec.datagen.iter().find(|d| d.name == name).map(|d| d.out.clone());
     // The augments' outputs, resolved once; each step is placed before its first user.
@@ -239,6 +278,7 @@ pub fn expand(
         }
     }
     let mut compares = compare_steps(spec, &bases)?;
+    let mut restores = Vec::new();
     for &seed in &all_seeds {
         for (c, p) in spec.condition.iter().zip(&bases) {
             if !spec.seeds_of(c).contains(&seed) {
@@ -248,6 +288,7 @@ pub fn expand(
                 let a = &spec.augment[i];
                 let name = format!("augment:{}", a.name);
                 if !b.has(&name) {
+                    b.place_datagen(&mut datagens, spec, &a.data)?;
                     let mut args = vec!["augment".into(), "--config".into(), s(&a.config)];
                     args.extend(sets(&a.set));
                     b.push(Step {
@@ -271,6 +312,8 @@ pub fn expand(
             }
             let mut needs = vec![format!("datagen:{}", c.data)];
             needs.extend(c.augment.iter().map(|a| format!("augment:{a}")));
+            b.place_datagen(&mut datagens, spec, &c.data)?;
+            let first_run_step = b.steps.len();
             b.push(Step {
                 name: format!("train:{}", run.name),
                 kind: StepKind::Train,
@@ -303,6 +346,13 @@ pub fn expand(
             for (i, e) in spec.evaluation.iter().enumerate() {
                 eval_steps(&mut b, &run, i, e, shards_of(e), &ckpt, &ckpt_step)?;
             }
+            if let Some(r) = records_of(spec, c, &run, seed) {
+                let from = c.from_records.clone().unwrap_or_default();
+                for st in &mut b.steps[first_run_step..] {
+                    st.check = Check::Restored { from: from.clone() };
+                }
+                restores.extend(r);
+            }
             let (ready, pending): (Vec<Step>, Vec<Step>) =
                 compares.into_iter().partition(|st| st.needs.iter().all(|n| b.has(n)));
             compares = pending;
@@ -314,6 +364,10 @@ pub fn expand(
     if let Some(st) = compares.first() {
         return Err(plan_err(format!("{} compares a run no condition trains ({:?})", st.name, st.needs)));
     }
+    for d in &spec.datagen {
+        b.place_datagen(&mut datagens, spec, &d.name)?;
+    }
+    mark_inputs(&mut b.steps);
     for x in &spec.export {
         let (c, p) = spec.condition.iter().zip(&bases).find(|(c, _)| c.name == x.condition).expect("checked");
         let run = run_of(c, &p.out, 0);
@@ -332,55 +386,13 @@ pub fn expand(
             check: Check::File { path: x.out.join("provenance.json") },
         })?;
     }
-    if let Some(r) = &spec.report {
-        let ei = r.evaluation.as_ref().and_then(|n| spec.evaluation.iter().position(|e| &e.name == n)).unwrap_or(0);
-        let mut args = vec!["report".to_string()];
-        let mut needs = Vec::new();
-        for x in &r.extra {
-            args.extend(["--run".into(), x.clone()]);
-        }
-        // A condition's seeds under its one name: `vla report` reads a name given again as
-        // another training seed of that condition (seed 0's first).
-        let order: Vec<&Condition> = match &r.runs {
-            Some(v) => v.iter().filter_map(|n| spec.condition.iter().find(|c| &c.name == n)).collect(),
-            None => spec.condition.iter().collect(),
-        };
-        // The clean evaluation under each condition's name, then every listed layout under
-        // `NAME@LAYOUT`.
-        let layouts = r.layouts.iter().filter_map(|l| spec.evaluation.iter().position(|e| &e.name == l));
-        for (i, tag) in std::iter::once((ei, None)).chain(layouts.map(|i| (i, Some(&spec.evaluation[i].name)))) {
-            for c in &order {
-                let p = &bases[spec.condition.iter().position(|x| x.name == c.name).expect("listed")];
-                let name = match tag {
-                    Some(t) => format!("{}@{t}", c.name),
-                    None => c.name.clone(),
-                };
-                for &seed in spec.seeds_of(c) {
-                    let run = run_of(c, &p.out, seed);
-                    let (dir, step) = eval_of(&run, i, &spec.evaluation[i]);
-                    args.extend(["--run".into(), format!("{name}={}", dir.display())]);
-                    needs.push(step);
-                }
-            }
-        }
-        needs.extend(b.steps.iter().filter(|s| s.kind == StepKind::Compare).map(|s| s.name.clone()));
-        args.extend(["--timings".into(), s(&spec.campaign.state.join("timings.jsonl"))]);
-        args.extend(["--out".into(), s(&r.out)]);
-        if let Some(f) = &r.fill {
-            args.extend(["--fill".into(), s(f)]);
-        }
-        b.push(Step {
-            name: "report".into(),
-            kind: StepKind::Report,
-            args,
-            resume_if: None,
-            needs,
-            cpus: 1,
-            minutes: Some(0.1),
-            check: Check::Always,
-        })?;
+    if let Some(st) = report_step(spec, &bases, &b) {
+        b.push(st)?;
     }
-    Ok(Plan { about: spec.campaign.about.clone(), state: spec.campaign.state.clone(), steps: b.steps })
+    if let Some(st) = records_step(spec, &bases, &b) {
+        b.push(st)?;
+    }
+    Ok(Plan { about: spec.campaign.about.clone(), state: spec.campaign.state.clone(), steps: b.steps, restores, grows })
 }
 
 #[cfg(test)]

@@ -1,7 +1,8 @@
 //! The machine label every timings line carries, e.g. "AMD EPYC, 2 CPUs, avx2, 2.0 GHz": the
 //! CPU model, the CPU count, the widest SIMD level gemm can use and the clock, read from
-//! `/proc/cpuinfo` the way `scripts/experiments/steps.sh` reads them, so the campaign's lines
-//! and the scripts' name one machine alike. The same step's wall time differs by up to ~2.5x
+//! `/proc/cpuinfo` the way the experiment scripts' own step machinery read them, so the
+//! campaign's lines and those of older logs (docs/results/ltdata/timings.jsonl) name one machine
+//! alike. The same step's wall time differs by up to ~2.5x
 //! between machines of one kind (docs/measured.md): a time means something only beside its
 //! machine.
 

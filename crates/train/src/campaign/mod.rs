@@ -8,12 +8,16 @@
 //!
 //! This module is the plan only, no process is started here: [`spec`] (the file), [`expand`]
 //! (the steps), [`complete`] (is a step's output complete), [`estimate`] (the compute left) and
-//! [`machine`] (the label every timings line carries).
+//! [`machine`] (the label every timings line carries), [`restore`] (committed evaluations
+//! standing for runs) and [`overrides`] (`--set` on the file).
 pub mod complete;
 pub mod estimate;
 mod evals;
 pub mod expand;
 pub mod machine;
+pub mod overrides;
+mod report_step;
+pub mod restore;
 pub mod spec;
 
 use std::path::PathBuf;
@@ -30,5 +34,5 @@ pub enum CampaignError {
 
 pub type Result<T> = std::result::Result<T, CampaignError>;
 
-pub use expand::{expand, Plan, RunPaths, Step, StepKind};
+pub use expand::{expand, Grow, Plan, RunPaths, Step, StepKind};
 pub use spec::Spec;

@@ -103,6 +103,11 @@ pub struct Condition {
     pub cpus: Option<u32>,
     #[serde(default)]
     pub minutes: Option<f64>,
+    /// Committed records standing for the seed-0 run, whose `runs/` may be gone (e.g.
+    /// `docs/results/ltdata`): `DIR/<name>/eval.json` for the first evaluation and
+    /// `DIR/<name>@<evaluation>/eval.json` for each other ([`super::restore`]).
+    #[serde(default)]
+    pub from_records: Option<PathBuf>,
 }
 
 /// `vla select --run RUN --last LAST --episodes EPISODES ARGS...` for every run; without this
@@ -168,6 +173,10 @@ pub struct Compare {
     /// Which evaluation; default the first.
     #[serde(default)]
     pub evaluation: Option<String>,
+    /// The reference's name in the output directory (`STATE/compare_<exposed>_vs_<label>`);
+    /// default the reference condition's name, or `ref` for an `eval.json`.
+    #[serde(default)]
+    pub label: Option<String>,
 }
 
 /// `vla report --run NAME=EVAL ... --timings STATE/timings.jsonl --out OUT [--fill FILL]`,
@@ -178,7 +187,8 @@ pub struct Report {
     pub out: PathBuf,
     #[serde(default)]
     pub fill: Option<PathBuf>,
-    /// Conditions reported (every seed of each); default all.
+    /// Conditions reported (every seed of each), and where among them an `extra` goes (by its
+    /// NAME); default every condition, after the extras.
     #[serde(default)]
     pub runs: Option<Vec<String>>,
     /// Evaluations kept elsewhere, as `NAME=PATH` (e.g. a shipped model's `eval.json`).
@@ -191,6 +201,11 @@ pub struct Report {
     /// side).
     #[serde(default)]
     pub layouts: Vec<String>,
+    /// After the report, the files to commit copied into `out` (`vla campaign records`): each
+    /// reported run's evaluation files under `<run>/` (`<run>@<evaluation>/` for a layout), every
+    /// comparison's `compare.md` as `compare_*.md`, and the timings log.
+    #[serde(default)]
+    pub records: bool,
 }
 
 /// `vla export --checkpoint RUN/last --out OUT --eval RUN/eval ARGS...` of a condition's seed-0 run.
@@ -204,11 +219,20 @@ pub struct Export {
 }
 
 impl Spec {
-    /// Reads and checks a campaign file.
-    pub fn load(path: &Path) -> Result<Self> {
+    /// Reads a campaign file, applies `--set` overrides ([`super::overrides`]) and checks it.
+    pub fn load(path: &Path, sets: &[String]) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| CampaignError::Io { path: path.into(), error: e })?;
-        let spec: Spec =
-            toml::from_str(&text).map_err(|e| CampaignError::Spec { path: path.into(), message: e.to_string() })?;
+        let bad = |message: String| CampaignError::Spec { path: path.into(), message };
+        // Read straight from the text when nothing is overridden: its errors point at a line.
+        let spec: Spec = if sets.is_empty() {
+            toml::from_str(&text).map_err(|e| bad(e.to_string()))?
+        } else {
+            let mut doc: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+            for o in sets {
+                super::overrides::apply(&mut doc, o).map_err(bad)?;
+            }
+            doc.try_into().map_err(|e: toml::de::Error| bad(e.to_string()))?
+        };
         spec.check().map_err(|message| CampaignError::Spec { path: path.into(), message })?;
         Ok(spec)
     }
@@ -298,6 +322,9 @@ impl Spec {
                 ));
             }
             eval_ok(&c.evaluation, format!("compare {:?}", c.exposed))?;
+            if let Some(l) = &c.label {
+                name("compare", "label", l)?;
+            }
         }
         if !self.compare.is_empty() && self.evaluation.is_empty() {
             return Err("compare needs an [[evaluation]]".into());
@@ -306,14 +333,14 @@ impl Spec {
             if self.evaluation.is_empty() {
                 return Err("report needs an [[evaluation]]".into());
             }
-            for n in r.runs.iter().flatten() {
-                if !has("condition", n) {
-                    return Err(format!("report.runs: {n:?} names no condition"));
-                }
-            }
             for x in &r.extra {
                 if !x.contains('=') {
                     return Err(format!("report.extra: {x:?}: give NAME=PATH"));
+                }
+            }
+            for n in r.runs.iter().flatten() {
+                if !has("condition", n) && !r.extra.iter().any(|x| x.split('=').next() == Some(n.as_str())) {
+                    return Err(format!("report.runs: {n:?} names no condition (nor a report.extra NAME)"));
                 }
             }
             eval_ok(&r.evaluation, "report".into())?;
@@ -335,7 +362,7 @@ impl Spec {
                 return Err(format!("export: condition = {:?} names no condition", x.condition));
             }
         }
-        Ok(())
+        super::restore::check(self)
     }
 
     /// The seeds condition `c` trains with.
@@ -345,65 +372,5 @@ impl Spec {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    const BASE: &str = r#"
-[campaign]
-state = "runs/c"
-seeds = [0, 1]
-[[datagen]]
-name = "full"
-tasks = "core"
-counts = "full"
-out = "data/full"
-[[condition]]
-name = "lt"
-config = "configs/lt.toml"
-data = "full"
-[[evaluation]]
-name = "core"
-tasks = "core"
-episodes = 50
-max_steps = 350
-"#;
-
-    fn parse(extra: &str) -> std::result::Result<Spec, String> {
-        let s: Spec = toml::from_str(&format!("{BASE}{extra}")).map_err(|e| e.to_string())?;
-        s.check()?;
-        Ok(s)
-    }
-
-    #[test]
-    fn a_small_campaign_parses_with_defaults() {
-        let s = parse("").unwrap();
-        assert_eq!(s.campaign.seeds, [0, 1]);
-        assert_eq!(s.evaluation[0].shards, 1);
-        assert_eq!(s.evaluation[0].seeds, "0");
-        assert!(s.select.is_none());
-    }
-
-    #[test]
-    fn unknown_keys_and_bad_references_are_refused() {
-        let e = parse("[select]\nlast = 6\nepisodes = 4\nworkers = 2\n").unwrap_err();
-        assert!(e.contains("unknown field `workers`"), "{e}");
-        let e = parse("[[compare]]\nexposed = \"apa\"\nreference = \"lt\"\n").unwrap_err();
-        assert!(e.contains("\"apa\" names no condition"), "{e}");
-        let e = parse("[[condition]]\nname = \"lt\"\nconfig = \"x.toml\"\ndata = \"full\"\n").unwrap_err();
-        assert!(e.contains("given twice"), "{e}");
-        let e = parse("[[condition]]\nname = \"b\"\nconfig = \"x.toml\"\ndata = \"lt\"\n").unwrap_err();
-        assert!(e.contains("names no datagen"), "{e}");
-        let e = parse("[[condition]]\nname = \"a b\"\nconfig = \"x.toml\"\ndata = \"full\"\n").unwrap_err();
-        assert!(e.contains("letters, digits"), "{e}");
-        let e = parse("[report]\nout = \"r\"\nevaluation = \"swap\"\n").unwrap_err();
-        assert!(e.contains("names no evaluation"), "{e}");
-        let e = parse("[report]\nout = \"r\"\nlayouts = [\"swop\"]\n").unwrap_err();
-        assert!(e.contains("report.layouts") && e.contains("names no evaluation"), "{e}");
-    }
-
-    #[test]
-    fn a_reference_may_be_an_evaluation_file() {
-        let s = parse("[[compare]]\nexposed = \"lt\"\nreference = \"models/core-full/eval.json\"\n").unwrap();
-        assert_eq!(s.compare.len(), 1);
-    }
-}
+#[path = "spec_tests.rs"]
+mod tests;

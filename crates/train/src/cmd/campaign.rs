@@ -5,8 +5,11 @@
 //! subprocess; a step whose output is complete is skipped, so a rerun continues where a stop
 //! left off, and each attempt appends its wall time and machine to `STATE/timings.jsonl`.
 //! `vla campaign step FILE NAME` runs one step of the plan (what each Ray task calls).
+//! `--set KEY=VALUE` changes the file for one invocation (`crate::campaign::overrides`).
 mod plan;
+mod prepare;
 mod ray;
+mod records;
 mod step;
 
 use anyhow::Result;
@@ -25,6 +28,8 @@ pub enum Sub {
     Run(RunArgs),
     /// Run one step of a campaign, unless its output is complete (used by the Ray tasks).
     Step(StepArgs),
+    /// Copy a campaign's files to commit into a directory (its `records` step).
+    Records(records::RecordsArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -43,6 +48,10 @@ pub struct RunArgs {
     /// evaluation's `shards`).
     #[arg(long, value_name = "N")]
     pub eval_shards: Option<usize>,
+    /// Change the file for this run: SECTION.KEY=VALUE (e.g. campaign.seeds=[0,1]) or
+    /// SECTION.NAME.KEY=VALUE (e.g. evaluation.core.episodes=30); repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -52,26 +61,31 @@ pub struct StepArgs {
     pub name: String,
     #[arg(long, value_name = "N")]
     pub eval_shards: Option<usize>,
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 pub fn run(a: Args) -> Result<()> {
     match a.cmd {
         Sub::Run(r) => {
-            let plan = plan::load(&r.file, r.eval_shards)?;
+            let plan = plan::load(&r.file, r.eval_shards, &r.set)?;
             if r.dry_run {
-                plan::print(&plan)
-            } else if let Some(address) = &r.ray {
-                ray::run(&r.file, &plan, address, r.eval_shards)
+                return plan::print(&plan);
+            }
+            prepare::restore(&plan)?;
+            if let Some(address) = &r.ray {
+                ray::run(&r.file, &plan, address, r.eval_shards, &r.set)
             } else {
                 step::run_all(&plan)
             }
         }
         Sub::Step(s) => {
-            let plan = plan::load(&s.file, s.eval_shards)?;
+            let plan = plan::load(&s.file, s.eval_shards, &s.set)?;
             let st = plan.step(&s.name).ok_or_else(|| {
                 anyhow::anyhow!("{}: the campaign has no step {:?} (see --dry-run)", s.file.display(), s.name)
             })?;
             step::run_one(&plan, st).map(|_| ())
         }
+        Sub::Records(a) => records::run(&a),
     }
 }

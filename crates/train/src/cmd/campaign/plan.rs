@@ -3,6 +3,7 @@
 //! `--dry-run`, with each step's status and the compute left.
 use crate::campaign::complete::{status, Status};
 use crate::campaign::estimate::{estimate, hm};
+use crate::campaign::restore::check_records;
 use crate::campaign::{expand, Plan, RunPaths, Spec};
 use crate::config::{apply_override, Config};
 use anyhow::{Context, Result};
@@ -22,9 +23,12 @@ fn resolve(cfg: &Path, set: &[String]) -> crate::campaign::Result<RunPaths> {
     Ok(RunPaths { root: c.data.root, augmented: c.data.augmented, out: c.train.out })
 }
 
-pub fn load(file: &Path, eval_shards: Option<usize>) -> Result<Plan> {
-    let spec = Spec::load(file)?;
-    expand(&spec, eval_shards, &mut resolve).with_context(|| format!("expanding {}", file.display()))
+/// The plan of `file` with `--set` overrides; every record a restored run needs must exist.
+pub fn load(file: &Path, eval_shards: Option<usize>, sets: &[String]) -> Result<Plan> {
+    let spec = Spec::load(file, sets)?;
+    let plan = expand(&spec, eval_shards, &mut resolve).with_context(|| format!("expanding {}", file.display()))?;
+    check_records(&plan, &|p: &Path| p.is_file()).with_context(|| format!("checking {}", file.display()))?;
+    Ok(plan)
 }
 
 /// The timings records of the campaign's log, when it has one.
@@ -49,6 +53,7 @@ pub fn print(plan: &Plan) -> Result<()> {
             Status::Partial(_) => "resume ".to_string(),
             Status::Missing => "run    ".to_string(),
             Status::Always => "always ".to_string(),
+            Status::Restored(_) => "done   ".to_string(),
         };
         let left = est.steps.iter().find(|e| e.name == s.name).map(|e| e.minutes.map_or("?".into(), hm));
         println!(
@@ -58,8 +63,10 @@ pub fn print(plan: &Plan) -> Result<()> {
             s.cpus,
             s.args_now().join(" ")
         );
-        if let Status::Partial(why) = st {
-            println!("       {:<width$}  ({why})", "");
+        match st {
+            Status::Partial(why) => println!("       {:<width$}  ({why})", ""),
+            Status::Restored(from) => println!("       {:<width$}  (restored from {})", "", from.display()),
+            _ => {}
         }
     }
     let done = st.iter().filter(|s| s.is_complete()).count();

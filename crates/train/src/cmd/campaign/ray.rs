@@ -13,12 +13,16 @@ use std::process::Command;
 const DRIVER: &str = include_str!("../../../../../scripts/ray_campaign.py");
 
 /// The plan as the driver reads it.
-fn plan_json(file: &Path, plan: &Plan, eval_shards: Option<usize>) -> Result<serde_json::Value> {
+fn plan_json(file: &Path, plan: &Plan, eval_shards: Option<usize>, sets: &[String]) -> Result<serde_json::Value> {
     let cwd = std::env::current_dir().context("reading the working directory")?;
     let vla = std::env::current_exe().context("locating the vla executable")?;
     let mut extra = Vec::new();
     if let Some(n) = eval_shards {
         extra.extend(["--eval-shards".to_string(), n.to_string()]);
+    }
+    // Every task expands the same plan: the same overrides.
+    for s in sets {
+        extra.extend(["--set".to_string(), s.clone()]);
     }
     let steps: Vec<serde_json::Value> = plan
         .steps
@@ -47,12 +51,12 @@ fn ray_python() -> Option<PathBuf> {
     roots.iter().map(|r| py(r)).find(|p| p.exists())
 }
 
-pub fn run(file: &Path, plan: &Plan, address: &str, eval_shards: Option<usize>) -> Result<()> {
+pub fn run(file: &Path, plan: &Plan, address: &str, eval_shards: Option<usize>, sets: &[String]) -> Result<()> {
     let Some(py) = ray_python().filter(|p| p.exists()) else {
         bail!("--ray: no Ray venv (.venv-ray; run scripts/setup_ray.sh, or set VLA_RAY_VENV)");
     };
     std::fs::create_dir_all(&plan.state).with_context(|| format!("creating {}", plan.state.display()))?;
-    let json = serde_json::to_vec_pretty(&plan_json(file, plan, eval_shards)?)?;
+    let json = serde_json::to_vec_pretty(&plan_json(file, plan, eval_shards, sets)?)?;
     let plan_file = plan.state.join("plan.json");
     crate::rundir::write_atomic(&plan_file, &json)?;
     let driver = plan.state.join("ray_campaign.py");

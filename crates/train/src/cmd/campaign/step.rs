@@ -1,6 +1,6 @@
 //! One step run as a subprocess (`vla <args>`), unless its output is complete; each attempt's
-//! wall time and machine appended to the campaign's timings log, in the format of
-//! `scripts/experiments/steps.sh` that `vla report --timings` reads (`{"step", "status",
+//! wall time and machine appended to the campaign's timings log, in the format
+//! `vla report --timings` reads (`{"step", "status",
 //! "wall_s", "started", "finished", "machine"}`, status `done`, `failed` or `interrupted`).
 //! The program runs in its own process group, so a stop (SIGINT, SIGTERM, SIGHUP) reaches it
 //! once, from here: it stops the way it stops alone (train writes a checkpoint), and the
@@ -62,9 +62,16 @@ fn vla() -> Result<std::path::PathBuf> {
 
 pub fn run_one(plan: &Plan, step: &Step) -> Result<Outcome> {
     let before = status(&step.check);
+    if let Status::Restored(from) = &before {
+        println!("skip  {} (restored from {})", step.name, from.display());
+        return Ok(Outcome::Skipped);
+    }
     if before.is_complete() {
         println!("skip  {} (complete)", step.name);
         return Ok(Outcome::Skipped);
+    }
+    if let Some(g) = plan.grows.iter().find(|g| g.step == step.name) {
+        super::prepare::grow(g)?;
     }
     std::fs::create_dir_all(&plan.state).with_context(|| format!("creating {}", plan.state.display()))?;
     let args = step.args_now();
@@ -114,7 +121,7 @@ pub fn run_one(plan: &Plan, step: &Step) -> Result<Outcome> {
         _ => {}
     }
     match status(&step.check) {
-        Status::Complete | Status::Always => Ok(Outcome::Done),
+        Status::Complete | Status::Always | Status::Restored(_) => Ok(Outcome::Done),
         Status::Partial(why) => bail!("step {} exited 0 but its output is not complete: {why}", step.name),
         Status::Missing => bail!("step {} exited 0 but left no output", step.name),
     }
