@@ -171,8 +171,8 @@ fn a_restored_run_is_done_from_its_record_and_a_missing_record_is_named() {
     let d = tempfile::tempdir().unwrap();
     tiny(d.path(), "");
     // The same campaign without its report (which would read the record as a real evaluation).
-    let text = std::fs::read_to_string(d.path().join("campaign.toml")).unwrap();
-    std::fs::write(d.path().join("campaign.toml"), &text[..text.find("[report]").unwrap()]).unwrap();
+    let file = std::fs::read_to_string(d.path().join("campaign.toml")).unwrap();
+    std::fs::write(d.path().join("campaign.toml"), &file[..file.find("[report]").unwrap()]).unwrap();
     let set = ["--set", "condition.lt.from_records=rec"];
     let o = vla(d.path(), &[&["campaign", "run", "campaign.toml", "--dry-run"][..], &set].concat());
     assert!(!o.status.success(), "a missing record must be refused");
