@@ -5,8 +5,9 @@
 # (a debug Candle step is ~50x slower), including the ones a plain `cargo test` skips because
 # they need the venv (`#[ignore = "needs scripts/setup.sh (LIBERO venv)"]`: they drive the real
 # LIBERO, h5py or safetensors through the project's venv, found by crates/test-support's venv.rs:
-# $VLA_VENV, else .venv). Then the step logic of the experiment scripts
-# (a fake `vla`, no simulator). Arguments go to cargo (e.g. `-p train`).
+# $VLA_VENV, else .venv). Then what the experiment scripts pass to `vla campaign run` (a fake
+# `vla`, and dry-runs of the real one built by setup.sh; no simulator). Arguments go to cargo
+# (e.g. `-p train`).
 #
 # Without the venv, `cargo test --release --workspace` alone runs every other test.
 set -euo pipefail
