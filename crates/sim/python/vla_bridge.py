@@ -714,7 +714,11 @@ class Bridge:
         return lo - origin, hi - origin
 
     def model_xml(self):
-        return self.env.env.sim.model.get_xml()
+        sim = self.env.env.sim
+        scene = getattr(sim, "vla_scene_xml", None)
+        if scene is not None:
+            vla_scene_cache.make_last(*scene)
+        return sim.model.get_xml()
 
     def segmentation_ids(self, name):
         """Geom ids belonging to an object's bodies (for segmentation renders)."""

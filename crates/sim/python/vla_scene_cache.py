@@ -14,6 +14,11 @@ about 250 MB), the least recently used files removed first. Files are written un
 name and renamed, so concurrent workers never read a partial one; a file that fails to load is
 removed and the scene compiled. Any cache error falls back to compiling: the cache can make an
 open faster, never make it fail.
+
+robosuite's `get_xml` (the MJCF a LIBERO demo records) is MuJoCo's `mj_saveLastXML`: the last
+XML MuJoCo parsed in this process, updated from a live model. A scene loaded from the cache
+parsed nothing, and a process with several scenes parsed another one last, so `make_last`
+parses a scene's own XML again (once, until another is parsed) before its XML is read.
 """
 import hashlib
 import os
@@ -24,6 +29,7 @@ import tempfile
 _FILE_ATTR = re.compile(r'\bfile="([^"]*)"')
 DEFAULT_GB = 4.0
 stats = {"hits": 0, "misses": 0, "errors": 0}
+_last_parsed = None  # key of the XML MuJoCo parsed last in this process (mj_saveLastXML's source)
 
 
 def directory():
@@ -88,27 +94,45 @@ def _evict(d, keep):
                 pass
 
 
-def compile_model(xml):
-    """The mjModel of `xml`: loaded from the cache when it holds this key, else compiled (and kept)."""
+def _parse(xml, k):
+    """Compiles `xml`, which also makes it the XML `mj_saveLastXML` starts from."""
     import mujoco
 
+    global _last_parsed
+    model = mujoco.MjModel.from_xml_string(xml)
+    _last_parsed = k
+    return model
+
+
+def make_last(xml, k):
+    """Makes `xml` (key `k`) the last XML MuJoCo parsed, parsing it again if it is not."""
+    if _last_parsed != k:
+        _parse(xml, k)
+
+
+def compile_model(xml):
+    """The mjModel of `xml` and its key: loaded from the cache when it holds this key, else
+    compiled (and kept)."""
+    import mujoco
+
+    k = key(xml, mujoco.__version__)
     d = directory()
     if d is None or _limit_bytes() == 0:
-        return mujoco.MjModel.from_xml_string(xml)
-    path = os.path.join(d, key(xml, mujoco.__version__) + ".mjb")
+        return _parse(xml, k), k
+    path = os.path.join(d, k + ".mjb")
     if os.path.exists(path):
         try:
             model = mujoco.MjModel.from_binary_path(path)
             os.utime(path)
             stats["hits"] += 1
-            return model
+            return model, k
         except Exception as e:  # a damaged file: drop it and compile
             _warn(f"cannot load {path} ({e})")
             try:
                 os.remove(path)
             except OSError:
                 pass
-    model = mujoco.MjModel.from_xml_string(xml)
+    model = _parse(xml, k)
     stats["misses"] += 1
     try:
         os.makedirs(d, exist_ok=True)
@@ -123,11 +147,12 @@ def compile_model(xml):
         _evict(d, keep=path)
     except Exception as e:
         _warn(f"cannot write {path} ({e})")
-    return model
+    return model, k
 
 
 def install():
-    """Routes robosuite's scene compilation through the cache (idempotent)."""
+    """Routes robosuite's scene compilation through the cache (idempotent); each sim keeps its
+    XML and key as `vla_scene_xml` for `make_last`."""
     from robosuite.utils import binding_utils
 
     sim_cls = binding_utils.MjSim
@@ -135,7 +160,10 @@ def install():
         return
 
     def from_xml_string(cls, xml):
-        return cls(compile_model(xml))
+        model, k = compile_model(xml)
+        sim = cls(model)
+        sim.vla_scene_xml = (xml, k)
+        return sim
 
     from_xml_string._vla_scene_cache = True
     sim_cls.from_xml_string = classmethod(from_xml_string)

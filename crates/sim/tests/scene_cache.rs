@@ -3,7 +3,8 @@
 //! it, and neither the model nor anything simulated or drawn from it changes. The model check
 //! runs in the venv's own interpreter (`mj_saveModel` of the compiled and of the loaded model,
 //! byte for byte); the episode check runs through `LocalEnv`, a compiled and a cached scene side
-//! by side, with every state and frame compared; a damaged cache file is replaced, not trusted.
+//! by side, with every state, frame and recorded MJCF compared; a damaged cache file is
+//! replaced, not trusted.
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 use std::path::Path;
 use test_support::venv;
@@ -33,7 +34,7 @@ def saved(m):
 handed = []
 compile_model = vla_scene_cache.compile_model
 def recorded(xml):
-    m = compile_model(xml); handed.append(saved(m)); return m
+    m, k = compile_model(xml); handed.append(saved(m)); return m, k
 vla_scene_cache.compile_model = recorded
 for _ in range(2):
     vla_bridge.Bridge(sys.argv[2], sys.argv[3], fast_render=True).close()
@@ -87,6 +88,10 @@ fn a_cached_scene_is_the_compiled_scene() {
         }
         assert_eq!(compiled.get_state().unwrap(), cached.get_state().unwrap(), "init {i}: states differ");
     }
+    // The MJCF a demo records (robosuite's `get_xml`, MuJoCo's last parsed XML updated from the
+    // live model) is the same, although the cached scene parsed no XML of its own.
+    let (xa, xb) = (cached.model_xml().unwrap(), compiled.model_xml().unwrap());
+    assert!(xa.contains("<mujoco") && xa == xb, "the cached scene records another MJCF");
     drop(cached);
 
     // A damaged file is dropped and the scene compiled again.
