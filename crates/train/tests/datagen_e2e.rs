@@ -2,11 +2,13 @@
 //! resumed; the files validate and hold the wrist camera; a stored demo replayed from its stored
 //! init state succeeds again; a finished task grows by more demos (only under its own --seed);
 //! `--dart` records clean labels from perturbed states; a task whose expert keeps failing is given
-//! up without losing the others.
+//! up without losing the others. That given-up run is made once ([`give_up_run`]): its cream
+//! cheese demo is also the clean demo the DART one is compared with.
 use data::format::DatasetReader;
 use sim::{Env, EnvOptions, LocalEnv, Reset};
-use std::path::Path;
-use std::process::Command;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
 
 mod common;
 use common::{datagen_args, venv, wait_for};
@@ -99,10 +101,32 @@ fn datagen_small_set_resumes_after_a_kill_and_replays() {
     assert_eq!(DatasetReader::open(&ketchup).unwrap().num_demos(), 2);
 }
 
+/// The run of [`datagen_gives_up_on_a_failing_task_and_still_merges_the_others`]: T6 and T8
+/// (cream cheese) under `--seed 5`, `--max-steps 180`, `--max-attempts 2`, made once into Cargo's
+/// target tmp directory. Its T8 demo is also the clean demo the DART test compares with: a
+/// demo's rollout seed depends on `--seed`, the task and the slot only (`attempt_seed`), and the
+/// cream cheese task finishes under the 180-step limit, so it is `core:8`'s first demo under
+/// `--seed 5` without `--dart`.
+fn give_up_run() -> &'static (PathBuf, Output) {
+    static RUN: OnceLock<(PathBuf, Output)> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("datagen_e2e_give_up");
+        let _ = std::fs::remove_dir_all(&out);
+        let st = vla()
+            .args(datagen_args("core:6,8", "2,1"))
+            .args(["--seed", "5", "--max-steps", "180", "--max-attempts", "2"])
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        (out, st)
+    })
+}
+
 /// `--dart`: the same seed gives the same layout and the same first label as a clean demo (the
-/// expert sees the same state), then the executed noise moves the arm off the clean path, so the
-/// recorded states differ; a DART demo carries its `dart_sigma`; a sigma outside [0, 1] is
-/// refused before anything runs.
+/// expert sees the same state; the clean one is [`give_up_run`]'s T8 demo), then the executed
+/// noise moves the arm off the clean path, so the recorded states differ; a DART demo carries
+/// its `dart_sigma`; a sigma outside [0, 1] is refused before anything runs.
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn datagen_dart_records_clean_labels_from_perturbed_states() {
@@ -117,14 +141,11 @@ fn datagen_dart_records_clean_labels_from_perturbed_states() {
             .unwrap();
         (st.status.success(), String::from_utf8_lossy(&st.stderr).to_string())
     };
-    let (ok, err) = run("clean", "0");
-    assert!(ok, "{err}");
     let (ok, err) = run("dart", "0.25");
     assert!(ok, "{err}");
-    let file = |dir: &str| {
-        DatasetReader::open(out.path().join(dir).join("put_the_cream_cheese_in_the_bowl_demo.hdf5")).unwrap()
-    };
-    let (clean, dart) = (file("clean").read_demo(0).unwrap(), file("dart").read_demo(0).unwrap());
+    let file = |dir: &Path| DatasetReader::open(dir.join("put_the_cream_cheese_in_the_bowl_demo.hdf5")).unwrap();
+    let (clean, dart) =
+        (file(&give_up_run().0).read_demo(0).unwrap(), file(&out.path().join("dart")).read_demo(0).unwrap());
     assert_eq!(clean.init_state, dart.init_state, "same seed, same layout");
     assert_eq!(clean.actions[0], dart.actions[0], "same state, same expert label");
     let ee = |d: &data::format::Demo, t: usize| d.ee_states[t];
@@ -180,14 +201,7 @@ fn executed_actions_re_derive_and_replay_the_recorded_path(dart: &data::format::
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn datagen_gives_up_on_a_failing_task_and_still_merges_the_others() {
-    let out = tempfile::tempdir().unwrap();
-    let st = vla()
-        .args(datagen_args("core:6,8", "2,1"))
-        .args(["--seed", "5", "--max-steps", "180", "--max-attempts", "2"])
-        .arg("--out")
-        .arg(out.path())
-        .output()
-        .unwrap();
+    let (out, st) = give_up_run();
     let err = String::from_utf8_lossy(&st.stderr);
     assert!(!st.status.success(), "{err}");
     let given_up = err.lines().find(|l| l.contains("were given up")).unwrap_or_else(|| panic!("no error line: {err}"));
@@ -196,11 +210,11 @@ fn datagen_gives_up_on_a_failing_task_and_still_merges_the_others() {
         "{err}"
     );
     assert!(!given_up.contains("cream_cheese"), "{err}");
-    let cheese = DatasetReader::open(out.path().join("put_the_cream_cheese_in_the_bowl_demo.hdf5")).unwrap();
+    let cheese = DatasetReader::open(out.join("put_the_cream_cheese_in_the_bowl_demo.hdf5")).unwrap();
     assert_eq!(cheese.num_demos(), 1);
-    assert!(!out.path().join("push_the_plate_to_the_front_of_the_stove_demo.hdf5").exists());
+    assert!(!out.join("push_the_plate_to_the_front_of_the_stove_demo.hdf5").exists());
     let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("datagen-last-run.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.join("datagen-last-run.json")).unwrap()).unwrap();
     let push = &report["tasks"][0];
     assert_eq!(push["gave_up_at_demo"], 0, "{report}");
     assert_eq!(push["attempts"], 2, "the task's second demo is not tried: {report}");
