@@ -8,12 +8,8 @@
 //! within 10x of that own sensitivity, which the test measures and prints.
 //! Over whole episodes the divergence is measured and printed (contacts amplify round-off) and the
 //! expert's success must not change. `SIM_LOOP_SCENE=ketchup` reruns one scene.
-//!
-//! Each scene's expert episode is recorded once in robosuite's loop and shared by the tests
-//! ([`recording`]); robosuite's closed-loop episode is that recording.
-use sim::expert::{expert_for, run_episode, SETTLE_STEPS};
+use sim::expert::{expert_for, run_episode};
 use sim::{Env, EnvOptions, Frames, LocalEnv, Observation, Reset, SimLoop};
-use std::sync::OnceLock;
 
 use test_support::venv;
 
@@ -27,24 +23,10 @@ const SCENES: [(&str, &str); 4] = [
 
 const TOLERANCE: f64 = 1e-9;
 
-/// The indices of [`SCENES`], or of those whose task name contains `$SIM_LOOP_SCENE` (to rerun one).
-fn scenes() -> Vec<usize> {
+/// [`SCENES`], or those whose task name contains `$SIM_LOOP_SCENE` (to rerun one).
+fn scenes() -> Vec<(&'static str, &'static str)> {
     let only = std::env::var("SIM_LOOP_SCENE").unwrap_or_default();
-    (0..SCENES.len()).filter(|&i| SCENES[i].1.contains(only.as_str())).collect()
-}
-
-/// The expert episode of scene `i` of [`SCENES`] in robosuite's loop, recorded by the first test
-/// that asks, in that test's own scene `env`, and kept for the other: robosuite's loop is
-/// deterministic from a reset, and [`replay`] checks that another scene of the task reaches the
-/// recorded states bit for bit. Scenes themselves are not shared: a scene's GL context stays
-/// current on the thread that last used it, and EGL refuses it to another (`EGL_BAD_ACCESS`).
-fn recording(i: usize, env: &mut LocalEnv) -> &'static Recorded {
-    static RECORDED: [OnceLock<Recorded>; SCENES.len()] = [const { OnceLock::new() }; SCENES.len()];
-    RECORDED[i].get_or_init(|| {
-        let (suite, task) = SCENES[i];
-        env.set_sim_loop(SimLoop::Python);
-        record(env, suite, task, 600)
-    })
+    SCENES.iter().copied().filter(|(_, t)| t.contains(only.as_str())).collect()
 }
 
 fn open(suite: &str, task: &str, sim_loop: SimLoop) -> LocalEnv {
@@ -67,19 +49,18 @@ fn obs_diff(a: &Observation, b: &Observation) -> f64 {
 }
 
 /// An expert episode in robosuite's loop without frames: actions, the state before each action
-/// and the observation after it, and its outcome judged as `run_episode` judges it.
+/// and the observation after it.
 struct Recorded {
     actions: Vec<[f32; 7]>,
     states: Vec<Vec<f64>>,
     obs: Vec<Observation>,
     grasp_step: Option<usize>,
-    success: bool,
 }
 
 fn record(env: &mut LocalEnv, suite: &str, task: &str, max_steps: usize) -> Recorded {
     let mut expert = expert_for(suite, task, 11).unwrap();
     let mut obs = env.reset_with(&Reset::Init(0), Frames::Skip).unwrap();
-    let mut r = Recorded { actions: Vec::new(), states: Vec::new(), obs: Vec::new(), grasp_step: None, success: false };
+    let mut r = Recorded { actions: Vec::new(), states: Vec::new(), obs: Vec::new(), grasp_step: None };
     while r.actions.len() < max_steps {
         let a = expert.act(env, &obs).unwrap();
         if expert.finished() {
@@ -92,13 +73,6 @@ fn record(env: &mut LocalEnv, suite: &str, task: &str, max_steps: usize) -> Reco
     }
     r.states.push(env.get_state().unwrap());
     r.grasp_step = expert.grasp_started();
-    // `run_episode`'s ending: the last gripper command held for SETTLE_STEPS, then the verdict. So
-    // this is `run_episode`'s episode in robosuite's loop (the same expert seed, init state, limit).
-    let hold = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, r.actions.last().map_or(-1.0, |a| a[6])];
-    for _ in 0..SETTLE_STEPS {
-        env.step_with(&hold, Frames::Skip).unwrap();
-    }
-    r.success = env.check_success().unwrap();
     r
 }
 
@@ -150,14 +124,13 @@ fn sensitivity(env: &mut LocalEnv, rec: &Recorded, k: usize) -> f64 {
 #[test]
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn one_rust_control_step_ends_within_1e9_of_robosuites_where_robosuite_is_continuous() {
-    for i in scenes() {
-        let (suite, task) = SCENES[i];
+    for (suite, task) in scenes() {
         let mut env = open(suite, task, SimLoop::Python);
-        let rec = recording(i, &mut env);
+        let rec = record(&mut env, suite, task, 400);
         assert!(rec.actions.iter().any(|a| a[6] > 0.0), "{task}: the expert never closed the gripper");
         let mut worst: f64 = 0.0;
-        for k in checkpoints(rec) {
-            replay(&mut env, rec, k);
+        for k in checkpoints(&rec) {
+            replay(&mut env, &rec, k);
             env.set_sim_loop(SimLoop::Rust);
             let out = env.step_with(&rec.actions[k], Frames::Skip).unwrap();
             let d = max_diff(&env.get_state().unwrap(), &rec.states[k + 1]);
@@ -166,7 +139,7 @@ fn one_rust_control_step_ends_within_1e9_of_robosuites_where_robosuite_is_contin
             if d > TOLERANCE {
                 // Only where robosuite itself is discontinuous: its own step from the same state,
                 // after a set_state round trip or a 1e-14 nudge, moves as far.
-                let own = sensitivity(&mut env, rec, k);
+                let own = sensitivity(&mut env, &rec, k);
                 println!("{task}: step {k}: robosuite's own step after a round-off perturbation moves {own:.3e}");
                 assert!(
                     own > TOLERANCE && d <= 10.0 * own,
@@ -226,10 +199,9 @@ fn rust_loop_frames_and_settle_match_robosuites() {
 #[ignore = "needs scripts/setup.sh (LIBERO venv)"]
 fn whole_expert_episodes_diverge_only_by_round_off_and_succeed_alike() {
     let mut successes = 0;
-    for i in scenes() {
-        let (suite, task) = SCENES[i];
+    for (suite, task) in scenes() {
         let mut env = open(suite, task, SimLoop::Python);
-        let rec = recording(i, &mut env);
+        let rec = record(&mut env, suite, task, 400);
         // Open loop: robosuite's actions replayed with the Rust loop.
         env.set_sim_loop(SimLoop::Rust);
         env.reset_with(&Reset::Init(0), Frames::Skip).unwrap();
@@ -254,13 +226,14 @@ fn whole_expert_episodes_diverge_only_by_round_off_and_succeed_alike() {
             at(1e-6),
             marks.join(", ")
         );
-        // Closed loop: the expert in each loop from the same init state. robosuite's episode is
-        // the recording (`record` ends it as `run_episode` does); the Rust loop's runs here.
-        let mut verdict = vec![(rec.success, rec.actions.len())];
-        env.set_sim_loop(SimLoop::Rust);
-        let mut expert = expert_for(suite, task, 11).unwrap();
-        let ep = run_episode(&mut env, expert.as_mut(), &Reset::Init(0), 600, false).unwrap();
-        verdict.push((ep.success, ep.steps));
+        // Closed loop: the expert in each loop from the same init state.
+        let mut verdict = Vec::new();
+        for l in [SimLoop::Python, SimLoop::Rust] {
+            env.set_sim_loop(l);
+            let mut expert = expert_for(suite, task, 11).unwrap();
+            let ep = run_episode(&mut env, expert.as_mut(), &Reset::Init(0), 600, false).unwrap();
+            verdict.push((ep.success, ep.steps));
+        }
         println!("{task}: expert (success, steps) python {:?}, rust {:?}", verdict[0], verdict[1]);
         assert_eq!(verdict[0].0, verdict[1].0, "{task}: success differs between the loops");
         successes += usize::from(verdict[0].0);
