@@ -27,12 +27,12 @@ import time
 # Wall seconds of the slowest binaries in two lanes on 2 cores (docs/measured.md): the order of a run
 # that has no test-times.tsv yet. Binaries not named here run first.
 HINT_S = {
-    "sim_loop_equivalence": 250, "apa_pipeline": 213, "datagen_e2e": 204, "sim_bridge": 191,
-    "python_policy": 154, "campaign": 144, "render_profiles": 123, "faults": 110,
-    "input_alignment": 79, "select_checkpoints": 63, "expert_core": 62, "pipeline": 47,
-    "train_e2e": 47, "eval_shards": 40, "frames_on_demand": 33, "eval_harness": 32,
-    "perturbed_scenes": 27, "eval_errors": 27, "lerobot_interop": 25, "other_suites": 20,
-    "sim_workers": 20, "widened_layouts": 20, "kv_cache": 12, "export_policy": 5, "overfit": 5,
+    "apa_pipeline": 282, "datagen_e2e": 235, "sim_loop_equivalence": 200, "python_policy": 183,
+    "campaign": 169, "sim_bridge": 137, "render_profiles": 85, "faults": 72, "input_alignment": 60,
+    "train_e2e": 60, "select_checkpoints": 57, "expert_core": 57, "pipeline": 47, "scene_cache": 40,
+    "eval_shards": 35, "frames_on_demand": 31, "lerobot_interop": 30, "other_suites": 24,
+    "eval_harness": 19, "eval_errors": 19, "perturbed_scenes": 15, "widened_layouts": 12,
+    "sim_workers": 10, "kv_cache": 9, "export_policy": 5, "overfit": 6,
     "format_python": 2, "gradients": 2,
 }
 
