@@ -113,7 +113,7 @@ fn one_line(text: &str) -> String {
 fn the_perturbed_readme_claims_follow_from_the_records() {
     let dir = results_dir().join("perturbed");
     let readme = one_line(&std::fs::read_to_string(dir.join("README.md")).unwrap());
-    for run in ["core-full-swap", "core-full-swap20", "core-full-x0.1", "core-full-y0.1"] {
+    for run in ["core-full-swap", "core-full-swap20", "core-full-swap50", "core-full-x0.1", "core-full-y0.1"] {
         let claim = approach_claim(&dir.join(run));
         assert!(readme.contains(&claim), "docs/results/perturbed/README.md should say, for {run}: \"{claim}\"");
     }
