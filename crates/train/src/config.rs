@@ -225,18 +225,22 @@ pub struct Config {
     pub apa: ApaSection,
 }
 
-/// Applies `section.key=value` to a TOML tree. The value is parsed as TOML (numbers, booleans,
-/// arrays, quoted strings); anything that does not parse is taken as a bare string.
+/// The right-hand side of a `--set KEY=VALUE`, parsed as TOML (numbers, booleans, arrays,
+/// quoted strings); anything that does not parse is taken as a bare string.
+pub fn override_value(value: &str) -> toml::Value {
+    match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(value.to_string())),
+        Err(_) => toml::Value::String(value.to_string()),
+    }
+}
+
+/// Applies `section.key=value` to a TOML tree, the value read by [`override_value`].
 pub fn apply_override(doc: &mut toml::Table, arg: &str) -> Result<(), ConfigError> {
     let err = |m: &str| ConfigError::Override { arg: arg.to_string(), message: m.to_string() };
     let (key, value) = arg.split_once('=').ok_or_else(|| err("expected section.key=value"))?;
     let (section, field) =
         key.trim().split_once('.').ok_or_else(|| err("the key must be section.key, e.g. train.steps"))?;
-    let value = value.trim();
-    let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
-        Ok(mut t) => t.remove("v").ok_or_else(|| err("empty value"))?,
-        Err(_) => toml::Value::String(value.to_string()),
-    };
+    let parsed = override_value(value.trim());
     let sec = doc.entry(section.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
     let table = sec.as_table_mut().ok_or_else(|| err(&format!("{section} is not a section")))?;
     table.insert(field.to_string(), parsed);

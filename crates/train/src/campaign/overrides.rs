@@ -8,14 +8,6 @@
 //! TOML before serde reads it, so the result is checked like the file itself.
 use toml::{Table, Value};
 
-/// The TOML value of an override's right-hand side.
-fn value(v: &str) -> Value {
-    match toml::from_str::<Table>(&format!("v = {v}")) {
-        Ok(mut t) => t.remove("v").unwrap_or_else(|| Value::String(v.into())),
-        Err(_) => Value::String(v.into()),
-    }
-}
-
 /// The name an entry of list `section` is found by.
 fn entry_name<'a>(section: &str, t: &'a Table) -> Option<&'a str> {
     let key = |k: &str| t.get(k).and_then(Value::as_str);
@@ -31,7 +23,7 @@ pub fn apply(doc: &mut Table, arg: &str) -> Result<(), String> {
     let err = |m: String| format!("--set {arg}: {m}");
     let (key, v) = arg.split_once('=').ok_or_else(|| err("expected KEY=VALUE".into()))?;
     let parts: Vec<&str> = key.trim().split('.').collect();
-    let v = value(v.trim());
+    let v = crate::config::override_value(v.trim());
     match parts.as_slice() {
         [section, field] => {
             let sec = doc.entry(section.to_string()).or_insert_with(|| Value::Table(Table::new()));

@@ -7,6 +7,7 @@
 //! `DIR/<its directory's name>.md`; the timings log to `DIR/timings.jsonl`. Only files that
 //! exist are copied (a restored run has its `eval.json` alone, so its richer committed records
 //! stay); a run with no `eval.json` is left out. Every file is written through a temporary name.
+use crate::rundir::write_atomic;
 use anyhow::{bail, Context, Result};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -25,20 +26,11 @@ pub struct RecordsArgs {
     pub timings: Option<PathBuf>,
 }
 
-/// Writes `bytes` to `to` through `to.tmp`.
-fn put(to: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = PathBuf::from(format!("{}.tmp", to.display()));
-    let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    drop(f);
-    std::fs::rename(&tmp, to).with_context(|| format!("renaming {} to {}", tmp.display(), to.display()))
-}
-
 fn copy(from: &Path, to: &Path) -> Result<bool> {
     if !from.is_file() {
         return Ok(false);
     }
-    put(to, &std::fs::read(from).with_context(|| format!("reading {}", from.display()))?)?;
+    write_atomic(to, &std::fs::read(from).with_context(|| format!("reading {}", from.display()))?)?;
     Ok(true)
 }
 
@@ -67,7 +59,7 @@ pub fn run(a: &RecordsArgs) -> Result<()> {
         let ep = dir.join("episodes.jsonl");
         if ep.is_file() {
             let bytes = std::fs::read(&ep).with_context(|| format!("reading {}", ep.display()))?;
-            put(&to.join("episodes.jsonl.gz"), &gzip(&bytes)?)?;
+            write_atomic(&to.join("episodes.jsonl.gz"), &gzip(&bytes)?)?;
         }
         n += 1;
     }
