@@ -5,7 +5,10 @@ opens: meshes and textures are read and processed, seconds per scene, in every w
 every test. The same text always compiles into the same model, so the model is saved in MuJoCo's
 binary format (mjb) under a key made of the XML text, the MuJoCo version and the size and mtime
 of every file the XML names; a later open with the same key loads the file instead (a fraction of
-the time). `mj_saveModel` writes every array and option of an mjModel, and the model read back
+the time). A model is written at its key's second miss, not its first: the first leaves an empty
+marker file (`KEY.seen`). A scene opened once and never again (APA's grafted scenes, each a
+unique XML of ~250 MB compiled) then costs no write and evicts nothing, while a scene an
+evaluation's workers open is kept by the second worker's open. `mj_saveModel` writes every array and option of an mjModel, and the model read back
 saves to the same bytes (`crates/sim/tests/scene_cache.rs`), so states and frames do not change.
 
 Where: `$VLA_SCENE_CACHE` (a directory, or `off`), else `$XDG_CACHE_HOME/vla-lt/scenes`, else
@@ -28,7 +31,8 @@ import tempfile
 
 _FILE_ATTR = re.compile(r'\bfile="([^"]*)"')
 DEFAULT_GB = 4.0
-stats = {"hits": 0, "misses": 0, "errors": 0}
+MAX_MARKERS = 4096  # `.seen` files kept, the oldest removed first
+stats = {"hits": 0, "misses": 0, "writes": 0, "errors": 0}
 _last_parsed = None  # key of the XML MuJoCo parsed last in this process (mj_saveLastXML's source)
 
 
@@ -70,28 +74,69 @@ def _warn(msg):
         print(f"[vla scene cache] {msg}; compiling instead", file=sys.stderr)
 
 
-def _evict(d, keep):
-    """Removes the least recently used files until the directory fits its bound."""
-    limit = _limit_bytes()
+def _listing(d, suffix):
+    """(mtime, size, path) of the files in `d` whose names end with `suffix`."""
     files = []
     for name in os.listdir(d):
-        if name.endswith(".mjb"):
+        if name.endswith(suffix):
             p = os.path.join(d, name)
             try:
                 st = os.stat(p)
             except OSError:
                 continue
             files.append((st.st_mtime, st.st_size, p))
+    return sorted(files)
+
+
+def _remove(p):
+    try:
+        os.remove(p)
+        return True
+    except OSError:
+        return False
+
+
+def _evict(d, keep):
+    """Removes the least recently used models until the directory fits its bound, and the
+    oldest markers beyond `MAX_MARKERS`."""
+    limit = _limit_bytes()
+    files = _listing(d, ".mjb")
     total = sum(size for _, size, _ in files)
-    for _, size, p in sorted(files):
+    for _, size, p in files:
         if total <= limit:
             break
-        if p != keep:
-            try:
-                os.remove(p)
-                total -= size
-            except OSError:
-                pass
+        if p != keep and _remove(p):
+            total -= size
+    markers = _listing(d, ".seen")
+    for _, _, p in markers[: max(len(markers) - MAX_MARKERS, 0)]:
+        _remove(p)
+
+
+def _seen_before(marker):
+    """Whether this key missed before (its marker exists); leaves the marker otherwise."""
+    if os.path.exists(marker):
+        return True
+    try:
+        with open(marker, "a"):
+            pass
+    except OSError:
+        pass
+    return False
+
+
+def _write(model, d, path):
+    """Saves `model` as `path` (under a temporary name, then renamed)."""
+    import mujoco
+
+    fd, tmp = tempfile.mkstemp(dir=d, suffix=".mjb.part")
+    os.close(fd)
+    try:
+        mujoco.mj_saveModel(model, tmp, None)
+        os.replace(tmp, path)
+        stats["writes"] += 1
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def _parse(xml, k):
@@ -112,7 +157,7 @@ def make_last(xml, k):
 
 def compile_model(xml):
     """The mjModel of `xml` and its key: loaded from the cache when it holds this key, else
-    compiled (and kept)."""
+    compiled (and kept when the key missed before)."""
     import mujoco
 
     k = key(xml, mujoco.__version__)
@@ -120,30 +165,25 @@ def compile_model(xml):
     if d is None or _limit_bytes() == 0:
         return _parse(xml, k), k
     path = os.path.join(d, k + ".mjb")
+    damaged = False
     if os.path.exists(path):
         try:
             model = mujoco.MjModel.from_binary_path(path)
             os.utime(path)
             stats["hits"] += 1
             return model, k
-        except Exception as e:  # a damaged file: drop it and compile
+        except Exception as e:  # a damaged file: drop it and compile (and keep the new one)
             _warn(f"cannot load {path} ({e})")
-            try:
-                os.remove(path)
-            except OSError:
-                pass
+            damaged = True
+            _remove(path)
     model = _parse(xml, k)
     stats["misses"] += 1
     try:
         os.makedirs(d, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=d, suffix=".mjb.part")
-        os.close(fd)
-        try:
-            mujoco.mj_saveModel(model, tmp, None)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        marker = os.path.join(d, k + ".seen")
+        if _seen_before(marker) or damaged:
+            _write(model, d, path)
+            _remove(marker)
         _evict(d, keep=path)
     except Exception as e:
         _warn(f"cannot write {path} ({e})")
