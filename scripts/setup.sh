@@ -11,7 +11,9 @@ log() { printf '[setup] %s\n' "$*" >&2; }
 
 # --- Debian packages -------------------------------------------------------------------------
 # libdav1d-dev: the AV1 decoder the LeRobot video reader links (crates/data/src/lerobot/av1.rs).
-APT_PKGS=(libhdf5-dev libdav1d-dev pkg-config libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libglvnd0 libopengl0 fonts-dejavu-core)
+# nasm: OpenH264's x86 assembly (the H.264 reader's decoder is built from source; without nasm
+# it builds in plain C, slower).
+APT_PKGS=(libhdf5-dev libdav1d-dev nasm pkg-config libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libglvnd0 libopengl0 fonts-dejavu-core)
 missing=()
 for p in "${APT_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -1,13 +1,14 @@
 //! Frame reads of a [`Dataset`]: frame `t` of an episode from a camera, out of the parquet row
 //! group that holds it (PNG / JPEG bytes) or the MP4 track (decoded from the last keyframe).
 //!
-//! Why a cache: arrow-rs's synchronous reader fetches and decompresses a row's whole column
-//! chunk (a row group's frames of one camera, up to megabytes) to return that one row, so a
-//! random read used to cost a chunk read however small the frame. The decoded rows of a row
-//! group are kept (and decoded video frames), bounded in bytes, so further reads of the same
-//! row group only decode their PNG. On a dataset far larger than the budget (all of LIBERO),
-//! random reads mostly miss and cost what they did before; the loader benchmark
-//! (`examples/bench_lerobot.rs`) prints both figures.
+//! Why a cache: a row group's frames of one camera are a column chunk of up to megabytes, and
+//! without a page index arrow-rs decompresses the whole chunk to return one row. The decoded
+//! rows of a row group are kept (and decoded video frames), bounded in bytes, so further reads
+//! of the same row group only decode their PNG. A row group too large for an eighth of the
+//! budget is not cached: its row is read alone, through the page index where the file has one
+//! (our writer's 64 KiB pages: a frame's read decodes one page, not the episode's chunk). On a
+//! dataset far larger than the budget (all of LIBERO), random reads mostly miss; the loader
+//! benchmark (`examples/bench_lerobot.rs`) prints both figures.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -115,23 +116,29 @@ impl Dataset {
                 let (group, first, _) = tbl.row_group_of(row)?;
                 let ck = Key::Rows(e.table, slot, group);
                 let rows = match self.cache.get(&ck) {
-                    Some(c) => c,
-                    None => {
+                    Some(c) => Some(c),
+                    None if tbl.chunk_bytes(key, group).saturating_mul(8) <= self.cache.budget() => {
                         let b = tbl.read_group(&[key], group)?;
                         let rows = table::image_bytes(&tbl.path, &b, key)?;
                         let bytes = rows.iter().map(Vec::len).sum();
                         let c = Arc::new(Cached::Rows(rows));
                         self.cache.insert(ck, c.clone(), bytes);
-                        c
+                        Some(c)
+                    }
+                    None => None,
+                };
+                let missing = || LeRobotError::parquet(&tbl.path, format!("row {row} of {key} is missing"));
+                let bytes = match rows.as_deref() {
+                    Some(Cached::Rows(rows)) => rows.get(row - first).cloned().ok_or_else(missing)?,
+                    Some(Cached::Frame(_)) => {
+                        return Err(LeRobotError::parquet(&tbl.path, "cache entry of another kind"));
+                    }
+                    None => {
+                        let b = tbl.read_row(&[key], group, row - first)?;
+                        table::image_bytes(&tbl.path, &b, key)?.into_iter().next().ok_or_else(missing)?
                     }
                 };
-                let Cached::Rows(rows) = &*rows else {
-                    return Err(LeRobotError::parquet(&tbl.path, "cache entry of another kind"));
-                };
-                let bytes = rows
-                    .get(row - first)
-                    .ok_or_else(|| LeRobotError::parquet(&tbl.path, format!("row {row} of {key} is missing")))?;
-                frames::decode(bytes).map_err(|reason| LeRobotError::Frame {
+                frames::decode(&bytes).map_err(|reason| LeRobotError::Frame {
                     path: tbl.path.to_path_buf(),
                     column: key.into(),
                     row,

@@ -3,7 +3,7 @@
 //!
 //! Colour: LeRobot encodes RGB frames to `yuv420p` with ffmpeg's defaults, which tag no matrix
 //! and use BT.601 limited range; PyAV / torchvision decode back with the same matrix, so this
-//! does too (integer arithmetic as in swscale's C path, within ±1 of it). LeRobot's default GOP
+//! does too (`yuv.rs`). LeRobot's default GOP
 //! is 2 frames, so a random frame costs one or two decoded frames.
 
 use std::fs::File;
@@ -13,26 +13,8 @@ use dav1d::{Decoder, PixelLayout, PlanarImageComponent, Settings};
 
 use super::error::{LeRobotError, Result};
 use super::mp4::{Codec, VideoTrack};
+use super::yuv::{self, Planes};
 use crate::format::Image;
-
-/// BT.601 limited-range YUV to RGB, one pixel. Pure function.
-pub fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
-    let c = (i32::from(y) - 16) * 298;
-    let d = i32::from(u) - 128;
-    let e = i32::from(v) - 128;
-    let clamp = |x: i32| ((x + 128) >> 8).clamp(0, 255) as u8;
-    [clamp(c + 409 * e), clamp(c - 100 * d - 208 * e), clamp(c + 516 * d)]
-}
-
-/// RGB to BT.601 limited-range YUV, one pixel (the inverse of [`yuv_to_rgb`] up to rounding).
-/// Pure function; used by tests and by anyone checking colours.
-pub fn rgb_to_yuv(rgb: [u8; 3]) -> [u8; 3] {
-    let [r, g, b] = rgb.map(i32::from);
-    let y = ((66 * r + 129 * g + 25 * b + 128) >> 8) + 16;
-    let u = ((-38 * r - 74 * g + 112 * b + 128) >> 8) + 128;
-    let v = ((112 * r - 94 * g - 18 * b + 128) >> 8) + 128;
-    [y, u, v].map(|x| x.clamp(0, 255) as u8)
-}
 
 fn picture_to_rgb(path: &Path, pic: &dav1d::Picture) -> Result<Image> {
     if pic.bit_depth() != 8 {
@@ -47,21 +29,22 @@ fn picture_to_rgb(path: &Path, pic: &dav1d::Picture) -> Result<Image> {
             return Err(LeRobotError::video(path, "monochrome AV1 is not supported"));
         }
     };
-    let yp = pic.plane(PlanarImageComponent::Y);
-    let up = pic.plane(PlanarImageComponent::U);
-    let vp = pic.plane(PlanarImageComponent::V);
-    let ys = pic.stride(PlanarImageComponent::Y) as usize;
-    let cs = pic.stride(PlanarImageComponent::U) as usize;
-    let mut data = vec![0u8; w * h * 3];
-    for (row, out) in data.chunks_exact_mut(w * 3).enumerate() {
-        let yr = &yp[row * ys..row * ys + w];
-        let cr = (row >> sy) * cs;
-        for (x, px) in out.chunks_exact_mut(3).enumerate() {
-            let c = cr + (x >> sx);
-            px.copy_from_slice(&yuv_to_rgb(yr[x], up[c], vp[c]));
-        }
-    }
-    Ok(Image { h, w, data })
+    let (yp, up, vp) =
+        (pic.plane(PlanarImageComponent::Y), pic.plane(PlanarImageComponent::U), pic.plane(PlanarImageComponent::V));
+    let planes = Planes {
+        width: w,
+        height: h,
+        y: &yp,
+        y_stride: pic.stride(PlanarImageComponent::Y) as usize,
+        u: &up,
+        u_stride: pic.stride(PlanarImageComponent::U) as usize,
+        v: &vp,
+        v_stride: pic.stride(PlanarImageComponent::V) as usize,
+        shift_x: sx,
+        shift_y: sy,
+    };
+    yuv::to_rgb(&planes)
+        .ok_or_else(|| LeRobotError::video(path, "a decoded picture's planes are shorter than its size"))
 }
 
 /// Decodes sample `target` of an AV1 track (upright as stored).
@@ -114,22 +97,4 @@ pub fn decode_frame(path: &Path, file: &File, track: &VideoTrack, target: usize)
     }
     dec.flush();
     Err(LeRobotError::video(path, format!("dav1d produced {shown} of {need} frames up to sample {target}")))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn colour_round_trip_stays_within_two_levels() {
-        for rgb in [[0u8, 0, 0], [255, 255, 255], [200, 30, 90], [12, 240, 128], [128, 128, 128]] {
-            let [y, u, v] = rgb_to_yuv(rgb);
-            let back = yuv_to_rgb(y, u, v);
-            for c in 0..3 {
-                assert!((i32::from(back[c]) - i32::from(rgb[c])).abs() <= 2, "{rgb:?} -> {back:?}");
-            }
-        }
-        assert_eq!(yuv_to_rgb(16, 128, 128), [0, 0, 0]);
-        assert_eq!(yuv_to_rgb(235, 128, 128), [255, 255, 255]);
-    }
 }

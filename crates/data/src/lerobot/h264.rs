@@ -15,9 +15,9 @@ use std::path::Path;
 use openh264::decoder::Decoder;
 use openh264::formats::YUVSource;
 
-use super::av1::yuv_to_rgb;
 use super::error::{LeRobotError, Result};
 use super::mp4::{Codec, VideoTrack};
+use super::yuv::{self, Planes};
 use crate::format::Image;
 
 const START: [u8; 4] = [0, 0, 0, 1];
@@ -55,22 +55,23 @@ pub fn to_annex_b(sample: &[u8], nal_length_size: usize, out: &mut Vec<u8>) -> s
     Ok(())
 }
 
-fn to_rgb(yuv: &impl YUVSource) -> Image {
+fn to_rgb(path: &Path, yuv: &impl YUVSource) -> Result<Image> {
     let (w, h) = yuv.dimensions();
     let (ys, us, vs) = yuv.strides();
-    let (yp, up, vp) = (yuv.y(), yuv.u(), yuv.v());
-    let cw = w.div_ceil(2);
-    let mut data = vec![0u8; w * h * 3];
-    for (row, out) in data.chunks_exact_mut(w * 3).enumerate() {
-        // Row slices of known length let the inner loop run without per-pixel bounds checks.
-        let yr = &yp[row * ys..row * ys + w];
-        let ur = &up[(row / 2) * us..(row / 2) * us + cw];
-        let vr = &vp[(row / 2) * vs..(row / 2) * vs + cw];
-        for (x, px) in out.chunks_exact_mut(3).enumerate() {
-            px.copy_from_slice(&yuv_to_rgb(yr[x], ur[x >> 1], vr[x >> 1]));
-        }
-    }
-    Image { h, w, data }
+    let planes = Planes {
+        width: w,
+        height: h,
+        y: yuv.y(),
+        y_stride: ys,
+        u: yuv.u(),
+        u_stride: us,
+        v: yuv.v(),
+        v_stride: vs,
+        shift_x: 1,
+        shift_y: 1,
+    };
+    yuv::to_rgb(&planes)
+        .ok_or_else(|| LeRobotError::video(path, "a decoded picture's planes are shorter than its size"))
 }
 
 /// Decodes sample `target` of an H.264 track (upright as stored).
@@ -120,14 +121,14 @@ fn decode_with(
             .map_err(|e| LeRobotError::video(path, format!("sample {i}: OpenH264 cannot decode it: {e}")))?;
         if let Some(yuv) = out {
             if shown == rank {
-                return Ok(to_rgb(&yuv));
+                return to_rgb(path, &yuv);
             }
             shown += 1;
         }
     }
     let rest = dec.flush_remaining().map_err(|e| LeRobotError::video(path, format!("OpenH264 flush: {e}")))?;
     match rest.get(rank.saturating_sub(shown)) {
-        Some(yuv) if rank >= shown => Ok(to_rgb(yuv)),
+        Some(yuv) if rank >= shown => to_rgb(path, yuv),
         _ => Err(LeRobotError::video(
             path,
             format!(

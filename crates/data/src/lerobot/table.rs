@@ -1,24 +1,36 @@
-//! Parquet access for LeRobot tables through arrow-rs: a file's metadata read once, then column
-//! projections (of the whole file or of one row group), and typed column extraction that
+//! Parquet access for LeRobot tables through arrow-rs: a file's metadata (and page index, where
+//! the file has one) read once, then column projections (of the whole file, of one row group, or
+//! of one row, which decodes only the pages holding it), and typed column extraction that
 //! accepts what pyarrow / HF `datasets` write (int32 or int64 indices, float32 or float64 values,
 //! list / large list / fixed-size list vectors, `struct<bytes, path>` images).
 
 use std::fs::File;
+
+use bytes::Bytes;
 use std::path::Path;
 use std::sync::Arc;
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type, Int32Type, Int64Type};
 use arrow_array::{Array, ArrayRef, RecordBatch};
-use parquet::arrow::arrow_reader::{ArrowReaderMetadata, ArrowReaderOptions, ParquetRecordBatchReaderBuilder};
+use parquet::arrow::arrow_reader::{
+    ArrowReaderMetadata, ArrowReaderOptions, ParquetRecordBatchReaderBuilder, RowSelection, RowSelector,
+};
 use parquet::arrow::ProjectionMask;
+use parquet::file::metadata::PageIndexPolicy;
 
 use super::error::{LeRobotError, Result};
 
-/// An open parquet file: its path and metadata (schema, row groups), parsed once.
+/// An open parquet file: its path, its bytes mapped into memory, and its metadata (schema, row
+/// groups), parsed once.
+///
+/// Why mapped: a read through `File` copies every page it needs into a fresh buffer (a kernel
+/// copy, an allocation and its page faults per read), which cost about as much as decoding the
+/// PNG a random frame read is for; a mapping hands the decoder slices of the page cache.
 #[derive(Clone)]
 pub struct Table {
     pub path: Arc<Path>,
+    bytes: Bytes,
     meta: ArrowReaderMetadata,
 }
 
@@ -29,9 +41,16 @@ impl Table {
             return Err(LeRobotError::Missing { path: path.into(), what: "parquet file".into() });
         }
         let f = File::open(path).map_err(|e| LeRobotError::io(path, e))?;
-        let meta = ArrowReaderMetadata::load(&f, ArrowReaderOptions::new())
-            .map_err(|e| LeRobotError::parquet(path, format!("not a readable parquet file (truncated?): {e}")))?;
-        Ok(Self { path: path.into(), meta })
+        // SAFETY: the mapping is read-only and dataset files are inputs nobody writes while we
+        // train; a file truncated under a running reader would fault (as with any mapped file).
+        let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| LeRobotError::io(path, e))?;
+        let bytes = Bytes::from_owner(map);
+        let meta = ArrowReaderMetadata::load(
+            &bytes,
+            ArrowReaderOptions::new().with_offset_index_policy(PageIndexPolicy::Optional),
+        )
+        .map_err(|e| LeRobotError::parquet(path, format!("not a readable parquet file (truncated?): {e}")))?;
+        Ok(Self { path: path.into(), bytes, meta })
     }
 
     pub fn num_rows(&self) -> usize {
@@ -58,16 +77,15 @@ impl Table {
         Ok(ProjectionMask::roots(self.meta.parquet_schema(), idx))
     }
 
-    fn run(&self, b: ParquetRecordBatchReaderBuilder<File>) -> Result<Vec<RecordBatch>> {
+    fn run(&self, b: ParquetRecordBatchReaderBuilder<Bytes>) -> Result<Vec<RecordBatch>> {
         let reader = b.build().map_err(|e| LeRobotError::parquet(&self.path, e))?;
         reader
             .collect::<std::result::Result<Vec<_>, _>>()
             .map_err(|e| LeRobotError::parquet(&self.path, format!("cannot decode (truncated or corrupt?): {e}")))
     }
 
-    fn builder(&self) -> Result<ParquetRecordBatchReaderBuilder<File>> {
-        let f = File::open(&*self.path).map_err(|e| LeRobotError::io(&self.path, e))?;
-        Ok(ParquetRecordBatchReaderBuilder::new_with_metadata(f, self.meta.clone()))
+    fn builder(&self) -> Result<ParquetRecordBatchReaderBuilder<Bytes>> {
+        Ok(ParquetRecordBatchReaderBuilder::new_with_metadata(self.bytes.clone(), self.meta.clone()))
     }
 
     /// Every row of `columns`.
@@ -87,6 +105,32 @@ impl Table {
             first += n;
         }
         Err(LeRobotError::parquet(&self.path, format!("row {row} asked, the file has {first}")))
+    }
+
+    /// Compressed bytes of `column`'s chunk in row group `group` (0 if either is unknown).
+    pub fn chunk_bytes(&self, column: &str, group: usize) -> usize {
+        let Ok(root) = self.meta.schema().index_of(column) else { return 0 };
+        let Some(rg) = self.meta.metadata().row_groups().get(group) else { return 0 };
+        let leaves = self.meta.parquet_schema().columns().len();
+        (0..leaves)
+            .filter(|&c| self.meta.parquet_schema().get_column_root_idx(c) == root)
+            .map(|c| usize::try_from(rg.column(c).compressed_size()).unwrap_or(0))
+            .sum()
+    }
+
+    /// Row `offset` of row group `group` of `columns`. With the file's page index (our writer
+    /// writes small pages and the index) only the pages holding the row are read and decoded;
+    /// without one, arrow-rs decodes the chunk and skips to the row.
+    pub fn read_row(&self, columns: &[&str], group: usize, offset: usize) -> Result<Vec<RecordBatch>> {
+        let mask = self.mask(columns)?;
+        let selection = RowSelection::from(vec![RowSelector::skip(offset), RowSelector::select(1)]);
+        self.run(
+            self.builder()?
+                .with_projection(mask)
+                .with_row_groups(vec![group])
+                .with_row_selection(selection)
+                .with_batch_size(1),
+        )
     }
 
     /// Every row of row group `group` of `columns`.
