@@ -187,7 +187,9 @@ class Bridge:
             "camera_widths": self.image_size, "camera_names": cams, "control_freq": 20,
             "controller": "OSC_POSE"}}
         vla_scene_cache.install()
-        with self._sized_render_context():
+        # A BDDL override is a scene made for one use (an APA graft): kept only if opened again.
+        once = vla_scene_cache.one_off() if bddl_override is not None else contextlib.nullcontext()
+        with self._sized_render_context(), once:
             self.env = OffScreenRenderEnv(**kwargs)
         self._fixture_poses = self._fixture_default_poses() if self.keep_scene else []
         # The benchmark's instruction (from the task name, as in the paper's Table 1 and LIBERO's

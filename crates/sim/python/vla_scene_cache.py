@@ -5,10 +5,10 @@ opens: meshes and textures are read and processed, seconds per scene, in every w
 every test. The same text always compiles into the same model, so the model is saved in MuJoCo's
 binary format (mjb) under a key made of the XML text, the MuJoCo version and the size and mtime
 of every file the XML names; a later open with the same key loads the file instead (a fraction of
-the time). A model is written at its key's second miss, not its first: the first leaves an empty
-marker file (`KEY.seen`). A scene opened once and never again (APA's grafted scenes, each a
-unique XML of ~250 MB compiled) then costs no write and evicts nothing, while a scene an
-evaluation's workers open is kept by the second worker's open. `mj_saveModel` writes every array and option of an mjModel, and the model read back
+the time). A scene the caller says may be a one-off (`one_off()`: APA's grafted scenes, each a
+unique XML of ~250 MB compiled, opened through a BDDL override) is written at its key's second
+miss, not its first: the first leaves an empty marker file (`KEY.seen`), so a scene opened once
+and never again costs no write and evicts nothing. Every other scene is written at its first. `mj_saveModel` writes every array and option of an mjModel, and the model read back
 saves to the same bytes (`crates/sim/tests/scene_cache.rs`), so states and frames do not change.
 
 Where: `$VLA_SCENE_CACHE` (a directory, or `off`), else `$XDG_CACHE_HOME/vla-lt/scenes`, else
@@ -23,6 +23,7 @@ XML MuJoCo parsed in this process, updated from a live model. A scene loaded fro
 parsed nothing, and a process with several scenes parsed another one last, so `make_last`
 parses a scene's own XML again (once, until another is parsed) before its XML is read.
 """
+import contextlib
 import hashlib
 import os
 import re
@@ -34,6 +35,7 @@ DEFAULT_GB = 4.0
 MAX_MARKERS = 4096  # `.seen` files kept, the oldest removed first
 stats = {"hits": 0, "misses": 0, "writes": 0, "errors": 0}
 _last_parsed = None  # key of the XML MuJoCo parsed last in this process (mj_saveLastXML's source)
+_one_off = False  # scenes compiled now are written only at their second miss (`one_off`)
 
 
 def directory():
@@ -155,9 +157,20 @@ def make_last(xml, k):
         _parse(xml, k)
 
 
+@contextlib.contextmanager
+def one_off():
+    """Scenes compiled inside are kept only when their key missed before."""
+    global _one_off
+    before, _one_off = _one_off, True
+    try:
+        yield
+    finally:
+        _one_off = before
+
+
 def compile_model(xml):
     """The mjModel of `xml` and its key: loaded from the cache when it holds this key, else
-    compiled (and kept when the key missed before)."""
+    compiled (and kept, under `one_off` only when the key missed before)."""
     import mujoco
 
     k = key(xml, mujoco.__version__)
@@ -181,7 +194,7 @@ def compile_model(xml):
     try:
         os.makedirs(d, exist_ok=True)
         marker = os.path.join(d, k + ".seen")
-        if _seen_before(marker) or damaged:
+        if not _one_off or damaged or _seen_before(marker):
             _write(model, d, path)
             _remove(marker)
         _evict(d, keep=path)

@@ -1,11 +1,10 @@
 //! The compiled-scene cache (`crates/sim/python/vla_scene_cache.py`) in the real simulator: the
-//! first open of a scene compiles its MJCF and leaves a marker, the second compiles it again and
-//! keeps the model as an mjb file, later opens load it, and neither the model nor anything
-//! simulated or drawn from it changes. The model check
+//! first open of a scene compiles its MJCF and keeps the model as an mjb file, later opens load
+//! it, and neither the model nor anything simulated or drawn from it changes. The model check
 //! runs in the venv's own interpreter (`mj_saveModel` of the compiled and of the loaded model,
 //! byte for byte); the episode check runs through `LocalEnv`, a compiled and a cached scene side
 //! by side, with every state, frame and recorded MJCF compared; a damaged cache file is
-//! replaced, not trusted.
+//! replaced, not trusted; a one-off scene (an APA graft's) is kept only when opened again.
 use sim::{Env, EnvOptions, LocalEnv, Reset};
 use std::path::Path;
 use test_support::venv;
@@ -21,9 +20,8 @@ fn mjb_files(dir: &Path) -> Vec<std::path::PathBuf> {
     v
 }
 
-/// In a fresh interpreter: open the scene three times through the bridge and compare the models
-/// as the cache hands them over (compiled on the first two opens, loaded on the third), as mjb
-/// bytes.
+/// In a fresh interpreter: open the scene twice through the bridge and compare the models as
+/// the cache hands them over (compiled on the first open, loaded on the second), as mjb bytes.
 /// (After the opens the models differ on purpose: each reset re-places the fixtures.)
 const MODEL_CHECK: &str = r#"
 import os, sys, tempfile
@@ -38,14 +36,21 @@ compile_model = vla_scene_cache.compile_model
 def recorded(xml):
     m, k = compile_model(xml); handed.append(saved(m)); return m, k
 vla_scene_cache.compile_model = recorded
-opens = []
-for _ in range(3):
+for _ in range(2):
     vla_bridge.Bridge(sys.argv[2], sys.argv[3], fast_render=True).close()
-    opens.append(dict(vla_scene_cache.stats))
-print("stats after each open", opens, "models", len(handed), "bytes", len(handed[0]))
-assert [(s["misses"], s["writes"], s["hits"]) for s in opens] == [(1, 0, 0), (2, 1, 0), (2, 1, 1)], opens
-assert len(handed) == 3 and handed[0] == handed[2], "the cached model saves to other bytes than the compiled one"
+print("stats", vla_scene_cache.stats, "models", len(handed), "bytes", len(handed[0]))
+assert vla_scene_cache.stats["misses"] == 1 and vla_scene_cache.stats["hits"] == 1, vla_scene_cache.stats
+assert len(handed) == 2 and handed[0] == handed[1], "the cached model saves to other bytes than the compiled one"
 print("model bytes equal")
+# A one-off scene: its first miss leaves a marker and no model, its second keeps the model.
+before = dict(vla_scene_cache.stats)
+xml = '<mujoco><worldbody><geom name="one_off" size="0.1"/></worldbody></mujoco>'
+for n in (1, 2):
+    with vla_scene_cache.one_off():
+        compile_model(xml)
+    writes = vla_scene_cache.stats["writes"] - before["writes"]
+    assert writes == n - 1, f"one-off open {n}: {writes} writes"
+print("one-off scene kept at its second open")
 "#;
 
 #[test]
@@ -69,7 +74,7 @@ fn a_cached_scene_is_the_compiled_scene() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     println!("{stdout}");
     assert!(out.status.success(), "model check failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(mjb_files(&py_dir).len(), 1, "one scene, one cache file");
+    assert_eq!(mjb_files(&py_dir).len(), 2, "the scene and the one-off scene, one cache file each");
 
     // States and frames, through the Rust side. The embedded interpreter reads the variable when
     // it starts, which is at the first open below (this binary's only test).
@@ -77,10 +82,8 @@ fn a_cached_scene_is_the_compiled_scene() {
     unsafe { std::env::set_var("VLA_SCENE_CACHE", &rust_dir) };
     let opts = EnvOptions { image_size: 128, wrist: true, fast_render: true, ..Default::default() };
     let mut compiled = LocalEnv::open(SUITE, TASK, &opts).unwrap();
-    assert!(mjb_files(&rust_dir).is_empty(), "a scene opened once is not written");
-    drop(LocalEnv::open(SUITE, TASK, &opts).unwrap());
     let files = mjb_files(&rust_dir);
-    assert_eq!(files.len(), 1, "the second open keeps its compiled model");
+    assert_eq!(files.len(), 1, "the first open keeps its compiled model");
     let mut cached = LocalEnv::open(SUITE, TASK, &opts).unwrap();
     assert_eq!(mjb_files(&rust_dir), files, "the second open loads the kept model");
     for i in [0, 3] {
