@@ -25,6 +25,11 @@ import vla_scene_cache
 
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
 _tls = threading.local()  # a weak reference to the GL context last made current on this OS thread
+# Held from seeding numpy's global RNG until the reset has drawn from it: scenes reset from
+# several threads of one process (tests, a pool's local envs) would otherwise draw from each
+# other's seeds and place the fixtures elsewhere (outside the flattened state, so only the
+# frames show it).
+_SEEDED_RESET = threading.Lock()
 SETTLE_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
 # Widest `reset_sampled` margin (m), sim::MAX_LAYOUT_MARGIN_M on the Rust side: beyond it regions
 # reach the table's edge or the robot's base.
@@ -477,11 +482,12 @@ class Bridge:
         alone, so an episode looks the same whichever worker runs it and after whichever others.
         """
         state = np.asarray(state, dtype=np.float64)
-        np.random.seed(zlib.crc32(np.ascontiguousarray(state).tobytes()))
-        self._activate()
-        self._before_reset()
-        with self._frames(False):
-            self.env.reset()
+        with _SEEDED_RESET:
+            np.random.seed(zlib.crc32(np.ascontiguousarray(state).tobytes()))
+            self._activate()
+            self._before_reset()
+            with self._frames(False):
+                self.env.reset()
         _tls.ctx = None
         self._configure_render()
         self._activate()
@@ -502,11 +508,12 @@ class Bridge:
         margin = float(margin)
         if not (0.0 <= margin <= MAX_LAYOUT_MARGIN):
             raise ValueError(f"layout margin {margin} m is outside [0, {MAX_LAYOUT_MARGIN}]")
-        np.random.seed(int(seed) % (2**32))
-        self._activate()
-        self._before_reset()
-        with self._frames(render and int(settle) == 0), self._widened_placement(margin):
-            self._last_obs = self.env.reset()
+        with _SEEDED_RESET:
+            np.random.seed(int(seed) % (2**32))
+            self._activate()
+            self._before_reset()
+            with self._frames(render and int(settle) == 0), self._widened_placement(margin):
+                self._last_obs = self.env.reset()
         _tls.ctx = None
         self._configure_render()
         self._activate()
