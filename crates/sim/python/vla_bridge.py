@@ -76,74 +76,6 @@ def _perturbed_task(suite, task):
     return names.index(task), info, states
 
 
-def _duplicate_textures(m):
-    """(copy, first) for every texture whose type, size and texels equal an earlier one's.
-
-    LIBERO scenes hold several objects of one model (the two bowls of the spatial tasks, each
-    with its own copy of a 4096x4096 texture) and fixtures that reuse one image (the table and
-    its legs): llvmpipe uploads and mipmaps every copy on the CPU, ~0.3 s per 4096x4096 image."""
-    texels = getattr(m, "tex_rgb", None)
-    if texels is None:
-        return []
-    groups = {}
-    for i in range(m.ntex):
-        if int(m.tex_type[i]) == 2:  # the skybox is drawn by type, not through a material
-            continue
-        groups.setdefault((int(m.tex_type[i]), int(m.tex_width[i]), int(m.tex_height[i])), []).append(i)
-    pairs = []
-    for (_, w, h), ids in groups.items():
-        firsts = []
-        for i in ids:
-            t = texels[int(m.tex_adr[i]): int(m.tex_adr[i]) + w * h * 3]
-            first = next((j for j, u in firsts if np.array_equal(u, t)), None)
-            if first is None:
-                firsts.append((i, t))
-            else:
-                pairs.append((i, first))
-    return pairs
-
-
-@contextlib.contextmanager
-def _upload_textures_once(m, pairs):
-    """While MuJoCo makes a render context, each copy in `pairs` is a 1x1 texture (nothing to
-    upload, nothing to mipmap); `_draw_copies_with_firsts` then keeps it from being drawn."""
-    w, h = m.tex_width.copy(), m.tex_height.copy()
-    for copy, _ in pairs:
-        m.tex_width[copy] = 1
-        m.tex_height[copy] = 1
-    try:
-        yield
-    finally:
-        m.tex_width[:] = w
-        m.tex_height[:] = h
-
-
-def _draw_copies_with_firsts(ctx, m, pairs):
-    """Every render call of `ctx` draws the materials of a copied texture with its first, whose
-    texels are the same, so the frame is the one a full upload draws (`tests/render_profiles.rs`
-    compares with the reference path, which uploads every texture). The materials are pointed at
-    the first only for the call: the model, its saved bytes and its MJCF do not change. (The
-    context's own texture ids cannot be shared instead: the Python binding hands out a copy.)"""
-    if not pairs:
-        return
-    first = dict(pairs)
-    mats = np.where(np.isin(m.mat_texid, list(first)))[0]
-    if mats.size == 0:
-        return
-    targets = np.array([first[int(t)] for t in m.mat_texid[mats]], dtype=m.mat_texid.dtype)
-    render = ctx.render
-
-    def drawn_with_firsts(*args, **kwargs):
-        own = m.mat_texid[mats].copy()
-        m.mat_texid[mats] = targets
-        try:
-            return render(*args, **kwargs)
-        finally:
-            m.mat_texid[mats] = own
-
-    ctx.render = drawn_with_firsts
-
-
 class Bridge:
     def __init__(self, suite, task, image_size=128, wrist=False, fast_render=False, bddl_override=None,
                  segmentation=False, lean_render=False, reference_render=False):
@@ -262,10 +194,8 @@ class Bridge:
     def _sized_render_context(self):
         """robosuite makes the scene's render context while the env is constructed; making
         MuJoCo's context again afterwards, with the settings above, costs ~1 s (it uploads every
-        mesh and texture), so the settings go into the model just before robosuite makes it.
-        Outside the reference path, textures with the same texels are uploaded once
-        (`_upload_textures_once`)."""
-        if not self.fast_render and self.reference:
+        mesh and texture), so the settings go into the model just before robosuite makes it."""
+        if not self.fast_render:
             yield
             return
         import robosuite.environments.base as base
@@ -274,14 +204,7 @@ class Bridge:
 
         def sized(sim, *args, **kwargs):
             self._render_settings(sim.model)
-            if self.reference:
-                return made(sim, *args, **kwargs)
-            m = sim.model._model
-            pairs = _duplicate_textures(m)
-            with _upload_textures_once(m, pairs):
-                ctx = made(sim, *args, **kwargs)
-            _draw_copies_with_firsts(ctx, m, pairs)
-            return ctx
+            return made(sim, *args, **kwargs)
 
         base.MjRenderContextOffscreen = sized
         try:
