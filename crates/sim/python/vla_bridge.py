@@ -30,6 +30,8 @@ _tls = threading.local()  # a weak reference to the GL context last made current
 # other's seeds and place the fixtures elsewhere (outside the flattened state, so only the
 # frames show it).
 _SEEDED_RESET = threading.Lock()
+# Held while a scene is constructed with the bridge's render-context wrapper in robosuite's module.
+_CONSTRUCTING = threading.RLock()
 SETTLE_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
 # Widest `reset_sampled` margin (m), sim::MAX_LAYOUT_MARGIN_M on the Rust side: beyond it regions
 # reach the table's edge or the robot's base.
@@ -200,17 +202,20 @@ class Bridge:
             return
         import robosuite.environments.base as base
 
-        made = base.MjRenderContextOffscreen
+        # One construction at a time per process: scenes constructed on parallel threads would
+        # each save the other's wrapper as "robosuite's" and leave one installed for good.
+        with _CONSTRUCTING:
+            made = base.MjRenderContextOffscreen
 
-        def sized(sim, *args, **kwargs):
-            self._render_settings(sim.model)
-            return made(sim, *args, **kwargs)
+            def sized(sim, *args, **kwargs):
+                self._render_settings(sim.model)
+                return made(sim, *args, **kwargs)
 
-        base.MjRenderContextOffscreen = sized
-        try:
-            yield
-        finally:
-            base.MjRenderContextOffscreen = made
+            base.MjRenderContextOffscreen = sized
+            try:
+                yield
+            finally:
+                base.MjRenderContextOffscreen = made
 
     def _configure_render(self):
         """Fast render's settings (`_render_settings`), once per render context: its buffers are
