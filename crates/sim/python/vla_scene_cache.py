@@ -8,8 +8,9 @@ of every file the XML names; a later open with the same key loads the file inste
 the time). A scene the caller says may be a one-off (`one_off()`: APA's grafted scenes, each a
 unique XML of ~250 MB compiled, opened through a BDDL override) is written at its key's second
 miss, not its first: the first leaves an empty marker file (`KEY.seen`), so a scene opened once
-and never again costs no write and evicts nothing. Every other scene is written at its first. `mj_saveModel` writes every array and option of an mjModel, and the model read back
-saves to the same bytes (`crates/sim/tests/scene_cache.rs`), so states and frames do not change.
+and never again costs no write and evicts nothing. Every other scene is written at its first.
+`mj_saveModel` writes every array and option of an mjModel, and the model read back saves to
+the same bytes (`crates/sim/tests/scene_cache.rs`), so states and frames do not change.
 
 Where: `$VLA_SCENE_CACHE` (a directory, or `off`), else `$XDG_CACHE_HOME/vla-lt/scenes`, else
 `~/.cache/vla-lt/scenes`. Size: at most `$VLA_SCENE_CACHE_GB` GiB (default 4; a Core scene is

@@ -3,8 +3,8 @@
 //!
 //! Colour: LeRobot encodes RGB frames to `yuv420p` with ffmpeg's defaults, which tag no matrix
 //! and use BT.601 limited range; PyAV / torchvision decode back with the same matrix, so this
-//! does too (`yuv.rs`). LeRobot's default GOP
-//! is 2 frames, so a random frame costs one or two decoded frames.
+//! does too (`yuv.rs`). LeRobot's default GOP is 2 frames, so a random frame costs one or two
+//! decoded frames.
 
 use std::fs::File;
 use std::path::Path;
@@ -43,8 +43,7 @@ fn picture_to_rgb(path: &Path, pic: &dav1d::Picture) -> Result<Image> {
         shift_x: sx,
         shift_y: sy,
     };
-    yuv::to_rgb(&planes)
-        .ok_or_else(|| LeRobotError::video(path, "a decoded picture's planes are shorter than its size"))
+    yuv::decoded(path, &planes)
 }
 
 /// Decodes sample `target` of an AV1 track (upright as stored).

@@ -70,8 +70,7 @@ fn to_rgb(path: &Path, yuv: &impl YUVSource) -> Result<Image> {
         shift_x: 1,
         shift_y: 1,
     };
-    yuv::to_rgb(&planes)
-        .ok_or_else(|| LeRobotError::video(path, "a decoded picture's planes are shorter than its size"))
+    yuv::decoded(path, &planes)
 }
 
 /// Decodes sample `target` of an H.264 track (upright as stored).

@@ -2,9 +2,8 @@
 //! episode and task tables and the data parquet files ([`table`], arrow-rs), frames as PNG /
 //! JPEG inside parquet ([`frames`]) or as MP4 video ([`mp4`] demuxing, [`track`] sample lookup;
 //! AV1 decoded by [`av1`] through libdav1d, H.264 by [`h264`] through OpenH264, both converted
-//! to RGB by [`yuv`]), the mapping of
-//! LeRobot features to our cameras, proprio and actions ([`mapping`], with the orientation
-//! convention), random access for the loader ([`dataset`], frames through a [`cache`]),
+//! to RGB by [`yuv`]), the mapping of LeRobot features to our cameras, proprio and actions
+//! ([`mapping`], with the orientation convention), random access for the loader ([`dataset`], frames through a [`cache`]),
 //! a writer of our demos ([`writer`], images inside parquet, with `meta/stats.json`), and the
 //! way back to LIBERO HDF5 without simulator state ([`to_hdf5`]).
 //!

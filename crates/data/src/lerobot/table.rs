@@ -5,14 +5,13 @@
 //! list / large list / fixed-size list vectors, `struct<bytes, path>` images).
 
 use std::fs::File;
-
-use bytes::Bytes;
 use std::path::Path;
 use std::sync::Arc;
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type, Int32Type, Int64Type};
 use arrow_array::{Array, ArrayRef, RecordBatch};
+use bytes::Bytes;
 use parquet::arrow::arrow_reader::{
     ArrowReaderMetadata, ArrowReaderOptions, ParquetRecordBatchReaderBuilder, RowSelection, RowSelector,
 };
@@ -84,14 +83,15 @@ impl Table {
             .map_err(|e| LeRobotError::parquet(&self.path, format!("cannot decode (truncated or corrupt?): {e}")))
     }
 
-    fn builder(&self) -> Result<ParquetRecordBatchReaderBuilder<Bytes>> {
-        Ok(ParquetRecordBatchReaderBuilder::new_with_metadata(self.bytes.clone(), self.meta.clone()))
+    /// A reader over the mapped bytes with the parsed metadata: no I/O and nothing to fail.
+    fn builder(&self) -> ParquetRecordBatchReaderBuilder<Bytes> {
+        ParquetRecordBatchReaderBuilder::new_with_metadata(self.bytes.clone(), self.meta.clone())
     }
 
     /// Every row of `columns`.
     pub fn read(&self, columns: &[&str]) -> Result<Vec<RecordBatch>> {
         let mask = self.mask(columns)?;
-        self.run(self.builder()?.with_projection(mask).with_batch_size(8192))
+        self.run(self.builder().with_projection(mask).with_batch_size(8192))
     }
 
     /// The row group holding file row `row`: (group, its first file row, its row count).
@@ -125,7 +125,7 @@ impl Table {
         let mask = self.mask(columns)?;
         let selection = RowSelection::from(vec![RowSelector::skip(offset), RowSelector::select(1)]);
         self.run(
-            self.builder()?
+            self.builder()
                 .with_projection(mask)
                 .with_row_groups(vec![group])
                 .with_row_selection(selection)
@@ -136,7 +136,7 @@ impl Table {
     /// Every row of row group `group` of `columns`.
     pub fn read_group(&self, columns: &[&str], group: usize) -> Result<Vec<RecordBatch>> {
         let mask = self.mask(columns)?;
-        self.run(self.builder()?.with_projection(mask).with_row_groups(vec![group]).with_batch_size(8192))
+        self.run(self.builder().with_projection(mask).with_row_groups(vec![group]).with_batch_size(8192))
     }
 }
 

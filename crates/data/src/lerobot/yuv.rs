@@ -7,6 +7,9 @@
 //! computed once for the pixels that share it, and each channel of a row is a loop over plain
 //! arrays that the compiler vectorises; only the final interleave runs pixel by pixel.
 
+use std::path::Path;
+
+use super::error::{LeRobotError, Result};
 use crate::format::Image;
 
 /// One 8-bit planar picture: the luma plane, the two chroma planes, their strides (bytes per
@@ -93,6 +96,11 @@ pub fn to_rgb(p: &Planes) -> Option<Image> {
         }
     }
     Some(Image { h, w, data })
+}
+
+/// [`to_rgb`] of a picture a decoder of `path` handed out, a short plane an error naming it.
+pub fn decoded(path: &Path, p: &Planes) -> Result<Image> {
+    to_rgb(p).ok_or_else(|| LeRobotError::video(path, "a decoded picture's planes are shorter than its size"))
 }
 
 #[cfg(test)]
